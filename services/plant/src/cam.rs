@@ -1,0 +1,119 @@
+//! Twin cams and hopper, paper eq. (10) as corrected.
+//!
+//! The cams move the hopper (the rail seat) along a semicircle of radius `r_c`:
+//! lateral `h = r_c (1 - cos θ_c)`, vertical `v = r_c sin θ_c`, from the normal
+//! position `θ_c = 0` to reverse `θ_c = π`. The rail pushes down on the hopper with
+//! `P_v` and sideways (towards its unstressed line) with `P_h`; by virtual work the
+//! cam torque that holds them is
+//!
+//! `T_h = r_c [ (P_v + m_h g) cos θ_c + P_h sin θ_c ] + J_h θ_c'' + B_h θ_c'`.
+//!
+//! (The paper prints `cos(P_v + m_h g) + sin P_h`, a typesetting error.) Past
+//! either end the rail drops into its grooves: modelled as stiff, damped end stops
+//! that push back, never pull, which is also what locks the switch.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ParamError, non_negative, positive};
+use crate::units::GRAVITY_M_S2;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CamHopperParams {
+    /// Radius of the follower's semicircular path `r_c`, m. Half the throw.
+    pub cam_radius_m: f64,
+    /// Hopper mass `m_h`, kg.
+    pub hopper_mass_kg: f64,
+    /// Inertia of cams and hopper about the cam axis `J_h`, kg·m².
+    pub inertia_kg_m2: f64,
+    /// Cam/hopper friction `B_h`, N·m·s/rad.
+    pub friction_nm_s_per_rad: f64,
+    /// End-stop (groove) stiffness at the cam, N·m/rad.
+    pub end_stop_stiffness_nm_per_rad: f64,
+    /// End-stop damping at the cam, N·m·s/rad.
+    pub end_stop_damping_nm_s_per_rad: f64,
+    /// How close to an end the cam must be to count as locked there, rad.
+    pub lock_tolerance_rad: f64,
+}
+
+/// Where the switch rails are, from one bearer's cam.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LockState {
+    Normal,
+    Reverse,
+    Moving,
+}
+
+pub const NORMAL_RAD: f64 = 0.0;
+pub const REVERSE_RAD: f64 = std::f64::consts::PI;
+
+impl CamHopperParams {
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive("cam_radius_m", self.cam_radius_m)?;
+        non_negative("hopper_mass_kg", self.hopper_mass_kg)?;
+        positive("inertia_kg_m2", self.inertia_kg_m2)?;
+        non_negative("friction_nm_s_per_rad", self.friction_nm_s_per_rad)?;
+        positive("end_stop_stiffness_nm_per_rad", self.end_stop_stiffness_nm_per_rad)?;
+        non_negative("end_stop_damping_nm_s_per_rad", self.end_stop_damping_nm_s_per_rad)?;
+        positive("lock_tolerance_rad", self.lock_tolerance_rad)?;
+        Ok(())
+    }
+
+    /// Hopper lateral position from the normal route, m.
+    pub fn lateral_m(&self, cam_angle_rad: f64) -> f64 {
+        self.cam_radius_m * (1.0 - cam_angle_rad.cos())
+    }
+
+    /// Hopper height above the lowered (grooved) position, m.
+    pub fn vertical_m(&self, cam_angle_rad: f64) -> f64 {
+        self.cam_radius_m * cam_angle_rad.sin()
+    }
+
+    /// Static part of eq. (10): the cam torque that balances rail loads `P_v`
+    /// (down on the hopper) and `P_h` (towards the rail's unstressed line), N·m.
+    pub fn static_torque_nm(&self, cam_angle_rad: f64, p_v_n: f64, p_h_n: f64) -> f64 {
+        let (s, c) = cam_angle_rad.sin_cos();
+        self.cam_radius_m * ((p_v_n + self.hopper_weight_n()) * c + p_h_n * s)
+    }
+
+    pub fn hopper_weight_n(&self) -> f64 {
+        self.hopper_mass_kg * GRAVITY_M_S2
+    }
+
+    /// Signed penetration into an end stop: negative below normal, positive past reverse.
+    pub fn stop_penetration_rad(&self, cam_angle_rad: f64) -> f64 {
+        if cam_angle_rad < NORMAL_RAD {
+            cam_angle_rad - NORMAL_RAD
+        } else if cam_angle_rad > REVERSE_RAD {
+            cam_angle_rad - REVERSE_RAD
+        } else {
+            0.0
+        }
+    }
+
+    /// Torque the end stops apply to the cam (positive towards reverse).
+    pub fn end_stop_torque_nm(&self, cam_angle_rad: f64, cam_speed_rad_s: f64) -> f64 {
+        let pen = self.stop_penetration_rad(cam_angle_rad);
+        if pen == 0.0 {
+            return 0.0;
+        }
+        let t = -(self.end_stop_stiffness_nm_per_rad * pen + self.end_stop_damping_nm_s_per_rad * cam_speed_rad_s);
+        if pen > 0.0 { t.min(0.0) } else { t.max(0.0) }
+    }
+
+    pub fn end_stop_energy_j(&self, cam_angle_rad: f64) -> f64 {
+        let pen = self.stop_penetration_rad(cam_angle_rad);
+        0.5 * self.end_stop_stiffness_nm_per_rad * pen * pen
+    }
+
+    pub fn lock_state(&self, cam_angle_rad: f64) -> LockState {
+        if cam_angle_rad <= NORMAL_RAD + self.lock_tolerance_rad {
+            LockState::Normal
+        } else if cam_angle_rad >= REVERSE_RAD - self.lock_tolerance_rad {
+            LockState::Reverse
+        } else {
+            LockState::Moving
+        }
+    }
+}

@@ -1,0 +1,170 @@
+//! Drive and throw control.
+//!
+//! Each powered bearer has its own drive (a four-quadrant bridge on the DC supply,
+//! with a current limit) and its own cascade, all following one trajectory:
+//!
+//! - trajectory: a quintic (minimum-jerk) move of the cam from one end to the
+//!   other in the target time, zero speed and acceleration at both ends;
+//! - position loop (P) on the cam angle, plus the trajectory's speed as feedforward;
+//! - speed loop (PI with anti-windup) on the motor speed, plus a torque
+//!   feedforward: the quasi-static cam torque this bearer carries with the
+//!   current working set and the trajectory's inertia torque, through the gearhead;
+//! - current loop (PI tuned by pole-zero cancellation, `K_p = L ω_c`, `K_i = R ω_c`)
+//!   with back-emf feedforward, its output clamped to the supply.
+//!
+//! Load sharing comes from the feedforward: each working bearer is asked for the
+//! torque its own hopper needs given which bearers work, so the feedback loops only
+//! correct model error and do not fight each other through the rail.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ParamError, in_range, non_negative, positive};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveParams {
+    /// DC supply at the drive, V (UK point machines: 110 V, NR/L3/SIG/11303).
+    pub supply_voltage_v: f64,
+    /// Drive current limit, A.
+    pub current_limit_a: f64,
+}
+
+impl DriveParams {
+    pub fn validate(&self) -> Result<(), ParamError> {
+        in_range("supply_voltage_v", self.supply_voltage_v, 1.0, 1000.0)?;
+        positive("current_limit_a", self.current_limit_a)?;
+        Ok(())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlParams {
+    /// Target throw time (trajectory duration), s.
+    pub throw_time_s: f64,
+    /// Cam position loop gain, 1/s.
+    pub position_gain_per_s: f64,
+    /// Motor speed loop proportional gain, A·s/rad.
+    pub speed_kp_a_s_per_rad: f64,
+    /// Motor speed loop integral gain, A/rad.
+    pub speed_ki_a_per_rad: f64,
+    /// Current loop bandwidth, rad/s.
+    pub current_bandwidth_rad_s: f64,
+    /// Use the model's quasi-static torque as feedforward.
+    pub torque_feedforward: bool,
+    /// Time after the trajectory ends that the drive holds before going idle, s.
+    pub settle_time_s: f64,
+    /// Time over which the torque feedforward rises at the start of a throw, so the
+    /// backlash is taken up at low torque instead of slammed shut, s.
+    pub takeup_time_s: f64,
+}
+
+impl ControlParams {
+    pub fn validate(&self) -> Result<(), ParamError> {
+        in_range("throw_time_s", self.throw_time_s, 0.1, 60.0)?;
+        non_negative("position_gain_per_s", self.position_gain_per_s)?;
+        non_negative("speed_kp_a_s_per_rad", self.speed_kp_a_s_per_rad)?;
+        non_negative("speed_ki_a_per_rad", self.speed_ki_a_per_rad)?;
+        positive("current_bandwidth_rad_s", self.current_bandwidth_rad_s)?;
+        non_negative("settle_time_s", self.settle_time_s)?;
+        non_negative("takeup_time_s", self.takeup_time_s)?;
+        if self.takeup_time_s > 0.5 * self.throw_time_s {
+            return Err(ParamError::new("takeup_time_s", "must be at most half of throw_time_s"));
+        }
+        Ok(())
+    }
+}
+
+/// A minimum-jerk move of the cam between two angles.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Trajectory {
+    pub from_rad: f64,
+    pub to_rad: f64,
+    pub start_s: f64,
+    pub duration_s: f64,
+}
+
+impl Trajectory {
+    /// Angle, speed and acceleration at `t_s`.
+    pub fn at(&self, t_s: f64) -> (f64, f64, f64) {
+        let d = self.to_rad - self.from_rad;
+        let tau = ((t_s - self.start_s) / self.duration_s).clamp(0.0, 1.0);
+        let (t2, t3) = (tau * tau, tau * tau * tau);
+        let s = t3 * (10.0 - 15.0 * tau + 6.0 * t2);
+        let ds = 30.0 * t2 * (1.0 - tau) * (1.0 - tau);
+        let dds = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau);
+        let (ds, dds) = if tau <= 0.0 || tau >= 1.0 {
+            (0.0, 0.0)
+        } else {
+            (ds, dds)
+        };
+        (
+            self.from_rad + d * s,
+            d * ds / self.duration_s,
+            d * dds / (self.duration_s * self.duration_s),
+        )
+    }
+
+    /// Smooth 0 to 1 ramp over the first `takeup_s` of the move.
+    pub fn takeup(&self, t_s: f64, takeup_s: f64) -> f64 {
+        if takeup_s <= 0.0 {
+            return 1.0;
+        }
+        let x = ((t_s - self.start_s) / takeup_s).clamp(0.0, 1.0);
+        x * x * (3.0 - 2.0 * x)
+    }
+
+    pub fn end_s(&self) -> f64 {
+        self.start_s + self.duration_s
+    }
+}
+
+/// What one bearer's controller measures and is told, each sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlInputs {
+    pub reference: (f64, f64, f64),
+    pub cam_angle_rad: f64,
+    pub motor_speed_rad_s: f64,
+    pub current_a: f64,
+    /// Feedforward motor torque, N·m.
+    pub feedforward_nm: f64,
+    /// Motor speed per cam speed (gearhead and linkage).
+    pub motor_per_cam: f64,
+    pub resistance_ohm: f64,
+    pub inductance_h: f64,
+    pub torque_constant_nm_per_a: f64,
+    pub back_emf_v_s_per_rad: f64,
+}
+
+/// Integrator states of one bearer's cascade.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ControllerState {
+    pub speed_integral_a: f64,
+    pub current_integral_v: f64,
+}
+
+/// One sample of the cascade: returns the terminal voltage to apply, V.
+pub fn cascade(p: &ControlParams, drive: &DriveParams, s: &mut ControllerState, u: &ControlInputs, dt_s: f64) -> f64 {
+    let (theta_ref, omega_ref, _) = u.reference;
+    let cam_speed_cmd = omega_ref + p.position_gain_per_s * (theta_ref - u.cam_angle_rad);
+    let speed_err = cam_speed_cmd * u.motor_per_cam - u.motor_speed_rad_s;
+    let ff_a = if p.torque_feedforward {
+        u.feedforward_nm / u.torque_constant_nm_per_a
+    } else {
+        0.0
+    };
+    let i_unclamped = ff_a + p.speed_kp_a_s_per_rad * speed_err + s.speed_integral_a;
+    let i_ref = i_unclamped.clamp(-drive.current_limit_a, drive.current_limit_a);
+    // Anti-windup: integrate only while the current reference is not limited.
+    if i_ref == i_unclamped {
+        s.speed_integral_a += p.speed_ki_a_per_rad * speed_err * dt_s;
+    }
+    let wc = p.current_bandwidth_rad_s;
+    let i_err = i_ref - u.current_a;
+    let v_unclamped = u.back_emf_v_s_per_rad * u.motor_speed_rad_s + u.inductance_h * wc * i_err + s.current_integral_v;
+    let v = v_unclamped.clamp(-drive.supply_voltage_v, drive.supply_voltage_v);
+    if v == v_unclamped {
+        s.current_integral_v += u.resistance_ohm * wc * i_err * dt_s;
+    }
+    v
+}

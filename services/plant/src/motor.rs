@@ -1,0 +1,102 @@
+//! BLDC motor, paper eq. (1)-(4).
+//!
+//! Commutation is assumed ideal (balanced phases, handled by the drive), so the
+//! motor is a DC machine seen from its terminals:
+//!
+//! - armature (1): `V_a = R_a(τ) I_a + K_v ω_m + L_a dI_a/dt`
+//! - torque (2): `T_m = K_t I_a`
+//! - rotor (3): `T_m - T_s = J_m dω_m/dt + B_m ω_m` (the paper's `T_g` is the shaft torque)
+//! - winding temperature (4): `C_m dτ_m/dt = I_a² R_a(τ) - K_h (τ_m - τ_ambient)`
+//!
+//! Eq. (4) is written about ambient: the paper's `K_h τ_m` only makes sense with
+//! `τ_m` a rise above ambient. Resistance follows copper,
+//! `R(τ) = R_20 (1 + α (τ - 20 °C))`, so a hot motor draws less stall current and
+//! has less torque available at a given supply voltage.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ParamError, non_negative, positive};
+use crate::units::{COPPER_ALPHA_PER_K, REFERENCE_TEMPERATURE_C};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotorParams {
+    /// Terminal (line-to-line equivalent) resistance at 20 °C, Ω.
+    pub resistance_ohm_20c: f64,
+    /// Temperature coefficient of the winding resistance, 1/K (copper: 0.00393).
+    #[serde(default = "copper_alpha")]
+    pub resistance_alpha_per_k: f64,
+    /// Armature inductance, H.
+    pub inductance_h: f64,
+    /// Torque constant `K_t`, N·m/A.
+    pub torque_constant_nm_per_a: f64,
+    /// Back-emf constant `K_v`, V·s/rad. Equal to `K_t` in SI for an ideal machine.
+    pub back_emf_v_s_per_rad: f64,
+    /// Rotor inertia `J_m`, kg·m².
+    pub rotor_inertia_kg_m2: f64,
+    /// Viscous friction `B_m`, N·m·s/rad.
+    pub viscous_friction_nm_s_per_rad: f64,
+    /// Heat capacity `C_m`, J/K.
+    pub heat_capacity_j_per_k: f64,
+    /// Heat dissipation `K_h`, W/K.
+    pub heat_dissipation_w_per_k: f64,
+}
+
+fn copper_alpha() -> f64 {
+    COPPER_ALPHA_PER_K
+}
+
+impl MotorParams {
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive("resistance_ohm_20c", self.resistance_ohm_20c)?;
+        non_negative("resistance_alpha_per_k", self.resistance_alpha_per_k)?;
+        positive("inductance_h", self.inductance_h)?;
+        positive("torque_constant_nm_per_a", self.torque_constant_nm_per_a)?;
+        positive("back_emf_v_s_per_rad", self.back_emf_v_s_per_rad)?;
+        positive("rotor_inertia_kg_m2", self.rotor_inertia_kg_m2)?;
+        non_negative("viscous_friction_nm_s_per_rad", self.viscous_friction_nm_s_per_rad)?;
+        positive("heat_capacity_j_per_k", self.heat_capacity_j_per_k)?;
+        positive("heat_dissipation_w_per_k", self.heat_dissipation_w_per_k)?;
+        Ok(())
+    }
+
+    /// Winding resistance at `temperature_c`, Ω. Clamped at a tenth of `R_20` so
+    /// an absurd temperature cannot make it zero or negative.
+    pub fn resistance_ohm(&self, temperature_c: f64) -> f64 {
+        let factor = 1.0 + self.resistance_alpha_per_k * (temperature_c - REFERENCE_TEMPERATURE_C);
+        self.resistance_ohm_20c * factor.max(0.1)
+    }
+
+    /// Eq. (2).
+    pub fn torque_nm(&self, current_a: f64) -> f64 {
+        self.torque_constant_nm_per_a * current_a
+    }
+
+    /// Closed form of eq. (1)-(3) at rest: stall current `V / R(τ)`, A.
+    pub fn stall_current_a(&self, voltage_v: f64, temperature_c: f64) -> f64 {
+        voltage_v / self.resistance_ohm(temperature_c)
+    }
+
+    /// Closed form of eq. (1)-(3) in steady state against a constant load torque:
+    /// `ω = (K_t V - R T_load) / (K_t K_v + R B_m)`, rad/s.
+    pub fn steady_speed_rad_s(&self, voltage_v: f64, load_nm: f64, temperature_c: f64) -> f64 {
+        let r = self.resistance_ohm(temperature_c);
+        let kt = self.torque_constant_nm_per_a;
+        (kt * voltage_v - r * load_nm) / (kt * self.back_emf_v_s_per_rad + r * self.viscous_friction_nm_s_per_rad)
+    }
+
+    /// Eq. (4): rate of change of winding temperature, K/s.
+    pub fn temperature_rate_k_s(&self, current_a: f64, temperature_c: f64, ambient_c: f64) -> f64 {
+        let copper_w = current_a * current_a * self.resistance_ohm(temperature_c);
+        (copper_w - self.heat_dissipation_w_per_k * (temperature_c - ambient_c)) / self.heat_capacity_j_per_k
+    }
+}
+
+/// Motor state. The rotor angle is the motor encoder's angle.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct MotorState {
+    pub current_a: f64,
+    pub angle_rad: f64,
+    pub speed_rad_s: f64,
+    pub temperature_c: f64,
+}

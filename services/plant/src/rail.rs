@@ -1,0 +1,392 @@
+//! Rail pair, paper eq. (11)-(14) generalised.
+//!
+//! The two switch rails move together and are lumped into one beam (bending
+//! stiffness `rails · E I`), a cantilever anchored at `x = 0` (`y = y' = 0`, so the
+//! paper's `C1 = C2 = 0`) and free at the movable length `L`. It carries its self
+//! weight `q` and the fixing weights at every bearer, and is held by the hoppers
+//! of the working bearers only. Macaulay's closed forms give the influence
+//! (compliance) of a point load at `a` on the deflection at `x`,
+//!
+//! `w(x; a) = x² (3a - x) / 6EI` for `x ≤ a`, `a² (3x - a) / 6EI` for `x > a`,
+//!
+//! and the sag under uniform load `q`, `-q x² (6L² - 4Lx + x²) / 24EI`. With several
+//! working bearers the loads are statically indeterminate: the hoppers impose the
+//! rail's position at their `x`, so the loads are `P = C⁻¹ (y_imposed - y_free)`,
+//! with `C` the compliance matrix between the working bearers. The same beam
+//! serves the vertical plane (second moment `I_vertical`) and the lateral plane
+//! (`I_lateral`); in the lateral plane there is no gravity and the free shape is
+//! the rail's unstressed line, which the layout sets.
+
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ParamError, in_range, non_negative, positive};
+use crate::units::GRAVITY_M_S2;
+
+/// A flat-bottom rail section from EN 13674-1.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RailSection {
+    pub name: &'static str,
+    pub mass_kg_per_m: f64,
+    pub area_m2: f64,
+    /// Second moment for bending in the vertical plane (about the horizontal axis), m⁴.
+    pub i_vertical_m4: f64,
+    /// Second moment for bending in the lateral plane (about the vertical axis), m⁴.
+    pub i_lateral_m4: f64,
+    pub height_m: f64,
+    pub foot_width_m: f64,
+    pub head_width_m: f64,
+    pub web_thickness_m: f64,
+    pub source: &'static str,
+}
+
+const CM2: f64 = 1e-4;
+const CM4: f64 = 1e-8;
+const MM: f64 = 1e-3;
+
+/// The section catalogue. Values as tabulated in EN 13674-1:2011 Annex A
+/// (profile drawings with their section properties).
+pub const SECTIONS: &[RailSection] = &[
+    RailSection {
+        name: "60E1",
+        mass_kg_per_m: 60.21,
+        area_m2: 76.70 * CM2,
+        i_vertical_m4: 3038.3 * CM4,
+        i_lateral_m4: 512.3 * CM4,
+        height_m: 172.0 * MM,
+        foot_width_m: 150.0 * MM,
+        head_width_m: 72.0 * MM,
+        web_thickness_m: 16.5 * MM,
+        source: "EN 13674-1:2011 Annex A, profile 60E1 (UIC 60)",
+    },
+    RailSection {
+        name: "56E1",
+        mass_kg_per_m: 56.30,
+        area_m2: 71.69 * CM2,
+        i_vertical_m4: 2321.0 * CM4,
+        i_lateral_m4: 421.8 * CM4,
+        height_m: 158.75 * MM,
+        foot_width_m: 139.7 * MM,
+        head_width_m: 69.85 * MM,
+        web_thickness_m: 20.0 * MM,
+        source: "EN 13674-1:2011 Annex A, profile 56E1 (BS 113A)",
+    },
+    RailSection {
+        name: "54E1",
+        mass_kg_per_m: 54.77,
+        area_m2: 69.77 * CM2,
+        i_vertical_m4: 2337.9 * CM4,
+        i_lateral_m4: 419.2 * CM4,
+        height_m: 159.0 * MM,
+        foot_width_m: 140.0 * MM,
+        head_width_m: 70.0 * MM,
+        web_thickness_m: 16.0 * MM,
+        source: "EN 13674-1:2011 Annex A, profile 54E1 (UIC 54)",
+    },
+];
+
+pub fn section(name: &str) -> Option<&'static RailSection> {
+    SECTIONS.iter().find(|s| s.name.eq_ignore_ascii_case(name))
+}
+
+/// Where the rail pair is unstressed, as a fraction of the reverse route's offset:
+/// the paper's first configuration is straight on the normal route (0), the Y
+/// configuration lies midway between the routes (0.5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Layout {
+    Offset,
+    #[serde(alias = "Y")]
+    Y,
+}
+
+impl Layout {
+    pub fn neutral_fraction(self) -> f64 {
+        match self {
+            Layout::Offset => 0.0,
+            Layout::Y => 0.5,
+        }
+    }
+}
+
+impl std::str::FromStr for Layout {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "offset" | "first" => Ok(Layout::Offset),
+            "y" => Ok(Layout::Y),
+            other => Err(format!("unknown layout `{other}` (expected `offset` or `y`)")),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RailPairParams {
+    /// Section name from the catalogue, e.g. "60E1".
+    pub section: String,
+    /// Number of rails moved together (2 for a switch rail pair).
+    pub rails: u32,
+    /// Young's modulus of rail steel, Pa.
+    pub youngs_modulus_pa: f64,
+    /// Anchor to free end of the movable rails, m.
+    pub movable_length_m: f64,
+    /// Lateral offset of the reverse route from the normal route at the free end, m.
+    pub tip_throw_m: f64,
+    /// Mass of the fixings (baseplates, clips, pads) of both rails at each bearer, kg.
+    pub fixing_mass_per_bearer_kg: f64,
+}
+
+impl RailPairParams {
+    pub fn validate(&self) -> Result<&'static RailSection, ParamError> {
+        let sec = section(&self.section).ok_or_else(|| {
+            let names: Vec<_> = SECTIONS.iter().map(|s| s.name).collect();
+            ParamError::new(
+                "section",
+                format!("unknown section `{}` (catalogue: {})", self.section, names.join(", ")),
+            )
+        })?;
+        if self.rails == 0 || self.rails > 4 {
+            return Err(ParamError::new("rails", format!("must be 1 to 4, got {}", self.rails)));
+        }
+        in_range("youngs_modulus_pa", self.youngs_modulus_pa, 1e9, 1e12)?;
+        positive("movable_length_m", self.movable_length_m)?;
+        positive("tip_throw_m", self.tip_throw_m)?;
+        non_negative("fixing_mass_per_bearer_kg", self.fixing_mass_per_bearer_kg)?;
+        Ok(sec)
+    }
+}
+
+/// A uniform cantilever in one plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cantilever {
+    pub ei_n_m2: f64,
+    pub length_m: f64,
+}
+
+impl Cantilever {
+    /// Deflection at `x` per newton of a point load at `a` (same direction), m/N.
+    pub fn influence_m_per_n(&self, x: f64, a: f64) -> f64 {
+        let (lo, hi) = if x <= a { (x, a) } else { (a, x) };
+        lo * lo * (3.0 * hi - lo) / (6.0 * self.ei_n_m2)
+    }
+
+    /// Slope at `x` per newton of a point load at `a`, rad/N.
+    pub fn influence_slope_per_n(&self, x: f64, a: f64) -> f64 {
+        if x <= a {
+            x * (2.0 * a - x) / (2.0 * self.ei_n_m2)
+        } else {
+            a * a / (2.0 * self.ei_n_m2)
+        }
+    }
+
+    /// Deflection at `x` under a uniform load `q` over the whole length (same direction), m.
+    pub fn uniform_deflection_m(&self, x: f64, q_n_per_m: f64) -> f64 {
+        let l = self.length_m;
+        q_n_per_m * x * x * (6.0 * l * l - 4.0 * l * x + x * x) / (24.0 * self.ei_n_m2)
+    }
+
+    /// Shape of a cantilever bent by a tip load, normalised to 1 at the tip.
+    pub fn tip_load_shape(&self, x: f64) -> f64 {
+        let l = self.length_m;
+        x * x * (3.0 * l - x) / (2.0 * l * l * l)
+    }
+}
+
+/// The rail pair of one switch, with its bearer positions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RailPair {
+    pub vertical: Cantilever,
+    pub lateral: Cantilever,
+    /// Self weight of the rails, N/m (downward).
+    pub self_weight_n_per_m: f64,
+    pub fixing_weight_n: f64,
+    pub bearer_x_m: Vec<f64>,
+    /// Reverse route's lateral offset at the free end, m.
+    pub tip_throw_m: f64,
+    /// Lateral position of the unstressed rail, as a fraction of the reverse offset.
+    pub neutral_fraction: f64,
+}
+
+impl RailPair {
+    pub fn new(params: &RailPairParams, bearer_x_m: Vec<f64>, layout: Layout) -> Result<Self, ParamError> {
+        let sec = params.validate()?;
+        for (i, &x) in bearer_x_m.iter().enumerate() {
+            if !(x > 0.0 && x <= params.movable_length_m) {
+                return Err(ParamError::new(
+                    format!("bearers[{i}].position_m"),
+                    format!(
+                        "must be in (0, movable_length_m = {}], got {x}",
+                        params.movable_length_m
+                    ),
+                ));
+            }
+        }
+        let n = f64::from(params.rails);
+        Ok(Self {
+            vertical: Cantilever {
+                ei_n_m2: n * params.youngs_modulus_pa * sec.i_vertical_m4,
+                length_m: params.movable_length_m,
+            },
+            lateral: Cantilever {
+                ei_n_m2: n * params.youngs_modulus_pa * sec.i_lateral_m4,
+                length_m: params.movable_length_m,
+            },
+            self_weight_n_per_m: n * sec.mass_kg_per_m * GRAVITY_M_S2,
+            fixing_weight_n: params.fixing_mass_per_bearer_kg * GRAVITY_M_S2,
+            bearer_x_m,
+            tip_throw_m: params.tip_throw_m,
+            neutral_fraction: layout.neutral_fraction(),
+        })
+    }
+
+    /// Lateral offset of the reverse route at `x`, m.
+    pub fn reverse_offset_m(&self, x: f64) -> f64 {
+        self.tip_throw_m * self.lateral.tip_load_shape(x)
+    }
+
+    /// The unstressed lateral line at `x`, m from the normal route.
+    pub fn neutral_lateral_m(&self, x: f64) -> f64 {
+        self.neutral_fraction * self.reverse_offset_m(x)
+    }
+
+    /// Vertical deflection at `x` of the rail with no hopper holding it (upward positive), m.
+    pub fn free_sag_m(&self, x: f64) -> f64 {
+        let mut y = -self.vertical.uniform_deflection_m(x, self.self_weight_n_per_m);
+        for &a in &self.bearer_x_m {
+            y -= self.fixing_weight_n * self.vertical.influence_m_per_n(x, a);
+        }
+        y
+    }
+
+    /// Stiffness of the rail as seen by a working set of bearers.
+    pub fn supports(&self, working: &[usize]) -> Result<Supports, ParamError> {
+        if working.is_empty() {
+            return Err(ParamError::new("working", "at least one bearer must work"));
+        }
+        for &w in working {
+            if w >= self.bearer_x_m.len() {
+                return Err(ParamError::new(
+                    "working",
+                    format!("bearer {} does not exist (switch has {})", w + 1, self.bearer_x_m.len()),
+                ));
+            }
+        }
+        let x: Vec<f64> = working.iter().map(|&w| self.bearer_x_m[w]).collect();
+        for (i, a) in x.iter().enumerate() {
+            if x[..i].iter().any(|b| (a - b).abs() < 1e-6) {
+                return Err(ParamError::new("working", "two working bearers at the same position"));
+            }
+        }
+        let invert = |beam: &Cantilever| -> Result<Vec<f64>, ParamError> {
+            let n = x.len();
+            let c = DMatrix::from_fn(n, n, |i, j| beam.influence_m_per_n(x[i], x[j]));
+            let k = c
+                .cholesky()
+                .ok_or_else(|| ParamError::new("working", "rail compliance matrix is singular"))?
+                .inverse();
+            Ok(k.iter().copied().collect()) // column-major; K is symmetric
+        };
+        Ok(Supports {
+            working: working.to_vec(),
+            x_m: x.clone(),
+            k_vertical: invert(&self.vertical)?,
+            k_lateral: invert(&self.lateral)?,
+            free_sag_m: x.iter().map(|&a| self.free_sag_m(a)).collect(),
+            neutral_lateral_m: x.iter().map(|&a| self.neutral_lateral_m(a)).collect(),
+        })
+    }
+
+    /// Deflected shape at `x` under the support loads of `sup` (vertical up, lateral
+    /// from the normal route), m.
+    pub fn shape_at(&self, sup: &Supports, loads: &RailLoads, x: f64) -> (f64, f64) {
+        let mut v = self.free_sag_m(x);
+        let mut h = self.neutral_lateral_m(x);
+        for (j, &a) in sup.x_m.iter().enumerate() {
+            v += loads.vertical_n[j] * self.vertical.influence_m_per_n(x, a);
+            h += loads.lateral_n[j] * self.lateral.influence_m_per_n(x, a);
+        }
+        (v, h)
+    }
+}
+
+/// Loads on the working bearers (in the order of `Supports::working`): the rail's
+/// push down on each hopper `P_v` and towards its unstressed line `P_h`, N.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RailLoads {
+    pub vertical_n: Vec<f64>,
+    pub lateral_n: Vec<f64>,
+}
+
+/// The rail stiffness seen by one working set, precomputed so that each time step
+/// costs two small matrix-vector products.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Supports {
+    pub working: Vec<usize>,
+    pub x_m: Vec<f64>,
+    k_vertical: Vec<f64>,
+    k_lateral: Vec<f64>,
+    free_sag_m: Vec<f64>,
+    neutral_lateral_m: Vec<f64>,
+}
+
+impl Supports {
+    pub fn len(&self) -> usize {
+        self.working.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.working.is_empty()
+    }
+
+    pub fn k_vertical(&self, i: usize, j: usize) -> f64 {
+        self.k_vertical[i * self.len() + j]
+    }
+
+    pub fn k_lateral(&self, i: usize, j: usize) -> f64 {
+        self.k_lateral[i * self.len() + j]
+    }
+
+    /// Loads for imposed hopper positions (vertical up, lateral from the normal
+    /// route), written into `out` to keep the time step allocation-free.
+    pub fn loads_into(&self, vertical_m: &[f64], lateral_m: &[f64], out: &mut RailLoads) {
+        let n = self.len();
+        out.vertical_n.resize(n, 0.0);
+        out.lateral_n.resize(n, 0.0);
+        for i in 0..n {
+            let (mut pv, mut ph) = (0.0, 0.0);
+            for j in 0..n {
+                pv += self.k_vertical[i * n + j] * (vertical_m[j] - self.free_sag_m[j]);
+                ph += self.k_lateral[i * n + j] * (lateral_m[j] - self.neutral_lateral_m[j]);
+            }
+            out.vertical_n[i] = pv;
+            out.lateral_n[i] = ph;
+        }
+    }
+
+    pub fn loads(&self, vertical_m: &[f64], lateral_m: &[f64]) -> RailLoads {
+        let mut out = RailLoads::default();
+        self.loads_into(vertical_m, lateral_m, &mut out);
+        out
+    }
+
+    /// Elastic and gravitational energy of the rail relative to its free state, J
+    /// (a potential whose gradient is the loads).
+    pub fn energy_j(&self, vertical_m: &[f64], lateral_m: &[f64]) -> f64 {
+        let n = self.len();
+        let mut e = 0.0;
+        for i in 0..n {
+            for j in 0..n {
+                e += 0.5
+                    * self.k_vertical[i * n + j]
+                    * (vertical_m[i] - self.free_sag_m[i])
+                    * (vertical_m[j] - self.free_sag_m[j]);
+                e += 0.5
+                    * self.k_lateral[i * n + j]
+                    * (lateral_m[i] - self.neutral_lateral_m[i])
+                    * (lateral_m[j] - self.neutral_lateral_m[j]);
+            }
+        }
+        e
+    }
+}

@@ -1,0 +1,662 @@
+//! Time integration of a whole switch.
+//!
+//! # Why this integrator
+//!
+//! The drivetrain is stiff: the armature's `L/R` is a few ms, the motor-gearhead
+//! shaft rings at kHz, and tooth and groove contacts are stiffer still, while a
+//! twin must advance one step per 1 kHz telemetry sample. Explicit schemes would
+//! need sub-steps of microseconds. So each bearer's drivetrain (armature, rotor,
+//! shaft, gearhead, backlash contact, rack and cams, end stops) is advanced by
+//! **linearly implicit (backward) Euler**: L-stable, so the stiff modes are damped
+//! rather than amplified at any step, and for this chain the implicit system is
+//! tridiagonal in `(I_a, ω_m, ω_gi, ω_c)` and solved exactly in a few dozen flops.
+//! Contacts are piecewise linear; their mode (free, or in contact on either flank)
+//! is chosen by an active-set pass: solve, check the mode at the end of the step,
+//! re-solve if it changed.
+//!
+//! The rail couples the bearers but is soft by comparison (its torsional stiffness
+//! at a cam is ~10² N·m/rad), so its load enters each bearer's solve from the start
+//! of the step, corrected by half its stiffness times the step's rotation, which
+//! makes the rail's work over a step equal its change in potential energy to third
+//! order (the energy balance test checks this). Temperatures change over minutes
+//! and are advanced explicitly.
+
+use serde::{Deserialize, Serialize};
+
+use crate::cam::{LockState, NORMAL_RAD, REVERSE_RAD};
+use crate::control::{ControlInputs, ControllerState, Trajectory, cascade};
+use crate::error::ParamError;
+use crate::gearhead::GearheadState;
+use crate::motor::MotorState;
+use crate::rail::Supports;
+use crate::switch::{Bearer, FailedBearer, LoadState, Switch};
+
+/// Stiffness and damping tying a back-driven failed bearer's cam to the working
+/// bearers' through the rail, N·m/rad and N·m·s/rad. The rail is locally much
+/// stiffer than the failed drivetrain's drag, so the exact value matters little.
+const BACK_DRIVE_TIE_NM_PER_RAD: f64 = 2.0e4;
+const BACK_DRIVE_TIE_DAMPING_NM_S_PER_RAD: f64 = 50.0;
+
+/// The state of one actuator-bearer.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct BearerState {
+    pub motor: MotorState,
+    pub gear: GearheadState,
+    pub cam_angle_rad: f64,
+    pub cam_speed_rad_s: f64,
+    pub controller: ControllerState,
+    /// Terminal voltage over the last step, V (0 when open circuit).
+    pub voltage_v: f64,
+    /// Power flowed from motor to load through the gearhead on the last step.
+    pub gear_forward: bool,
+}
+
+/// Quantities derived at the end of a step, per bearer (zero for a failed one
+/// where they do not apply).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct BearerOutputs {
+    pub shaft_torque_nm: f64,
+    pub contact_force_n: f64,
+    /// Eq. (10): static cam torque plus cam/hopper inertia and friction, N·m.
+    pub cam_torque_nm: f64,
+    /// The static part of eq. (10), N·m.
+    pub static_cam_torque_nm: f64,
+    pub p_v_n: f64,
+    pub p_h_n: f64,
+}
+
+/// Energy that entered or left the drivetrains since the simulation began, J.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct EnergyLedger {
+    pub electrical_in_j: f64,
+    pub copper_j: f64,
+    pub motor_friction_j: f64,
+    pub shaft_damping_j: f64,
+    pub gear_viscous_j: f64,
+    pub gear_efficiency_j: f64,
+    pub contact_damping_j: f64,
+    pub cam_friction_j: f64,
+    pub end_stop_damping_j: f64,
+}
+
+impl EnergyLedger {
+    pub fn losses_j(&self) -> f64 {
+        self.copper_j
+            + self.motor_friction_j
+            + self.shaft_damping_j
+            + self.gear_viscous_j
+            + self.gear_efficiency_j
+            + self.contact_damping_j
+            + self.cam_friction_j
+            + self.end_stop_damping_j
+    }
+}
+
+/// Where the terminal voltages come from on a step.
+#[derive(Debug, Clone, Copy)]
+enum Voltages<'a> {
+    /// The switch's own drives and throw controller.
+    Controller,
+    /// Measured terminal voltages, one per bearer (a twin replaying telemetry).
+    Given(&'a [f64]),
+}
+
+/// Per-bearer inputs to one implicit step.
+struct StepInputs {
+    /// Terminal voltage, or `None` for an open circuit (drive off or failed).
+    voltage_v: Option<f64>,
+    /// Load torque on the cam at the start of the step, N·m.
+    load_nm: f64,
+    /// Coefficient of the cam speed in the load torque over the step, N·m·s/rad.
+    load_damping: f64,
+    /// Torque on the cam not from the rail (back-drive tie), constant part and
+    /// coefficient of the cam speed.
+    extra_nm: f64,
+    extra_damping: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ThrowSummary {
+    pub to: LockState,
+    pub commanded_at_s: f64,
+    /// Time from command until every working bearer was locked at the target, s.
+    pub duration_s: Option<f64>,
+    pub electrical_energy_j: f64,
+}
+
+/// A switch and its state, advanced in fixed steps.
+#[derive(Debug, Clone)]
+pub struct SwitchSim {
+    switch: Switch,
+    powered: Vec<bool>,
+    supports: Supports,
+    dt_s: f64,
+    t_s: f64,
+    supply_voltage_v: f64,
+    bearers: Vec<BearerState>,
+    outputs: Vec<BearerOutputs>,
+    ledger: EnergyLedger,
+    trajectory: Option<Trajectory>,
+    load: LoadState,
+    load_ref: LoadState,
+    angles: Vec<f64>,
+    ref_angles: Vec<f64>,
+}
+
+impl SwitchSim {
+    /// A switch at rest, locked normal, with the `working` bearers powered.
+    pub fn new(switch: Switch, working: &[usize], dt_s: f64) -> Result<Self, ParamError> {
+        if !(dt_s > 0.0 && dt_s <= 0.01) {
+            return Err(ParamError::new("dt_s", format!("must be in (0, 0.01] s, got {dt_s}")));
+        }
+        let supports = switch.supports(working)?;
+        let n = switch.bearers.len();
+        let mut powered = vec![false; n];
+        for &w in working {
+            powered[w] = true;
+        }
+        let amb = switch.params.ambient_temperature_c;
+        let mut bearers = vec![BearerState::default(); n];
+        for b in &mut bearers {
+            b.motor.temperature_c = amb;
+            b.gear.temperature_c = amb;
+            b.gear_forward = true;
+        }
+        let mut sim = Self {
+            supply_voltage_v: switch.params.drive.supply_voltage_v,
+            switch,
+            powered,
+            supports,
+            dt_s,
+            t_s: 0.0,
+            bearers,
+            outputs: vec![BearerOutputs::default(); n],
+            ledger: EnergyLedger::default(),
+            trajectory: None,
+            load: LoadState::default(),
+            load_ref: LoadState::default(),
+            angles: Vec::new(),
+            ref_angles: Vec::new(),
+        };
+        sim.rest_at(NORMAL_RAD);
+        Ok(sim)
+    }
+
+    /// Put every bearer at rest at `end` (normal or reverse), pressed into its end
+    /// stop by the rail's static load, with the backlash centred.
+    pub fn rest_at(&mut self, end_rad: f64) {
+        let k = self.supports.len();
+        let angles = vec![end_rad; k];
+        let ls = self.switch.load_state(&self.supports, &angles);
+        for (i, b) in self.bearers.iter_mut().enumerate() {
+            let p = &self.switch.bearers[i];
+            let t = self
+                .supports
+                .working
+                .iter()
+                .position(|&w| w == i)
+                .map_or(0.0, |j| ls.cam_torque_nm[j]);
+            b.cam_angle_rad = end_rad - t / p.cam.end_stop_stiffness_nm_per_rad;
+            b.cam_speed_rad_s = 0.0;
+            b.gear.input_angle_rad = b.cam_angle_rad / p.cam_per_motor();
+            b.gear.input_speed_rad_s = 0.0;
+            b.motor.angle_rad = b.gear.input_angle_rad;
+            b.motor.speed_rad_s = 0.0;
+            b.motor.current_a = 0.0;
+            b.controller = ControllerState::default();
+        }
+        self.trajectory = None;
+    }
+
+    pub fn switch(&self) -> &Switch {
+        &self.switch
+    }
+    pub fn time_s(&self) -> f64 {
+        self.t_s
+    }
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+    pub fn bearers(&self) -> &[BearerState] {
+        &self.bearers
+    }
+    pub fn outputs(&self) -> &[BearerOutputs] {
+        &self.outputs
+    }
+    pub fn ledger(&self) -> &EnergyLedger {
+        &self.ledger
+    }
+    pub fn supports(&self) -> &Supports {
+        &self.supports
+    }
+    pub fn is_powered(&self, bearer: usize) -> bool {
+        self.powered[bearer]
+    }
+    pub fn trajectory(&self) -> Option<&Trajectory> {
+        self.trajectory.as_ref()
+    }
+    /// Supply voltage seen by the drives (sags and surges), V.
+    pub fn set_supply_voltage(&mut self, v: f64) {
+        self.supply_voltage_v = v;
+    }
+
+    /// Where the switch is: locked normal or reverse when every working bearer is.
+    pub fn lock_state(&self) -> LockState {
+        let mut it = self
+            .supports
+            .working
+            .iter()
+            .map(|&w| self.switch.bearers[w].cam.lock_state(self.bearers[w].cam_angle_rad));
+        let first = it.next().unwrap_or(LockState::Moving);
+        if it.all(|s| s == first) {
+            first
+        } else {
+            LockState::Moving
+        }
+    }
+
+    /// Start a throw to `to` now, over the configured throw time.
+    pub fn command_throw(&mut self, to: LockState) {
+        let target = match to {
+            LockState::Reverse => REVERSE_RAD,
+            _ => NORMAL_RAD,
+        };
+        let from = self.mean_working_angle();
+        for b in &mut self.bearers {
+            b.controller = ControllerState::default();
+        }
+        self.trajectory = Some(Trajectory {
+            from_rad: from,
+            to_rad: target,
+            start_s: self.t_s,
+            duration_s: self.switch.params.control.throw_time_s,
+        });
+    }
+
+    fn mean_working_angle(&self) -> f64 {
+        let w = &self.supports.working;
+        w.iter().map(|&i| self.bearers[i].cam_angle_rad).sum::<f64>() / w.len() as f64
+    }
+
+    fn mean_working_speed(&self) -> f64 {
+        let w = &self.supports.working;
+        w.iter().map(|&i| self.bearers[i].cam_speed_rad_s).sum::<f64>() / w.len() as f64
+    }
+
+    /// Whether the drives are on: during a throw and its settling time.
+    fn drives_enabled(&self) -> bool {
+        self.trajectory
+            .is_some_and(|tr| self.t_s < tr.end_s() + self.switch.params.control.settle_time_s)
+    }
+
+    /// Stored energy of every drivetrain and of the rail and hoppers, J.
+    pub fn stored_energy_j(&self) -> f64 {
+        let mut e = 0.0;
+        let free = self.switch.params.failed_bearer == FailedBearer::Free;
+        for (i, b) in self.bearers.iter().enumerate() {
+            if free && !self.powered[i] {
+                continue; // decoupled: its hopper only rides with the rail
+            }
+            let p = &self.switch.bearers[i];
+            let phi = b.motor.angle_rad - b.gear.input_angle_rad;
+            let d = relative_displacement(p, b);
+            e += 0.5 * p.motor.inductance_h * b.motor.current_a.powi(2)
+                + 0.5 * p.motor.rotor_inertia_kg_m2 * b.motor.speed_rad_s.powi(2)
+                + 0.5 * p.gearhead.input_inertia_kg_m2 * b.gear.input_speed_rad_s.powi(2)
+                + 0.5 * p.cam_side_inertia_kg_m2() * b.cam_speed_rad_s.powi(2)
+                + 0.5 * p.gearhead.shaft_stiffness_nm_per_rad * phi * phi
+                + p.linkage.contact_energy_j(d)
+                + p.cam.end_stop_energy_j(b.cam_angle_rad);
+        }
+        let angles: Vec<f64> = self
+            .supports
+            .working
+            .iter()
+            .map(|&w| self.bearers[w].cam_angle_rad)
+            .collect();
+        let ls = self.switch.load_state(&self.supports, &angles);
+        e + self.switch.potential_energy_j(&self.supports, &ls)
+    }
+
+    /// One step under the switch's own throw controller.
+    pub fn step(&mut self) {
+        self.step_inner(Voltages::Controller);
+    }
+
+    /// One step with the terminal voltages given (one per bearer; failed bearers'
+    /// entries are ignored).
+    pub fn step_with_voltages(&mut self, voltages_v: &[f64]) {
+        self.step_inner(Voltages::Given(voltages_v));
+    }
+
+    fn step_inner(&mut self, voltages: Voltages<'_>) {
+        let h = self.dt_s;
+        let n_work = self.supports.len();
+        self.angles.clear();
+        self.angles
+            .extend(self.supports.working.iter().map(|&w| self.bearers[w].cam_angle_rad));
+        self.switch
+            .load_state_into(&self.supports, &self.angles, &mut self.load);
+
+        // Back-driven failed bearers are tied to the working ones; the tie's
+        // reaction is shared by the working cams.
+        let back_driven = self.switch.params.failed_bearer == FailedBearer::BackDriven;
+        let (ref_angle, ref_speed) = (self.mean_working_angle(), self.mean_working_speed());
+        let mut tie_reaction_nm = 0.0;
+        if back_driven {
+            for (i, b) in self.bearers.iter().enumerate() {
+                if !self.powered[i] {
+                    tie_reaction_nm += BACK_DRIVE_TIE_NM_PER_RAD * (ref_angle - b.cam_angle_rad)
+                        + BACK_DRIVE_TIE_DAMPING_NM_S_PER_RAD * (ref_speed - b.cam_speed_rad_s);
+                }
+            }
+        }
+
+        let enabled = self.drives_enabled();
+        let reference = self.trajectory.map(|tr| tr.at(self.t_s));
+        let takeup = self
+            .trajectory
+            .map_or(1.0, |tr| tr.takeup(self.t_s, self.switch.params.control.takeup_time_s));
+        if let (Some((theta_ref, _, _)), Voltages::Controller, true) = (reference, voltages, enabled) {
+            self.ref_angles.clear();
+            self.ref_angles.resize(n_work, theta_ref);
+            self.switch
+                .load_state_into(&self.supports, &self.ref_angles, &mut self.load_ref);
+        }
+
+        let amb = self.switch.params.ambient_temperature_c;
+        for i in 0..self.bearers.len() {
+            let p = &self.switch.bearers[i];
+            let slot = self.supports.working.iter().position(|&w| w == i);
+            let inputs = match slot {
+                Some(j) => {
+                    // Rail load at the start of the step, plus half the rail's
+                    // stiffness times this step's rotation (own speed implicit,
+                    // the other cams' from the last step).
+                    let mut load = self.load.cam_torque_nm[j] + tie_reaction_nm / n_work as f64;
+                    for k in 0..n_work {
+                        if k != j {
+                            let wk = self.supports.working[k];
+                            load += 0.5
+                                * h
+                                * self.load.stiffness_nm_per_rad[j * n_work + k]
+                                * self.bearers[wk].cam_speed_rad_s;
+                        }
+                    }
+                    let voltage_v = match voltages {
+                        Voltages::Given(v) => Some(v[i]),
+                        Voltages::Controller if enabled => reference.map(|r| {
+                            let ff = takeup * feedforward_nm(p, self.load_ref.cam_torque_nm[j], r);
+                            let b = &mut self.bearers[i];
+                            let u = ControlInputs {
+                                reference: r,
+                                cam_angle_rad: b.cam_angle_rad,
+                                motor_speed_rad_s: b.motor.speed_rad_s,
+                                current_a: b.motor.current_a,
+                                feedforward_nm: ff,
+                                motor_per_cam: 1.0 / p.cam_per_motor(),
+                                resistance_ohm: p.motor.resistance_ohm(b.motor.temperature_c),
+                                inductance_h: p.motor.inductance_h,
+                                torque_constant_nm_per_a: p.motor.torque_constant_nm_per_a,
+                                back_emf_v_s_per_rad: p.motor.back_emf_v_s_per_rad,
+                            };
+                            cascade(
+                                &self.switch.params.control,
+                                &self.switch.params.drive,
+                                &mut b.controller,
+                                &u,
+                                h,
+                            )
+                            .clamp(-self.supply_voltage_v, self.supply_voltage_v)
+                        }),
+                        Voltages::Controller => None,
+                    };
+                    StepInputs {
+                        voltage_v,
+                        load_nm: load,
+                        load_damping: 0.5 * h * self.load.stiffness_nm_per_rad[j * n_work + j],
+                        extra_nm: 0.0,
+                        extra_damping: 0.0,
+                    }
+                }
+                None if back_driven => {
+                    let b = &self.bearers[i];
+                    let k = BACK_DRIVE_TIE_NM_PER_RAD;
+                    let c = BACK_DRIVE_TIE_DAMPING_NM_S_PER_RAD;
+                    StepInputs {
+                        voltage_v: None,
+                        load_nm: 0.0,
+                        load_damping: 0.0,
+                        extra_nm: k * (ref_angle + h * ref_speed - b.cam_angle_rad) + c * ref_speed,
+                        extra_damping: k * h + c,
+                    }
+                }
+                None => {
+                    // Free: the hopper rides with the rail; the drivetrain is idle.
+                    let b = &mut self.bearers[i];
+                    b.cam_angle_rad = ref_angle;
+                    b.cam_speed_rad_s = ref_speed;
+                    b.voltage_v = 0.0;
+                    self.outputs[i] = BearerOutputs::default();
+                    continue;
+                }
+            };
+            let mut out = advance_bearer(p, &mut self.bearers[i], &inputs, h, amb, &mut self.ledger);
+            if let Some(j) = slot {
+                out.static_cam_torque_nm = self.load.cam_torque_nm[j];
+                out.cam_torque_nm += self.load.cam_torque_nm[j];
+                out.p_v_n = self.load.loads.vertical_n[j];
+                out.p_h_n = self.load.loads.lateral_n[j];
+            }
+            self.outputs[i] = out;
+        }
+        self.t_s += h;
+    }
+
+    /// Command a throw and step until every working bearer is locked at the target
+    /// and the drives have gone idle, or `timeout_s` passes. `on_step` sees every step.
+    pub fn run_throw(&mut self, to: LockState, timeout_s: f64, mut on_step: impl FnMut(&SwitchSim)) -> ThrowSummary {
+        let start = self.t_s;
+        let e0 = self.ledger.electrical_in_j;
+        self.command_throw(to);
+        let mut locked_at = None;
+        let max_steps = (timeout_s / self.dt_s).ceil() as usize;
+        for _ in 0..max_steps {
+            self.step();
+            on_step(self);
+            if locked_at.is_none() && self.lock_state() == to {
+                locked_at = Some(self.t_s - start);
+            }
+            if locked_at.is_some() && !self.drives_enabled() {
+                break;
+            }
+        }
+        ThrowSummary {
+            to,
+            commanded_at_s: start,
+            duration_s: locked_at,
+            electrical_energy_j: self.ledger.electrical_in_j - e0,
+        }
+    }
+}
+
+/// Relative displacement across the backlash, pinion minus rack, m.
+fn relative_displacement(p: &Bearer, b: &BearerState) -> f64 {
+    p.linkage.pinion_radius_m * b.gear.input_angle_rad / p.gearhead.ratio
+        - p.linkage.cam_gear_radius_m * b.cam_angle_rad
+}
+
+/// Motor torque the controller expects a bearer to need on its trajectory, N·m.
+fn feedforward_nm(p: &Bearer, static_cam_nm: f64, reference: (f64, f64, f64)) -> f64 {
+    let (_, omega, alpha) = reference;
+    let k = p.cam_per_motor();
+    let cam_nm = static_cam_nm + p.cam_side_inertia_kg_m2() * alpha + p.cam_side_friction_nm_s_per_rad() * omega;
+    let e = p.gearhead.efficiency_factor(cam_nm * omega.signum());
+    e * cam_nm * k
+        + (p.motor.rotor_inertia_kg_m2 + p.gearhead.input_inertia_kg_m2) * alpha / k
+        + (p.motor.viscous_friction_nm_s_per_rad + p.gearhead.viscous_damping_nm_s_per_rad) * omega / k
+}
+
+fn sign3(x: f64) -> i8 {
+    if x > 0.0 {
+        1
+    } else if x < 0.0 {
+        -1
+    } else {
+        0
+    }
+}
+
+/// One linearly implicit Euler step of one bearer's drivetrain (see module docs).
+fn advance_bearer(
+    p: &Bearer,
+    s: &mut BearerState,
+    u: &StepInputs,
+    h: f64,
+    ambient_c: f64,
+    ledger: &mut EnergyLedger,
+) -> BearerOutputs {
+    let (m, g, l, cam) = (&p.motor, &p.gearhead, &p.linkage, &p.cam);
+    let r = l.pinion_radius_m / g.ratio; // rack metres per gear-input radian
+    let rh = l.cam_gear_radius_m;
+    let jc = p.cam_side_inertia_kg_m2();
+    let bc = p.cam_side_friction_nm_s_per_rad();
+    let res = m.resistance_ohm(s.motor.temperature_c);
+    let (ks, cs) = (g.shaft_stiffness_nm_per_rad, g.shaft_damping_nm_s_per_rad);
+    let ksh = ks * h + cs;
+    let phi0 = s.motor.angle_rad - s.gear.input_angle_rad;
+    let d0 = relative_displacement(p, s);
+    let e = if s.gear_forward {
+        1.0 / g.efficiency
+    } else {
+        g.efficiency
+    };
+    let half_gap = 0.5 * l.backlash_m;
+    let (i0, wm0, wg0, wc0, th0) = (
+        s.motor.current_a,
+        s.motor.speed_rad_s,
+        s.gear.input_speed_rad_s,
+        s.cam_speed_rad_s,
+        s.cam_angle_rad,
+    );
+
+    let mut contact = sign3(l.penetration_m(d0));
+    let mut stop = sign3(cam.stop_penetration_rad(th0));
+    let mut sol = [0.0; 4];
+    let (mut f0, mut kf) = (0.0, 0.0);
+    for _pass in 0..3 {
+        (f0, kf) = match contact {
+            0 => (0.0, 0.0),
+            sg => (
+                l.contact_stiffness_n_per_m * (d0 - f64::from(sg) * half_gap),
+                l.contact_stiffness_n_per_m * h + l.contact_damping_n_s_per_m,
+            ),
+        };
+        let (ts0, ksd) = match stop {
+            0 => (0.0, 0.0),
+            sg => {
+                let end = if sg > 0 { REVERSE_RAD } else { NORMAL_RAD };
+                (
+                    -cam.end_stop_stiffness_nm_per_rad * (th0 - end),
+                    cam.end_stop_stiffness_nm_per_rad * h + cam.end_stop_damping_nm_s_per_rad,
+                )
+            }
+        };
+        // Tridiagonal system in (i, ω_m, ω_gi, ω_c).
+        let (a11, a12, b1) = match u.voltage_v {
+            Some(v) => (
+                m.inductance_h / h + res,
+                m.back_emf_v_s_per_rad,
+                m.inductance_h * i0 / h + v,
+            ),
+            None => (1.0, 0.0, 0.0),
+        };
+        let (a21, a22, a23) = (
+            -m.torque_constant_nm_per_a,
+            m.rotor_inertia_kg_m2 / h + m.viscous_friction_nm_s_per_rad + ksh,
+            -ksh,
+        );
+        let b2 = m.rotor_inertia_kg_m2 * wm0 / h - ks * phi0;
+        let (a32, a33, a34) = (
+            -ksh,
+            g.input_inertia_kg_m2 / h + g.viscous_damping_nm_s_per_rad + ksh + e * r * r * kf,
+            -e * r * rh * kf,
+        );
+        let b3 = g.input_inertia_kg_m2 * wg0 / h + ks * phi0 - e * r * f0;
+        let a43 = -rh * kf * r;
+        let a44 = jc / h + bc + rh * rh * kf + u.load_damping + ksd + u.extra_damping;
+        let b4 = jc * wc0 / h + rh * f0 - u.load_nm + ts0 + u.extra_nm;
+        // Thomas algorithm.
+        let c1 = a12 / a11;
+        let d1 = b1 / a11;
+        let den2 = a22 - a21 * c1;
+        let c2 = a23 / den2;
+        let d2 = (b2 - a21 * d1) / den2;
+        let den3 = a33 - a32 * c2;
+        let c3 = a34 / den3;
+        let d3 = (b3 - a32 * d2) / den3;
+        let wc = (b4 - a43 * d3) / (a44 - a43 * c3);
+        let wg = d3 - c3 * wc;
+        let wm = d2 - c2 * wg;
+        let i = d1 - c1 * wm;
+        sol = [i, wm, wg, wc];
+
+        // Active set: the contact modes at the end of the step.
+        let ddot = r * wg - rh * wc;
+        let mut new_contact = sign3(l.penetration_m(d0 + h * ddot));
+        if new_contact != 0 && new_contact == contact && (f0 + kf * ddot) * f64::from(contact) < 0.0 {
+            new_contact = 0; // a damper cannot pull the flanks together
+        }
+        let mut new_stop = sign3(cam.stop_penetration_rad(th0 + h * wc));
+        if new_stop != 0 && new_stop == stop && (ts0 - ksd * wc) * f64::from(stop) > 0.0 {
+            new_stop = 0;
+        }
+        if new_contact == contact && new_stop == stop {
+            break;
+        }
+        (contact, stop) = (new_contact, new_stop);
+    }
+    let [i, wm, wg, wc] = sol;
+    let ddot = r * wg - rh * wc;
+    let force = f0 + kf * ddot;
+
+    s.motor.current_a = i;
+    s.motor.speed_rad_s = wm;
+    s.motor.angle_rad += h * wm;
+    s.gear.input_speed_rad_s = wg;
+    s.gear.input_angle_rad += h * wg;
+    s.cam_speed_rad_s = wc;
+    s.cam_angle_rad += h * wc;
+    s.voltage_v = u.voltage_v.unwrap_or(0.0);
+    let out_power_w = force * r * wg;
+    s.gear_forward = out_power_w >= 0.0;
+
+    let copper_w = res * i * i;
+    let gear_loss_w = g.viscous_damping_nm_s_per_rad * wg * wg + (e - 1.0) * out_power_w;
+    let shaft_loss_w = cs * (wm - wg).powi(2);
+    ledger.electrical_in_j += h * s.voltage_v * i;
+    ledger.copper_j += h * copper_w;
+    ledger.motor_friction_j += h * m.viscous_friction_nm_s_per_rad * wm * wm;
+    ledger.shaft_damping_j += h * shaft_loss_w;
+    ledger.gear_viscous_j += h * g.viscous_damping_nm_s_per_rad * wg * wg;
+    ledger.gear_efficiency_j += h * (e - 1.0) * out_power_w;
+    if contact != 0 {
+        ledger.contact_damping_j += h * l.contact_damping_n_s_per_m * ddot * ddot;
+    }
+    ledger.cam_friction_j += h * bc * wc * wc;
+    if stop != 0 {
+        ledger.end_stop_damping_j += h * cam.end_stop_damping_nm_s_per_rad * wc * wc;
+    }
+
+    s.motor.temperature_c += h * m.temperature_rate_k_s(i, s.motor.temperature_c, ambient_c);
+    s.gear.temperature_c += h * g.temperature_rate_k_s(gear_loss_w + shaft_loss_w, s.gear.temperature_c, ambient_c);
+
+    BearerOutputs {
+        shaft_torque_nm: ks * (s.motor.angle_rad - s.gear.input_angle_rad) + cs * (wm - wg),
+        contact_force_n: force,
+        cam_torque_nm: cam.inertia_kg_m2 * (wc - wc0) / h + cam.friction_nm_s_per_rad * wc,
+        static_cam_torque_nm: 0.0,
+        p_v_n: 0.0,
+        p_h_n: 0.0,
+    }
+}
