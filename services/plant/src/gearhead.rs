@@ -2,20 +2,50 @@
 //!
 //! - shaft (5): `T_s = c_s (ω_m - ω_gi) + k_s ∫(ω_m - ω_gi) dt` (the paper's
 //!   `ω_g` in the integral is the gearhead input speed, see physics notes)
-//! - gearhead (6): `T_s - e T_ma / n = J_g dω_gi/dt + B_g ω_gi`
+//! - gearhead (6): `T_s - T_ma / n - T_loss = J_g dω_gi/dt + B_g ω_gi`
 //! - ratio (7): `ω_go = ω_gi / n` (a reduction; the paper prints the inverse)
 //! - temperature (8): `C_g dτ_g/dt = P_loss - K_g (τ_g - τ_ambient)`
 //!
 //! The paper names efficiency but leaves it out of (6). Here the torque the
 //! output demands from the input is `e T_ma / n` with `e = 1/η` while the motor
-//! drives the load and `e = η` while the load back-drives the motor, so the
-//! gear always loses `|T_ma ω_go| (1 - η)`-like power and never creates it.
+//! drives the load and `e = η` while the load back-drives the motor. Written as a
+//! loss torque opposing the input speed (load-dependent Coulomb friction, as in
+//! Modelica's `LossyGear`), regularised near zero speed, it never creates power.
 //! Gear damping `B_g` acts at the input speed (the paper's `ω_go/n` is not a speed
 //! the gearhead has).
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ParamError, in_range, non_negative, positive};
+
+/// Input speed below which the efficiency loss is regularised (made linear in
+/// speed), rad/s. Small beside a throw's ~150 rad/s; it lets the implicit step
+/// treat a stalled or reversing gearhead like stiff friction instead of chattering.
+pub const LOSS_REGULARISATION_RAD_S: f64 = 0.5;
+
+/// Which piece of the regularised loss law a speed lies on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LossBand {
+    Negative,
+    LowNegative,
+    LowPositive,
+    Positive,
+}
+
+impl LossBand {
+    pub fn of(input_speed_rad_s: f64) -> Self {
+        let w0 = LOSS_REGULARISATION_RAD_S;
+        if input_speed_rad_s <= -w0 {
+            LossBand::Negative
+        } else if input_speed_rad_s < 0.0 {
+            LossBand::LowNegative
+        } else if input_speed_rad_s < w0 {
+            LossBand::LowPositive
+        } else {
+            LossBand::Positive
+        }
+    }
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -56,21 +86,36 @@ impl GearheadParams {
         self.shaft_stiffness_nm_per_rad * twist_rad + self.shaft_damping_nm_s_per_rad * twist_rate_rad_s
     }
 
-    /// The factor `e` of eq. (6): `1/η` when the output power `T_ma ω_go` is
-    /// positive (motor drives load), `η` when the load drives the motor.
-    pub fn efficiency_factor(&self, output_power_w: f64) -> f64 {
-        if output_power_w >= 0.0 {
+    /// The factor `e` for a steady motion: `1/η` if the motor drives the load
+    /// (`driving_power` > 0), else `η`.
+    pub fn steady_efficiency_factor(&self, driving_power: f64) -> f64 {
+        if driving_power >= 0.0 {
             1.0 / self.efficiency
         } else {
             self.efficiency
         }
     }
 
-    /// Output torque a given output torque demand needs at the motor side,
-    /// quasi-statically: `e T_out / n`, N·m.
-    pub fn input_torque_nm(&self, output_torque_nm: f64, output_speed_sign: f64) -> f64 {
-        let e = self.efficiency_factor(output_torque_nm * output_speed_sign);
-        e * output_torque_nm / self.ratio
+    /// The efficiency loss as a torque at the input, `a + b ω_gi` on `band`, for an
+    /// output demand `demand_nm` (the output torque referred to the input, `T_ma/n`).
+    /// It opposes the motion, so it never creates power: `(1/η - 1)|T|` when the
+    /// motor drives the load, `(1 - η)|T|` when the load drives the motor (eq. (6)
+    /// with `e = 1/η` or `η`).
+    pub fn loss_torque_nm(&self, demand_nm: f64, band: LossBand) -> (f64, f64) {
+        let motoring = (1.0 / self.efficiency - 1.0) * demand_nm.abs();
+        let driven = (1.0 - self.efficiency) * demand_nm.abs();
+        let (pos, neg) = if demand_nm >= 0.0 {
+            (motoring, driven)
+        } else {
+            (driven, motoring)
+        };
+        let w0 = LOSS_REGULARISATION_RAD_S;
+        match band {
+            LossBand::Positive => (pos, 0.0),
+            LossBand::LowPositive => (0.0, pos / w0),
+            LossBand::LowNegative => (0.0, neg / w0),
+            LossBand::Negative => (-neg, 0.0),
+        }
     }
 
     /// Eq. (8): rate of change of gearhead temperature, K/s.

@@ -33,5 +33,5 @@ pub use cam::LockState;
 pub use error::ParamError;
 pub use quasi_static::{Direction, Profile, profile};
 pub use rail::Layout;
-pub use sim::{SwitchSim, ThrowSummary};
+pub use sim::{BearerState, DrivetrainInputs, EnergyLedger, SwitchSim, ThrowSummary, step_drivetrain};
 pub use switch::{Switch, SwitchParams};

@@ -104,7 +104,7 @@ pub fn profile(
             let b = &switch.bearers[sup.working[j]];
             let t = state.cam_torque_nm[j];
             let driving = t * direction.sign();
-            let e = b.gearhead.efficiency_factor(driving);
+            let e = b.gearhead.steady_efficiency_factor(driving);
             bp.p_v_n.push(state.loads.vertical_n[j]);
             bp.p_h_n.push(state.loads.lateral_n[j]);
             bp.cam_torque_nm.push(t);

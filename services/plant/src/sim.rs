@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 use crate::cam::{LockState, NORMAL_RAD, REVERSE_RAD};
 use crate::control::{ControlInputs, ControllerState, Trajectory, cascade};
 use crate::error::ParamError;
-use crate::gearhead::GearheadState;
+use crate::gearhead::{GearheadState, LossBand};
 use crate::motor::MotorState;
 use crate::rail::Supports;
 use crate::switch::{Bearer, FailedBearer, LoadState, Switch};
@@ -47,8 +47,9 @@ pub struct BearerState {
     pub controller: ControllerState,
     /// Terminal voltage over the last step, V (0 when open circuit).
     pub voltage_v: f64,
-    /// Power flowed from motor to load through the gearhead on the last step.
-    pub gear_forward: bool,
+    /// Rack contact force at the end of the last step, N (sets the size of the
+    /// gearhead's efficiency loss on the next).
+    pub contact_force_n: f64,
 }
 
 /// Quantities derived at the end of a step, per bearer (zero for a failed one
@@ -101,18 +102,20 @@ enum Voltages<'a> {
     Given(&'a [f64]),
 }
 
-/// Per-bearer inputs to one implicit step.
-struct StepInputs {
+/// Inputs to one implicit step of one drivetrain: what the drive and the rail do
+/// to it over the step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DrivetrainInputs {
     /// Terminal voltage, or `None` for an open circuit (drive off or failed).
-    voltage_v: Option<f64>,
-    /// Load torque on the cam at the start of the step, N·m.
-    load_nm: f64,
+    pub voltage_v: Option<f64>,
+    /// Load torque the rail puts on the cam at the start of the step, N·m.
+    pub load_nm: f64,
     /// Coefficient of the cam speed in the load torque over the step, N·m·s/rad.
-    load_damping: f64,
+    pub load_damping: f64,
     /// Torque on the cam not from the rail (back-drive tie), constant part and
     /// coefficient of the cam speed.
-    extra_nm: f64,
-    extra_damping: f64,
+    pub extra_nm: f64,
+    pub extra_damping: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -160,7 +163,6 @@ impl SwitchSim {
         for b in &mut bearers {
             b.motor.temperature_c = amb;
             b.gear.temperature_c = amb;
-            b.gear_forward = true;
         }
         let mut sim = Self {
             supply_voltage_v: switch.params.drive.supply_voltage_v,
@@ -411,7 +413,7 @@ impl SwitchSim {
                         }),
                         Voltages::Controller => None,
                     };
-                    StepInputs {
+                    DrivetrainInputs {
                         voltage_v,
                         load_nm: load,
                         load_damping: 0.5 * h * self.load.stiffness_nm_per_rad[j * n_work + j],
@@ -423,7 +425,7 @@ impl SwitchSim {
                     let b = &self.bearers[i];
                     let k = BACK_DRIVE_TIE_NM_PER_RAD;
                     let c = BACK_DRIVE_TIE_DAMPING_NM_S_PER_RAD;
-                    StepInputs {
+                    DrivetrainInputs {
                         voltage_v: None,
                         load_nm: 0.0,
                         load_damping: 0.0,
@@ -441,7 +443,7 @@ impl SwitchSim {
                     continue;
                 }
             };
-            let mut out = advance_bearer(p, &mut self.bearers[i], &inputs, h, amb, &mut self.ledger);
+            let mut out = step_drivetrain(p, &mut self.bearers[i], &inputs, h, amb, &mut self.ledger);
             if let Some(j) = slot {
                 out.static_cam_torque_nm = self.load.cam_torque_nm[j];
                 out.cam_torque_nm += self.load.cam_torque_nm[j];
@@ -491,7 +493,7 @@ fn feedforward_nm(p: &Bearer, static_cam_nm: f64, reference: (f64, f64, f64)) ->
     let (_, omega, alpha) = reference;
     let k = p.cam_per_motor();
     let cam_nm = static_cam_nm + p.cam_side_inertia_kg_m2() * alpha + p.cam_side_friction_nm_s_per_rad() * omega;
-    let e = p.gearhead.efficiency_factor(cam_nm * omega.signum());
+    let e = p.gearhead.steady_efficiency_factor(cam_nm * omega);
     e * cam_nm * k
         + (p.motor.rotor_inertia_kg_m2 + p.gearhead.input_inertia_kg_m2) * alpha / k
         + (p.motor.viscous_friction_nm_s_per_rad + p.gearhead.viscous_damping_nm_s_per_rad) * omega / k
@@ -507,11 +509,12 @@ fn sign3(x: f64) -> i8 {
     }
 }
 
-/// One linearly implicit Euler step of one bearer's drivetrain (see module docs).
-fn advance_bearer(
+/// One linearly implicit Euler step of one bearer's drivetrain (see module docs):
+/// armature, rotor, shaft, gearhead, backlash, rack and cams, end stops.
+pub fn step_drivetrain(
     p: &Bearer,
     s: &mut BearerState,
-    u: &StepInputs,
+    u: &DrivetrainInputs,
     h: f64,
     ambient_c: f64,
     ledger: &mut EnergyLedger,
@@ -526,11 +529,8 @@ fn advance_bearer(
     let ksh = ks * h + cs;
     let phi0 = s.motor.angle_rad - s.gear.input_angle_rad;
     let d0 = relative_displacement(p, s);
-    let e = if s.gear_forward {
-        1.0 / g.efficiency
-    } else {
-        g.efficiency
-    };
+    let demand_nm = r * s.contact_force_n;
+    let mut band = LossBand::of(s.gear.input_speed_rad_s);
     let half_gap = 0.5 * l.backlash_m;
     let (i0, wm0, wg0, wc0, th0) = (
         s.motor.current_a,
@@ -544,7 +544,8 @@ fn advance_bearer(
     let mut stop = sign3(cam.stop_penetration_rad(th0));
     let mut sol = [0.0; 4];
     let (mut f0, mut kf) = (0.0, 0.0);
-    for _pass in 0..3 {
+    for _pass in 0..4 {
+        let (loss_a, loss_b) = g.loss_torque_nm(demand_nm, band);
         (f0, kf) = match contact {
             0 => (0.0, 0.0),
             sg => (
@@ -579,10 +580,10 @@ fn advance_bearer(
         let b2 = m.rotor_inertia_kg_m2 * wm0 / h - ks * phi0;
         let (a32, a33, a34) = (
             -ksh,
-            g.input_inertia_kg_m2 / h + g.viscous_damping_nm_s_per_rad + ksh + e * r * r * kf,
-            -e * r * rh * kf,
+            g.input_inertia_kg_m2 / h + g.viscous_damping_nm_s_per_rad + ksh + r * r * kf + loss_b,
+            -r * rh * kf,
         );
-        let b3 = g.input_inertia_kg_m2 * wg0 / h + ks * phi0 - e * r * f0;
+        let b3 = g.input_inertia_kg_m2 * wg0 / h + ks * phi0 - r * f0 - loss_a;
         let a43 = -rh * kf * r;
         let a44 = jc / h + bc + rh * rh * kf + u.load_damping + ksd + u.extra_damping;
         let b4 = jc * wc0 / h + rh * f0 - u.load_nm + ts0 + u.extra_nm;
@@ -611,10 +612,11 @@ fn advance_bearer(
         if new_stop != 0 && new_stop == stop && (ts0 - ksd * wc) * f64::from(stop) > 0.0 {
             new_stop = 0;
         }
-        if new_contact == contact && new_stop == stop {
+        let new_band = LossBand::of(wg);
+        if new_contact == contact && new_stop == stop && new_band == band {
             break;
         }
-        (contact, stop) = (new_contact, new_stop);
+        (contact, stop, band) = (new_contact, new_stop, new_band);
     }
     let [i, wm, wg, wc] = sol;
     let ddot = r * wg - rh * wc;
@@ -628,18 +630,19 @@ fn advance_bearer(
     s.cam_speed_rad_s = wc;
     s.cam_angle_rad += h * wc;
     s.voltage_v = u.voltage_v.unwrap_or(0.0);
-    let out_power_w = force * r * wg;
-    s.gear_forward = out_power_w >= 0.0;
+    s.contact_force_n = force;
+    let (loss_a, loss_b) = g.loss_torque_nm(demand_nm, band);
+    let efficiency_loss_w = (loss_a + loss_b * wg) * wg;
 
     let copper_w = res * i * i;
-    let gear_loss_w = g.viscous_damping_nm_s_per_rad * wg * wg + (e - 1.0) * out_power_w;
+    let gear_loss_w = g.viscous_damping_nm_s_per_rad * wg * wg + efficiency_loss_w;
     let shaft_loss_w = cs * (wm - wg).powi(2);
     ledger.electrical_in_j += h * s.voltage_v * i;
     ledger.copper_j += h * copper_w;
     ledger.motor_friction_j += h * m.viscous_friction_nm_s_per_rad * wm * wm;
     ledger.shaft_damping_j += h * shaft_loss_w;
     ledger.gear_viscous_j += h * g.viscous_damping_nm_s_per_rad * wg * wg;
-    ledger.gear_efficiency_j += h * (e - 1.0) * out_power_w;
+    ledger.gear_efficiency_j += h * efficiency_loss_w;
     if contact != 0 {
         ledger.contact_damping_j += h * l.contact_damping_n_s_per_m * ddot * ddot;
     }

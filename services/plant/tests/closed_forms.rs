@@ -1,0 +1,216 @@
+//! Every submodel against a closed-form result.
+
+use repoint_plant::cam::NORMAL_RAD;
+use repoint_plant::rail::Cantilever;
+use repoint_plant::sim::{BearerState, DrivetrainInputs, EnergyLedger, step_drivetrain};
+use repoint_plant::{Direction, presets, profile};
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs().max(1e-12)
+}
+
+#[test]
+fn cantilever_tip_load_and_self_weight_match_textbook() {
+    let beam = Cantilever {
+        ei_n_m2: 1.2756e7,
+        length_m: 8.0,
+    };
+    let (ei, l) = (beam.ei_n_m2, beam.length_m);
+    // Tip load: y(L) = P L³ / 3EI, slope P L² / 2EI.
+    assert!(rel(beam.influence_m_per_n(l, l), l.powi(3) / (3.0 * ei)) < 1e-12);
+    assert!(rel(beam.influence_slope_per_n(l, l), l * l / (2.0 * ei)) < 1e-12);
+    // Load at a, deflection at the tip: a²(3L - a) / 6EI, and Maxwell reciprocity.
+    let a = 3.0;
+    assert!(rel(beam.influence_m_per_n(l, a), a * a * (3.0 * l - a) / (6.0 * ei)) < 1e-12);
+    assert_eq!(beam.influence_m_per_n(2.0, 5.0), beam.influence_m_per_n(5.0, 2.0));
+    // Uniform load: y(L) = q L⁴ / 8EI.
+    let q = 1181.0;
+    assert!(rel(beam.uniform_deflection_m(l, q), q * l.powi(4) / (8.0 * ei)) < 1e-12);
+}
+
+#[test]
+fn propped_cantilever_carries_three_eighths_of_its_weight() {
+    let mut params = presets::case_study().params;
+    params.rail.fixing_mass_per_bearer_kg = 0.0;
+    let sw = repoint_plant::Switch::new(params).expect("valid");
+    let sup = sw.supports(&[2]).expect("bearer 3 exists");
+    // Hopper at its lowered height: the prop reaction of a uniformly loaded
+    // cantilever propped at its free end is 3qL/8.
+    let loads = sup.loads(&[0.0], &[0.0]);
+    let q = sw.rail.self_weight_n_per_m;
+    assert!(
+        rel(loads.vertical_n[0], 3.0 * q * 8.0 / 8.0) < 1e-9,
+        "{}",
+        loads.vertical_n[0]
+    );
+    // Lifting it by v adds 3EI v / L³.
+    let k = 3.0 * sw.rail.vertical.ei_n_m2 / 512.0;
+    let lifted = sup.loads(&[0.05], &[0.0]);
+    assert!(rel(lifted.vertical_n[0] - loads.vertical_n[0], k * 0.05) < 1e-9);
+    // The deflected shape passes through the imposed point and the anchor.
+    let (v, _) = sw.rail.shape_at(&sup, &lifted, 8.0);
+    assert!((v - 0.05).abs() < 1e-12);
+    assert_eq!(sw.rail.shape_at(&sup, &lifted, 0.0), (0.0, 0.0));
+}
+
+#[test]
+fn quasi_static_torque_matches_hand_formula_for_one_bearer() {
+    let sw = presets::case_study();
+    let p = profile(&sw, &[2], &[0.0, 0.6, 1.5, 2.5], Direction::NormalToReverse).expect("profile");
+    let b = &sw.bearers[2];
+    let r = b.cam.cam_radius_m;
+    let (ev, el) = (sw.rail.vertical.ei_n_m2, sw.rail.lateral.ei_n_m2);
+    let (kv, kh) = (3.0 * ev / 512.0, 3.0 * el / 512.0);
+    let q = sw.rail.self_weight_n_per_m;
+    // Weight carried: 3qL/8 plus each fixing's propped-cantilever share a²(3L-a)/2L³.
+    let w = 3.0 * q
+        + sw.rail.fixing_weight_n
+            * [4.0f64, 6.0, 8.0]
+                .iter()
+                .map(|a| a * a * (24.0 - a) / 1024.0)
+                .sum::<f64>();
+    for (k, &th) in p.cam_angle_rad.iter().enumerate() {
+        let pv = kv * r * th.sin() + w;
+        let ph = kh * r * (1.0 - th.cos());
+        let t = r * ((pv + b.cam.hopper_weight_n()) * th.cos() + ph * th.sin());
+        let got = &p.bearers[0];
+        assert!(rel(got.p_v_n[k], pv) < 1e-9, "P_v at {th}");
+        assert!((got.p_h_n[k] - ph).abs() < 1e-6, "P_h at {th}");
+        assert!((got.cam_torque_nm[k] - t).abs() < 1e-6, "T at {th}");
+    }
+}
+
+/// Run one drivetrain for `seconds` against a constant cam load at voltage `v`.
+fn run_drivetrain(v: f64, load_nm: f64, seconds: f64, start_angle: f64) -> BearerState {
+    let sw = presets::case_study();
+    let b = &sw.bearers[2];
+    let mut s = BearerState {
+        cam_angle_rad: start_angle,
+        ..Default::default()
+    };
+    s.gear.input_angle_rad = start_angle / b.cam_per_motor();
+    s.motor.angle_rad = s.gear.input_angle_rad;
+    s.motor.temperature_c = 20.0;
+    s.gear.temperature_c = 20.0;
+    let mut ledger = EnergyLedger::default();
+    let inputs = DrivetrainInputs {
+        voltage_v: Some(v),
+        load_nm,
+        ..Default::default()
+    };
+    for _ in 0..(seconds / 1e-3) as usize {
+        step_drivetrain(b, &mut s, &inputs, 1e-3, 20.0, &mut ledger);
+    }
+    s
+}
+
+#[test]
+fn motor_reaches_closed_form_steady_speed() {
+    let sw = presets::case_study();
+    let b = &sw.bearers[2];
+    let (m, g) = (&b.motor, &b.gearhead);
+    let (v, load) = (30.0, 200.0);
+    let s = run_drivetrain(v, load, 0.8, 0.2);
+    // Whole chain in steady state: V = R i + K_v ω, K_t i = (B_m + B_g) ω + e k (T_L + B_c k ω).
+    let k = b.cam_per_motor();
+    let r = m.resistance_ohm(s.motor.temperature_c);
+    let e = 1.0 / g.efficiency;
+    let bc = b.cam_side_friction_nm_s_per_rad();
+    let omega = (m.torque_constant_nm_per_a * v / r - e * k * load)
+        / (m.torque_constant_nm_per_a * m.back_emf_v_s_per_rad / r
+            + m.viscous_friction_nm_s_per_rad
+            + g.viscous_damping_nm_s_per_rad
+            + e * k * k * bc);
+    assert!(
+        rel(s.motor.speed_rad_s, omega) < 1e-3,
+        "{} vs {omega}",
+        s.motor.speed_rad_s
+    );
+    // And the motor module's own closed form, with the load it sees at its shaft.
+    let shaft_load = e * k * (load + bc * k * omega) + g.viscous_damping_nm_s_per_rad * omega;
+    let motor_only = m.steady_speed_rad_s(v, shaft_load, s.motor.temperature_c);
+    assert!(rel(s.motor.speed_rad_s, motor_only) < 1e-3);
+}
+
+#[test]
+fn stalled_motor_draws_closed_form_current_and_less_when_hot() {
+    // Driven backwards into the normal end stop: the rotor stalls, so I = V / R(τ).
+    let s = run_drivetrain(-12.0, 0.0, 2.0, NORMAL_RAD);
+    let sw = presets::case_study();
+    let m = &sw.bearers[2].motor;
+    assert!(s.motor.speed_rad_s.abs() < 1e-3, "{s:?}");
+    let expect = m.stall_current_a(-12.0, s.motor.temperature_c);
+    assert!(
+        rel(s.motor.current_a, expect) < 1e-3,
+        "{} vs {expect}",
+        s.motor.current_a
+    );
+    // Copper at +50 K: resistance up by α·50, stall current and torque down.
+    let hot = m.stall_current_a(12.0, 70.0);
+    let cold = m.stall_current_a(12.0, 20.0);
+    assert!(rel(cold / hot, 1.0 + 0.00393 * 50.0) < 1e-12);
+}
+
+#[test]
+fn motor_temperature_follows_first_order_closed_form() {
+    let sw = presets::case_study();
+    let m = &sw.bearers[2].motor;
+    // Constant current I with R fixed (α = 0): τ(t) = amb + I²R/K_h (1 - exp(-t K_h / C)).
+    let mut m0 = m.clone();
+    m0.resistance_alpha_per_k = 0.0;
+    let (i, dt) = (20.0, 0.1);
+    let mut t = 20.0;
+    for _ in 0..(600.0 / dt) as usize {
+        t += dt * m0.temperature_rate_k_s(i, t, 20.0);
+    }
+    let rise = i * i * m0.resistance_ohm_20c / m0.heat_dissipation_w_per_k;
+    let expect = 20.0 + rise * (1.0 - (-600.0 * m0.heat_dissipation_w_per_k / m0.heat_capacity_j_per_k).exp());
+    assert!((t - expect).abs() < 0.01 * rise, "{t} vs {expect}");
+}
+
+#[test]
+fn cam_torque_is_the_gradient_of_rail_potential_by_virtual_work() {
+    for layout in [repoint_plant::Layout::Offset, repoint_plant::Layout::Y] {
+        let mut p = presets::case_study().params;
+        p.layout = layout;
+        let sw = repoint_plant::Switch::new(p).expect("valid");
+        let sup = sw.supports(&[0, 1, 2]).expect("supports");
+        let angles = [0.3, 1.1, 2.4];
+        let st = sw.load_state(&sup, &angles);
+        let eps = 1e-6;
+        for j in 0..3 {
+            let mut up = angles;
+            let mut dn = angles;
+            up[j] += eps;
+            dn[j] -= eps;
+            let (su, sd) = (sw.load_state(&sup, &up), sw.load_state(&sup, &dn));
+            let du = (sw.potential_energy_j(&sup, &su) - sw.potential_energy_j(&sup, &sd)) / (2.0 * eps);
+            assert!(
+                (du - st.cam_torque_nm[j]).abs() < 1e-4 * st.cam_torque_nm[j].abs().max(1.0),
+                "{layout:?} T{j}"
+            );
+            for i in 0..3 {
+                let dk = (su.cam_torque_nm[i] - sd.cam_torque_nm[i]) / (2.0 * eps);
+                let k = st.stiffness_nm_per_rad[i * 3 + j];
+                assert!(
+                    (dk - k).abs() < 1e-3 * k.abs().max(1.0),
+                    "{layout:?} K{i}{j}: {dk} vs {k}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn backlash_contact_is_continuous_and_never_pulls() {
+    let l = &presets::case_study().bearers[0].linkage;
+    let half = 0.5 * l.backlash_m;
+    assert_eq!(l.contact_force_n(0.0, 1.0), 0.0);
+    assert_eq!(l.contact_force_n(half, 0.0), 0.0);
+    assert!(l.contact_force_n(half + 1e-9, 0.0) < 1.0); // continuous at first contact
+    assert!(l.contact_force_n(half + 1e-5, 0.0) > 0.0);
+    assert!(l.contact_force_n(-half - 1e-5, 0.0) < 0.0);
+    // Separating fast: the damper would pull; the contact force stays at zero.
+    assert_eq!(l.contact_force_n(half + 1e-6, -10.0), 0.0);
+    assert_eq!(l.contact_force_n(-half - 1e-6, 10.0), 0.0);
+}

@@ -1,0 +1,151 @@
+//! Whole-switch dynamics: energy balance, convergence, throws with any working set.
+
+use repoint_plant::switch::FailedBearer;
+use repoint_plant::{Direction, LockState, Switch, SwitchSim, presets, profile};
+
+fn sim(working: &[usize], dt: f64) -> SwitchSim {
+    SwitchSim::new(presets::case_study(), working, dt).expect("valid sim")
+}
+
+/// Electrical energy in = losses + change in stored energy, over a throw each way.
+fn assert_energy_balance(mut s: SwitchSim) {
+    let e0 = s.stored_energy_j();
+    for to in [LockState::Reverse, LockState::Normal] {
+        let summary = s.run_throw(to, 4.0, |_| {});
+        assert!(summary.duration_s.is_some(), "throw to {to:?} did not lock");
+    }
+    let l = *s.ledger();
+    let stored = s.stored_energy_j() - e0;
+    let residual = l.electrical_in_j - l.losses_j() - stored;
+    assert!(l.electrical_in_j > 100.0, "{l:?}");
+    assert!(
+        residual.abs() < 0.01 * l.electrical_in_j,
+        "residual {residual} J of {} J in ({l:?}, stored change {stored})",
+        l.electrical_in_j
+    );
+}
+
+#[test]
+fn energy_balances_within_one_percent_all_working() {
+    assert_energy_balance(sim(&[0, 1, 2], 1e-3));
+}
+
+#[test]
+fn energy_balances_within_one_percent_one_of_three() {
+    assert_energy_balance(sim(&[2], 1e-3));
+}
+
+#[test]
+fn energy_balances_with_a_back_driven_failed_bearer() {
+    let mut p = presets::case_study().params;
+    p.failed_bearer = FailedBearer::BackDriven;
+    let s = SwitchSim::new(Switch::new(p).expect("valid"), &[1, 2], 1e-3).expect("sim");
+    assert_energy_balance(s);
+}
+
+/// State at a fixed time, for convergence checks.
+fn state_at(dt: f64, t: f64) -> [f64; 3] {
+    let mut s = sim(&[0, 1, 2], dt);
+    s.command_throw(LockState::Reverse);
+    for _ in 0..(t / dt).round() as usize {
+        s.step();
+    }
+    let b = &s.bearers()[2];
+    [b.cam_angle_rad, b.motor.speed_rad_s, b.motor.current_a]
+}
+
+#[test]
+fn step_halving_converges_at_first_order() {
+    let reference = state_at(1.0 / 32_000.0, 0.75);
+    let err = |dt: f64| {
+        let s = state_at(dt, 0.75);
+        // Relative errors, normalised by each quantity's scale in a throw.
+        let scale = [std::f64::consts::PI, 150.0, 30.0];
+        (0..3)
+            .map(|k| ((s[k] - reference[k]) / scale[k]).abs())
+            .fold(0.0, f64::max)
+    };
+    let (e1, e2, e4) = (err(1e-3), err(0.5e-3), err(0.25e-3));
+    assert!(e1 < 1e-2, "error at 1 ms too large: {e1}");
+    assert!(e1 / e2 > 1.6 && e2 / e4 > 1.6, "not converging: {e1} {e2} {e4}");
+}
+
+#[test]
+fn every_working_set_throws_both_ways_within_target_time() {
+    let target = presets::case_study().params.control.throw_time_s;
+    for mask in 1u32..8 {
+        let working: Vec<usize> = (0..3).filter(|b| mask & (1 << b) != 0).collect();
+        let mut s = sim(&working, 1e-3);
+        for to in [LockState::Reverse, LockState::Normal] {
+            let t = s.run_throw(to, 4.0, |_| {}).duration_s;
+            assert!(t.is_some_and(|t| t <= target), "{working:?} to {to:?}: {t:?}");
+            assert_eq!(s.lock_state(), to);
+        }
+    }
+}
+
+#[test]
+fn working_bearers_share_load_as_the_model_predicts() {
+    // Mid-stroke, each working motor's current should match the torque its own hopper
+    // needs (quasi-static), i.e. the bearers do not fight through the rail.
+    let sw = presets::case_study();
+    let working = [0, 1, 2];
+    let prof = profile(
+        &sw,
+        &working,
+        &[std::f64::consts::FRAC_PI_4],
+        Direction::NormalToReverse,
+    )
+    .expect("profile");
+    let mut s = sim(&working, 1e-3);
+    s.command_throw(LockState::Reverse);
+    let mut crossed = false;
+    for _ in 0..3000 {
+        s.step();
+        let th = s.bearers()[2].cam_angle_rad;
+        if th >= std::f64::consts::FRAC_PI_4 {
+            crossed = true;
+            break;
+        }
+    }
+    assert!(crossed);
+    for (j, &b) in working.iter().enumerate() {
+        let i = s.bearers()[b].motor.current_a;
+        let kt = sw.bearers[b].motor.torque_constant_nm_per_a;
+        let expect = prof.bearers[j].motor_torque_nm[0] / kt;
+        // Within 20% plus 1 A (acceleration and friction are not in the quasi-static model).
+        assert!(
+            (i - expect).abs() < 0.2 * expect.abs() + 1.0,
+            "bearer {}: {i} A vs {expect} A",
+            b + 1
+        );
+    }
+}
+
+#[test]
+fn one_ms_step_matches_a_ten_times_finer_step() {
+    let run = |dt: f64| {
+        let mut s = sim(&[2], dt);
+        let mut peak = 0.0f64;
+        let t = s
+            .run_throw(LockState::Reverse, 4.0, |s| {
+                peak = peak.max(s.outputs()[2].cam_torque_nm)
+            })
+            .duration_s;
+        (peak, t.expect("locks"))
+    };
+    let (p1, t1) = run(1e-3);
+    let (p2, t2) = run(1e-4);
+    assert!((p1 - p2).abs() < 0.01 * p2, "peak cam torque {p1} vs {p2}");
+    assert!((t1 - t2).abs() < 0.01 * t2, "throw time {t1} vs {t2}");
+}
+
+#[test]
+fn failed_bearers_carry_no_load_and_the_survivor_carries_more() {
+    let sw = presets::case_study();
+    let angles = [0.6];
+    let all = profile(&sw, &[0, 1, 2], &angles, Direction::NormalToReverse).expect("profile");
+    let one = profile(&sw, &[2], &angles, Direction::NormalToReverse).expect("profile");
+    assert_eq!(one.bearers.len(), 1);
+    assert!(one.bearers[0].cam_torque_nm[0] > all.bearers[2].cam_torque_nm[0]);
+}
