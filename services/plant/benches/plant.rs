@@ -12,7 +12,11 @@ use repoint_plant::{LockState, SwitchSim, presets};
 fn throw(c: &mut Criterion) {
     let sw = presets::case_study();
     let mut g = c.benchmark_group("throw");
-    for (name, dt) in [("three_bearers_2s_1ms", 1e-3), ("three_bearers_2s_0.1ms", 1e-4)] {
+    for (name, dt) in [
+        ("three_bearers_2s_2ms", 2e-3),
+        ("three_bearers_2s_1ms", 1e-3),
+        ("three_bearers_2s_0.1ms", 1e-4),
+    ] {
         let base = SwitchSim::new(sw.clone(), &[0, 1, 2], dt).expect("valid");
         g.bench_function(name, |b| {
             b.iter(|| {

@@ -60,21 +60,29 @@ impl CamHopperParams {
         Ok(())
     }
 
-    /// Hopper lateral position from the normal route, m.
+    /// Hopper position `(vertical above the groove, lateral from the normal route)`, m,
+    /// from the cam angle's `(sin, cos)` (callers often have them already).
+    pub fn hopper_position_m(&self, (sin, cos): (f64, f64)) -> (f64, f64) {
+        (self.cam_radius_m * sin, self.cam_radius_m * (1.0 - cos))
+    }
+
     pub fn lateral_m(&self, cam_angle_rad: f64) -> f64 {
-        self.cam_radius_m * (1.0 - cam_angle_rad.cos())
+        self.hopper_position_m(cam_angle_rad.sin_cos()).1
     }
 
-    /// Hopper height above the lowered (grooved) position, m.
     pub fn vertical_m(&self, cam_angle_rad: f64) -> f64 {
-        self.cam_radius_m * cam_angle_rad.sin()
+        self.hopper_position_m(cam_angle_rad.sin_cos()).0
     }
 
-    /// Static part of eq. (10): the cam torque that balances rail loads `P_v`
-    /// (down on the hopper) and `P_h` (towards the rail's unstressed line), N·m.
+    /// Static part of eq. (10) from the cam angle's `(sin, cos)`: the cam torque
+    /// that balances rail loads `P_v` (down on the hopper) and `P_h` (towards the
+    /// rail's unstressed line), N·m.
+    pub fn static_torque_nm_sc(&self, (sin, cos): (f64, f64), p_v_n: f64, p_h_n: f64) -> f64 {
+        self.cam_radius_m * ((p_v_n + self.hopper_weight_n()) * cos + p_h_n * sin)
+    }
+
     pub fn static_torque_nm(&self, cam_angle_rad: f64, p_v_n: f64, p_h_n: f64) -> f64 {
-        let (s, c) = cam_angle_rad.sin_cos();
-        self.cam_radius_m * ((p_v_n + self.hopper_weight_n()) * c + p_h_n * s)
+        self.static_torque_nm_sc(cam_angle_rad.sin_cos(), p_v_n, p_h_n)
     }
 
     pub fn hopper_weight_n(&self) -> f64 {

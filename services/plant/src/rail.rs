@@ -351,13 +351,20 @@ impl Supports {
     /// route), written into `out` to keep the time step allocation-free.
     pub fn loads_into(&self, vertical_m: &[f64], lateral_m: &[f64], out: &mut RailLoads) {
         let n = self.len();
-        out.vertical_n.resize(n, 0.0);
-        out.lateral_n.resize(n, 0.0);
-        for i in 0..n {
+        if out.vertical_n.len() != n {
+            out.vertical_n.resize(n, 0.0);
+            out.lateral_n.resize(n, 0.0);
+        }
+        for (i, (kv, kh)) in self
+            .k_vertical
+            .chunks_exact(n)
+            .zip(self.k_lateral.chunks_exact(n))
+            .enumerate()
+        {
             let (mut pv, mut ph) = (0.0, 0.0);
             for j in 0..n {
-                pv += self.k_vertical[i * n + j] * (vertical_m[j] - self.free_sag_m[j]);
-                ph += self.k_lateral[i * n + j] * (lateral_m[j] - self.neutral_lateral_m[j]);
+                pv += kv[j] * (vertical_m[j] - self.free_sag_m[j]);
+                ph += kh[j] * (lateral_m[j] - self.neutral_lateral_m[j]);
             }
             out.vertical_n[i] = pv;
             out.lateral_n[i] = ph;

@@ -9,7 +9,8 @@
 //! shaft, gearhead, backlash contact, rack and cams, end stops) is advanced by
 //! **linearly implicit (backward) Euler**: L-stable, so the stiff modes are damped
 //! rather than amplified at any step, and for this chain the implicit system is
-//! tridiagonal in `(I_a, ω_m, ω_gi, ω_c)` and solved exactly in a few dozen flops.
+//! tridiagonal in `(I_a, ω_m, ω_gi, ω_c)` and solved exactly in a few dozen flops
+//! (no pivoting needed: every diagonal carries `J/h` or `L/h`, which dominates).
 //! Contacts are piecewise linear; their mode (free, or in contact on either flank)
 //! is chosen by an active-set pass: solve, check the mode at the end of the step,
 //! re-solve if it changed.
@@ -28,6 +29,7 @@ use crate::control::{ControlInputs, ControllerState, Trajectory, cascade};
 use crate::error::ParamError;
 use crate::gearhead::{GearheadState, LossBand};
 use crate::motor::MotorState;
+use crate::quasi_static::{Direction, profile, stroke_angles};
 use crate::rail::Supports;
 use crate::switch::{Bearer, FailedBearer, LoadState, Switch};
 
@@ -118,13 +120,19 @@ pub struct DrivetrainInputs {
     pub extra_damping: f64,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ThrowSummary {
     pub to: LockState,
     pub commanded_at_s: f64,
     /// Time from command until every working bearer was locked at the target, s.
     pub duration_s: Option<f64>,
     pub electrical_energy_j: f64,
+    /// Per bearer (0 for failed ones): the largest eq. (10) cam torque while the
+    /// cam was on its stroke, N·m. At the ends the grooves, not the cam, hold the
+    /// rail, and tooth impacts there are not a drive requirement.
+    pub peak_cam_torque_nm: Vec<f64>,
+    /// Per bearer: the largest motor current magnitude, A.
+    pub peak_current_a: Vec<f64>,
 }
 
 /// A switch and its state, advanced in fixed steps.
@@ -141,9 +149,44 @@ pub struct SwitchSim {
     ledger: EnergyLedger,
     trajectory: Option<Trajectory>,
     load: LoadState,
-    load_ref: LoadState,
+    feedforward: FeedforwardTable,
+    /// The bearers that are not powered.
+    failed: Vec<usize>,
     angles: Vec<f64>,
-    ref_angles: Vec<f64>,
+    speeds: Vec<f64>,
+    cross_rate: Vec<f64>,
+}
+
+/// The quasi-static cam torque of each working bearer against cam angle, as the
+/// throw controller stores it for its feedforward (a drive would hold the same
+/// table, computed for the working set it has).
+#[derive(Debug, Clone)]
+struct FeedforwardTable {
+    step_rad: f64,
+    /// `torque_nm[j][k]`: working bearer `j` at angle `k · step_rad`.
+    torque_nm: Vec<Vec<f64>>,
+}
+
+impl FeedforwardTable {
+    const POINTS: usize = 361;
+
+    fn new(switch: &Switch, working: &[usize]) -> Result<Self, ParamError> {
+        let angles = stroke_angles(Self::POINTS);
+        let p = profile(switch, working, &angles, Direction::NormalToReverse)?;
+        Ok(Self {
+            step_rad: angles[1] - angles[0],
+            torque_nm: p.bearers.into_iter().map(|b| b.cam_torque_nm).collect(),
+        })
+    }
+
+    /// Linear interpolation, clamped to the stroke.
+    fn at(&self, j: usize, cam_angle_rad: f64) -> f64 {
+        let t = &self.torque_nm[j];
+        let x = (cam_angle_rad / self.step_rad).clamp(0.0, (t.len() - 1) as f64);
+        let k = (x as usize).min(t.len() - 2);
+        let f = x - k as f64;
+        t[k] + f * (t[k + 1] - t[k])
+    }
 }
 
 impl SwitchSim {
@@ -153,6 +196,7 @@ impl SwitchSim {
             return Err(ParamError::new("dt_s", format!("must be in (0, 0.01] s, got {dt_s}")));
         }
         let supports = switch.supports(working)?;
+        let feedforward = FeedforwardTable::new(&switch, working)?;
         let n = switch.bearers.len();
         let mut powered = vec![false; n];
         for &w in working {
@@ -176,9 +220,11 @@ impl SwitchSim {
             ledger: EnergyLedger::default(),
             trajectory: None,
             load: LoadState::default(),
-            load_ref: LoadState::default(),
+            feedforward,
+            failed: (0..n).filter(|i| !working.contains(i)).collect(),
             angles: Vec::new(),
-            ref_angles: Vec::new(),
+            speeds: Vec::new(),
+            cross_rate: Vec::new(),
         };
         sim.rest_at(NORMAL_RAD);
         Ok(sim)
@@ -280,11 +326,6 @@ impl SwitchSim {
         w.iter().map(|&i| self.bearers[i].cam_angle_rad).sum::<f64>() / w.len() as f64
     }
 
-    fn mean_working_speed(&self) -> f64 {
-        let w = &self.supports.working;
-        w.iter().map(|&i| self.bearers[i].cam_speed_rad_s).sum::<f64>() / w.len() as f64
-    }
-
     /// Whether the drives are on: during a throw and its settling time.
     fn drives_enabled(&self) -> bool {
         self.trajectory
@@ -335,122 +376,98 @@ impl SwitchSim {
         let h = self.dt_s;
         let n_work = self.supports.len();
         self.angles.clear();
-        self.angles
-            .extend(self.supports.working.iter().map(|&w| self.bearers[w].cam_angle_rad));
+        self.speeds.clear();
+        for &w in &self.supports.working {
+            self.angles.push(self.bearers[w].cam_angle_rad);
+            self.speeds.push(self.bearers[w].cam_speed_rad_s);
+        }
         self.switch
             .load_state_into(&self.supports, &self.angles, &mut self.load);
+        self.switch
+            .cross_torque_rate_into(&self.supports, &mut self.load, &self.speeds, &mut self.cross_rate);
+        let inv_n_work = 1.0 / n_work as f64;
+        let ref_angle = self.angles.iter().sum::<f64>() * inv_n_work;
+        let ref_speed = self.speeds.iter().sum::<f64>() * inv_n_work;
 
-        // Back-driven failed bearers are tied to the working ones; the tie's
-        // reaction is shared by the working cams.
+        // Back-driven failed bearers are tied to the working ones through the rail;
+        // the tie's reaction is shared by the working cams.
         let back_driven = self.switch.params.failed_bearer == FailedBearer::BackDriven;
-        let (ref_angle, ref_speed) = (self.mean_working_angle(), self.mean_working_speed());
         let mut tie_reaction_nm = 0.0;
         if back_driven {
-            for (i, b) in self.bearers.iter().enumerate() {
-                if !self.powered[i] {
-                    tie_reaction_nm += BACK_DRIVE_TIE_NM_PER_RAD * (ref_angle - b.cam_angle_rad)
-                        + BACK_DRIVE_TIE_DAMPING_NM_S_PER_RAD * (ref_speed - b.cam_speed_rad_s);
-                }
+            for &i in &self.failed {
+                let b = &self.bearers[i];
+                tie_reaction_nm += BACK_DRIVE_TIE_NM_PER_RAD * (ref_angle - b.cam_angle_rad)
+                    + BACK_DRIVE_TIE_DAMPING_NM_S_PER_RAD * (ref_speed - b.cam_speed_rad_s);
             }
         }
 
-        let enabled = self.drives_enabled();
-        let reference = self.trajectory.map(|tr| tr.at(self.t_s));
-        let takeup = self
-            .trajectory
-            .map_or(1.0, |tr| tr.takeup(self.t_s, self.switch.params.control.takeup_time_s));
-        if let (Some((theta_ref, _, _)), Voltages::Controller, true) = (reference, voltages, enabled) {
-            self.ref_angles.clear();
-            self.ref_angles.resize(n_work, theta_ref);
-            self.switch
-                .load_state_into(&self.supports, &self.ref_angles, &mut self.load_ref);
-        }
+        // The throw controller's reference this step, if the drives are on.
+        let control = &self.switch.params.control;
+        let reference = match (voltages, self.trajectory) {
+            (Voltages::Controller, Some(tr)) if self.drives_enabled() => {
+                Some((tr.at(self.t_s), tr.takeup(self.t_s, control.takeup_time_s)))
+            }
+            _ => None,
+        };
 
         let amb = self.switch.params.ambient_temperature_c;
-        for i in 0..self.bearers.len() {
+        for (j, &i) in self.supports.working.iter().enumerate() {
             let p = &self.switch.bearers[i];
-            let slot = self.supports.working.iter().position(|&w| w == i);
-            let inputs = match slot {
-                Some(j) => {
-                    // Rail load at the start of the step, plus half the rail's
-                    // stiffness times this step's rotation (own speed implicit,
-                    // the other cams' from the last step).
-                    let mut load = self.load.cam_torque_nm[j] + tie_reaction_nm / n_work as f64;
-                    for k in 0..n_work {
-                        if k != j {
-                            let wk = self.supports.working[k];
-                            load += 0.5
-                                * h
-                                * self.load.stiffness_nm_per_rad[j * n_work + k]
-                                * self.bearers[wk].cam_speed_rad_s;
-                        }
-                    }
-                    let voltage_v = match voltages {
-                        Voltages::Given(v) => Some(v[i]),
-                        Voltages::Controller if enabled => reference.map(|r| {
-                            let ff = takeup * feedforward_nm(p, self.load_ref.cam_torque_nm[j], r);
-                            let b = &mut self.bearers[i];
-                            let u = ControlInputs {
-                                reference: r,
-                                cam_angle_rad: b.cam_angle_rad,
-                                motor_speed_rad_s: b.motor.speed_rad_s,
-                                current_a: b.motor.current_a,
-                                feedforward_nm: ff,
-                                motor_per_cam: 1.0 / p.cam_per_motor(),
-                                resistance_ohm: p.motor.resistance_ohm(b.motor.temperature_c),
-                                inductance_h: p.motor.inductance_h,
-                                torque_constant_nm_per_a: p.motor.torque_constant_nm_per_a,
-                                back_emf_v_s_per_rad: p.motor.back_emf_v_s_per_rad,
-                            };
-                            cascade(
-                                &self.switch.params.control,
-                                &self.switch.params.drive,
-                                &mut b.controller,
-                                &u,
-                                h,
-                            )
-                            .clamp(-self.supply_voltage_v, self.supply_voltage_v)
-                        }),
-                        Voltages::Controller => None,
+            let b = &mut self.bearers[i];
+            let voltage_v = match voltages {
+                Voltages::Given(v) => Some(v[i]),
+                Voltages::Controller => reference.map(|(r, takeup)| {
+                    let u = ControlInputs {
+                        reference: r,
+                        cam_angle_rad: b.cam_angle_rad,
+                        motor_speed_rad_s: b.motor.speed_rad_s,
+                        current_a: b.motor.current_a,
+                        feedforward_nm: takeup * feedforward_nm(p, self.feedforward.at(j, r.0), r),
+                        motor_per_cam: p.motor_per_cam(),
+                        resistance_ohm: p.motor.resistance_ohm(b.motor.temperature_c),
+                        inductance_h: p.motor.inductance_h,
+                        torque_constant_nm_per_a: p.motor.torque_constant_nm_per_a,
+                        back_emf_v_s_per_rad: p.motor.back_emf_v_s_per_rad,
                     };
-                    DrivetrainInputs {
-                        voltage_v,
-                        load_nm: load,
-                        load_damping: 0.5 * h * self.load.stiffness_nm_per_rad[j * n_work + j],
-                        extra_nm: 0.0,
-                        extra_damping: 0.0,
-                    }
-                }
-                None if back_driven => {
-                    let b = &self.bearers[i];
-                    let k = BACK_DRIVE_TIE_NM_PER_RAD;
-                    let c = BACK_DRIVE_TIE_DAMPING_NM_S_PER_RAD;
-                    DrivetrainInputs {
-                        voltage_v: None,
-                        load_nm: 0.0,
-                        load_damping: 0.0,
-                        extra_nm: k * (ref_angle + h * ref_speed - b.cam_angle_rad) + c * ref_speed,
-                        extra_damping: k * h + c,
-                    }
-                }
-                None => {
-                    // Free: the hopper rides with the rail; the drivetrain is idle.
-                    let b = &mut self.bearers[i];
-                    b.cam_angle_rad = ref_angle;
-                    b.cam_speed_rad_s = ref_speed;
-                    b.voltage_v = 0.0;
-                    self.outputs[i] = BearerOutputs::default();
-                    continue;
-                }
+                    cascade(control, &self.switch.params.drive, &mut b.controller, &u, h)
+                        .clamp(-self.supply_voltage_v, self.supply_voltage_v)
+                }),
             };
-            let mut out = step_drivetrain(p, &mut self.bearers[i], &inputs, h, amb, &mut self.ledger);
-            if let Some(j) = slot {
-                out.static_cam_torque_nm = self.load.cam_torque_nm[j];
-                out.cam_torque_nm += self.load.cam_torque_nm[j];
-                out.p_v_n = self.load.loads.vertical_n[j];
-                out.p_h_n = self.load.loads.lateral_n[j];
-            }
+            // Rail load at the start of the step plus half its change over the step:
+            // the other cams' part from their last speeds, this cam's implicitly.
+            let inputs = DrivetrainInputs {
+                voltage_v,
+                load_nm: self.load.cam_torque_nm[j] + tie_reaction_nm * inv_n_work + 0.5 * h * self.cross_rate[j],
+                load_damping: 0.5 * h * self.load.own_stiffness_nm_per_rad[j],
+                extra_nm: 0.0,
+                extra_damping: 0.0,
+            };
+            let mut out = step_drivetrain(p, b, &inputs, h, amb, &mut self.ledger);
+            out.static_cam_torque_nm = self.load.cam_torque_nm[j];
+            out.cam_torque_nm += self.load.cam_torque_nm[j];
+            out.p_v_n = self.load.loads.vertical_n[j];
+            out.p_h_n = self.load.loads.lateral_n[j];
             self.outputs[i] = out;
+        }
+
+        for &i in &self.failed {
+            let b = &mut self.bearers[i];
+            if back_driven {
+                let (k, c) = (BACK_DRIVE_TIE_NM_PER_RAD, BACK_DRIVE_TIE_DAMPING_NM_S_PER_RAD);
+                let inputs = DrivetrainInputs {
+                    voltage_v: None,
+                    extra_nm: k * (ref_angle + h * ref_speed - b.cam_angle_rad) + c * ref_speed,
+                    extra_damping: k * h + c,
+                    ..DrivetrainInputs::default()
+                };
+                self.outputs[i] = step_drivetrain(&self.switch.bearers[i], b, &inputs, h, amb, &mut self.ledger);
+            } else {
+                // Free: the hopper rides with the rail; the drivetrain is idle.
+                b.cam_angle_rad = ref_angle;
+                b.cam_speed_rad_s = ref_speed;
+                b.voltage_v = 0.0;
+                self.outputs[i] = BearerOutputs::default();
+            }
         }
         self.t_s += h;
     }
@@ -462,10 +479,19 @@ impl SwitchSim {
         let e0 = self.ledger.electrical_in_j;
         self.command_throw(to);
         let mut locked_at = None;
+        let n = self.bearers.len();
+        let (mut peak_torque, mut peak_current) = (vec![0.0f64; n], vec![0.0f64; n]);
         let max_steps = (timeout_s / self.dt_s).ceil() as usize;
         for _ in 0..max_steps {
             self.step();
             on_step(self);
+            for &w in &self.supports.working {
+                let (b, p) = (&self.bearers[w], &self.switch.bearers[w]);
+                peak_current[w] = peak_current[w].max(b.motor.current_a.abs());
+                if p.cam.lock_state(b.cam_angle_rad) == LockState::Moving {
+                    peak_torque[w] = peak_torque[w].max(self.outputs[w].cam_torque_nm);
+                }
+            }
             if locked_at.is_none() && self.lock_state() == to {
                 locked_at = Some(self.t_s - start);
             }
@@ -478,25 +504,27 @@ impl SwitchSim {
             commanded_at_s: start,
             duration_s: locked_at,
             electrical_energy_j: self.ledger.electrical_in_j - e0,
+            peak_cam_torque_nm: peak_torque,
+            peak_current_a: peak_current,
         }
     }
 }
 
 /// Relative displacement across the backlash, pinion minus rack, m.
 fn relative_displacement(p: &Bearer, b: &BearerState) -> f64 {
-    p.linkage.pinion_radius_m * b.gear.input_angle_rad / p.gearhead.ratio
-        - p.linkage.cam_gear_radius_m * b.cam_angle_rad
+    p.rack_m_per_gear_rad() * b.gear.input_angle_rad - p.linkage.cam_gear_radius_m * b.cam_angle_rad
 }
 
 /// Motor torque the controller expects a bearer to need on its trajectory, N·m.
 fn feedforward_nm(p: &Bearer, static_cam_nm: f64, reference: (f64, f64, f64)) -> f64 {
     let (_, omega, alpha) = reference;
-    let k = p.cam_per_motor();
+    let (k, ik) = (p.cam_per_motor(), p.motor_per_cam());
     let cam_nm = static_cam_nm + p.cam_side_inertia_kg_m2() * alpha + p.cam_side_friction_nm_s_per_rad() * omega;
     let e = p.gearhead.steady_efficiency_factor(cam_nm * omega);
     e * cam_nm * k
-        + (p.motor.rotor_inertia_kg_m2 + p.gearhead.input_inertia_kg_m2) * alpha / k
-        + (p.motor.viscous_friction_nm_s_per_rad + p.gearhead.viscous_damping_nm_s_per_rad) * omega / k
+        + ((p.motor.rotor_inertia_kg_m2 + p.gearhead.input_inertia_kg_m2) * alpha
+            + (p.motor.viscous_friction_nm_s_per_rad + p.gearhead.viscous_damping_nm_s_per_rad) * omega)
+            * ik
 }
 
 fn sign3(x: f64) -> i8 {
@@ -520,13 +548,14 @@ pub fn step_drivetrain(
     ledger: &mut EnergyLedger,
 ) -> BearerOutputs {
     let (m, g, l, cam) = (&p.motor, &p.gearhead, &p.linkage, &p.cam);
-    let r = l.pinion_radius_m / g.ratio; // rack metres per gear-input radian
+    let r = p.rack_m_per_gear_rad();
     let rh = l.cam_gear_radius_m;
     let jc = p.cam_side_inertia_kg_m2();
     let bc = p.cam_side_friction_nm_s_per_rad();
     let res = m.resistance_ohm(s.motor.temperature_c);
     let (ks, cs) = (g.shaft_stiffness_nm_per_rad, g.shaft_damping_nm_s_per_rad);
     let ksh = ks * h + cs;
+    let ih = 1.0 / h;
     let phi0 = s.motor.angle_rad - s.gear.input_angle_rad;
     let d0 = relative_displacement(p, s);
     let demand_nm = r * s.contact_force_n;
@@ -566,40 +595,37 @@ pub fn step_drivetrain(
         // Tridiagonal system in (i, ω_m, ω_gi, ω_c).
         let (a11, a12, b1) = match u.voltage_v {
             Some(v) => (
-                m.inductance_h / h + res,
+                m.inductance_h * ih + res,
                 m.back_emf_v_s_per_rad,
-                m.inductance_h * i0 / h + v,
+                m.inductance_h * i0 * ih + v,
             ),
             None => (1.0, 0.0, 0.0),
         };
         let (a21, a22, a23) = (
             -m.torque_constant_nm_per_a,
-            m.rotor_inertia_kg_m2 / h + m.viscous_friction_nm_s_per_rad + ksh,
+            m.rotor_inertia_kg_m2 * ih + m.viscous_friction_nm_s_per_rad + ksh,
             -ksh,
         );
-        let b2 = m.rotor_inertia_kg_m2 * wm0 / h - ks * phi0;
+        let b2 = m.rotor_inertia_kg_m2 * wm0 * ih - ks * phi0;
         let (a32, a33, a34) = (
             -ksh,
-            g.input_inertia_kg_m2 / h + g.viscous_damping_nm_s_per_rad + ksh + r * r * kf + loss_b,
+            g.input_inertia_kg_m2 * ih + g.viscous_damping_nm_s_per_rad + ksh + r * r * kf + loss_b,
             -r * rh * kf,
         );
-        let b3 = g.input_inertia_kg_m2 * wg0 / h + ks * phi0 - r * f0 - loss_a;
+        let b3 = g.input_inertia_kg_m2 * wg0 * ih + ks * phi0 - r * f0 - loss_a;
         let a43 = -rh * kf * r;
-        let a44 = jc / h + bc + rh * rh * kf + u.load_damping + ksd + u.extra_damping;
-        let b4 = jc * wc0 / h + rh * f0 - u.load_nm + ts0 + u.extra_nm;
-        // Thomas algorithm.
-        let c1 = a12 / a11;
-        let d1 = b1 / a11;
-        let den2 = a22 - a21 * c1;
-        let c2 = a23 / den2;
-        let d2 = (b2 - a21 * d1) / den2;
-        let den3 = a33 - a32 * c2;
-        let c3 = a34 / den3;
-        let d3 = (b3 - a32 * d2) / den3;
-        let wc = (b4 - a43 * d3) / (a44 - a43 * c3);
-        let wg = d3 - c3 * wc;
-        let wm = d2 - c2 * wg;
-        let i = d1 - c1 * wm;
+        let a44 = jc * ih + bc + rh * rh * kf + u.load_damping + ksd + u.extra_damping;
+        let b4 = jc * wc0 * ih + rh * f0 - u.load_nm + ts0 + u.extra_nm;
+        // Eliminate from both ends and meet in the middle: the two outer pivots are
+        // independent, so the divisions on the critical path are two, not four.
+        let (q1, q4) = (1.0 / a11, 1.0 / a44);
+        let (aa, bb, e) = (a22 - a21 * a12 * q1, a23, b2 - a21 * b1 * q1);
+        let (cc, dd, f) = (a32, a33 - a34 * a43 * q4, b3 - a34 * b4 * q4);
+        let qd = 1.0 / (aa * dd - bb * cc);
+        let wm = (e * dd - bb * f) * qd;
+        let wg = (aa * f - cc * e) * qd;
+        let i = (b1 - a12 * wm) * q1;
+        let wc = (b4 - a43 * wg) * q4;
         sol = [i, wm, wg, wc];
 
         // Active set: the contact modes at the end of the step.
@@ -657,7 +683,7 @@ pub fn step_drivetrain(
     BearerOutputs {
         shaft_torque_nm: ks * (s.motor.angle_rad - s.gear.input_angle_rad) + cs * (wm - wg),
         contact_force_n: force,
-        cam_torque_nm: cam.inertia_kg_m2 * (wc - wc0) / h + cam.friction_nm_s_per_rad * wc,
+        cam_torque_nm: cam.inertia_kg_m2 * (wc - wc0) * ih + cam.friction_nm_s_per_rad * wc,
         static_cam_torque_nm: 0.0,
         p_v_n: 0.0,
         p_h_n: 0.0,

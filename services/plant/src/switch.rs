@@ -101,7 +101,8 @@ fn locate(text: &str, at: usize) -> String {
     }
 }
 
-/// One actuator-bearer's validated parameters.
+/// One actuator-bearer's validated parameters, with the constants the time step
+/// uses derived once (the step runs a million times a second).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Bearer {
     pub position_m: f64,
@@ -109,24 +110,60 @@ pub struct Bearer {
     pub gearhead: GearheadParams,
     pub linkage: LinkageParams,
     pub cam: CamHopperParams,
+    cam_per_motor: f64,
+    motor_per_cam: f64,
+    rack_m_per_gear_rad: f64,
+    cam_side_inertia_kg_m2: f64,
+    cam_side_friction_nm_s_per_rad: f64,
 }
 
 impl Bearer {
+    pub fn new(
+        position_m: f64,
+        motor: MotorParams,
+        gearhead: GearheadParams,
+        linkage: LinkageParams,
+        cam: CamHopperParams,
+    ) -> Self {
+        let r = linkage.cam_gear_radius_m;
+        Self {
+            cam_per_motor: linkage.pinion_radius_m / (gearhead.ratio * r),
+            motor_per_cam: gearhead.ratio * r / linkage.pinion_radius_m,
+            rack_m_per_gear_rad: linkage.pinion_radius_m / gearhead.ratio,
+            // Rack and cams are one rigid body: the rack's mass and friction at the cam axis.
+            cam_side_inertia_kg_m2: cam.inertia_kg_m2 + linkage.rack_mass_kg * r * r,
+            cam_side_friction_nm_s_per_rad: cam.friction_nm_s_per_rad + linkage.rack_friction_n_s_per_m * r * r,
+            position_m,
+            motor,
+            gearhead,
+            linkage,
+            cam,
+        }
+    }
+
     /// Inertia of cams, hopper and rack at the cam axis, kg·m².
     pub fn cam_side_inertia_kg_m2(&self) -> f64 {
-        let r = self.linkage.cam_gear_radius_m;
-        self.cam.inertia_kg_m2 + self.linkage.rack_mass_kg * r * r
+        self.cam_side_inertia_kg_m2
     }
 
     /// Viscous friction of cams, hopper and rack at the cam axis, N·m·s/rad.
     pub fn cam_side_friction_nm_s_per_rad(&self) -> f64 {
-        let r = self.linkage.cam_gear_radius_m;
-        self.cam.friction_nm_s_per_rad + self.linkage.rack_friction_n_s_per_m * r * r
+        self.cam_side_friction_nm_s_per_rad
     }
 
     /// Cam speed per motor speed through gearhead and linkage.
     pub fn cam_per_motor(&self) -> f64 {
-        self.linkage.pinion_radius_m / (self.gearhead.ratio * self.linkage.cam_gear_radius_m)
+        self.cam_per_motor
+    }
+
+    /// Motor speed per cam speed.
+    pub fn motor_per_cam(&self) -> f64 {
+        self.motor_per_cam
+    }
+
+    /// Rack travel per radian of the gearhead input, `R_g / n`, m/rad.
+    pub fn rack_m_per_gear_rad(&self) -> f64 {
+        self.rack_m_per_gear_rad
     }
 }
 
@@ -145,10 +182,32 @@ pub struct LoadState {
     pub loads: RailLoads,
     /// Static cam torque, eq. (10) without inertia and friction, N·m.
     pub cam_torque_nm: Vec<f64>,
-    /// `∂T_i/∂θ_j`, row-major: the rail's torsional stiffness seen by the cams, N·m/rad.
-    pub stiffness_nm_per_rad: Vec<f64>,
+    /// `∂T_j/∂θ_j`: the rail's torsional stiffness at each cam against its own
+    /// rotation, N·m/rad.
+    pub own_stiffness_nm_per_rad: Vec<f64>,
     vertical_m: Vec<f64>,
     lateral_m: Vec<f64>,
+    sin_cos: Vec<(f64, f64)>,
+    radius_m: Vec<f64>,
+    scratch: Vec<f64>,
+}
+
+impl LoadState {
+    fn size(&mut self, n: usize) {
+        if self.cam_torque_nm.len() != n {
+            for v in [
+                &mut self.vertical_m,
+                &mut self.lateral_m,
+                &mut self.cam_torque_nm,
+                &mut self.own_stiffness_nm_per_rad,
+                &mut self.radius_m,
+                &mut self.scratch,
+            ] {
+                v.resize(n, 0.0);
+            }
+            self.sin_cos.resize(n, (0.0, 1.0));
+        }
+    }
 }
 
 impl Switch {
@@ -205,13 +264,13 @@ impl Switch {
             };
             let mut cam = a.cam.clone();
             cam.cam_radius_m = r;
-            bearers.push(Bearer {
-                position_m: spec.position_m,
-                motor: a.motor.clone(),
-                gearhead: a.gearhead.clone(),
-                linkage: a.linkage.clone(),
+            bearers.push(Bearer::new(
+                spec.position_m,
+                a.motor.clone(),
+                a.gearhead.clone(),
+                a.linkage.clone(),
                 cam,
-            });
+            ));
         }
         Ok(Self { params, rail, bearers })
     }
@@ -229,37 +288,84 @@ impl Switch {
         self.rail.supports(working)
     }
 
-    /// Loads, static cam torques and the rail's torsional stiffness at the cams for
-    /// `cam_angle_rad` (one per working bearer), written into `out`.
+    /// Loads, static cam torques and the rail's own torsional stiffness at the cams
+    /// for `cam_angle_rad` (one per working bearer), written into `out`.
     pub fn load_state_into(&self, sup: &Supports, cam_angle_rad: &[f64], out: &mut LoadState) {
         let n = sup.len();
-        out.vertical_m.resize(n, 0.0);
-        out.lateral_m.resize(n, 0.0);
-        out.cam_torque_nm.resize(n, 0.0);
-        out.stiffness_nm_per_rad.resize(n * n, 0.0);
+        out.size(n);
         for (j, &b) in sup.working.iter().enumerate() {
             let cam = &self.bearers[b].cam;
-            out.vertical_m[j] = cam.vertical_m(cam_angle_rad[j]);
-            out.lateral_m[j] = cam.lateral_m(cam_angle_rad[j]);
+            out.sin_cos[j] = cam_angle_rad[j].sin_cos();
+            out.radius_m[j] = cam.cam_radius_m;
+            (out.vertical_m[j], out.lateral_m[j]) = cam.hopper_position_m(out.sin_cos[j]);
         }
         sup.loads_into(&out.vertical_m, &out.lateral_m, &mut out.loads);
-        for (i, &bi) in sup.working.iter().enumerate() {
-            let cam_i = &self.bearers[bi].cam;
-            let (si, ci) = cam_angle_rad[i].sin_cos();
-            let (pv, ph) = (out.loads.vertical_n[i], out.loads.lateral_n[i]);
-            out.cam_torque_nm[i] = cam_i.static_torque_nm(cam_angle_rad[i], pv, ph);
-            let ri = cam_i.cam_radius_m;
-            for (j, &bj) in sup.working.iter().enumerate() {
-                let rj = self.bearers[bj].cam.cam_radius_m;
-                let (sj, cj) = cam_angle_rad[j].sin_cos();
-                // dP_v,i/dθ_j = K_v,ij r_j cos θ_j ; dP_h,i/dθ_j = K_h,ij r_j sin θ_j
-                let mut k = ri * rj * (sup.k_vertical(i, j) * ci * cj + sup.k_lateral(i, j) * si * sj);
-                if i == j {
-                    k += ri * (-(pv + cam_i.hopper_weight_n()) * si + ph * ci);
+        for (j, &b) in sup.working.iter().enumerate() {
+            let cam = &self.bearers[b].cam;
+            let (s, c) = out.sin_cos[j];
+            let (pv, ph) = (out.loads.vertical_n[j], out.loads.lateral_n[j]);
+            out.cam_torque_nm[j] = cam.static_torque_nm_sc((s, c), pv, ph);
+            let r = out.radius_m[j];
+            out.own_stiffness_nm_per_rad[j] = r * r * (sup.k_vertical(j, j) * c * c + sup.k_lateral(j, j) * s * s)
+                + self.load_change_at_fixed_loads(r, (s, c), pv + cam.hopper_weight_n(), ph);
+        }
+    }
+
+    /// `∂T_j/∂θ_j` with the loads held: the cam's geometry turning under them.
+    fn load_change_at_fixed_loads(&self, r: f64, (s, c): (f64, f64), p_down_n: f64, p_h_n: f64) -> f64 {
+        r * (-p_down_n * s + p_h_n * c)
+    }
+
+    /// `Σ_{k≠j} (∂T_j/∂θ_k) ω_k`: how fast each cam's static torque changes because
+    /// the other cams move at `cam_speed_rad_s`, N·m/s. The rail's stiffness times
+    /// the other hoppers' velocities, without forming the matrix.
+    #[allow(clippy::needless_range_loop)] // matrix indices read clearer than zipped iterators
+    pub fn cross_torque_rate_into(
+        &self,
+        sup: &Supports,
+        state: &mut LoadState,
+        cam_speed_rad_s: &[f64],
+        out: &mut Vec<f64>,
+    ) {
+        let n = sup.len();
+        out.resize(n, 0.0);
+        for j in 0..n {
+            // r ω: the hopper velocities are dv = r ω cos θ and dh = r ω sin θ.
+            state.scratch[j] = cam_speed_rad_s[j] * state.radius_m[j];
+        }
+        for j in 0..n {
+            let (mut sv, mut sh) = (0.0, 0.0);
+            for k in 0..n {
+                if k != j {
+                    let (s, c) = state.sin_cos[k];
+                    sv += sup.k_vertical(j, k) * state.scratch[k] * c;
+                    sh += sup.k_lateral(j, k) * state.scratch[k] * s;
                 }
-                out.stiffness_nm_per_rad[i * n + j] = k;
+            }
+            let (s, c) = state.sin_cos[j];
+            out[j] = state.radius_m[j] * (c * sv + s * sh);
+        }
+    }
+
+    /// The full matrix `∂T_i/∂θ_j`, row-major, N·m/rad (for analysis; the time
+    /// step uses its diagonal and `cross_torque_rate_into`).
+    pub fn stiffness_matrix(&self, sup: &Supports, state: &LoadState) -> Vec<f64> {
+        let n = sup.len();
+        let mut k = vec![0.0; n * n];
+        for i in 0..n {
+            let (si, ci) = state.sin_cos[i];
+            for j in 0..n {
+                let (sj, cj) = state.sin_cos[j];
+                k[i * n + j] = if i == j {
+                    state.own_stiffness_nm_per_rad[i]
+                } else {
+                    state.radius_m[i]
+                        * state.radius_m[j]
+                        * (sup.k_vertical(i, j) * ci * cj + sup.k_lateral(i, j) * si * sj)
+                };
             }
         }
+        k
     }
 
     pub fn load_state(&self, sup: &Supports, cam_angle_rad: &[f64]) -> LoadState {

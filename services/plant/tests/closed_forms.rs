@@ -177,6 +177,7 @@ fn cam_torque_is_the_gradient_of_rail_potential_by_virtual_work() {
         let sup = sw.supports(&[0, 1, 2]).expect("supports");
         let angles = [0.3, 1.1, 2.4];
         let st = sw.load_state(&sup, &angles);
+        let stiffness = sw.stiffness_matrix(&sup, &st);
         let eps = 1e-6;
         for j in 0..3 {
             let mut up = angles;
@@ -191,7 +192,7 @@ fn cam_torque_is_the_gradient_of_rail_potential_by_virtual_work() {
             );
             for i in 0..3 {
                 let dk = (su.cam_torque_nm[i] - sd.cam_torque_nm[i]) / (2.0 * eps);
-                let k = st.stiffness_nm_per_rad[i * 3 + j];
+                let k = stiffness[i * 3 + j];
                 assert!(
                     (dk - k).abs() < 1e-3 * k.abs().max(1.0),
                     "{layout:?} K{i}{j}: {dk} vs {k}"
