@@ -54,8 +54,9 @@ pub struct ControlParams {
     pub torque_feedforward: bool,
     /// Time after the trajectory ends that the drive holds before going idle, s.
     pub settle_time_s: f64,
-    /// Time over which the torque feedforward rises at the start of a throw, so the
-    /// backlash is taken up at low torque instead of slammed shut, s.
+    /// Time over which the torque feedforward rises at the start of a throw (so the
+    /// backlash is taken up at low torque instead of slammed shut) and falls at its
+    /// end (so the rail settles into its grooves instead of being held off them), s.
     pub takeup_time_s: f64,
 }
 
@@ -105,13 +106,18 @@ impl Trajectory {
         )
     }
 
-    /// Smooth 0 to 1 ramp over the first `takeup_s` of the move.
+    /// Envelope of the torque feedforward: a smooth rise over the first `takeup_s`
+    /// (the backlash closes at low torque) and a smooth fall over the last (the
+    /// grooves, not the motor, take the rail's load as it drops in).
     pub fn takeup(&self, t_s: f64, takeup_s: f64) -> f64 {
         if takeup_s <= 0.0 {
             return 1.0;
         }
-        let x = ((t_s - self.start_s) / takeup_s).clamp(0.0, 1.0);
-        x * x * (3.0 - 2.0 * x)
+        let smooth = |x: f64| {
+            let x = x.clamp(0.0, 1.0);
+            x * x * (3.0 - 2.0 * x)
+        };
+        smooth((t_s - self.start_s) / takeup_s) * smooth((self.end_s() - t_s) / takeup_s)
     }
 
     pub fn end_s(&self) -> f64 {

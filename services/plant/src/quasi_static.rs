@@ -37,6 +37,7 @@ pub struct BearerProfile {
     /// Bearer number, from 1.
     pub bearer: usize,
     pub position_m: f64,
+    pub cam_radius_m: f64,
     pub p_v_n: Vec<f64>,
     pub p_h_n: Vec<f64>,
     pub cam_torque_nm: Vec<f64>,
@@ -88,6 +89,7 @@ pub fn profile(
         .map(|&b| BearerProfile {
             bearer: b + 1,
             position_m: switch.bearers[b].position_m,
+            cam_radius_m: switch.bearers[b].cam.cam_radius_m,
             p_v_n: Vec::with_capacity(angles.len()),
             p_h_n: Vec::with_capacity(angles.len()),
             cam_torque_nm: Vec::with_capacity(angles.len()),

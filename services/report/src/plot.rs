@@ -42,7 +42,9 @@ const FONT_PATHS: &[&str] = &[
 fn ensure_font() -> Result<(), ReportError> {
     static FONT: OnceLock<Result<(), String>> = OnceLock::new();
     FONT.get_or_init(|| {
-        let candidates = std::env::var("REPOINT_FONT").into_iter().chain(FONT_PATHS.iter().map(|s| s.to_string()));
+        let candidates = std::env::var("REPOINT_FONT")
+            .into_iter()
+            .chain(FONT_PATHS.iter().map(|s| s.to_string()));
         for path in candidates {
             if let Ok(bytes) = std::fs::read(&path) {
                 let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
@@ -51,7 +53,10 @@ fn ensure_font() -> Result<(), ReportError> {
                 }
             }
         }
-        Err(format!("no TrueType font found (tried {}); set REPOINT_FONT to a .ttf file", FONT_PATHS.join(", ")))
+        Err(format!(
+            "no TrueType font found (tried {}); set REPOINT_FONT to a .ttf file",
+            FONT_PATHS.join(", ")
+        ))
     })
     .clone()
     .map_err(ReportError::Font)

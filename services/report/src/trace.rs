@@ -49,13 +49,22 @@ impl Trace {
                 .collect();
             samples.push(row);
         });
-        Trace { bearers: working.iter().map(|w| w + 1).collect(), samples, summary }
+        Trace {
+            bearers: working.iter().map(|w| w + 1).collect(),
+            samples,
+            summary,
+        }
     }
 
     /// Largest value of `f` over the trace, per working bearer.
     pub fn peak(&self, f: impl Fn(&Sample) -> f64) -> Vec<f64> {
         (0..self.bearers.len())
-            .map(|j| self.samples.iter().map(|row| f(&row[j])).fold(f64::NEG_INFINITY, f64::max))
+            .map(|j| {
+                self.samples
+                    .iter()
+                    .map(|row| f(&row[j]))
+                    .fold(f64::NEG_INFINITY, f64::max)
+            })
             .collect()
     }
 

@@ -1,0 +1,42 @@
+//! The case study writes every file, and its report carries the model's numbers.
+
+use repoint_plant::presets;
+use repoint_report::CaseStudy;
+
+#[test]
+fn case_study_writes_plots_csv_and_report() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cs = CaseStudy::run(&presets::case_study()).expect("runs");
+    let files = cs.write(dir.path()).expect("writes");
+    for name in [
+        "fig5_loads_offset.png",
+        "fig6_torque_offset.png",
+        "fig7_loads_y.png",
+        "fig8_torque_y.png",
+        "throw_one_of_three.png",
+        "throw_all_three.png",
+        "fig5_fig6_offset_one_of_three.csv",
+        "throw_one_of_three.csv",
+        "REPORT.md",
+    ] {
+        let path = dir.path().join(name);
+        assert!(files.contains(&path), "{name} not reported as written");
+        let bytes = std::fs::read(&path).expect("exists");
+        assert!(bytes.len() > 500, "{name} is too small");
+        if name.ends_with(".png") {
+            assert_eq!(&bytes[1..4], b"PNG", "{name} is not a PNG");
+        }
+    }
+    // The report's headline number is the profile's peak, not a constant.
+    let peak = cs.offset_one.bearers[0].peaks.max_cam_torque_nm;
+    let report = std::fs::read_to_string(dir.path().join("REPORT.md")).expect("report");
+    assert!(
+        report.contains(&format!("**{peak:.0} N·m**")),
+        "peak {peak:.0} missing from report"
+    );
+    // The CSV has one row per angle (181) per working bearer (1), plus a header.
+    let csv = std::fs::read_to_string(dir.path().join("fig5_fig6_offset_one_of_three.csv")).expect("csv");
+    assert_eq!(csv.lines().count(), 182);
+    // The throws locked, both ways.
+    assert!(cs.throw_one.summary.duration_s.is_some() && cs.throw_back_one.summary.duration_s.is_some());
+}
