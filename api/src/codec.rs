@@ -1,0 +1,213 @@
+//! The two encodings of a telemetry batch, told apart by the Zenoh encoding of the
+//! sample that carries it.
+//!
+//! - JSON (`application/json;repoint.telemetry.v1`): any client can write it.
+//! - Binary (`application/octet-stream;repoint.telemetry.v1`): a fixed little-endian
+//!   layout, 56 bytes a sample. Chosen over CBOR or MessagePack because a
+//!   controller's firmware can write it with a struct and `memcpy`, a Python
+//!   logger with one `struct.pack` format, and a decoder validates it by length
+//!   arithmetic before reading a value; it is about a fifth of the JSON's size.
+//!
+//! Binary layout (all little-endian):
+//!
+//! | offset | size | field |
+//! |---|---|---|
+//! | 0 | 4 | magic `RPTB` |
+//! | 4 | 2 | version (u16) |
+//! | 6 | 1 | bearer (u8) |
+//! | 7 | 1 | site length `S` (u8) |
+//! | 8 | 1 | switch length `W` (u8) |
+//! | 9 | 1 | reserved, 0 |
+//! | 10 | 2 | sample count `N` (u16) |
+//! | 12 | S | site (ASCII) |
+//! | 12+S | W | switch (ASCII) |
+//! | 12+S+W | 56·N | samples |
+//!
+//! Each sample: `seq` u64, `t_ns` i64, `motor_angle_rad` f64, then f32
+//! `terminal_voltage_v`, `current_a`, `motor_speed_rad_s`, `cam_angle_rad`,
+//! `motor_temperature_c`, `gearhead_temperature_c`, `supply_voltage_v`, then
+//! `drive_status` u8 and 3 zero bytes.
+
+use crate::error::{ApiError, Reason};
+use crate::keys::Key;
+use crate::telemetry::{DriveStatus, MAX_SAMPLES, Sample, TelemetryBatch};
+
+pub const JSON_ENCODING: &str = "application/json;repoint.telemetry.v1";
+pub const BINARY_ENCODING: &str = "application/octet-stream;repoint.telemetry.v1";
+pub const MAGIC: &[u8; 4] = b"RPTB";
+pub const HEADER_BYTES: usize = 12;
+pub const SAMPLE_BYTES: usize = 56;
+/// Larger payloads are refused before parsing.
+pub const MAX_PAYLOAD_BYTES: usize = 1 << 20;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Encoding {
+    Json,
+    Binary,
+}
+
+impl Encoding {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Encoding::Json => JSON_ENCODING,
+            Encoding::Binary => BINARY_ENCODING,
+        }
+    }
+
+    /// From a Zenoh encoding string (`prefix;schema`).
+    pub fn parse(s: &str) -> Result<Self, ApiError> {
+        match s {
+            JSON_ENCODING => Ok(Encoding::Json),
+            BINARY_ENCODING => Ok(Encoding::Binary),
+            other => Err(ApiError::new(
+                Reason::UnknownEncoding,
+                "encoding",
+                format!("`{other}`; expected `{JSON_ENCODING}` or `{BINARY_ENCODING}`"),
+            )),
+        }
+    }
+}
+
+pub fn encode_telemetry(batch: &TelemetryBatch, enc: Encoding) -> Vec<u8> {
+    match enc {
+        Encoding::Json => serde_json::to_vec(batch).unwrap_or_default(),
+        Encoding::Binary => encode_binary(batch),
+    }
+}
+
+/// Decode and validate a batch; `key` (the Zenoh key it arrived on) must agree.
+pub fn decode_telemetry(payload: &[u8], enc: Encoding, key: Option<&str>) -> Result<TelemetryBatch, ApiError> {
+    let key = key.map(Key::parse).transpose()?;
+    if payload.len() > MAX_PAYLOAD_BYTES {
+        return Err(ApiError::new(
+            Reason::Oversize,
+            "payload",
+            format!("{} bytes, at most {MAX_PAYLOAD_BYTES}", payload.len()),
+        ));
+    }
+    let batch = match enc {
+        Encoding::Json => decode_json(payload)?,
+        Encoding::Binary => decode_binary(payload)?,
+    };
+    batch.validate(key.as_ref())?;
+    Ok(batch)
+}
+
+fn decode_json(payload: &[u8]) -> Result<TelemetryBatch, ApiError> {
+    let de = &mut serde_json::Deserializer::from_slice(payload);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        let reason = if inner.is_eof() { Reason::Truncated } else { Reason::Malformed };
+        ApiError::new(reason, if path == "." { "payload".into() } else { path }, inner.to_string())
+    })
+}
+
+fn encode_binary(b: &TelemetryBatch) -> Vec<u8> {
+    let (site, switch) = (b.site.as_bytes(), b.switch.as_bytes());
+    let mut out = Vec::with_capacity(HEADER_BYTES + site.len() + switch.len() + SAMPLE_BYTES * b.samples.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&b.version.to_le_bytes());
+    out.push(b.bearer);
+    out.push(site.len().min(255) as u8);
+    out.push(switch.len().min(255) as u8);
+    out.push(0);
+    out.extend_from_slice(&(b.samples.len().min(u16::MAX as usize) as u16).to_le_bytes());
+    out.extend_from_slice(&site[..site.len().min(255)]);
+    out.extend_from_slice(&switch[..switch.len().min(255)]);
+    for s in &b.samples {
+        out.extend_from_slice(&s.seq.to_le_bytes());
+        out.extend_from_slice(&s.t_ns.to_le_bytes());
+        out.extend_from_slice(&s.motor_angle_rad.to_le_bytes());
+        for v in [
+            s.terminal_voltage_v,
+            s.current_a,
+            s.motor_speed_rad_s,
+            s.cam_angle_rad,
+            s.motor_temperature_c,
+            s.gearhead_temperature_c,
+            s.supply_voltage_v,
+        ] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out.extend_from_slice(&[s.drive_status as u8, 0, 0, 0]);
+    }
+    out
+}
+
+/// Little-endian reads from a slice already checked to be long enough.
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl Reader<'_> {
+    fn take<const N: usize>(&mut self) -> [u8; N] {
+        let mut a = [0u8; N];
+        a.copy_from_slice(&self.bytes[self.at..self.at + N]);
+        self.at += N;
+        a
+    }
+    fn f32(&mut self) -> f32 {
+        f32::from_le_bytes(self.take())
+    }
+}
+
+fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
+    let truncated = |detail: String| ApiError::new(Reason::Truncated, "payload", detail);
+    if p.len() < HEADER_BYTES {
+        return Err(truncated(format!("{} bytes, the header alone is {HEADER_BYTES}", p.len())));
+    }
+    if &p[..4] != MAGIC {
+        return Err(ApiError::new(Reason::Malformed, "magic", format!("{:?}, expected `RPTB`", &p[..4])));
+    }
+    let version = u16::from_le_bytes([p[4], p[5]]);
+    if version != crate::VERSION {
+        return Err(ApiError::new(Reason::UnknownVersion, "version", format!("{version} (this service speaks {})", crate::VERSION)));
+    }
+    let (bearer, site_len, switch_len) = (p[6], usize::from(p[7]), usize::from(p[8]));
+    let count = usize::from(u16::from_le_bytes([p[10], p[11]]));
+    if count > MAX_SAMPLES {
+        return Err(ApiError::new(Reason::Oversize, "samples", format!("{count} samples, at most {MAX_SAMPLES}")));
+    }
+    let need = HEADER_BYTES + site_len + switch_len + count * SAMPLE_BYTES;
+    if p.len() < need {
+        return Err(truncated(format!("{} bytes, the header declares {need}", p.len())));
+    }
+    if p.len() > need {
+        return Err(ApiError::new(Reason::Malformed, "payload", format!("{} bytes, the header declares {need}", p.len())));
+    }
+    let text = |range: std::ops::Range<usize>, field: &str| {
+        std::str::from_utf8(&p[range])
+            .map(str::to_string)
+            .map_err(|_| ApiError::new(Reason::Malformed, field, "not UTF-8"))
+    };
+    let site = text(HEADER_BYTES..HEADER_BYTES + site_len, "site")?;
+    let switch = text(HEADER_BYTES + site_len..HEADER_BYTES + site_len + switch_len, "switch")?;
+    let mut r = Reader { bytes: p, at: HEADER_BYTES + site_len + switch_len };
+    let mut samples = Vec::with_capacity(count);
+    for i in 0..count {
+        let seq = u64::from_le_bytes(r.take());
+        let t_ns = i64::from_le_bytes(r.take());
+        let motor_angle_rad = f64::from_le_bytes(r.take());
+        let (v, c, w, cam, tm, tg, vs) = (r.f32(), r.f32(), r.f32(), r.f32(), r.f32(), r.f32(), r.f32());
+        let [status, ..] = r.take::<4>();
+        let drive_status = DriveStatus::from_u8(status).ok_or_else(|| {
+            ApiError::new(Reason::Malformed, format!("samples[{i}].drive_status"), format!("unknown status {status}"))
+        })?;
+        samples.push(Sample {
+            seq,
+            t_ns,
+            terminal_voltage_v: v,
+            current_a: c,
+            motor_speed_rad_s: w,
+            motor_angle_rad,
+            cam_angle_rad: cam,
+            motor_temperature_c: tm,
+            gearhead_temperature_c: tg,
+            supply_voltage_v: vs,
+            drive_status,
+        });
+    }
+    Ok(TelemetryBatch { version, site, switch, bearer, samples })
+}

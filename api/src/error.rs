@@ -1,0 +1,72 @@
+//! Why a message was refused: a field path, a reason, and a reason code to count by.
+
+use std::fmt;
+
+/// Reason codes, stable strings for metrics (`rejects_total{reason="..."}`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Reason {
+    /// Bytes that do not parse: bad JSON, wrong types, missing fields, bad magic.
+    Malformed,
+    /// The binary message ends before its declared length.
+    Truncated,
+    UnknownVersion,
+    /// A key expression outside the contract, or a key that disagrees with the body.
+    MalformedKey,
+    /// NaN or infinity.
+    NotFinite,
+    OutOfRange,
+    /// Timestamps or sequence numbers not increasing inside a batch.
+    TimeBackwards,
+    Oversize,
+    UnknownEncoding,
+}
+
+impl Reason {
+    pub const ALL: [Reason; 9] = [
+        Reason::Malformed,
+        Reason::Truncated,
+        Reason::UnknownVersion,
+        Reason::MalformedKey,
+        Reason::NotFinite,
+        Reason::OutOfRange,
+        Reason::TimeBackwards,
+        Reason::Oversize,
+        Reason::UnknownEncoding,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Reason::Malformed => "malformed",
+            Reason::Truncated => "truncated",
+            Reason::UnknownVersion => "unknown_version",
+            Reason::MalformedKey => "malformed_key",
+            Reason::NotFinite => "not_finite",
+            Reason::OutOfRange => "out_of_range",
+            Reason::TimeBackwards => "time_backwards",
+            Reason::Oversize => "oversize",
+            Reason::UnknownEncoding => "unknown_encoding",
+        }
+    }
+}
+
+/// A refused message: which field, why, and the reason code.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub struct ApiError {
+    pub reason: Reason,
+    /// Dotted path of the offending field (`samples[3].current_a`), or `key`,
+    /// `payload`, `version`.
+    pub field: String,
+    pub detail: String,
+}
+
+impl fmt::Display for ApiError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} in `{}`: {}", self.reason.as_str(), self.field, self.detail)
+    }
+}
+
+impl ApiError {
+    pub fn new(reason: Reason, field: impl Into<String>, detail: impl Into<String>) -> Self {
+        Self { reason, field: field.into(), detail: detail.into() }
+    }
+}

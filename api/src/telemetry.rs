@@ -1,0 +1,193 @@
+//! Telemetry messages: a batch of consecutive samples of one actuator-bearer.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ApiError, Reason};
+use crate::keys::{self, Key};
+
+/// Most samples one batch may carry (1 s at 1 kHz).
+pub const MAX_SAMPLES: usize = 1000;
+
+/// Timestamps outside [2000-01-01, 2200-01-01) UTC are refused as implausible.
+pub const MIN_T_NS: i64 = 946_684_800_000_000_000;
+pub const MAX_T_NS: i64 = 7_258_118_400_000_000_000;
+
+/// The drive's own view of itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u8)]
+pub enum DriveStatus {
+    /// Bridge off (between throws).
+    Idle = 0,
+    /// Bridge on, following a throw.
+    Running = 1,
+    /// At its current limit.
+    CurrentLimit = 2,
+    /// Tripped (over-current, over-temperature, motor open circuit).
+    Tripped = 3,
+}
+
+impl DriveStatus {
+    pub fn from_u8(v: u8) -> Option<Self> {
+        match v {
+            0 => Some(DriveStatus::Idle),
+            1 => Some(DriveStatus::Running),
+            2 => Some(DriveStatus::CurrentLimit),
+            3 => Some(DriveStatus::Tripped),
+            _ => None,
+        }
+    }
+}
+
+/// One sample of one bearer. Measurements are `f32` (finer than any drive's ADC);
+/// the motor angle is `f64` because a multi-turn encoder's count grows without bound.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sample {
+    /// Per-bearer sequence number, +1 per sample, never reused.
+    pub seq: u64,
+    /// UTC time of the sample, ns since the Unix epoch.
+    pub t_ns: i64,
+    pub terminal_voltage_v: f32,
+    pub current_a: f32,
+    pub motor_speed_rad_s: f32,
+    /// Multi-turn motor encoder position, rad.
+    pub motor_angle_rad: f64,
+    /// Cam angle: 0 normal, π reverse, rad.
+    pub cam_angle_rad: f32,
+    pub motor_temperature_c: f32,
+    pub gearhead_temperature_c: f32,
+    pub supply_voltage_v: f32,
+    pub drive_status: DriveStatus,
+}
+
+/// A batch of consecutive samples of one bearer (default 10 ms at 1 kHz).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TelemetryBatch {
+    pub version: u16,
+    pub site: String,
+    pub switch: String,
+    /// Bearer number, from 1.
+    pub bearer: u8,
+    pub samples: Vec<Sample>,
+}
+
+/// Physical ranges a sample must lie in: wide enough for any Repoint drive,
+/// narrow enough to catch unit mistakes (mA for A, degrees for radians).
+struct Range {
+    field: &'static str,
+    lo: f64,
+    hi: f64,
+}
+
+const RANGES: [Range; 8] = [
+    Range { field: "terminal_voltage_v", lo: -1000.0, hi: 1000.0 },
+    Range { field: "current_a", lo: -1000.0, hi: 1000.0 },
+    Range { field: "motor_speed_rad_s", lo: -2000.0, hi: 2000.0 },
+    Range { field: "motor_angle_rad", lo: -1e12, hi: 1e12 },
+    Range { field: "cam_angle_rad", lo: -0.5, hi: std::f64::consts::PI + 0.5 },
+    Range { field: "motor_temperature_c", lo: -60.0, hi: 250.0 },
+    Range { field: "gearhead_temperature_c", lo: -60.0, hi: 250.0 },
+    Range { field: "supply_voltage_v", lo: 0.0, hi: 1000.0 },
+];
+
+impl Sample {
+    fn values(&self) -> [f64; 8] {
+        [
+            f64::from(self.terminal_voltage_v),
+            f64::from(self.current_a),
+            f64::from(self.motor_speed_rad_s),
+            self.motor_angle_rad,
+            f64::from(self.cam_angle_rad),
+            f64::from(self.motor_temperature_c),
+            f64::from(self.gearhead_temperature_c),
+            f64::from(self.supply_voltage_v),
+        ]
+    }
+
+    /// Check every value is finite and in range; `at` is the sample's index.
+    pub fn validate(&self, at: usize) -> Result<(), ApiError> {
+        for (v, r) in self.values().iter().zip(RANGES.iter()) {
+            let field = || format!("samples[{at}].{}", r.field);
+            if !v.is_finite() {
+                return Err(ApiError::new(Reason::NotFinite, field(), format!("{v} is not a finite number")));
+            }
+            if *v < r.lo || *v > r.hi {
+                return Err(ApiError::new(Reason::OutOfRange, field(), format!("{v} outside [{}, {}]", r.lo, r.hi)));
+            }
+        }
+        if !(MIN_T_NS..MAX_T_NS).contains(&self.t_ns) {
+            return Err(ApiError::new(
+                Reason::OutOfRange,
+                format!("samples[{at}].t_ns"),
+                format!("{} is not a UTC time between 2000 and 2200 in ns", self.t_ns),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl TelemetryBatch {
+    /// Check the whole batch, and that it belongs on `key` if one is given.
+    pub fn validate(&self, key: Option<&Key>) -> Result<(), ApiError> {
+        if self.version != crate::VERSION {
+            return Err(ApiError::new(
+                Reason::UnknownVersion,
+                "version",
+                format!("{} (this service speaks {})", self.version, crate::VERSION),
+            ));
+        }
+        keys::validate_id("site", &self.site)?;
+        keys::validate_id("switch", &self.switch)?;
+        if self.bearer == 0 || self.bearer > keys::MAX_BEARERS {
+            return Err(ApiError::new(
+                Reason::OutOfRange,
+                "bearer",
+                format!("must be 1 to {}, got {}", keys::MAX_BEARERS, self.bearer),
+            ));
+        }
+        if let Some(k) = key {
+            let matches = matches!(k, Key::Telemetry { site, switch, bearer }
+                if *site == self.site && *switch == self.switch && *bearer == self.bearer);
+            if !matches {
+                return Err(ApiError::new(
+                    Reason::MalformedKey,
+                    "key",
+                    format!("{k:?} does not match the batch's {}/{}/bearer {}", self.site, self.switch, self.bearer),
+                ));
+            }
+        }
+        if self.samples.is_empty() {
+            return Err(ApiError::new(Reason::Malformed, "samples", "a batch needs at least one sample"));
+        }
+        if self.samples.len() > MAX_SAMPLES {
+            return Err(ApiError::new(
+                Reason::Oversize,
+                "samples",
+                format!("{} samples, at most {MAX_SAMPLES}", self.samples.len()),
+            ));
+        }
+        for (i, s) in self.samples.iter().enumerate() {
+            s.validate(i)?;
+            if i > 0 {
+                let p = &self.samples[i - 1];
+                if s.t_ns <= p.t_ns {
+                    return Err(ApiError::new(
+                        Reason::TimeBackwards,
+                        format!("samples[{i}].t_ns"),
+                        format!("{} is not after the previous sample's {}", s.t_ns, p.t_ns),
+                    ));
+                }
+                if s.seq <= p.seq {
+                    return Err(ApiError::new(
+                        Reason::TimeBackwards,
+                        format!("samples[{i}].seq"),
+                        format!("{} is not after the previous sample's {}", s.seq, p.seq),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}

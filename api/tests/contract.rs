@@ -1,0 +1,143 @@
+//! Round trips in both encodings, and each kind of bad input refused with its reason.
+
+use repoint_api::codec::{SAMPLE_BYTES, encode_telemetry};
+use repoint_api::{DriveStatus, Encoding, Key, Reason, Sample, TelemetryBatch, decode_telemetry, keys};
+
+fn batch(n: usize) -> TelemetryBatch {
+    let samples = (0..n)
+        .map(|k| Sample {
+            seq: 1000 + k as u64,
+            t_ns: 1_765_000_000_000_000_000 + k as i64 * 1_000_000,
+            terminal_voltage_v: 42.5 + k as f32 * 0.1,
+            current_a: -3.25 + k as f32,
+            motor_speed_rad_s: 120.0,
+            motor_angle_rad: 12_345.678_9 + k as f64,
+            cam_angle_rad: 1.234_5,
+            motor_temperature_c: 31.5,
+            gearhead_temperature_c: 25.25,
+            supply_voltage_v: 109.8,
+            drive_status: if k % 2 == 0 { DriveStatus::Running } else { DriveStatus::CurrentLimit },
+        })
+        .collect();
+    TelemetryBatch { version: 1, site: "loughborough".into(), switch: "sw-101".into(), bearer: 3, samples }
+}
+
+const KEY: &str = "repoint/loughborough/sw-101/bearer/3/telemetry";
+
+#[test]
+fn both_encodings_round_trip_exactly() {
+    for enc in [Encoding::Json, Encoding::Binary] {
+        for n in [1, 10, 1000] {
+            let b = batch(n);
+            let bytes = encode_telemetry(&b, enc);
+            let back = decode_telemetry(&bytes, enc, Some(KEY)).unwrap_or_else(|e| panic!("{enc:?} {n}: {e}"));
+            assert_eq!(back, b, "{enc:?} with {n} samples");
+        }
+    }
+    let b = batch(10);
+    let bin = encode_telemetry(&b, Encoding::Binary);
+    assert_eq!(bin.len(), 12 + "loughborough".len() + "sw-101".len() + 10 * SAMPLE_BYTES);
+    assert!(bin.len() * 4 < encode_telemetry(&b, Encoding::Json).len(), "binary should be much smaller");
+}
+
+fn refused(b: &TelemetryBatch, enc: Encoding) -> repoint_api::ApiError {
+    decode_telemetry(&encode_telemetry(b, enc), enc, Some(KEY)).expect_err("must be refused")
+}
+
+#[test]
+fn nan_and_infinity_are_refused_naming_the_field() {
+    for enc in [Encoding::Binary, Encoding::Json] {
+        let mut b = batch(5);
+        b.samples[3].current_a = f32::NAN;
+        // JSON has no NaN: serde writes null, which is a type error; binary carries the NaN.
+        let e = refused(&b, enc);
+        assert_eq!(e.field, "samples[3].current_a", "{enc:?}: {e}");
+        assert!(matches!(e.reason, Reason::NotFinite | Reason::Malformed), "{e}");
+    }
+    let mut b = batch(5);
+    b.samples[1].supply_voltage_v = f32::INFINITY;
+    let e = refused(&b, Encoding::Binary);
+    assert_eq!((e.reason, e.field.as_str()), (Reason::NotFinite, "samples[1].supply_voltage_v"));
+}
+
+#[test]
+fn out_of_range_values_are_refused() {
+    let mut b = batch(4);
+    b.samples[2].cam_angle_rad = 180.0; // degrees, not radians
+    let e = refused(&b, Encoding::Json);
+    assert_eq!((e.reason, e.field.as_str()), (Reason::OutOfRange, "samples[2].cam_angle_rad"));
+    let mut b = batch(4);
+    b.samples[0].t_ns = 1_765_000_000; // seconds, not ns
+    assert_eq!(refused(&b, Encoding::Binary).field, "samples[0].t_ns");
+}
+
+#[test]
+fn unknown_version_is_refused() {
+    let mut b = batch(2);
+    b.version = 2;
+    for enc in [Encoding::Json, Encoding::Binary] {
+        assert_eq!(refused(&b, enc).reason, Reason::UnknownVersion);
+    }
+}
+
+#[test]
+fn time_going_backwards_inside_a_batch_is_refused() {
+    let mut b = batch(6);
+    b.samples[4].t_ns = b.samples[3].t_ns;
+    let e = refused(&b, Encoding::Binary);
+    assert_eq!((e.reason, e.field.as_str()), (Reason::TimeBackwards, "samples[4].t_ns"));
+    let mut b = batch(6);
+    b.samples[2].seq = 1;
+    assert_eq!(refused(&b, Encoding::Json).field, "samples[2].seq");
+}
+
+#[test]
+fn oversize_batches_are_refused() {
+    let b = batch(1001);
+    for enc in [Encoding::Json, Encoding::Binary] {
+        assert_eq!(refused(&b, enc).reason, Reason::Oversize);
+    }
+}
+
+#[test]
+fn truncated_and_malformed_payloads_are_refused() {
+    let bin = encode_telemetry(&batch(10), Encoding::Binary);
+    let e = decode_telemetry(&bin[..bin.len() - 7], Encoding::Binary, Some(KEY)).expect_err("truncated");
+    assert_eq!(e.reason, Reason::Truncated);
+    let e = decode_telemetry(&bin[..5], Encoding::Binary, Some(KEY)).expect_err("truncated header");
+    assert_eq!(e.reason, Reason::Truncated);
+    let mut bad = bin.clone();
+    bad[0] = b'X';
+    assert_eq!(decode_telemetry(&bad, Encoding::Binary, Some(KEY)).expect_err("magic").field, "magic");
+    let json = encode_telemetry(&batch(3), Encoding::Json);
+    let e = decode_telemetry(&json[..json.len() / 2], Encoding::Json, Some(KEY)).expect_err("cut");
+    assert_eq!(e.reason, Reason::Truncated);
+    let wrong_type = String::from_utf8(json).expect("utf8").replacen("\"current_a\":-3.25", "\"current_a\":\"lots\"", 1);
+    let e = decode_telemetry(wrong_type.as_bytes(), Encoding::Json, Some(KEY)).expect_err("type");
+    assert_eq!((e.reason, e.field.as_str()), (Reason::Malformed, "samples[0].current_a"), "{e}");
+    // Binary sent as JSON, and vice versa.
+    assert_eq!(decode_telemetry(&bin, Encoding::Json, Some(KEY)).expect_err("x").reason, Reason::Malformed);
+    assert!(Encoding::parse("text/plain").is_err());
+}
+
+#[test]
+fn keys_are_checked_and_must_match_the_body() {
+    assert_eq!(
+        Key::parse(KEY).expect("valid"),
+        Key::Telemetry { site: "loughborough".into(), switch: "sw-101".into(), bearer: 3 }
+    );
+    for bad in [
+        "repoint/Lough/sw/bearer/1/telemetry",
+        "repoint/a b/sw/bearer/1/telemetry",
+        "repoint/site/sw/bearer/0/telemetry",
+        "repoint/site/sw/bearer/x/telemetry",
+        "other/site/sw/events",
+        "repoint/site/sw/unknown",
+    ] {
+        assert_eq!(Key::parse(bad).expect_err(bad).reason, Reason::MalformedKey, "{bad}");
+    }
+    let bytes = encode_telemetry(&batch(2), Encoding::Binary);
+    let e = decode_telemetry(&bytes, Encoding::Binary, Some(&keys::telemetry("loughborough", "sw-101", 2)))
+        .expect_err("wrong bearer");
+    assert_eq!(e.reason, Reason::MalformedKey);
+}
