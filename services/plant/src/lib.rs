@@ -12,11 +12,13 @@
 //! - [`switch`]: the assembly of N actuator-bearers on one rail pair
 //! - [`control`]: drives and the throw controller
 //! - [`sim`]: time integration (linearly implicit Euler, see its docs)
+//! - [`condition`]: wear, faults and effects a real bearer has beyond its design
 //! - [`quasi_static`]: loads and torques over the stroke, for actuator sizing
 //!
 //! No I/O, no async: everything here is a pure function of its inputs.
 
 pub mod cam;
+pub mod condition;
 pub mod control;
 pub mod error;
 pub mod gearhead;

@@ -25,6 +25,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::cam::{LockState, NORMAL_RAD, REVERSE_RAD};
+use crate::condition::Condition;
 use crate::control::{ControlInputs, ControllerState, Trajectory, cascade};
 use crate::error::ParamError;
 use crate::gearhead::{GearheadState, LossBand};
@@ -80,6 +81,8 @@ pub struct EnergyLedger {
     pub contact_damping_j: f64,
     pub cam_friction_j: f64,
     pub end_stop_damping_j: f64,
+    /// Work done on the drivetrains by disturbances (ripple, obstructions), J.
+    pub disturbance_work_j: f64,
 }
 
 impl EnergyLedger {
@@ -118,6 +121,10 @@ pub struct DrivetrainInputs {
     /// coefficient of the cam speed.
     pub extra_nm: f64,
     pub extra_damping: f64,
+    /// Torque on the rotor besides the motor's and the shaft's (ripple), N·m.
+    pub motor_disturbance_nm: f64,
+    /// Torque on the cam besides the rail's (an obstruction), N·m.
+    pub cam_disturbance_nm: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -150,6 +157,9 @@ pub struct SwitchSim {
     trajectory: Option<Trajectory>,
     load: LoadState,
     feedforward: FeedforwardTable,
+    /// Each bearer as designed (what the controller knows) and its condition.
+    design: Vec<Bearer>,
+    conditions: Vec<Condition>,
     /// The bearers that are not powered.
     failed: Vec<usize>,
     angles: Vec<f64>,
@@ -210,6 +220,8 @@ impl SwitchSim {
         }
         let mut sim = Self {
             supply_voltage_v: switch.params.drive.supply_voltage_v,
+            design: switch.bearers.clone(),
+            conditions: vec![Condition::default(); n],
             switch,
             powered,
             supports,
@@ -228,6 +240,38 @@ impl SwitchSim {
         };
         sim.rest_at(NORMAL_RAD);
         Ok(sim)
+    }
+
+    /// Change which bearers are powered (a bearer fails, or is repaired). The rail's
+    /// supports and the controller's feedforward follow the new working set.
+    pub fn set_working(&mut self, working: &[usize]) -> Result<(), ParamError> {
+        let supports = self.switch.supports(working)?;
+        self.feedforward = FeedforwardTable::new(&self.switch, working)?;
+        self.supports = supports;
+        let n = self.bearers.len();
+        self.powered = (0..n).map(|i| working.contains(&i)).collect();
+        self.failed = (0..n).filter(|i| !working.contains(i)).collect();
+        Ok(())
+    }
+
+    /// Set bearer `bearer`'s condition (wear, faults, ripple), replacing the last one.
+    pub fn set_condition(&mut self, bearer: usize, condition: Condition) -> Result<(), ParamError> {
+        if bearer >= self.bearers.len() {
+            return Err(ParamError::new(
+                "bearer",
+                format!("bearer {} does not exist", bearer + 1),
+            ));
+        }
+        condition
+            .validate()
+            .map_err(|e| e.within(&format!("bearers[{bearer}].condition")))?;
+        self.switch.bearers[bearer] = condition.apply(&self.design[bearer]);
+        self.conditions[bearer] = condition;
+        Ok(())
+    }
+
+    pub fn condition(&self, bearer: usize) -> &Condition {
+        &self.conditions[bearer]
     }
 
     /// Put every bearer at rest at `end` (normal or reverse), pressed into its end
@@ -413,6 +457,8 @@ impl SwitchSim {
         let amb = self.switch.params.ambient_temperature_c;
         for (j, &i) in self.supports.working.iter().enumerate() {
             let p = &self.switch.bearers[i];
+            let design = &self.design[i];
+            let condition = &self.conditions[i];
             let b = &mut self.bearers[i];
             let voltage_v = match voltages {
                 Voltages::Given(v) => Some(v[i]),
@@ -422,12 +468,12 @@ impl SwitchSim {
                         cam_angle_rad: b.cam_angle_rad,
                         motor_speed_rad_s: b.motor.speed_rad_s,
                         current_a: b.motor.current_a,
-                        feedforward_nm: takeup * feedforward_nm(p, self.feedforward.at(j, r.0), r),
-                        motor_per_cam: p.motor_per_cam(),
-                        resistance_ohm: p.motor.resistance_ohm(b.motor.temperature_c),
-                        inductance_h: p.motor.inductance_h,
-                        torque_constant_nm_per_a: p.motor.torque_constant_nm_per_a,
-                        back_emf_v_s_per_rad: p.motor.back_emf_v_s_per_rad,
+                        feedforward_nm: takeup * feedforward_nm(design, self.feedforward.at(j, r.0), r),
+                        motor_per_cam: design.motor_per_cam(),
+                        resistance_ohm: design.motor.resistance_ohm(b.motor.temperature_c),
+                        inductance_h: design.motor.inductance_h,
+                        torque_constant_nm_per_a: design.motor.torque_constant_nm_per_a,
+                        back_emf_v_s_per_rad: design.motor.back_emf_v_s_per_rad,
                     };
                     cascade(control, &self.switch.params.drive, &mut b.controller, &u, h)
                         .clamp(-self.supply_voltage_v, self.supply_voltage_v)
@@ -439,8 +485,9 @@ impl SwitchSim {
                 voltage_v,
                 load_nm: self.load.cam_torque_nm[j] + tie_reaction_nm * inv_n_work + 0.5 * h * self.cross_rate[j],
                 load_damping: 0.5 * h * self.load.own_stiffness_nm_per_rad[j],
-                extra_nm: 0.0,
-                extra_damping: 0.0,
+                motor_disturbance_nm: condition.ripple_nm(p.motor.torque_nm(b.motor.current_a), b.motor.angle_rad),
+                cam_disturbance_nm: condition.obstruction_torque_nm(b.cam_angle_rad, b.cam_speed_rad_s),
+                ..DrivetrainInputs::default()
             };
             let mut out = step_drivetrain(p, b, &inputs, h, amb, &mut self.ledger);
             out.static_cam_torque_nm = self.load.cam_torque_nm[j];
@@ -606,7 +653,7 @@ pub fn step_drivetrain(
             m.rotor_inertia_kg_m2 * ih + m.viscous_friction_nm_s_per_rad + ksh,
             -ksh,
         );
-        let b2 = m.rotor_inertia_kg_m2 * wm0 * ih - ks * phi0;
+        let b2 = m.rotor_inertia_kg_m2 * wm0 * ih - ks * phi0 + u.motor_disturbance_nm;
         let (a32, a33, a34) = (
             -ksh,
             g.input_inertia_kg_m2 * ih + g.viscous_damping_nm_s_per_rad + ksh + r * r * kf + loss_b,
@@ -615,7 +662,7 @@ pub fn step_drivetrain(
         let b3 = g.input_inertia_kg_m2 * wg0 * ih + ks * phi0 - r * f0 - loss_a;
         let a43 = -rh * kf * r;
         let a44 = jc * ih + bc + rh * rh * kf + u.load_damping + ksd + u.extra_damping;
-        let b4 = jc * wc0 * ih + rh * f0 - u.load_nm + ts0 + u.extra_nm;
+        let b4 = jc * wc0 * ih + rh * f0 - u.load_nm + ts0 + u.extra_nm + u.cam_disturbance_nm;
         // Eliminate from both ends and meet in the middle: the two outer pivots are
         // independent, so the divisions on the critical path are two, not four.
         let (q1, q4) = (1.0 / a11, 1.0 / a44);
@@ -673,6 +720,7 @@ pub fn step_drivetrain(
         ledger.contact_damping_j += h * l.contact_damping_n_s_per_m * ddot * ddot;
     }
     ledger.cam_friction_j += h * bc * wc * wc;
+    ledger.disturbance_work_j += h * (u.motor_disturbance_nm * wm + u.cam_disturbance_nm * wc);
     if stop != 0 {
         ledger.end_stop_damping_j += h * cam.end_stop_damping_nm_s_per_rad * wc * wc;
     }

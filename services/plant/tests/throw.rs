@@ -16,7 +16,7 @@ fn assert_energy_balance(mut s: SwitchSim) {
     }
     let l = *s.ledger();
     let stored = s.stored_energy_j() - e0;
-    let residual = l.electrical_in_j - l.losses_j() - stored;
+    let residual = l.electrical_in_j + l.disturbance_work_j - l.losses_j() - stored;
     assert!(l.electrical_in_j > 100.0, "{l:?}");
     assert!(
         residual.abs() < 0.01 * l.electrical_in_j,
@@ -148,4 +148,72 @@ fn failed_bearers_carry_no_load_and_the_survivor_carries_more() {
     let one = profile(&sw, &[2], &angles, Direction::NormalToReverse).expect("profile");
     assert_eq!(one.bearers.len(), 1);
     assert!(one.bearers[0].cam_torque_nm[0] > all.bearers[2].cam_torque_nm[0]);
+}
+
+#[test]
+fn conditions_change_the_plant_not_the_controller() {
+    use repoint_plant::condition::{Condition, Obstruction};
+    let base = sim(&[2], 1e-3).run_throw(LockState::Reverse, 4.0, |_| {});
+    // Friction up: more energy for the same throw; the controller still throws in time.
+    let mut s = sim(&[2], 1e-3);
+    s.set_condition(
+        2,
+        Condition {
+            friction_factor: 3.0,
+            ..Condition::default()
+        },
+    )
+    .expect("valid");
+    let worn = s.run_throw(LockState::Reverse, 4.0, |_| {});
+    assert!(worn.duration_s.is_some());
+    assert!(
+        worn.electrical_energy_j > base.electrical_energy_j * 1.1,
+        "{} vs {}",
+        worn.electrical_energy_j,
+        base.electrical_energy_j
+    );
+    // An obstruction at 60°: peak current rises; its work is accounted for.
+    let mut s = sim(&[2], 1e-3);
+    let e0 = s.stored_energy_j();
+    let obstruction = Obstruction {
+        at_rad: 60f64.to_radians(),
+        width_rad: 0.2,
+        torque_nm: 150.0,
+    };
+    s.set_condition(
+        2,
+        Condition {
+            obstruction: Some(obstruction),
+            ..Condition::default()
+        },
+    )
+    .expect("valid");
+    let blocked = s.run_throw(LockState::Reverse, 4.0, |_| {});
+    assert!(blocked.peak_current_a[2] > base.peak_current_a[2]);
+    let l = *s.ledger();
+    assert!(l.disturbance_work_j < -10.0, "{l:?}");
+    let residual = l.electrical_in_j + l.disturbance_work_j - l.losses_j() - (s.stored_energy_j() - e0);
+    assert!(residual.abs() < 0.01 * l.electrical_in_j);
+    // Bad conditions are refused with the field named.
+    let e = s
+        .set_condition(
+            2,
+            Condition {
+                friction_factor: -1.0,
+                ..Condition::default()
+            },
+        )
+        .expect_err("bad");
+    assert_eq!(e.field, "bearers[2].condition.friction_factor");
+}
+
+#[test]
+fn a_bearer_failing_between_throws_moves_its_load_to_the_others() {
+    let mut s = sim(&[0, 1, 2], 1e-3);
+    let all = s.run_throw(LockState::Reverse, 4.0, |_| {});
+    s.set_working(&[0, 1]).expect("valid");
+    let two = s.run_throw(LockState::Normal, 4.0, |_| {});
+    assert!(two.duration_s.is_some());
+    assert_eq!(two.peak_current_a[2], 0.0);
+    assert!(two.peak_current_a[1] > all.peak_current_a[1]);
 }
