@@ -98,8 +98,16 @@ fn decode_json(payload: &[u8]) -> Result<TelemetryBatch, ApiError> {
     serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
-        let reason = if inner.is_eof() { Reason::Truncated } else { Reason::Malformed };
-        ApiError::new(reason, if path == "." { "payload".into() } else { path }, inner.to_string())
+        let reason = if inner.is_eof() {
+            Reason::Truncated
+        } else {
+            Reason::Malformed
+        };
+        ApiError::new(
+            reason,
+            if path == "." { "payload".into() } else { path },
+            inner.to_string(),
+        )
     })
 }
 
@@ -156,26 +164,45 @@ impl Reader<'_> {
 fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
     let truncated = |detail: String| ApiError::new(Reason::Truncated, "payload", detail);
     if p.len() < HEADER_BYTES {
-        return Err(truncated(format!("{} bytes, the header alone is {HEADER_BYTES}", p.len())));
+        return Err(truncated(format!(
+            "{} bytes, the header alone is {HEADER_BYTES}",
+            p.len()
+        )));
     }
     if &p[..4] != MAGIC {
-        return Err(ApiError::new(Reason::Malformed, "magic", format!("{:?}, expected `RPTB`", &p[..4])));
+        return Err(ApiError::new(
+            Reason::Malformed,
+            "magic",
+            format!("{:?}, expected `RPTB`", &p[..4]),
+        ));
     }
     let version = u16::from_le_bytes([p[4], p[5]]);
     if version != crate::VERSION {
-        return Err(ApiError::new(Reason::UnknownVersion, "version", format!("{version} (this service speaks {})", crate::VERSION)));
+        return Err(ApiError::new(
+            Reason::UnknownVersion,
+            "version",
+            format!("{version} (this service speaks {})", crate::VERSION),
+        ));
     }
     let (bearer, site_len, switch_len) = (p[6], usize::from(p[7]), usize::from(p[8]));
     let count = usize::from(u16::from_le_bytes([p[10], p[11]]));
     if count > MAX_SAMPLES {
-        return Err(ApiError::new(Reason::Oversize, "samples", format!("{count} samples, at most {MAX_SAMPLES}")));
+        return Err(ApiError::new(
+            Reason::Oversize,
+            "samples",
+            format!("{count} samples, at most {MAX_SAMPLES}"),
+        ));
     }
     let need = HEADER_BYTES + site_len + switch_len + count * SAMPLE_BYTES;
     if p.len() < need {
         return Err(truncated(format!("{} bytes, the header declares {need}", p.len())));
     }
     if p.len() > need {
-        return Err(ApiError::new(Reason::Malformed, "payload", format!("{} bytes, the header declares {need}", p.len())));
+        return Err(ApiError::new(
+            Reason::Malformed,
+            "payload",
+            format!("{} bytes, the header declares {need}", p.len()),
+        ));
     }
     let text = |range: std::ops::Range<usize>, field: &str| {
         std::str::from_utf8(&p[range])
@@ -184,7 +211,10 @@ fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
     };
     let site = text(HEADER_BYTES..HEADER_BYTES + site_len, "site")?;
     let switch = text(HEADER_BYTES + site_len..HEADER_BYTES + site_len + switch_len, "switch")?;
-    let mut r = Reader { bytes: p, at: HEADER_BYTES + site_len + switch_len };
+    let mut r = Reader {
+        bytes: p,
+        at: HEADER_BYTES + site_len + switch_len,
+    };
     let mut samples = Vec::with_capacity(count);
     for i in 0..count {
         let seq = u64::from_le_bytes(r.take());
@@ -193,7 +223,11 @@ fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
         let (v, c, w, cam, tm, tg, vs) = (r.f32(), r.f32(), r.f32(), r.f32(), r.f32(), r.f32(), r.f32());
         let [status, ..] = r.take::<4>();
         let drive_status = DriveStatus::from_u8(status).ok_or_else(|| {
-            ApiError::new(Reason::Malformed, format!("samples[{i}].drive_status"), format!("unknown status {status}"))
+            ApiError::new(
+                Reason::Malformed,
+                format!("samples[{i}].drive_status"),
+                format!("unknown status {status}"),
+            )
         })?;
         samples.push(Sample {
             seq,
@@ -209,5 +243,11 @@ fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
             drive_status,
         });
     }
-    Ok(TelemetryBatch { version, site, switch, bearer, samples })
+    Ok(TelemetryBatch {
+        version,
+        site,
+        switch,
+        bearer,
+        samples,
+    })
 }

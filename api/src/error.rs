@@ -67,6 +67,10 @@ impl fmt::Display for ApiError {
 
 impl ApiError {
     pub fn new(reason: Reason, field: impl Into<String>, detail: impl Into<String>) -> Self {
-        Self { reason, field: field.into(), detail: detail.into() }
+        Self {
+            reason,
+            field: field.into(),
+            detail: detail.into(),
+        }
     }
 }

@@ -59,10 +59,18 @@ impl CommandMessage {
         let c: CommandMessage = serde_path_to_error::deserialize(de)
             .map_err(|e| ApiError::new(Reason::Malformed, e.path().to_string(), e.into_inner().to_string()))?;
         if c.version != crate::VERSION {
-            return Err(ApiError::new(Reason::UnknownVersion, "version", format!("{}", c.version)));
+            return Err(ApiError::new(
+                Reason::UnknownVersion,
+                "version",
+                format!("{}", c.version),
+            ));
         }
         if !matches!(c.throw_to, Position::Normal | Position::Reverse) {
-            return Err(ApiError::new(Reason::OutOfRange, "throw_to", "must be `normal` or `reverse`"));
+            return Err(ApiError::new(
+                Reason::OutOfRange,
+                "throw_to",
+                "must be `normal` or `reverse`",
+            ));
         }
         if c.request_id.len() > 128 {
             return Err(ApiError::new(Reason::Oversize, "request_id", "at most 128 bytes"));
@@ -77,7 +85,11 @@ impl EventMessage {
         let m: EventMessage = serde_path_to_error::deserialize(de)
             .map_err(|e| ApiError::new(Reason::Malformed, e.path().to_string(), e.into_inner().to_string()))?;
         if m.version != crate::VERSION {
-            return Err(ApiError::new(Reason::UnknownVersion, "version", format!("{}", m.version)));
+            return Err(ApiError::new(
+                Reason::UnknownVersion,
+                "version",
+                format!("{}", m.version),
+            ));
         }
         Ok(m)
     }

@@ -49,7 +49,10 @@ pub fn validate_id(what: &str, id: &str) -> Result<(), ApiError> {
     if !id.as_bytes()[0].is_ascii_alphanumeric() {
         return bad(format!("`{id}` must start with a letter or digit"));
     }
-    if let Some(c) = id.chars().find(|c| !(c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_' || *c == '-')) {
+    if let Some(c) = id
+        .chars()
+        .find(|c| !(c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_' || *c == '-'))
+    {
         return bad(format!("`{id}` contains `{c}`; allowed: a-z 0-9 _ -"));
     }
     Ok(())
@@ -72,10 +75,18 @@ impl Key {
         match &parts[3..] {
             ["bearer", n, "telemetry"] => {
                 let bearer: u8 = n.parse().map_err(|_| {
-                    ApiError::new(Reason::MalformedKey, "key.bearer", format!("`{n}` is not a bearer number"))
+                    ApiError::new(
+                        Reason::MalformedKey,
+                        "key.bearer",
+                        format!("`{n}` is not a bearer number"),
+                    )
                 })?;
                 if bearer == 0 || bearer > MAX_BEARERS {
-                    return Err(ApiError::new(Reason::MalformedKey, "key.bearer", format!("must be 1 to {MAX_BEARERS}, got {bearer}")));
+                    return Err(ApiError::new(
+                        Reason::MalformedKey,
+                        "key.bearer",
+                        format!("must be 1 to {MAX_BEARERS}, got {bearer}"),
+                    ));
                 }
                 Ok(Key::Telemetry { site, switch, bearer })
             }

@@ -82,14 +82,46 @@ struct Range {
 }
 
 const RANGES: [Range; 8] = [
-    Range { field: "terminal_voltage_v", lo: -1000.0, hi: 1000.0 },
-    Range { field: "current_a", lo: -1000.0, hi: 1000.0 },
-    Range { field: "motor_speed_rad_s", lo: -2000.0, hi: 2000.0 },
-    Range { field: "motor_angle_rad", lo: -1e12, hi: 1e12 },
-    Range { field: "cam_angle_rad", lo: -0.5, hi: std::f64::consts::PI + 0.5 },
-    Range { field: "motor_temperature_c", lo: -60.0, hi: 250.0 },
-    Range { field: "gearhead_temperature_c", lo: -60.0, hi: 250.0 },
-    Range { field: "supply_voltage_v", lo: 0.0, hi: 1000.0 },
+    Range {
+        field: "terminal_voltage_v",
+        lo: -1000.0,
+        hi: 1000.0,
+    },
+    Range {
+        field: "current_a",
+        lo: -1000.0,
+        hi: 1000.0,
+    },
+    Range {
+        field: "motor_speed_rad_s",
+        lo: -2000.0,
+        hi: 2000.0,
+    },
+    Range {
+        field: "motor_angle_rad",
+        lo: -1e12,
+        hi: 1e12,
+    },
+    Range {
+        field: "cam_angle_rad",
+        lo: -0.5,
+        hi: std::f64::consts::PI + 0.5,
+    },
+    Range {
+        field: "motor_temperature_c",
+        lo: -60.0,
+        hi: 250.0,
+    },
+    Range {
+        field: "gearhead_temperature_c",
+        lo: -60.0,
+        hi: 250.0,
+    },
+    Range {
+        field: "supply_voltage_v",
+        lo: 0.0,
+        hi: 1000.0,
+    },
 ];
 
 impl Sample {
@@ -111,10 +143,18 @@ impl Sample {
         for (v, r) in self.values().iter().zip(RANGES.iter()) {
             let field = || format!("samples[{at}].{}", r.field);
             if !v.is_finite() {
-                return Err(ApiError::new(Reason::NotFinite, field(), format!("{v} is not a finite number")));
+                return Err(ApiError::new(
+                    Reason::NotFinite,
+                    field(),
+                    format!("{v} is not a finite number"),
+                ));
             }
             if *v < r.lo || *v > r.hi {
-                return Err(ApiError::new(Reason::OutOfRange, field(), format!("{v} outside [{}, {}]", r.lo, r.hi)));
+                return Err(ApiError::new(
+                    Reason::OutOfRange,
+                    field(),
+                    format!("{v} outside [{}, {}]", r.lo, r.hi),
+                ));
             }
         }
         if !(MIN_T_NS..MAX_T_NS).contains(&self.t_ns) {
@@ -154,12 +194,19 @@ impl TelemetryBatch {
                 return Err(ApiError::new(
                     Reason::MalformedKey,
                     "key",
-                    format!("{k:?} does not match the batch's {}/{}/bearer {}", self.site, self.switch, self.bearer),
+                    format!(
+                        "{k:?} does not match the batch's {}/{}/bearer {}",
+                        self.site, self.switch, self.bearer
+                    ),
                 ));
             }
         }
         if self.samples.is_empty() {
-            return Err(ApiError::new(Reason::Malformed, "samples", "a batch needs at least one sample"));
+            return Err(ApiError::new(
+                Reason::Malformed,
+                "samples",
+                "a batch needs at least one sample",
+            ));
         }
         if self.samples.len() > MAX_SAMPLES {
             return Err(ApiError::new(

@@ -16,10 +16,20 @@ fn batch(n: usize) -> TelemetryBatch {
             motor_temperature_c: 31.5,
             gearhead_temperature_c: 25.25,
             supply_voltage_v: 109.8,
-            drive_status: if k % 2 == 0 { DriveStatus::Running } else { DriveStatus::CurrentLimit },
+            drive_status: if k % 2 == 0 {
+                DriveStatus::Running
+            } else {
+                DriveStatus::CurrentLimit
+            },
         })
         .collect();
-    TelemetryBatch { version: 1, site: "loughborough".into(), switch: "sw-101".into(), bearer: 3, samples }
+    TelemetryBatch {
+        version: 1,
+        site: "loughborough".into(),
+        switch: "sw-101".into(),
+        bearer: 3,
+        samples,
+    }
 }
 
 const KEY: &str = "repoint/loughborough/sw-101/bearer/3/telemetry";
@@ -36,8 +46,14 @@ fn both_encodings_round_trip_exactly() {
     }
     let b = batch(10);
     let bin = encode_telemetry(&b, Encoding::Binary);
-    assert_eq!(bin.len(), 12 + "loughborough".len() + "sw-101".len() + 10 * SAMPLE_BYTES);
-    assert!(bin.len() * 4 < encode_telemetry(&b, Encoding::Json).len(), "binary should be much smaller");
+    assert_eq!(
+        bin.len(),
+        12 + "loughborough".len() + "sw-101".len() + 10 * SAMPLE_BYTES
+    );
+    assert!(
+        bin.len() * 4 < encode_telemetry(&b, Encoding::Json).len(),
+        "binary should be much smaller"
+    );
 }
 
 fn refused(b: &TelemetryBatch, enc: Encoding) -> repoint_api::ApiError {
@@ -57,7 +73,10 @@ fn nan_and_infinity_are_refused_naming_the_field() {
     let mut b = batch(5);
     b.samples[1].supply_voltage_v = f32::INFINITY;
     let e = refused(&b, Encoding::Binary);
-    assert_eq!((e.reason, e.field.as_str()), (Reason::NotFinite, "samples[1].supply_voltage_v"));
+    assert_eq!(
+        (e.reason, e.field.as_str()),
+        (Reason::NotFinite, "samples[1].supply_voltage_v")
+    );
 }
 
 #[test]
@@ -65,7 +84,10 @@ fn out_of_range_values_are_refused() {
     let mut b = batch(4);
     b.samples[2].cam_angle_rad = 180.0; // degrees, not radians
     let e = refused(&b, Encoding::Json);
-    assert_eq!((e.reason, e.field.as_str()), (Reason::OutOfRange, "samples[2].cam_angle_rad"));
+    assert_eq!(
+        (e.reason, e.field.as_str()),
+        (Reason::OutOfRange, "samples[2].cam_angle_rad")
+    );
     let mut b = batch(4);
     b.samples[0].t_ns = 1_765_000_000; // seconds, not ns
     assert_eq!(refused(&b, Encoding::Binary).field, "samples[0].t_ns");
@@ -108,15 +130,30 @@ fn truncated_and_malformed_payloads_are_refused() {
     assert_eq!(e.reason, Reason::Truncated);
     let mut bad = bin.clone();
     bad[0] = b'X';
-    assert_eq!(decode_telemetry(&bad, Encoding::Binary, Some(KEY)).expect_err("magic").field, "magic");
+    assert_eq!(
+        decode_telemetry(&bad, Encoding::Binary, Some(KEY))
+            .expect_err("magic")
+            .field,
+        "magic"
+    );
     let json = encode_telemetry(&batch(3), Encoding::Json);
     let e = decode_telemetry(&json[..json.len() / 2], Encoding::Json, Some(KEY)).expect_err("cut");
     assert_eq!(e.reason, Reason::Truncated);
-    let wrong_type = String::from_utf8(json).expect("utf8").replacen("\"current_a\":-3.25", "\"current_a\":\"lots\"", 1);
+    let wrong_type =
+        String::from_utf8(json)
+            .expect("utf8")
+            .replacen("\"current_a\":-3.25", "\"current_a\":\"lots\"", 1);
     let e = decode_telemetry(wrong_type.as_bytes(), Encoding::Json, Some(KEY)).expect_err("type");
-    assert_eq!((e.reason, e.field.as_str()), (Reason::Malformed, "samples[0].current_a"), "{e}");
+    assert_eq!(
+        (e.reason, e.field.as_str()),
+        (Reason::Malformed, "samples[0].current_a"),
+        "{e}"
+    );
     // Binary sent as JSON, and vice versa.
-    assert_eq!(decode_telemetry(&bin, Encoding::Json, Some(KEY)).expect_err("x").reason, Reason::Malformed);
+    assert_eq!(
+        decode_telemetry(&bin, Encoding::Json, Some(KEY)).expect_err("x").reason,
+        Reason::Malformed
+    );
     assert!(Encoding::parse("text/plain").is_err());
 }
 
@@ -124,7 +161,11 @@ fn truncated_and_malformed_payloads_are_refused() {
 fn keys_are_checked_and_must_match_the_body() {
     assert_eq!(
         Key::parse(KEY).expect("valid"),
-        Key::Telemetry { site: "loughborough".into(), switch: "sw-101".into(), bearer: 3 }
+        Key::Telemetry {
+            site: "loughborough".into(),
+            switch: "sw-101".into(),
+            bearer: 3
+        }
     );
     for bad in [
         "repoint/Lough/sw/bearer/1/telemetry",
@@ -137,7 +178,11 @@ fn keys_are_checked_and_must_match_the_body() {
         assert_eq!(Key::parse(bad).expect_err(bad).reason, Reason::MalformedKey, "{bad}");
     }
     let bytes = encode_telemetry(&batch(2), Encoding::Binary);
-    let e = decode_telemetry(&bytes, Encoding::Binary, Some(&keys::telemetry("loughborough", "sw-101", 2)))
-        .expect_err("wrong bearer");
+    let e = decode_telemetry(
+        &bytes,
+        Encoding::Binary,
+        Some(&keys::telemetry("loughborough", "sw-101", 2)),
+    )
+    .expect_err("wrong bearer");
     assert_eq!(e.reason, Reason::MalformedKey);
 }

@@ -2,9 +2,12 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
+use repoint_emulator::fleet::{EncodingName, FleetConfig};
+use repoint_emulator::{Scenario, record};
 use repoint_plant::quasi_static::{Direction, profile, stroke_angles};
 use repoint_plant::{Layout, LockState, Switch, SwitchSim, presets};
 use repoint_report::{CaseStudy, Trace};
@@ -58,6 +61,102 @@ enum Command {
     },
     /// List the shipped switch presets.
     Presets,
+    /// Emulate a fleet of switches publishing telemetry over Zenoh in real time
+    /// (or, with --offline, as fast as possible without a network).
+    Emulate {
+        #[arg(long, default_value_t = 3)]
+        switches: usize,
+        #[arg(long, default_value_t = 1)]
+        sites: usize,
+        /// Sample rate, Hz.
+        #[arg(long, default_value_t = 1000.0)]
+        rate: f64,
+        /// Samples per batch.
+        #[arg(long, default_value_t = 10)]
+        batch: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long, default_value = "case-study-mainline")]
+        preset: String,
+        /// Fault scenario (TOML).
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Seconds between scheduled throws of each switch.
+        #[arg(long, default_value_t = 10.0)]
+        throw_interval: f64,
+        #[arg(long, value_enum, default_value = "binary")]
+        encoding: EncodingArg,
+        /// Stop after this many seconds (default: run until Ctrl-C; offline: 60).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Run in-process, faster than real time, and print a summary.
+        #[arg(long)]
+        offline: bool,
+        #[command(flatten)]
+        bus: BusArgs,
+    },
+    /// Record telemetry from Zenoh into an MCAP file.
+    Record {
+        #[arg(long, default_value = repoint_api::keys::ALL_TELEMETRY)]
+        key: String,
+        #[arg(long)]
+        out: PathBuf,
+        /// Stop after this many seconds (default: until Ctrl-C).
+        #[arg(long)]
+        duration: Option<f64>,
+        #[command(flatten)]
+        bus: BusArgs,
+    },
+    /// Publish a recording again with its original timing.
+    Replay {
+        file: PathBuf,
+        /// Replay speed factor (2 = twice as fast).
+        #[arg(long, default_value_t = 1.0, conflicts_with = "fast")]
+        speed: f64,
+        /// As fast as possible.
+        #[arg(long)]
+        fast: bool,
+        #[command(flatten)]
+        bus: BusArgs,
+    },
+}
+
+/// Where to meet the Zenoh network (defaults: loopback only, no multicast).
+#[derive(clap::Args)]
+struct BusArgs {
+    /// Endpoints to listen on (default for emulate: tcp/127.0.0.1:7447; for record and replay: none).
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Endpoints to connect to (default for record and replay: tcp/127.0.0.1:7447).
+    #[arg(long)]
+    connect: Vec<String>,
+}
+
+impl BusArgs {
+    /// The bus config, with `listen_by_default` saying which side of the default
+    /// loopback link this command takes.
+    fn config(&self, listen_by_default: bool) -> repoint_bus::BusConfig {
+        let default = "tcp/127.0.0.1:7447".to_string();
+        let (mut listen, mut connect) = (self.listen.clone(), self.connect.clone());
+        if listen.is_empty() && connect.is_empty() {
+            if listen_by_default {
+                listen.push(default)
+            } else {
+                connect.push(default)
+            }
+        }
+        repoint_bus::BusConfig {
+            mode: "peer".into(),
+            listen,
+            connect,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum EncodingArg {
+    Json,
+    Binary,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -161,8 +260,119 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{name}");
             }
         }
+        Command::Emulate {
+            switches,
+            sites,
+            rate,
+            batch,
+            seed,
+            preset,
+            scenario,
+            throw_interval,
+            encoding,
+            duration,
+            offline,
+            bus,
+        } => {
+            let cfg = FleetConfig {
+                switches,
+                sites,
+                preset,
+                rate_hz: rate,
+                batch_samples: batch,
+                seed,
+                throw_interval_s: throw_interval,
+                encoding: match encoding {
+                    EncodingArg::Json => EncodingName::Json,
+                    EncodingArg::Binary => EncodingName::Binary,
+                },
+                ..FleetConfig::default()
+            };
+            let scenario = match scenario {
+                Some(path) => {
+                    let text =
+                        std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+                    Scenario::from_toml(&text).with_context(|| format!("{} refused", path.display()))?
+                }
+                None => Scenario::default(),
+            };
+            if offline {
+                let seconds = duration.unwrap_or(60.0);
+                let mut fleet = cfg.build(&scenario, repoint_emulator::fleet::OFFLINE_EPOCH_NS)?;
+                let (mut batches, mut samples, mut events) = (0u64, 0u64, 0u64);
+                let began = std::time::Instant::now();
+                repoint_emulator::run_offline(
+                    &mut fleet,
+                    seconds,
+                    cfg.rate_hz,
+                    |b| {
+                        batches += 1;
+                        samples += b.samples.len() as u64;
+                    },
+                    |_| events += 1,
+                )?;
+                let wall = began.elapsed().as_secs_f64();
+                println!(
+                    "{switches} switches, {seconds} s emulated in {wall:.2} s ({:.0}x real time): {batches} batches, {samples} samples, {events} events",
+                    seconds / wall
+                );
+                for sw in &fleet {
+                    println!(
+                        "{}/{}: {} throws, {:?}",
+                        sw.site,
+                        sw.id,
+                        sw.throws(),
+                        sw.sim().lock_state()
+                    );
+                }
+            } else {
+                let bus = bus.config(true);
+                eprintln!("emulating {switches} switches on {:?}; Ctrl-C to stop", bus.listen);
+                let stats = runtime()?.block_on(repoint_emulator::run_online(
+                    &cfg,
+                    &scenario,
+                    &bus,
+                    duration.map(Duration::from_secs_f64),
+                    ctrl_c(),
+                ))?;
+                println!("{}", serde_json::to_string(&stats)?);
+            }
+        }
+        Command::Record {
+            key,
+            out,
+            duration,
+            bus,
+        } => {
+            let bus = bus.config(false);
+            eprintln!("recording `{key}` to {}; Ctrl-C to stop", out.display());
+            let stats = runtime()?.block_on(record::record(
+                &bus,
+                &key,
+                &out,
+                duration.map(Duration::from_secs_f64),
+                None,
+                ctrl_c(),
+            ))?;
+            println!("{}", serde_json::to_string(&stats)?);
+        }
+        Command::Replay { file, speed, fast, bus } => {
+            let bus = bus.config(false);
+            let speed = if fast { None } else { Some(speed) };
+            let stats = runtime()?.block_on(record::replay(&bus, &file, speed, true, Duration::from_millis(500)))?;
+            println!("{}", serde_json::to_string(&stats)?);
+        }
     }
     Ok(())
+}
+
+/// Zenoh needs a multi-threaded runtime.
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_multi_thread().enable_all().build()?)
+}
+
+async fn ctrl_c() {
+    let _ = tokio::signal::ctrl_c().await;
 }
 
 /// A switch from a file path, or from a preset name if no such file exists.

@@ -1,1 +1,31 @@
-pub fn x(){}
+//! Emulated Repoint switches: the plant model under its throw controller, seen
+//! through realistic sensors, with faults from a scenario, publishing the
+//! telemetry contract over Zenoh in real time, or offline as fast as possible;
+//! and record (to MCAP) and replay of telemetry.
+
+pub mod fleet;
+pub mod record;
+pub mod rng;
+pub mod scenario;
+pub mod sensors;
+pub mod switch;
+
+pub use fleet::{FleetConfig, RunStats, run_offline, run_online};
+pub use scenario::Scenario;
+pub use switch::EmulatedSwitch;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EmulatorError {
+    #[error("`{field}`: {reason}")]
+    Config { field: String, reason: String },
+    #[error("switch model: {0}")]
+    Model(#[from] repoint_plant::ParamError),
+    #[error(transparent)]
+    Scenario(#[from] scenario::ScenarioError),
+    #[error(transparent)]
+    Open(#[from] repoint_bus::BusError),
+    #[error("zenoh: {0}")]
+    Bus(String),
+    #[error("{path}: {detail}")]
+    Io { path: String, detail: String },
+}

@@ -332,6 +332,10 @@ impl SwitchSim {
         self.supply_voltage_v = v;
     }
 
+    pub fn supply_voltage_v(&self) -> f64 {
+        self.supply_voltage_v
+    }
+
     /// Where the switch is: locked normal or reverse when every working bearer is.
     pub fn lock_state(&self) -> LockState {
         let mut it = self
@@ -368,6 +372,11 @@ impl SwitchSim {
     fn mean_working_angle(&self) -> f64 {
         let w = &self.supports.working;
         w.iter().map(|&i| self.bearers[i].cam_angle_rad).sum::<f64>() / w.len() as f64
+    }
+
+    /// Whether a throw is under way (drives on: the move and its settling time).
+    pub fn is_throwing(&self) -> bool {
+        self.drives_enabled()
     }
 
     /// Whether the drives are on: during a throw and its settling time.

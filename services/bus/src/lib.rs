@@ -1,0 +1,158 @@
+//! Zenoh for repoint-twin: one way to open a session (multicast scouting off,
+//! loopback by default), one way to publish telemetry (advanced publisher with a
+//! cache and sample-miss detection) and one way to receive it (advanced
+//! subscriber with history and recovery), decoding with the api crate.
+
+use std::time::Duration;
+
+use repoint_api::{ApiError, Encoding, TelemetryBatch, decode_telemetry};
+use serde::{Deserialize, Serialize};
+use zenoh::Session;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::sample::Sample;
+use zenoh_ext::{
+    AdvancedPublisher, AdvancedPublisherBuilderExt, AdvancedSubscriber, AdvancedSubscriberBuilderExt, CacheConfig,
+    HistoryConfig, MissDetectionConfig, RecoveryConfig,
+};
+
+/// Batches each telemetry publisher keeps for late joiners and gap recovery
+/// (1 s at the default 10 ms batches).
+pub const CACHE_BATCHES: usize = 100;
+/// How often a publisher announces its last sequence number, so a subscriber
+/// notices a lost tail.
+pub const HEARTBEAT: Duration = Duration::from_millis(500);
+
+/// How to join the Zenoh network. Defaults: a peer listening on loopback only,
+/// no multicast scouting (the network here forbids it; peers are found by
+/// `connect` endpoints or a router).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BusConfig {
+    /// `peer` or `client`.
+    pub mode: String,
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to (other peers or a router).
+    pub connect: Vec<String>,
+}
+
+impl Default for BusConfig {
+    fn default() -> Self {
+        Self {
+            mode: "peer".into(),
+            listen: vec!["tcp/127.0.0.1:7447".into()],
+            connect: vec![],
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    #[error("zenoh configuration `{key}`: {detail}")]
+    Config { key: &'static str, detail: String },
+    #[error("cannot open the Zenoh session ({detail}); is another process listening on {listen:?}?")]
+    Open { listen: Vec<String>, detail: String },
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
+
+fn zerr(e: impl std::fmt::Display) -> BusError {
+    BusError::Zenoh(e.to_string())
+}
+
+impl BusConfig {
+    /// Listen on a loopback port, connect nowhere.
+    pub fn listen_on(port: u16) -> Self {
+        Self {
+            listen: vec![format!("tcp/127.0.0.1:{port}")],
+            ..Self::default()
+        }
+    }
+
+    /// Listen nowhere, connect to a loopback port.
+    pub fn connect_to(port: u16) -> Self {
+        Self {
+            listen: vec![],
+            connect: vec![format!("tcp/127.0.0.1:{port}")],
+            ..Self::default()
+        }
+    }
+
+    pub fn to_zenoh(&self) -> Result<zenoh::Config, BusError> {
+        let mut c = zenoh::Config::default();
+        let mut set = |key: &'static str, value: String| {
+            c.insert_json5(key, &value).map_err(|e| BusError::Config {
+                key,
+                detail: e.to_string(),
+            })
+        };
+        if !matches!(self.mode.as_str(), "peer" | "client") {
+            return Err(BusError::Config {
+                key: "mode",
+                detail: format!("`{}`: use `peer` or `client`", self.mode),
+            });
+        }
+        set("mode", format!("\"{}\"", self.mode))?;
+        set("scouting/multicast/enabled", "false".into())?;
+        set("timestamping/enabled", "true".into())?;
+        set(
+            "listen/endpoints",
+            serde_json::to_string(&self.listen).unwrap_or_default(),
+        )?;
+        set(
+            "connect/endpoints",
+            serde_json::to_string(&self.connect).unwrap_or_default(),
+        )?;
+        Ok(c)
+    }
+}
+
+pub async fn open(cfg: &BusConfig) -> Result<Session, BusError> {
+    zenoh::open(cfg.to_zenoh()?).await.map_err(|e| BusError::Open {
+        listen: cfg.listen.clone(),
+        detail: e.to_string(),
+    })
+}
+
+pub fn zenoh_encoding(enc: Encoding) -> zenoh::bytes::Encoding {
+    zenoh::bytes::Encoding::from(enc.as_str())
+}
+
+/// A telemetry publisher for one key: cached for late joiners, with sample-miss
+/// detection and heartbeats so subscribers can recover gaps.
+pub async fn telemetry_publisher(
+    session: &Session,
+    key: String,
+    enc: Encoding,
+) -> Result<AdvancedPublisher<'static>, BusError> {
+    session
+        .declare_publisher(key)
+        .encoding(zenoh_encoding(enc))
+        .cache(CacheConfig::default().max_samples(CACHE_BATCHES))
+        .sample_miss_detection(MissDetectionConfig::default().heartbeat(HEARTBEAT))
+        .publisher_detection()
+        .await
+        .map_err(zerr)
+}
+
+/// A subscriber on a telemetry key expression that asks for the publishers'
+/// cached history when it joins and recovers missed samples from their caches.
+pub async fn telemetry_subscriber(
+    session: &Session,
+    key_expr: &str,
+) -> Result<AdvancedSubscriber<FifoChannelHandler<Sample>>, BusError> {
+    session
+        .declare_subscriber(key_expr.to_string())
+        .history(HistoryConfig::default().detect_late_publishers())
+        .recovery(RecoveryConfig::default().heartbeat())
+        .subscriber_detection()
+        .await
+        .map_err(zerr)
+}
+
+/// Decode and validate the telemetry batch in a Zenoh sample.
+pub fn decode(sample: &Sample) -> Result<TelemetryBatch, ApiError> {
+    let enc = Encoding::parse(&sample.encoding().to_string())?;
+    let bytes = sample.payload().to_bytes();
+    decode_telemetry(&bytes, enc, Some(sample.key_expr().as_str()))
+}

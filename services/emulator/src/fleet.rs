@@ -1,0 +1,281 @@
+//! A fleet of emulated switches, run offline (as fast as possible, no network) or
+//! online (in real time, publishing over Zenoh).
+
+use std::time::{Duration, Instant};
+
+use repoint_api::{CommandMessage, Encoding, EventMessage, TelemetryBatch, encode_telemetry, keys};
+use repoint_bus::{BusConfig, telemetry_publisher};
+use serde::{Deserialize, Serialize};
+
+use crate::EmulatorError;
+use crate::scenario::Scenario;
+use crate::sensors::SensorParams;
+use crate::switch::{EmulatedSwitch, Output};
+
+/// 2026-01-01T00:00:00Z, the clock origin of offline runs (so a seed fixes every byte).
+pub const OFFLINE_EPOCH_NS: i64 = 1_767_225_600_000_000_000;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FleetConfig {
+    pub switches: usize,
+    pub sites: usize,
+    /// Switch preset every emulated switch uses.
+    pub preset: String,
+    /// Sample rate, Hz (the plant steps once per sample).
+    pub rate_hz: f64,
+    /// Samples per published batch.
+    pub batch_samples: usize,
+    pub seed: u64,
+    /// Time between scheduled throws of each switch, s.
+    pub throw_interval_s: f64,
+    pub encoding: EncodingName,
+    pub sensors: SensorParams,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EncodingName {
+    Json,
+    Binary,
+}
+
+impl From<EncodingName> for Encoding {
+    fn from(e: EncodingName) -> Self {
+        match e {
+            EncodingName::Json => Encoding::Json,
+            EncodingName::Binary => Encoding::Binary,
+        }
+    }
+}
+
+impl Default for FleetConfig {
+    fn default() -> Self {
+        Self {
+            switches: 3,
+            sites: 1,
+            preset: "case-study-mainline".into(),
+            rate_hz: 1000.0,
+            batch_samples: 10,
+            seed: 1,
+            throw_interval_s: 10.0,
+            encoding: EncodingName::Binary,
+            sensors: SensorParams::default(),
+        }
+    }
+}
+
+impl FleetConfig {
+    pub fn validate(&self) -> Result<(), EmulatorError> {
+        let bad = |field: &str, reason: String| {
+            Err(EmulatorError::Config {
+                field: field.into(),
+                reason,
+            })
+        };
+        if self.switches == 0 || self.switches > 10_000 {
+            return bad("switches", format!("must be 1 to 10000, got {}", self.switches));
+        }
+        if self.sites == 0 || self.sites > self.switches {
+            return bad(
+                "sites",
+                format!("must be 1 to the number of switches, got {}", self.sites),
+            );
+        }
+        if !(100.0..=10_000.0).contains(&self.rate_hz) {
+            return bad("rate_hz", format!("must be 100 to 10000 Hz, got {}", self.rate_hz));
+        }
+        if self.batch_samples == 0 || self.batch_samples > repoint_api::telemetry::MAX_SAMPLES {
+            return bad(
+                "batch_samples",
+                format!("must be 1 to 1000, got {}", self.batch_samples),
+            );
+        }
+        if self.throw_interval_s.is_nan() || self.throw_interval_s < 1.0 {
+            return bad(
+                "throw_interval_s",
+                format!("must be >= 1 s, got {}", self.throw_interval_s),
+            );
+        }
+        Ok(())
+    }
+
+    pub fn switch_id(i: usize) -> String {
+        format!("sw-{:03}", i + 1)
+    }
+
+    pub fn site_id(&self, i: usize) -> String {
+        format!("site-{}", i % self.sites + 1)
+    }
+
+    /// Build the fleet; switch `i` gets seed `seed + i` and throws first at a
+    /// staggered time so the fleet does not move in lockstep.
+    pub fn build(&self, scenario: &Scenario, start_t_ns: i64) -> Result<Vec<EmulatedSwitch>, EmulatorError> {
+        self.validate()?;
+        let switch = repoint_plant::presets::preset(&self.preset)?;
+        let ids: Vec<(String, usize)> = (0..self.switches)
+            .map(|i| (Self::switch_id(i), switch.bearers.len()))
+            .collect();
+        scenario.validate(&ids)?;
+        (0..self.switches)
+            .map(|i| {
+                let id = Self::switch_id(i);
+                let faults = scenario.faults.iter().filter(|f| f.switch == id).cloned().collect();
+                let first = 0.5 + (i as f64 * 0.37) % self.throw_interval_s.min(5.0);
+                Ok(EmulatedSwitch::new(
+                    self.site_id(i),
+                    id,
+                    switch.clone(),
+                    self.rate_hz,
+                    self.batch_samples,
+                    self.sensors.clone(),
+                    faults,
+                    self.seed.wrapping_add(i as u64),
+                    self.throw_interval_s,
+                    first,
+                    start_t_ns,
+                )?)
+            })
+            .collect()
+    }
+}
+
+/// Run `fleet` for `duration_s` of emulated time as fast as possible, handing every
+/// batch and event to the sinks.
+pub fn run_offline(
+    fleet: &mut [EmulatedSwitch],
+    duration_s: f64,
+    rate_hz: f64,
+    mut on_batch: impl FnMut(&TelemetryBatch),
+    mut on_event: impl FnMut(&EventMessage),
+) -> Result<(), EmulatorError> {
+    let steps = (duration_s * rate_hz).round() as u64;
+    let mut out = Output::default();
+    for _ in 0..steps {
+        for sw in fleet.iter_mut() {
+            sw.step(&mut out)?;
+            out.batches.iter().for_each(&mut on_batch);
+            out.events.iter().for_each(&mut on_event);
+            out.clear();
+        }
+    }
+    Ok(())
+}
+
+/// What an online run did.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Serialize)]
+pub struct RunStats {
+    pub batches: u64,
+    pub samples: u64,
+    pub events: u64,
+    pub commands: u64,
+    pub rejected_commands: u64,
+    /// Batch periods that started late by more than one period.
+    pub overruns: u64,
+}
+
+/// Run the fleet in real time, publishing over Zenoh, until `duration` passes (if
+/// given) or `stop` resolves.
+pub async fn run_online(
+    cfg: &FleetConfig,
+    scenario: &Scenario,
+    bus: &BusConfig,
+    duration: Option<Duration>,
+    stop: impl std::future::Future<Output = ()>,
+) -> Result<RunStats, EmulatorError> {
+    let start_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(OFFLINE_EPOCH_NS, |d| d.as_nanos() as i64);
+    let mut fleet = cfg.build(scenario, start_ns)?;
+    let session = repoint_bus::open(bus).await?;
+    let enc: Encoding = cfg.encoding.into();
+    let mut publishers = Vec::new();
+    let mut event_pubs = Vec::new();
+    for sw in &fleet {
+        let mut per_bearer = Vec::new();
+        for b in 1..=sw.sim().bearers().len() {
+            per_bearer.push(telemetry_publisher(&session, keys::telemetry(&sw.site, &sw.id, b as u8), enc).await?);
+        }
+        publishers.push(per_bearer);
+        event_pubs.push(
+            session
+                .declare_publisher(keys::events(&sw.site, &sw.id))
+                .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+                .await
+                .map_err(|e| EmulatorError::Bus(e.to_string()))?,
+        );
+    }
+    let commands = session
+        .declare_subscriber("repoint/*/*/command")
+        .with(zenoh::handlers::FifoChannel::new(256))
+        .await
+        .map_err(|e| EmulatorError::Bus(e.to_string()))?;
+    let period = Duration::from_secs_f64(cfg.batch_samples as f64 / cfg.rate_hz);
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+    let began = Instant::now();
+    let mut stats = RunStats::default();
+    let mut out = Output::default();
+    tokio::pin!(stop);
+    loop {
+        tokio::select! {
+            _ = &mut stop => break,
+            t = tick.tick() => {
+                if t.elapsed() > period {
+                    stats.overruns += 1;
+                }
+            }
+        }
+        if duration.is_some_and(|d| began.elapsed() >= d) {
+            break;
+        }
+        while let Ok(Some(sample)) = commands.try_recv() {
+            handle_command(&mut fleet, &sample, &mut stats);
+        }
+        for (i, sw) in fleet.iter_mut().enumerate() {
+            for _ in 0..cfg.batch_samples {
+                sw.step(&mut out)?;
+            }
+            for batch in &out.batches {
+                stats.batches += 1;
+                stats.samples += batch.samples.len() as u64;
+                let payload = encode_telemetry(batch, enc);
+                publishers[i][usize::from(batch.bearer) - 1]
+                    .put(payload)
+                    .await
+                    .map_err(|e| EmulatorError::Bus(e.to_string()))?;
+            }
+            for ev in &out.events {
+                stats.events += 1;
+                let payload = serde_json::to_vec(ev).unwrap_or_default();
+                event_pubs[i]
+                    .put(payload)
+                    .await
+                    .map_err(|e| EmulatorError::Bus(e.to_string()))?;
+            }
+            out.clear();
+        }
+    }
+    for p in publishers.into_iter().flatten() {
+        let _ = p.undeclare().await;
+    }
+    let _ = session.close().await;
+    Ok(stats)
+}
+
+fn handle_command(fleet: &mut [EmulatedSwitch], sample: &zenoh::sample::Sample, stats: &mut RunStats) {
+    let key = repoint_api::Key::parse(sample.key_expr().as_str());
+    let msg = CommandMessage::decode(&sample.payload().to_bytes());
+    match (key, msg) {
+        (Ok(repoint_api::Key::Command { site, switch }), Ok(cmd)) => {
+            match fleet.iter_mut().find(|s| s.site == site && s.id == switch) {
+                Some(sw) => {
+                    sw.request_throw(cmd.throw_to, Some(cmd.request_id));
+                    stats.commands += 1;
+                }
+                None => stats.rejected_commands += 1,
+            }
+        }
+        _ => stats.rejected_commands += 1,
+    }
+}

@@ -1,0 +1,154 @@
+//! Fault scenarios (TOML): what goes wrong, on which switch and bearer, from when,
+//! and how badly.
+//!
+//! ```toml
+//! [[fault]]
+//! switch = "sw-002"        # switch id
+//! bearer = 2               # from 1; not needed for supply_sag
+//! kind = "friction_rise"
+//! start_throw = 3          # from the 4th throw (0-based count of throws)
+//! ramp_throws = 10         # reaching its magnitude 10 throws later
+//! magnitude = 2.0          # kind-specific, see `FaultKind`
+//! ```
+
+use serde::{Deserialize, Serialize};
+
+use crate::sensors::Channel;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    /// Friction factor (cams, rack, gearhead) rising to `magnitude` (e.g. 2.0).
+    FrictionRise,
+    /// Backlash growing by `magnitude` metres (e.g. 0.002).
+    BacklashGrowth,
+    /// The bearer's drive trips: it stops working (magnitude unused).
+    BearerFailure,
+    /// An obstruction of `magnitude` N·m at `at_deg` of cam travel.
+    Obstruction,
+    /// Winding resistance factor rising to `magnitude` (e.g. 1.15).
+    ResistanceRise,
+    /// Supply voltage falling by `magnitude` volts, for the whole switch.
+    SupplySag,
+    /// The bearer's telemetry stops for `duration_s`.
+    SensorDropout,
+    /// `channel` freezes at its value for `duration_s`.
+    SensorStuck,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fault {
+    pub switch: String,
+    #[serde(default)]
+    pub bearer: Option<u8>,
+    pub kind: FaultKind,
+    #[serde(default)]
+    pub start_throw: u32,
+    #[serde(default)]
+    pub ramp_throws: u32,
+    #[serde(default)]
+    pub magnitude: f64,
+    /// Obstruction centre, degrees of cam travel.
+    #[serde(default)]
+    pub at_deg: Option<f64>,
+    /// Obstruction width, degrees (default 10).
+    #[serde(default)]
+    pub width_deg: Option<f64>,
+    /// Sensor faults: how long, s (default: to the end).
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    #[serde(default)]
+    pub channel: Option<Channel>,
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    #[serde(default, rename = "fault")]
+    pub faults: Vec<Fault>,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("scenario `{field}`: {reason}")]
+pub struct ScenarioError {
+    pub field: String,
+    pub reason: String,
+}
+
+impl Scenario {
+    pub fn from_toml(text: &str) -> Result<Self, ScenarioError> {
+        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError {
+            field: "file".into(),
+            reason: e.message().to_string(),
+        })?;
+        Ok(s)
+    }
+
+    /// Check every fault against the fleet's switch ids and bearer counts.
+    pub fn validate(&self, switches: &[(String, usize)]) -> Result<(), ScenarioError> {
+        for (i, f) in self.faults.iter().enumerate() {
+            let err = |field: &str, reason: String| ScenarioError {
+                field: format!("fault[{i}].{field}"),
+                reason,
+            };
+            let Some((_, bearers)) = switches.iter().find(|(id, _)| *id == f.switch) else {
+                let ids: Vec<_> = switches.iter().map(|(id, _)| id.as_str()).collect();
+                return Err(err(
+                    "switch",
+                    format!("no switch `{}` (have {})", f.switch, ids.join(", ")),
+                ));
+            };
+            let needs_bearer = f.kind != FaultKind::SupplySag;
+            match f.bearer {
+                None if needs_bearer => return Err(err("bearer", format!("{:?} needs a bearer", f.kind))),
+                Some(b) if b == 0 || usize::from(b) > *bearers => {
+                    return Err(err("bearer", format!("must be 1 to {bearers}, got {b}")));
+                }
+                _ => {}
+            }
+            let m = f.magnitude;
+            let ok = match f.kind {
+                FaultKind::FrictionRise => (1.0..=50.0).contains(&m),
+                FaultKind::ResistanceRise => (1.0..=5.0).contains(&m),
+                FaultKind::BacklashGrowth => (0.0..=0.02).contains(&m),
+                FaultKind::Obstruction => (0.0..=5000.0).contains(&m),
+                FaultKind::SupplySag => (0.0..=500.0).contains(&m),
+                FaultKind::BearerFailure | FaultKind::SensorDropout | FaultKind::SensorStuck => true,
+            };
+            if !ok || !m.is_finite() {
+                return Err(err(
+                    "magnitude",
+                    format!("{m} is not a sensible magnitude for {:?}", f.kind),
+                ));
+            }
+            if f.kind == FaultKind::Obstruction && !f.at_deg.is_some_and(|a| (0.0..=180.0).contains(&a)) {
+                return Err(err("at_deg", "an obstruction needs at_deg in [0, 180]".into()));
+            }
+            if f.kind == FaultKind::SensorStuck && f.channel.is_none() {
+                return Err(err(
+                    "channel",
+                    "a stuck sensor needs `current`, `motor_speed` or `cam_angle`".into(),
+                ));
+            }
+            if f.duration_s.is_some_and(|d| d.is_nan() || d <= 0.0) {
+                return Err(err("duration_s", "must be > 0".into()));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Fault {
+    /// How far the fault has developed at throw `throw` (0 before it starts, 1 at
+    /// full magnitude).
+    pub fn progress(&self, throw: u32) -> f64 {
+        if throw < self.start_throw {
+            0.0
+        } else if self.ramp_throws == 0 {
+            1.0
+        } else {
+            (f64::from(throw - self.start_throw + 1) / f64::from(self.ramp_throws)).min(1.0)
+        }
+    }
+}

@@ -1,0 +1,326 @@
+//! One emulated switch: the plant under its throw controller, sensors, faults, a
+//! throw schedule, commands; it turns its steps into telemetry batches and events.
+
+use std::collections::VecDeque;
+
+use repoint_api::{DriveStatus, Event, EventMessage, Position, Sample, TelemetryBatch};
+use repoint_plant::condition::{Condition, Obstruction};
+use repoint_plant::{LockState, Switch, SwitchSim};
+
+use crate::rng::Rng;
+use crate::scenario::{Fault, FaultKind};
+use crate::sensors::{BearerSensors, SensorParams};
+
+/// What one step produced.
+#[derive(Debug, Default)]
+pub struct Output {
+    pub batches: Vec<TelemetryBatch>,
+    pub events: Vec<EventMessage>,
+}
+
+impl Output {
+    pub fn clear(&mut self) {
+        self.batches.clear();
+        self.events.clear();
+    }
+}
+
+pub struct EmulatedSwitch {
+    pub site: String,
+    pub id: String,
+    sim: SwitchSim,
+    sensor_params: SensorParams,
+    sensors: Vec<BearerSensors>,
+    rng: Rng,
+    seq: Vec<u64>,
+    buffers: Vec<Vec<Sample>>,
+    batch_samples: usize,
+    faults: Vec<Fault>,
+    fault_started_s: Vec<Option<f64>>,
+    throws: u32,
+    throw_interval_s: f64,
+    next_throw_s: f64,
+    pending: VecDeque<(Position, Option<String>)>,
+    last_position: Position,
+    tripped: Vec<bool>,
+    nominal_supply_v: f64,
+    start_t_ns: i64,
+    step: u64,
+}
+
+fn position(l: LockState) -> Position {
+    match l {
+        LockState::Normal => Position::Normal,
+        LockState::Reverse => Position::Reverse,
+        LockState::Moving => Position::Moving,
+    }
+}
+
+impl EmulatedSwitch {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        site: String,
+        id: String,
+        switch: Switch,
+        rate_hz: f64,
+        batch_samples: usize,
+        sensor_params: SensorParams,
+        faults: Vec<Fault>,
+        seed: u64,
+        throw_interval_s: f64,
+        first_throw_s: f64,
+        start_t_ns: i64,
+    ) -> Result<Self, repoint_plant::ParamError> {
+        let n = switch.bearers.len();
+        let nominal_supply_v = switch.params.drive.supply_voltage_v;
+        let mut sim = SwitchSim::new(switch.clone(), &switch.all_bearers(), 1.0 / rate_hz)?;
+        for b in 0..n {
+            sim.set_condition(
+                b,
+                Condition {
+                    torque_ripple_fraction: sensor_params.torque_ripple_fraction,
+                    ..Condition::default()
+                },
+            )?;
+        }
+        let fault_count = faults.len();
+        Ok(Self {
+            site,
+            id,
+            sim,
+            sensors: vec![BearerSensors::new(); n],
+            sensor_params,
+            rng: Rng::new(seed),
+            seq: vec![0; n],
+            buffers: vec![Vec::with_capacity(batch_samples); n],
+            batch_samples,
+            faults,
+            fault_started_s: vec![None; fault_count],
+            throws: 0,
+            throw_interval_s,
+            next_throw_s: first_throw_s,
+            pending: VecDeque::new(),
+            last_position: Position::Normal,
+            tripped: vec![false; n],
+            nominal_supply_v,
+            start_t_ns,
+            step: 0,
+        })
+    }
+
+    pub fn sim(&self) -> &SwitchSim {
+        &self.sim
+    }
+
+    pub fn throws(&self) -> u32 {
+        self.throws
+    }
+
+    /// Queue a throw request (from a command message).
+    pub fn request_throw(&mut self, to: Position, request_id: Option<String>) {
+        self.pending.push_back((to, request_id));
+    }
+
+    fn t_ns(&self) -> i64 {
+        let period_ns = self.sim.dt_s() * 1e9;
+        self.start_t_ns + (self.step as f64 * period_ns) as i64
+    }
+
+    fn event(&self, event: Event) -> EventMessage {
+        EventMessage {
+            version: repoint_api::VERSION,
+            site: self.site.clone(),
+            switch: self.id.clone(),
+            t_ns: self.t_ns(),
+            event,
+        }
+    }
+
+    /// Apply the scenario's faults as they stand at the start of throw `self.throws`.
+    fn apply_faults(&mut self, out: &mut Output) -> Result<(), repoint_plant::ParamError> {
+        let n = self.sim.bearers().len();
+        let now = self.sim.time_s();
+        let ripple = self.sensor_params.torque_ripple_fraction;
+        let mut conditions = vec![
+            Condition {
+                torque_ripple_fraction: ripple,
+                ..Condition::default()
+            };
+            n
+        ];
+        let mut failed = vec![false; n];
+        let mut sag = 0.0;
+        for (k, f) in self.faults.iter().enumerate() {
+            let p = f.progress(self.throws);
+            if p <= 0.0 {
+                continue;
+            }
+            self.fault_started_s[k].get_or_insert(now);
+            let b = f.bearer.map_or(0, |b| usize::from(b) - 1);
+            let c = &mut conditions[b];
+            match f.kind {
+                FaultKind::FrictionRise => c.friction_factor *= 1.0 + p * (f.magnitude - 1.0),
+                FaultKind::ResistanceRise => c.resistance_factor *= 1.0 + p * (f.magnitude - 1.0),
+                FaultKind::BacklashGrowth => c.extra_backlash_m += p * f.magnitude,
+                FaultKind::Obstruction => {
+                    c.obstruction = Some(Obstruction {
+                        at_rad: f.at_deg.unwrap_or(90.0).to_radians(),
+                        width_rad: f.width_deg.unwrap_or(10.0).to_radians(),
+                        torque_nm: p * f.magnitude,
+                    });
+                }
+                FaultKind::BearerFailure => failed[b] = true,
+                FaultKind::SupplySag => sag += p * f.magnitude,
+                FaultKind::SensorDropout | FaultKind::SensorStuck => {}
+            }
+        }
+        for (b, c) in conditions.into_iter().enumerate() {
+            if *self.sim.condition(b) != c {
+                self.sim.set_condition(b, c)?;
+            }
+        }
+        if failed != self.tripped {
+            let working: Vec<usize> = (0..n).filter(|&b| !failed[b]).collect();
+            if !working.is_empty() {
+                self.sim.set_working(&working)?;
+            }
+            let changed: Vec<(usize, bool)> = failed
+                .iter()
+                .zip(&self.tripped)
+                .enumerate()
+                .filter(|(_, (a, b))| a != b)
+                .map(|(i, (&a, _))| (i, a))
+                .collect();
+            for (b, tripped) in changed {
+                out.events.push(self.event(Event::DriveFault {
+                    bearer: b as u8 + 1,
+                    tripped,
+                }));
+            }
+            self.tripped = failed;
+        }
+        self.sim.set_supply_voltage((self.nominal_supply_v - sag).max(0.0));
+        Ok(())
+    }
+
+    /// Whether sensor fault `k` is active now.
+    fn sensor_fault_active(&self, k: usize) -> bool {
+        let f = &self.faults[k];
+        self.fault_started_s[k].is_some_and(|t0| f.duration_s.is_none_or(|d| self.sim.time_s() < t0 + d))
+    }
+
+    fn start_throw_if_due(&mut self, out: &mut Output) -> Result<(), repoint_plant::ParamError> {
+        if self.sim.is_throwing() {
+            return Ok(());
+        }
+        let now = self.sim.time_s();
+        let (to, request_id) = match self.pending.pop_front() {
+            Some(req) => req,
+            None if now >= self.next_throw_s => {
+                self.next_throw_s = now + self.throw_interval_s;
+                let to = if self.sim.lock_state() == LockState::Reverse {
+                    Position::Normal
+                } else {
+                    Position::Reverse
+                };
+                (to, None)
+            }
+            None => return Ok(()),
+        };
+        let target = if to == Position::Reverse {
+            LockState::Reverse
+        } else {
+            LockState::Normal
+        };
+        if self.sim.lock_state() == target {
+            let locked = true;
+            out.events.push(self.event(Event::Detection { position: to, locked }));
+            return Ok(());
+        }
+        self.apply_faults(out)?;
+        self.sim.command_throw(target);
+        self.throws += 1;
+        out.events.push(self.event(Event::ThrowCommanded { to, request_id }));
+        Ok(())
+    }
+
+    /// Advance one sample period; completed batches and events go to `out`.
+    pub fn step(&mut self, out: &mut Output) -> Result<(), repoint_plant::ParamError> {
+        self.start_throw_if_due(out)?;
+        self.sim.step();
+        self.step += 1;
+        let t_ns = self.t_ns();
+        let pos = position(self.sim.lock_state());
+        if pos != self.last_position {
+            self.last_position = pos;
+            out.events.push(self.event(Event::Detection {
+                position: pos,
+                locked: pos != Position::Moving,
+            }));
+        }
+        let period = self.sim.dt_s();
+        let supply = self.sim.supply_voltage_v();
+        let limit = self.sim.switch().params.drive.current_limit_a;
+        for b in 0..self.sensors.len() {
+            self.seq[b] += 1;
+            let mut dropout = false;
+            let mut stuck = None;
+            for (k, f) in self.faults.iter().enumerate() {
+                if f.bearer.map(usize::from) == Some(b + 1) && self.sensor_fault_active(k) {
+                    match f.kind {
+                        FaultKind::SensorDropout => dropout = true,
+                        FaultKind::SensorStuck => stuck = f.channel,
+                        _ => {}
+                    }
+                }
+            }
+            let state = &self.sim.bearers()[b];
+            let status = if self.tripped[b] {
+                DriveStatus::Tripped
+            } else if !self.sim.is_throwing() {
+                DriveStatus::Idle
+            } else if state.motor.current_a.abs() >= 0.98 * limit {
+                DriveStatus::CurrentLimit
+            } else {
+                DriveStatus::Running
+            };
+            let sensors = &mut self.sensors[b];
+            match (stuck, sensors.stuck) {
+                (None, Some(_)) => sensors.stuck = None,
+                (Some(ch), None) => {
+                    let last = sensors
+                        .last
+                        .as_ref()
+                        .map_or(0.0, |s| BearerSensors::current_value(s, ch));
+                    sensors.stuck = Some((ch, last));
+                }
+                _ => {}
+            }
+            let sample = sensors.measure(
+                &self.sensor_params,
+                &mut self.rng,
+                state,
+                self.seq[b],
+                t_ns,
+                period,
+                supply,
+                status,
+            );
+            if dropout {
+                continue; // the drive counts on; the gap shows in `seq`
+            }
+            self.buffers[b].push(sample);
+            if self.buffers[b].len() >= self.batch_samples {
+                let samples = std::mem::replace(&mut self.buffers[b], Vec::with_capacity(self.batch_samples));
+                out.batches.push(TelemetryBatch {
+                    version: repoint_api::VERSION,
+                    site: self.site.clone(),
+                    switch: self.id.clone(),
+                    bearer: b as u8 + 1,
+                    samples,
+                });
+            }
+        }
+        Ok(())
+    }
+}
