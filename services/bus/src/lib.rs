@@ -9,6 +9,7 @@ use repoint_api::{ApiError, Encoding, TelemetryBatch, decode_telemetry};
 use serde::{Deserialize, Serialize};
 use zenoh::Session;
 use zenoh::handlers::FifoChannelHandler;
+pub use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh_ext::{
     AdvancedPublisher, AdvancedPublisherBuilderExt, AdvancedSubscriber, AdvancedSubscriberBuilderExt, CacheConfig,
@@ -119,15 +120,19 @@ pub fn zenoh_encoding(enc: Encoding) -> zenoh::bytes::Encoding {
 }
 
 /// A telemetry publisher for one key: cached for late joiners, with sample-miss
-/// detection and heartbeats so subscribers can recover gaps.
+/// detection and heartbeats so subscribers can recover gaps. Live publishers use
+/// `CongestionControl::Drop` (a slow subscriber must not stall a switch; it
+/// recovers from the cache); a bulk transfer may `Block`.
 pub async fn telemetry_publisher(
     session: &Session,
     key: String,
     enc: Encoding,
+    congestion: CongestionControl,
 ) -> Result<AdvancedPublisher<'static>, BusError> {
     session
         .declare_publisher(key)
         .encoding(zenoh_encoding(enc))
+        .congestion_control(congestion)
         .cache(CacheConfig::default().max_samples(CACHE_BATCHES))
         .sample_miss_detection(MissDetectionConfig::default().heartbeat(HEARTBEAT))
         .publisher_detection()

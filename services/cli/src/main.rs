@@ -352,6 +352,7 @@ fn run(cli: Cli) -> Result<()> {
                 &out,
                 duration.map(Duration::from_secs_f64),
                 None,
+                true,
                 ctrl_c(),
             ))?;
             println!("{}", serde_json::to_string(&stats)?);

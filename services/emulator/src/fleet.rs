@@ -4,6 +4,7 @@
 use std::time::{Duration, Instant};
 
 use repoint_api::{CommandMessage, Encoding, EventMessage, TelemetryBatch, encode_telemetry, keys};
+use repoint_bus::CongestionControl;
 use repoint_bus::{BusConfig, telemetry_publisher};
 use serde::{Deserialize, Serialize};
 
@@ -194,7 +195,15 @@ pub async fn run_online(
     for sw in &fleet {
         let mut per_bearer = Vec::new();
         for b in 1..=sw.sim().bearers().len() {
-            per_bearer.push(telemetry_publisher(&session, keys::telemetry(&sw.site, &sw.id, b as u8), enc).await?);
+            per_bearer.push(
+                telemetry_publisher(
+                    &session,
+                    keys::telemetry(&sw.site, &sw.id, b as u8),
+                    enc,
+                    CongestionControl::Drop,
+                )
+                .await?,
+            );
         }
         publishers.push(per_bearer);
         event_pubs.push(

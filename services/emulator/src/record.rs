@@ -147,11 +147,18 @@ pub async fn record(
     path: &Path,
     duration: Option<Duration>,
     max_messages: Option<u64>,
+    progress: bool,
     stop: impl std::future::Future<Output = ()>,
 ) -> Result<RecordStats, EmulatorError> {
     let session = repoint_bus::open(bus).await?;
     let sub = repoint_bus::telemetry_subscriber(&session, key_expr).await?;
     let mut rec = Recorder::create(path)?;
+    let bar = if progress {
+        indicatif::ProgressBar::new_spinner()
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let mut keys = std::collections::HashSet::new();
     let mut stats = RecordStats::default();
     let deadline = duration.map(|d| Instant::now() + d);
     tokio::pin!(stop);
@@ -174,6 +181,15 @@ pub async fn record(
         let publish = publish_time(&key, &encoding, &payload, log);
         stats.messages += 1;
         stats.bytes += payload.len() as u64;
+        if progress && (keys.insert(key.clone()) || stats.messages % 100 == 0) {
+            bar.set_message(format!(
+                "{} messages ({} bytes) from {} keys",
+                stats.messages,
+                stats.bytes,
+                keys.len()
+            ));
+            bar.tick();
+        }
         rec.write(&Recorded {
             key,
             encoding,
@@ -182,6 +198,7 @@ pub async fn record(
             publish_time_ns: publish,
         })?;
     }
+    bar.finish();
     rec.finish()?;
     let _ = session.close().await;
     Ok(stats)

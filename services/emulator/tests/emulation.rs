@@ -165,3 +165,23 @@ fn faults_take_effect_as_the_scenario_says() {
     let e = cfg.build(&bad, OFFLINE_EPOCH_NS).err().expect("refused");
     assert!(e.to_string().contains("fault[0].switch"), "{e}");
 }
+
+#[test]
+fn the_shipped_scenario_is_valid_and_runs() {
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/every-fault.toml")).expect("file");
+    let scenario = Scenario::from_toml(&text).expect("parses");
+    let cfg = FleetConfig {
+        switches: 3,
+        throw_interval_s: 3.0,
+        ..FleetConfig::default()
+    };
+    let (batches, events, _) = run(&cfg, &scenario, 25.0);
+    assert!(events.iter().any(|e| e.switch == "sw-003"
+        && e.event
+            == Event::DriveFault {
+                bearer: 2,
+                tripped: true
+            }));
+    assert!(batches.len() > 20_000);
+}

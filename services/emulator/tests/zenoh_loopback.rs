@@ -5,6 +5,7 @@ use std::collections::BTreeSet;
 use std::time::Duration;
 
 use repoint_api::{DriveStatus, Encoding, Reason, Sample, TelemetryBatch, encode_telemetry, keys};
+use repoint_bus::CongestionControl;
 use repoint_bus::{BusConfig, decode, telemetry_publisher, telemetry_subscriber};
 use repoint_emulator::fleet::{EncodingName, FleetConfig};
 use repoint_emulator::{Scenario, record};
@@ -74,7 +75,9 @@ async fn round_trip_in_both_encodings() {
     let sub = telemetry_subscriber(&b, keys::ALL_TELEMETRY).await.expect("sub");
     for (bearer, enc) in [(1u8, Encoding::Json), (2, Encoding::Binary)] {
         let key = keys::telemetry("lab", "sw-001", bearer);
-        let p = telemetry_publisher(&a, key, enc).await.expect("pub");
+        let p = telemetry_publisher(&a, key, enc, CongestionControl::Drop)
+            .await
+            .expect("pub");
         wait_matched(&p).await;
         let sent = batch(bearer, 1, 10);
         p.put(encode_telemetry(&sent, enc)).await.expect("put");
@@ -90,9 +93,14 @@ async fn round_trip_in_both_encodings() {
 async fn a_late_joiner_gets_the_publishers_cache() {
     let port = free_port();
     let a = repoint_bus::open(&BusConfig::listen_on(port)).await.expect("session");
-    let p = telemetry_publisher(&a, keys::telemetry("lab", "sw-001", 1), Encoding::Binary)
-        .await
-        .expect("pub");
+    let p = telemetry_publisher(
+        &a,
+        keys::telemetry("lab", "sw-001", 1),
+        Encoding::Binary,
+        CongestionControl::Drop,
+    )
+    .await
+    .expect("pub");
     for k in 0..20u64 {
         p.put(encode_telemetry(&batch(1, 1 + 10 * k, 10), Encoding::Binary))
             .await
@@ -135,9 +143,14 @@ async fn a_subscriber_that_misses_samples_recovers_them_from_the_cache() {
     let a = repoint_bus::open(&client(port)).await.expect("publisher");
     let b = repoint_bus::open(&client(port)).await.expect("subscriber");
     let sub = telemetry_subscriber(&b, keys::ALL_TELEMETRY).await.expect("sub");
-    let p = telemetry_publisher(&a, keys::telemetry("lab", "sw-001", 1), Encoding::Binary)
-        .await
-        .expect("pub");
+    let p = telemetry_publisher(
+        &a,
+        keys::telemetry("lab", "sw-001", 1),
+        Encoding::Binary,
+        CongestionControl::Drop,
+    )
+    .await
+    .expect("pub");
     wait_matched(&p).await;
     p.put(encode_telemetry(&batch(1, 1, 10), Encoding::Binary))
         .await
@@ -249,6 +262,7 @@ async fn record_then_replay_reproduces_the_samples() {
             &path,
             Some(Duration::from_millis(2500)),
             None,
+            false,
             std::future::pending(),
         )
         .await
