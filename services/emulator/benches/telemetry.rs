@@ -142,8 +142,15 @@ where
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() {
+    // `cargo bench` passes --bench; `cargo test --all-targets` runs this binary
+    // without it, where a smoke check of one small run is enough.
     if std::env::args().any(|a| a == "--list") {
         println!("telemetry: bench");
+        return;
+    }
+    if !std::env::args().any(|a| a == "--bench") {
+        let batches = sample_batches(50);
+        assert!(!batches.is_empty());
         return;
     }
     let batches = sample_batches(500);
