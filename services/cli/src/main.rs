@@ -107,6 +107,28 @@ enum Command {
         #[command(flatten)]
         bus: BusArgs,
     },
+    /// Run the twin service (REST, Zenoh ingest, SQLite) until SIGINT or SIGTERM.
+    Serve {
+        /// TOML configuration; every key has a default (see deploy/repoint.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// The main job on embedded defaults: the service and an emulated fleet in one
+    /// process, one switch developing a fault.
+    Demo {
+        #[arg(long, default_value_t = 3)]
+        switches: usize,
+        /// Stop after this many seconds (default: until Ctrl-C).
+        #[arg(long)]
+        duration: Option<f64>,
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        http: String,
+        #[arg(long, default_value = "repoint-demo.sqlite")]
+        database: PathBuf,
+        /// Zenoh port on 127.0.0.1 the service listens on and the fleet connects to.
+        #[arg(long, default_value_t = 7447)]
+        zenoh_port: u16,
+    },
     /// Publish a recording again with its original timing.
     Replay {
         file: PathBuf,
@@ -357,6 +379,89 @@ fn run(cli: Cli) -> Result<()> {
             ))?;
             println!("{}", serde_json::to_string(&stats)?);
         }
+        Command::Serve { config } => {
+            init_logging();
+            let cfg = match config {
+                Some(path) => {
+                    let text =
+                        std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+                    repoint_twin::ServiceConfig::from_toml(&text)
+                        .with_context(|| format!("{} refused", path.display()))?
+                }
+                None => repoint_twin::ServiceConfig::default(),
+            };
+            runtime()?.block_on(repoint_twin::serve(cfg, shutdown_signal(), |addr| {
+                eprintln!("repoint-twin serving http://{addr}/api/v1/switches");
+            }))?;
+        }
+        Command::Demo {
+            switches,
+            duration,
+            http,
+            database,
+            zenoh_port,
+        } => {
+            init_logging();
+            let token = "demo-token-0123456789abcdef".to_string();
+            let fleet = FleetConfig {
+                switches,
+                throw_interval_s: 8.0,
+                ..FleetConfig::default()
+            };
+            let scenario = Scenario::from_toml(DEMO_SCENARIO)?;
+            let cfg = repoint_twin::ServiceConfig {
+                http_listen: http,
+                database,
+                auth_tokens: vec![token.clone()],
+                bus: repoint_bus::BusConfig::listen_on(zenoh_port),
+                switches: (0..switches)
+                    .map(|i| repoint_twin::config::SwitchRegistration {
+                        site: fleet.site_id(i),
+                        switch: FleetConfig::switch_id(i),
+                        preset: Some(fleet.preset.clone()),
+                        params: None,
+                        layout: None,
+                    })
+                    .collect(),
+                ..repoint_twin::ServiceConfig::default()
+            };
+            let rt = runtime()?;
+            rt.block_on(async move {
+                // Stop the fleet first, then the service, so nothing publishes into a
+                // closing session.
+                let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+                let (fleet_stop_tx, fleet_stop_rx) = tokio::sync::watch::channel(false);
+                let (fleet_done_tx, mut fleet_done_rx) = tokio::sync::watch::channel(false);
+                let stopper = async move {
+                    match duration {
+                        Some(d) => tokio::select! { _ = tokio::time::sleep(Duration::from_secs_f64(d)) => {}, _ = shutdown_signal() => {} },
+                        None => shutdown_signal().await,
+                    }
+                    let _ = fleet_stop_tx.send(true);
+                    let _ = tokio::time::timeout(Duration::from_secs(5), fleet_done_rx.wait_for(|d| *d)).await;
+                    let _ = stop_tx.send(true);
+                };
+                let wait = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+                    let _ = rx.wait_for(|s| *s).await;
+                };
+                let service = repoint_twin::serve(cfg, wait(stop_rx.clone()), |addr| {
+                    eprintln!("repoint demo: service on http://{addr}, fleet of {switches} switches on Zenoh tcp/127.0.0.1:{zenoh_port}");
+                    eprintln!("  sw-002 bearer 2 loses lubrication from its 3rd throw (friction x3 over 10 throws)");
+                    eprintln!("  try: curl -s http://{addr}/api/v1/switches");
+                    eprintln!("  changes need: -H 'Authorization: Bearer {token}'");
+                });
+                let emulator = async {
+                    tokio::time::sleep(Duration::from_millis(500)).await;
+                    let r = repoint_emulator::run_online(&fleet, &scenario, &repoint_bus::BusConfig::connect_to(zenoh_port), None, wait(fleet_stop_rx)).await;
+                    let _ = fleet_done_tx.send(true);
+                    r
+                };
+                let (s, e, ()) = tokio::join!(service, emulator, stopper);
+                s?;
+                e?;
+                anyhow::Ok(())
+            })?;
+        }
         Command::Replay { file, speed, fast, bus } => {
             let bus = bus.config(false);
             let speed = if fast { None } else { Some(speed) };
@@ -375,6 +480,40 @@ fn runtime() -> Result<tokio::runtime::Runtime> {
 async fn ctrl_c() {
     let _ = tokio::signal::ctrl_c().await;
 }
+
+/// SIGINT or SIGTERM.
+async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(s) => s,
+            Err(_) => return ctrl_c().await,
+        };
+        tokio::select! { _ = ctrl_c() => {}, _ = term.recv() => {} }
+    }
+    #[cfg(not(unix))]
+    ctrl_c().await;
+}
+
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn,zenoh_ext=warn,sqlx=warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+/// The demo's fault: sw-002 bearer 2 loses its lubrication.
+const DEMO_SCENARIO: &str = r#"
+[[fault]]
+switch = "sw-002"
+bearer = 2
+kind = "friction_rise"
+start_throw = 2
+ramp_throws = 10
+magnitude = 3.0
+"#;
 
 /// A switch from a file path, or from a preset name if no such file exists.
 fn load_switch(arg: &str) -> Result<Switch> {

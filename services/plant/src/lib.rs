@@ -13,6 +13,7 @@
 //! - [`control`]: drives and the throw controller
 //! - [`sim`]: time integration (linearly implicit Euler, see its docs)
 //! - [`condition`]: wear, faults and effects a real bearer has beyond its design
+//! - [`margins`]: torque margins under failure scenarios
 //! - [`quasi_static`]: loads and torques over the stroke, for actuator sizing
 //!
 //! No I/O, no async: everything here is a pure function of its inputs.
@@ -23,6 +24,7 @@ pub mod control;
 pub mod error;
 pub mod gearhead;
 pub mod linkage;
+pub mod margins;
 pub mod motor;
 pub mod presets;
 pub mod quasi_static;

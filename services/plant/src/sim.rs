@@ -103,8 +103,9 @@ impl EnergyLedger {
 enum Voltages<'a> {
     /// The switch's own drives and throw controller.
     Controller,
-    /// Measured terminal voltages, one per bearer (a twin replaying telemetry).
-    Given(&'a [f64]),
+    /// Measured terminal voltages, one per bearer, `None` for a bridge that is off
+    /// (a twin replaying telemetry).
+    Given(&'a [Option<f64>]),
 }
 
 /// Inputs to one implicit step of one drivetrain: what the drive and the rail do
@@ -140,6 +141,16 @@ pub struct ThrowSummary {
     pub peak_cam_torque_nm: Vec<f64>,
     /// Per bearer: the largest motor current magnitude, A.
     pub peak_current_a: Vec<f64>,
+}
+
+/// What a twin checkpoints: the state, not the switch's parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SimSnapshot {
+    pub t_s: f64,
+    pub working: Vec<usize>,
+    pub bearers: Vec<BearerState>,
+    pub conditions: Vec<Condition>,
+    pub ledger: EnergyLedger,
 }
 
 /// A switch and its state, advanced in fixed steps.
@@ -240,6 +251,34 @@ impl SwitchSim {
         };
         sim.rest_at(NORMAL_RAD);
         Ok(sim)
+    }
+
+    pub fn snapshot(&self) -> SimSnapshot {
+        SimSnapshot {
+            t_s: self.t_s,
+            working: self.supports.working.clone(),
+            bearers: self.bearers.clone(),
+            conditions: self.conditions.clone(),
+            ledger: self.ledger,
+        }
+    }
+
+    /// Continue from a snapshot of a simulation of the same switch.
+    pub fn restore(&mut self, s: &SimSnapshot) -> Result<(), ParamError> {
+        if s.bearers.len() != self.bearers.len() {
+            return Err(ParamError::new(
+                "snapshot.bearers",
+                format!("{} bearers, the switch has {}", s.bearers.len(), self.bearers.len()),
+            ));
+        }
+        self.set_working(&s.working)?;
+        for (b, c) in s.conditions.iter().enumerate() {
+            self.set_condition(b, *c)?;
+        }
+        self.bearers = s.bearers.clone();
+        self.t_s = s.t_s;
+        self.ledger = s.ledger;
+        Ok(())
     }
 
     /// Change which bearers are powered (a bearer fails, or is repaired). The rail's
@@ -419,9 +458,9 @@ impl SwitchSim {
         self.step_inner(Voltages::Controller);
     }
 
-    /// One step with the terminal voltages given (one per bearer; failed bearers'
-    /// entries are ignored).
-    pub fn step_with_voltages(&mut self, voltages_v: &[f64]) {
+    /// One step with the terminal voltages given (one per bearer, `None` for an
+    /// open circuit; failed bearers' entries are ignored).
+    pub fn step_with_voltages(&mut self, voltages_v: &[Option<f64>]) {
         self.step_inner(Voltages::Given(voltages_v));
     }
 
@@ -470,7 +509,7 @@ impl SwitchSim {
             let condition = &self.conditions[i];
             let b = &mut self.bearers[i];
             let voltage_v = match voltages {
-                Voltages::Given(v) => Some(v[i]),
+                Voltages::Given(v) => v[i],
                 Voltages::Controller => reference.map(|(r, takeup)| {
                     let u = ControlInputs {
                         reference: r,

@@ -217,3 +217,50 @@ fn a_bearer_failing_between_throws_moves_its_load_to_the_others() {
     assert_eq!(two.peak_current_a[2], 0.0);
     assert!(two.peak_current_a[1] > all.peak_current_a[1]);
 }
+
+#[test]
+fn margins_shrink_as_bearers_fail() {
+    use repoint_plant::margins::{Conditions, margins};
+    let sw = presets::case_study();
+    let at = Conditions {
+        supply_voltage_v: 110.0,
+        winding_temperature_c: 20.0,
+    };
+    let m = margins(&sw, at).expect("margins");
+    assert_eq!(m.len(), 7);
+    let all = &m[0];
+    let only3 = m.iter().find(|s| s.scenario.name == "only bearer 3").expect("scenario");
+    assert!(all.throw_in_target_time && only3.throw_in_target_time);
+    assert!(only3.bearers[0].min_margin_nm < all.bearers[2].min_margin_nm);
+    // A sagging supply or a hot motor costs margin; 40 V cannot throw in time on one bearer.
+    let weak = margins(
+        &sw,
+        Conditions {
+            supply_voltage_v: 40.0,
+            winding_temperature_c: 120.0,
+        },
+    )
+    .expect("margins");
+    let weak3 = weak
+        .iter()
+        .find(|s| s.scenario.name == "only bearer 3")
+        .expect("scenario");
+    assert!(!weak3.throw_in_target_time, "{weak3:?}");
+}
+
+#[test]
+fn a_snapshot_restores_the_same_trajectory() {
+    let mut a = sim(&[0, 1, 2], 1e-3);
+    a.command_throw(LockState::Reverse);
+    for _ in 0..500 {
+        a.step_with_voltages(&[Some(30.0), Some(30.0), Some(30.0)]);
+    }
+    let snap = a.snapshot();
+    let mut b = sim(&[0, 1, 2], 1e-3);
+    b.restore(&snap).expect("restores");
+    for _ in 0..300 {
+        a.step_with_voltages(&[Some(30.0), Some(30.0), Some(30.0)]);
+        b.step_with_voltages(&[Some(30.0), Some(30.0), Some(30.0)]);
+    }
+    assert_eq!(a.bearers(), b.bearers());
+}

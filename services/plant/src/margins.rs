@@ -1,0 +1,136 @@
+//! Torque margins: could the switch still throw in its target time, and how close
+//! to the limit does each bearer come, for each failure scenario?
+//!
+//! For a working set, along the throw trajectory (the controller's minimum-jerk
+//! move over the target time) each working bearer must give the quasi-static
+//! motor torque for its share of the rail load, plus the trajectory's inertia
+//! torque. Its drive can give `K_t · min(I_limit, (V_supply − K_v ω_m) / R(τ))`
+//! at the trajectory's motor speed `ω_m` (the supply, less back-emf, across the hot
+//! winding). The margin is available minus required; its minimum over the stroke,
+//! and where it occurs, is the answer. A negative minimum means the throw in the
+//! target time is not possible (the drive saturates and the throw runs late).
+
+use serde::Serialize;
+
+use crate::control::Trajectory;
+use crate::error::ParamError;
+use crate::quasi_static::{Direction, profile};
+use crate::switch::Switch;
+
+/// A failure scenario: which bearers work.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Scenario {
+    /// `all`, `without bearer N`, `only bearer N`.
+    pub name: String,
+    /// Working bearers, numbered from 1.
+    pub working: Vec<usize>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BearerMargin {
+    pub bearer: usize,
+    /// Minimum over the stroke of available minus required motor torque, N·m.
+    pub min_margin_nm: f64,
+    /// Cam angle where the minimum occurs, rad.
+    pub at_cam_angle_rad: f64,
+    pub required_nm: f64,
+    pub available_nm: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ScenarioMargin {
+    pub scenario: Scenario,
+    pub bearers: Vec<BearerMargin>,
+    /// Every working bearer keeps a positive margin along the whole stroke.
+    pub throw_in_target_time: bool,
+}
+
+/// Operating conditions the margins are computed at.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Conditions {
+    pub supply_voltage_v: f64,
+    pub winding_temperature_c: f64,
+}
+
+/// All scenarios of an N-bearer switch: all working, each N-1, each alone.
+pub fn scenarios(n: usize) -> Vec<Scenario> {
+    let mut out = vec![Scenario {
+        name: "all".into(),
+        working: (1..=n).collect(),
+    }];
+    if n > 1 {
+        for b in 1..=n {
+            out.push(Scenario {
+                name: format!("without bearer {b}"),
+                working: (1..=n).filter(|&k| k != b).collect(),
+            });
+        }
+        for b in 1..=n {
+            out.push(Scenario {
+                name: format!("only bearer {b}"),
+                working: vec![b],
+            });
+        }
+    }
+    out
+}
+
+/// Margins of every scenario for a throw normal to reverse.
+pub fn margins(switch: &Switch, at: Conditions) -> Result<Vec<ScenarioMargin>, ParamError> {
+    let points = 181;
+    let tr = Trajectory {
+        from_rad: 0.0,
+        to_rad: std::f64::consts::PI,
+        start_s: 0.0,
+        duration_s: switch.params.control.throw_time_s,
+    };
+    // Sample the trajectory in time; profile angles follow it.
+    let samples: Vec<(f64, f64, f64)> = (0..points)
+        .map(|k| tr.at(tr.duration_s * k as f64 / (points - 1) as f64))
+        .collect();
+    let angles: Vec<f64> = samples.iter().map(|s| s.0).collect();
+    let limit = switch.params.drive.current_limit_a;
+    let mut out = Vec::new();
+    for sc in scenarios(switch.bearers.len()) {
+        let working: Vec<usize> = sc.working.iter().map(|b| b - 1).collect();
+        let prof = profile(switch, &working, &angles, Direction::NormalToReverse)?;
+        let mut bearers = Vec::new();
+        for bp in &prof.bearers {
+            let b = &switch.bearers[bp.bearer - 1];
+            let (m, k) = (&b.motor, b.motor_per_cam());
+            let r = m.resistance_ohm(at.winding_temperature_c);
+            let inertia = m.rotor_inertia_kg_m2 + b.gearhead.input_inertia_kg_m2 + b.cam_side_inertia_kg_m2() / (k * k);
+            let mut best = BearerMargin {
+                bearer: bp.bearer,
+                min_margin_nm: f64::INFINITY,
+                at_cam_angle_rad: 0.0,
+                required_nm: 0.0,
+                available_nm: 0.0,
+            };
+            for (i, &(theta, omega, alpha)) in samples.iter().enumerate() {
+                let speed = omega * k;
+                let required = bp.motor_torque_nm[i] + inertia * alpha * k;
+                let available =
+                    m.torque_constant_nm_per_a * limit.min((at.supply_voltage_v - m.back_emf_v_s_per_rad * speed) / r);
+                let margin = available - required;
+                if margin < best.min_margin_nm {
+                    best = BearerMargin {
+                        bearer: bp.bearer,
+                        min_margin_nm: margin,
+                        at_cam_angle_rad: theta,
+                        required_nm: required,
+                        available_nm: available,
+                    };
+                }
+            }
+            bearers.push(best);
+        }
+        let ok = bearers.iter().all(|b| b.min_margin_nm > 0.0);
+        out.push(ScenarioMargin {
+            scenario: sc,
+            bearers,
+            throw_in_target_time: ok,
+        });
+    }
+    Ok(out)
+}

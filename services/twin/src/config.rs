@@ -1,0 +1,147 @@
+//! Service configuration (TOML). Every key has a default, so `repoint serve` runs
+//! with no file; `deploy/repoint.toml` documents each key.
+
+use std::path::PathBuf;
+
+use repoint_bus::BusConfig;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServiceConfig {
+    /// REST listen address.
+    pub http_listen: String,
+    /// SQLite database file (created if missing).
+    pub database: PathBuf,
+    /// Telemetry key space this instance ingests (split a fleet by site here).
+    pub telemetry_key: String,
+    /// Event key space.
+    pub events_key: String,
+    /// Bearer tokens allowed to change things (register, decommission, acknowledge).
+    pub auth_tokens: Vec<String>,
+    /// Telemetry sample rate the twins step at, Hz.
+    pub sample_rate_hz: f64,
+    /// Batches each twin's queue holds before ingest drops (and counts) new ones.
+    pub twin_queue_batches: usize,
+    /// Rows the store writer commits per transaction at most, and the longest it
+    /// waits to fill one, ms.
+    pub store_batch_rows: usize,
+    pub store_flush_ms: u64,
+    /// Store queue depth (messages) before twins wait for the writer.
+    pub store_queue: usize,
+    /// Keep raw telemetry this long, hours; older rows become one-second means.
+    pub raw_retention_hours: f64,
+    /// Keep one-second means this long, days.
+    pub downsampled_retention_days: f64,
+    /// How often retention runs, and twins checkpoint, s.
+    pub maintenance_interval_s: f64,
+    pub checkpoint_interval_s: f64,
+    pub bus: BusConfig,
+    /// Switches registered at start-up (in addition to those stored).
+    pub switches: Vec<SwitchRegistration>,
+}
+
+/// A switch to host: where it is and what it is (a preset, or full parameters).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SwitchRegistration {
+    pub site: String,
+    pub switch: String,
+    /// A preset name (`repoint presets`); ignored if `params` is given.
+    #[serde(default)]
+    pub preset: Option<String>,
+    /// Full switch parameters, as in a switch file.
+    #[serde(default)]
+    #[schema(value_type = Option<Object>)]
+    pub params: Option<serde_json::Value>,
+    /// Override the layout of the preset or parameters (`offset` or `y`).
+    #[serde(default)]
+    pub layout: Option<String>,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        Self {
+            http_listen: "127.0.0.1:8080".into(),
+            database: "repoint.sqlite".into(),
+            telemetry_key: repoint_api::keys::ALL_TELEMETRY.into(),
+            events_key: "repoint/*/*/events".into(),
+            auth_tokens: vec![],
+            sample_rate_hz: 1000.0,
+            twin_queue_batches: 512,
+            store_batch_rows: 5000,
+            store_flush_ms: 200,
+            store_queue: 256,
+            raw_retention_hours: 24.0,
+            downsampled_retention_days: 365.0,
+            maintenance_interval_s: 60.0,
+            checkpoint_interval_s: 10.0,
+            bus: BusConfig::default(),
+            switches: vec![],
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("configuration `{field}`: {reason}")]
+pub struct ConfigError {
+    pub field: String,
+    pub reason: String,
+}
+
+impl ServiceConfig {
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let c: ServiceConfig = toml::from_str(text).map_err(|e| ConfigError {
+            field: "file".into(),
+            reason: e.message().to_string(),
+        })?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |field: &str, reason: String| {
+            Err(ConfigError {
+                field: field.into(),
+                reason,
+            })
+        };
+        if self.http_listen.parse::<std::net::SocketAddr>().is_err() {
+            return bad(
+                "http_listen",
+                format!("`{}` is not an address like 127.0.0.1:8080", self.http_listen),
+            );
+        }
+        if !(100.0..=10_000.0).contains(&self.sample_rate_hz) {
+            return bad(
+                "sample_rate_hz",
+                format!("must be 100 to 10000, got {}", self.sample_rate_hz),
+            );
+        }
+        if self.twin_queue_batches == 0 || self.store_queue == 0 || self.store_batch_rows == 0 {
+            return bad("twin_queue_batches", "queues and batches must be > 0".into());
+        }
+        if self.store_batch_rows > 100_000 {
+            return bad("store_batch_rows", "at most 100000".into());
+        }
+        for (field, v) in [
+            ("raw_retention_hours", self.raw_retention_hours),
+            ("downsampled_retention_days", self.downsampled_retention_days),
+            ("maintenance_interval_s", self.maintenance_interval_s),
+            ("checkpoint_interval_s", self.checkpoint_interval_s),
+        ] {
+            if v.is_nan() || v <= 0.0 {
+                return bad(field, format!("must be > 0, got {v}"));
+            }
+        }
+        for (i, t) in self.auth_tokens.iter().enumerate() {
+            if t.len() < 16 {
+                return bad(
+                    &format!("auth_tokens[{i}]"),
+                    "tokens must be at least 16 characters".into(),
+                );
+            }
+        }
+        Ok(())
+    }
+}

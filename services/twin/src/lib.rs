@@ -1,0 +1,108 @@
+//! The twin service: a twin per installed switch, fed by telemetry over Zenoh,
+//! history in SQLite, answers over REST.
+//!
+//! ```text
+//! Zenoh --> ingest (decode, validate, count) --try_send--> twin actor per switch
+//!   (model step per sample, residuals, throws) --> store writer (batched SQLite)
+//!                                              \-> status snapshot (watch) <-- REST
+//! ```
+//!
+//! Overload: each twin has a bounded queue; when it is full, ingest drops the new
+//! batch and counts it (`repoint_ingest_dropped_total{cause="overload"}`); twins
+//! wait for the store writer's bounded queue, so a slow disk backs up into twin
+//! queues and shows as drops, never as memory growth.
+
+pub mod config;
+pub mod metrics;
+pub mod rest;
+pub mod service;
+pub mod store;
+pub mod twin;
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering::Relaxed;
+
+pub use config::ServiceConfig;
+pub use service::Service;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("{0}")]
+    Config(String),
+    #[error(transparent)]
+    Store(#[from] store::StoreError),
+    #[error(transparent)]
+    Bus(#[from] repoint_bus::BusError),
+    #[error("invalid registration {0}")]
+    Registration(service::RegistrationError),
+    #[error("cannot listen for HTTP on {addr}: {detail}")]
+    Http { addr: String, detail: String },
+}
+
+/// Run the service until `shutdown` resolves; then stop ingest, checkpoint every
+/// twin and flush the store. `on_ready` receives the bound HTTP address.
+pub async fn serve(
+    config: ServiceConfig,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+    on_ready: impl FnOnce(std::net::SocketAddr),
+) -> Result<(), ServeError> {
+    config.validate().map_err(|e| ServeError::Config(e.to_string()))?;
+    let listener = tokio::net::TcpListener::bind(&config.http_listen)
+        .await
+        .map_err(|e| ServeError::Http {
+            addr: config.http_listen.clone(),
+            detail: e.to_string(),
+        })?;
+    let addr = listener.local_addr().map_err(|e| ServeError::Http {
+        addr: config.http_listen.clone(),
+        detail: e.to_string(),
+    })?;
+    let (service, writer) = Service::start(config.clone()).await?;
+    let session = repoint_bus::open(&config.bus).await?;
+    let sub = repoint_bus::telemetry_subscriber(&session, &config.telemetry_key).await?;
+    let ingest = {
+        let svc = service.clone();
+        tokio::spawn(async move {
+            while let Ok(sample) = sub.recv_async().await {
+                match repoint_bus::decode(&sample) {
+                    Ok(batch) => svc.route(batch).await,
+                    Err(e) => {
+                        svc.metrics.reject(e.reason);
+                        tracing::debug!("refused telemetry on {}: {e}", sample.key_expr());
+                    }
+                }
+            }
+        })
+    };
+    let maintenance = tokio::spawn(service.clone().maintenance());
+    let state = Arc::new(rest::AppState {
+        service: service.clone(),
+        ready: Default::default(),
+    });
+    state.ready.store(true, Relaxed);
+    on_ready(addr);
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let app = rest::router(state.clone());
+    let http = tokio::spawn(async move {
+        axum::serve(listener, app)
+            .with_graceful_shutdown(async move {
+                let _ = stop_rx.await;
+            })
+            .await
+    });
+    shutdown.await;
+    tracing::info!("shutting down: stopping ingest, checkpointing twins, flushing the store");
+    state.ready.store(false, Relaxed);
+    ingest.abort();
+    maintenance.abort();
+    let _ = session.close().await;
+    service.flush().await;
+    let _ = stop_tx.send(());
+    let _ = http.await;
+    drop(state);
+    if let Ok(svc) = Arc::try_unwrap(service) {
+        drop(svc); // closes the store queue; the writer drains and exits
+        let _ = writer.await;
+    }
+    Ok(())
+}

@@ -1,0 +1,155 @@
+//! Counters and gauges, rendered in the Prometheus text format at `/metrics`.
+
+use std::fmt::Write;
+use std::sync::atomic::{AtomicI64, AtomicU64, Ordering::Relaxed};
+
+use repoint_api::Reason;
+
+/// Upper bounds of the REST latency histogram, s.
+const LATENCY_BUCKETS_S: [f64; 10] = [0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0];
+
+#[derive(Default)]
+pub struct Metrics {
+    pub batches: AtomicU64,
+    pub samples: AtomicU64,
+    rejects: [AtomicU64; Reason::ALL.len()],
+    /// Valid telemetry for a switch this instance does not host.
+    pub unregistered: AtomicU64,
+    /// Batches dropped because a twin's queue was full (overload).
+    pub dropped_overload: AtomicU64,
+    pub rows_written: AtomicU64,
+    pub store_errors: AtomicU64,
+    pub twins: AtomicI64,
+    /// Newest sample time seen by ingest, ns.
+    pub last_sample_t_ns: AtomicI64,
+    pub http_requests: AtomicU64,
+    latency: [AtomicU64; LATENCY_BUCKETS_S.len() + 1],
+    latency_sum_us: AtomicU64,
+}
+
+impl Metrics {
+    pub fn reject(&self, reason: Reason) {
+        let i = Reason::ALL.iter().position(|r| *r == reason).unwrap_or(0);
+        self.rejects[i].fetch_add(1, Relaxed);
+    }
+
+    pub fn rejects(&self, reason: Reason) -> u64 {
+        Reason::ALL
+            .iter()
+            .position(|r| *r == reason)
+            .map_or(0, |i| self.rejects[i].load(Relaxed))
+    }
+
+    pub fn observe_http(&self, seconds: f64) {
+        self.http_requests.fetch_add(1, Relaxed);
+        let i = LATENCY_BUCKETS_S
+            .iter()
+            .position(|b| seconds <= *b)
+            .unwrap_or(LATENCY_BUCKETS_S.len());
+        self.latency[i].fetch_add(1, Relaxed);
+        self.latency_sum_us.fetch_add((seconds * 1e6) as u64, Relaxed);
+    }
+
+    /// Ingest lag: now minus the newest sample's time, s.
+    pub fn lag_s(&self, now_ns: i64) -> f64 {
+        let last = self.last_sample_t_ns.load(Relaxed);
+        if last == 0 { 0.0 } else { (now_ns - last) as f64 * 1e-9 }
+    }
+
+    pub fn render(&self, now_ns: i64) -> String {
+        let mut s = String::new();
+        let mut c = |name: &str, help: &str, kind: &str, lines: Vec<(String, String)>| {
+            let _ = writeln!(s, "# HELP {name} {help}\n# TYPE {name} {kind}");
+            for (labels, v) in lines {
+                let _ = writeln!(s, "{name}{labels} {v}");
+            }
+        };
+        let one = |v: u64| vec![(String::new(), v.to_string())];
+        c(
+            "repoint_ingest_batches_total",
+            "Telemetry batches accepted.",
+            "counter",
+            one(self.batches.load(Relaxed)),
+        );
+        c(
+            "repoint_ingest_samples_total",
+            "Bearer-samples accepted.",
+            "counter",
+            one(self.samples.load(Relaxed)),
+        );
+        c(
+            "repoint_ingest_rejects_total",
+            "Telemetry refused, by reason.",
+            "counter",
+            Reason::ALL
+                .iter()
+                .enumerate()
+                .map(|(i, r)| {
+                    (
+                        format!("{{reason=\"{}\"}}", r.as_str()),
+                        self.rejects[i].load(Relaxed).to_string(),
+                    )
+                })
+                .collect(),
+        );
+        c(
+            "repoint_ingest_dropped_total",
+            "Valid telemetry not processed, by cause.",
+            "counter",
+            vec![
+                (
+                    "{cause=\"overload\"}".into(),
+                    self.dropped_overload.load(Relaxed).to_string(),
+                ),
+                (
+                    "{cause=\"unregistered\"}".into(),
+                    self.unregistered.load(Relaxed).to_string(),
+                ),
+            ],
+        );
+        c(
+            "repoint_ingest_lag_seconds",
+            "Now minus the newest sample's time.",
+            "gauge",
+            vec![(String::new(), format!("{:.3}", self.lag_s(now_ns)))],
+        );
+        c(
+            "repoint_store_rows_total",
+            "Telemetry rows committed.",
+            "counter",
+            one(self.rows_written.load(Relaxed)),
+        );
+        c(
+            "repoint_store_errors_total",
+            "Failed store transactions.",
+            "counter",
+            one(self.store_errors.load(Relaxed)),
+        );
+        c(
+            "repoint_twins",
+            "Twins hosted.",
+            "gauge",
+            vec![(String::new(), self.twins.load(Relaxed).to_string())],
+        );
+        let mut cumulative = 0;
+        let mut lines = Vec::new();
+        for (i, b) in LATENCY_BUCKETS_S.iter().enumerate() {
+            cumulative += self.latency[i].load(Relaxed);
+            lines.push((format!("_bucket{{le=\"{b}\"}}"), cumulative.to_string()));
+        }
+        cumulative += self.latency[LATENCY_BUCKETS_S.len()].load(Relaxed);
+        lines.push(("_bucket{le=\"+Inf\"}".into(), cumulative.to_string()));
+        lines.push((
+            "_sum".into(),
+            format!("{:.6}", self.latency_sum_us.load(Relaxed) as f64 * 1e-6),
+        ));
+        lines.push(("_count".into(), cumulative.to_string()));
+        c(
+            "repoint_http_request_duration_seconds",
+            "REST latency.",
+            "histogram",
+            lines,
+        );
+        s
+    }
+}

@@ -1,0 +1,481 @@
+//! REST API, versioned under `/api/v1`, with an OpenAPI document generated from
+//! the handlers. Errors are `application/problem+json`; every change needs a
+//! bearer token from the configuration (compared in constant time).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+use std::time::Instant;
+
+use axum::extract::{Path, Query, Request, State};
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::{Json, Router};
+use serde::{Deserialize, Serialize};
+use subtle::ConstantTimeEq;
+use utoipa::{OpenApi, ToSchema};
+
+use crate::config::SwitchRegistration;
+use crate::service::{Service, now_ns};
+use crate::store::{QUANTITIES, ThrowRecord};
+use crate::twin::TwinStatus;
+
+pub struct AppState {
+    pub service: Arc<Service>,
+    pub ready: AtomicBool,
+}
+
+type St = State<Arc<AppState>>;
+
+/// RFC 9457 problem details.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Problem {
+    #[serde(rename = "type")]
+    pub kind: String,
+    pub title: String,
+    pub status: u16,
+    pub detail: String,
+}
+
+fn problem(status: StatusCode, title: &str, detail: impl Into<String>) -> Response {
+    let body = Problem {
+        kind: "about:blank".into(),
+        title: title.into(),
+        status: status.as_u16(),
+        detail: detail.into(),
+    };
+    let mut r = (status, Json(body)).into_response();
+    r.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/problem+json"),
+    );
+    r
+}
+
+fn not_found(site: &str, switch: &str) -> Response {
+    problem(
+        StatusCode::NOT_FOUND,
+        "unknown switch",
+        format!("no switch {site}/{switch} is hosted here"),
+    )
+}
+
+#[derive(Serialize, ToSchema)]
+pub struct SwitchSummary {
+    pub site: String,
+    pub switch: String,
+    pub preset: Option<String>,
+    pub bearers: usize,
+    /// `ok`, `degraded`, `fault` or `unknown` (no telemetry yet).
+    pub health: String,
+    #[schema(value_type = String)]
+    pub position: repoint_plant::LockState,
+    pub in_throw: bool,
+    pub throws: u64,
+    /// Seconds since the newest sample, if any.
+    pub staleness_s: Option<f64>,
+}
+
+#[derive(Serialize, ToSchema)]
+pub struct SwitchDetail {
+    pub registration: SwitchRegistration,
+    pub status: TwinStatus,
+}
+
+#[derive(Serialize, ToSchema)]
+pub struct Health {
+    pub site: String,
+    pub switch: String,
+    pub status: String,
+    /// Named causes, e.g. "bearer 2: drive tripped".
+    pub causes: Vec<String>,
+    pub twin: TwinStatus,
+}
+
+#[derive(Serialize, ToSchema)]
+pub struct Margins {
+    pub site: String,
+    pub switch: String,
+    #[schema(value_type = Object)]
+    pub scenarios: serde_json::Value,
+    /// Where the numbers came from.
+    pub provenance: Provenance,
+}
+
+#[derive(Serialize, ToSchema)]
+pub struct Provenance {
+    pub model_version: String,
+    /// `quasi_static_registered_parameters` until the estimator (issue 5) makes them live.
+    pub source: String,
+    pub supply_voltage_v: f64,
+    pub winding_temperature_c: f64,
+}
+
+#[derive(Deserialize, utoipa::IntoParams)]
+pub struct ThrowsQuery {
+    /// Most recent first, at most this many (default 50, at most 1000).
+    pub limit: Option<i64>,
+}
+
+#[derive(Deserialize, utoipa::IntoParams)]
+pub struct HistoryQuery {
+    /// One of: terminal_voltage_v, current_a, motor_speed_rad_s, cam_angle_rad,
+    /// motor_temperature_c, gearhead_temperature_c, supply_voltage_v, model_current_a,
+    /// model_cam_torque_nm.
+    pub quantity: String,
+    /// Bearer number, from 1.
+    pub bearer: u8,
+    /// Range, UTC ns since the epoch (default: the last hour).
+    pub from_ns: Option<i64>,
+    pub to_ns: Option<i64>,
+    /// Buckets to average into (default 500, at most 10000).
+    pub points: Option<i64>,
+    /// `json` (default) or `csv`.
+    pub format: Option<String>,
+}
+
+#[derive(Serialize, ToSchema)]
+pub struct HistoryPoint {
+    pub t_ns: i64,
+    pub value: f64,
+    pub samples: i64,
+}
+
+fn health_of(s: &TwinStatus, now: i64) -> (String, Vec<String>) {
+    let mut causes = Vec::new();
+    let mut worst = 0;
+    let Some(last) = s.last_sample_t_ns else {
+        return ("unknown".into(), vec!["no telemetry yet".into()]);
+    };
+    let stale = (now - last) as f64 * 1e-9;
+    if stale > 10.0 {
+        causes.push(format!("no telemetry for {stale:.0} s"));
+        worst = worst.max(1);
+    }
+    for b in &s.bearers {
+        if b.drive_status == Some(repoint_api::DriveStatus::Tripped) {
+            causes.push(format!("bearer {}: drive tripped", b.bearer));
+            worst = 2;
+        }
+        let q = &b.quality;
+        let total = q.samples + q.missing;
+        if total > 0 && q.missing as f64 > 0.01 * total as f64 {
+            causes.push(format!(
+                "bearer {}: {} of {} samples missing",
+                b.bearer, q.missing, total
+            ));
+            worst = worst.max(1);
+        }
+    }
+    (["ok", "degraded", "fault"][worst].into(), causes)
+}
+
+#[utoipa::path(get, path = "/api/v1/switches", responses((status = 200, body = [SwitchSummary])))]
+async fn list_switches(State(st): St) -> Json<Vec<SwitchSummary>> {
+    let now = now_ns();
+    let reg = st.service.registry.read().await;
+    let mut out: Vec<SwitchSummary> = reg
+        .values()
+        .map(|h| {
+            let s = h.status.borrow().clone();
+            SwitchSummary {
+                site: s.site.clone(),
+                switch: s.switch.clone(),
+                preset: h.registration.preset.clone(),
+                bearers: s.bearers.len(),
+                health: health_of(&s, now).0,
+                position: s.position,
+                in_throw: s.in_throw,
+                throws: s.throws,
+                staleness_s: s.last_sample_t_ns.map(|t| (now - t) as f64 * 1e-9),
+            }
+        })
+        .collect();
+    out.sort_by(|a, b| (&a.site, &a.switch).cmp(&(&b.site, &b.switch)));
+    Json(out)
+}
+
+#[utoipa::path(post, path = "/api/v1/switches", request_body = SwitchRegistration,
+    responses((status = 201, description = "hosted"), (status = 401, body = Problem), (status = 422, body = Problem)),
+    security(("bearer" = [])))]
+async fn register(
+    State(st): St,
+    body: Result<Json<SwitchRegistration>, axum::extract::rejection::JsonRejection>,
+) -> Response {
+    let Json(reg) = match body {
+        Ok(b) => b,
+        Err(e) => return problem(StatusCode::UNPROCESSABLE_ENTITY, "invalid registration", e.body_text()),
+    };
+    match st.service.register(reg).await {
+        Ok(()) => StatusCode::CREATED.into_response(),
+        Err(crate::ServeError::Registration(e)) => {
+            problem(StatusCode::UNPROCESSABLE_ENTITY, "invalid registration", e.to_string())
+        }
+        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "registration failed", e.to_string()),
+    }
+}
+
+#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}", responses((status = 200, body = SwitchDetail), (status = 404, body = Problem)))]
+async fn get_switch(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
+    let reg = st.service.registry.read().await;
+    match reg.get(&(site.clone(), switch.clone())) {
+        Some(h) => Json(SwitchDetail {
+            registration: h.registration.clone(),
+            status: h.status.borrow().clone(),
+        })
+        .into_response(),
+        None => not_found(&site, &switch),
+    }
+}
+
+#[utoipa::path(delete, path = "/api/v1/switches/{site}/{switch}",
+    responses((status = 204, description = "decommissioned; history kept"), (status = 401, body = Problem), (status = 404, body = Problem)),
+    security(("bearer" = [])))]
+async fn decommission(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
+    match st.service.decommission(&site, &switch).await {
+        Ok(true) => StatusCode::NO_CONTENT.into_response(),
+        Ok(false) => not_found(&site, &switch),
+        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
+    }
+}
+
+#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/health", responses((status = 200, body = Health), (status = 404, body = Problem)))]
+async fn health(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
+    let reg = st.service.registry.read().await;
+    let Some(h) = reg.get(&(site.clone(), switch.clone())) else {
+        return not_found(&site, &switch);
+    };
+    let twin = h.status.borrow().clone();
+    let (status, causes) = health_of(&twin, now_ns());
+    Json(Health {
+        site,
+        switch,
+        status,
+        causes,
+        twin,
+    })
+    .into_response()
+}
+
+#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/margins", responses((status = 200, body = Margins), (status = 404, body = Problem)))]
+async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
+    let sw = {
+        let reg = st.service.registry.read().await;
+        match reg.get(&(site.clone(), switch.clone())) {
+            Some(h) => h.switch.clone(),
+            None => return not_found(&site, &switch),
+        }
+    };
+    let at = repoint_plant::margins::Conditions {
+        supply_voltage_v: sw.params.drive.supply_voltage_v,
+        winding_temperature_c: sw.params.ambient_temperature_c,
+    };
+    match repoint_plant::margins::margins(&sw, at) {
+        Ok(m) => Json(Margins {
+            site,
+            switch,
+            scenarios: serde_json::to_value(m).unwrap_or_default(),
+            provenance: Provenance {
+                model_version: format!("repoint-plant {}", env!("CARGO_PKG_VERSION")),
+                source: "quasi_static_registered_parameters".into(),
+                supply_voltage_v: at.supply_voltage_v,
+                winding_temperature_c: at.winding_temperature_c,
+            },
+        })
+        .into_response(),
+        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "model error", e.to_string()),
+    }
+}
+
+#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/throws", params(ThrowsQuery), responses((status = 200, body = [ThrowRecord])))]
+async fn throws(State(st): St, Path((site, switch)): Path<(String, String)>, Query(q): Query<ThrowsQuery>) -> Response {
+    let limit = q.limit.unwrap_or(50).clamp(1, 1000);
+    match st.service.store.throws(&site, &switch, limit).await {
+        Ok(t) => Json(t).into_response(),
+        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
+    }
+}
+
+#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/history", params(HistoryQuery),
+    responses((status = 200, body = [HistoryPoint], description = "JSON, or CSV with format=csv"), (status = 400, body = Problem)))]
+async fn history(
+    State(st): St,
+    Path((site, switch)): Path<(String, String)>,
+    q: Result<Query<HistoryQuery>, axum::extract::rejection::QueryRejection>,
+) -> Response {
+    let Query(q) = match q {
+        Ok(q) => q,
+        Err(e) => return problem(StatusCode::BAD_REQUEST, "invalid query", e.body_text()),
+    };
+    let Some((_, column)) = QUANTITIES.iter().find(|(name, _)| *name == q.quantity) else {
+        let names: Vec<_> = QUANTITIES.iter().map(|(n, _)| *n).collect();
+        return problem(
+            StatusCode::BAD_REQUEST,
+            "invalid query",
+            format!("quantity `{}` unknown; one of {}", q.quantity, names.join(", ")),
+        );
+    };
+    let to = q.to_ns.unwrap_or_else(now_ns);
+    let from = q.from_ns.unwrap_or(to - 3_600_000_000_000);
+    if from >= to {
+        return problem(StatusCode::BAD_REQUEST, "invalid query", "from_ns must be before to_ns");
+    }
+    let points = q.points.unwrap_or(500).clamp(1, 10_000);
+    let rows = match st
+        .service
+        .store
+        .history(&site, &switch, q.bearer, column, from, to, points)
+        .await
+    {
+        Ok(r) => r,
+        Err(e) => return problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
+    };
+    match q.format.as_deref() {
+        Some("csv") => {
+            let mut csv = format!("t_ns,{},samples\n", q.quantity);
+            for (t, v, n) in rows {
+                csv.push_str(&format!("{t},{v},{n}\n"));
+            }
+            ([(header::CONTENT_TYPE, "text/csv")], csv).into_response()
+        }
+        None | Some("json") => Json(
+            rows.into_iter()
+                .map(|(t_ns, value, samples)| HistoryPoint { t_ns, value, samples })
+                .collect::<Vec<_>>(),
+        )
+        .into_response(),
+        Some(other) => problem(
+            StatusCode::BAD_REQUEST,
+            "invalid query",
+            format!("format `{other}`: use json or csv"),
+        ),
+    }
+}
+
+#[utoipa::path(get, path = "/api/v1/alarms", responses((status = 200, body = Object)))]
+async fn alarms(State(st): St) -> Response {
+    let rows = sqlx::query_as::<_, (i64, String, String, Option<i64>, String, String, i64, Option<i64>, Option<i64>)>(
+        "SELECT id, site, switch, bearer, severity, cause, raised_ns, acknowledged_ns, cleared_ns FROM alarms ORDER BY raised_ns DESC LIMIT 500",
+    )
+    .fetch_all(&st.service.store.pool)
+    .await;
+    match rows {
+        Ok(r) => Json(
+            r.into_iter()
+                .map(|(id, site, switch, bearer, severity, cause, raised_ns, acknowledged_ns, cleared_ns)| {
+                    serde_json::json!({"id": id, "site": site, "switch": switch, "bearer": bearer, "severity": severity,
+                        "cause": cause, "raised_ns": raised_ns, "acknowledged_ns": acknowledged_ns, "cleared_ns": cleared_ns})
+                })
+                .collect::<Vec<_>>(),
+        )
+        .into_response(),
+        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
+    }
+}
+
+async fn livez() -> &'static str {
+    "ok"
+}
+
+async fn readyz(State(st): St) -> Response {
+    if st.ready.load(Relaxed) {
+        "ready".into_response()
+    } else {
+        problem(StatusCode::SERVICE_UNAVAILABLE, "starting", "not ready yet")
+    }
+}
+
+async fn metrics(State(st): St) -> Response {
+    (
+        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+        st.service.metrics.render(now_ns()),
+    )
+        .into_response()
+}
+
+struct BearerAuth;
+
+impl utoipa::Modify for BearerAuth {
+    fn modify(&self, api: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+        let c = api.components.get_or_insert_with(Default::default);
+        c.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
+        );
+    }
+}
+
+#[derive(OpenApi)]
+#[openapi(
+    info(title = "repoint-twin", description = "Digital twins of Repoint track switches: status, health, torque margins, throws, history."),
+    paths(list_switches, register, get_switch, decommission, health, margins, throws, history, alarms),
+    components(schemas(Problem, SwitchSummary, SwitchDetail, Health, Margins, Provenance, HistoryPoint, SwitchRegistration, ThrowRecord, TwinStatus)),
+    modifiers(&BearerAuth)
+)]
+pub struct ApiDoc;
+
+async fn openapi() -> Response {
+    Json(ApiDoc::openapi()).into_response()
+}
+
+async fn require_token(State(st): St, req: Request, next: Next) -> Response {
+    let given = req
+        .headers()
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "));
+    let ok = given.is_some_and(|g| {
+        // Compare against every token, in constant time, so timing tells nothing.
+        st.service.config.auth_tokens.iter().fold(0u8, |acc, t| {
+            acc | u8::from(bool::from(t.as_bytes().ct_eq(g.as_bytes())))
+        }) == 1
+    });
+    if ok {
+        next.run(req).await
+    } else {
+        problem(
+            StatusCode::UNAUTHORIZED,
+            "unauthorised",
+            "a valid bearer token is needed to change anything",
+        )
+    }
+}
+
+async fn timing(State(st): St, req: Request, next: Next) -> Response {
+    let began = Instant::now();
+    let r = next.run(req).await;
+    st.service.metrics.observe_http(began.elapsed().as_secs_f64());
+    r
+}
+
+pub fn router(state: Arc<AppState>) -> Router {
+    let changes = Router::new()
+        .route("/api/v1/switches", axum::routing::post(register))
+        .route("/api/v1/switches/{site}/{switch}", axum::routing::delete(decommission))
+        .route_layer(middleware::from_fn_with_state(state.clone(), require_token));
+    Router::new()
+        .route("/api/v1/switches", get(list_switches))
+        .route("/api/v1/switches/{site}/{switch}", get(get_switch))
+        .route("/api/v1/switches/{site}/{switch}/health", get(health))
+        .route("/api/v1/switches/{site}/{switch}/margins", get(margins))
+        .route("/api/v1/switches/{site}/{switch}/throws", get(throws))
+        .route("/api/v1/switches/{site}/{switch}/history", get(history))
+        .route("/api/v1/alarms", get(alarms))
+        .route("/api/v1/openapi.json", get(openapi))
+        .route("/livez", get(livez))
+        .route("/readyz", get(readyz))
+        .route("/metrics", get(metrics))
+        .merge(changes)
+        .fallback(|| async {
+            problem(
+                StatusCode::NOT_FOUND,
+                "not found",
+                "no such endpoint; see /api/v1/openapi.json",
+            )
+        })
+        .layer(middleware::from_fn_with_state(state.clone(), timing))
+        .layer(tower_http::limit::RequestBodyLimitLayer::new(1 << 20))
+        .with_state(state)
+}

@@ -1,0 +1,384 @@
+//! The running service: registry of twins, ingest, store writer, maintenance.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::{Duration, Instant};
+
+use repoint_api::TelemetryBatch;
+use repoint_plant::{Switch, SwitchParams};
+use tokio::sync::{RwLock, mpsc, oneshot, watch};
+use tokio::task::JoinHandle;
+
+use crate::config::{ServiceConfig, SwitchRegistration};
+use crate::metrics::Metrics;
+use crate::store::{Store, StoreError, StoredSwitch, TelemetryRow, ThrowRecord};
+use crate::twin::{Checkpoint, Twin, TwinOutput, TwinStatus};
+
+pub fn now_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64)
+}
+
+/// Why a registration was refused.
+#[derive(Debug, thiserror::Error)]
+#[error("`{field}`: {reason}")]
+pub struct RegistrationError {
+    pub field: String,
+    pub reason: String,
+}
+
+/// Build the switch a registration describes.
+pub fn switch_of(reg: &SwitchRegistration) -> Result<(Switch, Option<String>), RegistrationError> {
+    let bad = |field: &str, reason: String| RegistrationError {
+        field: field.into(),
+        reason,
+    };
+    repoint_api::keys::validate_id("site", &reg.site).map_err(|e| bad("site", e.detail))?;
+    repoint_api::keys::validate_id("switch", &reg.switch).map_err(|e| bad("switch", e.detail))?;
+    let mut params: SwitchParams = match (&reg.params, &reg.preset) {
+        (Some(p), _) => serde_json::from_value(p.clone()).map_err(|e| bad("params", e.to_string()))?,
+        (None, Some(name)) => {
+            repoint_plant::presets::preset(name)
+                .map_err(|e| bad("preset", e.reason))?
+                .params
+        }
+        (None, None) => return Err(bad("preset", "give a preset name or full params".into())),
+    };
+    if let Some(l) = &reg.layout {
+        params.layout = l.parse().map_err(|e: String| bad("layout", e))?;
+    }
+    let preset = if reg.params.is_none() { reg.preset.clone() } else { None };
+    let sw = Switch::new(params).map_err(|e| bad(&format!("params.{}", e.field), e.reason))?;
+    Ok((sw, preset))
+}
+
+pub enum TwinMsg {
+    Batch(TelemetryBatch),
+    /// Write a checkpoint now, and say when it is stored.
+    Checkpoint(oneshot::Sender<()>),
+}
+
+pub enum StoreMsg {
+    Rows(Vec<TelemetryRow>),
+    Throw(ThrowRecord),
+    Checkpoint {
+        site: String,
+        switch: String,
+        t_ns: i64,
+        json: String,
+    },
+    Flush(oneshot::Sender<()>),
+}
+
+pub struct SwitchHandle {
+    pub registration: SwitchRegistration,
+    pub switch: Switch,
+    pub tx: mpsc::Sender<TwinMsg>,
+    pub status: watch::Receiver<TwinStatus>,
+    task: JoinHandle<()>,
+}
+
+pub type Registry = RwLock<HashMap<(String, String), SwitchHandle>>;
+
+pub struct Service {
+    pub config: ServiceConfig,
+    pub store: Store,
+    pub metrics: Arc<Metrics>,
+    pub registry: Registry,
+    store_tx: mpsc::Sender<StoreMsg>,
+}
+
+impl Service {
+    /// Open the store, start its writer, and host every stored and configured switch.
+    pub async fn start(config: ServiceConfig) -> Result<(Arc<Self>, JoinHandle<()>), crate::ServeError> {
+        let store = Store::open(&config.database).await?;
+        let metrics = Arc::new(Metrics::default());
+        let (store_tx, store_rx) = mpsc::channel(config.store_queue);
+        let writer = tokio::spawn(store_writer(
+            store.clone(),
+            store_rx,
+            metrics.clone(),
+            config.store_batch_rows,
+            config.store_flush_ms,
+        ));
+        let svc = Arc::new(Self {
+            store,
+            metrics,
+            registry: RwLock::new(HashMap::new()),
+            store_tx,
+            config: config.clone(),
+        });
+        for reg in &config.switches {
+            let (sw, preset) = switch_of(reg)
+                .map_err(|e| crate::ServeError::Config(format!("switches: {}/{}: {e}", reg.site, reg.switch)))?;
+            svc.store.upsert_switch(&stored(reg, &sw, preset), now_ns()).await?;
+        }
+        for s in svc.store.active_switches().await? {
+            let reg = SwitchRegistration {
+                site: s.site.clone(),
+                switch: s.switch.clone(),
+                preset: s.preset.clone(),
+                params: serde_json::from_str(&s.params_json).ok(),
+                layout: None,
+            };
+            match switch_of(&reg) {
+                Ok((sw, _)) => svc.host(reg, sw).await?,
+                Err(e) => tracing::warn!("stored switch {}/{} not hosted: {e}", s.site, s.switch),
+            }
+        }
+        Ok((svc, writer))
+    }
+
+    /// Register (or re-register) a switch and start its twin.
+    pub async fn register(&self, reg: SwitchRegistration) -> Result<(), crate::ServeError> {
+        let (sw, preset) = switch_of(&reg).map_err(crate::ServeError::Registration)?;
+        self.store.upsert_switch(&stored(&reg, &sw, preset), now_ns()).await?;
+        self.retire(&reg.site, &reg.switch).await;
+        let reg = SwitchRegistration {
+            params: Some(serde_json::to_value(&sw.params).unwrap_or_default()),
+            ..reg
+        };
+        self.host(reg, sw).await
+    }
+
+    /// Decommission: the twin stops (after a last checkpoint); its history stays.
+    pub async fn decommission(&self, site: &str, switch: &str) -> Result<bool, StoreError> {
+        let found = self.store.decommission(site, switch, now_ns()).await?;
+        self.retire(site, switch).await;
+        Ok(found)
+    }
+
+    async fn retire(&self, site: &str, switch: &str) {
+        let handle = self
+            .registry
+            .write()
+            .await
+            .remove(&(site.to_string(), switch.to_string()));
+        if let Some(h) = handle {
+            let (tx, rx) = oneshot::channel();
+            if h.tx.send(TwinMsg::Checkpoint(tx)).await.is_ok() {
+                let _ = tokio::time::timeout(Duration::from_secs(5), rx).await;
+            }
+            h.task.abort();
+            self.metrics.twins.fetch_sub(1, Relaxed);
+        }
+    }
+
+    async fn host(&self, reg: SwitchRegistration, sw: Switch) -> Result<(), crate::ServeError> {
+        let mut twin = Twin::new(&reg.site, &reg.switch, sw.clone(), self.config.sample_rate_hz)
+            .map_err(|e| crate::ServeError::Config(e.to_string()))?;
+        if let Some(json) = self.store.load_checkpoint(&reg.site, &reg.switch).await? {
+            match serde_json::from_str::<Checkpoint>(&json)
+                .map_err(|e| e.to_string())
+                .and_then(|c| twin.restore(&c).map_err(|e| e.to_string()))
+            {
+                Ok(()) => tracing::info!("{}/{}: resumed from checkpoint", reg.site, reg.switch),
+                Err(e) => tracing::warn!("{}/{}: checkpoint not used ({e}); starting fresh", reg.site, reg.switch),
+            }
+        }
+        let (tx, rx) = mpsc::channel(self.config.twin_queue_batches);
+        let (status_tx, status_rx) = watch::channel(twin.status());
+        let task = tokio::spawn(twin_actor(
+            twin,
+            rx,
+            status_tx,
+            self.store_tx.clone(),
+            self.config.checkpoint_interval_s,
+        ));
+        self.registry.write().await.insert(
+            (reg.site.clone(), reg.switch.clone()),
+            SwitchHandle {
+                registration: reg,
+                switch: sw,
+                tx,
+                status: status_rx,
+                task,
+            },
+        );
+        self.metrics.twins.fetch_add(1, Relaxed);
+        Ok(())
+    }
+
+    /// Route one received telemetry sample (already decoded) to its twin.
+    pub async fn route(&self, batch: TelemetryBatch) {
+        let reg = self.registry.read().await;
+        let Some(h) = reg.get(&(batch.site.clone(), batch.switch.clone())) else {
+            self.metrics.unregistered.fetch_add(1, Relaxed);
+            return;
+        };
+        let n = batch.samples.len() as u64;
+        let last_t = batch.samples.last().map_or(0, |s| s.t_ns);
+        match h.tx.try_send(TwinMsg::Batch(batch)) {
+            Ok(()) => {
+                self.metrics.batches.fetch_add(1, Relaxed);
+                self.metrics.samples.fetch_add(n, Relaxed);
+                self.metrics.last_sample_t_ns.fetch_max(last_t, Relaxed);
+            }
+            Err(_) => {
+                self.metrics.dropped_overload.fetch_add(1, Relaxed);
+            }
+        }
+    }
+
+    /// Checkpoint every twin and flush the store: for shutdown.
+    pub async fn flush(&self) {
+        let handles: Vec<mpsc::Sender<TwinMsg>> = self.registry.read().await.values().map(|h| h.tx.clone()).collect();
+        for tx in handles {
+            let (done, rx) = oneshot::channel();
+            if tx.send(TwinMsg::Checkpoint(done)).await.is_ok() {
+                let _ = tokio::time::timeout(Duration::from_secs(5), rx).await;
+            }
+        }
+        let (done, rx) = oneshot::channel();
+        if self.store_tx.send(StoreMsg::Flush(done)).await.is_ok() {
+            let _ = tokio::time::timeout(Duration::from_secs(10), rx).await;
+        }
+    }
+
+    /// Retention, forever, every `maintenance_interval_s`.
+    pub async fn maintenance(self: Arc<Self>) {
+        let every = Duration::from_secs_f64(self.config.maintenance_interval_s);
+        loop {
+            tokio::time::sleep(every).await;
+            let now = now_ns();
+            let raw = now - (self.config.raw_retention_hours * 3.6e12) as i64;
+            let means = now - (self.config.downsampled_retention_days * 8.64e13) as i64;
+            if let Err(e) = self.store.apply_retention(raw, means).await {
+                tracing::warn!("retention: {e}");
+            }
+        }
+    }
+}
+
+fn stored(reg: &SwitchRegistration, sw: &Switch, preset: Option<String>) -> StoredSwitch {
+    StoredSwitch {
+        site: reg.site.clone(),
+        switch: reg.switch.clone(),
+        preset,
+        params_json: serde_json::to_string(&sw.params).unwrap_or_default(),
+    }
+}
+
+async fn twin_actor(
+    mut twin: Twin,
+    mut rx: mpsc::Receiver<TwinMsg>,
+    status: watch::Sender<TwinStatus>,
+    store: mpsc::Sender<StoreMsg>,
+    checkpoint_s: f64,
+) {
+    let mut out = TwinOutput::default();
+    let mut last_status = Instant::now();
+    let mut checkpoints = tokio::time::interval(Duration::from_secs_f64(checkpoint_s));
+    checkpoints.tick().await;
+    let save = |twin: &Twin| StoreMsg::Checkpoint {
+        site: twin.site.to_string(),
+        switch: twin.switch.to_string(),
+        t_ns: twin.last_t_ns().unwrap_or(0),
+        json: serde_json::to_string(&twin.checkpoint()).unwrap_or_default(),
+    };
+    loop {
+        tokio::select! {
+            msg = rx.recv() => match msg {
+                Some(TwinMsg::Batch(b)) => {
+                    twin.ingest(&b, &mut out);
+                    if !out.rows.is_empty() && store.send(StoreMsg::Rows(std::mem::take(&mut out.rows))).await.is_err() {
+                        return;
+                    }
+                    for t in out.throws.drain(..) {
+                        let _ = store.send(StoreMsg::Throw(t)).await;
+                    }
+                    if last_status.elapsed() > Duration::from_millis(50) {
+                        status.send_replace(twin.status());
+                        last_status = Instant::now();
+                    }
+                }
+                Some(TwinMsg::Checkpoint(done)) => {
+                    status.send_replace(twin.status());
+                    let _ = store.send(save(&twin)).await;
+                    let (tx, rx) = oneshot::channel();
+                    let _ = store.send(StoreMsg::Flush(tx)).await;
+                    let _ = rx.await;
+                    let _ = done.send(());
+                }
+                None => return,
+            },
+            _ = checkpoints.tick() => {
+                status.send_replace(twin.status());
+                let _ = store.send(save(&twin)).await;
+            }
+        }
+    }
+}
+
+/// Commits rows in batches of up to `batch_rows`, at least every `flush_ms`.
+async fn store_writer(
+    store: Store,
+    mut rx: mpsc::Receiver<StoreMsg>,
+    metrics: Arc<Metrics>,
+    batch_rows: usize,
+    flush_ms: u64,
+) {
+    let mut rows: Vec<TelemetryRow> = Vec::with_capacity(batch_rows);
+    let flush_every = Duration::from_millis(flush_ms);
+    let mut last_flush = Instant::now();
+    let commit = |rows: &mut Vec<TelemetryRow>| {
+        let store = store.clone();
+        let metrics = metrics.clone();
+        let batch = std::mem::take(rows);
+        async move {
+            match store.insert_rows(&batch).await {
+                Ok(()) => {
+                    metrics.rows_written.fetch_add(batch.len() as u64, Relaxed);
+                }
+                Err(e) => {
+                    metrics.store_errors.fetch_add(1, Relaxed);
+                    tracing::error!("store: {} rows not written: {e}", batch.len());
+                }
+            }
+        }
+    };
+    loop {
+        let msg = match tokio::time::timeout(flush_every, rx.recv()).await {
+            Ok(Some(m)) => Some(m),
+            Ok(None) => {
+                commit(&mut rows).await;
+                return;
+            }
+            Err(_) => None,
+        };
+        match msg {
+            Some(StoreMsg::Rows(mut r)) => rows.append(&mut r),
+            Some(StoreMsg::Throw(t)) => {
+                if let Err(e) = store.insert_throw(&t).await {
+                    metrics.store_errors.fetch_add(1, Relaxed);
+                    tracing::error!("store: throw not written: {e}");
+                }
+            }
+            Some(StoreMsg::Checkpoint {
+                site,
+                switch,
+                t_ns,
+                json,
+            }) => {
+                commit(&mut rows).await; // the checkpoint must not be ahead of the rows
+                last_flush = Instant::now();
+                if let Err(e) = store.save_checkpoint(&site, &switch, t_ns, &json).await {
+                    metrics.store_errors.fetch_add(1, Relaxed);
+                    tracing::error!("store: checkpoint not written: {e}");
+                }
+            }
+            Some(StoreMsg::Flush(done)) => {
+                commit(&mut rows).await;
+                last_flush = Instant::now();
+                let _ = done.send(());
+            }
+            None => {}
+        }
+        if rows.len() >= batch_rows || (!rows.is_empty() && last_flush.elapsed() >= flush_every) {
+            commit(&mut rows).await;
+            last_flush = Instant::now();
+        }
+    }
+}

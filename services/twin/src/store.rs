@@ -1,0 +1,337 @@
+//! SQLite storage (sqlx, WAL): switches, telemetry with the model beside it,
+//! one-second means, throws, checkpoints, alarms. Writes come in batches from one
+//! writer task, off the ingest path.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+
+use repoint_api::Sample;
+use serde::Serialize;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{QueryBuilder, Row, SqlitePool};
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("database {path}: {detail}")]
+    Open { path: String, detail: String },
+    #[error("database: {0}")]
+    Sql(#[from] sqlx::Error),
+    #[error("database migration: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+}
+
+/// One stored telemetry row: a measured sample and the model's values at it.
+#[derive(Debug, Clone)]
+pub struct TelemetryRow {
+    pub site: Arc<str>,
+    pub switch: Arc<str>,
+    pub bearer: u8,
+    pub sample: Sample,
+    pub model_current_a: f64,
+    pub model_motor_speed_rad_s: f64,
+    pub model_cam_angle_rad: f64,
+    pub model_cam_torque_nm: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct ThrowRecord {
+    pub site: String,
+    pub switch: String,
+    pub started_ns: i64,
+    pub ended_ns: i64,
+    /// `normal_to_reverse` or `reverse_to_normal`.
+    pub direction: String,
+    pub duration_s: f64,
+    /// Whether it ended locked at the far end.
+    pub locked: bool,
+    pub peak_current_a: f64,
+    pub electrical_energy_j: f64,
+    #[schema(value_type = Object)]
+    pub bearers: serde_json::Value,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredSwitch {
+    pub site: String,
+    pub switch: String,
+    pub preset: Option<String>,
+    pub params_json: String,
+}
+
+/// Quantities the history endpoint can return, and their columns.
+pub const QUANTITIES: &[(&str, &str)] = &[
+    ("terminal_voltage_v", "terminal_voltage_v"),
+    ("current_a", "current_a"),
+    ("motor_speed_rad_s", "motor_speed_rad_s"),
+    ("cam_angle_rad", "cam_angle_rad"),
+    ("motor_temperature_c", "motor_temperature_c"),
+    ("gearhead_temperature_c", "gearhead_temperature_c"),
+    ("supply_voltage_v", "supply_voltage_v"),
+    ("model_current_a", "model_current_a"),
+    ("model_cam_torque_nm", "model_cam_torque_nm"),
+];
+
+#[derive(Clone)]
+pub struct Store {
+    pub pool: SqlitePool,
+}
+
+const COLUMNS: usize = 18;
+/// Rows per INSERT statement: SQLite allows 32766 bound parameters.
+const ROWS_PER_STATEMENT: usize = 32_000 / COLUMNS;
+
+impl Store {
+    pub async fn open(path: &Path) -> Result<Self, StoreError> {
+        let opts = SqliteConnectOptions::new()
+            .filename(path)
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Normal)
+            .busy_timeout(Duration::from_secs(5));
+        let pool = SqlitePoolOptions::new()
+            .max_connections(4)
+            .connect_with(opts)
+            .await
+            .map_err(|e| StoreError::Open {
+                path: path.display().to_string(),
+                detail: e.to_string(),
+            })?;
+        sqlx::migrate!("../../migrations").run(&pool).await?;
+        Ok(Self { pool })
+    }
+
+    pub async fn upsert_switch(&self, s: &StoredSwitch, now_ns: i64) -> Result<(), StoreError> {
+        sqlx::query(
+            "INSERT INTO switches (site, switch, preset, params_json, registered_ns) VALUES (?, ?, ?, ?, ?)
+             ON CONFLICT (site, switch) DO UPDATE SET preset = excluded.preset, params_json = excluded.params_json,
+             decommissioned_ns = NULL",
+        )
+        .bind(&s.site)
+        .bind(&s.switch)
+        .bind(&s.preset)
+        .bind(&s.params_json)
+        .bind(now_ns)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    pub async fn decommission(&self, site: &str, switch: &str, now_ns: i64) -> Result<bool, StoreError> {
+        let r = sqlx::query(
+            "UPDATE switches SET decommissioned_ns = ? WHERE site = ? AND switch = ? AND decommissioned_ns IS NULL",
+        )
+        .bind(now_ns)
+        .bind(site)
+        .bind(switch)
+        .execute(&self.pool)
+        .await?;
+        Ok(r.rows_affected() > 0)
+    }
+
+    pub async fn active_switches(&self) -> Result<Vec<StoredSwitch>, StoreError> {
+        let rows = sqlx::query("SELECT site, switch, preset, params_json FROM switches WHERE decommissioned_ns IS NULL ORDER BY site, switch")
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows
+            .into_iter()
+            .map(|r| StoredSwitch {
+                site: r.get(0),
+                switch: r.get(1),
+                preset: r.get(2),
+                params_json: r.get(3),
+            })
+            .collect())
+    }
+
+    /// Insert rows in one immediate transaction (existing `(key, seq)` are kept).
+    pub async fn insert_rows(&self, rows: &[TelemetryRow]) -> Result<(), StoreError> {
+        if rows.is_empty() {
+            return Ok(());
+        }
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        for chunk in rows.chunks(ROWS_PER_STATEMENT) {
+            let mut q = QueryBuilder::new(
+                "INSERT OR IGNORE INTO telemetry (site, switch, bearer, seq, t_ns, terminal_voltage_v, current_a, \
+                 motor_speed_rad_s, motor_angle_rad, cam_angle_rad, motor_temperature_c, gearhead_temperature_c, \
+                 supply_voltage_v, drive_status, model_current_a, model_motor_speed_rad_s, model_cam_angle_rad, \
+                 model_cam_torque_nm) ",
+            );
+            q.push_values(chunk, |mut b, r| {
+                let s = &r.sample;
+                b.push_bind(&*r.site)
+                    .push_bind(&*r.switch)
+                    .push_bind(i64::from(r.bearer))
+                    .push_bind(s.seq as i64)
+                    .push_bind(s.t_ns)
+                    .push_bind(f64::from(s.terminal_voltage_v))
+                    .push_bind(f64::from(s.current_a))
+                    .push_bind(f64::from(s.motor_speed_rad_s))
+                    .push_bind(s.motor_angle_rad)
+                    .push_bind(f64::from(s.cam_angle_rad))
+                    .push_bind(f64::from(s.motor_temperature_c))
+                    .push_bind(f64::from(s.gearhead_temperature_c))
+                    .push_bind(f64::from(s.supply_voltage_v))
+                    .push_bind(s.drive_status as i64)
+                    .push_bind(r.model_current_a)
+                    .push_bind(r.model_motor_speed_rad_s)
+                    .push_bind(r.model_cam_angle_rad)
+                    .push_bind(r.model_cam_torque_nm);
+            });
+            q.build().execute(&mut *tx).await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    pub async fn insert_throw(&self, t: &ThrowRecord) -> Result<(), StoreError> {
+        sqlx::query(
+            "INSERT INTO throws (site, switch, started_ns, ended_ns, direction, duration_s, locked, peak_current_a, \
+             electrical_energy_j, bearers_json) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(&t.site)
+        .bind(&t.switch)
+        .bind(t.started_ns)
+        .bind(t.ended_ns)
+        .bind(&t.direction)
+        .bind(t.duration_s)
+        .bind(t.locked)
+        .bind(t.peak_current_a)
+        .bind(t.electrical_energy_j)
+        .bind(t.bearers.to_string())
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    pub async fn throws(&self, site: &str, switch: &str, limit: i64) -> Result<Vec<ThrowRecord>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT site, switch, started_ns, ended_ns, direction, duration_s, locked, peak_current_a, electrical_energy_j, \
+             bearers_json FROM throws WHERE site = ? AND switch = ? ORDER BY started_ns DESC LIMIT ?",
+        )
+        .bind(site)
+        .bind(switch)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .into_iter()
+            .map(|r| ThrowRecord {
+                site: r.get(0),
+                switch: r.get(1),
+                started_ns: r.get(2),
+                ended_ns: r.get(3),
+                direction: r.get(4),
+                duration_s: r.get(5),
+                locked: r.get(6),
+                peak_current_a: r.get(7),
+                electrical_energy_j: r.get(8),
+                bearers: serde_json::from_str(&r.get::<String, _>(9)).unwrap_or(serde_json::Value::Null),
+            })
+            .collect())
+    }
+
+    pub async fn save_checkpoint(&self, site: &str, switch: &str, t_ns: i64, json: &str) -> Result<(), StoreError> {
+        sqlx::query("INSERT INTO checkpoints (site, switch, t_ns, json) VALUES (?, ?, ?, ?) ON CONFLICT (site, switch) DO UPDATE SET t_ns = excluded.t_ns, json = excluded.json")
+            .bind(site)
+            .bind(switch)
+            .bind(t_ns)
+            .bind(json)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    pub async fn load_checkpoint(&self, site: &str, switch: &str) -> Result<Option<String>, StoreError> {
+        let row = sqlx::query("SELECT json FROM checkpoints WHERE site = ? AND switch = ?")
+            .bind(site)
+            .bind(switch)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(|r| r.get(0)))
+    }
+
+    /// `points` averages of `column` between `from_ns` and `to_ns` (raw rows, then
+    /// one-second means for older times): `(bucket start, mean, samples)`.
+    #[allow(clippy::too_many_arguments)] // the query's own fields, bound in order
+    pub async fn history(
+        &self,
+        site: &str,
+        switch: &str,
+        bearer: u8,
+        column: &str,
+        from_ns: i64,
+        to_ns: i64,
+        points: i64,
+    ) -> Result<Vec<(i64, f64, i64)>, StoreError> {
+        // `column` comes from QUANTITIES, never from the request text.
+        debug_assert!(QUANTITIES.iter().any(|(_, c)| *c == column));
+        let bucket = ((to_ns - from_ns) / points.max(1)).max(1);
+        let sql = format!(
+            "SELECT b, SUM(v * n) / SUM(n), SUM(n) FROM ( \
+               SELECT (t_ns - ?1) / ?2 AS b, {column} AS v, 1 AS n FROM telemetry \
+                 WHERE site = ?3 AND switch = ?4 AND bearer = ?5 AND t_ns >= ?1 AND t_ns < ?6 \
+               UNION ALL \
+               SELECT (t_ns - ?1) / ?2 AS b, {one_s} AS v, samples AS n FROM telemetry_1s \
+                 WHERE site = ?3 AND switch = ?4 AND bearer = ?5 AND t_ns >= ?1 AND t_ns < ?6 \
+             ) GROUP BY b ORDER BY b",
+            one_s = if column == "model_motor_speed_rad_s" || column == "motor_angle_rad" {
+                "NULL"
+            } else {
+                column
+            },
+        );
+        let rows = sqlx::query(&sql)
+            .bind(from_ns)
+            .bind(bucket)
+            .bind(site)
+            .bind(switch)
+            .bind(i64::from(bearer))
+            .bind(to_ns)
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows
+            .into_iter()
+            .filter_map(|r| {
+                let b: i64 = r.get(0);
+                let v: Option<f64> = r.get(1);
+                v.map(|v| (from_ns + b * bucket, v, r.get(2)))
+            })
+            .collect())
+    }
+
+    /// Retention: raw rows older than `raw_before_ns` become one-second means; means
+    /// older than `mean_before_ns` are deleted. Returns raw rows removed.
+    pub async fn apply_retention(&self, raw_before_ns: i64, mean_before_ns: i64) -> Result<u64, StoreError> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        sqlx::query(
+            "INSERT OR REPLACE INTO telemetry_1s SELECT site, switch, bearer, (t_ns / 1000000000) * 1000000000, COUNT(*), \
+             AVG(terminal_voltage_v), AVG(current_a), MAX(ABS(current_a)), AVG(motor_speed_rad_s), AVG(cam_angle_rad), \
+             AVG(motor_temperature_c), AVG(gearhead_temperature_c), AVG(supply_voltage_v), AVG(model_current_a), \
+             AVG(model_cam_torque_nm) FROM telemetry WHERE t_ns < ? GROUP BY site, switch, bearer, t_ns / 1000000000",
+        )
+        .bind(raw_before_ns)
+        .execute(&mut *tx)
+        .await?;
+        let removed = sqlx::query("DELETE FROM telemetry WHERE t_ns < ?")
+            .bind(raw_before_ns)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+        sqlx::query("DELETE FROM telemetry_1s WHERE t_ns < ?")
+            .bind(mean_before_ns)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(removed)
+    }
+
+    pub async fn telemetry_rows(&self, site: &str, switch: &str) -> Result<i64, StoreError> {
+        let r = sqlx::query("SELECT COUNT(*) FROM telemetry WHERE site = ? AND switch = ?")
+            .bind(site)
+            .bind(switch)
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(r.get(0))
+    }
+}

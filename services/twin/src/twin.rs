@@ -1,0 +1,375 @@
+//! One switch's twin: its plant model advanced by the measured terminal voltages,
+//! sample by sample, with residuals against the measured current, speed and cam
+//! angle, throw detection and per-bearer data quality.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use repoint_api::{DriveStatus, Sample, TelemetryBatch};
+use repoint_plant::sim::SimSnapshot;
+use repoint_plant::{LockState, Switch, SwitchSim};
+use serde::{Deserialize, Serialize};
+
+use crate::store::{TelemetryRow, ThrowRecord};
+
+/// A bearer whose samples stop is held (zero-order) once the others are this many
+/// samples ahead, so one silent bearer cannot stall the twin.
+const MAX_LAG_SAMPLES: usize = 200;
+/// Time constant of the residual RMS, s.
+const RESIDUAL_TAU_S: f64 = 1.0;
+/// Steps of all-idle drives that end a throw.
+const THROW_END_IDLE_STEPS: u32 = 20;
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct BearerQuality {
+    pub samples: u64,
+    /// Missing sequence numbers (gaps), in samples.
+    pub missing: u64,
+    pub duplicates: u64,
+    /// Steps advanced with this bearer's last sample held, because it was silent.
+    pub held_steps: u64,
+    pub last_seq: Option<u64>,
+    pub last_t_ns: Option<i64>,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Residuals {
+    /// RMS over about the last second of model minus measured.
+    pub current_a: f64,
+    pub motor_speed_rad_s: f64,
+    pub cam_angle_rad: f64,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+struct ActiveThrow {
+    started_ns: i64,
+    start_cam_rad: f64,
+    peak_current_a: Vec<f64>,
+    energy_j: Vec<f64>,
+    peak_model_cam_torque_nm: Vec<f64>,
+    idle_steps: u32,
+}
+
+/// What a checkpoint holds: enough to resume the twin exactly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    pub sim: SimSnapshot,
+    pub quality: Vec<BearerQuality>,
+    pub residual_ms: Vec<[f64; 3]>,
+    pub throws: u64,
+    active: Option<ActiveThrow>,
+    last: Vec<Option<Sample>>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct BearerStatus {
+    pub bearer: u8,
+    pub working: bool,
+    pub quality: BearerQuality,
+    pub residuals: Residuals,
+    pub measured_current_a: Option<f32>,
+    pub model_current_a: f64,
+    pub measured_cam_angle_rad: Option<f32>,
+    pub model_cam_angle_rad: f64,
+    pub model_cam_torque_nm: f64,
+    pub motor_temperature_c: Option<f32>,
+    #[schema(value_type = Option<String>)]
+    pub drive_status: Option<DriveStatus>,
+}
+
+/// A twin's state as REST shows it.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct TwinStatus {
+    pub site: String,
+    pub switch: String,
+    /// Model position: `normal`, `reverse` or `moving`.
+    #[schema(value_type = String)]
+    pub position: LockState,
+    pub in_throw: bool,
+    pub throws: u64,
+    pub steps: u64,
+    pub last_sample_t_ns: Option<i64>,
+    pub bearers: Vec<BearerStatus>,
+}
+
+pub struct Twin {
+    pub site: Arc<str>,
+    pub switch: Arc<str>,
+    sim: SwitchSim,
+    dt_s: f64,
+    pending: Vec<VecDeque<Sample>>,
+    last: Vec<Option<Sample>>,
+    quality: Vec<BearerQuality>,
+    residual_ms: Vec<[f64; 3]>,
+    active: Option<ActiveThrow>,
+    throws: u64,
+    steps: u64,
+    voltages: Vec<Option<f64>>,
+}
+
+/// What a twin produced from one batch.
+#[derive(Debug, Default)]
+pub struct TwinOutput {
+    pub rows: Vec<TelemetryRow>,
+    pub throws: Vec<ThrowRecord>,
+}
+
+impl Twin {
+    pub fn new(
+        site: &str,
+        switch_id: &str,
+        switch: Switch,
+        sample_rate_hz: f64,
+    ) -> Result<Self, repoint_plant::ParamError> {
+        let n = switch.bearers.len();
+        let dt_s = 1.0 / sample_rate_hz;
+        let sim = SwitchSim::new(switch.clone(), &switch.all_bearers(), dt_s)?;
+        Ok(Self {
+            site: site.into(),
+            switch: switch_id.into(),
+            sim,
+            dt_s,
+            pending: vec![VecDeque::new(); n],
+            last: vec![None; n],
+            quality: vec![BearerQuality::default(); n],
+            residual_ms: vec![[0.0; 3]; n],
+            active: None,
+            throws: 0,
+            steps: 0,
+            voltages: vec![None; n],
+        })
+    }
+
+    pub fn bearers(&self) -> usize {
+        self.pending.len()
+    }
+
+    /// Take a validated batch; advance the model as far as every bearer has data.
+    pub fn ingest(&mut self, batch: &TelemetryBatch, out: &mut TwinOutput) {
+        let b = usize::from(batch.bearer) - 1;
+        if b >= self.pending.len() {
+            return;
+        }
+        for s in &batch.samples {
+            let q = &mut self.quality[b];
+            if q.last_seq.is_some_and(|last| s.seq <= last) {
+                q.duplicates += 1;
+                continue;
+            }
+            if let Some(last) = q.last_seq {
+                q.missing += s.seq - last - 1;
+            }
+            q.last_seq = Some(s.seq);
+            q.last_t_ns = Some(s.t_ns);
+            q.samples += 1;
+            self.pending[b].push_back(*s);
+        }
+        self.advance(out);
+    }
+
+    fn advance(&mut self, out: &mut TwinOutput) {
+        loop {
+            let ready = self.pending.iter().all(|p| !p.is_empty());
+            let lagging = self.pending.iter().any(|p| p.len() > MAX_LAG_SAMPLES);
+            if !ready && !lagging {
+                return;
+            }
+            let samples: Vec<Option<Sample>> = self.pending.iter_mut().map(VecDeque::pop_front).collect();
+            self.step(&samples, out);
+        }
+    }
+
+    fn step(&mut self, samples: &[Option<Sample>], out: &mut TwinOutput) {
+        // Bearers whose drive reports a trip are out of the working set.
+        let working: Vec<usize> = (0..samples.len())
+            .filter(|&b| {
+                samples[b]
+                    .or(self.last[b])
+                    .is_none_or(|s| s.drive_status != DriveStatus::Tripped)
+            })
+            .collect();
+        if !working.is_empty() && working != self.sim.supports().working {
+            let _ = self.sim.set_working(&working);
+        }
+        for (b, s) in samples.iter().enumerate() {
+            let s = match s {
+                Some(s) => {
+                    self.last[b] = Some(*s);
+                    Some(*s)
+                }
+                None => {
+                    self.quality[b].held_steps += 1;
+                    self.last[b]
+                }
+            };
+            // A bridge that is off is an open circuit, not zero volts.
+            self.voltages[b] = s
+                .filter(|s| matches!(s.drive_status, DriveStatus::Running | DriveStatus::CurrentLimit))
+                .map(|s| f64::from(s.terminal_voltage_v));
+        }
+        self.sim.step_with_voltages(&self.voltages);
+        self.steps += 1;
+        let alpha = self.dt_s / RESIDUAL_TAU_S;
+        for (b, s) in samples.iter().enumerate() {
+            let Some(s) = s else { continue };
+            let state = &self.sim.bearers()[b];
+            let torque = self.sim.outputs()[b].cam_torque_nm;
+            let errs = [
+                state.motor.current_a - f64::from(s.current_a),
+                state.motor.speed_rad_s - f64::from(s.motor_speed_rad_s),
+                state.cam_angle_rad - f64::from(s.cam_angle_rad),
+            ];
+            for (ms, e) in self.residual_ms[b].iter_mut().zip(errs) {
+                *ms += alpha * (e * e - *ms);
+            }
+            out.rows.push(TelemetryRow {
+                site: self.site.clone(),
+                switch: self.switch.clone(),
+                bearer: b as u8 + 1,
+                sample: *s,
+                model_current_a: state.motor.current_a,
+                model_motor_speed_rad_s: state.motor.speed_rad_s,
+                model_cam_angle_rad: state.cam_angle_rad,
+                model_cam_torque_nm: torque,
+            });
+        }
+        self.detect_throw(samples, out);
+    }
+
+    fn detect_throw(&mut self, samples: &[Option<Sample>], out: &mut TwinOutput) {
+        let driving = samples
+            .iter()
+            .flatten()
+            .any(|s| matches!(s.drive_status, DriveStatus::Running | DriveStatus::CurrentLimit));
+        let Some(t_ns) = samples.iter().flatten().map(|s| s.t_ns).max() else {
+            return;
+        };
+        let cams: Vec<f64> = samples.iter().flatten().map(|s| f64::from(s.cam_angle_rad)).collect();
+        let mean_cam = cams.iter().sum::<f64>() / cams.len().max(1) as f64;
+        let n = samples.len();
+        if self.active.is_none() && driving {
+            self.active = Some(ActiveThrow {
+                started_ns: t_ns,
+                start_cam_rad: mean_cam,
+                peak_current_a: vec![0.0; n],
+                energy_j: vec![0.0; n],
+                peak_model_cam_torque_nm: vec![0.0; n],
+                idle_steps: 0,
+            });
+        }
+        let Some(a) = &mut self.active else { return };
+        for (b, s) in samples.iter().enumerate() {
+            if let Some(s) = s {
+                a.peak_current_a[b] = a.peak_current_a[b].max(f64::from(s.current_a).abs());
+                a.energy_j[b] += f64::from(s.terminal_voltage_v) * f64::from(s.current_a) * self.dt_s;
+                a.peak_model_cam_torque_nm[b] =
+                    a.peak_model_cam_torque_nm[b].max(self.sim.outputs()[b].cam_torque_nm.abs());
+            }
+        }
+        a.idle_steps = if driving { 0 } else { a.idle_steps + 1 };
+        if a.idle_steps < THROW_END_IDLE_STEPS {
+            return;
+        }
+        let forward = a.start_cam_rad < std::f64::consts::FRAC_PI_2;
+        let target = if forward { std::f64::consts::PI } else { 0.0 };
+        let bearers: Vec<serde_json::Value> = (0..n)
+            .map(|b| {
+                serde_json::json!({
+                    "bearer": b + 1,
+                    "peak_current_a": a.peak_current_a[b],
+                    "electrical_energy_j": a.energy_j[b],
+                    "peak_model_cam_torque_nm": a.peak_model_cam_torque_nm[b],
+                })
+            })
+            .collect();
+        let ended_ns = t_ns - i64::from(THROW_END_IDLE_STEPS) * (self.dt_s * 1e9) as i64;
+        out.throws.push(ThrowRecord {
+            site: self.site.to_string(),
+            switch: self.switch.to_string(),
+            started_ns: a.started_ns,
+            ended_ns,
+            direction: if forward {
+                "normal_to_reverse"
+            } else {
+                "reverse_to_normal"
+            }
+            .into(),
+            duration_s: (ended_ns - a.started_ns) as f64 * 1e-9,
+            locked: (mean_cam - target).abs() < 0.05,
+            peak_current_a: a.peak_current_a.iter().copied().fold(0.0, f64::max),
+            electrical_energy_j: a.energy_j.iter().sum(),
+            bearers: serde_json::Value::Array(bearers),
+        });
+        self.throws += 1;
+        self.active = None;
+    }
+
+    pub fn status(&self) -> TwinStatus {
+        let working = &self.sim.supports().working;
+        TwinStatus {
+            site: self.site.to_string(),
+            switch: self.switch.to_string(),
+            position: self.sim.lock_state(),
+            in_throw: self.active.is_some(),
+            throws: self.throws,
+            steps: self.steps,
+            last_sample_t_ns: self.quality.iter().filter_map(|q| q.last_t_ns).max(),
+            bearers: (0..self.bearers())
+                .map(|b| {
+                    let st = &self.sim.bearers()[b];
+                    let last = self.last[b];
+                    let [ci, cw, cc] = self.residual_ms[b];
+                    BearerStatus {
+                        bearer: b as u8 + 1,
+                        working: working.contains(&b),
+                        quality: self.quality[b].clone(),
+                        residuals: Residuals {
+                            current_a: ci.sqrt(),
+                            motor_speed_rad_s: cw.sqrt(),
+                            cam_angle_rad: cc.sqrt(),
+                        },
+                        measured_current_a: last.map(|s| s.current_a),
+                        model_current_a: st.motor.current_a,
+                        measured_cam_angle_rad: last.map(|s| s.cam_angle_rad),
+                        model_cam_angle_rad: st.cam_angle_rad,
+                        model_cam_torque_nm: self.sim.outputs()[b].cam_torque_nm,
+                        motor_temperature_c: last.map(|s| s.motor_temperature_c),
+                        drive_status: last.map(|s| s.drive_status),
+                    }
+                })
+                .collect(),
+        }
+    }
+
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            sim: self.sim.snapshot(),
+            quality: self.quality.clone(),
+            residual_ms: self.residual_ms.clone(),
+            throws: self.throws,
+            active: self.active.clone(),
+            last: self.last.clone(),
+        }
+    }
+
+    pub fn restore(&mut self, c: &Checkpoint) -> Result<(), repoint_plant::ParamError> {
+        if c.quality.len() != self.bearers() {
+            return Err(repoint_plant::ParamError::new(
+                "checkpoint",
+                "bearer count differs from the switch's",
+            ));
+        }
+        self.sim.restore(&c.sim)?;
+        self.quality = c.quality.clone();
+        self.residual_ms = c.residual_ms.clone();
+        self.throws = c.throws;
+        self.active = c.active.clone();
+        self.last = c.last.clone();
+        Ok(())
+    }
+
+    /// Time of the newest sample the twin has, ns.
+    pub fn last_t_ns(&self) -> Option<i64> {
+        self.quality.iter().filter_map(|q| q.last_t_ns).max()
+    }
+}
