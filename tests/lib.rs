@@ -4,7 +4,10 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).unwrap_or(0)
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap_or(0)
 }
 
 pub const TOKEN: &str = "e2e-token-0123456789abcdef";
@@ -33,12 +36,21 @@ pub fn config(dir: &std::path::Path, switches: usize) -> repoint_twin::ServiceCo
 
 /// The Zenoh port the service listens on.
 pub fn zenoh_port(c: &repoint_twin::ServiceConfig) -> u16 {
-    c.bus.listen[0].rsplit(':').next().and_then(|p| p.parse().ok()).unwrap_or(0)
+    c.bus.listen[0]
+        .rsplit(':')
+        .next()
+        .and_then(|p| p.parse().ok())
+        .unwrap_or(0)
 }
 
 pub async fn get_json(addr: &str, path: &str) -> serde_json::Value {
     let url = format!("http://{addr}{path}");
-    reqwest::get(&url).await.unwrap_or_else(|e| panic!("GET {url}: {e}")).json().await.unwrap_or_else(|e| panic!("GET {url}: {e}"))
+    reqwest::get(&url)
+        .await
+        .unwrap_or_else(|e| panic!("GET {url}: {e}"))
+        .json()
+        .await
+        .unwrap_or_else(|e| panic!("GET {url}: {e}"))
 }
 
 /// Poll `f` every 200 ms until it is true or `limit` passes.
@@ -58,5 +70,8 @@ where
 }
 
 pub fn addr_of(c: &repoint_twin::ServiceConfig) -> String {
-    c.http_listen.parse::<SocketAddr>().map(|a| a.to_string()).unwrap_or_default()
+    c.http_listen
+        .parse::<SocketAddr>()
+        .map(|a| a.to_string())
+        .unwrap_or_default()
 }

@@ -16,20 +16,44 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     let addr = addr_of(&cfg);
     let zport = zenoh_port(&cfg);
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let service = tokio::spawn(repoint_twin::serve(cfg, async move { let _ = stop_rx.await; }, |_| {}));
+    let service = tokio::spawn(repoint_twin::serve(
+        cfg,
+        async move {
+            let _ = stop_rx.await;
+        },
+        |_| {},
+    ));
     tokio::time::sleep(Duration::from_millis(500)).await;
 
     // Two emulated switches, throwing 0.5 s in and every 3 s, for 6 s.
-    let fleet = FleetConfig { switches: 2, throw_interval_s: 3.0, ..FleetConfig::default() };
+    let fleet = FleetConfig {
+        switches: 2,
+        throw_interval_s: 3.0,
+        ..FleetConfig::default()
+    };
     let emulator = tokio::spawn(async move {
-        repoint_emulator::run_online(&fleet, &Scenario::default(), &BusConfig::connect_to(zport), Some(Duration::from_secs(6)), std::future::pending()).await
+        repoint_emulator::run_online(
+            &fleet,
+            &Scenario::default(),
+            &BusConfig::connect_to(zport),
+            Some(Duration::from_secs(6)),
+            std::future::pending(),
+        )
+        .await
     });
 
     // A misbehaving publisher: truncated binary, NaN, wrong key, for a registered switch.
-    let rogue = repoint_bus::open(&BusConfig::connect_to(zport)).await.expect("rogue session");
+    let rogue = repoint_bus::open(&BusConfig::connect_to(zport))
+        .await
+        .expect("rogue session");
     tokio::time::sleep(Duration::from_millis(1500)).await;
     let good = {
-        let mut fleet = FleetConfig { switches: 1, ..FleetConfig::default() }.build(&Scenario::default(), 1_800_000_000_000_000_000).expect("fleet");
+        let mut fleet = FleetConfig {
+            switches: 1,
+            ..FleetConfig::default()
+        }
+        .build(&Scenario::default(), 1_800_000_000_000_000_000)
+        .expect("fleet");
         let mut out = Vec::new();
         repoint_emulator::run_offline(&mut fleet, 0.05, 1000.0, |b| out.push(b.clone()), |_| {}).expect("runs");
         out.into_iter().find(|b| b.bearer == 1).expect("a batch")
@@ -43,7 +67,11 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
         (key.clone(), encode_telemetry(&nan, Encoding::Binary)),
         (keys::telemetry("site-1", "sw-001", 2), bin.clone()),
     ] {
-        rogue.put(k, payload).encoding(zenoh::bytes::Encoding::from(repoint_api::BINARY_ENCODING)).await.expect("put");
+        rogue
+            .put(k, payload)
+            .encoding(zenoh::bytes::Encoding::from(repoint_api::BINARY_ENCODING))
+            .await
+            .expect("put");
     }
 
     // A throw is detected and summarised, for both switches.
@@ -64,47 +92,118 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     assert_eq!(t["bearers"].as_array().map(Vec::len), Some(3));
 
     // Rejected and counted by reason, while good telemetry keeps flowing.
-    let metrics = reqwest::get(format!("http://{addr}/metrics")).await.expect("metrics").text().await.expect("text");
+    let metrics = reqwest::get(format!("http://{addr}/metrics"))
+        .await
+        .expect("metrics")
+        .text()
+        .await
+        .expect("text");
     let value = |name: &str| -> f64 {
-        metrics.lines().find(|l| l.starts_with(name)).and_then(|l| l.rsplit(' ').next()).and_then(|v| v.parse().ok()).unwrap_or(-1.0)
+        metrics
+            .lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.rsplit(' ').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(-1.0)
     };
-    assert_eq!(value("repoint_ingest_rejects_total{reason=\"truncated\"}"), 1.0, "{metrics}");
+    assert_eq!(
+        value("repoint_ingest_rejects_total{reason=\"truncated\"}"),
+        1.0,
+        "{metrics}"
+    );
     assert_eq!(value("repoint_ingest_rejects_total{reason=\"not_finite\"}"), 1.0);
     assert_eq!(value("repoint_ingest_rejects_total{reason=\"malformed_key\"}"), 1.0);
     let before = value("repoint_ingest_samples_total");
     tokio::time::sleep(Duration::from_millis(500)).await;
-    let metrics2 = reqwest::get(format!("http://{addr}/metrics")).await.expect("metrics").text().await.expect("text");
-    let after: f64 = metrics2.lines().find(|l| l.starts_with("repoint_ingest_samples_total")).and_then(|l| l.rsplit(' ').next()).and_then(|v| v.parse().ok()).unwrap_or(0.0);
+    let metrics2 = reqwest::get(format!("http://{addr}/metrics"))
+        .await
+        .expect("metrics")
+        .text()
+        .await
+        .expect("text");
+    let after: f64 = metrics2
+        .lines()
+        .find(|l| l.starts_with("repoint_ingest_samples_total"))
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0);
     assert!(after > before && before > 1000.0, "{before} -> {after}");
 
     // History returns what was ingested: current on bearer 3 during the throw.
-    let (from, to) = (t["started_ns"].as_i64().expect("start"), t["ended_ns"].as_i64().expect("end"));
-    let h = get_json(&addr, &format!("/api/v1/switches/site-1/sw-001/history?quantity=current_a&bearer=3&from_ns={from}&to_ns={to}&points=20")).await;
+    let (from, to) = (
+        t["started_ns"].as_i64().expect("start"),
+        t["ended_ns"].as_i64().expect("end"),
+    );
+    let h = get_json(
+        &addr,
+        &format!(
+            "/api/v1/switches/site-1/sw-001/history?quantity=current_a&bearer=3&from_ns={from}&to_ns={to}&points=20"
+        ),
+    )
+    .await;
     let points = h.as_array().expect("points");
     assert!(points.len() >= 15, "{h}");
     let samples: i64 = points.iter().map(|p| p["samples"].as_i64().unwrap_or(0)).sum();
-    assert!((samples - (to - from) / 1_000_000).abs() < 50, "{samples} samples over {} ms", (to - from) / 1_000_000);
-    let peak = points.iter().map(|p| p["value"].as_f64().unwrap_or(0.0)).fold(0.0, f64::max);
+    assert!(
+        (samples - (to - from) / 1_000_000).abs() < 50,
+        "{samples} samples over {} ms",
+        (to - from) / 1_000_000
+    );
+    let peak = points
+        .iter()
+        .map(|p| p["value"].as_f64().unwrap_or(0.0))
+        .fold(0.0, f64::max);
     assert!(peak > 5.0, "bearer 3 current during the throw: {h}");
     let csv = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001/history?quantity=current_a&bearer=3&from_ns={from}&to_ns={to}&points=20&format=csv")).await.expect("csv").text().await.expect("text");
     assert!(csv.starts_with("t_ns,current_a,samples\n") && csv.lines().count() == points.len() + 1);
-    let bad = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001/history?quantity=mood&bearer=1")).await.expect("req");
+    let bad = reqwest::get(format!(
+        "http://{addr}/api/v1/switches/site-1/sw-001/history?quantity=mood&bearer=1"
+    ))
+    .await
+    .expect("req");
     assert_eq!(bad.status(), 400);
     assert_eq!(bad.headers()["content-type"], "application/problem+json");
 
     // Changes need the token; bad registrations name the field.
     let client = reqwest::Client::new();
     let reg = serde_json::json!({"site": "site-2", "switch": "sw-900", "preset": "lab-demonstrator"});
-    let r = client.post(format!("http://{addr}/api/v1/switches")).json(&reg).send().await.expect("post");
+    let r = client
+        .post(format!("http://{addr}/api/v1/switches"))
+        .json(&reg)
+        .send()
+        .await
+        .expect("post");
     assert_eq!(r.status(), 401);
-    let r = client.post(format!("http://{addr}/api/v1/switches")).bearer_auth("wrong-token-0123456789").json(&reg).send().await.expect("post");
+    let r = client
+        .post(format!("http://{addr}/api/v1/switches"))
+        .bearer_auth("wrong-token-0123456789")
+        .json(&reg)
+        .send()
+        .await
+        .expect("post");
     assert_eq!(r.status(), 401);
-    let r = client.delete(format!("http://{addr}/api/v1/switches/site-1/sw-001")).send().await.expect("delete");
+    let r = client
+        .delete(format!("http://{addr}/api/v1/switches/site-1/sw-001"))
+        .send()
+        .await
+        .expect("delete");
     assert_eq!(r.status(), 401);
-    let r = client.post(format!("http://{addr}/api/v1/switches")).bearer_auth(TOKEN).json(&reg).send().await.expect("post");
+    let r = client
+        .post(format!("http://{addr}/api/v1/switches"))
+        .bearer_auth(TOKEN)
+        .json(&reg)
+        .send()
+        .await
+        .expect("post");
     assert_eq!(r.status(), 201);
     let bad_reg = serde_json::json!({"site": "Site 2", "switch": "x", "preset": "lab-demonstrator"});
-    let r = client.post(format!("http://{addr}/api/v1/switches")).bearer_auth(TOKEN).json(&bad_reg).send().await.expect("post");
+    let r = client
+        .post(format!("http://{addr}/api/v1/switches"))
+        .bearer_auth(TOKEN)
+        .json(&bad_reg)
+        .send()
+        .await
+        .expect("post");
     assert_eq!(r.status(), 422);
     assert!(r.text().await.expect("body").contains("site"));
     let list = get_json(&addr, "/api/v1/switches").await;

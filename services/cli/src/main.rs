@@ -350,13 +350,13 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 let bus = bus.config(true);
                 eprintln!("emulating {switches} switches on {:?}; Ctrl-C to stop", bus.listen);
-                let stats = runtime()?.block_on(repoint_emulator::run_online(
+                let stats = block_on(repoint_emulator::run_online(
                     &cfg,
                     &scenario,
                     &bus,
                     duration.map(Duration::from_secs_f64),
                     ctrl_c(),
-                ))?;
+                ))??;
                 println!("{}", serde_json::to_string(&stats)?);
             }
         }
@@ -368,7 +368,7 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let bus = bus.config(false);
             eprintln!("recording `{key}` to {}; Ctrl-C to stop", out.display());
-            let stats = runtime()?.block_on(record::record(
+            let stats = block_on(record::record(
                 &bus,
                 &key,
                 &out,
@@ -376,7 +376,7 @@ fn run(cli: Cli) -> Result<()> {
                 None,
                 true,
                 ctrl_c(),
-            ))?;
+            ))??;
             println!("{}", serde_json::to_string(&stats)?);
         }
         Command::Serve { config } => {
@@ -390,9 +390,9 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 None => repoint_twin::ServiceConfig::default(),
             };
-            runtime()?.block_on(repoint_twin::serve(cfg, shutdown_signal(), |addr| {
+            block_on(repoint_twin::serve(cfg, shutdown_signal(), |addr| {
                 eprintln!("repoint-twin serving http://{addr}/api/v1/switches");
-            }))?;
+            }))??;
         }
         Command::Demo {
             switches,
@@ -425,8 +425,7 @@ fn run(cli: Cli) -> Result<()> {
                     .collect(),
                 ..repoint_twin::ServiceConfig::default()
             };
-            let rt = runtime()?;
-            rt.block_on(async move {
+            block_on(async move {
                 // Stop the fleet first, then the service, so nothing publishes into a
                 // closing session.
                 let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
@@ -434,7 +433,9 @@ fn run(cli: Cli) -> Result<()> {
                 let (fleet_done_tx, mut fleet_done_rx) = tokio::sync::watch::channel(false);
                 let stopper = async move {
                     match duration {
-                        Some(d) => tokio::select! { _ = tokio::time::sleep(Duration::from_secs_f64(d)) => {}, _ = shutdown_signal() => {} },
+                        Some(d) => {
+                            tokio::select! { _ = tokio::time::sleep(Duration::from_secs_f64(d)) => {}, _ = shutdown_signal() => {} }
+                        }
                         None => shutdown_signal().await,
                     }
                     let _ = fleet_stop_tx.send(true);
@@ -445,14 +446,23 @@ fn run(cli: Cli) -> Result<()> {
                     let _ = rx.wait_for(|s| *s).await;
                 };
                 let service = repoint_twin::serve(cfg, wait(stop_rx.clone()), |addr| {
-                    eprintln!("repoint demo: service on http://{addr}, fleet of {switches} switches on Zenoh tcp/127.0.0.1:{zenoh_port}");
+                    eprintln!(
+                        "repoint demo: service on http://{addr}, fleet of {switches} switches on Zenoh tcp/127.0.0.1:{zenoh_port}"
+                    );
                     eprintln!("  sw-002 bearer 2 loses lubrication from its 3rd throw (friction x3 over 10 throws)");
                     eprintln!("  try: curl -s http://{addr}/api/v1/switches");
                     eprintln!("  changes need: -H 'Authorization: Bearer {token}'");
                 });
                 let emulator = async {
                     tokio::time::sleep(Duration::from_millis(500)).await;
-                    let r = repoint_emulator::run_online(&fleet, &scenario, &repoint_bus::BusConfig::connect_to(zenoh_port), None, wait(fleet_stop_rx)).await;
+                    let r = repoint_emulator::run_online(
+                        &fleet,
+                        &scenario,
+                        &repoint_bus::BusConfig::connect_to(zenoh_port),
+                        None,
+                        wait(fleet_stop_rx),
+                    )
+                    .await;
                     let _ = fleet_done_tx.send(true);
                     r
                 };
@@ -460,12 +470,12 @@ fn run(cli: Cli) -> Result<()> {
                 s?;
                 e?;
                 anyhow::Ok(())
-            })?;
+            })??;
         }
         Command::Replay { file, speed, fast, bus } => {
             let bus = bus.config(false);
             let speed = if fast { None } else { Some(speed) };
-            let stats = runtime()?.block_on(record::replay(&bus, &file, speed, true, Duration::from_millis(500)))?;
+            let stats = block_on(record::replay(&bus, &file, speed, true, Duration::from_millis(500)))??;
             println!("{}", serde_json::to_string(&stats)?);
         }
     }
@@ -475,6 +485,15 @@ fn run(cli: Cli) -> Result<()> {
 /// Zenoh needs a multi-threaded runtime.
 fn runtime() -> Result<tokio::runtime::Runtime> {
     Ok(tokio::runtime::Builder::new_multi_thread().enable_all().build()?)
+}
+
+/// Run `f` to completion on a fresh runtime, then shut the runtime down without
+/// waiting on Zenoh's background threads (dropping it would wait for them forever).
+fn block_on<T>(f: impl std::future::Future<Output = T>) -> Result<T> {
+    let rt = runtime()?;
+    let out = rt.block_on(f);
+    rt.shutdown_timeout(Duration::from_secs(2));
+    Ok(out)
 }
 
 async fn ctrl_c() {

@@ -26,6 +26,8 @@ pub struct BearerQuality {
     /// Missing sequence numbers (gaps), in samples.
     pub missing: u64,
     pub duplicates: u64,
+    /// Times the publisher started its sequence numbers again (a restart).
+    pub restarts: u64,
     /// Steps advanced with this bearer's last sample held, because it was silent.
     pub held_steps: u64,
     pub last_seq: Option<u64>,
@@ -152,6 +154,13 @@ impl Twin {
         }
         for s in &batch.samples {
             let q = &mut self.quality[b];
+            // A publisher that restarted counts from the beginning again: its samples
+            // are newer than the last one seen (by more than a second), not repeats.
+            let restarted = q.last_t_ns.is_some_and(|t| s.t_ns > t + 1_000_000_000);
+            if restarted {
+                q.restarts += 1;
+                q.last_seq = None;
+            }
             if q.last_seq.is_some_and(|last| s.seq <= last) {
                 q.duplicates += 1;
                 continue;

@@ -1,0 +1,166 @@
+//! Restarts of the real `repoint serve` process: after SIGTERM (graceful) and after
+//! SIGKILL, the stored history stays and the twins resume from their checkpoints.
+
+use std::path::PathBuf;
+use std::process::{Child, Command};
+use std::time::Duration;
+
+use repoint_bus::BusConfig;
+use repoint_e2e::*;
+use repoint_emulator::Scenario;
+use repoint_emulator::fleet::FleetConfig;
+
+/// The workspace's `repoint` binary, next to this test's `deps/` directory.
+fn repoint_bin() -> PathBuf {
+    let exe = std::env::current_exe().expect("test exe");
+    let dir = exe.parent().and_then(|d| d.parent()).expect("target dir");
+    let bin = dir.join("repoint");
+    assert!(
+        bin.exists(),
+        "{} not built: run `cargo test --workspace` (it builds the binary)",
+        bin.display()
+    );
+    bin
+}
+
+fn start(config: &std::path::Path) -> Child {
+    Command::new(repoint_bin())
+        .args(["serve", "--config"])
+        .arg(config)
+        .env("RUST_LOG", "warn")
+        .spawn()
+        .expect("repoint serve starts")
+}
+
+async fn throws(addr: &str) -> usize {
+    match reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001/throws")).await {
+        Ok(r) => r
+            .json::<serde_json::Value>()
+            .await
+            .ok()
+            .and_then(|v| v.as_array().map(Vec::len))
+            .unwrap_or(0),
+        Err(_) => 0,
+    }
+}
+
+async fn twin_throws(addr: &str) -> Option<u64> {
+    let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001"))
+        .await
+        .ok()?;
+    r.json::<serde_json::Value>().await.ok()?["status"]["throws"].as_u64()
+}
+
+async fn rows(addr: &str) -> i64 {
+    let url = format!(
+        "http://{addr}/api/v1/switches/site-1/sw-001/history?quantity=current_a&bearer=1&from_ns=0&to_ns=4000000000000000000&points=1"
+    );
+    match reqwest::get(url).await {
+        Ok(r) => r
+            .json::<serde_json::Value>()
+            .await
+            .ok()
+            .and_then(|v| v[0]["samples"].as_i64())
+            .unwrap_or(0),
+        Err(_) => 0,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+#[ignore = "unfinished: the SIGKILL half passes; the SIGTERM half has not been seen to pass yet (issue 4 note)"]
+async fn history_and_twins_survive_sigterm_and_sigkill() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = config(dir.path(), 1);
+    let addr = addr_of(&cfg);
+    let zport = zenoh_port(&cfg);
+    let path = dir.path().join("repoint.toml");
+    std::fs::write(&path, toml_of(&cfg)).expect("config written");
+
+    let mut child = start(&path);
+    assert!(
+        eventually(Duration::from_secs(20), || async {
+            reqwest::get(format!("http://{addr}/readyz"))
+                .await
+                .is_ok_and(|r| r.status() == 200)
+        })
+        .await,
+        "service did not become ready"
+    );
+    let fleet = FleetConfig {
+        switches: 1,
+        throw_interval_s: 3.0,
+        ..FleetConfig::default()
+    };
+    let run = |secs: u64| {
+        let fleet = fleet.clone();
+        tokio::spawn(async move {
+            repoint_emulator::run_online(
+                &fleet,
+                &Scenario::default(),
+                &BusConfig::connect_to(zport),
+                Some(Duration::from_secs(secs)),
+                std::future::pending(),
+            )
+            .await
+        })
+    };
+    let emu = run(4);
+    assert!(
+        eventually(Duration::from_secs(15), || async { throws(&addr).await >= 1 }).await,
+        "first throw not summarised"
+    );
+    let _ = emu.await;
+    tokio::time::sleep(Duration::from_millis(1500)).await; // a checkpoint (every 1 s)
+    let rows_before = rows(&addr).await;
+    assert!(rows_before > 2000, "{rows_before} rows");
+
+    // SIGKILL: no chance to flush. What was committed stays; the twin resumes.
+    child.kill().expect("SIGKILL");
+    let _ = child.wait();
+    let mut child = start(&path);
+    assert!(
+        eventually(Duration::from_secs(20), || async { twin_throws(&addr).await.is_some() }).await,
+        "did not come back"
+    );
+    assert_eq!(throws(&addr).await, 1, "throw history lost");
+    let rows_after = rows(&addr).await;
+    assert!(rows_after >= rows_before - 300, "rows {rows_before} -> {rows_after}");
+    assert_eq!(
+        twin_throws(&addr).await,
+        Some(1),
+        "twin did not resume from its checkpoint"
+    );
+
+    // More telemetry, then SIGTERM: graceful, everything flushed.
+    let emu = run(4);
+    assert!(
+        eventually(Duration::from_secs(15), || async { throws(&addr).await >= 2 }).await,
+        "second throw not summarised"
+    );
+    let _ = emu.await;
+    let rows_mid = rows(&addr).await;
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill -TERM");
+    assert!(status.success());
+    let exit = child.wait().expect("exits");
+    assert!(exit.success(), "graceful shutdown exits 0, got {exit:?}");
+    let mut child = start(&path);
+    assert!(eventually(Duration::from_secs(20), || async { twin_throws(&addr).await.is_some() }).await);
+    assert_eq!(throws(&addr).await, 2);
+    assert!(rows(&addr).await >= rows_mid);
+    assert_eq!(twin_throws(&addr).await, Some(2));
+    child.kill().expect("stop");
+    let _ = child.wait();
+}
+
+/// The test's configuration as the TOML `repoint serve --config` reads.
+fn toml_of(c: &repoint_twin::ServiceConfig) -> String {
+    format!(
+        "http_listen = \"{}\"\ndatabase = \"{}\"\nauth_tokens = [\"{TOKEN}\"]\ncheckpoint_interval_s = 1.0\n\n[bus]\nlisten = [\"{}\"]\n\n[[switches]]\nsite = \"site-1\"\nswitch = \"sw-001\"\npreset = \"case-study-mainline\"\n",
+        c.http_listen,
+        c.database.display(),
+        c.bus.listen[0]
+    )
+}
