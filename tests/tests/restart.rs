@@ -67,7 +67,6 @@ async fn rows(addr: &str) -> i64 {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "unfinished: the SIGKILL half passes; the SIGTERM half has not been seen to pass yet (issue 4 note)"]
 async fn history_and_twins_survive_sigterm_and_sigkill() {
     let dir = tempfile::tempdir().expect("tempdir");
     let cfg = config(dir.path(), 1);
@@ -138,7 +137,9 @@ async fn history_and_twins_survive_sigterm_and_sigkill() {
         "second throw not summarised"
     );
     let _ = emu.await;
+    tokio::time::sleep(Duration::from_millis(3000)).await; // let a last throw finish and be summarised
     let rows_mid = rows(&addr).await;
+    let throws_mid = throws(&addr).await;
     let status = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()
@@ -148,11 +149,12 @@ async fn history_and_twins_survive_sigterm_and_sigkill() {
     assert!(exit.success(), "graceful shutdown exits 0, got {exit:?}");
     let mut child = start(&path);
     assert!(eventually(Duration::from_secs(20), || async { twin_throws(&addr).await.is_some() }).await);
-    assert_eq!(throws(&addr).await, 2);
+    assert_eq!(throws(&addr).await, throws_mid, "throws lost over a graceful restart");
     assert!(rows(&addr).await >= rows_mid);
-    assert_eq!(twin_throws(&addr).await, Some(2));
+    let resumed = twin_throws(&addr).await;
     child.kill().expect("stop");
     let _ = child.wait();
+    assert_eq!(resumed, Some(throws_mid as u64), "twin did not resume its throw count");
 }
 
 /// The test's configuration as the TOML `repoint serve --config` reads.
