@@ -94,6 +94,11 @@ pub fn decode_telemetry(payload: &[u8], enc: Encoding, key: Option<&str>) -> Res
 }
 
 fn decode_json(payload: &[u8]) -> Result<TelemetryBatch, ApiError> {
+    from_json(payload)
+}
+
+/// Parse any contract message from JSON, naming the field that failed.
+pub(crate) fn from_json<T: serde::de::DeserializeOwned>(payload: &[u8]) -> Result<T, ApiError> {
     let de = &mut serde_json::Deserializer::from_slice(payload);
     serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
@@ -177,13 +182,7 @@ fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
         ));
     }
     let version = u16::from_le_bytes([p[4], p[5]]);
-    if version != crate::VERSION {
-        return Err(ApiError::new(
-            Reason::UnknownVersion,
-            "version",
-            format!("{version} (this service speaks {})", crate::VERSION),
-        ));
-    }
+    check_version(version)?;
     let (bearer, site_len, switch_len) = (p[6], usize::from(p[7]), usize::from(p[8]));
     let count = usize::from(u16::from_le_bytes([p[10], p[11]]));
     if count > MAX_SAMPLES {
@@ -250,4 +249,17 @@ fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
         bearer,
         samples,
     })
+}
+
+/// Refuse a message of another contract version.
+pub(crate) fn check_version(version: u16) -> Result<(), ApiError> {
+    if version == crate::VERSION {
+        Ok(())
+    } else {
+        Err(ApiError::new(
+            Reason::UnknownVersion,
+            "version",
+            format!("{version} (this service speaks {})", crate::VERSION),
+        ))
+    }
 }

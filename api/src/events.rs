@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::codec::{check_version, from_json};
 use crate::error::{ApiError, Reason};
 
 /// Where the switch rails are.
@@ -55,16 +56,8 @@ pub struct CommandMessage {
 
 impl CommandMessage {
     pub fn decode(payload: &[u8]) -> Result<Self, ApiError> {
-        let de = &mut serde_json::Deserializer::from_slice(payload);
-        let c: CommandMessage = serde_path_to_error::deserialize(de)
-            .map_err(|e| ApiError::new(Reason::Malformed, e.path().to_string(), e.into_inner().to_string()))?;
-        if c.version != crate::VERSION {
-            return Err(ApiError::new(
-                Reason::UnknownVersion,
-                "version",
-                format!("{}", c.version),
-            ));
-        }
+        let c: CommandMessage = from_json(payload)?;
+        check_version(c.version)?;
         if !matches!(c.throw_to, Position::Normal | Position::Reverse) {
             return Err(ApiError::new(
                 Reason::OutOfRange,
@@ -81,16 +74,8 @@ impl CommandMessage {
 
 impl EventMessage {
     pub fn decode(payload: &[u8]) -> Result<Self, ApiError> {
-        let de = &mut serde_json::Deserializer::from_slice(payload);
-        let m: EventMessage = serde_path_to_error::deserialize(de)
-            .map_err(|e| ApiError::new(Reason::Malformed, e.path().to_string(), e.into_inner().to_string()))?;
-        if m.version != crate::VERSION {
-            return Err(ApiError::new(
-                Reason::UnknownVersion,
-                "version",
-                format!("{}", m.version),
-            ));
-        }
+        let m: EventMessage = from_json(payload)?;
+        check_version(m.version)?;
         Ok(m)
     }
 }

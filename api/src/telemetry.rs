@@ -171,13 +171,7 @@ impl Sample {
 impl TelemetryBatch {
     /// Check the whole batch, and that it belongs on `key` if one is given.
     pub fn validate(&self, key: Option<&Key>) -> Result<(), ApiError> {
-        if self.version != crate::VERSION {
-            return Err(ApiError::new(
-                Reason::UnknownVersion,
-                "version",
-                format!("{} (this service speaks {})", self.version, crate::VERSION),
-            ));
-        }
+        crate::codec::check_version(self.version)?;
         keys::validate_id("site", &self.site)?;
         keys::validate_id("switch", &self.switch)?;
         if self.bearer == 0 || self.bearer > keys::MAX_BEARERS {
