@@ -75,3 +75,78 @@ pub fn addr_of(c: &repoint_twin::ServiceConfig) -> String {
         .map(|a| a.to_string())
         .unwrap_or_default()
 }
+
+/// The workspace's `repoint` binary, beside the running test's or bench's `deps/`
+/// directory (`cargo test --workspace` and `cargo build --release` build it).
+pub fn repoint_bin() -> std::path::PathBuf {
+    let exe = std::env::current_exe().expect("current exe");
+    let dir = exe.parent().and_then(|d| d.parent()).expect("target dir");
+    let bin = dir.join("repoint");
+    assert!(
+        bin.exists(),
+        "{} not built: run `cargo build` (or `cargo build --release` for benches) first",
+        bin.display()
+    );
+    bin
+}
+
+/// A configuration as the TOML file `repoint serve --config` reads.
+pub fn toml_of(c: &repoint_twin::ServiceConfig) -> String {
+    toml::to_string(c).expect("configuration serialises to TOML")
+}
+
+/// A `repoint serve` child process, killed (SIGKILL) when dropped so a failing
+/// test or bench never leaves it running.
+pub struct ServeProcess {
+    pub child: std::process::Child,
+}
+
+impl ServeProcess {
+    pub fn start(config: &std::path::Path) -> Self {
+        let child = std::process::Command::new(repoint_bin())
+            .args(["serve", "--config"])
+            .arg(config)
+            .env("RUST_LOG", "warn")
+            .spawn()
+            .expect("repoint serve starts");
+        Self { child }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// SIGTERM, then wait: the graceful path. True if it exited with status 0.
+    pub fn terminate(mut self) -> bool {
+        let sent = std::process::Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .is_ok_and(|s| s.success());
+        sent && self.child.wait().is_ok_and(|s| s.success())
+    }
+
+    /// SIGKILL, then wait: no chance to flush.
+    pub fn kill(mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for ServeProcess {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Wait until `GET /readyz` answers 200, at most `limit`.
+pub async fn ready(addr: &str, limit: Duration) -> bool {
+    eventually(limit, || async {
+        reqwest::get(format!("http://{addr}/readyz"))
+            .await
+            .is_ok_and(|r| r.status() == 200)
+    })
+    .await
+}

@@ -1,36 +1,12 @@
 //! Restarts of the real `repoint serve` process: after SIGTERM (graceful) and after
 //! SIGKILL, the stored history stays and the twins resume from their checkpoints.
 
-use std::path::PathBuf;
-use std::process::{Child, Command};
 use std::time::Duration;
 
 use repoint_bus::BusConfig;
 use repoint_e2e::*;
 use repoint_emulator::Scenario;
 use repoint_emulator::fleet::FleetConfig;
-
-/// The workspace's `repoint` binary, next to this test's `deps/` directory.
-fn repoint_bin() -> PathBuf {
-    let exe = std::env::current_exe().expect("test exe");
-    let dir = exe.parent().and_then(|d| d.parent()).expect("target dir");
-    let bin = dir.join("repoint");
-    assert!(
-        bin.exists(),
-        "{} not built: run `cargo test --workspace` (it builds the binary)",
-        bin.display()
-    );
-    bin
-}
-
-fn start(config: &std::path::Path) -> Child {
-    Command::new(repoint_bin())
-        .args(["serve", "--config"])
-        .arg(config)
-        .env("RUST_LOG", "warn")
-        .spawn()
-        .expect("repoint serve starts")
-}
 
 async fn throws(addr: &str) -> usize {
     match reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001/throws")).await {
@@ -75,14 +51,9 @@ async fn history_and_twins_survive_sigterm_and_sigkill() {
     let path = dir.path().join("repoint.toml");
     std::fs::write(&path, toml_of(&cfg)).expect("config written");
 
-    let mut child = start(&path);
+    let child = ServeProcess::start(&path);
     assert!(
-        eventually(Duration::from_secs(20), || async {
-            reqwest::get(format!("http://{addr}/readyz"))
-                .await
-                .is_ok_and(|r| r.status() == 200)
-        })
-        .await,
+        ready(&addr, Duration::from_secs(20)).await,
         "service did not become ready"
     );
     let fleet = FleetConfig {
@@ -114,9 +85,8 @@ async fn history_and_twins_survive_sigterm_and_sigkill() {
     assert!(rows_before > 2000, "{rows_before} rows");
 
     // SIGKILL: no chance to flush. What was committed stays; the twin resumes.
-    child.kill().expect("SIGKILL");
-    let _ = child.wait();
-    let mut child = start(&path);
+    child.kill();
+    let child = ServeProcess::start(&path);
     assert!(
         eventually(Duration::from_secs(20), || async { twin_throws(&addr).await.is_some() }).await,
         "did not come back"
@@ -140,29 +110,12 @@ async fn history_and_twins_survive_sigterm_and_sigkill() {
     tokio::time::sleep(Duration::from_millis(3000)).await; // let a last throw finish and be summarised
     let rows_mid = rows(&addr).await;
     let throws_mid = throws(&addr).await;
-    let status = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .expect("kill -TERM");
-    assert!(status.success());
-    let exit = child.wait().expect("exits");
-    assert!(exit.success(), "graceful shutdown exits 0, got {exit:?}");
-    let mut child = start(&path);
+    assert!(child.terminate(), "graceful shutdown exits 0");
+    let child = ServeProcess::start(&path);
     assert!(eventually(Duration::from_secs(20), || async { twin_throws(&addr).await.is_some() }).await);
     assert_eq!(throws(&addr).await, throws_mid, "throws lost over a graceful restart");
     assert!(rows(&addr).await >= rows_mid);
     let resumed = twin_throws(&addr).await;
-    child.kill().expect("stop");
-    let _ = child.wait();
+    child.kill();
     assert_eq!(resumed, Some(throws_mid as u64), "twin did not resume its throw count");
-}
-
-/// The test's configuration as the TOML `repoint serve --config` reads.
-fn toml_of(c: &repoint_twin::ServiceConfig) -> String {
-    format!(
-        "http_listen = \"{}\"\ndatabase = \"{}\"\nauth_tokens = [\"{TOKEN}\"]\ncheckpoint_interval_s = 1.0\n\n[bus]\nlisten = [\"{}\"]\n\n[[switches]]\nsite = \"site-1\"\nswitch = \"sw-001\"\npreset = \"case-study-mainline\"\n",
-        c.http_listen,
-        c.database.display(),
-        c.bus.listen[0]
-    )
 }

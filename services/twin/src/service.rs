@@ -167,7 +167,8 @@ impl Service {
     }
 
     async fn host(&self, reg: SwitchRegistration, sw: Switch) -> Result<(), crate::ServeError> {
-        let mut twin = Twin::new(&reg.site, &reg.switch, sw.clone(), self.config.sample_rate_hz)
+        let key = self.store.switch_key(&reg.site, &reg.switch).await?;
+        let mut twin = Twin::new(&reg.site, &reg.switch, key, sw.clone(), self.config.sample_rate_hz)
             .map_err(|e| crate::ServeError::Config(e.to_string()))?;
         if let Some(json) = self.store.load_checkpoint(&reg.site, &reg.switch).await? {
             match serde_json::from_str::<Checkpoint>(&json)

@@ -3,7 +3,6 @@
 //! writer task, off the ingest path.
 
 use std::path::Path;
-use std::sync::Arc;
 use std::time::Duration;
 
 use repoint_api::Sample;
@@ -24,8 +23,8 @@ pub enum StoreError {
 /// One stored telemetry row: a measured sample and the model's values at it.
 #[derive(Debug, Clone)]
 pub struct TelemetryRow {
-    pub site: Arc<str>,
-    pub switch: Arc<str>,
+    /// The switch's key in the store (`Store::switch_key`).
+    pub switch_key: i64,
     pub bearer: u8,
     pub sample: Sample,
     pub model_current_a: f64,
@@ -77,7 +76,7 @@ pub struct Store {
     pub pool: SqlitePool,
 }
 
-const COLUMNS: usize = 18;
+const COLUMNS: usize = 17;
 /// Rows per INSERT statement: SQLite allows 32766 bound parameters.
 const ROWS_PER_STATEMENT: usize = 32_000 / COLUMNS;
 
@@ -88,7 +87,12 @@ impl Store {
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Normal)
-            .busy_timeout(Duration::from_secs(5));
+            .busy_timeout(Duration::from_secs(5))
+            // Inserts land in one hot leaf page per bearer; a 64 MiB page cache holds
+            // them, and a 64 MiB WAL between checkpoints writes each page less often.
+            // Together about +50% insert rate (measured, see the ingest benchmark).
+            .pragma("cache_size", "-65536")
+            .pragma("wal_autocheckpoint", "16384");
         let pool = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(opts)
@@ -114,7 +118,24 @@ impl Store {
         .bind(now_ns)
         .execute(&self.pool)
         .await?;
+        self.switch_key(&s.site, &s.switch).await?;
         Ok(())
+    }
+
+    /// The integer telemetry is stored under for a switch, made on first use and
+    /// kept for good (history outlives a decommissioning).
+    pub async fn switch_key(&self, site: &str, switch: &str) -> Result<i64, StoreError> {
+        sqlx::query("INSERT OR IGNORE INTO switch_ids (site, switch) VALUES (?, ?)")
+            .bind(site)
+            .bind(switch)
+            .execute(&self.pool)
+            .await?;
+        let r = sqlx::query("SELECT id FROM switch_ids WHERE site = ? AND switch = ?")
+            .bind(site)
+            .bind(switch)
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(r.get(0))
     }
 
     pub async fn decommission(&self, site: &str, switch: &str, now_ns: i64) -> Result<bool, StoreError> {
@@ -144,7 +165,8 @@ impl Store {
             .collect())
     }
 
-    /// Insert rows in one immediate transaction (existing `(key, seq)` are kept).
+    /// Insert rows in one immediate transaction (a row already stored for the same
+    /// switch, bearer and time is kept).
     pub async fn insert_rows(&self, rows: &[TelemetryRow]) -> Result<(), StoreError> {
         if rows.is_empty() {
             return Ok(());
@@ -152,18 +174,17 @@ impl Store {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         for chunk in rows.chunks(ROWS_PER_STATEMENT) {
             let mut q = QueryBuilder::new(
-                "INSERT OR IGNORE INTO telemetry (site, switch, bearer, seq, t_ns, terminal_voltage_v, current_a, \
+                "INSERT OR IGNORE INTO telemetry (switch_id, bearer, t_ns, seq, terminal_voltage_v, current_a, \
                  motor_speed_rad_s, motor_angle_rad, cam_angle_rad, motor_temperature_c, gearhead_temperature_c, \
                  supply_voltage_v, drive_status, model_current_a, model_motor_speed_rad_s, model_cam_angle_rad, \
                  model_cam_torque_nm) ",
             );
             q.push_values(chunk, |mut b, r| {
                 let s = &r.sample;
-                b.push_bind(&*r.site)
-                    .push_bind(&*r.switch)
+                b.push_bind(r.switch_key)
                     .push_bind(i64::from(r.bearer))
-                    .push_bind(s.seq as i64)
                     .push_bind(s.t_ns)
+                    .push_bind(s.seq as i64)
                     .push_bind(f64::from(s.terminal_voltage_v))
                     .push_bind(f64::from(s.current_a))
                     .push_bind(f64::from(s.motor_speed_rad_s))
@@ -270,11 +291,12 @@ impl Store {
         let sql = format!(
             "SELECT b, SUM(v * n) / SUM(n), SUM(n) FROM ( \
                SELECT (t_ns - ?1) / ?2 AS b, {column} AS v, 1 AS n FROM telemetry \
-                 WHERE site = ?3 AND switch = ?4 AND bearer = ?5 AND t_ns >= ?1 AND t_ns < ?6 \
+                 WHERE switch_id = {key} AND bearer = ?5 AND t_ns >= ?1 AND t_ns < ?6 \
                UNION ALL \
                SELECT (t_ns - ?1) / ?2 AS b, {one_s} AS v, samples AS n FROM telemetry_1s \
-                 WHERE site = ?3 AND switch = ?4 AND bearer = ?5 AND t_ns >= ?1 AND t_ns < ?6 \
+                 WHERE switch_id = {key} AND bearer = ?5 AND t_ns >= ?1 AND t_ns < ?6 \
              ) GROUP BY b ORDER BY b",
+            key = "(SELECT id FROM switch_ids WHERE site = ?3 AND switch = ?4)",
             one_s = if column == "model_motor_speed_rad_s" || column == "motor_angle_rad" {
                 "NULL"
             } else {
@@ -305,10 +327,10 @@ impl Store {
     pub async fn apply_retention(&self, raw_before_ns: i64, mean_before_ns: i64) -> Result<u64, StoreError> {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         sqlx::query(
-            "INSERT OR REPLACE INTO telemetry_1s SELECT site, switch, bearer, (t_ns / 1000000000) * 1000000000, COUNT(*), \
+            "INSERT OR REPLACE INTO telemetry_1s SELECT switch_id, bearer, (t_ns / 1000000000) * 1000000000, COUNT(*), \
              AVG(terminal_voltage_v), AVG(current_a), MAX(ABS(current_a)), AVG(motor_speed_rad_s), AVG(cam_angle_rad), \
              AVG(motor_temperature_c), AVG(gearhead_temperature_c), AVG(supply_voltage_v), AVG(model_current_a), \
-             AVG(model_cam_torque_nm) FROM telemetry WHERE t_ns < ? GROUP BY site, switch, bearer, t_ns / 1000000000",
+             AVG(model_cam_torque_nm) FROM telemetry WHERE t_ns < ? GROUP BY switch_id, bearer, t_ns / 1000000000",
         )
         .bind(raw_before_ns)
         .execute(&mut *tx)
@@ -327,7 +349,9 @@ impl Store {
     }
 
     pub async fn telemetry_rows(&self, site: &str, switch: &str) -> Result<i64, StoreError> {
-        let r = sqlx::query("SELECT COUNT(*) FROM telemetry WHERE site = ? AND switch = ?")
+        let r = sqlx::query(
+            "SELECT COUNT(*) FROM telemetry WHERE switch_id = (SELECT id FROM switch_ids WHERE site = ? AND switch = ?)",
+        )
             .bind(site)
             .bind(switch)
             .fetch_one(&self.pool)

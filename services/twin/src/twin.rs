@@ -97,6 +97,8 @@ pub struct TwinStatus {
 pub struct Twin {
     pub site: Arc<str>,
     pub switch: Arc<str>,
+    /// The switch's key in the store, which its telemetry rows carry.
+    store_key: i64,
     sim: SwitchSim,
     dt_s: f64,
     pending: Vec<VecDeque<Sample>>,
@@ -120,6 +122,7 @@ impl Twin {
     pub fn new(
         site: &str,
         switch_id: &str,
+        store_key: i64,
         switch: Switch,
         sample_rate_hz: f64,
     ) -> Result<Self, repoint_plant::ParamError> {
@@ -129,6 +132,7 @@ impl Twin {
         Ok(Self {
             site: site.into(),
             switch: switch_id.into(),
+            store_key,
             sim,
             dt_s,
             pending: vec![VecDeque::new(); n],
@@ -232,8 +236,7 @@ impl Twin {
                 *ms += alpha * (e * e - *ms);
             }
             out.rows.push(TelemetryRow {
-                site: self.site.clone(),
-                switch: self.switch.clone(),
+                switch_key: self.store_key,
                 bearer: b as u8 + 1,
                 sample: *s,
                 model_current_a: state.motor.current_a,
