@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::codec::{check_version, from_json};
 use crate::error::{ApiError, Reason};
+use crate::keys::{self, Key};
 
 /// Where the switch rails are.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -73,9 +74,45 @@ impl CommandMessage {
 }
 
 impl EventMessage {
-    pub fn decode(payload: &[u8]) -> Result<Self, ApiError> {
+    /// Decode and validate an event; `key` (the Zenoh key it arrived on) must agree.
+    pub fn decode(payload: &[u8], key: Option<&str>) -> Result<Self, ApiError> {
+        let key = key.map(Key::parse).transpose()?;
+        if payload.len() > MAX_EVENT_BYTES {
+            return Err(ApiError::new(
+                Reason::Oversize,
+                "payload",
+                format!("{} bytes, at most {MAX_EVENT_BYTES}", payload.len()),
+            ));
+        }
         let m: EventMessage = from_json(payload)?;
         check_version(m.version)?;
-        Ok(m)
+        keys::validate_id("site", &m.site)?;
+        keys::validate_id("switch", &m.switch)?;
+        if m.t_ns <= 0 {
+            return Err(ApiError::new(Reason::OutOfRange, "t_ns", "must be after 1970"));
+        }
+        if let Some(k) = key
+            && !matches!(&k, Key::Events { site, switch } if *site == m.site && *switch == m.switch)
+        {
+            return Err(ApiError::new(
+                Reason::MalformedKey,
+                "key",
+                format!("an event of {}/{} does not belong on {k:?}", m.site, m.switch),
+            ));
+        }
+        match &m.event {
+            Event::DriveFault { bearer, .. } if *bearer == 0 || *bearer > keys::MAX_BEARERS => Err(ApiError::new(
+                Reason::OutOfRange,
+                "event.bearer",
+                format!("must be 1 to {}, got {bearer}", keys::MAX_BEARERS),
+            )),
+            Event::ThrowCommanded {
+                request_id: Some(id), ..
+            } if id.len() > 128 => Err(ApiError::new(Reason::Oversize, "event.request_id", "at most 128 bytes")),
+            _ => Ok(m),
+        }
     }
 }
+
+/// Largest event payload accepted, bytes (an event is well under 1 KiB).
+pub const MAX_EVENT_BYTES: usize = 4096;

@@ -186,3 +186,44 @@ fn keys_are_checked_and_must_match_the_body() {
     .expect_err("wrong bearer");
     assert_eq!(e.reason, Reason::MalformedKey);
 }
+
+#[test]
+fn events_are_validated_against_their_key() {
+    use repoint_api::{Event, EventMessage, Position};
+    let ev = |event: Event| EventMessage {
+        version: 1,
+        site: "site-1".into(),
+        switch: "sw-001".into(),
+        t_ns: 1_767_225_600_000_000_000,
+        event,
+    };
+    let key = "repoint/site-1/sw-001/events";
+    let good = ev(Event::ThrowCommanded {
+        to: Position::Reverse,
+        request_id: Some("r1".into()),
+    });
+    let bytes = serde_json::to_vec(&good).expect("valid");
+    assert_eq!(EventMessage::decode(&bytes, Some(key)).expect("valid"), good);
+
+    let e = EventMessage::decode(&bytes, Some("repoint/site-1/sw-002/events")).expect_err("refused");
+    assert_eq!((e.reason, e.field.as_str()), (Reason::MalformedKey, "key"));
+
+    let bad = serde_json::to_vec(&ev(Event::DriveFault {
+        bearer: 0,
+        tripped: true,
+    }))
+    .expect("valid");
+    let e = EventMessage::decode(&bad, Some(key)).expect_err("refused");
+    assert_eq!((e.reason, e.field.as_str()), (Reason::OutOfRange, "event.bearer"));
+
+    let e = EventMessage::decode(
+        br#"{"version":1,"site":"site-1","switch":"sw-001","t_ns":5,"event":{"kind":"explode"}}"#,
+        Some(key),
+    )
+    .expect_err("refused");
+    assert_eq!(e.reason, Reason::Malformed);
+    assert!(e.field.starts_with("event"), "{}", e.field);
+
+    let e = EventMessage::decode(&bytes[..bytes.len() - 3], Some(key)).expect_err("refused");
+    assert_eq!(e.reason, Reason::Truncated);
+}

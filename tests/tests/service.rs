@@ -73,6 +73,14 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
             .await
             .expect("put");
     }
+    // An event for another switch on sw-001's key, and one that is not JSON.
+    let stray = br#"{"version":1,"site":"site-1","switch":"sw-002","t_ns":5,"event":{"kind":"detection","position":"normal","locked":true}}"#;
+    for payload in [&stray[..], b"{not json"] {
+        rogue
+            .put(keys::events("site-1", "sw-001"), payload.to_vec())
+            .await
+            .expect("put");
+    }
 
     // A throw is detected and summarised, for both switches.
     let got = eventually(Duration::from_secs(15), || async {
@@ -85,6 +93,11 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     let t = &throws[0];
     assert_eq!(t["direction"], "normal_to_reverse");
     assert_eq!(t["locked"], true);
+    // From the switch's events: it reported the command and its detection locked.
+    assert_eq!(t["detected_locked"], true, "{t}");
+    let commanded = t["commanded_ns"].as_i64().expect("throw_commanded event matched");
+    let started = t["started_ns"].as_i64().expect("start");
+    assert!((0..100_000_000).contains(&(started - commanded)), "{t}");
     let duration = t["duration_s"].as_f64().expect("duration");
     assert!((1.5..3.0).contains(&duration), "{t}");
     assert!(t["peak_current_a"].as_f64().expect("peak") > 5.0);
@@ -113,6 +126,15 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     );
     assert_eq!(value("repoint_ingest_rejects_total{reason=\"not_finite\"}"), 1.0);
     assert_eq!(value("repoint_ingest_rejects_total{reason=\"malformed_key\"}"), 1.0);
+    assert_eq!(
+        value("repoint_ingest_event_rejects_total{reason=\"malformed_key\"}"),
+        1.0
+    );
+    assert_eq!(value("repoint_ingest_event_rejects_total{reason=\"malformed\"}"), 1.0);
+    assert!(
+        value("repoint_ingest_events_total") >= 2.0,
+        "throw and detection events accepted"
+    );
     let before = value("repoint_ingest_samples_total");
     tokio::time::sleep(Duration::from_millis(500)).await;
     let metrics2 = reqwest::get(format!("http://{addr}/metrics"))

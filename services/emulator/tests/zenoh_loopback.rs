@@ -365,7 +365,9 @@ async fn a_command_message_throws_the_switch() {
         let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
         while tokio::time::Instant::now() < deadline {
             if let Ok(Ok(sample)) = tokio::time::timeout(Duration::from_millis(200), events.recv_async()).await {
-                let ev = repoint_api::EventMessage::decode(&sample.payload().to_bytes()).expect("valid event");
+                let ev =
+                    repoint_api::EventMessage::decode(&sample.payload().to_bytes(), Some(sample.key_expr().as_str()))
+                        .expect("valid event");
                 if let repoint_api::Event::ThrowCommanded {
                     to,
                     request_id: Some(id),

@@ -3,6 +3,7 @@
 //!
 //! ```text
 //! Zenoh --> ingest (decode, validate, count) --try_send--> twin actor per switch
+//!   events (decode, validate) --send--------------------/
 //!   (model step per sample, residuals, throws) --> store writer (batched SQLite)
 //!                                              \-> status snapshot (watch) <-- REST
 //! ```
@@ -74,6 +75,26 @@ pub async fn serve(
             }
         })
     };
+    let events = session
+        .declare_subscriber(config.events_key.clone())
+        .with(zenoh::handlers::FifoChannel::new(1024))
+        .await
+        .map_err(|e| ServeError::Bus(repoint_bus::BusError::Zenoh(e.to_string())))?;
+    let event_ingest = {
+        let svc = service.clone();
+        tokio::spawn(async move {
+            while let Ok(sample) = events.recv_async().await {
+                let key = sample.key_expr().as_str();
+                match repoint_api::EventMessage::decode(&sample.payload().to_bytes(), Some(key)) {
+                    Ok(ev) => svc.route_event(ev).await,
+                    Err(e) => {
+                        svc.metrics.reject_event(e.reason);
+                        tracing::debug!("refused event on {key}: {e}");
+                    }
+                }
+            }
+        })
+    };
     let maintenance = tokio::spawn(service.clone().maintenance());
     let state = Arc::new(rest::AppState {
         service: service.clone(),
@@ -94,6 +115,7 @@ pub async fn serve(
     tracing::info!("shutting down: stopping ingest, checkpointing twins, flushing the store");
     state.ready.store(false, Relaxed);
     ingest.abort();
+    event_ingest.abort();
     maintenance.abort();
     let _ = session.close().await;
     service.flush().await;

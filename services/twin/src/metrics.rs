@@ -13,6 +13,9 @@ pub struct Metrics {
     pub batches: AtomicU64,
     pub samples: AtomicU64,
     rejects: [AtomicU64; Reason::ALL.len()],
+    /// Events accepted, and refused by reason.
+    pub events: AtomicU64,
+    event_rejects: [AtomicU64; Reason::ALL.len()],
     /// Valid telemetry for a switch this instance does not host.
     pub unregistered: AtomicU64,
     /// Batches dropped because a twin's queue was full (overload).
@@ -31,6 +34,11 @@ impl Metrics {
     pub fn reject(&self, reason: Reason) {
         let i = Reason::ALL.iter().position(|r| *r == reason).unwrap_or(0);
         self.rejects[i].fetch_add(1, Relaxed);
+    }
+
+    pub fn reject_event(&self, reason: Reason) {
+        let i = Reason::ALL.iter().position(|r| *r == reason).unwrap_or(0);
+        self.event_rejects[i].fetch_add(1, Relaxed);
     }
 
     pub fn rejects(&self, reason: Reason) -> u64 {
@@ -88,6 +96,27 @@ impl Metrics {
                     (
                         format!("{{reason=\"{}\"}}", r.as_str()),
                         self.rejects[i].load(Relaxed).to_string(),
+                    )
+                })
+                .collect(),
+        );
+        c(
+            "repoint_ingest_events_total",
+            "Switch events accepted.",
+            "counter",
+            one(self.events.load(Relaxed)),
+        );
+        c(
+            "repoint_ingest_event_rejects_total",
+            "Switch events refused, by reason.",
+            "counter",
+            Reason::ALL
+                .iter()
+                .enumerate()
+                .map(|(i, r)| {
+                    (
+                        format!("{{reason=\"{}\"}}", r.as_str()),
+                        self.event_rejects[i].load(Relaxed).to_string(),
                     )
                 })
                 .collect(),

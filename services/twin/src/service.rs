@@ -5,7 +5,7 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
-use repoint_api::TelemetryBatch;
+use repoint_api::{EventMessage, TelemetryBatch};
 use repoint_plant::{Switch, SwitchParams};
 use tokio::sync::{RwLock, mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
@@ -56,6 +56,7 @@ pub fn switch_of(reg: &SwitchRegistration) -> Result<(Switch, Option<String>), R
 
 pub enum TwinMsg {
     Batch(TelemetryBatch),
+    Event(EventMessage),
     /// Write a checkpoint now, and say when it is stored.
     Checkpoint(oneshot::Sender<()>),
 }
@@ -223,6 +224,24 @@ impl Service {
         }
     }
 
+    /// Route one received event (already decoded) to its twin. Events are few and
+    /// matter (a trip, a command), so this waits for queue space rather than drop.
+    pub async fn route_event(&self, event: EventMessage) {
+        let tx = {
+            let reg = self.registry.read().await;
+            match reg.get(&(event.site.clone(), event.switch.clone())) {
+                Some(h) => h.tx.clone(),
+                None => {
+                    self.metrics.unregistered.fetch_add(1, Relaxed);
+                    return;
+                }
+            }
+        };
+        if tx.send(TwinMsg::Event(event)).await.is_ok() {
+            self.metrics.events.fetch_add(1, Relaxed);
+        }
+    }
+
     /// Checkpoint every twin and flush the store: for shutdown.
     pub async fn flush(&self) {
         let handles: Vec<mpsc::Sender<TwinMsg>> = self.registry.read().await.values().map(|h| h.tx.clone()).collect();
@@ -295,6 +314,7 @@ async fn twin_actor(
                         last_status = Instant::now();
                     }
                 }
+                Some(TwinMsg::Event(e)) => twin.event(&e),
                 Some(TwinMsg::Checkpoint(done)) => {
                     status.send_replace(twin.status());
                     let _ = store.send(save(&twin)).await;

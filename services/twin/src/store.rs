@@ -42,8 +42,15 @@ pub struct ThrowRecord {
     /// `normal_to_reverse` or `reverse_to_normal`.
     pub direction: String,
     pub duration_s: f64,
-    /// Whether it ended locked at the far end.
+    /// Whether it ended locked at the far end, by the twin's reading of the cam angles.
     pub locked: bool,
+    /// Whether the switch's own detection reported it locked at the far end
+    /// (`detection` event), if it reported.
+    pub detected_locked: Option<bool>,
+    /// When the switch reported the throw commanded (`throw_commanded` event), ns,
+    /// and the request it answered.
+    pub commanded_ns: Option<i64>,
+    pub request_id: Option<String>,
     pub peak_current_a: f64,
     pub electrical_energy_j: f64,
     #[schema(value_type = Object)]
@@ -208,7 +215,8 @@ impl Store {
     pub async fn insert_throw(&self, t: &ThrowRecord) -> Result<(), StoreError> {
         sqlx::query(
             "INSERT INTO throws (site, switch, started_ns, ended_ns, direction, duration_s, locked, peak_current_a, \
-             electrical_energy_j, bearers_json) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+             electrical_energy_j, bearers_json, detected_locked, commanded_ns, request_id) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(&t.site)
         .bind(&t.switch)
@@ -220,6 +228,9 @@ impl Store {
         .bind(t.peak_current_a)
         .bind(t.electrical_energy_j)
         .bind(t.bearers.to_string())
+        .bind(t.detected_locked)
+        .bind(t.commanded_ns)
+        .bind(&t.request_id)
         .execute(&self.pool)
         .await?;
         Ok(())
@@ -228,7 +239,7 @@ impl Store {
     pub async fn throws(&self, site: &str, switch: &str, limit: i64) -> Result<Vec<ThrowRecord>, StoreError> {
         let rows = sqlx::query(
             "SELECT site, switch, started_ns, ended_ns, direction, duration_s, locked, peak_current_a, electrical_energy_j, \
-             bearers_json FROM throws WHERE site = ? AND switch = ? ORDER BY started_ns DESC LIMIT ?",
+             bearers_json, detected_locked, commanded_ns, request_id FROM throws WHERE site = ? AND switch = ? ORDER BY started_ns DESC LIMIT ?",
         )
         .bind(site)
         .bind(switch)
@@ -248,6 +259,9 @@ impl Store {
                 peak_current_a: r.get(7),
                 electrical_energy_j: r.get(8),
                 bearers: serde_json::from_str(&r.get::<String, _>(9)).unwrap_or(serde_json::Value::Null),
+                detected_locked: r.get(10),
+                commanded_ns: r.get(11),
+                request_id: r.get(12),
             })
             .collect())
     }

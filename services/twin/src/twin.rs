@@ -5,7 +5,7 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 
-use repoint_api::{DriveStatus, Sample, TelemetryBatch};
+use repoint_api::{DriveStatus, Event, EventMessage, Position, Sample, TelemetryBatch};
 use repoint_plant::sim::SimSnapshot;
 use repoint_plant::{LockState, Switch, SwitchSim};
 use serde::{Deserialize, Serialize};
@@ -19,6 +19,9 @@ const MAX_LAG_SAMPLES: usize = 200;
 const RESIDUAL_TAU_S: f64 = 1.0;
 /// Steps of all-idle drives that end a throw.
 const THROW_END_IDLE_STEPS: u32 = 20;
+/// A `throw_commanded` event belongs to the throw the telemetry shows starting
+/// within this window around it, ns (events and telemetry travel separately).
+const COMMAND_WINDOW_NS: i64 = 2_000_000_000;
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct BearerQuality {
@@ -50,6 +53,27 @@ struct ActiveThrow {
     energy_j: Vec<f64>,
     peak_model_cam_torque_nm: Vec<f64>,
     idle_steps: u32,
+    #[serde(default)]
+    command: Option<Commanded>,
+}
+
+/// A throw the switch reported commanding (`throw_commanded` event).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Commanded {
+    t_ns: i64,
+    to: Position,
+    request_id: Option<String>,
+}
+
+/// What the switch itself reports in its events.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+struct Reported {
+    /// The last `throw_commanded` not yet matched to a throw.
+    command: Option<Commanded>,
+    /// The last detection: time, position, locked.
+    detection: Option<(i64, Position, bool)>,
+    /// Bearers whose drive the switch reported tripped.
+    tripped: Vec<bool>,
 }
 
 /// What a checkpoint holds: enough to resume the twin exactly.
@@ -61,6 +85,8 @@ pub struct Checkpoint {
     pub throws: u64,
     active: Option<ActiveThrow>,
     last: Vec<Option<Sample>>,
+    #[serde(default)]
+    reported: Reported,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
@@ -91,6 +117,10 @@ pub struct TwinStatus {
     pub throws: u64,
     pub steps: u64,
     pub last_sample_t_ns: Option<i64>,
+    /// Detection as the switch last reported it (events): position and locked.
+    #[schema(value_type = Option<String>)]
+    pub reported_position: Option<Position>,
+    pub reported_locked: Option<bool>,
     pub bearers: Vec<BearerStatus>,
 }
 
@@ -106,6 +136,7 @@ pub struct Twin {
     quality: Vec<BearerQuality>,
     residual_ms: Vec<[f64; 3]>,
     active: Option<ActiveThrow>,
+    reported: Reported,
     throws: u64,
     steps: u64,
     voltages: Vec<Option<f64>>,
@@ -140,6 +171,10 @@ impl Twin {
             quality: vec![BearerQuality::default(); n],
             residual_ms: vec![[0.0; 3]; n],
             active: None,
+            reported: Reported {
+                tripped: vec![false; n],
+                ..Reported::default()
+            },
             throws: 0,
             steps: 0,
             voltages: vec![None; n],
@@ -180,6 +215,32 @@ impl Twin {
         self.advance(out);
     }
 
+    /// Take a validated event of this switch.
+    pub fn event(&mut self, m: &EventMessage) {
+        match &m.event {
+            Event::ThrowCommanded { to, request_id } => {
+                self.reported.command = Some(Commanded {
+                    t_ns: m.t_ns,
+                    to: *to,
+                    request_id: request_id.clone(),
+                });
+                // The throw may already be under way in the telemetry.
+                if let Some(a) = &mut self.active
+                    && a.command.is_none()
+                    && (m.t_ns - a.started_ns).abs() < COMMAND_WINDOW_NS
+                {
+                    a.command = self.reported.command.take();
+                }
+            }
+            Event::Detection { position, locked } => self.reported.detection = Some((m.t_ns, *position, *locked)),
+            Event::DriveFault { bearer, tripped } => {
+                if let Some(t) = self.reported.tripped.get_mut(usize::from(*bearer).wrapping_sub(1)) {
+                    *t = *tripped;
+                }
+            }
+        }
+    }
+
     fn advance(&mut self, out: &mut TwinOutput) {
         loop {
             let ready = self.pending.iter().all(|p| !p.is_empty());
@@ -193,12 +254,14 @@ impl Twin {
     }
 
     fn step(&mut self, samples: &[Option<Sample>], out: &mut TwinOutput) {
-        // Bearers whose drive reports a trip are out of the working set.
+        // Bearers whose drive reports a trip (in telemetry or an event) are out of
+        // the working set.
         let working: Vec<usize> = (0..samples.len())
             .filter(|&b| {
-                samples[b]
-                    .or(self.last[b])
-                    .is_none_or(|s| s.drive_status != DriveStatus::Tripped)
+                !self.reported.tripped.get(b).copied().unwrap_or(false)
+                    && samples[b]
+                        .or(self.last[b])
+                        .is_none_or(|s| s.drive_status != DriveStatus::Tripped)
             })
             .collect();
         if !working.is_empty() && working != self.sim.supports().working {
@@ -260,7 +323,12 @@ impl Twin {
         let mean_cam = cams.iter().sum::<f64>() / cams.len().max(1) as f64;
         let n = samples.len();
         if self.active.is_none() && driving {
+            let command = self
+                .reported
+                .command
+                .take_if(|c| (t_ns - c.t_ns).abs() < COMMAND_WINDOW_NS);
             self.active = Some(ActiveThrow {
+                command,
                 started_ns: t_ns,
                 start_cam_rad: mean_cam,
                 peak_current_a: vec![0.0; n],
@@ -282,7 +350,13 @@ impl Twin {
         if a.idle_steps < THROW_END_IDLE_STEPS {
             return;
         }
-        let forward = a.start_cam_rad < std::f64::consts::FRAC_PI_2;
+        // The commanded target when the switch reported one, else where it started.
+        let forward = a
+            .command
+            .as_ref()
+            .map_or(a.start_cam_rad < std::f64::consts::FRAC_PI_2, |c| {
+                c.to == Position::Reverse
+            });
         let target = if forward { std::f64::consts::PI } else { 0.0 };
         let bearers: Vec<serde_json::Value> = (0..n)
             .map(|b| {
@@ -308,6 +382,13 @@ impl Twin {
             .into(),
             duration_s: (ended_ns - a.started_ns) as f64 * 1e-9,
             locked: (mean_cam - target).abs() < 0.05,
+            detected_locked: self
+                .reported
+                .detection
+                .filter(|d| d.0 >= a.started_ns)
+                .map(|(_, p, locked)| locked && p == if forward { Position::Reverse } else { Position::Normal }),
+            commanded_ns: a.command.as_ref().map(|c| c.t_ns),
+            request_id: a.command.as_ref().and_then(|c| c.request_id.clone()),
             peak_current_a: a.peak_current_a.iter().copied().fold(0.0, f64::max),
             electrical_energy_j: a.energy_j.iter().sum(),
             bearers: serde_json::Value::Array(bearers),
@@ -326,6 +407,8 @@ impl Twin {
             throws: self.throws,
             steps: self.steps,
             last_sample_t_ns: self.quality.iter().filter_map(|q| q.last_t_ns).max(),
+            reported_position: self.reported.detection.map(|d| d.1),
+            reported_locked: self.reported.detection.map(|d| d.2),
             bearers: (0..self.bearers())
                 .map(|b| {
                     let st = &self.sim.bearers()[b];
@@ -361,6 +444,7 @@ impl Twin {
             throws: self.throws,
             active: self.active.clone(),
             last: self.last.clone(),
+            reported: self.reported.clone(),
         }
     }
 
@@ -377,6 +461,8 @@ impl Twin {
         self.throws = c.throws;
         self.active = c.active.clone();
         self.last = c.last.clone();
+        self.reported = c.reported.clone();
+        self.reported.tripped.resize(self.bearers(), false);
         Ok(())
     }
 
