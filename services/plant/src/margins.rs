@@ -3,8 +3,9 @@
 //!
 //! For a working set, along the throw trajectory (the controller's minimum-jerk
 //! move over the target time) each working bearer must give the quasi-static
-//! motor torque for its share of the rail load, plus the trajectory's inertia
-//! torque. Its drive can give `K_t · min(I_limit, (V_supply − K_v ω_m) / R(τ))`
+//! motor torque for its share of the rail load (times the bearer's rail-load
+//! factor, 1 as designed), plus the trajectory's inertia torque and the viscous
+//! friction of motor, gearhead, rack and cams at the trajectory's speed. Its drive can give `K_t · min(I_limit, (V_supply − K_v ω_m) / R(τ))`
 //! at the trajectory's motor speed `ω_m` (the supply, less back-emf, across the hot
 //! winding). The margin is available minus required; its minimum over the stroke,
 //! and where it occurs, is the answer. A negative minimum means the throw in the
@@ -12,6 +13,7 @@
 
 use serde::Serialize;
 
+use crate::condition::Condition;
 use crate::control::Trajectory;
 use crate::error::ParamError;
 use crate::quasi_static::{Direction, profile};
@@ -52,6 +54,17 @@ pub struct Conditions {
     pub winding_temperature_c: f64,
 }
 
+/// A bearer as found rather than as designed (a twin's estimates).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AsFound {
+    /// Friction, backlash and winding resistance (`Condition::apply` to the design).
+    pub condition: Condition,
+    /// Multiplies the rail's static load on this bearer's cams (1 as designed).
+    pub load_factor: f64,
+    /// Its winding temperature, °C.
+    pub winding_temperature_c: f64,
+}
+
 /// All scenarios of an N-bearer switch: all working, each N-1, each alone.
 pub fn scenarios(n: usize) -> Vec<Scenario> {
     let mut out = vec![Scenario {
@@ -75,8 +88,20 @@ pub fn scenarios(n: usize) -> Vec<Scenario> {
     out
 }
 
-/// Margins of every scenario for a throw normal to reverse.
+/// Margins of every scenario for a throw normal to reverse, as designed.
 pub fn margins(switch: &Switch, at: Conditions) -> Result<Vec<ScenarioMargin>, ParamError> {
+    margins_as_found(switch, at, &[])
+}
+
+/// Margins of every scenario with bearers as found (`found[b]` for bearer `b`
+/// from 0; missing entries are as designed at `at.winding_temperature_c`).
+pub fn margins_as_found(switch: &Switch, at: Conditions, found: &[AsFound]) -> Result<Vec<ScenarioMargin>, ParamError> {
+    let mut switch = switch.clone();
+    for (b, f) in found.iter().enumerate().take(switch.bearers.len()) {
+        f.condition.validate()?;
+        switch.bearers[b] = f.condition.apply(&switch.bearers[b]);
+    }
+    let switch = &switch;
     let points = 181;
     let tr = Trajectory {
         from_rad: 0.0,
@@ -98,7 +123,14 @@ pub fn margins(switch: &Switch, at: Conditions) -> Result<Vec<ScenarioMargin>, P
         for bp in &prof.bearers {
             let b = &switch.bearers[bp.bearer - 1];
             let (m, k) = (&b.motor, b.motor_per_cam());
-            let r = m.resistance_ohm(at.winding_temperature_c);
+            let f = found.get(bp.bearer - 1);
+            let load_factor = f.map_or(1.0, |f| f.load_factor);
+            let r = m.resistance_ohm(f.map_or(at.winding_temperature_c, |f| f.winding_temperature_c));
+            // Viscous friction at the motor: motor and gearhead at ω_m, cams and rack
+            // at ω_c through the gearhead (which they load, so over η).
+            let friction_nm_s = m.viscous_friction_nm_s_per_rad
+                + b.gearhead.viscous_damping_nm_s_per_rad
+                + b.cam_side_friction_nm_s_per_rad() / (k * k * b.gearhead.efficiency);
             let inertia = m.rotor_inertia_kg_m2 + b.gearhead.input_inertia_kg_m2 + b.cam_side_inertia_kg_m2() / (k * k);
             let mut best = BearerMargin {
                 bearer: bp.bearer,
@@ -109,7 +141,7 @@ pub fn margins(switch: &Switch, at: Conditions) -> Result<Vec<ScenarioMargin>, P
             };
             for (i, &(theta, omega, alpha)) in samples.iter().enumerate() {
                 let speed = omega * k;
-                let required = bp.motor_torque_nm[i] + inertia * alpha * k;
+                let required = load_factor * bp.motor_torque_nm[i] + inertia * alpha * k + friction_nm_s * speed;
                 let available =
                     m.torque_constant_nm_per_a * limit.min((at.supply_voltage_v - m.back_emf_v_s_per_rad * speed) / r);
                 let margin = available - required;

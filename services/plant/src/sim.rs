@@ -69,6 +69,14 @@ pub struct BearerOutputs {
     pub p_h_n: f64,
 }
 
+/// A measurement correction of one bearer's state, added to it (`SwitchSim::correct`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct StateCorrection {
+    pub current_a: f64,
+    pub motor_speed_rad_s: f64,
+    pub cam_angle_rad: f64,
+}
+
 /// Energy that entered or left the drivetrains since the simulation began, J.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct EnergyLedger {
@@ -311,6 +319,23 @@ impl SwitchSim {
 
     pub fn condition(&self, bearer: usize) -> &Condition {
         &self.conditions[bearer]
+    }
+
+    /// Correct bearer `bearer`'s state by a measurement update (a state estimator's
+    /// correction): `current_a` to the winding, `motor_speed_rad_s` and
+    /// `cam_angle_rad` to the drivetrain as a rigid body, so the shaft twist and the
+    /// rack's mesh (internal spring states) are unchanged and no force jumps.
+    pub fn correct(&mut self, bearer: usize, c: &StateCorrection) {
+        let Some(b) = self.bearers.get_mut(bearer) else { return };
+        let p = &self.switch.bearers[bearer];
+        let motor_per_cam = p.motor_per_cam();
+        b.motor.current_a += c.current_a;
+        b.motor.speed_rad_s += c.motor_speed_rad_s;
+        b.gear.input_speed_rad_s += c.motor_speed_rad_s;
+        b.cam_speed_rad_s += c.motor_speed_rad_s / motor_per_cam;
+        b.cam_angle_rad += c.cam_angle_rad;
+        b.gear.input_angle_rad += c.cam_angle_rad * motor_per_cam;
+        b.motor.angle_rad += c.cam_angle_rad * motor_per_cam;
     }
 
     /// Put every bearer at rest at `end` (normal or reverse), pressed into its end

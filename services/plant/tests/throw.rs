@@ -264,3 +264,85 @@ fn a_snapshot_restores_the_same_trajectory() {
     }
     assert_eq!(a.bearers(), b.bearers());
 }
+
+#[test]
+fn margins_as_found_carry_the_extra_friction_exactly() {
+    use repoint_plant::condition::Condition;
+    use repoint_plant::margins::{AsFound, Conditions, margins, margins_as_found};
+    let sw = presets::case_study();
+    let at = Conditions {
+        supply_voltage_v: 110.0,
+        winding_temperature_c: 20.0,
+    };
+    let design = margins(&sw, at).expect("margins");
+    let as_designed = AsFound {
+        condition: Condition::default(),
+        load_factor: 1.0,
+        winding_temperature_c: 20.0,
+    };
+    assert_eq!(margins_as_found(&sw, at, &[as_designed; 3]).expect("margins"), design);
+
+    // Friction x2 on bearer 2: the required torque grows by ΔB·ω_m everywhere, so the
+    // minimum falls by at least ΔB·ω_m where it was and at most ΔB·ω_m,max.
+    let mut worn = [as_designed; 3];
+    worn[1].condition.friction_factor = 2.0;
+    let found = margins_as_found(&sw, at, &worn).expect("margins");
+    let b = &sw.bearers[1];
+    let k = b.motor_per_cam();
+    let delta_b = b.gearhead.viscous_damping_nm_s_per_rad
+        + b.cam_side_friction_nm_s_per_rad() / (k * k * b.gearhead.efficiency);
+    let tr = repoint_plant::control::Trajectory {
+        from_rad: 0.0,
+        to_rad: std::f64::consts::PI,
+        start_s: 0.0,
+        duration_s: sw.params.control.throw_time_s,
+    };
+    let speed_at = |theta: f64| {
+        (0..=2000)
+            .map(|i| tr.at(tr.duration_s * f64::from(i) / 2000.0))
+            .min_by(|a, b| (a.0 - theta).abs().total_cmp(&(b.0 - theta).abs()))
+            .map_or(0.0, |s| s.1 * k)
+    };
+    let peak_speed = 1.875 * std::f64::consts::PI / tr.duration_s * k; // minimum jerk: 15/8 of the mean
+    let (d, f) = (&design[0].bearers[1], &found[0].bearers[1]);
+    let fall = d.min_margin_nm - f.min_margin_nm;
+    assert!(fall >= delta_b * speed_at(d.at_cam_angle_rad) * 0.99, "{d:?} {f:?}");
+    assert!(fall <= delta_b * peak_speed * 1.01, "{d:?} {f:?}");
+    // The other bearers are untouched.
+    assert_eq!(design[0].bearers[0], found[0].bearers[0]);
+}
+
+#[test]
+fn a_state_correction_moves_the_drivetrain_rigidly() {
+    use repoint_plant::sim::StateCorrection;
+    let mid_throw = || {
+        let mut s = sim(&[0, 1, 2], 1e-3);
+        s.command_throw(LockState::Reverse);
+        for _ in 0..600 {
+            s.step();
+        }
+        s
+    };
+    let mut s = mid_throw();
+    let before = s.bearers()[1];
+    s.correct(
+        1,
+        &StateCorrection {
+            current_a: 0.5,
+            motor_speed_rad_s: 2.0,
+            cam_angle_rad: 0.01,
+        },
+    );
+    let after = s.bearers()[1];
+    let k = s.switch().bearers[1].motor_per_cam();
+    assert!((after.motor.current_a - before.motor.current_a - 0.5).abs() < 1e-12);
+    assert!((after.cam_angle_rad - before.cam_angle_rad - 0.01).abs() < 1e-12);
+    assert!((after.cam_speed_rad_s - before.cam_speed_rad_s - 2.0 / k).abs() < 1e-12);
+    // No spring state changes: shaft twist and its rate are kept.
+    let twist = |b: &repoint_plant::BearerState| b.motor.angle_rad - b.gear.input_angle_rad;
+    let twist_rate = |b: &repoint_plant::BearerState| b.motor.speed_rad_s - b.gear.input_speed_rad_s;
+    assert!((twist(&after) - twist(&before)).abs() < 1e-12);
+    assert!((twist_rate(&after) - twist_rate(&before)).abs() < 1e-12);
+    // The other bearers are untouched.
+    assert_eq!(s.bearers()[0], mid_throw().bearers()[0]);
+}
