@@ -289,8 +289,8 @@ fn margins_as_found_carry_the_extra_friction_exactly() {
     let found = margins_as_found(&sw, at, &worn).expect("margins");
     let b = &sw.bearers[1];
     let k = b.motor_per_cam();
-    let delta_b = b.gearhead.viscous_damping_nm_s_per_rad
-        + b.cam_side_friction_nm_s_per_rad() / (k * k * b.gearhead.efficiency);
+    let delta_b =
+        b.gearhead.viscous_damping_nm_s_per_rad + b.cam_side_friction_nm_s_per_rad() / (k * k * b.gearhead.efficiency);
     let tr = repoint_plant::control::Trajectory {
         from_rad: 0.0,
         to_rad: std::f64::consts::PI,

@@ -1,0 +1,499 @@
+//! One actuator-bearer's estimator: its condition parameters from the paper's
+//! motor and drivetrain equations evaluated on measured signals, and the Kalman
+//! gains that pull the twin's model state onto the measurements.
+//!
+//! The telemetry measures nearly the whole drivetrain state (current, motor angle
+//! and speed, cam angle, temperatures) and the terminal voltage, so what is unknown
+//! is the bearer's condition, and it enters the equations linearly:
+//!
+//! - armature, eq. (1): `V − K_v ω − L dI/dt = r · R_20 (1 + α(τ − 20)) I`,
+//!   giving the winding resistance factor `r` (temperature-corrected by the
+//!   measured winding temperature);
+//! - drivetrain, eq. (3) with (5)-(10) as one rigid body once the backlash is
+//!   closed, at the motor: `K_t I − (J_m + J_g + e c² J_c) α − B_m ω
+//!   = f (B_g + e c² B_c) ω + k e c T_s(θ)`, giving the friction factor `f` and
+//!   the rail-load factor `k` (`T_s` is the rail's static cam torque at the
+//!   measured cam angles, `c` cam per motor radian, `e` the gearhead's `1/η` or `η`);
+//! - backlash: the rack leads the cam gear by `d = R_p θ_m / n − R_h θ_c`; early
+//!   in a throw the pinion drives the rack on one flank, after the rail's load
+//!   changes sign (about 96°) it brakes on the other, so `d` early minus `d` late is
+//!   the gap plus the mesh and shaft compliance under the two loads. Its change
+//!   from the switch's baseline is the backlash growth. Per direction, once a throw.
+//!
+//! Linear measurement equations make a linear Kalman filter on the parameters
+//! exact, with no linearisation error and 1x1 and 2x2 algebra per sample. An
+//! extended filter on the joint state would cost O(n³) on the stiff coupled switch
+//! (per bearer: current, two speeds, three angles, contact modes) for states the
+//! sensors already give. Derivatives come from differences over a short window of
+//! the encoder angle and current, placed to match the model's implicit Euler step
+//! (`ω_k = (θ_k − θ_{k−1})/h` is the speed over the step ending at sample `k`);
+//! plain central differences put the speed half a step early, which biased the
+//! resistance by 4% through the back-emf on accelerating throws.
+
+use std::collections::VecDeque;
+use std::f64::consts::PI;
+
+use repoint_api::{DriveStatus, Sample};
+use repoint_plant::sim::{BearerState, StateCorrection};
+use repoint_plant::switch::Bearer;
+use repoint_plant::units::REFERENCE_TEMPERATURE_C;
+use serde::{Deserialize, Serialize};
+
+use crate::kalman::{ParamFilter, Update};
+use crate::params::EstimatorParams;
+
+/// Bins of cam travel the mechanical innovations are gathered in per throw.
+pub const CAM_BINS: usize = 36;
+/// Where in a throw's travel (rad from its start) the pinion drives, and where it
+/// brakes: either side of the rail load's sign change at about 96°.
+const DRIVING_TRAVEL_RAD: (f64, f64) = (30.0 * PI / 180.0, 60.0 * PI / 180.0);
+const BRAKING_TRAVEL_RAD: (f64, f64) = (130.0 * PI / 180.0, 160.0 * PI / 180.0);
+/// Cam angles closer than this to an end stop are left out of the drivetrain
+/// equation (the stop's force is not in it), rad.
+const END_STOP_GUARD_RAD: f64 = 0.15;
+/// Samples each flank window needs for a flank-gap measurement.
+const MIN_LEAD_SAMPLES: u32 = 50;
+/// One throw's flank-gap measurement scatter (1 σ), m: cam encoder quantisation
+/// (19 µm at the rack) averaged over a window, and load variation.
+const FLANK_GAP_NOISE_M: f64 = 2e-5;
+/// Consecutive identical readings during motion that mark a sensor stuck.
+const STUCK_SAMPLES: u32 = 50;
+/// Rack travel, m, the motor must make with the cam reading unchanged before the
+/// cam sensor counts as stuck: more than any backlash take-up (0.5 mm as new, a
+/// few mm worn).
+const CAM_STUCK_RACK_TRAVEL_M: f64 = 0.005;
+
+/// The design constants the equations use, from the bearer's parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Constants {
+    r20_ohm: f64,
+    alpha_per_k: f64,
+    inductance_h: f64,
+    kv: f64,
+    kt: f64,
+    motor_side_inertia: f64,
+    cam_side_inertia: f64,
+    bm: f64,
+    bg: f64,
+    bc: f64,
+    cam_per_motor: f64,
+    efficiency: f64,
+    rack_m_per_motor_rad: f64,
+    cam_gear_radius_m: f64,
+}
+
+impl Constants {
+    pub fn of(b: &Bearer) -> Self {
+        Self {
+            r20_ohm: b.motor.resistance_ohm_20c,
+            alpha_per_k: b.motor.resistance_alpha_per_k,
+            inductance_h: b.motor.inductance_h,
+            kv: b.motor.back_emf_v_s_per_rad,
+            kt: b.motor.torque_constant_nm_per_a,
+            motor_side_inertia: b.motor.rotor_inertia_kg_m2 + b.gearhead.input_inertia_kg_m2,
+            cam_side_inertia: b.cam_side_inertia_kg_m2(),
+            bm: b.motor.viscous_friction_nm_s_per_rad,
+            bg: b.gearhead.viscous_damping_nm_s_per_rad,
+            bc: b.cam_side_friction_nm_s_per_rad(),
+            cam_per_motor: b.cam_per_motor(),
+            efficiency: b.gearhead.efficiency,
+            rack_m_per_motor_rad: b.rack_m_per_gear_rad(),
+            cam_gear_radius_m: b.linkage.cam_gear_radius_m,
+        }
+    }
+}
+
+/// Direction of a throw: normal to reverse (cam angle rising) or back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ThrowDirection {
+    NormalToReverse,
+    ReverseToNormal,
+}
+
+impl ThrowDirection {
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// A measured channel that can stick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "snake_case")]
+pub enum Channel {
+    Current,
+    MotorSpeed,
+    CamAngle,
+}
+
+pub const CHANNELS: [Channel; 3] = [Channel::Current, Channel::MotorSpeed, Channel::CamAngle];
+
+/// Per-channel scalar Kalman filter whose prediction is the twin's model step.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+struct ChannelFilter {
+    /// Variance of the model's value, in the channel's unit squared.
+    p: f64,
+    /// Mean NIS of its updates (exponentially weighted).
+    nis_mean: f64,
+    updates: u64,
+}
+
+impl ChannelFilter {
+    /// Predict (`q`: model error per step) and, if measured, update; the correction.
+    fn step(&mut self, q: f64, r: f64, innovation: Option<f64>) -> f64 {
+        self.p += q;
+        let Some(nu) = innovation else { return 0.0 };
+        let s = self.p + r;
+        let k = self.p / s;
+        self.p *= 1.0 - k;
+        self.updates += 1;
+        let w = 1.0 / (self.updates as f64).min(2000.0);
+        self.nis_mean += w * (nu * nu / s - self.nis_mean);
+        k * nu
+    }
+}
+
+/// Readings that have not changed: how long, and the value.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+struct Unchanged {
+    value: f32,
+    run: u32,
+    /// Motor angle when the value last changed, rad.
+    motor_rad: f64,
+}
+
+/// What one throw showed about a bearer.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ThrowStats {
+    /// Mean mechanical innovation per bin of cam travel, as cam torque, N·m
+    /// (positive: more resistance than the model expects), and samples per bin.
+    pub excess_cam_torque_nm: Vec<f64>,
+    pub bin_samples: Vec<u32>,
+    /// Rack-to-cam-gear lead driving minus braking this throw (backlash plus
+    /// compliance), m.
+    pub flank_gap_m: Option<f64>,
+    /// Sums of that lead and sample counts, driving and braking.
+    lead_sum_m: [f64; 2],
+    lead_samples: [u32; 2],
+    /// Steps the drive was on (or should have been) and the bearer carried nothing.
+    pub idle_steps: u32,
+    pub steps: u32,
+    pub electrical_updates: u32,
+    pub mechanical_updates: u32,
+    pub supply_sum_v: f64,
+    pub supply_samples: u32,
+}
+
+impl ThrowStats {
+    fn new() -> Self {
+        Self {
+            excess_cam_torque_nm: vec![0.0; CAM_BINS],
+            bin_samples: vec![0; CAM_BINS],
+            ..Self::default()
+        }
+    }
+
+    /// The largest mean excess over bins with enough samples: (N·m, bin centre rad).
+    pub fn peak_excess(&self, min_samples: u32) -> Option<(f64, f64)> {
+        (0..self.excess_cam_torque_nm.len())
+            .filter(|&i| self.bin_samples[i] >= min_samples)
+            .map(|i| {
+                let mean = self.excess_cam_torque_nm[i] / f64::from(self.bin_samples[i]);
+                (mean, (i as f64 + 0.5) * PI / CAM_BINS as f64)
+            })
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+    }
+}
+
+/// A bearer's current estimates with their standard deviations.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Estimates {
+    pub resistance_factor: f64,
+    pub resistance_factor_sigma: f64,
+    pub friction_factor: f64,
+    pub friction_factor_sigma: f64,
+    pub load_factor: f64,
+    pub load_factor_sigma: f64,
+    /// Flank gap per direction (normal to reverse, reverse to normal), m.
+    pub flank_gap_m: [Option<f64>; 2],
+    pub flank_gap_sigma_m: [f64; 2],
+    /// Mean NIS of the armature and drivetrain updates, and the share refused as
+    /// outliers: the filter's consistency check (about 1 and small when its noise
+    /// model fits).
+    pub electrical_nis: f64,
+    pub mechanical_nis: f64,
+    pub mechanical_gated_fraction: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BearerEstimator {
+    window: VecDeque<(Sample, f64)>,
+    electrical: ParamFilter<1>,
+    mechanical: ParamFilter<2>,
+    flank_gap: [ParamFilter<1>; 2],
+    flank_gap_seen: [bool; 2],
+    direction: Option<ThrowDirection>,
+    channels: [ChannelFilter; 3],
+    unchanged: [Unchanged; 3],
+    stuck: [bool; 3],
+    throw: Option<ThrowStats>,
+}
+
+impl BearerEstimator {
+    pub fn new(p: &EstimatorParams) -> Self {
+        Self {
+            window: VecDeque::with_capacity(2 * p.half_window + 2),
+            electrical: ParamFilter::new([1.0], [0.3], [p.resistance_q_per_s]),
+            mechanical: ParamFilter::new([1.0, 1.0], [1.0, 0.5], [p.friction_q_per_s, p.load_q_per_s]),
+            flank_gap: std::array::from_fn(|_| ParamFilter::new([0.0], [1e-2], [0.0])),
+            flank_gap_seen: [false; 2],
+            direction: None,
+            channels: [ChannelFilter::default(); 3],
+            unchanged: [Unchanged::default(); 3],
+            stuck: [false; 3],
+            throw: None,
+        }
+    }
+
+    /// The state correction for the model from this step's sample (`None`: missing,
+    /// so the model's uncertainty grows and nothing is corrected).
+    pub fn correct(&mut self, p: &EstimatorParams, s: Option<&Sample>, model: &BearerState) -> StateCorrection {
+        let nu = |c: Channel, measured: f64, model: f64| (!self.stuck[c as usize]).then_some(measured - model);
+        let (ni, nw, nc) = match s {
+            Some(s) => (
+                nu(Channel::Current, f64::from(s.current_a), model.motor.current_a),
+                nu(
+                    Channel::MotorSpeed,
+                    f64::from(s.motor_speed_rad_s),
+                    model.motor.speed_rad_s,
+                ),
+                nu(Channel::CamAngle, f64::from(s.cam_angle_rad), model.cam_angle_rad),
+            ),
+            None => (None, None, None),
+        };
+        let [ci, cw, cc] = &mut self.channels;
+        StateCorrection {
+            current_a: ci.step(sq(p.current_model_noise_a), sq(p.current_sensor_noise_a), ni),
+            motor_speed_rad_s: cw.step(sq(p.speed_model_noise_rad_s), sq(p.speed_sensor_noise_rad_s), nw),
+            cam_angle_rad: cc.step(sq(p.cam_model_noise_rad), sq(p.cam_sensor_noise_rad), nc),
+        }
+    }
+
+    /// A gap in this bearer's samples: derivatives cannot span it.
+    pub fn gap(&mut self) {
+        self.window.clear();
+    }
+
+    /// Take one measured sample with the rail's static cam torque at the measured
+    /// cam angles, N·m. `dt_s` is the nominal sample period.
+    pub fn observe(&mut self, k: &Constants, p: &EstimatorParams, s: &Sample, static_torque_nm: f64, dt_s: f64) {
+        self.watch_for_stuck(k, s);
+        if let Some(t) = &mut self.throw {
+            t.steps += 1;
+            t.supply_sum_v += f64::from(s.supply_voltage_v);
+            t.supply_samples += 1;
+        }
+        self.watch_flanks(k, s);
+        if self.window.len() == 2 * p.half_window + 2 {
+            self.window.pop_front();
+        }
+        self.window.push_back((*s, static_torque_nm));
+        if self.window.len() == 2 * p.half_window + 2 {
+            self.equations(k, p, dt_s);
+        }
+    }
+
+    /// Count a step on which the others carried the load and this bearer did not.
+    pub fn note_idle(&mut self) {
+        if let Some(t) = &mut self.throw {
+            t.idle_steps += 1;
+        }
+    }
+
+    fn equations(&mut self, k: &Constants, p: &EstimatorParams, dt_s: f64) {
+        // Window index i is sample c − w − 1 + i, for the centre c = w + 1.
+        let w = p.half_window;
+        let at = |i: usize| &self.window[i].0;
+        let (c, static_nm) = self.window[w + 1];
+        let wf = w as f64;
+        // Speed over the steps c−w..c+w; acceleration and current slope centred half
+        // a step before c, as the model's difference equations have them.
+        let omega = (at(2 * w + 1).motor_angle_rad - at(0).motor_angle_rad) / ((2.0 * wf + 1.0) * dt_s);
+        let accel = (at(2 * w).motor_angle_rad - 2.0 * at(w).motor_angle_rad + at(0).motor_angle_rad) / sq(wf * dt_s);
+        let current = f64::from(c.current_a);
+        let di_dt = f64::from(at(2 * w).current_a - at(1).current_a) / ((2.0 * wf - 1.0) * dt_s);
+        let span_s = (2.0 * wf + 1.0) * dt_s;
+        let (a, b) = (*at(0), *at(2 * w + 1));
+        let powered = self
+            .window
+            .iter()
+            .all(|(s, _)| matches!(s.drive_status, DriveStatus::Running | DriveStatus::CurrentLimit));
+        let current_ok = !self.stuck[Channel::Current as usize];
+
+        if powered && current_ok && current.abs() >= p.min_current_a {
+            let z = f64::from(c.terminal_voltage_v) - k.kv * omega - k.inductance_h * di_dt;
+            let r_t = k.r20_ohm * (1.0 + k.alpha_per_k * (f64::from(c.motor_temperature_c) - REFERENCE_TEMPERATURE_C));
+            self.electrical.predict(dt_s);
+            if let Update::Accepted { .. } =
+                self.electrical
+                    .update([r_t * current], z, sq(p.electrical_noise_v), p.gate_nis)
+                && let Some(t) = &mut self.throw
+            {
+                t.electrical_updates += 1;
+            }
+        }
+
+        let cam = f64::from(c.cam_angle_rad);
+        let cam_travel = f64::from(b.cam_angle_rad - a.cam_angle_rad);
+        let rigid =
+            (cam_travel - k.cam_per_motor * omega * span_s).abs() < 0.2 * (k.cam_per_motor * omega * span_s).abs();
+        let moving = omega.abs() >= p.min_motor_speed_rad_s;
+        let off_stops = (END_STOP_GUARD_RAD..PI - END_STOP_GUARD_RAD).contains(&cam);
+        if current_ok && !self.stuck[Channel::CamAngle as usize] && moving && off_stops && rigid {
+            let cc = k.cam_per_motor;
+            let driving = (static_nm + k.bc * cc * omega) * omega >= 0.0;
+            let e = if driving { 1.0 / k.efficiency } else { k.efficiency };
+            let y = k.kt * current - (k.motor_side_inertia + e * cc * cc * k.cam_side_inertia) * accel - k.bm * omega;
+            let h = [(k.bg + e * cc * cc * k.bc) * omega, e * cc * static_nm];
+            self.mechanical.predict(dt_s);
+            let update = self.mechanical.update(h, y, sq(p.mechanical_noise_nm), p.gate_nis);
+            if let Some(t) = &mut self.throw {
+                let (Update::Accepted { innovation, .. } | Update::Gated { innovation, .. }) = update;
+                if matches!(update, Update::Accepted { .. }) {
+                    t.mechanical_updates += 1;
+                }
+                // Resistance beyond the model's shows as a positive innovation when
+                // driving forwards; report it as cam torque opposing the motion.
+                let bin = ((cam / PI * CAM_BINS as f64) as usize).min(CAM_BINS - 1);
+                t.excess_cam_torque_nm[bin] += innovation * omega.signum() / (e * cc);
+                t.bin_samples[bin] += 1;
+            }
+        }
+    }
+
+    fn watch_for_stuck(&mut self, k: &Constants, s: &Sample) {
+        // Motion seen by the motor encoder (an independent channel) is the evidence
+        // that a frozen reading is a fault, not a switch at rest.
+        let moving = self
+            .window
+            .back()
+            .is_some_and(|(last, _)| (s.motor_angle_rad - last.motor_angle_rad).abs() > 1e-3);
+        for (i, v) in [s.current_a, s.motor_speed_rad_s, s.cam_angle_rad]
+            .into_iter()
+            .enumerate()
+        {
+            let u = &mut self.unchanged[i];
+            if v == u.value {
+                if moving {
+                    u.run += 1;
+                }
+            } else {
+                *u = Unchanged {
+                    value: v,
+                    run: 0,
+                    motor_rad: s.motor_angle_rad,
+                };
+                self.stuck[i] = false;
+            }
+            // The cam legitimately stands still while the backlash is taken up.
+            let beyond_takeup = i != Channel::CamAngle as usize
+                || (s.motor_angle_rad - u.motor_rad).abs() * k.rack_m_per_motor_rad > CAM_STUCK_RACK_TRAVEL_M;
+            if u.run >= STUCK_SAMPLES && beyond_takeup {
+                self.stuck[i] = true;
+            }
+        }
+    }
+
+    fn watch_flanks(&mut self, k: &Constants, s: &Sample) {
+        let (Some(dir), Some(t)) = (self.direction, &mut self.throw) else {
+            return;
+        };
+        if self.stuck[Channel::CamAngle as usize] {
+            return;
+        }
+        let cam = f64::from(s.cam_angle_rad);
+        let travel = match dir {
+            ThrowDirection::NormalToReverse => cam,
+            ThrowDirection::ReverseToNormal => PI - cam,
+        };
+        let lead = s.motor_angle_rad * k.rack_m_per_motor_rad - cam * k.cam_gear_radius_m;
+        for (i, (from, to)) in [DRIVING_TRAVEL_RAD, BRAKING_TRAVEL_RAD].into_iter().enumerate() {
+            if (from..to).contains(&travel) {
+                t.lead_sum_m[i] += lead;
+                t.lead_samples[i] += 1;
+            }
+        }
+    }
+
+    pub fn throw_started(&mut self, dir: ThrowDirection, p: &EstimatorParams) {
+        self.throw = Some(ThrowStats::new());
+        self.direction = Some(dir);
+        self.flank_gap[dir.index()].predict(p.flank_gap_var_per_throw_m2);
+    }
+
+    /// The throw is over: its flank gap (if both windows were seen) updates the
+    /// direction's estimate.
+    pub fn throw_ended(&mut self) -> Option<ThrowStats> {
+        let dir = self.direction.take()?;
+        let mut t = self.throw.take()?;
+        if t.lead_samples.iter().all(|&n| n >= MIN_LEAD_SAMPLES) {
+            let mean = |i: usize| t.lead_sum_m[i] / f64::from(t.lead_samples[i]);
+            let sign = match dir {
+                ThrowDirection::NormalToReverse => 1.0,
+                ThrowDirection::ReverseToNormal => -1.0,
+            };
+            let gap = sign * (mean(0) - mean(1));
+            t.flank_gap_m = Some(gap);
+            let d = dir.index();
+            if self.flank_gap_seen[d] {
+                let _ = self.flank_gap[d].update([1.0], gap, sq(FLANK_GAP_NOISE_M), 25.0);
+            } else {
+                self.flank_gap[d].reset([gap], [FLANK_GAP_NOISE_M]);
+                self.flank_gap_seen[d] = true;
+            }
+        }
+        Some(t)
+    }
+
+    pub fn in_throw(&self) -> bool {
+        self.throw.is_some()
+    }
+
+    pub fn stuck(&self, c: Channel) -> bool {
+        self.stuck[c as usize]
+    }
+
+    pub fn estimates(&self) -> Estimates {
+        let m = self.mechanical.nis();
+        Estimates {
+            resistance_factor: self.electrical.value(0),
+            resistance_factor_sigma: self.electrical.sigma(0),
+            friction_factor: self.mechanical.value(0),
+            friction_factor_sigma: self.mechanical.sigma(0),
+            load_factor: self.mechanical.value(1),
+            load_factor_sigma: self.mechanical.sigma(1),
+            flank_gap_m: std::array::from_fn(|d| self.flank_gap_seen[d].then(|| self.flank_gap[d].value(0))),
+            flank_gap_sigma_m: std::array::from_fn(|d| self.flank_gap[d].sigma(0)),
+            electrical_nis: self.electrical.nis().mean,
+            mechanical_nis: m.mean,
+            mechanical_gated_fraction: m.gated as f64 / (m.gated + m.accepted).max(1) as f64,
+        }
+    }
+
+    /// Channel filters' mean NIS (current, speed, cam angle).
+    pub fn state_nis(&self) -> [f64; 3] {
+        self.channels.map(|c| c.nis_mean)
+    }
+
+    /// After maintenance the condition may have changed a lot: widen the
+    /// uncertainty so the estimates move quickly to the new values.
+    pub fn maintained(&mut self) {
+        self.electrical.widen([0.05]);
+        self.mechanical.widen([0.25, 0.05]);
+        self.flank_gap_seen = [false; 2];
+    }
+}
+
+fn sq(x: f64) -> f64 {
+    x * x
+}
