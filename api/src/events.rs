@@ -116,3 +116,52 @@ impl EventMessage {
 
 /// Largest event payload accepted, bytes (an event is well under 1 KiB).
 pub const MAX_EVENT_BYTES: usize = 4096;
+
+/// Where an alarm is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AlarmState {
+    Raised,
+    /// Its severity or evidence changed.
+    Updated,
+    Acknowledged,
+    Cleared,
+}
+
+/// An alarm as the twin service holds it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Alarm {
+    pub id: i64,
+    /// The cause's code, e.g. `friction_rise`, `not_contributing`.
+    pub cause: String,
+    /// Bearer from 1, or none for the whole switch.
+    pub bearer: Option<u8>,
+    /// `degraded` or `fault`.
+    pub severity: String,
+    pub message: String,
+    pub state: AlarmState,
+    pub raised_ns: i64,
+    pub acknowledged_ns: Option<i64>,
+    pub cleared_ns: Option<i64>,
+}
+
+/// An alarm change, published by the twin service on `.../alarms` (JSON).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AlarmMessage {
+    pub version: u16,
+    pub site: String,
+    pub switch: String,
+    /// When the change happened, UTC ns.
+    pub t_ns: i64,
+    pub alarm: Alarm,
+}
+
+impl AlarmMessage {
+    pub fn decode(payload: &[u8]) -> Result<Self, ApiError> {
+        let m: AlarmMessage = from_json(payload)?;
+        check_version(m.version)?;
+        Ok(m)
+    }
+}

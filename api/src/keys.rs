@@ -4,6 +4,7 @@
 //! repoint/{site}/{switch}/bearer/{n}/telemetry   one bearer's sample batches
 //! repoint/{site}/{switch}/events                 throw commanded, detection and lock
 //! repoint/{site}/{switch}/command                requests to throw
+//! repoint/{site}/{switch}/alarms                 the twin service's alarm changes
 //! ```
 //!
 //! Site and switch ids: 1 to 64 characters from `a-z 0-9 _ -`, starting with a
@@ -26,6 +27,7 @@ pub enum Key {
     Telemetry { site: String, switch: String, bearer: u8 },
     Events { site: String, switch: String },
     Command { site: String, switch: String },
+    Alarms { site: String, switch: String },
 }
 
 pub fn telemetry(site: &str, switch: &str, bearer: u8) -> String {
@@ -38,6 +40,10 @@ pub fn events(site: &str, switch: &str) -> String {
 
 pub fn command(site: &str, switch: &str) -> String {
     format!("{PREFIX}/{site}/{switch}/command")
+}
+
+pub fn alarms(site: &str, switch: &str) -> String {
+    format!("{PREFIX}/{site}/{switch}/alarms")
 }
 
 /// Check a site or switch id; `what` names it in the error.
@@ -92,7 +98,8 @@ impl Key {
             }
             ["events"] => Ok(Key::Events { site, switch }),
             ["command"] => Ok(Key::Command { site, switch }),
-            _ => bad("expected `.../bearer/{n}/telemetry`, `.../events` or `.../command`"),
+            ["alarms"] => Ok(Key::Alarms { site, switch }),
+            _ => bad("expected `.../bearer/{n}/telemetry`, `.../events`, `.../command` or `.../alarms`"),
         }
     }
 }

@@ -13,7 +13,7 @@ pub mod telemetry;
 
 pub use codec::{BINARY_ENCODING, Encoding, JSON_ENCODING, decode_telemetry, encode_telemetry};
 pub use error::{ApiError, Reason};
-pub use events::{CommandMessage, Event, EventMessage, Position};
+pub use events::{Alarm, AlarmMessage, AlarmState, CommandMessage, Event, EventMessage, Position};
 pub use keys::Key;
 pub use telemetry::{DriveStatus, Sample, TelemetryBatch};
 

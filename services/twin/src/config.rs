@@ -37,6 +37,10 @@ pub struct ServiceConfig {
     pub maintenance_interval_s: f64,
     pub checkpoint_interval_s: f64,
     pub bus: BusConfig,
+    /// The estimator's noise levels and rates (defaults suit the emulator's sensors).
+    pub estimator: repoint_estimator::EstimatorParams,
+    /// Health thresholds and baseline learning.
+    pub health: repoint_estimator::health::HealthParams,
     /// Switches registered at start-up (in addition to those stored).
     pub switches: Vec<SwitchRegistration>,
 }
@@ -77,6 +81,8 @@ impl Default for ServiceConfig {
             maintenance_interval_s: 60.0,
             checkpoint_interval_s: 10.0,
             bus: BusConfig::default(),
+            estimator: Default::default(),
+            health: Default::default(),
             switches: vec![],
         }
     }

@@ -14,6 +14,7 @@
 //! queues and shows as drops, never as memory growth.
 
 pub mod config;
+pub mod margins;
 pub mod metrics;
 pub mod rest;
 pub mod service;
@@ -95,6 +96,30 @@ pub async fn serve(
             }
         })
     };
+    let alarms = {
+        let mut rx = service.alarm_events.subscribe();
+        let session = session.clone();
+        tokio::spawn(async move {
+            loop {
+                match rx.recv().await {
+                    Ok(m) => {
+                        let payload = serde_json::to_vec(&m).unwrap_or_default();
+                        if let Err(e) = session
+                            .put(repoint_api::keys::alarms(&m.site, &m.switch), payload)
+                            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+                            .await
+                        {
+                            tracing::warn!("alarm not published: {e}");
+                        }
+                    }
+                    Err(tokio::sync::broadcast::error::RecvError::Lagged(n)) => {
+                        tracing::warn!("{n} alarm changes not published (publisher behind)");
+                    }
+                    Err(tokio::sync::broadcast::error::RecvError::Closed) => return,
+                }
+            }
+        })
+    };
     let maintenance = tokio::spawn(service.clone().maintenance());
     let state = Arc::new(rest::AppState {
         service: service.clone(),
@@ -119,6 +144,7 @@ pub async fn serve(
     maintenance.abort();
     let _ = session.close().await;
     service.flush().await;
+    alarms.abort();
     let _ = stop_tx.send(());
     let _ = http.await;
     drop(state);

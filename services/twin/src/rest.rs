@@ -87,9 +87,18 @@ pub struct SwitchDetail {
 pub struct Health {
     pub site: String,
     pub switch: String,
+    /// `ok`, `degraded`, `fault`, or `unknown` before any telemetry: the worst of
+    /// the condition causes and the data-quality findings.
     pub status: String,
-    /// Named causes, e.g. "bearer 2: drive tripped".
-    pub causes: Vec<String>,
+    /// Condition causes from the estimator, each with its severity, bearer, evidence
+    /// (estimate, baseline, threshold, trend) and confidence.
+    #[schema(value_type = Vec<Object>)]
+    pub causes: Vec<repoint_estimator::Cause>,
+    /// Data-quality findings, e.g. "bearer 2: 40 of 9000 samples missing".
+    pub data_quality: Vec<String>,
+    /// Healthy throws learnt into the baseline, and how many it needs.
+    pub baseline_throws: u32,
+    pub baseline_needed: u32,
     pub twin: TwinStatus,
 }
 
@@ -106,10 +115,18 @@ pub struct Margins {
 #[derive(Serialize, ToSchema)]
 pub struct Provenance {
     pub model_version: String,
-    /// `quasi_static_registered_parameters` until the estimator (issue 5) makes them live.
+    /// `estimated` (the synchronised model with the current estimates) or `design`
+    /// (no throw judged yet: the registered parameters).
     pub source: String,
+    /// Supply voltage used: the lowest last measured over the bearers, V.
     pub supply_voltage_v: f64,
-    pub winding_temperature_c: f64,
+    /// Per bearer, from 1: the estimates and winding temperature used.
+    #[schema(value_type = Vec<Object>)]
+    pub bearers: Vec<serde_json::Value>,
+    /// The telemetry window the estimates rest on, UTC ns (from the start of the
+    /// last judged throw to the newest sample).
+    pub window_from_ns: Option<i64>,
+    pub window_to_ns: Option<i64>,
 }
 
 #[derive(Deserialize, utoipa::IntoParams)]
@@ -142,9 +159,11 @@ pub struct HistoryPoint {
     pub samples: i64,
 }
 
+/// Status and data-quality findings of a twin: the worst of its condition health
+/// and the quality of its telemetry.
 fn health_of(s: &TwinStatus, now: i64) -> (String, Vec<String>) {
     let mut causes = Vec::new();
-    let mut worst = 0;
+    let mut worst = s.health.status as usize;
     let Some(last) = s.last_sample_t_ns else {
         return ("unknown".into(), vec!["no telemetry yet".into()]);
     };
@@ -247,12 +266,15 @@ async fn health(State(st): St, Path((site, switch)): Path<(String, String)>) -> 
         return not_found(&site, &switch);
     };
     let twin = h.status.borrow().clone();
-    let (status, causes) = health_of(&twin, now_ns());
+    let (status, data_quality) = health_of(&twin, now_ns());
     Json(Health {
         site,
         switch,
         status,
-        causes,
+        causes: twin.health.causes.clone(),
+        data_quality,
+        baseline_throws: twin.health.baseline_throws,
+        baseline_needed: twin.health.baseline_needed,
         twin,
     })
     .into_response()
@@ -260,27 +282,39 @@ async fn health(State(st): St, Path((site, switch)): Path<(String, String)>) -> 
 
 #[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/margins", responses((status = 200, body = Margins), (status = 404, body = Problem)))]
 async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
-    let sw = {
+    let (sw, twin) = {
         let reg = st.service.registry.read().await;
         match reg.get(&(site.clone(), switch.clone())) {
-            Some(h) => h.switch.clone(),
+            Some(h) => (h.switch.clone(), h.status.borrow().clone()),
             None => return not_found(&site, &switch),
         }
     };
-    let at = repoint_plant::margins::Conditions {
-        supply_voltage_v: sw.params.drive.supply_voltage_v,
-        winding_temperature_c: sw.params.ambient_temperature_c,
-    };
-    match repoint_plant::margins::margins(&sw, at) {
+    let (at, found) = crate::margins::as_found(&sw, &twin);
+    let estimated = twin.estimates_since_ns.is_some();
+    match repoint_plant::margins::margins_as_found(&sw, at, if estimated { &found } else { &[] }) {
         Ok(m) => Json(Margins {
             site,
             switch,
             scenarios: serde_json::to_value(m).unwrap_or_default(),
             provenance: Provenance {
                 model_version: format!("repoint-plant {}", env!("CARGO_PKG_VERSION")),
-                source: "quasi_static_registered_parameters".into(),
+                source: if estimated { "estimated" } else { "design" }.into(),
                 supply_voltage_v: at.supply_voltage_v,
-                winding_temperature_c: at.winding_temperature_c,
+                bearers: found
+                    .iter()
+                    .enumerate()
+                    .map(|(b, f)| {
+                        serde_json::json!({
+                            "bearer": b + 1,
+                            "friction_factor": f.condition.friction_factor,
+                            "resistance_factor": f.condition.resistance_factor,
+                            "load_factor": f.load_factor,
+                            "winding_temperature_c": f.winding_temperature_c,
+                        })
+                    })
+                    .collect(),
+                window_from_ns: twin.estimates_since_ns,
+                window_to_ns: twin.last_sample_t_ns,
             },
         })
         .into_response(),
@@ -353,23 +387,103 @@ async fn history(
     }
 }
 
-#[utoipa::path(get, path = "/api/v1/alarms", responses((status = 200, body = Object)))]
-async fn alarms(State(st): St) -> Response {
-    let rows = sqlx::query_as::<_, (i64, String, String, Option<i64>, String, String, i64, Option<i64>, Option<i64>)>(
-        "SELECT id, site, switch, bearer, severity, cause, raised_ns, acknowledged_ns, cleared_ns FROM alarms ORDER BY raised_ns DESC LIMIT 500",
-    )
-    .fetch_all(&st.service.store.pool)
-    .await;
-    match rows {
-        Ok(r) => Json(
-            r.into_iter()
-                .map(|(id, site, switch, bearer, severity, cause, raised_ns, acknowledged_ns, cleared_ns)| {
-                    serde_json::json!({"id": id, "site": site, "switch": switch, "bearer": bearer, "severity": severity,
-                        "cause": cause, "raised_ns": raised_ns, "acknowledged_ns": acknowledged_ns, "cleared_ns": cleared_ns})
-                })
+#[derive(Deserialize, utoipa::IntoParams)]
+pub struct AlarmsQuery {
+    /// Only alarms not cleared (default false).
+    pub open: Option<bool>,
+    /// Most recent first, at most this many (default 200, at most 1000).
+    pub limit: Option<i64>,
+}
+
+#[derive(Serialize, ToSchema)]
+pub struct AlarmView {
+    pub site: String,
+    pub switch: String,
+    #[serde(flatten)]
+    #[schema(value_type = Object)]
+    pub alarm: repoint_api::Alarm,
+}
+
+async fn alarms_of(st: &AppState, switch: Option<(&str, &str)>, q: &AlarmsQuery) -> Response {
+    let limit = q.limit.unwrap_or(200).clamp(1, 1000);
+    match st.service.store.alarms(switch, q.open.unwrap_or(false), limit).await {
+        Ok(rows) => Json(
+            rows.into_iter()
+                .map(|(site, switch, alarm)| AlarmView { site, switch, alarm })
                 .collect::<Vec<_>>(),
         )
         .into_response(),
+        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
+    }
+}
+
+/// Alarms of every switch: raised, acknowledged, cleared.
+#[utoipa::path(get, path = "/api/v1/alarms", params(AlarmsQuery), responses((status = 200, body = [AlarmView])))]
+async fn alarms(State(st): St, Query(q): Query<AlarmsQuery>) -> Response {
+    alarms_of(&st, None, &q).await
+}
+
+#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/alarms", params(AlarmsQuery), responses((status = 200, body = [AlarmView])))]
+async fn switch_alarms(
+    State(st): St,
+    Path((site, switch)): Path<(String, String)>,
+    Query(q): Query<AlarmsQuery>,
+) -> Response {
+    alarms_of(&st, Some((&site, &switch)), &q).await
+}
+
+#[utoipa::path(post, path = "/api/v1/switches/{site}/{switch}/alarms/{id}/acknowledge",
+    responses((status = 200, body = AlarmView), (status = 401, body = Problem), (status = 404, body = Problem)),
+    security(("bearer" = [])))]
+async fn acknowledge(State(st): St, Path((site, switch, id)): Path<(String, String, i64)>) -> Response {
+    match st.service.acknowledge(&site, &switch, id).await {
+        Ok(Some(alarm)) => Json(AlarmView { site, switch, alarm }).into_response(),
+        Ok(None) => problem(
+            StatusCode::NOT_FOUND,
+            "unknown alarm",
+            format!("{site}/{switch} has no alarm {id}"),
+        ),
+        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
+    }
+}
+
+#[derive(Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MaintenanceRecord {
+    /// What was done, e.g. "rack re-greased on bearer 2".
+    pub note: String,
+}
+
+/// Record maintenance: the twin learns its baseline again from the next healthy throws.
+#[utoipa::path(post, path = "/api/v1/switches/{site}/{switch}/maintenance", request_body = MaintenanceRecord,
+    responses((status = 202, description = "recorded; baseline being learnt again"), (status = 401, body = Problem),
+        (status = 404, body = Problem), (status = 422, body = Problem)),
+    security(("bearer" = [])))]
+async fn maintenance(
+    State(st): St,
+    Path((site, switch)): Path<(String, String)>,
+    body: Result<Json<MaintenanceRecord>, axum::extract::rejection::JsonRejection>,
+) -> Response {
+    let Json(rec) = match body {
+        Ok(b) => b,
+        Err(e) => {
+            return problem(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "invalid maintenance record",
+                e.body_text(),
+            );
+        }
+    };
+    if rec.note.len() > 2000 {
+        return problem(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid maintenance record",
+            "`note`: at most 2000 bytes",
+        );
+    }
+    match st.service.record_maintenance(&site, &switch, &rec.note).await {
+        Ok(true) => StatusCode::ACCEPTED.into_response(),
+        Ok(false) => not_found(&site, &switch),
         Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
     }
 }
@@ -410,8 +524,10 @@ impl utoipa::Modify for BearerAuth {
 #[derive(OpenApi)]
 #[openapi(
     info(title = "repoint-twin", description = "Digital twins of Repoint track switches: status, health, torque margins, throws, history."),
-    paths(list_switches, register, get_switch, decommission, health, margins, throws, history, alarms),
-    components(schemas(Problem, SwitchSummary, SwitchDetail, Health, Margins, Provenance, HistoryPoint, SwitchRegistration, ThrowRecord, TwinStatus)),
+    paths(list_switches, register, get_switch, decommission, health, margins, throws, history, alarms, switch_alarms,
+        acknowledge, maintenance),
+    components(schemas(Problem, SwitchSummary, SwitchDetail, Health, Margins, Provenance, HistoryPoint, SwitchRegistration,
+        ThrowRecord, TwinStatus, AlarmView, MaintenanceRecord)),
     modifiers(&BearerAuth)
 )]
 pub struct ApiDoc;
@@ -454,6 +570,14 @@ pub fn router(state: Arc<AppState>) -> Router {
     let changes = Router::new()
         .route("/api/v1/switches", axum::routing::post(register))
         .route("/api/v1/switches/{site}/{switch}", axum::routing::delete(decommission))
+        .route(
+            "/api/v1/switches/{site}/{switch}/alarms/{id}/acknowledge",
+            axum::routing::post(acknowledge),
+        )
+        .route(
+            "/api/v1/switches/{site}/{switch}/maintenance",
+            axum::routing::post(maintenance),
+        )
         .route_layer(middleware::from_fn_with_state(state.clone(), require_token));
     Router::new()
         .route("/api/v1/switches", get(list_switches))
@@ -463,6 +587,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/api/v1/switches/{site}/{switch}/throws", get(throws))
         .route("/api/v1/switches/{site}/{switch}/history", get(history))
         .route("/api/v1/alarms", get(alarms))
+        .route("/api/v1/switches/{site}/{switch}/alarms", get(switch_alarms))
         .route("/api/v1/openapi.json", get(openapi))
         .route("/livez", get(livez))
         .route("/readyz", get(readyz))

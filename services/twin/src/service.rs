@@ -5,9 +5,10 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
-use repoint_api::{EventMessage, TelemetryBatch};
+use repoint_api::{Alarm, AlarmMessage, EventMessage, TelemetryBatch};
+use repoint_estimator::Health;
 use repoint_plant::{Switch, SwitchParams};
-use tokio::sync::{RwLock, mpsc, oneshot, watch};
+use tokio::sync::{RwLock, broadcast, mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 
 use crate::config::{ServiceConfig, SwitchRegistration};
@@ -59,6 +60,8 @@ pub enum TwinMsg {
     Event(EventMessage),
     /// Write a checkpoint now, and say when it is stored.
     Checkpoint(oneshot::Sender<()>),
+    /// Maintenance was done: learn the baseline again.
+    Maintenance,
 }
 
 pub enum StoreMsg {
@@ -69,6 +72,13 @@ pub enum StoreMsg {
         switch: String,
         t_ns: i64,
         json: String,
+    },
+    /// Health judged anew: snapshot it and bring the alarms in line.
+    Health {
+        site: String,
+        switch: String,
+        t_ns: i64,
+        health: Health,
     },
     Flush(oneshot::Sender<()>),
 }
@@ -88,6 +98,8 @@ pub struct Service {
     pub store: Store,
     pub metrics: Arc<Metrics>,
     pub registry: Registry,
+    /// Alarm changes, for the Zenoh publisher and anyone else listening.
+    pub alarm_events: broadcast::Sender<AlarmMessage>,
     store_tx: mpsc::Sender<StoreMsg>,
 }
 
@@ -97,10 +109,12 @@ impl Service {
         let store = Store::open(&config.database).await?;
         let metrics = Arc::new(Metrics::default());
         let (store_tx, store_rx) = mpsc::channel(config.store_queue);
+        let (alarm_events, _) = broadcast::channel(ALARM_EVENTS);
         let writer = tokio::spawn(store_writer(
             store.clone(),
             store_rx,
             metrics.clone(),
+            alarm_events.clone(),
             config.store_batch_rows,
             config.store_flush_ms,
         ));
@@ -108,6 +122,7 @@ impl Service {
             store,
             metrics,
             registry: RwLock::new(HashMap::new()),
+            alarm_events,
             store_tx,
             config: config.clone(),
         });
@@ -169,8 +184,16 @@ impl Service {
 
     async fn host(&self, reg: SwitchRegistration, sw: Switch) -> Result<(), crate::ServeError> {
         let key = self.store.switch_key(&reg.site, &reg.switch).await?;
-        let mut twin = Twin::new(&reg.site, &reg.switch, key, sw.clone(), self.config.sample_rate_hz)
-            .map_err(|e| crate::ServeError::Config(e.to_string()))?;
+        let sync = (&self.config.estimator, &self.config.health);
+        let mut twin = Twin::new(
+            &reg.site,
+            &reg.switch,
+            key,
+            sw.clone(),
+            self.config.sample_rate_hz,
+            sync,
+        )
+        .map_err(|e| crate::ServeError::Config(e.to_string()))?;
         if let Some(json) = self.store.load_checkpoint(&reg.site, &reg.switch).await? {
             match serde_json::from_str::<Checkpoint>(&json)
                 .map_err(|e| e.to_string())
@@ -242,6 +265,27 @@ impl Service {
         }
     }
 
+    /// Acknowledge alarm `id` of a switch; `None` if it has no such alarm.
+    pub async fn acknowledge(&self, site: &str, switch: &str, id: i64) -> Result<Option<Alarm>, StoreError> {
+        let now = now_ns();
+        let alarm = self.store.acknowledge_alarm(site, switch, id, now).await?;
+        if let Some(a) = &alarm {
+            let _ = self.alarm_events.send(alarm_message(site, switch, now, a.clone()));
+        }
+        Ok(alarm)
+    }
+
+    /// Record maintenance of a switch: its twin learns a new baseline. False if
+    /// the switch is not hosted here.
+    pub async fn record_maintenance(&self, site: &str, switch: &str, note: &str) -> Result<bool, StoreError> {
+        let tx = match self.registry.read().await.get(&(site.to_string(), switch.to_string())) {
+            Some(h) => h.tx.clone(),
+            None => return Ok(false),
+        };
+        self.store.record_maintenance(site, switch, now_ns(), note).await?;
+        Ok(tx.send(TwinMsg::Maintenance).await.is_ok())
+    }
+
     /// Checkpoint every twin and flush the store: for shutdown.
     pub async fn flush(&self) {
         let handles: Vec<mpsc::Sender<TwinMsg>> = self.registry.read().await.values().map(|h| h.tx.clone()).collect();
@@ -272,6 +316,19 @@ impl Service {
     }
 }
 
+/// Alarm changes held for slow listeners before the oldest are dropped.
+const ALARM_EVENTS: usize = 1024;
+
+fn alarm_message(site: &str, switch: &str, t_ns: i64, alarm: Alarm) -> AlarmMessage {
+    AlarmMessage {
+        version: repoint_api::VERSION,
+        site: site.into(),
+        switch: switch.into(),
+        t_ns,
+        alarm,
+    }
+}
+
 fn stored(reg: &SwitchRegistration, sw: &Switch, preset: Option<String>) -> StoredSwitch {
     StoredSwitch {
         site: reg.site.clone(),
@@ -299,6 +356,17 @@ async fn twin_actor(
         json: serde_json::to_string(&twin.checkpoint()).unwrap_or_default(),
     };
     loop {
+        if std::mem::take(&mut twin.health_changed) {
+            let _ = store
+                .send(StoreMsg::Health {
+                    site: twin.site.to_string(),
+                    switch: twin.switch.to_string(),
+                    t_ns: twin.last_t_ns().unwrap_or_else(now_ns),
+                    health: twin.health(),
+                })
+                .await;
+            status.send_replace(twin.status());
+        }
         tokio::select! {
             msg = rx.recv() => match msg {
                 Some(TwinMsg::Batch(b)) => {
@@ -315,6 +383,7 @@ async fn twin_actor(
                     }
                 }
                 Some(TwinMsg::Event(e)) => twin.event(&e),
+                Some(TwinMsg::Maintenance) => twin.maintenance(),
                 Some(TwinMsg::Checkpoint(done)) => {
                     status.send_replace(twin.status());
                     let _ = store.send(save(&twin)).await;
@@ -338,6 +407,7 @@ async fn store_writer(
     store: Store,
     mut rx: mpsc::Receiver<StoreMsg>,
     metrics: Arc<Metrics>,
+    alarm_events: broadcast::Sender<AlarmMessage>,
     batch_rows: usize,
     flush_ms: u64,
 ) {
@@ -388,6 +458,29 @@ async fn store_writer(
                 if let Err(e) = store.save_checkpoint(&site, &switch, t_ns, &json).await {
                     metrics.store_errors.fetch_add(1, Relaxed);
                     tracing::error!("store: checkpoint not written: {e}");
+                }
+            }
+            Some(StoreMsg::Health {
+                site,
+                switch,
+                t_ns,
+                health,
+            }) => {
+                let json = serde_json::to_string(&health).unwrap_or_default();
+                let synced = match store.save_health(&site, &switch, t_ns, &json).await {
+                    Ok(()) => store.sync_alarms(&site, &switch, &health.causes, t_ns).await,
+                    Err(e) => Err(e),
+                };
+                match synced {
+                    Ok(changes) => {
+                        for a in changes {
+                            let _ = alarm_events.send(alarm_message(&site, &switch, t_ns, a));
+                        }
+                    }
+                    Err(e) => {
+                        metrics.store_errors.fetch_add(1, Relaxed);
+                        tracing::error!("store: health of {site}/{switch} not written: {e}");
+                    }
                 }
             }
             Some(StoreMsg::Flush(done)) => {

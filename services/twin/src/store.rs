@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use repoint_api::Sample;
+use repoint_api::{Alarm, AlarmState, Sample};
 use serde::Serialize;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Row, SqlitePool};
@@ -362,6 +362,174 @@ impl Store {
         Ok(removed)
     }
 
+    /// Bring the open alarms of a switch in line with its causes now: raise new
+    /// ones, update changed severities, clear those gone. Returns the changes.
+    pub async fn sync_alarms(
+        &self,
+        site: &str,
+        switch: &str,
+        causes: &[repoint_estimator::Cause],
+        now_ns: i64,
+    ) -> Result<Vec<Alarm>, StoreError> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let open: Vec<Alarm> = sqlx::query(&format!(
+            "{ALARM_COLUMNS} WHERE site = ? AND switch = ? AND cleared_ns IS NULL"
+        ))
+        .bind(site)
+        .bind(switch)
+        .fetch_all(&mut *tx)
+        .await?
+        .iter()
+        .map(alarm_of)
+        .collect();
+        let mut changes = Vec::new();
+        for a in &open {
+            let still = causes
+                .iter()
+                .find(|c| c.kind.as_str() == a.cause && c.bearer == a.bearer);
+            match still {
+                None => {
+                    sqlx::query("UPDATE alarms SET cleared_ns = ? WHERE id = ?")
+                        .bind(now_ns)
+                        .bind(a.id)
+                        .execute(&mut *tx)
+                        .await?;
+                    changes.push(Alarm {
+                        state: AlarmState::Cleared,
+                        cleared_ns: Some(now_ns),
+                        ..a.clone()
+                    });
+                }
+                Some(c) => {
+                    let severity = severity_name(c.severity);
+                    sqlx::query("UPDATE alarms SET severity = ?, message = ?, evidence_json = ? WHERE id = ?")
+                        .bind(severity)
+                        .bind(&c.message)
+                        .bind(serde_json::to_string(&c.evidence).unwrap_or_default())
+                        .bind(a.id)
+                        .execute(&mut *tx)
+                        .await?;
+                    if severity != a.severity {
+                        changes.push(Alarm {
+                            state: AlarmState::Updated,
+                            severity: severity.into(),
+                            message: c.message.clone(),
+                            ..a.clone()
+                        });
+                    }
+                }
+            }
+        }
+        for c in causes {
+            if open.iter().any(|a| c.kind.as_str() == a.cause && c.bearer == a.bearer) {
+                continue;
+            }
+            let severity = severity_name(c.severity);
+            let r = sqlx::query(
+                "INSERT INTO alarms (site, switch, bearer, severity, cause, raised_ns, message, evidence_json) \
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(site)
+            .bind(switch)
+            .bind(c.bearer.map(i64::from))
+            .bind(severity)
+            .bind(c.kind.as_str())
+            .bind(now_ns)
+            .bind(&c.message)
+            .bind(serde_json::to_string(&c.evidence).unwrap_or_default())
+            .execute(&mut *tx)
+            .await?;
+            changes.push(Alarm {
+                id: r.last_insert_rowid(),
+                cause: c.kind.as_str().into(),
+                bearer: c.bearer,
+                severity: severity.into(),
+                message: c.message.clone(),
+                state: AlarmState::Raised,
+                raised_ns: now_ns,
+                acknowledged_ns: None,
+                cleared_ns: None,
+            });
+        }
+        tx.commit().await?;
+        Ok(changes)
+    }
+
+    /// Acknowledge an alarm; `None` if there is no such alarm of this switch.
+    pub async fn acknowledge_alarm(
+        &self,
+        site: &str,
+        switch: &str,
+        id: i64,
+        now_ns: i64,
+    ) -> Result<Option<Alarm>, StoreError> {
+        sqlx::query(
+            "UPDATE alarms SET acknowledged_ns = COALESCE(acknowledged_ns, ?) WHERE id = ? AND site = ? AND switch = ?",
+        )
+        .bind(now_ns)
+        .bind(id)
+        .bind(site)
+        .bind(switch)
+        .execute(&self.pool)
+        .await?;
+        let row = sqlx::query(&format!("{ALARM_COLUMNS} WHERE id = ? AND site = ? AND switch = ?"))
+            .bind(id)
+            .bind(site)
+            .bind(switch)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.as_ref().map(|r| Alarm {
+            state: AlarmState::Acknowledged,
+            ..alarm_of(r)
+        }))
+    }
+
+    /// Alarms, newest first: of one switch or all, open only or all.
+    pub async fn alarms(
+        &self,
+        switch: Option<(&str, &str)>,
+        open_only: bool,
+        limit: i64,
+    ) -> Result<Vec<(String, String, Alarm)>, StoreError> {
+        let sql = format!(
+            "{ALARM_COLUMNS} WHERE (?1 IS NULL OR (site = ?1 AND switch = ?2)) AND (?3 = 0 OR cleared_ns IS NULL) \
+             ORDER BY raised_ns DESC, id DESC LIMIT ?4"
+        );
+        let rows = sqlx::query(&sql)
+            .bind(switch.map(|s| s.0))
+            .bind(switch.map(|s| s.1))
+            .bind(open_only)
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows
+            .iter()
+            .map(|r| (r.get("site"), r.get("switch"), alarm_of(r)))
+            .collect())
+    }
+
+    pub async fn record_maintenance(&self, site: &str, switch: &str, t_ns: i64, note: &str) -> Result<(), StoreError> {
+        sqlx::query("INSERT INTO maintenance (site, switch, t_ns, note) VALUES (?, ?, ?, ?)")
+            .bind(site)
+            .bind(switch)
+            .bind(t_ns)
+            .bind(note)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    pub async fn save_health(&self, site: &str, switch: &str, t_ns: i64, json: &str) -> Result<(), StoreError> {
+        sqlx::query("INSERT OR REPLACE INTO health_snapshots (site, switch, t_ns, json) VALUES (?, ?, ?, ?)")
+            .bind(site)
+            .bind(switch)
+            .bind(t_ns)
+            .bind(json)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
     pub async fn telemetry_rows(&self, site: &str, switch: &str) -> Result<i64, StoreError> {
         let r = sqlx::query(
             "SELECT COUNT(*) FROM telemetry WHERE switch_id = (SELECT id FROM switch_ids WHERE site = ? AND switch = ?)",
@@ -371,5 +539,35 @@ impl Store {
             .fetch_one(&self.pool)
             .await?;
         Ok(r.get(0))
+    }
+}
+
+const ALARM_COLUMNS: &str = "SELECT id, site, switch, bearer, severity, cause, message, raised_ns, acknowledged_ns, \
+                             cleared_ns FROM alarms";
+
+fn alarm_of(r: &sqlx::sqlite::SqliteRow) -> Alarm {
+    let cleared: Option<i64> = r.get("cleared_ns");
+    let acknowledged: Option<i64> = r.get("acknowledged_ns");
+    Alarm {
+        id: r.get("id"),
+        cause: r.get("cause"),
+        bearer: r.get::<Option<i64>, _>("bearer").and_then(|b| u8::try_from(b).ok()),
+        severity: r.get("severity"),
+        message: r.get("message"),
+        state: match (acknowledged, cleared) {
+            (_, Some(_)) => AlarmState::Cleared,
+            (Some(_), None) => AlarmState::Acknowledged,
+            (None, None) => AlarmState::Raised,
+        },
+        raised_ns: r.get("raised_ns"),
+        acknowledged_ns: acknowledged,
+        cleared_ns: cleared,
+    }
+}
+
+fn severity_name(s: repoint_estimator::Severity) -> &'static str {
+    match s {
+        repoint_estimator::Severity::Fault => "fault",
+        _ => "degraded",
     }
 }

@@ -6,7 +6,12 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 
 use repoint_api::{DriveStatus, Event, EventMessage, Position, Sample, TelemetryBatch};
-use repoint_plant::sim::SimSnapshot;
+use repoint_estimator::health::{BearerThrow, HealthParams, ThrowMetrics};
+use repoint_estimator::{
+    Channel, Estimates, EstimatorParams, EstimatorSnapshot, Health, Monitor, SwitchEstimator, ThrowDirection,
+};
+use repoint_plant::condition::Condition;
+use repoint_plant::sim::{SimSnapshot, StateCorrection};
 use repoint_plant::{LockState, Switch, SwitchSim};
 use serde::{Deserialize, Serialize};
 
@@ -55,6 +60,13 @@ struct ActiveThrow {
     idle_steps: u32,
     #[serde(default)]
     command: Option<Commanded>,
+    /// Steps, and per bearer steps held (no sample) or out of service (tripped).
+    #[serde(default)]
+    steps: u32,
+    #[serde(default)]
+    held: Vec<u32>,
+    #[serde(default)]
+    out_of_service: Vec<bool>,
 }
 
 /// A throw the switch reported commanding (`throw_commanded` event).
@@ -87,6 +99,12 @@ pub struct Checkpoint {
     last: Vec<Option<Sample>>,
     #[serde(default)]
     reported: Reported,
+    #[serde(default)]
+    estimator: Option<EstimatorSnapshot>,
+    #[serde(default)]
+    monitor: Option<Monitor>,
+    #[serde(default)]
+    estimates_since_ns: Option<i64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
@@ -101,8 +119,14 @@ pub struct BearerStatus {
     pub model_cam_angle_rad: f64,
     pub model_cam_torque_nm: f64,
     pub motor_temperature_c: Option<f32>,
+    pub supply_voltage_v: Option<f32>,
     #[schema(value_type = Option<String>)]
     pub drive_status: Option<DriveStatus>,
+    /// The estimator's condition estimates with their standard deviations.
+    #[schema(value_type = Object)]
+    pub estimates: Estimates,
+    /// Mean NIS of the model-state corrections: current, speed, cam angle.
+    pub state_nis: [f64; 3],
 }
 
 /// A twin's state as REST shows it.
@@ -121,6 +145,12 @@ pub struct TwinStatus {
     #[schema(value_type = Option<String>)]
     pub reported_position: Option<Position>,
     pub reported_locked: Option<bool>,
+    /// Health from the estimates against the switch's baseline.
+    #[schema(value_type = Object)]
+    pub health: Health,
+    /// When the last judged throw started, ns: the telemetry window the health
+    /// and live margins rest on runs from there to `last_sample_t_ns`.
+    pub estimates_since_ns: Option<i64>,
     pub bearers: Vec<BearerStatus>,
 }
 
@@ -140,6 +170,13 @@ pub struct Twin {
     throws: u64,
     steps: u64,
     voltages: Vec<Option<f64>>,
+    estimator: SwitchEstimator,
+    monitor: Monitor,
+    corrections: Vec<StateCorrection>,
+    stuck: Vec<[bool; 3]>,
+    estimates_since_ns: Option<i64>,
+    /// Set when health was judged anew (a throw ended, a sensor stuck or freed).
+    pub health_changed: bool,
 }
 
 /// What a twin produced from one batch.
@@ -156,10 +193,12 @@ impl Twin {
         store_key: i64,
         switch: Switch,
         sample_rate_hz: f64,
+        sync: (&EstimatorParams, &HealthParams),
     ) -> Result<Self, repoint_plant::ParamError> {
         let n = switch.bearers.len();
         let dt_s = 1.0 / sample_rate_hz;
         let sim = SwitchSim::new(switch.clone(), &switch.all_bearers(), dt_s)?;
+        let estimator = SwitchEstimator::new(&switch, sync.0.clone(), dt_s)?;
         Ok(Self {
             site: site.into(),
             switch: switch_id.into(),
@@ -178,6 +217,12 @@ impl Twin {
             throws: 0,
             steps: 0,
             voltages: vec![None; n],
+            estimator,
+            monitor: Monitor::new(sync.1.clone()),
+            corrections: Vec::with_capacity(n),
+            stuck: vec![[false; 3]; n],
+            estimates_since_ns: None,
+            health_changed: false,
         })
     }
 
@@ -204,8 +249,11 @@ impl Twin {
                 q.duplicates += 1;
                 continue;
             }
-            if let Some(last) = q.last_seq {
+            if let Some(last) = q.last_seq
+                && s.seq > last + 1
+            {
                 q.missing += s.seq - last - 1;
+                self.estimator.gap(b);
             }
             q.last_seq = Some(s.seq);
             q.last_t_ns = Some(s.t_ns);
@@ -266,6 +314,7 @@ impl Twin {
             .collect();
         if !working.is_empty() && working != self.sim.supports().working {
             let _ = self.sim.set_working(&working);
+            let _ = self.estimator.set_working(&working);
         }
         for (b, s) in samples.iter().enumerate() {
             let s = match s {
@@ -308,7 +357,85 @@ impl Twin {
                 model_cam_torque_nm: torque,
             });
         }
+        // The model predicted; now the estimator learns from the measurements and
+        // pulls the model's state onto them.
+        self.estimator.step(samples);
+        self.estimator
+            .correct(samples, self.sim.bearers(), &mut self.corrections);
+        for (b, c) in self.corrections.iter().enumerate() {
+            self.sim.correct(b, c);
+        }
+        self.watch_stuck();
         self.detect_throw(samples, out);
+    }
+
+    fn watch_stuck(&mut self) {
+        let mut changed = false;
+        for (b, flags) in self.stuck.iter_mut().enumerate() {
+            let now =
+                [Channel::Current, Channel::MotorSpeed, Channel::CamAngle].map(|c| self.estimator.bearer(b).stuck(c));
+            if now != *flags {
+                *flags = now;
+                changed = true;
+            }
+        }
+        if changed {
+            self.monitor.live(&self.stuck);
+            self.health_changed = true;
+        }
+    }
+
+    /// Maintenance was recorded: baselines are learnt again, estimates move freely.
+    pub fn maintenance(&mut self) {
+        self.monitor.maintenance();
+        self.estimator.maintained();
+        self.monitor.live(&self.stuck);
+        self.health_changed = true;
+    }
+
+    pub fn health(&self) -> Health {
+        self.monitor.health()
+    }
+
+    /// A throw ended: judge it, and give the model the condition estimated.
+    fn judge_throw(&mut self, a: &ActiveThrow, direction: ThrowDirection) {
+        let stats = self.estimator.throw_ended();
+        let estimates = self.estimator.estimates();
+        let steps = f64::from(a.steps.max(1));
+        let supply = stats
+            .iter()
+            .find(|s| s.supply_samples > 0)
+            .map_or(0.0, |s| s.supply_sum_v / f64::from(s.supply_samples));
+        let bearers = stats
+            .iter()
+            .zip(&estimates)
+            .enumerate()
+            .map(|(b, (st, e))| BearerThrow {
+                working: !a.out_of_service.get(b).copied().unwrap_or(false),
+                friction_factor: e.friction_factor,
+                load_factor: e.load_factor,
+                resistance_factor: e.resistance_factor,
+                flank_gap_m: st.flank_gap_m,
+                excess_peak: st.peak_excess(20),
+                idle_fraction: f64::from(st.idle_steps) / steps,
+                missing_fraction: f64::from(a.held.get(b).copied().unwrap_or(0)) / steps,
+            })
+            .collect();
+        self.monitor.on_throw(ThrowMetrics {
+            direction,
+            supply_v: supply,
+            bearers,
+        });
+        self.health_changed = true;
+        self.estimates_since_ns = Some(a.started_ns);
+        for (b, e) in estimates.iter().enumerate() {
+            let c = Condition {
+                friction_factor: e.friction_factor.clamp(0.1, 100.0),
+                resistance_factor: e.resistance_factor.clamp(0.5, 10.0),
+                ..*self.sim.condition(b)
+            };
+            let _ = self.sim.set_condition(b, c);
+        }
     }
 
     fn detect_throw(&mut self, samples: &[Option<Sample>], out: &mut TwinOutput) {
@@ -327,7 +454,20 @@ impl Twin {
                 .reported
                 .command
                 .take_if(|c| (t_ns - c.t_ns).abs() < COMMAND_WINDOW_NS);
+            let reverse = command
+                .as_ref()
+                .map_or(mean_cam < std::f64::consts::FRAC_PI_2, |c: &Commanded| {
+                    c.to == Position::Reverse
+                });
+            self.estimator.throw_started(if reverse {
+                ThrowDirection::NormalToReverse
+            } else {
+                ThrowDirection::ReverseToNormal
+            });
             self.active = Some(ActiveThrow {
+                steps: 0,
+                held: vec![0; n],
+                out_of_service: vec![false; n],
                 command,
                 started_ns: t_ns,
                 start_cam_rad: mean_cam,
@@ -338,7 +478,16 @@ impl Twin {
             });
         }
         let Some(a) = &mut self.active else { return };
+        a.steps += 1;
+        a.held.resize(n, 0);
+        a.out_of_service.resize(n, false);
         for (b, s) in samples.iter().enumerate() {
+            if s.is_none() {
+                a.held[b] += 1;
+            }
+            if !self.sim.supports().working.contains(&b) {
+                a.out_of_service[b] = true;
+            }
             if let Some(s) = s {
                 a.peak_current_a[b] = a.peak_current_a[b].max(f64::from(s.current_a).abs());
                 a.energy_j[b] += f64::from(s.terminal_voltage_v) * f64::from(s.current_a) * self.dt_s;
@@ -394,7 +543,14 @@ impl Twin {
             bearers: serde_json::Value::Array(bearers),
         });
         self.throws += 1;
-        self.active = None;
+        if let Some(a) = self.active.take() {
+            let direction = if forward {
+                ThrowDirection::NormalToReverse
+            } else {
+                ThrowDirection::ReverseToNormal
+            };
+            self.judge_throw(&a, direction);
+        }
     }
 
     pub fn status(&self) -> TwinStatus {
@@ -409,6 +565,8 @@ impl Twin {
             last_sample_t_ns: self.quality.iter().filter_map(|q| q.last_t_ns).max(),
             reported_position: self.reported.detection.map(|d| d.1),
             reported_locked: self.reported.detection.map(|d| d.2),
+            health: self.monitor.health(),
+            estimates_since_ns: self.estimates_since_ns,
             bearers: (0..self.bearers())
                 .map(|b| {
                     let st = &self.sim.bearers()[b];
@@ -429,7 +587,10 @@ impl Twin {
                         model_cam_angle_rad: st.cam_angle_rad,
                         model_cam_torque_nm: self.sim.outputs()[b].cam_torque_nm,
                         motor_temperature_c: last.map(|s| s.motor_temperature_c),
+                        supply_voltage_v: last.map(|s| s.supply_voltage_v),
                         drive_status: last.map(|s| s.drive_status),
+                        estimates: self.estimator.estimates()[b],
+                        state_nis: self.estimator.bearer(b).state_nis(),
                     }
                 })
                 .collect(),
@@ -445,6 +606,9 @@ impl Twin {
             active: self.active.clone(),
             last: self.last.clone(),
             reported: self.reported.clone(),
+            estimator: Some(self.estimator.snapshot()),
+            monitor: Some(self.monitor.clone()),
+            estimates_since_ns: self.estimates_since_ns,
         }
     }
 
@@ -463,6 +627,13 @@ impl Twin {
         self.last = c.last.clone();
         self.reported = c.reported.clone();
         self.reported.tripped.resize(self.bearers(), false);
+        if let Some(e) = &c.estimator {
+            self.estimator.restore(e)?;
+        }
+        if let Some(m) = &c.monitor {
+            self.monitor = m.clone();
+        }
+        self.estimates_since_ns = c.estimates_since_ns;
         Ok(())
     }
 
