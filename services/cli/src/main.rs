@@ -1,5 +1,7 @@
 //! `repoint`: the command line. It parses arguments and calls the libraries.
 
+mod evaluate;
+
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -106,6 +108,12 @@ enum Command {
         duration: Option<f64>,
         #[command(flatten)]
         bus: BusArgs,
+    },
+    /// Run emulated switches offline through fault cases and healthy throws, each
+    /// feeding a twin, and print how fast and how rightly faults are named.
+    Evaluate {
+        /// The plan (see services/emulator/scenarios/evaluation.toml).
+        plan: PathBuf,
     },
     /// Run the twin service (REST, Zenoh ingest, SQLite) until SIGINT or SIGTERM.
     Serve {
@@ -471,6 +479,18 @@ fn run(cli: Cli) -> Result<()> {
                 e?;
                 anyhow::Ok(())
             })??;
+        }
+        Command::Evaluate { plan } => {
+            let plan = evaluate::load(&plan)?;
+            let report = evaluate::evaluate(&plan)?;
+            print!("{}", report.table());
+            if report.meets_targets() {
+                println!(
+                    "targets met: every fault kind named rightly within 5 throws at its largest magnitude; no false alarm"
+                );
+            } else {
+                bail!("targets NOT met (see the table)");
+            }
         }
         Command::Replay { file, speed, fast, bus } => {
             let bus = bus.config(false);

@@ -44,6 +44,8 @@ pub struct EmulatedSwitch {
     last_position: Position,
     tripped: Vec<bool>,
     nominal_supply_v: f64,
+    /// Throw-to-throw variation of the supply, uniform ±, V.
+    supply_jitter_v: f64,
     start_t_ns: i64,
     step: u64,
 }
@@ -103,9 +105,16 @@ impl EmulatedSwitch {
             last_position: Position::Normal,
             tripped: vec![false; n],
             nominal_supply_v,
+            supply_jitter_v: 0.0,
             start_t_ns,
             step: 0,
         })
+    }
+
+    /// Let the supply vary from throw to throw by up to `volts` either way (a
+    /// feeder's load changing), drawn from the switch's seeded generator.
+    pub fn set_supply_jitter_v(&mut self, volts: f64) {
+        self.supply_jitter_v = volts.max(0.0);
     }
 
     pub fn sim(&self) -> &SwitchSim {
@@ -199,7 +208,13 @@ impl EmulatedSwitch {
             }
             self.tripped = failed;
         }
-        self.sim.set_supply_voltage((self.nominal_supply_v - sag).max(0.0));
+        let jitter = if self.supply_jitter_v > 0.0 {
+            self.supply_jitter_v * (2.0 * self.rng.uniform() - 1.0)
+        } else {
+            0.0
+        };
+        self.sim
+            .set_supply_voltage((self.nominal_supply_v - sag + jitter).max(0.0));
         Ok(())
     }
 

@@ -397,6 +397,10 @@ impl Twin {
         self.monitor.health()
     }
 
+    pub fn in_throw(&self) -> bool {
+        self.active.is_some()
+    }
+
     /// A throw ended: judge it, and give the model the condition estimated.
     fn judge_throw(&mut self, a: &ActiveThrow, direction: ThrowDirection) {
         let stats = self.estimator.throw_ended();
