@@ -22,7 +22,8 @@ pub enum FaultKind {
     FrictionRise,
     /// Backlash growing by `magnitude` metres (e.g. 0.002).
     BacklashGrowth,
-    /// The bearer's drive trips: it stops working (magnitude unused).
+    /// The bearer's drive trips: it stops working (magnitude unused), until
+    /// `duration_s` has passed if given.
     BearerFailure,
     /// An obstruction of `magnitude` N·m at `at_deg` of cam travel.
     Obstruction,
@@ -55,7 +56,8 @@ pub struct Fault {
     /// Obstruction width, degrees (default 10).
     #[serde(default)]
     pub width_deg: Option<f64>,
-    /// Sensor faults: how long, s (default: to the end).
+    /// Sensor faults and bearer failures: how long, s (default: to the end); a
+    /// failed bearer is repaired at the first throw after it.
     #[serde(default)]
     pub duration_s: Option<f64>,
     #[serde(default)]

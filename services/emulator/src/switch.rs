@@ -178,7 +178,8 @@ impl EmulatedSwitch {
                         torque_nm: p * f.magnitude,
                     });
                 }
-                FaultKind::BearerFailure => failed[b] = true,
+                // A failure with a duration is repaired at the first throw after it.
+                FaultKind::BearerFailure => failed[b] |= self.fault_active(k),
                 FaultKind::SupplySag => sag += p * f.magnitude,
                 FaultKind::SensorDropout | FaultKind::SensorStuck => {}
             }
@@ -218,8 +219,8 @@ impl EmulatedSwitch {
         Ok(())
     }
 
-    /// Whether sensor fault `k` is active now.
-    fn sensor_fault_active(&self, k: usize) -> bool {
+    /// Whether fault `k` (a sensor fault or a bearer failure) is active now.
+    fn fault_active(&self, k: usize) -> bool {
         let f = &self.faults[k];
         self.fault_started_s[k].is_some_and(|t0| f.duration_s.is_none_or(|d| self.sim.time_s() < t0 + d))
     }
@@ -281,7 +282,7 @@ impl EmulatedSwitch {
             let mut dropout = false;
             let mut stuck = None;
             for (k, f) in self.faults.iter().enumerate() {
-                if f.bearer.map(usize::from) == Some(b + 1) && self.sensor_fault_active(k) {
+                if f.bearer.map(usize::from) == Some(b + 1) && self.fault_active(k) {
                     match f.kind {
                         FaultKind::SensorDropout => dropout = true,
                         FaultKind::SensorStuck => stuck = f.channel,

@@ -106,6 +106,14 @@ pub struct Health {
 pub struct Margins {
     pub site: String,
     pub switch: String,
+    /// The scenario the switch is in now (its working bearers), its smallest margin
+    /// over the working bearers, N·m, and whether it can throw in the target time.
+    pub current_scenario: Option<String>,
+    pub current_min_margin_nm: Option<f64>,
+    pub current_throw_in_target_time: Option<bool>,
+    /// Every scenario: all working, each N-1, each bearer alone. Per working bearer:
+    /// the minimum over the stroke of available minus required motor torque, N·m,
+    /// the cam angle where it occurs, and both torques there.
     #[schema(value_type = Object)]
     pub scenarios: serde_json::Value,
     /// Where the numbers came from.
@@ -292,32 +300,45 @@ async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) ->
     let (at, found) = crate::margins::as_found(&sw, &twin);
     let estimated = twin.estimates_since_ns.is_some();
     match repoint_plant::margins::margins_as_found(&sw, at, if estimated { &found } else { &[] }) {
-        Ok(m) => Json(Margins {
-            site,
-            switch,
-            scenarios: serde_json::to_value(m).unwrap_or_default(),
-            provenance: Provenance {
-                model_version: format!("repoint-plant {}", env!("CARGO_PKG_VERSION")),
-                source: if estimated { "estimated" } else { "design" }.into(),
-                supply_voltage_v: at.supply_voltage_v,
-                bearers: found
-                    .iter()
-                    .enumerate()
-                    .map(|(b, f)| {
-                        serde_json::json!({
-                            "bearer": b + 1,
-                            "friction_factor": f.condition.friction_factor,
-                            "resistance_factor": f.condition.resistance_factor,
-                            "load_factor": f.load_factor,
-                            "winding_temperature_c": f.winding_temperature_c,
+        Ok(m) => {
+            let working: Vec<usize> = twin
+                .bearers
+                .iter()
+                .filter(|b| b.working)
+                .map(|b| usize::from(b.bearer))
+                .collect();
+            let current = m.iter().find(|s| s.scenario.working == working);
+            Json(Margins {
+                site,
+                switch,
+                current_scenario: current.map(|c| c.scenario.name.clone()),
+                current_min_margin_nm: current
+                    .map(|c| c.bearers.iter().map(|b| b.min_margin_nm).fold(f64::INFINITY, f64::min)),
+                current_throw_in_target_time: current.map(|c| c.throw_in_target_time),
+                scenarios: serde_json::to_value(&m).unwrap_or_default(),
+                provenance: Provenance {
+                    model_version: format!("repoint-plant {}", env!("CARGO_PKG_VERSION")),
+                    source: if estimated { "estimated" } else { "design" }.into(),
+                    supply_voltage_v: at.supply_voltage_v,
+                    bearers: found
+                        .iter()
+                        .enumerate()
+                        .map(|(b, f)| {
+                            serde_json::json!({
+                                "bearer": b + 1,
+                                "friction_factor": f.condition.friction_factor,
+                                "resistance_factor": f.condition.resistance_factor,
+                                "load_factor": f.load_factor,
+                                "winding_temperature_c": f.winding_temperature_c,
+                            })
                         })
-                    })
-                    .collect(),
-                window_from_ns: twin.estimates_since_ns,
-                window_to_ns: twin.last_sample_t_ns,
-            },
-        })
-        .into_response(),
+                        .collect(),
+                    window_from_ns: twin.estimates_since_ns,
+                    window_to_ns: twin.last_sample_t_ns,
+                },
+            })
+            .into_response()
+        }
         Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "model error", e.to_string()),
     }
 }

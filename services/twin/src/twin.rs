@@ -105,6 +105,8 @@ pub struct Checkpoint {
     monitor: Option<Monitor>,
     #[serde(default)]
     estimates_since_ns: Option<i64>,
+    #[serde(default)]
+    steps: u64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
@@ -613,6 +615,7 @@ impl Twin {
             estimator: Some(self.estimator.snapshot()),
             monitor: Some(self.monitor.clone()),
             estimates_since_ns: self.estimates_since_ns,
+            steps: self.steps,
         }
     }
 
@@ -624,6 +627,7 @@ impl Twin {
             ));
         }
         self.sim.restore(&c.sim)?;
+        self.estimator.set_working(&c.sim.working)?;
         self.quality = c.quality.clone();
         self.residual_ms = c.residual_ms.clone();
         self.throws = c.throws;
@@ -638,6 +642,7 @@ impl Twin {
             self.monitor = m.clone();
         }
         self.estimates_since_ns = c.estimates_since_ns;
+        self.steps = c.steps;
         Ok(())
     }
 

@@ -1,0 +1,61 @@
+//! A twin restored from its checkpoint continues exactly as the original: same
+//! estimates, same health, same model state, on the same telemetry.
+
+use repoint_emulator::Scenario;
+use repoint_emulator::fleet::{FleetConfig, OFFLINE_EPOCH_NS};
+use repoint_emulator::switch::Output;
+use repoint_estimator::EstimatorParams;
+use repoint_estimator::health::HealthParams;
+use repoint_twin::twin::{Checkpoint, Twin, TwinOutput};
+
+#[test]
+fn a_restored_twin_continues_with_the_same_estimates() {
+    let fleet = FleetConfig {
+        switches: 1,
+        throw_interval_s: 2.5,
+        ..FleetConfig::default()
+    };
+    let faults = Scenario::from_toml(
+        "[[fault]]\nswitch = \"sw-001\"\nbearer = 2\nkind = \"friction_rise\"\nstart_throw = 8\nmagnitude = 2.0\n",
+    )
+    .expect("scenario");
+    let mut em = fleet.build(&faults, OFFLINE_EPOCH_NS).expect("fleet").remove(0);
+    let sw = repoint_plant::presets::case_study();
+    let sync = (&EstimatorParams::default(), &HealthParams::default());
+    let mut a = Twin::new("site-1", "sw-001", 1, sw.clone(), 1000.0, sync).expect("twin");
+    let mut b: Option<Twin> = None;
+    let (mut out, mut ta, mut tb) = (Output::default(), TwinOutput::default(), TwinOutput::default());
+    // 9 throws at 2.5 s: the baseline is learnt by throw 7; checkpoint mid-way through throw 8.
+    for step in 0..(24_000 + 2_000) {
+        em.step(&mut out).expect("steps");
+        for e in &out.events {
+            a.event(e);
+            if let Some(b) = &mut b {
+                b.event(e);
+            }
+        }
+        for batch in &out.batches {
+            a.ingest(batch, &mut ta);
+            if let Some(b) = &mut b {
+                b.ingest(batch, &mut tb);
+            }
+        }
+        let whole_step = out.batches.len() == 3;
+        out.clear();
+        if b.is_none() && step >= 19_000 && whole_step && a.in_throw() {
+            let json = serde_json::to_string(&a.checkpoint()).expect("serialises");
+            let c: Checkpoint = serde_json::from_str(&json).expect("deserialises");
+            let mut fresh = Twin::new("site-1", "sw-001", 1, sw.clone(), 1000.0, sync).expect("twin");
+            fresh.restore(&c).expect("restores");
+            b = Some(fresh);
+            ta = TwinOutput::default();
+        }
+    }
+    let b = b.expect("checkpoint taken");
+    let (sa, sb) = (a.status(), b.status());
+    assert!(sa.health.baseline_throws >= 6, "{:?}", sa.health);
+    assert!(sa.throws >= 9, "{} throws", sa.throws);
+    assert_eq!(sa, sb, "the restored twin diverged");
+    assert_eq!(ta.rows.len(), tb.rows.len());
+    assert_eq!(ta.throws, tb.throws);
+}
