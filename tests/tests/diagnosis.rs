@@ -97,7 +97,13 @@ async fn faults_are_named_margins_follow_failures_and_alarms_have_a_lifecycle() 
 
     // A failed bearer: named at once, and the switch is in its N-1 scenario with less margin.
     assert!(
-        eventually(Duration::from_secs(40), || has_cause(&addr, "sw-002", "not_contributing", 2)).await,
+        eventually(Duration::from_secs(40), || has_cause(
+            &addr,
+            "sw-002",
+            "not_contributing",
+            2
+        ))
+        .await,
         "failed bearer not named"
     );
     let during = margins(&addr, "sw-002").await;
@@ -110,7 +116,10 @@ async fn faults_are_named_margins_follow_failures_and_alarms_have_a_lifecycle() 
         .filter_map(|b| b["min_margin_nm"].as_f64())
         .fold(f64::INFINITY, f64::min);
     let failed_min = during["current_min_margin_nm"].as_f64().expect("margin");
-    assert!(failed_min < all_min, "N-1 margin {failed_min} not below all-working {all_min}");
+    assert!(
+        failed_min < all_min,
+        "N-1 margin {failed_min} not below all-working {all_min}"
+    );
 
     // The wear faults, after two throws to confirm.
     for (switch, kind, bearer) in [
@@ -159,10 +168,13 @@ async fn faults_are_named_margins_follow_failures_and_alarms_have_a_lifecycle() 
     assert_eq!(acked["state"], "acknowledged");
     assert!(
         eventually(Duration::from_secs(15), || async {
-            get_json(&addr, "/api/v1/switches/site-1/sw-002/alarms").await.as_array().is_some_and(|a| {
-                a.iter()
-                    .any(|a| a["cause"] == "not_contributing" && a["cleared_ns"].is_i64())
-            })
+            get_json(&addr, "/api/v1/switches/site-1/sw-002/alarms")
+                .await
+                .as_array()
+                .is_some_and(|a| {
+                    a.iter()
+                        .any(|a| a["cause"] == "not_contributing" && a["cleared_ns"].is_i64())
+                })
         })
         .await,
         "the failure's alarm was not cleared after the repair"
@@ -176,7 +188,10 @@ async fn faults_are_named_margins_follow_failures_and_alarms_have_a_lifecycle() 
             .iter()
             .any(|m| m.switch == switch && m.alarm.cause == cause && m.alarm.state == state)
     };
-    assert!(seen("sw-001", "friction_rise", repoint_api::AlarmState::Raised), "{published:?}");
+    assert!(
+        seen("sw-001", "friction_rise", repoint_api::AlarmState::Raised),
+        "{published:?}"
+    );
     assert!(seen("sw-001", "friction_rise", repoint_api::AlarmState::Acknowledged));
     assert!(seen("sw-002", "not_contributing", repoint_api::AlarmState::Cleared));
 

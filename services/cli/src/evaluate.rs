@@ -135,19 +135,26 @@ fn expected(kind: FaultKind, channel: Option<Channel>) -> CauseKind {
 /// Run one emulated switch through `throws` throws, feeding its twin; `check` sees
 /// the twin's health after every batch with the number of throws judged or under
 /// way so far.
-fn run_switch(
-    plan: &Plan,
+/// Where an emulated switch runs: ambient, nominal supply and its throw-to-throw
+/// variation.
+#[derive(Debug, Clone, Copy)]
+struct Site {
     ambient_c: f64,
     supply_v: f64,
     jitter_v: f64,
+}
+
+fn run_switch(
+    plan: &Plan,
+    site: Site,
     faults: Vec<Fault>,
     throws: u32,
     seed: u64,
     mut check: impl FnMut(u32, &Health),
 ) -> anyhow::Result<f64> {
     let mut params = repoint_plant::presets::preset(&plan.preset)?.params;
-    params.ambient_temperature_c = ambient_c;
-    params.drive.supply_voltage_v = supply_v;
+    params.ambient_temperature_c = site.ambient_c;
+    params.drive.supply_voltage_v = site.supply_v;
     let sw = Switch::new(params)?;
     let rate_hz = 1000.0;
     let mut em = EmulatedSwitch::new(
@@ -163,7 +170,7 @@ fn run_switch(
         0.5,
         OFFLINE_EPOCH_NS,
     )?;
-    em.set_supply_jitter_v(jitter_v);
+    em.set_supply_jitter_v(site.jitter_v);
     let sync = (&EstimatorParams::default(), &HealthParams::default());
     let mut twin = Twin::new("site-1", "sw-001", 0, sw, rate_hz, sync)?;
     let (mut out, mut tout) = (Output::default(), TwinOutput::default());
@@ -219,11 +226,14 @@ fn run_case(plan: &Plan, case: &Case, magnitude: f64, seed: u64) -> anyhow::Resu
         named: None,
         wrong: None,
     };
+    let site = Site {
+        ambient_c: case.ambient_c,
+        supply_v: case.supply_v,
+        jitter_v: 0.0,
+    };
     let sim_s = run_switch(
         plan,
-        case.ambient_c,
-        case.supply_v,
-        0.0,
+        site,
         vec![fault(case, magnitude)],
         case.throws,
         seed,
@@ -246,16 +256,29 @@ fn run_case(plan: &Plan, case: &Case, magnitude: f64, seed: u64) -> anyhow::Resu
     Ok((outcome, sim_s))
 }
 
+/// What one run gave: a fault case's outcome, or a healthy switch's counts.
+#[derive(Default)]
+struct RunResult {
+    outcome: Option<Outcome>,
+    healthy_throws: u64,
+    alarmed_throws: u64,
+    alarms: Vec<String>,
+    simulated_s: f64,
+}
+
 pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {
     let began = Instant::now();
-    let mut jobs: Vec<Box<dyn FnOnce() -> anyhow::Result<(Option<Outcome>, u64, u64, Vec<String>, f64)> + Send + '_>> =
-        Vec::new();
+    let mut jobs: Vec<Job<'_, anyhow::Result<RunResult>>> = Vec::new();
     for (i, case) in plan.cases.iter().enumerate() {
         for (k, &m) in case.magnitudes.iter().enumerate() {
             let seed = plan.seed.wrapping_add(1000 + 10 * i as u64 + k as u64);
             jobs.push(Box::new(move || {
                 let (o, s) = run_case(plan, case, m, seed)?;
-                Ok((Some(o), 0, 0, vec![], s))
+                Ok(RunResult {
+                    outcome: Some(o),
+                    simulated_s: s,
+                    ..RunResult::default()
+                })
             }));
         }
     }
@@ -269,41 +292,43 @@ pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {
             let (mut alarmed, mut last_judged) = (0u64, 0u32);
             let baseline = HealthParams::default();
             let learning = baseline.baseline_skip + baseline.baseline_throws;
-            let s = run_switch(
-                plan,
-                ambient,
-                supply,
-                h.supply_jitter_v,
-                vec![],
-                h.throws,
-                seed,
-                |judged, health| {
-                    if judged > last_judged {
-                        last_judged = judged;
-                        if !health.causes.is_empty() {
-                            alarmed += 1;
-                        }
+            let site = Site {
+                ambient_c: ambient,
+                supply_v: supply,
+                jitter_v: h.supply_jitter_v,
+            };
+            let s = run_switch(plan, site, vec![], h.throws, seed, |judged, health| {
+                if judged > last_judged {
+                    last_judged = judged;
+                    if !health.causes.is_empty() {
+                        alarmed += 1;
                     }
-                    for c in &health.causes {
-                        let m = format!("{} (ambient {ambient} °C, supply {supply} V)", c.message);
-                        if !seen.contains(&m) {
-                            seen.push(m);
-                        }
+                }
+                for c in &health.causes {
+                    let m = format!("{} (ambient {ambient} °C, supply {supply} V)", c.message);
+                    if !seen.contains(&m) {
+                        seen.push(m);
                     }
-                },
-            )?;
-            Ok((None, u64::from(h.throws.saturating_sub(learning)), alarmed, seen, s))
+                }
+            })?;
+            Ok(RunResult {
+                outcome: None,
+                healthy_throws: u64::from(h.throws.saturating_sub(learning)),
+                alarmed_throws: alarmed,
+                alarms: seen,
+                simulated_s: s,
+            })
         }));
     }
     let results = run_parallel(jobs);
     let mut report = Report::default();
     for r in results {
-        let (outcome, healthy, alarmed, seen, sim_s) = r?;
-        report.outcomes.extend(outcome);
-        report.healthy_throws += healthy;
-        report.false_alarm_throws += alarmed;
-        report.false_alarms.extend(seen);
-        report.simulated_s += sim_s;
+        let r = r?;
+        report.outcomes.extend(r.outcome);
+        report.healthy_throws += r.healthy_throws;
+        report.false_alarm_throws += r.alarmed_throws;
+        report.false_alarms.extend(r.alarms);
+        report.simulated_s += r.simulated_s;
     }
     report.wall_s = began.elapsed().as_secs_f64();
     Ok(report)
@@ -398,7 +423,7 @@ impl Report {
                 .max_by(|a, b| a.magnitude.total_cmp(&b.magnitude))
                 .is_some_and(|o| o.detected_after.is_some_and(|n| n <= 5) && o.wrong.is_none())
         });
-        largest_ok && self.false_alarm_throws == 0
+        largest_ok && self.false_alarm_throws == 0 && self.false_alarms.is_empty()
     }
 }
 

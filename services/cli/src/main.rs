@@ -413,7 +413,7 @@ fn run(cli: Cli) -> Result<()> {
             let token = "demo-token-0123456789abcdef".to_string();
             let fleet = FleetConfig {
                 switches,
-                throw_interval_s: 8.0,
+                throw_interval_s: 5.0,
                 ..FleetConfig::default()
             };
             let scenario = Scenario::from_toml(DEMO_SCENARIO)?;
@@ -457,7 +457,9 @@ fn run(cli: Cli) -> Result<()> {
                     eprintln!(
                         "repoint demo: service on http://{addr}, fleet of {switches} switches on Zenoh tcp/127.0.0.1:{zenoh_port}"
                     );
-                    eprintln!("  sw-002 bearer 2 loses lubrication from its 3rd throw (friction x3 over 10 throws)");
+                    eprintln!(
+                        "  sw-002 bearer 2 loses lubrication from its 9th throw (friction x2.5 over 4 throws); named in about a minute"
+                    );
                     eprintln!("  try: curl -s http://{addr}/api/v1/switches");
                     eprintln!("  changes need: -H 'Authorization: Bearer {token}'");
                 });
@@ -543,15 +545,16 @@ fn init_logging() {
         .try_init();
 }
 
-/// The demo's fault: sw-002 bearer 2 loses its lubrication.
+/// The demo's fault: sw-002 bearer 2 loses its lubrication once its twin has
+/// learnt its baseline (throw 1 skipped, 2-7 learnt).
 const DEMO_SCENARIO: &str = r#"
 [[fault]]
 switch = "sw-002"
 bearer = 2
 kind = "friction_rise"
-start_throw = 2
-ramp_throws = 10
-magnitude = 3.0
+start_throw = 8
+ramp_throws = 4
+magnitude = 2.5
 "#;
 
 /// A switch from a file path, or from a preset name if no such file exists.

@@ -97,9 +97,20 @@ pub struct ConfigError {
 
 impl ServiceConfig {
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        let c: ServiceConfig = toml::from_str(text).map_err(|e| ConfigError {
-            field: "file".into(),
-            reason: e.message().to_string(),
+        let c: ServiceConfig = toml::from_str(text).map_err(|e| {
+            // The error's span is the offending value: name the line it is on.
+            let field = e.span().map_or_else(
+                || "file".to_string(),
+                |sp| {
+                    let line = text[..sp.start.min(text.len())].matches('\n').count() + 1;
+                    let src = text.lines().nth(line - 1).unwrap_or("").trim();
+                    format!("line {line} `{src}`")
+                },
+            );
+            ConfigError {
+                field,
+                reason: e.message().to_string(),
+            }
         })?;
         c.validate()?;
         Ok(c)

@@ -1,0 +1,19 @@
+//! The example configuration in deploy/ is valid and its documented estimator and
+//! health values are the defaults (so the document stays true).
+
+#[test]
+fn the_deploy_example_parses_and_documents_the_defaults() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/repoint.toml");
+    let text = std::fs::read_to_string(path).expect("deploy/repoint.toml");
+    let cfg = repoint_twin::ServiceConfig::from_toml(&text).expect("valid");
+    let defaults = repoint_twin::ServiceConfig::default();
+    assert_eq!(cfg.estimator, defaults.estimator);
+    assert_eq!(cfg.health, defaults.health);
+    assert_eq!(cfg.switches.len(), 1);
+}
+
+#[test]
+fn a_bad_key_is_named() {
+    let e = repoint_twin::ServiceConfig::from_toml("[health]\nfriction_ratio = [1.3]\n").expect_err("refused");
+    assert!(e.to_string().contains("friction_ratio"), "{e}");
+}
