@@ -133,10 +133,16 @@ async fn faults_are_named_margins_follow_failures_and_alarms_have_a_lifecycle() 
             get_json(&addr, &format!("/api/v1/switches/site-1/{switch}/health")).await
         );
     }
-    // Nothing else named on those switches (the right cause, the right bearer only).
-    for switch in ["sw-001", "sw-003", "sw-004"] {
+    // Nothing else named on those switches (the right cause, the right bearer only),
+    // and only that bearer's status is not ok.
+    for (switch, bearer) in [("sw-001", 2), ("sw-003", 1), ("sw-004", 3)] {
         let h = get_json(&addr, &format!("/api/v1/switches/site-1/{switch}/health")).await;
         assert_eq!(h["causes"].as_array().map(Vec::len), Some(1), "{h}");
+        let statuses = h["twin"]["health"]["bearers"].as_array().cloned().unwrap_or_default();
+        assert_eq!(statuses.len(), 3, "{h}");
+        for (i, st) in statuses.iter().enumerate() {
+            assert_eq!(st != "ok", i + 1 == bearer, "{switch} bearer {}: {st}", i + 1);
+        }
     }
 
     // Repaired: the switch is back in its all-working scenario.

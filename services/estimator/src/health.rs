@@ -96,7 +96,10 @@ pub struct Cause {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Health {
+    /// The switch's status: the worst of its causes.
     pub status: Status,
+    /// Each bearer's status (from 1): the worst of the causes naming it.
+    pub bearers: Vec<Status>,
     pub causes: Vec<Cause>,
     /// Throws learnt into the baseline so far, and how many it needs.
     pub baseline_throws: u32,
@@ -220,11 +223,22 @@ impl Monitor {
         *self = Self::new(self.params.clone());
     }
 
-    pub fn health(&self) -> Health {
+    /// Health of a switch of `bearers` bearers.
+    pub fn health(&self, bearers: usize) -> Health {
         let mut causes: Vec<Cause> = self.live_causes.iter().chain(&self.throw_causes).cloned().collect();
         causes.sort_by(|a, b| b.severity.cmp(&a.severity).then(a.bearer.cmp(&b.bearer)));
         Health {
             status: causes.iter().map(|c| c.severity).max().unwrap_or(Status::Ok),
+            bearers: (1..=bearers)
+                .map(|b| {
+                    causes
+                        .iter()
+                        .filter(|c| c.bearer.is_some_and(|n| usize::from(n) == b))
+                        .map(|c| c.severity)
+                        .max()
+                        .unwrap_or(Status::Ok)
+                })
+                .collect(),
             causes,
             baseline_throws: self.learning.len() as u32
                 + if self.baseline.is_some() {

@@ -396,7 +396,7 @@ impl Twin {
     }
 
     pub fn health(&self) -> Health {
-        self.monitor.health()
+        self.monitor.health(self.bearers())
     }
 
     pub fn in_throw(&self) -> bool {
@@ -571,7 +571,7 @@ impl Twin {
             last_sample_t_ns: self.quality.iter().filter_map(|q| q.last_t_ns).max(),
             reported_position: self.reported.detection.map(|d| d.1),
             reported_locked: self.reported.detection.map(|d| d.2),
-            health: self.monitor.health(),
+            health: self.monitor.health(self.bearers()),
             estimates_since_ns: self.estimates_since_ns,
             bearers: (0..self.bearers())
                 .map(|b| {
