@@ -4,6 +4,7 @@ mod evaluate;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
@@ -136,10 +137,25 @@ enum Command {
         /// Zenoh port on 127.0.0.1 the service listens on and the fleet connects to.
         #[arg(long, default_value_t = 7447)]
         zenoh_port: u16,
+        /// The Rerun recording of every twin.
+        #[arg(long, default_value = "repoint-demo.rrd")]
+        rerun_save: PathBuf,
+        /// Also stream to this Rerun viewer (default: the local viewer's address,
+        /// if one is listening there).
+        #[arg(long)]
+        rerun_connect: Option<String>,
     },
-    /// Publish a recording again with its original timing.
+    /// Publish a recording again with its original timing; or, with
+    /// `--rerun-save`, run it through twins offline into a Rerun recording.
     Replay {
         file: PathBuf,
+        /// Run the telemetry through twins offline, as fast as possible, and write
+        /// their Rerun recording here (nothing is published).
+        #[arg(long)]
+        rerun_save: Option<PathBuf>,
+        /// The switch definition the twins use with `--rerun-save` (preset or file).
+        #[arg(long, default_value = "case-study-mainline")]
+        switch: String,
         /// Replay speed factor (2 = twice as fast).
         #[arg(long, default_value_t = 1.0, conflicts_with = "fast")]
         speed: f64,
@@ -398,9 +414,15 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 None => repoint_twin::ServiceConfig::default(),
             };
-            block_on(repoint_twin::serve(cfg, shutdown_signal(), |addr| {
+            let view = start_view(&cfg.rerun)?;
+            let sink = view.clone().map(|v| v as Arc<dyn repoint_twin::view::ViewSink>);
+            let served = block_on(repoint_twin::serve_with(cfg, sink, shutdown_signal(), |addr| {
                 eprintln!("repoint-twin serving http://{addr}/api/v1/switches");
-            }))??;
+            }));
+            if let Some(v) = view {
+                v.close();
+            }
+            served??;
         }
         Command::Demo {
             switches,
@@ -408,8 +430,19 @@ fn run(cli: Cli) -> Result<()> {
             http,
             database,
             zenoh_port,
+            rerun_save,
+            rerun_connect,
         } => {
             init_logging();
+            let rerun = repoint_twin::view::ViewConfig {
+                save: Some(rerun_save.clone()),
+                connect: rerun_connect.or_else(|| {
+                    std::net::TcpStream::connect_timeout(&([127, 0, 0, 1], 9876).into(), Duration::from_millis(200))
+                        .is_ok()
+                        .then(|| "rerun+http://127.0.0.1:9876/proxy".to_string())
+                }),
+                ..Default::default()
+            };
             let token = "demo-token-0123456789abcdef".to_string();
             let fleet = FleetConfig {
                 switches,
@@ -422,6 +455,7 @@ fn run(cli: Cli) -> Result<()> {
                 database,
                 auth_tokens: vec![token.clone()],
                 bus: repoint_bus::BusConfig::listen_on(zenoh_port),
+                rerun: rerun.clone(),
                 switches: (0..switches)
                     .map(|i| repoint_twin::config::SwitchRegistration {
                         site: fleet.site_id(i),
@@ -433,6 +467,8 @@ fn run(cli: Cli) -> Result<()> {
                     .collect(),
                 ..repoint_twin::ServiceConfig::default()
             };
+            let view = start_view(&rerun)?;
+            let demo_sink = view.clone().map(|v| v as Arc<dyn repoint_twin::view::ViewSink>);
             block_on(async move {
                 // Stop the fleet first, then the service, so nothing publishes into a
                 // closing session.
@@ -453,7 +489,7 @@ fn run(cli: Cli) -> Result<()> {
                 let wait = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
                     let _ = rx.wait_for(|s| *s).await;
                 };
-                let service = repoint_twin::serve(cfg, wait(stop_rx.clone()), |addr| {
+                let service = repoint_twin::serve_with(cfg, demo_sink, wait(stop_rx.clone()), |addr| {
                     eprintln!(
                         "repoint demo: service on http://{addr}, fleet of {switches} switches on Zenoh tcp/127.0.0.1:{zenoh_port}"
                     );
@@ -481,6 +517,14 @@ fn run(cli: Cli) -> Result<()> {
                 e?;
                 anyhow::Ok(())
             })??;
+            if let Some(v) = view {
+                v.close();
+                eprintln!(
+                    "wrote {} (open it with `rerun {}`)",
+                    rerun_save.display(),
+                    rerun_save.display()
+                );
+            }
         }
         Command::Evaluate { plan } => {
             let plan = evaluate::load(&plan)?;
@@ -494,7 +538,31 @@ fn run(cli: Cli) -> Result<()> {
                 bail!("targets NOT met (see the table)");
             }
         }
-        Command::Replay { file, speed, fast, bus } => {
+        Command::Replay {
+            file,
+            rerun_save: Some(out),
+            switch,
+            ..
+        } => {
+            let recorded = record::read(&file)?;
+            let sw = load_switch(&switch)?;
+            let cfg = repoint_twin::view::ViewConfig {
+                save: Some(out.clone()),
+                ..Default::default()
+            };
+            let stats = repoint_view::replay::replay(
+                recorded
+                    .iter()
+                    .map(|r| (r.key.as_str(), r.encoding.as_str(), r.payload.as_slice())),
+                &sw,
+                &cfg,
+            )?;
+            eprintln!("wrote {}", out.display());
+            println!("{}", serde_json::to_string(&stats)?);
+        }
+        Command::Replay {
+            file, speed, fast, bus, ..
+        } => {
             let bus = bus.config(false);
             let speed = if fast { None } else { Some(speed) };
             let stats = block_on(record::replay(&bus, &file, speed, true, Duration::from_millis(500)))??;
@@ -502,6 +570,14 @@ fn run(cli: Cli) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The Rerun sink a configuration asks for, if any.
+fn start_view(cfg: &repoint_twin::view::ViewConfig) -> Result<Option<Arc<repoint_view::RerunSink>>> {
+    if !cfg.enabled() {
+        return Ok(None);
+    }
+    Ok(Some(repoint_view::RerunSink::start(cfg)?))
 }
 
 /// Zenoh needs a multi-threaded runtime.

@@ -41,6 +41,8 @@ pub struct ServiceConfig {
     pub estimator: repoint_estimator::EstimatorParams,
     /// Health thresholds and baseline learning.
     pub health: repoint_estimator::health::HealthParams,
+    /// Streaming twins' state to Rerun (off unless `save` or `connect` is set).
+    pub rerun: crate::view::ViewConfig,
     /// Switches registered at start-up (in addition to those stored).
     pub switches: Vec<SwitchRegistration>,
 }
@@ -83,6 +85,7 @@ impl Default for ServiceConfig {
             bus: BusConfig::default(),
             estimator: Default::default(),
             health: Default::default(),
+            rerun: Default::default(),
             switches: vec![],
         }
     }
@@ -150,6 +153,15 @@ impl ServiceConfig {
             if v.is_nan() || v <= 0.0 {
                 return bad(field, format!("must be > 0, got {v}"));
             }
+        }
+        if !(0.1..=1000.0).contains(&self.rerun.rate_hz) {
+            return bad(
+                "rerun.rate_hz",
+                format!("must be 0.1 to 1000, got {}", self.rerun.rate_hz),
+            );
+        }
+        if self.rerun.queue == 0 || self.rerun.rail_points < 2 {
+            return bad("rerun.queue", "queue must be > 0 and rail_points >= 2".into());
         }
         for (i, t) in self.auth_tokens.iter().enumerate() {
             if t.len() < 16 {

@@ -20,6 +20,7 @@ pub mod rest;
 pub mod service;
 pub mod store;
 pub mod twin;
+pub mod view;
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
@@ -48,6 +49,16 @@ pub async fn serve(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
     on_ready: impl FnOnce(std::net::SocketAddr),
 ) -> Result<(), ServeError> {
+    serve_with(config, None, shutdown, on_ready).await
+}
+
+/// `serve`, with twins shown on `view` (and alarm changes logged there).
+pub async fn serve_with(
+    config: ServiceConfig,
+    view: Option<Arc<dyn view::ViewSink>>,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+    on_ready: impl FnOnce(std::net::SocketAddr),
+) -> Result<(), ServeError> {
     config.validate().map_err(|e| ServeError::Config(e.to_string()))?;
     let listener = tokio::net::TcpListener::bind(&config.http_listen)
         .await
@@ -59,7 +70,21 @@ pub async fn serve(
         addr: config.http_listen.clone(),
         detail: e.to_string(),
     })?;
-    let (service, writer) = Service::start(config.clone()).await?;
+    let (service, writer) = Service::start(config.clone(), view.clone()).await?;
+    let alarm_log = view.map(|sink| {
+        let mut rx = service.alarm_events.subscribe();
+        tokio::spawn(async move {
+            while let Ok(m) = rx.recv().await {
+                sink.event(view::ViewEvent::Log {
+                    site: m.site.as_str().into(),
+                    switch: m.switch.as_str().into(),
+                    t_ns: m.t_ns,
+                    level: if m.alarm.severity == "fault" { "ERROR" } else { "WARN" },
+                    text: format!("alarm {} {:?}: {}", m.alarm.id, m.alarm.state, m.alarm.message).to_lowercase(),
+                });
+            }
+        })
+    });
     let session = repoint_bus::open(&config.bus).await?;
     let sub = repoint_bus::telemetry_subscriber(&session, &config.telemetry_key).await?;
     let ingest = {
@@ -145,6 +170,9 @@ pub async fn serve(
     let _ = session.close().await;
     service.flush().await;
     alarms.abort();
+    if let Some(t) = alarm_log {
+        t.abort();
+    }
     let _ = stop_tx.send(());
     let _ = http.await;
     drop(state);

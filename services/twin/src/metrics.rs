@@ -64,7 +64,8 @@ impl Metrics {
         if last == 0 { 0.0 } else { (now_ns - last) as f64 * 1e-9 }
     }
 
-    pub fn render(&self, now_ns: i64) -> String {
+    /// The metrics in Prometheus text; `view_dropped`: frames the viewer sink dropped.
+    pub fn render(&self, now_ns: i64, view_dropped: Option<u64>) -> String {
         let mut s = String::new();
         let mut c = |name: &str, help: &str, kind: &str, lines: Vec<(String, String)>| {
             let _ = writeln!(s, "# HELP {name} {help}\n# TYPE {name} {kind}");
@@ -154,6 +155,14 @@ impl Metrics {
             "counter",
             one(self.store_errors.load(Relaxed)),
         );
+        if let Some(d) = view_dropped {
+            c(
+                "repoint_view_dropped_total",
+                "Frames and events the Rerun sink dropped (viewer slow or absent).",
+                "counter",
+                one(d),
+            );
+        }
         c(
             "repoint_twins",
             "Twins hosted.",

@@ -524,7 +524,9 @@ async fn readyz(State(st): St) -> Response {
 async fn metrics(State(st): St) -> Response {
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
-        st.service.metrics.render(now_ns()),
+        st.service
+            .metrics
+            .render(now_ns(), st.service.view.as_ref().map(|v| v.dropped())),
     )
         .into_response()
 }

@@ -15,6 +15,7 @@ use crate::config::{ServiceConfig, SwitchRegistration};
 use crate::metrics::Metrics;
 use crate::store::{Store, StoreError, StoredSwitch, TelemetryRow, ThrowRecord};
 use crate::twin::{Checkpoint, Twin, TwinOutput, TwinStatus};
+use crate::view::ViewSink;
 
 pub fn now_ns() -> i64 {
     std::time::SystemTime::now()
@@ -100,12 +101,17 @@ pub struct Service {
     pub registry: Registry,
     /// Alarm changes, for the Zenoh publisher and anyone else listening.
     pub alarm_events: broadcast::Sender<AlarmMessage>,
+    /// Where twins show their state (Rerun), if anywhere.
+    pub view: Option<Arc<dyn ViewSink>>,
     store_tx: mpsc::Sender<StoreMsg>,
 }
 
 impl Service {
     /// Open the store, start its writer, and host every stored and configured switch.
-    pub async fn start(config: ServiceConfig) -> Result<(Arc<Self>, JoinHandle<()>), crate::ServeError> {
+    pub async fn start(
+        config: ServiceConfig,
+        view: Option<Arc<dyn ViewSink>>,
+    ) -> Result<(Arc<Self>, JoinHandle<()>), crate::ServeError> {
         let store = Store::open(&config.database).await?;
         let metrics = Arc::new(Metrics::default());
         let (store_tx, store_rx) = mpsc::channel(config.store_queue);
@@ -123,6 +129,7 @@ impl Service {
             metrics,
             registry: RwLock::new(HashMap::new()),
             alarm_events,
+            view,
             store_tx,
             config: config.clone(),
         });
@@ -202,6 +209,9 @@ impl Service {
                 Ok(()) => tracing::info!("{}/{}: resumed from checkpoint", reg.site, reg.switch),
                 Err(e) => tracing::warn!("{}/{}: checkpoint not used ({e}); starting fresh", reg.site, reg.switch),
             }
+        }
+        if let Some(v) = &self.view {
+            twin.set_view(v.clone(), &self.config.rerun);
         }
         let (tx, rx) = mpsc::channel(self.config.twin_queue_batches);
         let (status_tx, status_rx) = watch::channel(twin.status());

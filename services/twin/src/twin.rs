@@ -16,6 +16,19 @@ use repoint_plant::{LockState, Switch, SwitchSim};
 use serde::{Deserialize, Serialize};
 
 use crate::store::{TelemetryRow, ThrowRecord};
+use crate::view::{BearerFrame, Frame, ViewConfig, ViewEvent, ViewSink};
+
+/// Track gauge drawn in the viewer, m (standard gauge; the model itself lumps the
+/// two switch rails into one beam and needs no gauge).
+const VIEW_GAUGE_M: f64 = 1.435;
+
+/// A twin's view: its sink and the decimation to the viewing rate.
+struct View {
+    sink: Arc<dyn ViewSink>,
+    every_steps: u64,
+    rail_x_m: Vec<f64>,
+    reverse_lateral_m: Vec<f64>,
+}
 
 /// A bearer whose samples stop is held (zero-order) once the others are this many
 /// samples ahead, so one silent bearer cannot stall the twin.
@@ -179,6 +192,8 @@ pub struct Twin {
     estimates_since_ns: Option<i64>,
     /// Set when health was judged anew (a throw ended, a sensor stuck or freed).
     pub health_changed: bool,
+    health: Health,
+    view: Option<View>,
 }
 
 /// What a twin produced from one batch.
@@ -225,7 +240,85 @@ impl Twin {
             stuck: vec![[false; 3]; n],
             estimates_since_ns: None,
             health_changed: false,
+            health: Monitor::new(sync.1.clone()).health(n),
+            view: None,
         })
+    }
+
+    /// Show this twin on `sink`: frames at `cfg.rate_hz`, and its events.
+    pub fn set_view(&mut self, sink: Arc<dyn ViewSink>, cfg: &ViewConfig) {
+        let rail = &self.sim.switch().rail;
+        let length = self.sim.switch().params.rail.movable_length_m;
+        let n = cfg.rail_points.max(2);
+        let rail_x_m: Vec<f64> = (0..n).map(|i| length * i as f64 / (n - 1) as f64).collect();
+        self.view = Some(View {
+            sink,
+            every_steps: ((1.0 / self.dt_s) / cfg.rate_hz.max(0.1)).round().max(1.0) as u64,
+            reverse_lateral_m: rail_x_m.iter().map(|&x| rail.reverse_offset_m(x)).collect(),
+            rail_x_m,
+        });
+    }
+
+    fn log(&self, t_ns: i64, level: &'static str, text: String) {
+        if let Some(v) = &self.view {
+            v.sink.event(ViewEvent::Log {
+                site: self.site.clone(),
+                switch: self.switch.clone(),
+                t_ns,
+                level,
+                text,
+            });
+        }
+    }
+
+    fn send_frame(&self, t_ns: i64) {
+        let Some(v) = &self.view else { return };
+        let sup = self.sim.supports();
+        let outputs = self.sim.outputs();
+        let loads = repoint_plant::rail::RailLoads {
+            vertical_n: sup.working.iter().map(|&b| outputs[b].p_v_n).collect(),
+            lateral_n: sup.working.iter().map(|&b| outputs[b].p_h_n).collect(),
+        };
+        let sw = self.sim.switch();
+        let (rail_vertical_m, rail_lateral_m) = v.rail_x_m.iter().map(|&x| sw.rail.shape_at(sup, &loads, x)).unzip();
+        let estimates = self.estimator.estimates();
+        let bearers = (0..self.bearers())
+            .map(|b| {
+                let st = &self.sim.bearers()[b];
+                let (vertical, lateral) = sw.bearers[b].cam.hopper_position_m(st.cam_angle_rad.sin_cos());
+                BearerFrame {
+                    bearer: b as u8 + 1,
+                    x_m: sw.bearers[b].position_m,
+                    working: sup.working.contains(&b),
+                    status: self
+                        .health
+                        .bearers
+                        .get(b)
+                        .copied()
+                        .unwrap_or(repoint_estimator::Status::Ok),
+                    measured: self.last[b],
+                    model_current_a: st.motor.current_a,
+                    model_motor_speed_rad_s: st.motor.speed_rad_s,
+                    model_cam_angle_rad: st.cam_angle_rad,
+                    model_cam_torque_nm: outputs[b].cam_torque_nm,
+                    hopper_lateral_m: lateral,
+                    hopper_vertical_m: vertical,
+                    estimates: estimates[b],
+                }
+            })
+            .collect();
+        v.sink.frame(Frame {
+            site: self.site.clone(),
+            switch: self.switch.clone(),
+            t_ns,
+            status: self.health.status,
+            bearers,
+            rail_x_m: v.rail_x_m.clone(),
+            rail_vertical_m,
+            rail_lateral_m,
+            reverse_lateral_m: v.reverse_lateral_m.clone(),
+            gauge_m: VIEW_GAUGE_M,
+        });
     }
 
     pub fn bearers(&self) -> usize {
@@ -369,6 +462,14 @@ impl Twin {
         }
         self.watch_stuck();
         self.detect_throw(samples, out);
+        if self
+            .view
+            .as_ref()
+            .is_some_and(|v| self.steps.is_multiple_of(v.every_steps))
+            && let Some(t_ns) = samples.iter().flatten().map(|s| s.t_ns).max()
+        {
+            self.send_frame(t_ns);
+        }
     }
 
     fn watch_stuck(&mut self) {
@@ -383,7 +484,7 @@ impl Twin {
         }
         if changed {
             self.monitor.live(&self.stuck);
-            self.health_changed = true;
+            self.health_updated(self.last_t_ns().unwrap_or(0));
         }
     }
 
@@ -392,11 +493,41 @@ impl Twin {
         self.monitor.maintenance();
         self.estimator.maintained();
         self.monitor.live(&self.stuck);
-        self.health_changed = true;
+        self.health_updated(self.last_t_ns().unwrap_or(0));
     }
 
     pub fn health(&self) -> Health {
-        self.monitor.health(self.bearers())
+        self.health.clone()
+    }
+
+    /// Health was judged anew: cache it, flag it for the store, tell the viewer
+    /// if its causes changed.
+    fn health_updated(&mut self, t_ns: i64) {
+        let health = self.monitor.health(self.bearers());
+        if health.causes != self.health.causes && self.view.is_some() {
+            let text = if health.causes.is_empty() {
+                "health ok".to_string()
+            } else {
+                health
+                    .causes
+                    .iter()
+                    .map(|c| c.message.as_str())
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            };
+            let level = match health.status {
+                repoint_estimator::Status::Ok => "INFO",
+                repoint_estimator::Status::Degraded => "WARN",
+                repoint_estimator::Status::Fault => "ERROR",
+            };
+            self.log(
+                t_ns,
+                level,
+                format!("health {:?}: {text}", health.status).to_lowercase(),
+            );
+        }
+        self.health = health;
+        self.health_changed = true;
     }
 
     pub fn in_throw(&self) -> bool {
@@ -432,7 +563,8 @@ impl Twin {
             supply_v: supply,
             bearers,
         });
-        self.health_changed = true;
+        let t_ns = self.last_t_ns().unwrap_or(a.started_ns);
+        self.health_updated(t_ns);
         self.estimates_since_ns = Some(a.started_ns);
         for (b, e) in estimates.iter().enumerate() {
             let c = Condition {
@@ -441,6 +573,24 @@ impl Twin {
                 ..*self.sim.condition(b)
             };
             let _ = self.sim.set_condition(b, c);
+        }
+        if let Some(v) = &self.view {
+            let sw = self.sim.switch();
+            let (at, found) = crate::margins::as_found(sw, &self.status());
+            if let Ok(m) = repoint_plant::margins::margins_as_found(sw, at, &found) {
+                v.sink.event(ViewEvent::Margins {
+                    site: self.site.clone(),
+                    switch: self.switch.clone(),
+                    t_ns,
+                    scenarios: m
+                        .iter()
+                        .map(|s| {
+                            let min = s.bearers.iter().map(|b| b.min_margin_nm).fold(f64::INFINITY, f64::min);
+                            (s.scenario.name.clone(), min)
+                        })
+                        .collect(),
+                });
+            }
         }
     }
 
@@ -549,6 +699,20 @@ impl Twin {
             bearers: serde_json::Value::Array(bearers),
         });
         self.throws += 1;
+        if let Some(t) = out.throws.last() {
+            self.log(
+                t.ended_ns,
+                "INFO",
+                format!(
+                    "throw {} in {:.2} s, {}, peak current {:.1} A, {:.0} J",
+                    t.direction,
+                    t.duration_s,
+                    if t.locked { "locked" } else { "NOT locked" },
+                    t.peak_current_a,
+                    t.electrical_energy_j
+                ),
+            );
+        }
         if let Some(a) = self.active.take() {
             let direction = if forward {
                 ThrowDirection::NormalToReverse
@@ -571,7 +735,7 @@ impl Twin {
             last_sample_t_ns: self.quality.iter().filter_map(|q| q.last_t_ns).max(),
             reported_position: self.reported.detection.map(|d| d.1),
             reported_locked: self.reported.detection.map(|d| d.2),
-            health: self.monitor.health(self.bearers()),
+            health: self.health.clone(),
             estimates_since_ns: self.estimates_since_ns,
             bearers: (0..self.bearers())
                 .map(|b| {
@@ -643,6 +807,7 @@ impl Twin {
         }
         self.estimates_since_ns = c.estimates_since_ns;
         self.steps = c.steps;
+        self.health = self.monitor.health(self.bearers());
         Ok(())
     }
 

@@ -1,0 +1,103 @@
+//! Recorded telemetry through twins offline, as fast as possible, into a Rerun
+//! recording: an engineer's way to inspect a past throw.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use repoint_api::{Encoding, EventMessage, Key, decode_telemetry};
+use repoint_estimator::EstimatorParams;
+use repoint_estimator::health::HealthParams;
+use repoint_plant::Switch;
+use repoint_twin::twin::{Twin, TwinOutput};
+use repoint_twin::view::{ViewConfig, ViewSink};
+
+use crate::{RerunSink, ViewError};
+
+/// What a replay did.
+#[derive(Debug, Default, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ReplayStats {
+    pub batches: u64,
+    pub events: u64,
+    /// Messages refused (not telemetry or events of the contract, or invalid).
+    pub refused: u64,
+    pub switches: usize,
+    pub throws: u64,
+    /// Frames and events logged to the recording, and dropped (none when offline:
+    /// the replay waits for the sink).
+    pub logged: u64,
+    pub dropped: u64,
+}
+
+/// Feed `messages` (key, encoding, payload, in recorded order) to one twin per
+/// switch found, each a `switch`, and log them as `cfg` says.
+pub fn replay<'a>(
+    messages: impl IntoIterator<Item = (&'a str, &'a str, &'a [u8])>,
+    switch: &Switch,
+    cfg: &ViewConfig,
+) -> Result<ReplayStats, ViewError> {
+    let sink = RerunSink::start(cfg)?;
+    let view: Arc<dyn ViewSink> = sink.clone();
+    let sync = (EstimatorParams::default(), HealthParams::default());
+    let mut stats = ReplayStats::default();
+    let mut out = TwinOutput::default();
+    let mut twins: BTreeMap<(String, String), Twin> = BTreeMap::new();
+    for (key, encoding, payload) in messages {
+        match Key::parse(key) {
+            Ok(Key::Telemetry { site, switch: sw, .. }) => {
+                let batch = Encoding::parse(encoding).and_then(|enc| decode_telemetry(payload, enc, Some(key)));
+                let Ok(batch) = batch else {
+                    stats.refused += 1;
+                    continue;
+                };
+                let twin = twin_for(&mut twins, &site, &sw, switch, &sync, &view, cfg)?;
+                backpressure(&sink);
+                twin.ingest(&batch, &mut out);
+                stats.batches += 1;
+                stats.throws += out.throws.len() as u64;
+                out.rows.clear();
+                out.throws.clear();
+            }
+            Ok(Key::Events { site, switch: sw }) => match EventMessage::decode(payload, Some(key)) {
+                Ok(ev) => {
+                    twin_for(&mut twins, &site, &sw, switch, &sync, &view, cfg)?.event(&ev);
+                    stats.events += 1;
+                }
+                Err(_) => stats.refused += 1,
+            },
+            _ => stats.refused += 1,
+        }
+    }
+    stats.switches = twins.len();
+    sink.close();
+    stats.logged = sink.logged();
+    stats.dropped = sink.dropped();
+    Ok(stats)
+}
+
+fn twin_for<'t>(
+    twins: &'t mut BTreeMap<(String, String), Twin>,
+    site: &str,
+    sw: &str,
+    switch: &Switch,
+    sync: &(EstimatorParams, HealthParams),
+    view: &Arc<dyn ViewSink>,
+    cfg: &ViewConfig,
+) -> Result<&'t mut Twin, ViewError> {
+    let key = (site.to_string(), sw.to_string());
+    if !twins.contains_key(&key) {
+        let mut t = Twin::new(site, sw, 0, switch.clone(), 1000.0, (&sync.0, &sync.1))
+            .map_err(|e| ViewError::Rerun(e.to_string()))?;
+        t.set_view(view.clone(), cfg);
+        twins.insert(key.clone(), t);
+    }
+    twins
+        .get_mut(&key)
+        .ok_or_else(|| ViewError::Rerun("twin vanished".into()))
+}
+
+/// Offline there is no live ingest to protect: wait for the sink rather than drop.
+fn backpressure(sink: &RerunSink) {
+    while sink.queued() > sink.capacity() / 2 {
+        std::thread::sleep(std::time::Duration::from_micros(200));
+    }
+}

@@ -1,0 +1,147 @@
+//! A twin's recording, written to an `.rrd` file and read back: its entities, its
+//! timeline and its values (the cam angle series is the twin's own state).
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use repoint_emulator::Scenario;
+use repoint_emulator::fleet::{FleetConfig, OFFLINE_EPOCH_NS};
+use repoint_emulator::switch::Output;
+use repoint_estimator::EstimatorParams;
+use repoint_estimator::health::HealthParams;
+use repoint_twin::twin::{Twin, TwinOutput};
+use repoint_twin::view::{ViewConfig, ViewSink};
+use repoint_view::{RerunSink, TIMELINE};
+use rerun::log::{Chunk, LogMsg};
+
+/// Scalar series by entity path: (time ns, value), in time order.
+type Series = BTreeMap<String, Vec<(i64, f64)>>;
+
+/// Every scalar series in a recording, and every entity path in it.
+fn read_series(path: &std::path::Path) -> (Series, Vec<String>) {
+    let file = std::io::BufReader::new(std::fs::File::open(path).expect("recording exists"));
+    let mut series = Series::new();
+    let mut entities = Vec::new();
+    let scalars = rerun::Scalars::descriptor_scalars().component;
+    for msg in re_log_encoding::DecoderApp::decode_lazy(file) {
+        let LogMsg::ArrowMsg(_, arrow) = msg.expect("decodes") else {
+            continue;
+        };
+        let chunk = Chunk::from_arrow_msg(&arrow).expect("a chunk");
+        let path = chunk.entity_path().to_string().trim_start_matches('/').to_string();
+        entities.push(path.clone());
+        let Some(times) = chunk.timelines().get(&TIMELINE.into()) else {
+            continue;
+        };
+        let times: Vec<i64> = times.times_raw().to_vec();
+        for (t, values) in times.iter().zip(chunk.iter_slices::<f64>(scalars)) {
+            if let Some(v) = values.first() {
+                series.entry(path.clone()).or_default().push((*t, *v));
+            }
+        }
+    }
+    for s in series.values_mut() {
+        s.sort_by_key(|p| p.0);
+    }
+    entities.sort();
+    entities.dedup();
+    (series, entities)
+}
+
+#[test]
+fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rrd = dir.path().join("twin.rrd");
+    let cfg = ViewConfig {
+        save: Some(rrd.clone()),
+        ..ViewConfig::default()
+    };
+    let sink = RerunSink::start(&cfg).expect("sink");
+    let view: Arc<dyn ViewSink> = sink.clone();
+    let sw = repoint_plant::presets::case_study();
+    let sync = (&EstimatorParams::default(), &HealthParams::default());
+    let mut twin = Twin::new("site-1", "sw-001", 0, sw, 1000.0, sync).expect("twin");
+    twin.set_view(view, &cfg);
+
+    let fleet = FleetConfig {
+        switches: 1,
+        throw_interval_s: 5.0,
+        ..FleetConfig::default()
+    };
+    let mut em = fleet
+        .build(&Scenario::default(), OFFLINE_EPOCH_NS)
+        .expect("fleet")
+        .remove(0);
+    let (mut out, mut tout) = (Output::default(), TwinOutput::default());
+    let steps = 3000; // 3 s: a whole throw, at a multiple of the 20-step decimation
+    let mut last_t = 0;
+    for _ in 0..steps {
+        em.step(&mut out).expect("steps");
+        for e in &out.events {
+            twin.event(e);
+        }
+        for b in &out.batches {
+            twin.ingest(b, &mut tout);
+            last_t = last_t.max(b.samples.last().map_or(0, |s| s.t_ns));
+        }
+        out.clear();
+    }
+    let status = twin.status();
+    sink.close();
+    assert_eq!(sink.dropped(), 0);
+
+    let (series, entities) = read_series(&rrd);
+    for e in [
+        "site-1/sw-001/scene/rails/switch",
+        "site-1/sw-001/scene/rails/stock",
+        "site-1/sw-001/scene/bearer/2/hopper",
+        "site-1/sw-001/log",
+    ] {
+        assert!(entities.iter().any(|x| x == e), "{e} missing from {entities:?}");
+    }
+    let cam = &series["site-1/sw-001/bearer/1/cam_angle_rad/model"];
+    // Decimated to 50 Hz whatever the 1 kHz telemetry: one point per 20 samples.
+    assert_eq!(cam.len(), steps / 20, "points");
+    // On the telemetry timeline, ending at the last sample, and matching the twin.
+    assert_eq!(cam.last().map(|p| p.0), Some(last_t));
+    let last = cam.last().map_or(f64::NAN, |p| p.1);
+    assert!((last - status.bearers[0].model_cam_angle_rad).abs() < 1e-12, "{last}");
+    assert!(last > 3.0, "the throw reached reverse: {last}");
+    let measured = &series["site-1/sw-001/bearer/1/cam_angle_rad/measured"];
+    assert!((measured.last().map_or(0.0, |p| p.1) - last).abs() < 0.01);
+    for s in [
+        "current_a/model",
+        "current_a/measured",
+        "estimate/friction/value",
+        "temperature_c/motor",
+    ] {
+        assert!(series.contains_key(&format!("site-1/sw-001/bearer/3/{s}")), "{s}");
+    }
+}
+
+#[test]
+fn a_full_queue_drops_and_counts_without_blocking() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = ViewConfig {
+        save: Some(dir.path().join("small.rrd")),
+        queue: 4,
+        ..ViewConfig::default()
+    };
+    let sink = RerunSink::start(&cfg).expect("sink");
+    let offered = 20_000u64;
+    for i in 0..offered {
+        sink.event(repoint_twin::view::ViewEvent::Log {
+            site: "site-1".into(),
+            switch: "sw-001".into(),
+            t_ns: OFFLINE_EPOCH_NS + i as i64,
+            level: "INFO",
+            text: format!("event {i}"),
+        });
+    }
+    sink.close();
+    assert!(
+        sink.dropped() > 0,
+        "a 4-deep queue took {offered} events without dropping"
+    );
+    assert_eq!(sink.dropped() + sink.logged(), offered);
+}
