@@ -145,3 +145,59 @@ fn a_full_queue_drops_and_counts_without_blocking() {
     );
     assert_eq!(sink.dropped() + sink.logged(), offered);
 }
+
+#[test]
+fn a_recorded_throw_replays_through_a_twin_into_a_recording() {
+    use repoint_api::{BINARY_ENCODING, Encoding, encode_telemetry, keys};
+    use repoint_emulator::record::{Recorded, Recorder, read};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mcap = dir.path().join("throw.mcap");
+    let fleet = FleetConfig {
+        switches: 1,
+        throw_interval_s: 5.0,
+        ..FleetConfig::default()
+    };
+    let mut em = fleet.build(&Scenario::default(), OFFLINE_EPOCH_NS).expect("fleet");
+    let mut rec = Recorder::create(&mcap).expect("recorder");
+    let mut batches = 0;
+    repoint_emulator::fleet::run_offline(
+        &mut em,
+        3.0,
+        1000.0,
+        |b| {
+            batches += 1;
+            let t = b.samples[0].t_ns as u64;
+            rec.write(&Recorded {
+                key: keys::telemetry(&b.site, &b.switch, b.bearer),
+                encoding: BINARY_ENCODING.into(),
+                payload: encode_telemetry(b, Encoding::Binary),
+                log_time_ns: t,
+                publish_time_ns: t,
+            })
+            .expect("written");
+        },
+        |_| {},
+    )
+    .expect("runs");
+    rec.finish().expect("finished");
+
+    let recorded = read(&mcap).expect("reads");
+    let rrd = dir.path().join("replay.rrd");
+    let cfg = ViewConfig {
+        save: Some(rrd.clone()),
+        ..ViewConfig::default()
+    };
+    let stats = repoint_view::replay::replay(
+        recorded
+            .iter()
+            .map(|r| (r.key.as_str(), r.encoding.as_str(), r.payload.as_slice())),
+        &repoint_plant::presets::case_study(),
+        &cfg,
+    )
+    .expect("replays");
+    assert_eq!(stats.batches, batches);
+    assert_eq!((stats.refused, stats.switches, stats.dropped), (0, 1, 0));
+    let (series, entities) = read_series(&rrd);
+    assert!(entities.iter().any(|e| e == "site-1/sw-001/scene/rails/switch"));
+    assert_eq!(series["site-1/sw-001/bearer/2/current_a/model"].len(), 3000 / 20);
+}
