@@ -2,6 +2,7 @@
 //! timeline and its values (the cam angle series is the twin's own state).
 
 use std::collections::BTreeMap;
+use std::os::unix::process::CommandExt;
 use std::sync::Arc;
 
 use repoint_emulator::Scenario;
@@ -200,4 +201,126 @@ fn a_recorded_throw_replays_through_a_twin_into_a_recording() {
     let (series, entities) = read_series(&rrd);
     assert!(entities.iter().any(|e| e == "site-1/sw-001/scene/rails/switch"));
     assert_eq!(series["site-1/sw-001/bearer/2/current_a/model"].len(), 3000 / 20);
+}
+
+/// Against the real Rerun server from `pip install rerun-sdk==0.36.3`, run headless
+/// as `rerun --port P --save FILE`: the stream arrives and is saved. Skipped (with a
+/// note) where the `rerun` command is not installed.
+#[test]
+fn a_headless_rerun_receives_the_stream() {
+    let Ok(version) = std::process::Command::new("rerun").arg("--version").output() else {
+        eprintln!("skipped: no `rerun` command (pip install rerun-sdk==0.36.3)");
+        return;
+    };
+    assert!(
+        String::from_utf8_lossy(&version.stdout).contains("0.36"),
+        "rerun 0.36 expected"
+    );
+    let dir = tempfile::tempdir().expect("tempdir");
+    let saved = dir.path().join("viewer.rrd");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port");
+    // Its own process group: `rerun` from pip is a wrapper around the real binary,
+    // and the whole group must go when the test ends, pass or fail.
+    let server = std::process::Command::new("rerun")
+        .args(["--port", &port.to_string(), "--bind", "127.0.0.1", "--save"])
+        .arg(&saved)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .process_group(0)
+        .spawn()
+        .expect("rerun starts");
+    let _server = Group(server);
+    let up = (0..100).any(|_| {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        std::net::TcpStream::connect(("127.0.0.1", port)).is_ok()
+    });
+    assert!(up, "rerun did not listen on {port}");
+
+    let cfg = ViewConfig {
+        connect: Some(format!("rerun+http://127.0.0.1:{port}/proxy")),
+        ..ViewConfig::default()
+    };
+    let sink = RerunSink::start(&cfg).expect("sink");
+    let view: Arc<dyn ViewSink> = sink.clone();
+    let sync = (&EstimatorParams::default(), &HealthParams::default());
+    let mut twin = Twin::new(
+        "site-1",
+        "sw-001",
+        0,
+        repoint_plant::presets::case_study(),
+        1000.0,
+        sync,
+    )
+    .expect("twin");
+    twin.set_view(view, &cfg);
+    let fleet = FleetConfig {
+        switches: 1,
+        ..FleetConfig::default()
+    };
+    let mut em = fleet
+        .build(&Scenario::default(), OFFLINE_EPOCH_NS)
+        .expect("fleet")
+        .remove(0);
+    let (mut out, mut tout) = (Output::default(), TwinOutput::default());
+    for _ in 0..2000 {
+        em.step(&mut out).expect("steps");
+        for b in &out.batches {
+            twin.ingest(b, &mut tout);
+        }
+        out.clear();
+    }
+    sink.close();
+    // Give the server a moment to write what it received, then stop it.
+    let mut frames = 0;
+    for _ in 0..50 {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        if saved.exists() {
+            let (series, _) = read_series_tolerant(&saved);
+            frames = series
+                .get("site-1/sw-001/bearer/1/cam_angle_rad/model")
+                .map_or(0, Vec::len);
+            if frames == 100 {
+                break;
+            }
+        }
+    }
+    assert_eq!(frames, 100, "the viewer saved {frames} of 100 frames");
+}
+
+/// A child process group, killed when dropped.
+struct Group(std::process::Child);
+
+impl Drop for Group {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("kill")
+            .args(["-KILL", "--", &format!("-{}", self.0.id())])
+            .status();
+        let _ = self.0.wait();
+    }
+}
+
+/// `read_series` for a file still being written: stops at the first undecodable message.
+fn read_series_tolerant(path: &std::path::Path) -> (Series, Vec<String>) {
+    let bytes = std::fs::read(path).unwrap_or_default();
+    let mut series = Series::new();
+    let scalars = rerun::Scalars::descriptor_scalars().component;
+    for msg in re_log_encoding::DecoderApp::decode_lazy(bytes.as_slice()) {
+        let Ok(LogMsg::ArrowMsg(_, arrow)) = msg else { continue };
+        let Ok(chunk) = Chunk::from_arrow_msg(&arrow) else {
+            continue;
+        };
+        let path = chunk.entity_path().to_string().trim_start_matches('/').to_string();
+        let Some(times) = chunk.timelines().get(&TIMELINE.into()) else {
+            continue;
+        };
+        for (t, values) in times.times_raw().iter().zip(chunk.iter_slices::<f64>(scalars)) {
+            if let Some(v) = values.first() {
+                series.entry(path.clone()).or_default().push((*t, *v));
+            }
+        }
+    }
+    (series, Vec::new())
 }
