@@ -43,16 +43,29 @@ fn main() {
         .enable_all()
         .build()
         .expect("runtime");
-    let r = rt.block_on(run(switches, seconds));
+    // The same load twice: Rerun off, then on (every twin streamed to an .rrd file).
+    let off = rt.block_on(run(switches, seconds, false));
+    let on = rt.block_on(run(switches, seconds, true));
     rt.shutdown_timeout(Duration::from_secs(2));
-    r.print();
-    // A full run past capacity shows its drops; the small run must lose nothing.
+    off.print();
+    on.print();
+    let rate = |r: &Report| r.persisted as f64 / (r.publish_s + r.drain_s);
+    println!(
+        "Rerun on / off: {:.3} of the end-to-end ingest rate (recording {} bytes, {} frames and events dropped)",
+        rate(&on) / rate(&off),
+        on.view_bytes,
+        on.view_dropped
+    );
+    // A full run past capacity shows its drops; the small runs must lose nothing.
     if !full {
-        assert_eq!(
-            r.persisted, r.offered,
-            "samples lost between the fleet and the database"
-        );
-        assert_eq!(r.dropped + r.rejected, 0, "batches dropped or rejected");
+        for r in [&off, &on] {
+            assert_eq!(
+                r.persisted, r.offered,
+                "samples lost between the fleet and the database"
+            );
+            assert_eq!(r.dropped + r.rejected, 0, "batches dropped or rejected");
+        }
+        assert!(on.view_bytes > 0, "nothing reached the recording");
     }
 }
 
@@ -69,6 +82,9 @@ struct Report {
     latencies_ms: Vec<f64>,
     http_errors: usize,
     bare_s: f64,
+    rerun: bool,
+    view_bytes: u64,
+    view_dropped: u64,
 }
 
 impl Report {
@@ -84,8 +100,13 @@ impl Report {
             self.latencies_ms[((q * n as f64).ceil() as usize).clamp(1, n) - 1]
         };
         println!(
-            "ingest: {} switches x 3 bearers at 1 kHz, binary telemetry",
-            self.switches
+            "ingest: {} switches x 3 bearers at 1 kHz, binary telemetry, Rerun {}",
+            self.switches,
+            if self.rerun {
+                "on (50 Hz frames per twin to an .rrd file)"
+            } else {
+                "off"
+            }
         );
         println!(
             "  offered   {} bearer-samples in {:.1} s = {:.0} /s",
@@ -129,10 +150,13 @@ impl Report {
     }
 }
 
-async fn run(switches: usize, seconds: f64) -> Report {
+async fn run(switches: usize, seconds: f64, rerun: bool) -> Report {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut cfg = config(dir.path(), switches);
     cfg.checkpoint_interval_s = 10.0;
+    if rerun {
+        cfg.rerun.save = Some(dir.path().join("ingest.rrd"));
+    }
     let addr = addr_of(&cfg);
     let path = dir.path().join("repoint.toml");
     std::fs::write(&path, toml_of(&cfg)).expect("config written");
@@ -180,6 +204,7 @@ async fn run(switches: usize, seconds: f64) -> Report {
     let (mut latencies_ms, http_errors) = prober.await.expect("prober");
     latencies_ms.sort_by(f64::total_cmp);
     let dropped = metric(&addr, "repoint_ingest_dropped_total").await;
+    let view_dropped = metric(&addr, "repoint_view_dropped_total").await;
     let rejected = metric(&addr, "repoint_ingest_rejects_total").await;
     assert!(svc.terminate(), "graceful shutdown");
 
@@ -204,7 +229,19 @@ async fn run(switches: usize, seconds: f64) -> Report {
         latencies_ms,
         http_errors,
         bare_s,
+        rerun,
+        view_bytes: if rerun {
+            file_bytes(&dir.path().join("ingest.rrd"))
+        } else {
+            0
+        },
+        view_dropped,
     }
+}
+
+/// Size of a recording, bytes.
+fn file_bytes(path: &std::path::Path) -> u64 {
+    std::fs::metadata(path).map_or(0, |m| m.len())
 }
 
 /// GET the list, a switch, its health and its margins in turn, every 20 ms.

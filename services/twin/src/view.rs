@@ -18,6 +18,11 @@ pub struct ViewConfig {
     pub connect: Option<String>,
     /// Frames per second per twin, whatever the telemetry rate.
     pub rate_hz: f64,
+    /// Frames per second over all twins: with many twins each gets
+    /// `max_total_hz / twins`. Logging a frame (some 30 entities) costs the sink
+    /// about 1.5 ms of a core (measured: ~600 frames/s saturate one), so 100 keeps
+    /// it to a sixth of a core, whatever the fleet, and leaves ingest its cores.
+    pub max_total_hz: f64,
     /// Frames and events the sink queue holds before new ones are dropped (and counted).
     pub queue: usize,
     /// Points along each rail's deflected shape.
@@ -30,6 +35,7 @@ impl Default for ViewConfig {
             save: None,
             connect: None,
             rate_hz: 50.0,
+            max_total_hz: 100.0,
             queue: 4096,
             rail_points: 41,
         }

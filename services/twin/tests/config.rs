@@ -9,6 +9,7 @@ fn the_deploy_example_parses_and_documents_the_defaults() {
     let defaults = repoint_twin::ServiceConfig::default();
     assert_eq!(cfg.estimator, defaults.estimator);
     assert_eq!(cfg.health, defaults.health);
+    assert_eq!(cfg.rerun, defaults.rerun);
     assert_eq!(cfg.switches.len(), 1);
 }
 

@@ -47,8 +47,14 @@ enum Msg {
     Stop,
 }
 
+/// A twin: its site and switch.
+type TwinKey = (Arc<str>, Arc<str>);
+
 pub struct RerunSink {
     tx: SyncSender<Msg>,
+    /// Per twin, the time of the last frame let through, ns; and the budget.
+    last_frame: Mutex<std::collections::HashMap<TwinKey, i64>>,
+    max_total_hz: f64,
     capacity: usize,
     dropped: AtomicU64,
     queued: Arc<AtomicU64>,
@@ -83,7 +89,17 @@ impl RerunSink {
             warn_if_no_viewer(url, &proxy);
             sinks.push(Box::new(rerun::sink::GrpcSink::new(proxy)));
         }
+        // Many entities with a row each per frame: batch them for half a second, so
+        // each chunk holds many rows (the default, a few ms, made one-row chunks and
+        // cost ingest its cores).
+        let batching = rerun::log::ChunkBatcherConfig {
+            flush_tick: std::time::Duration::from_millis(500),
+            flush_num_bytes: 32 << 20,
+            flush_num_rows: u64::MAX,
+            ..rerun::log::ChunkBatcherConfig::DEFAULT
+        };
         let rec = RecordingStreamBuilder::new("repoint-twin")
+            .batcher_config(batching)
             .set_sinks(sinks)
             .map_err(|e| ViewError::Rerun(e.to_string()))?;
         let capacity = cfg.queue.max(1);
@@ -99,6 +115,8 @@ impl RerunSink {
         };
         Ok(Arc::new(Self {
             tx,
+            last_frame: Mutex::new(std::collections::HashMap::new()),
+            max_total_hz: cfg.max_total_hz.max(0.1),
             capacity,
             dropped: AtomicU64::new(0),
             queued,
@@ -153,6 +171,20 @@ impl RerunSink {
 
 impl ViewSink for RerunSink {
     fn frame(&self, frame: Frame) {
+        // Share the frame budget among the twins streaming: each may send one frame
+        // per `twins / max_total_hz` seconds of its telemetry.
+        if let Ok(mut last) = self.last_frame.lock() {
+            let twins = last.len().max(1) as f64;
+            let interval_ns = (twins / self.max_total_hz * 1e9) as i64;
+            let key = (frame.site.clone(), frame.switch.clone());
+            match last.get_mut(&key) {
+                Some(t) if frame.t_ns - *t < interval_ns && frame.t_ns >= *t => return,
+                Some(t) => *t = frame.t_ns,
+                None => {
+                    last.insert(key, frame.t_ns);
+                }
+            }
+        }
         self.offer(Msg::Frame(Box::new(frame)));
     }
 
