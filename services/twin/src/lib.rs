@@ -94,7 +94,7 @@ pub async fn serve_with(
                 match repoint_bus::decode(&sample) {
                     Ok(batch) => svc.route(batch).await,
                     Err(e) => {
-                        svc.metrics.reject(e.reason);
+                        svc.metrics.rejects.add(e.reason);
                         tracing::debug!("refused telemetry on {}: {e}", sample.key_expr());
                     }
                 }
@@ -114,7 +114,7 @@ pub async fn serve_with(
                 match repoint_api::EventMessage::decode(&sample.payload().to_bytes(), Some(key)) {
                     Ok(ev) => svc.route_event(ev).await,
                     Err(e) => {
-                        svc.metrics.reject_event(e.reason);
+                        svc.metrics.event_rejects.add(e.reason);
                         tracing::debug!("refused event on {key}: {e}");
                     }
                 }

@@ -12,10 +12,11 @@ const LATENCY_BUCKETS_S: [f64; 10] = [0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0
 pub struct Metrics {
     pub batches: AtomicU64,
     pub samples: AtomicU64,
-    rejects: [AtomicU64; Reason::ALL.len()],
+    /// Telemetry refused, by reason.
+    pub rejects: ByReason,
     /// Events accepted, and refused by reason.
     pub events: AtomicU64,
-    event_rejects: [AtomicU64; Reason::ALL.len()],
+    pub event_rejects: ByReason,
     /// Valid telemetry for a switch this instance does not host.
     pub unregistered: AtomicU64,
     /// Batches dropped because a twin's queue was full (overload).
@@ -30,24 +31,33 @@ pub struct Metrics {
     latency_sum_us: AtomicU64,
 }
 
-impl Metrics {
-    pub fn reject(&self, reason: Reason) {
-        let i = Reason::ALL.iter().position(|r| *r == reason).unwrap_or(0);
-        self.rejects[i].fetch_add(1, Relaxed);
+/// A counter per refusal reason.
+#[derive(Default)]
+pub struct ByReason([AtomicU64; Reason::ALL.len()]);
+
+impl ByReason {
+    fn index(reason: Reason) -> usize {
+        Reason::ALL.iter().position(|r| *r == reason).unwrap_or(0)
     }
 
-    pub fn reject_event(&self, reason: Reason) {
-        let i = Reason::ALL.iter().position(|r| *r == reason).unwrap_or(0);
-        self.event_rejects[i].fetch_add(1, Relaxed);
+    pub fn add(&self, reason: Reason) {
+        self.0[Self::index(reason)].fetch_add(1, Relaxed);
     }
 
-    pub fn rejects(&self, reason: Reason) -> u64 {
+    pub fn get(&self, reason: Reason) -> u64 {
+        self.0[Self::index(reason)].load(Relaxed)
+    }
+
+    /// Prometheus label sets and values, one per reason.
+    fn lines(&self) -> Vec<(String, String)> {
         Reason::ALL
             .iter()
-            .position(|r| *r == reason)
-            .map_or(0, |i| self.rejects[i].load(Relaxed))
+            .map(|r| (format!("{{reason=\"{}\"}}", r.as_str()), self.get(*r).to_string()))
+            .collect()
     }
+}
 
+impl Metrics {
     pub fn observe_http(&self, seconds: f64) {
         self.http_requests.fetch_add(1, Relaxed);
         let i = LATENCY_BUCKETS_S
@@ -90,16 +100,7 @@ impl Metrics {
             "repoint_ingest_rejects_total",
             "Telemetry refused, by reason.",
             "counter",
-            Reason::ALL
-                .iter()
-                .enumerate()
-                .map(|(i, r)| {
-                    (
-                        format!("{{reason=\"{}\"}}", r.as_str()),
-                        self.rejects[i].load(Relaxed).to_string(),
-                    )
-                })
-                .collect(),
+            self.rejects.lines(),
         );
         c(
             "repoint_ingest_events_total",
@@ -111,16 +112,7 @@ impl Metrics {
             "repoint_ingest_event_rejects_total",
             "Switch events refused, by reason.",
             "counter",
-            Reason::ALL
-                .iter()
-                .enumerate()
-                .map(|(i, r)| {
-                    (
-                        format!("{{reason=\"{}\"}}", r.as_str()),
-                        self.event_rejects[i].load(Relaxed).to_string(),
-                    )
-                })
-                .collect(),
+            self.event_rejects.lines(),
         );
         c(
             "repoint_ingest_dropped_total",
