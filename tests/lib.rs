@@ -150,3 +150,29 @@ pub async fn ready(addr: &str, limit: Duration) -> bool {
     })
     .await
 }
+
+/// The service running in this process (on `tokio::spawn`) until `stop`.
+pub struct InProcess {
+    stop: tokio::sync::oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<Result<(), repoint_twin::ServeError>>,
+}
+
+pub fn spawn_service(cfg: repoint_twin::ServiceConfig) -> InProcess {
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(repoint_twin::serve(
+        cfg,
+        async move {
+            let _ = stopped.await;
+        },
+        |_| {},
+    ));
+    InProcess { stop, task }
+}
+
+impl InProcess {
+    /// Shut it down gracefully and wait for it.
+    pub async fn stop(self) -> Result<(), repoint_twin::ServeError> {
+        let _ = self.stop.send(());
+        self.task.await.expect("service task joined")
+    }
+}

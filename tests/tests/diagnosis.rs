@@ -61,14 +61,7 @@ async fn faults_are_named_margins_follow_failures_and_alarms_have_a_lifecycle() 
     let cfg = config(dir.path(), 4);
     let addr = addr_of(&cfg);
     let zport = zenoh_port(&cfg);
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let service = tokio::spawn(repoint_twin::serve(
-        cfg,
-        async move {
-            let _ = stop_rx.await;
-        },
-        |_| {},
-    ));
+    let service = spawn_service(cfg);
     assert!(ready(&addr, Duration::from_secs(20)).await);
 
     // A listener for alarm changes, as a control room would have.
@@ -218,6 +211,5 @@ async fn faults_are_named_margins_follow_failures_and_alarms_have_a_lifecycle() 
     );
 
     emulator.abort();
-    let _ = stop_tx.send(());
-    let _ = tokio::time::timeout(Duration::from_secs(20), service).await;
+    let _ = tokio::time::timeout(Duration::from_secs(20), service.stop()).await;
 }

@@ -15,14 +15,7 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     let cfg = config(dir.path(), 2);
     let addr = addr_of(&cfg);
     let zport = zenoh_port(&cfg);
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let service = tokio::spawn(repoint_twin::serve(
-        cfg,
-        async move {
-            let _ = stop_rx.await;
-        },
-        |_| {},
-    ));
+    let service = spawn_service(cfg);
     tokio::time::sleep(Duration::from_millis(500)).await;
 
     // Two emulated switches, throwing 0.5 s in and every 3 s, for 6 s.
@@ -236,6 +229,5 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     assert!(doc["paths"]["/api/v1/switches/{site}/{switch}/margins"].is_object());
 
     let _ = emulator.await;
-    let _ = stop_tx.send(());
-    service.await.expect("joined").expect("served and shut down cleanly");
+    service.stop().await.expect("served and shut down cleanly");
 }
