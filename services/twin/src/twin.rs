@@ -216,6 +216,8 @@ impl Twin {
         let dt_s = 1.0 / sample_rate_hz;
         let sim = SwitchSim::new(switch.clone(), &switch.all_bearers(), dt_s)?;
         let estimator = SwitchEstimator::new(&switch, sync.0.clone(), dt_s)?;
+        let monitor = Monitor::new(sync.1.clone());
+        let health = monitor.health(n);
         Ok(Self {
             site: site.into(),
             switch: switch_id.into(),
@@ -235,12 +237,12 @@ impl Twin {
             steps: 0,
             voltages: vec![None; n],
             estimator,
-            monitor: Monitor::new(sync.1.clone()),
+            monitor,
             corrections: Vec::with_capacity(n),
             stuck: vec![[false; 3]; n],
             estimates_since_ns: None,
             health_changed: false,
-            health: Monitor::new(sync.1.clone()).health(n),
+            health,
             view: None,
         })
     }
@@ -273,6 +275,9 @@ impl Twin {
 
     fn send_frame(&self, t_ns: i64) {
         let Some(v) = &self.view else { return };
+        if !v.sink.wants_frame(&self.site, &self.switch, t_ns) {
+            return;
+        }
         let sup = self.sim.supports();
         let outputs = self.sim.outputs();
         let loads = repoint_plant::rail::RailLoads {

@@ -107,6 +107,9 @@ pub enum ViewEvent {
 
 /// Takes frames and events without ever blocking: a full sink drops and counts.
 pub trait ViewSink: Send + Sync {
+    /// Whether a frame of this twin at `t_ns` would be shown (asked before one is
+    /// built, so frames over the sink's budget cost nothing).
+    fn wants_frame(&self, site: &Arc<str>, switch: &Arc<str>, t_ns: i64) -> bool;
     fn frame(&self, frame: Frame);
     fn event(&self, event: ViewEvent);
     /// Frames and events dropped so far.

@@ -170,21 +170,28 @@ impl RerunSink {
 }
 
 impl ViewSink for RerunSink {
-    fn frame(&self, frame: Frame) {
-        // Share the frame budget among the twins streaming: each may send one frame
-        // per `twins / max_total_hz` seconds of its telemetry.
-        if let Ok(mut last) = self.last_frame.lock() {
-            let twins = last.len().max(1) as f64;
-            let interval_ns = (twins / self.max_total_hz * 1e9) as i64;
-            let key = (frame.site.clone(), frame.switch.clone());
-            match last.get_mut(&key) {
-                Some(t) if frame.t_ns - *t < interval_ns && frame.t_ns >= *t => return,
-                Some(t) => *t = frame.t_ns,
-                None => {
-                    last.insert(key, frame.t_ns);
-                }
+    /// Share the frame budget among the twins streaming: each may send one frame
+    /// per `twins / max_total_hz` seconds of its telemetry.
+    fn wants_frame(&self, site: &Arc<str>, switch: &Arc<str>, t_ns: i64) -> bool {
+        let Ok(mut last) = self.last_frame.lock() else {
+            return true;
+        };
+        let twins = last.len().max(1) as f64;
+        let interval_ns = (twins / self.max_total_hz * 1e9) as i64;
+        match last.get_mut(&(site.clone(), switch.clone())) {
+            Some(t) if t_ns - *t < interval_ns && t_ns >= *t => false,
+            Some(t) => {
+                *t = t_ns;
+                true
+            }
+            None => {
+                last.insert((site.clone(), switch.clone()), t_ns);
+                true
             }
         }
+    }
+
+    fn frame(&self, frame: Frame) {
         self.offer(Msg::Frame(Box::new(frame)));
     }
 
