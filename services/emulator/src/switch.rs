@@ -254,7 +254,10 @@ impl EmulatedSwitch {
             return Ok(());
         }
         self.apply_faults(out)?;
-        self.sim.command_throw(target);
+        // With every drive tripped the command is given and nothing moves.
+        if !self.tripped.iter().all(|&t| t) {
+            self.sim.command_throw(target);
+        }
         self.throws += 1;
         out.events.push(self.event(Event::ThrowCommanded { to, request_id }));
         Ok(())

@@ -185,3 +185,84 @@ fn the_shipped_scenario_is_valid_and_runs() {
             }));
     assert!(batches.len() > 20_000);
 }
+
+#[test]
+fn a_repaired_drive_rejoins_without_a_transient() {
+    // Bearer 2 trips for one throw and is repaired at the next.
+    let scenario = Scenario::from_toml(
+        r#"
+        [[fault]]
+        switch = "sw-001"
+        bearer = 2
+        kind = "bearer_failure"
+        start_throw = 1
+        duration_s = 2.0
+        "#,
+    )
+    .expect("valid scenario");
+    let cfg = FleetConfig {
+        switches: 1,
+        throw_interval_s: 3.0,
+        ..FleetConfig::default()
+    };
+    let (batches, events, _) = run(&cfg, &scenario, 10.0);
+    assert!(events.iter().any(|e| e.event
+        == Event::DriveFault {
+            bearer: 2,
+            tripped: false
+        }));
+    let sw = repoint_plant::presets::case_study();
+    let limit = sw.params.drive.current_limit_a;
+    for b in batches.iter().filter(|b| b.bearer == 2) {
+        for s in &b.samples {
+            assert!(
+                f64::from(s.current_a).abs() <= 1.1 * limit,
+                "bearer 2 at {} A against a {limit} A limit",
+                s.current_a
+            );
+        }
+    }
+    // The cam moves smoothly: no jump beyond what 1 ms of travel allows.
+    let cams: Vec<f32> = batches
+        .iter()
+        .filter(|b| b.bearer == 2)
+        .flat_map(|b| b.samples.iter().map(|s| s.cam_angle_rad))
+        .collect();
+    let jump = cams.windows(2).map(|w| (w[1] - w[0]).abs()).fold(0.0, f32::max);
+    assert!(jump < 0.02, "cam jumped {jump} rad in one sample");
+}
+
+#[test]
+fn a_switch_whose_every_drive_tripped_is_commanded_and_does_not_move() {
+    let scenario = Scenario::from_toml(
+        r#"
+        [[fault]]
+        switch = "sw-001"
+        bearer = 1
+        kind = "bearer_failure"
+        start_throw = 1
+        "#,
+    )
+    .expect("valid scenario");
+    let cfg = FleetConfig {
+        switches: 1,
+        preset: "lab-demonstrator".into(),
+        throw_interval_s: 3.0,
+        ..FleetConfig::default()
+    };
+    let (batches, events, _) = run(&cfg, &scenario, 7.0);
+    let commanded = events
+        .iter()
+        .filter(|e| matches!(e.event, Event::ThrowCommanded { .. }))
+        .count();
+    assert!(commanded >= 2, "{commanded} throws commanded");
+    // After the trip (second throw, 3.5 s) the cam stays where the first left it.
+    let late: Vec<f32> = batches
+        .iter()
+        .filter(|b| b.samples[0].t_ns > OFFLINE_EPOCH_NS + 3_600_000_000)
+        .flat_map(|b| b.samples.iter().map(|s| s.cam_angle_rad))
+        .collect();
+    assert!(!late.is_empty());
+    let spread = late.iter().fold(f32::MIN, |a, c| a.max(*c)) - late.iter().fold(f32::MAX, |a, c| a.min(*c));
+    assert!(spread < 0.01, "the cam moved {spread} rad with its drive tripped");
+}

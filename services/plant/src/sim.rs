@@ -295,6 +295,20 @@ impl SwitchSim {
         let supports = self.switch.supports(working)?;
         self.feedforward = FeedforwardTable::new(&self.switch, working)?;
         self.supports = supports;
+        // A repaired bearer's drivetrain was left behind while its cam rode with
+        // the rail: seat it on the cam again (backlash centred, shaft untwisted,
+        // winding and controller at rest), so it rejoins without a tooth impact.
+        let rejoining: Vec<usize> = self.failed.iter().copied().filter(|i| working.contains(i)).collect();
+        for i in rejoining {
+            let p = &self.switch.bearers[i];
+            let b = &mut self.bearers[i];
+            b.gear.input_angle_rad = b.cam_angle_rad / p.cam_per_motor();
+            b.gear.input_speed_rad_s = b.cam_speed_rad_s / p.cam_per_motor();
+            b.motor.angle_rad = b.gear.input_angle_rad;
+            b.motor.speed_rad_s = b.gear.input_speed_rad_s;
+            b.motor.current_a = 0.0;
+            b.controller = ControllerState::default();
+        }
         let n = self.bearers.len();
         self.powered = (0..n).map(|i| working.contains(&i)).collect();
         self.failed = (0..n).filter(|i| !working.contains(i)).collect();
