@@ -21,6 +21,7 @@ use repoint_e2e::*;
 use repoint_emulator::Scenario;
 use repoint_emulator::fleet::{FleetConfig, OFFLINE_EPOCH_NS};
 use repoint_twin::store::{Store, TelemetryRow};
+use repoint_twin_core::ModelValues;
 
 /// Clock ticks per second in /proc/PID/stat (USER_HZ, 100 on Linux).
 const USER_HZ: f64 = 100.0;
@@ -327,10 +328,12 @@ async fn bare_insert(dir: &std::path::Path, fleet: &FleetConfig, seconds: f64, r
                     switch_key,
                     bearer: b.bearer,
                     sample: *s,
-                    model_current_a: f64::from(s.current_a),
-                    model_motor_speed_rad_s: f64::from(s.motor_speed_rad_s),
-                    model_cam_angle_rad: f64::from(s.cam_angle_rad),
-                    model_cam_torque_nm: 0.0,
+                    model: Some(ModelValues {
+                        current_a: f64::from(s.current_a),
+                        motor_speed_rad_s: f64::from(s.motor_speed_rad_s),
+                        cam_angle_rad: f64::from(s.cam_angle_rad),
+                        cam_torque_nm: 0.0,
+                    }),
                 });
                 if pending.len() == batch_rows {
                     store.insert_rows(&pending).await.expect("insert");

@@ -1,6 +1,6 @@
 //! `repoint`: the command line. It parses arguments and calls the libraries.
 
-mod evaluate;
+use repoint_evaluate as evaluate;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -115,6 +115,9 @@ enum Command {
     Evaluate {
         /// The plan (see services/emulator/scenarios/evaluation.toml).
         plan: PathBuf,
+        /// `markdown` (a table) or `json`.
+        #[arg(long, default_value = "markdown", value_parser = ["markdown", "json"])]
+        format: String,
     },
     /// Run the twin service (REST, Zenoh ingest, SQLite) until SIGINT or SIGTERM.
     Serve {
@@ -526,10 +529,14 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
         }
-        Command::Evaluate { plan } => {
+        Command::Evaluate { plan, format } => {
             let plan = evaluate::load(&plan)?;
             let report = evaluate::evaluate(&plan)?;
-            print!("{}", report.table());
+            if format == "json" {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.table());
+            }
             if report.meets_targets() {
                 println!(
                     "targets met: every fault kind named rightly within 5 throws at its largest magnitude; no false alarm"

@@ -56,6 +56,9 @@ const MIN_LEAD_SAMPLES: u32 = 50;
 /// One throw's flank-gap measurement scatter (1 σ), m: cam encoder quantisation
 /// (19 µm at the rack) averaged over a window, and load variation.
 const FLANK_GAP_NOISE_M: f64 = 2e-5;
+/// Throws in a row whose flank gap is beyond the filter's gate before it is taken
+/// as a step change of the backlash.
+const FLANK_GAP_JUMP_THROWS: u32 = 2;
 /// Consecutive identical readings during motion that mark a sensor stuck.
 const STUCK_SAMPLES: u32 = 50;
 /// Rack travel, m, the motor must make with the cam reading unchanged before the
@@ -227,11 +230,14 @@ pub struct Estimates {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BearerEstimator {
-    window: VecDeque<(Sample, f64)>,
+    window: VecDeque<(Sample, Option<f64>)>,
     electrical: ParamFilter<1>,
     mechanical: ParamFilter<2>,
     flank_gap: [ParamFilter<1>; 2],
     flank_gap_seen: [bool; 2],
+    /// Throws in a row whose flank gap the filter refused, per direction.
+    #[serde(default)]
+    flank_gap_outliers: [u32; 2],
     direction: Option<ThrowDirection>,
     channels: [ChannelFilter; 3],
     unchanged: [Unchanged; 3],
@@ -245,7 +251,8 @@ impl BearerEstimator {
             window: VecDeque::with_capacity(2 * p.half_window + 2),
             electrical: ParamFilter::new([1.0], [0.3], [p.resistance_q_per_s]),
             mechanical: ParamFilter::new([1.0, 1.0], [1.0, 0.5], [p.friction_q_per_s, p.load_q_per_s]),
-            flank_gap: std::array::from_fn(|_| ParamFilter::new([0.0], [1e-2], [0.0])),
+            flank_gap: std::array::from_fn(|_| ParamFilter::new([0.0], [1e-2], [p.flank_gap_var_per_throw_m2])),
+            flank_gap_outliers: [0; 2],
             flank_gap_seen: [false; 2],
             direction: None,
             channels: [ChannelFilter::default(); 3],
@@ -279,14 +286,27 @@ impl BearerEstimator {
         }
     }
 
-    /// A gap in this bearer's samples: derivatives cannot span it.
-    pub fn gap(&mut self) {
+    /// No sample this step: derivatives cannot span the gap, and while a throw is
+    /// under way the parameters may wander unobserved, so their uncertainty grows.
+    pub fn missing(&mut self, dt_s: f64) {
         self.window.clear();
+        if self.throw.is_some() {
+            self.electrical.predict(dt_s);
+            self.mechanical.predict(dt_s);
+        }
     }
 
     /// Take one measured sample with the rail's static cam torque at the measured
-    /// cam angles, N·m. `dt_s` is the nominal sample period.
-    pub fn observe(&mut self, k: &Constants, p: &EstimatorParams, s: &Sample, static_torque_nm: f64, dt_s: f64) {
+    /// cam angles, N·m (`None`: unknown at this instant, another working bearer's
+    /// cam is unmeasured). `dt_s` is the nominal sample period.
+    pub fn observe(
+        &mut self,
+        k: &Constants,
+        p: &EstimatorParams,
+        s: &Sample,
+        static_torque_nm: Option<f64>,
+        dt_s: f64,
+    ) {
         self.watch_for_stuck(k, s);
         if let Some(t) = &mut self.throw {
             t.steps += 1;
@@ -315,6 +335,8 @@ impl BearerEstimator {
         let w = p.half_window;
         let at = |i: usize| &self.window[i].0;
         let (c, static_nm) = self.window[w + 1];
+        let rail_known = self.window.iter().all(|(_, t)| t.is_some());
+        let static_nm = static_nm.unwrap_or(0.0);
         let wf = w as f64;
         // Speed over the steps c−w..c+w; acceleration and current slope centred half
         // a step before c, as the model's difference equations have them.
@@ -349,7 +371,7 @@ impl BearerEstimator {
             (cam_travel - k.cam_per_motor * omega * span_s).abs() < 0.2 * (k.cam_per_motor * omega * span_s).abs();
         let moving = omega.abs() >= p.min_motor_speed_rad_s;
         let off_stops = (END_STOP_GUARD_RAD..PI - END_STOP_GUARD_RAD).contains(&cam);
-        if current_ok && !self.stuck[Channel::CamAngle as usize] && moving && off_stops && rigid {
+        if rail_known && current_ok && !self.stuck[Channel::CamAngle as usize] && moving && off_stops && rigid {
             let cc = k.cam_per_motor;
             let driving = (static_nm + k.bc * cc * omega) * omega >= 0.0;
             let e = if driving { 1.0 / k.efficiency } else { k.efficiency };
@@ -425,10 +447,10 @@ impl BearerEstimator {
         }
     }
 
-    pub fn throw_started(&mut self, dir: ThrowDirection, p: &EstimatorParams) {
+    pub fn throw_started(&mut self, dir: ThrowDirection) {
         self.throw = Some(ThrowStats::new());
         self.direction = Some(dir);
-        self.flank_gap[dir.index()].predict(p.flank_gap_var_per_throw_m2);
+        self.flank_gap[dir.index()].predict(1.0);
     }
 
     /// The throw is over: its flank gap (if both windows were seen) updates the
@@ -445,9 +467,18 @@ impl BearerEstimator {
             let gap = sign * (mean(0) - mean(1));
             t.flank_gap_m = Some(gap);
             let d = dir.index();
-            if self.flank_gap_seen[d] {
-                let _ = self.flank_gap[d].update([1.0], gap, sq(FLANK_GAP_NOISE_M), 25.0);
-            } else {
+            let accepted = self.flank_gap_seen[d]
+                && matches!(
+                    self.flank_gap[d].update([1.0], gap, sq(FLANK_GAP_NOISE_M), 25.0),
+                    Update::Accepted { .. }
+                );
+            self.flank_gap_outliers[d] = if accepted { 0 } else { self.flank_gap_outliers[d] + 1 };
+            // A step change (a tooth broken, a fixing loose) is refused by the gate
+            // once; seen again on the next throw it is real: start from it.
+            if self.flank_gap_seen[d] && self.flank_gap_outliers[d] >= FLANK_GAP_JUMP_THROWS {
+                self.flank_gap[d].reset([gap], [FLANK_GAP_NOISE_M]);
+                self.flank_gap_outliers[d] = 0;
+            } else if !self.flank_gap_seen[d] {
                 self.flank_gap[d].reset([gap], [FLANK_GAP_NOISE_M]);
                 self.flank_gap_seen[d] = true;
             }
@@ -483,6 +514,15 @@ impl BearerEstimator {
     /// Channel filters' mean NIS (current, speed, cam angle).
     pub fn state_nis(&self) -> [f64; 3] {
         self.channels.map(|c| c.nis_mean)
+    }
+
+    /// Take the rates of `p` (the configuration's), keeping what was learnt.
+    pub fn apply_params(&mut self, p: &EstimatorParams) {
+        self.electrical.set_q([p.resistance_q_per_s]);
+        self.mechanical.set_q([p.friction_q_per_s, p.load_q_per_s]);
+        for f in &mut self.flank_gap {
+            f.set_q([p.flank_gap_var_per_throw_m2]);
+        }
     }
 
     /// After maintenance the condition may have changed a lot: widen the

@@ -8,7 +8,7 @@
 //! `confirm_throws` throws in a row beyond its threshold, so one odd throw is not
 //! an alarm; a cause seen live (a stuck sensor) is raised at once.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
@@ -38,6 +38,8 @@ pub enum CauseKind {
     CurrentSensorStuck,
     SpeedSensorStuck,
     PositionSensorStuck,
+    /// A commanded throw that did not move, with nothing else to explain it.
+    ThrowFailed,
 }
 
 impl CauseKind {
@@ -54,7 +56,22 @@ impl CauseKind {
             Self::CurrentSensorStuck => "current_sensor_stuck",
             Self::SpeedSensorStuck => "speed_sensor_stuck",
             Self::PositionSensorStuck => "position_sensor_stuck",
+            Self::ThrowFailed => "throw_failed",
         }
+    }
+
+    /// Seen directly in one throw (or live), not a drift of an estimate: raised
+    /// without confirmation, and never carried over a throw that did not show it.
+    pub fn seen_directly(self) -> bool {
+        matches!(
+            self,
+            Self::NotContributing
+                | Self::TelemetryMissing
+                | Self::ThrowFailed
+                | Self::CurrentSensorStuck
+                | Self::SpeedSensorStuck
+                | Self::PositionSensorStuck
+        )
     }
 
     fn stuck(c: Channel) -> Self {
@@ -124,9 +141,57 @@ pub struct BearerThrow {
     pub missing_fraction: f64,
 }
 
+/// How a throw ended, as the telemetry shows it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ThrowOutcome {
+    /// At the far end, locked.
+    #[default]
+    Locked,
+    /// The drives stopped short of the far end.
+    NotLocked,
+    /// The cams turned back mid-stroke (a new command, an obstruction).
+    Reversed,
+    /// Commanded, and nothing moved.
+    DidNotMove,
+    /// The telemetry of every bearer stopped while it was under way.
+    Incomplete,
+}
+
+impl ThrowOutcome {
+    pub const ALL: [Self; 5] = [
+        Self::Locked,
+        Self::NotLocked,
+        Self::Reversed,
+        Self::DidNotMove,
+        Self::Incomplete,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Locked => "locked",
+            Self::NotLocked => "not_locked",
+            Self::Reversed => "reversed",
+            Self::DidNotMove => "did_not_move",
+            Self::Incomplete => "incomplete",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|o| o.as_str() == name)
+    }
+
+    /// Whether the throw carries its bearers' condition: it moved, and was seen.
+    pub fn moved(self) -> bool {
+        matches!(self, Self::Locked | Self::NotLocked | Self::Reversed)
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ThrowMetrics {
     pub direction: ThrowDirection,
+    #[serde(default)]
+    pub outcome: ThrowOutcome,
     pub supply_v: f64,
     pub bearers: Vec<BearerThrow>,
 }
@@ -186,6 +251,16 @@ struct Baseline {
     supply_v: f64,
 }
 
+/// A cause beyond its threshold for `throws` throws in a row.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+struct Run {
+    kind: CauseKind,
+    bearer: u8,
+    throws: u32,
+}
+
+const PI_RAD: f64 = std::f64::consts::PI;
+
 /// Recent throws kept for trends.
 const TREND_THROWS: usize = 8;
 
@@ -196,8 +271,8 @@ pub struct Monitor {
     learning: Vec<ThrowMetrics>,
     baseline: Option<Baseline>,
     recent: VecDeque<ThrowMetrics>,
-    /// Throws in a row beyond a threshold, per (cause, bearer).
-    beyond: BTreeMap<(CauseKind, u8), u32>,
+    /// Throws in a row beyond a threshold, per cause and bearer (0: the switch).
+    beyond: Vec<Run>,
     throw_causes: Vec<Cause>,
     live_causes: Vec<Cause>,
     judged: u64,
@@ -211,11 +286,17 @@ impl Monitor {
             learning: Vec::new(),
             baseline: None,
             recent: VecDeque::new(),
-            beyond: BTreeMap::new(),
+            beyond: Vec::new(),
             throw_causes: Vec::new(),
             live_causes: Vec::new(),
             judged: 0,
         }
+    }
+
+    /// Take the configuration's thresholds over a restored monitor's, keeping what
+    /// was learnt.
+    pub fn set_params(&mut self, params: HealthParams) {
+        self.params = params;
     }
 
     /// Maintenance was recorded: learn the baseline again from the next throws.
@@ -251,9 +332,28 @@ impl Monitor {
         }
     }
 
-    /// Live evidence: which channels of which bearers are stuck now.
-    pub fn live(&mut self, stuck: &[[bool; 3]]) {
+    /// Live evidence: which channels of which bearers are stuck now, and whose
+    /// drive reports itself tripped.
+    pub fn live(&mut self, stuck: &[[bool; 3]], tripped: &[bool]) {
         self.live_causes.clear();
+        for (b, _) in tripped.iter().enumerate().filter(|(_, t)| **t) {
+            self.live_causes.push(Cause {
+                kind: CauseKind::NotContributing,
+                bearer: Some(b as u8 + 1),
+                severity: Status::Fault,
+                message: format!("bearer {} not contributing: drive tripped", b + 1),
+                evidence: Evidence {
+                    quantity: "drive status reported by the switch".into(),
+                    unit: "".into(),
+                    value: 1.0,
+                    baseline: 0.0,
+                    threshold: 0.5,
+                    trend_per_throw: None,
+                    throws_beyond: 0,
+                },
+                confidence: 0.99,
+            });
+        }
         for (b, ch) in stuck.iter().enumerate() {
             for (i, c) in [Channel::Current, Channel::MotorSpeed, Channel::CamAngle]
                 .into_iter()
@@ -288,11 +388,21 @@ impl Monitor {
 
     /// Judge a finished throw (or learn it into the baseline).
     pub fn on_throw(&mut self, m: ThrowMetrics) {
-        self.seen += 1;
-        if self.seen <= self.params.baseline_skip {
-            return;
-        }
+        let p = self.params.clone();
+        // Only a throw that moved, with every bearer working and seen, is a
+        // healthy example; a throw short of that is judged on what it does show.
+        let clean = m.outcome.moved()
+            && m.bearers.iter().all(|t| {
+                t.working && t.missing_fraction <= p.missing_fraction[0] && t.idle_fraction <= p.idle_fraction[0]
+            });
         let Some(base) = &self.baseline else {
+            if !clean {
+                return;
+            }
+            self.seen += 1;
+            if self.seen <= p.baseline_skip {
+                return;
+            }
             self.learning.push(m);
             if self.learning.len() as u32 >= self.params.baseline_throws {
                 self.baseline = Some(learn(&self.learning));
@@ -302,12 +412,16 @@ impl Monitor {
         };
         let base = base.clone();
         self.judged += 1;
-        self.recent.push_back(m.clone());
-        if self.recent.len() > TREND_THROWS {
-            self.recent.pop_front();
+        if m.outcome.moved() {
+            self.recent.push_back(m.clone());
+            if self.recent.len() > TREND_THROWS {
+                self.recent.pop_front();
+            }
         }
-        let p = self.params.clone();
         let mut found: Vec<(CauseKind, Option<u8>, Evidence, String, f64)> = Vec::new();
+        // What this throw cannot say anything about keeps its standing cause and run:
+        // (bearer, 0: the switch) whose condition causes carry over.
+        let mut unjudged: Vec<u8> = Vec::new();
         for (b, t) in m.bearers.iter().enumerate() {
             let n = b as u8 + 1;
             let trend = |f: fn(&BearerThrow) -> f64| self.trend(b, f);
@@ -330,6 +444,7 @@ impl Monitor {
                     ),
                     v,
                 ));
+                unjudged.push(n);
                 continue; // its estimates say nothing about its condition this throw
             }
             if t.missing_fraction > p.missing_fraction[0] {
@@ -350,6 +465,11 @@ impl Monitor {
                     ),
                     t.missing_fraction,
                 ));
+                unjudged.push(n);
+                continue;
+            }
+            if !m.outcome.moved() {
+                unjudged.push(n);
                 continue;
             }
             let ratio = t.friction_factor / base.friction[b];
@@ -437,31 +557,71 @@ impl Monitor {
             }
         }
         let fall = 1.0 - m.supply_v / base.supply_v;
-        found.push((
-            CauseKind::SupplySag,
-            None,
-            evidence("supply voltage fall from baseline", "", fall, 0.0, &p.supply_fall, None),
-            format!(
-                "supply {:.0} V, {:.0}% below baseline {:.0} V",
-                m.supply_v,
-                100.0 * fall,
-                base.supply_v
-            ),
-            fall,
-        ));
+        let seen_bearers = m.bearers.iter().filter(|t| t.missing_fraction < 1.0).count();
+        if m.outcome == ThrowOutcome::DidNotMove && found.is_empty() {
+            found.push((
+                CauseKind::ThrowFailed,
+                None,
+                evidence("cam travel of a commanded throw", "rad", 0.0, PI_RAD, &[0.5, 0.5], None),
+                format!(
+                    "throw commanded {} did not move",
+                    match m.direction {
+                        ThrowDirection::NormalToReverse => "to reverse",
+                        ThrowDirection::ReverseToNormal => "to normal",
+                    }
+                ),
+                1.0,
+            ));
+        }
+        if !(m.supply_v > 0.0 && seen_bearers > 0) {
+            unjudged.push(0);
+        } else {
+            found.push((
+                CauseKind::SupplySag,
+                None,
+                evidence("supply voltage fall from baseline", "", fall, 0.0, &p.supply_fall, None),
+                format!(
+                    "supply {:.0} V, {:.0}% below baseline {:.0} V",
+                    m.supply_v,
+                    100.0 * fall,
+                    base.supply_v
+                ),
+                fall,
+            ));
+        }
 
-        let mut causes = Vec::new();
-        let mut still: BTreeMap<(CauseKind, u8), u32> = BTreeMap::new();
+        // Causes of what this throw could not judge stand as they were.
+        let carried = |kind: CauseKind, bearer: u8| !kind.seen_directly() && unjudged.contains(&bearer);
+        let mut causes: Vec<Cause> = self
+            .throw_causes
+            .iter()
+            .filter(|c| carried(c.kind, c.bearer.unwrap_or(0)))
+            .cloned()
+            .collect();
+        let mut still: Vec<Run> = self
+            .beyond
+            .iter()
+            .filter(|r| carried(r.kind, r.bearer))
+            .copied()
+            .collect();
         for (kind, bearer, mut ev, message, value) in found {
-            let key = (kind, bearer.unwrap_or(0));
+            let key = bearer.unwrap_or(0);
             if value <= ev.threshold {
                 continue;
             }
-            let run = self.beyond.get(&key).copied().unwrap_or(0) + 1;
-            still.insert(key, run);
+            let run = self
+                .beyond
+                .iter()
+                .find(|r| r.kind == kind && r.bearer == key)
+                .map_or(0, |r| r.throws)
+                + 1;
+            still.push(Run {
+                kind,
+                bearer: key,
+                throws: run,
+            });
             // Failures seen directly need no confirmation.
-            let immediate = matches!(kind, CauseKind::NotContributing | CauseKind::TelemetryMissing);
-            if run < p.confirm_throws && !immediate {
+            if run < p.confirm_throws && !kind.seen_directly() {
                 continue;
             }
             ev.throws_beyond = run;
@@ -516,7 +676,10 @@ fn threshold_pair(kind: CauseKind, p: &HealthParams) -> [f64; 2] {
         CauseKind::NotContributing => p.idle_fraction,
         CauseKind::SupplySag => p.supply_fall,
         CauseKind::TelemetryMissing => p.missing_fraction,
-        CauseKind::CurrentSensorStuck | CauseKind::SpeedSensorStuck | CauseKind::PositionSensorStuck => [0.5, 0.5],
+        CauseKind::CurrentSensorStuck
+        | CauseKind::SpeedSensorStuck
+        | CauseKind::PositionSensorStuck
+        | CauseKind::ThrowFailed => [0.5, 0.5],
     }
 }
 
@@ -573,5 +736,135 @@ fn learn(throws: &[ThrowMetrics]) -> Baseline {
             })
             .collect(),
         supply_v: throws.iter().map(|t| t.supply_v).sum::<f64>() / throws.len().max(1) as f64,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn healthy(b: usize) -> BearerThrow {
+        BearerThrow {
+            working: true,
+            friction_factor: 1.0 + 0.01 * b as f64,
+            load_factor: 1.0,
+            resistance_factor: 1.0,
+            flank_gap_m: Some(1e-3),
+            excess_peak: Some((5.0, 1.0)),
+            idle_fraction: 0.0,
+            missing_fraction: 0.0,
+        }
+    }
+
+    fn throw(bearers: Vec<BearerThrow>, outcome: ThrowOutcome) -> ThrowMetrics {
+        ThrowMetrics {
+            direction: ThrowDirection::NormalToReverse,
+            outcome,
+            supply_v: 110.0,
+            bearers,
+        }
+    }
+
+    fn learnt(bearers: usize) -> Monitor {
+        let mut m = Monitor::new(HealthParams::default());
+        for _ in 0..7 {
+            m.on_throw(throw((0..bearers).map(healthy).collect(), ThrowOutcome::Locked));
+        }
+        assert!(m.baseline.is_some());
+        m
+    }
+
+    #[test]
+    fn a_monitor_with_every_cause_active_round_trips_through_json() {
+        let mut m = learnt(4);
+        // Bearer 1 worn every way, 2 silent, 3 tripped, 4 idle; the supply sagging.
+        let worn = BearerThrow {
+            friction_factor: 2.0,
+            load_factor: 2.0,
+            resistance_factor: 1.3,
+            flank_gap_m: Some(3e-3),
+            excess_peak: Some((200.0, 2.0)),
+            ..healthy(0)
+        };
+        let silent = BearerThrow {
+            missing_fraction: 0.8,
+            ..healthy(1)
+        };
+        let tripped = BearerThrow {
+            working: false,
+            ..healthy(2)
+        };
+        let idle = BearerThrow {
+            idle_fraction: 0.9,
+            ..healthy(3)
+        };
+        for _ in 0..2 {
+            let mut t = throw(
+                vec![worn.clone(), silent.clone(), tripped.clone(), idle.clone()],
+                ThrowOutcome::Locked,
+            );
+            t.supply_v = 80.0;
+            m.on_throw(t);
+        }
+        m.live(
+            &[[true, true, true], [false; 3], [false; 3], [false; 3]],
+            &[false, false, true, false],
+        );
+        let kinds: Vec<CauseKind> = m.health(4).causes.iter().map(|c| c.kind).collect();
+        for k in [
+            CauseKind::FrictionRise,
+            CauseKind::RailLoadRise,
+            CauseKind::ResistanceRise,
+            CauseKind::BacklashGrowth,
+            CauseKind::Obstruction,
+            CauseKind::SupplySag,
+            CauseKind::TelemetryMissing,
+            CauseKind::NotContributing,
+            CauseKind::CurrentSensorStuck,
+            CauseKind::SpeedSensorStuck,
+            CauseKind::PositionSensorStuck,
+        ] {
+            assert!(kinds.contains(&k), "{k:?} not active: {kinds:?}");
+        }
+        let json = serde_json::to_string(&m).expect("serialises with every cause active");
+        let back: Monitor = serde_json::from_str(&json).expect("parses");
+        assert_eq!(back, m);
+        // A commanded throw that moves nothing, with nothing to explain it.
+        let mut m = learnt(1);
+        m.on_throw(throw(vec![healthy(0)], ThrowOutcome::DidNotMove));
+        assert_eq!(m.health(1).causes[0].kind, CauseKind::ThrowFailed);
+        let json = serde_json::to_string(&m).expect("serialises");
+        assert_eq!(serde_json::from_str::<Monitor>(&json).expect("parses"), m);
+    }
+
+    #[test]
+    fn a_throw_that_cannot_judge_a_bearer_keeps_its_standing_cause() {
+        let mut m = learnt(2);
+        let worn = BearerThrow {
+            friction_factor: 2.0,
+            ..healthy(0)
+        };
+        for _ in 0..2 {
+            m.on_throw(throw(vec![worn.clone(), healthy(1)], ThrowOutcome::Locked));
+        }
+        assert!(m.health(2).causes.iter().any(|c| c.kind == CauseKind::FrictionRise));
+        // Bearer 1's telemetry lost for most of a throw: missing, friction stands.
+        let silent = BearerThrow {
+            missing_fraction: 0.9,
+            friction_factor: 1.0,
+            ..healthy(0)
+        };
+        m.on_throw(throw(vec![silent, healthy(1)], ThrowOutcome::Locked));
+        let kinds: Vec<CauseKind> = m.health(2).causes.iter().map(|c| c.kind).collect();
+        assert!(kinds.contains(&CauseKind::FrictionRise) && kinds.contains(&CauseKind::TelemetryMissing));
+        // The next complete throw is judged normally.
+        m.on_throw(throw(vec![healthy(0), healthy(1)], ThrowOutcome::Locked));
+        assert!(m.health(2).causes.is_empty(), "{:?}", m.health(2).causes);
+        // A throw short of clean is never learnt into a baseline.
+        let mut m = Monitor::new(HealthParams::default());
+        for _ in 0..7 {
+            m.on_throw(throw(vec![healthy(0)], ThrowOutcome::Incomplete));
+        }
+        assert!(m.baseline.is_none());
     }
 }

@@ -68,6 +68,11 @@ impl<const N: usize> ParamFilter<N> {
         }
     }
 
+    /// Set the random-walk rates (the configuration's, over a restored filter's).
+    pub fn set_q(&mut self, q: [f64; N]) {
+        self.q = SVector::from(q);
+    }
+
     /// Widen the uncertainty by `var` on every parameter (a gap, a repair).
     pub fn widen(&mut self, var: [f64; N]) {
         for (i, v) in var.iter().enumerate() {

@@ -23,7 +23,7 @@ use repoint_plant::{ParamError, Switch};
 use serde::{Deserialize, Serialize};
 
 pub use bearer::{BearerEstimator, Channel, Estimates, ThrowDirection, ThrowStats};
-pub use health::{Cause, CauseKind, Health, Monitor, Severity, Status};
+pub use health::{Cause, CauseKind, Health, Monitor, Severity, Status, ThrowOutcome};
 pub use params::EstimatorParams;
 
 /// Current above which a bearer is carrying load, A; a bearer under
@@ -75,14 +75,8 @@ impl SwitchEstimator {
         Ok(())
     }
 
-    /// A gap in bearer `b`'s samples (missing sequence numbers).
-    pub fn gap(&mut self, b: usize) {
-        if let Some(e) = self.bearers.get_mut(b) {
-            e.gap();
-        }
-    }
-
-    /// One step: this step's sample of each bearer (`None`: missing).
+    /// One step: this step's sample of each bearer (`None`: missing, a gap that
+    /// derivatives may not span and that widens the estimates' uncertainty).
     pub fn step(&mut self, samples: &[Option<Sample>]) {
         for (b, s) in samples.iter().enumerate() {
             if s.is_some() {
@@ -95,9 +89,16 @@ impl SwitchEstimator {
             self.cams[j] = self.last[b].map_or(0.0, |s| f64::from(s.cam_angle_rad));
         }
         self.switch.load_state_into(&self.supports, &self.cams, &mut self.load);
+        // The rail couples the bearers: with one working bearer's cam unmeasured at
+        // this instant the rail's static torque on every cam is unknown, so no
+        // bearer's drivetrain equation is used (its armature equation still is).
+        let rail_known = self.supports.working.iter().all(|&b| samples[b].is_some());
         let loaded = |b: usize| samples[b].is_some_and(|s| f64::from(s.current_a).abs() > LOADED_CURRENT_A);
         for (b, s) in samples.iter().enumerate() {
-            let Some(s) = s else { continue };
+            let Some(s) = s else {
+                self.bearers[b].missing(self.dt_s);
+                continue;
+            };
             if (0..samples.len()).any(|o| o != b && loaded(o)) && f64::from(s.current_a).abs() < IDLE_CURRENT_A {
                 self.bearers[b].note_idle();
             }
@@ -108,6 +109,7 @@ impl SwitchEstimator {
                 .iter()
                 .position(|&w| w == b)
                 .map_or(0.0, |j| self.load.cam_torque_nm[j]);
+            let static_nm = rail_known.then_some(static_nm);
             self.bearers[b].observe(&self.constants[b], &self.params, s, static_nm, self.dt_s);
         }
     }
@@ -123,7 +125,7 @@ impl SwitchEstimator {
 
     pub fn throw_started(&mut self, dir: ThrowDirection) {
         for e in &mut self.bearers {
-            e.throw_started(dir, &self.params);
+            e.throw_started(dir);
         }
     }
 
@@ -161,6 +163,9 @@ impl SwitchEstimator {
         }
         self.bearers = s.bearers.clone();
         self.last = s.last.clone();
+        for b in &mut self.bearers {
+            b.apply_params(&self.params);
+        }
         Ok(())
     }
 }

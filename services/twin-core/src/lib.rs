@@ -1,26 +1,61 @@
-//! One switch's twin: its plant model advanced by the measured terminal voltages,
-//! sample by sample, with residuals against the measured current, speed and cam
-//! angle, throw detection and per-bearer data quality.
+//! One switch's twin, with no I/O: the service, the Rerun replay and `repoint
+//! evaluate` all run this.
+//!
+//! ```text
+//! batches --> Sequencer: every bearer on one time grid; gaps explicit, late samples apart
+//!   --> Synchroniser: model stepped on the measured voltages, estimator, state corrections
+//!   --> ThrowDetector: throws as the data shows them (locked, short, reversed, no motion, unseen)
+//!   --> HealthTracker: each ended throw judged against the baseline; live evidence
+//! ```
 
-use std::collections::VecDeque;
+pub mod margins;
+pub mod records;
+pub mod sequencer;
+pub mod sync;
+pub mod throws;
+pub mod tracker;
+pub mod view;
+
 use std::sync::Arc;
 
 use repoint_api::{DriveStatus, Event, EventMessage, Position, Sample, TelemetryBatch};
-use repoint_estimator::health::{BearerThrow, HealthParams, ThrowMetrics};
-use repoint_estimator::{
-    Channel, Estimates, EstimatorParams, EstimatorSnapshot, Health, Monitor, SwitchEstimator, ThrowDirection,
-};
-use repoint_plant::condition::Condition;
-use repoint_plant::sim::{SimSnapshot, StateCorrection};
-use repoint_plant::{LockState, Switch, SwitchSim};
+use repoint_estimator::health::HealthParams;
+use repoint_estimator::{Estimates, EstimatorParams, EstimatorSnapshot, Health, Monitor};
+use repoint_plant::sim::SimSnapshot;
+use repoint_plant::{LockState, Switch};
 use serde::{Deserialize, Serialize};
 
-use crate::store::{TelemetryRow, ThrowRecord};
-use crate::view::{BearerFrame, Frame, ViewConfig, ViewEvent, ViewSink};
+pub use records::{ModelValues, TelemetryRow, ThrowBearer, ThrowRecord};
+pub use sequencer::{Released, Sequencer, SequencerParams};
+use sync::Synchroniser;
+use throws::{Commanded, Ended, ModelAt, ThrowDetector, Transitions};
+use tracker::HealthTracker;
+use view::{BearerFrame, Frame, ViewConfig, ViewEvent, ViewSink};
 
 /// Track gauge drawn in the viewer, m (standard gauge; the model itself lumps the
 /// two switch rails into one beam and needs no gauge).
 const VIEW_GAUGE_M: f64 = 1.435;
+
+/// What a twin is configured with (from the service's configuration, always:
+/// a checkpoint keeps what was learnt, never the settings).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TwinConfig {
+    pub sample_rate_hz: f64,
+    pub estimator: EstimatorParams,
+    pub health: HealthParams,
+    pub sequencer: SequencerParams,
+}
+
+impl Default for TwinConfig {
+    fn default() -> Self {
+        Self {
+            sample_rate_hz: 1000.0,
+            estimator: EstimatorParams::default(),
+            health: HealthParams::default(),
+            sequencer: SequencerParams::default(),
+        }
+    }
+}
 
 /// A twin's view: its sink and the decimation to the viewing rate.
 struct View {
@@ -30,27 +65,22 @@ struct View {
     reverse_lateral_m: Vec<f64>,
 }
 
-/// A bearer whose samples stop is held (zero-order) once the others are this many
-/// samples ahead, so one silent bearer cannot stall the twin.
-const MAX_LAG_SAMPLES: usize = 200;
-/// Time constant of the residual RMS, s.
-const RESIDUAL_TAU_S: f64 = 1.0;
-/// Steps of all-idle drives that end a throw.
-const THROW_END_IDLE_STEPS: u32 = 20;
-/// A `throw_commanded` event belongs to the throw the telemetry shows starting
-/// within this window around it, ns (events and telemetry travel separately).
-const COMMAND_WINDOW_NS: i64 = 2_000_000_000;
-
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(default)]
 pub struct BearerQuality {
+    /// Samples taken (stepped or stored late).
     pub samples: u64,
-    /// Missing sequence numbers (gaps), in samples.
+    /// Instants the model stepped without this bearer's sample (lost, dropped,
+    /// sensor out, or later than the reorder window).
     pub missing: u64,
+    /// Samples that arrived twice.
     pub duplicates: u64,
+    /// Samples that came after their instant was stepped: stored, not stepped.
+    pub late: u64,
     /// Times the publisher started its sequence numbers again (a restart).
     pub restarts: u64,
-    /// Steps advanced with this bearer's last sample held, because it was silent.
-    pub held_steps: u64,
+    /// Times the bearer's clock jumped back and the time grid started again.
+    pub clock_jumps: u64,
     pub last_seq: Option<u64>,
     pub last_t_ns: Option<i64>,
 }
@@ -63,52 +93,23 @@ pub struct Residuals {
     pub cam_angle_rad: f64,
 }
 
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-struct ActiveThrow {
-    started_ns: i64,
-    start_cam_rad: f64,
-    peak_current_a: Vec<f64>,
-    energy_j: Vec<f64>,
-    peak_model_cam_torque_nm: Vec<f64>,
-    idle_steps: u32,
-    #[serde(default)]
-    command: Option<Commanded>,
-    /// Steps, and per bearer steps held (no sample) or out of service (tripped).
-    #[serde(default)]
-    steps: u32,
-    #[serde(default)]
-    held: Vec<u32>,
-    #[serde(default)]
-    out_of_service: Vec<bool>,
-}
-
-/// A throw the switch reported commanding (`throw_commanded` event).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-struct Commanded {
-    t_ns: i64,
-    to: Position,
-    request_id: Option<String>,
-}
-
 /// What the switch itself reports in its events.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 struct Reported {
-    /// The last `throw_commanded` not yet matched to a throw.
-    command: Option<Commanded>,
     /// The last detection: time, position, locked.
     detection: Option<(i64, Position, bool)>,
     /// Bearers whose drive the switch reported tripped.
     tripped: Vec<bool>,
 }
 
-/// What a checkpoint holds: enough to resume the twin exactly.
+/// What a checkpoint holds: what the twin has learnt and where its model stands.
+/// Settings are not in it; they come from the configuration on every start.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Checkpoint {
     pub sim: SimSnapshot,
     pub quality: Vec<BearerQuality>,
     pub residual_ms: Vec<[f64; 3]>,
     pub throws: u64,
-    active: Option<ActiveThrow>,
     last: Vec<Option<Sample>>,
     #[serde(default)]
     reported: Reported,
@@ -120,6 +121,11 @@ pub struct Checkpoint {
     estimates_since_ns: Option<i64>,
     #[serde(default)]
     steps: u64,
+    #[serde(default)]
+    grid_phase_ns: Option<i64>,
+    /// The last instant the model stepped, ns: what comes again is not new.
+    #[serde(default)]
+    stepped_until_ns: Option<i64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
@@ -169,30 +175,31 @@ pub struct TwinStatus {
     pub bearers: Vec<BearerStatus>,
 }
 
+/// Why a checkpoint could not be taken or used.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("checkpoint does not serialise: {0}")]
+    Serialise(serde_json::Error),
+    #[error("checkpoint does not parse: {0}")]
+    Parse(serde_json::Error),
+    #[error("checkpoint does not fit this switch: {0}")]
+    Mismatch(#[from] repoint_plant::ParamError),
+}
+
 pub struct Twin {
     pub site: Arc<str>,
     pub switch: Arc<str>,
-    /// The switch's key in the store, which its telemetry rows carry.
-    store_key: i64,
-    sim: SwitchSim,
-    dt_s: f64,
-    pending: Vec<VecDeque<Sample>>,
-    last: Vec<Option<Sample>>,
-    quality: Vec<BearerQuality>,
-    residual_ms: Vec<[f64; 3]>,
-    active: Option<ActiveThrow>,
+    seq: Sequencer,
+    sync: Synchroniser,
+    detector: ThrowDetector,
+    tracker: HealthTracker,
     reported: Reported,
     throws: u64,
     steps: u64,
-    voltages: Vec<Option<f64>>,
-    estimator: SwitchEstimator,
-    monitor: Monitor,
-    corrections: Vec<StateCorrection>,
-    stuck: Vec<[bool; 3]>,
     estimates_since_ns: Option<i64>,
-    /// Set when health was judged anew (a throw ended, a sensor stuck or freed).
+    /// Set when health was judged anew (a throw ended, live evidence changed).
     pub health_changed: bool,
-    health: Health,
+    released: Vec<Released>,
     view: Option<View>,
 }
 
@@ -209,53 +216,42 @@ impl Twin {
         switch_id: &str,
         store_key: i64,
         switch: Switch,
-        sample_rate_hz: f64,
-        sync: (&EstimatorParams, &HealthParams),
+        cfg: &TwinConfig,
     ) -> Result<Self, repoint_plant::ParamError> {
         let n = switch.bearers.len();
-        let dt_s = 1.0 / sample_rate_hz;
-        let sim = SwitchSim::new(switch.clone(), &switch.all_bearers(), dt_s)?;
-        let estimator = SwitchEstimator::new(&switch, sync.0.clone(), dt_s)?;
-        let monitor = Monitor::new(sync.1.clone());
-        let health = monitor.health(n);
+        if !(cfg.sample_rate_hz.is_finite() && cfg.sample_rate_hz > 0.0) {
+            return Err(repoint_plant::ParamError::new("sample_rate_hz", "must be > 0"));
+        }
+        let dt_s = 1.0 / cfg.sample_rate_hz;
         Ok(Self {
             site: site.into(),
             switch: switch_id.into(),
-            store_key,
-            sim,
-            dt_s,
-            pending: vec![VecDeque::new(); n],
-            last: vec![None; n],
-            quality: vec![BearerQuality::default(); n],
-            residual_ms: vec![[0.0; 3]; n],
-            active: None,
+            seq: Sequencer::new(n, cfg.sample_rate_hz, cfg.sequencer),
+            sync: Synchroniser::new(switch, &cfg.estimator, dt_s, store_key)?,
+            detector: ThrowDetector::new(n),
+            tracker: HealthTracker::new(cfg.health.clone(), n),
             reported: Reported {
                 tripped: vec![false; n],
                 ..Reported::default()
             },
             throws: 0,
             steps: 0,
-            voltages: vec![None; n],
-            estimator,
-            monitor,
-            corrections: Vec::with_capacity(n),
-            stuck: vec![[false; 3]; n],
             estimates_since_ns: None,
             health_changed: false,
-            health,
+            released: Vec::new(),
             view: None,
         })
     }
 
     /// Show this twin on `sink`: frames at `cfg.rate_hz`, and its events.
     pub fn set_view(&mut self, sink: Arc<dyn ViewSink>, cfg: &ViewConfig) {
-        let rail = &self.sim.switch().rail;
-        let length = self.sim.switch().params.rail.movable_length_m;
+        let rail = &self.sync.sim.switch().rail;
+        let length = self.sync.sim.switch().params.rail.movable_length_m;
         let n = cfg.rail_points.max(2);
         let rail_x_m: Vec<f64> = (0..n).map(|i| length * i as f64 / (n - 1) as f64).collect();
         self.view = Some(View {
             sink,
-            every_steps: ((1.0 / self.dt_s) / cfg.rate_hz.max(0.1)).round().max(1.0) as u64,
+            every_steps: ((1.0 / self.sync.dt_s()) / cfg.rate_hz.max(0.1)).round().max(1.0) as u64,
             reverse_lateral_m: rail_x_m.iter().map(|&x| rail.reverse_offset_m(x)).collect(),
             rail_x_m,
         });
@@ -278,30 +274,27 @@ impl Twin {
         if !v.sink.wants_frame(&self.site, &self.switch, t_ns) {
             return;
         }
-        let sup = self.sim.supports();
-        let outputs = self.sim.outputs();
+        let sim = &self.sync.sim;
+        let sup = sim.supports();
+        let outputs = sim.outputs();
         let loads = repoint_plant::rail::RailLoads {
             vertical_n: sup.working.iter().map(|&b| outputs[b].p_v_n).collect(),
             lateral_n: sup.working.iter().map(|&b| outputs[b].p_h_n).collect(),
         };
-        let sw = self.sim.switch();
+        let sw = sim.switch();
         let (rail_vertical_m, rail_lateral_m) = v.rail_x_m.iter().map(|&x| sw.rail.shape_at(sup, &loads, x)).unzip();
-        let estimates = self.estimator.estimates();
+        let estimates = self.sync.estimator.estimates();
+        let health = self.tracker.health();
         let bearers = (0..self.bearers())
             .map(|b| {
-                let st = &self.sim.bearers()[b];
+                let st = &sim.bearers()[b];
                 let (vertical, lateral) = sw.bearers[b].cam.hopper_position_m(st.cam_angle_rad.sin_cos());
                 BearerFrame {
                     bearer: b as u8 + 1,
                     x_m: sw.bearers[b].position_m,
                     working: sup.working.contains(&b),
-                    status: self
-                        .health
-                        .bearers
-                        .get(b)
-                        .copied()
-                        .unwrap_or(repoint_estimator::Status::Ok),
-                    measured: self.last[b],
+                    status: health.bearers.get(b).copied().unwrap_or(repoint_estimator::Status::Ok),
+                    measured: self.sync.last[b],
                     model_current_a: st.motor.current_a,
                     model_motor_speed_rad_s: st.motor.speed_rad_s,
                     model_cam_angle_rad: st.cam_angle_rad,
@@ -316,7 +309,7 @@ impl Twin {
             site: self.site.clone(),
             switch: self.switch.clone(),
             t_ns,
-            status: self.health.status,
+            status: health.status,
             bearers,
             rail_x_m: v.rail_x_m.clone(),
             rail_vertical_m,
@@ -327,59 +320,44 @@ impl Twin {
     }
 
     pub fn bearers(&self) -> usize {
-        self.pending.len()
+        self.seq.bearers()
     }
 
-    /// Take a validated batch; advance the model as far as every bearer has data.
-    pub fn ingest(&mut self, batch: &TelemetryBatch, out: &mut TwinOutput) {
-        let b = usize::from(batch.bearer) - 1;
-        if b >= self.pending.len() {
-            return;
+    /// Take a validated batch; step the model over every instant it completes.
+    /// A bearer the switch does not have is refused with its number.
+    pub fn ingest(&mut self, batch: &TelemetryBatch, out: &mut TwinOutput) -> Result<(), UnknownBearer> {
+        let b = usize::from(batch.bearer).wrapping_sub(1);
+        if b >= self.bearers() {
+            return Err(UnknownBearer {
+                bearer: batch.bearer,
+                bearers: self.bearers(),
+            });
         }
+        let mut released = std::mem::take(&mut self.released);
         for s in &batch.samples {
-            let q = &mut self.quality[b];
-            // A publisher that restarted counts from the beginning again: its samples
-            // are newer than the last one seen (by more than a second), not repeats.
-            let restarted = q.last_t_ns.is_some_and(|t| s.t_ns > t + 1_000_000_000);
-            if restarted {
-                q.restarts += 1;
-                q.last_seq = None;
-            }
-            if q.last_seq.is_some_and(|last| s.seq <= last) {
-                q.duplicates += 1;
-                continue;
-            }
-            if let Some(last) = q.last_seq
-                && s.seq > last + 1
-            {
-                q.missing += s.seq - last - 1;
-                self.estimator.gap(b);
-            }
-            q.last_seq = Some(s.seq);
-            q.last_t_ns = Some(s.t_ns);
-            q.samples += 1;
-            self.pending[b].push_back(*s);
+            self.seq.push(b, *s, &mut released);
         }
-        self.advance(out);
+        self.process(&mut released, out);
+        self.released = released;
+        Ok(())
+    }
+
+    /// Step through everything the sequencer still holds, gaps and all (shutdown).
+    pub fn flush(&mut self, out: &mut TwinOutput) {
+        let mut released = std::mem::take(&mut self.released);
+        self.seq.flush(&mut released);
+        self.process(&mut released, out);
+        self.released = released;
     }
 
     /// Take a validated event of this switch.
     pub fn event(&mut self, m: &EventMessage) {
         match &m.event {
-            Event::ThrowCommanded { to, request_id } => {
-                self.reported.command = Some(Commanded {
-                    t_ns: m.t_ns,
-                    to: *to,
-                    request_id: request_id.clone(),
-                });
-                // The throw may already be under way in the telemetry.
-                if let Some(a) = &mut self.active
-                    && a.command.is_none()
-                    && (m.t_ns - a.started_ns).abs() < COMMAND_WINDOW_NS
-                {
-                    a.command = self.reported.command.take();
-                }
-            }
+            Event::ThrowCommanded { to, request_id } => self.detector.commanded(Commanded {
+                t_ns: m.t_ns,
+                to: *to,
+                request_id: request_id.clone(),
+            }),
             Event::Detection { position, locked } => self.reported.detection = Some((m.t_ns, *position, *locked)),
             Event::DriveFault { bearer, tripped } => {
                 if let Some(t) = self.reported.tripped.get_mut(usize::from(*bearer).wrapping_sub(1)) {
@@ -389,127 +367,85 @@ impl Twin {
         }
     }
 
-    fn advance(&mut self, out: &mut TwinOutput) {
-        loop {
-            let ready = self.pending.iter().all(|p| !p.is_empty());
-            let lagging = self.pending.iter().any(|p| p.len() > MAX_LAG_SAMPLES);
-            if !ready && !lagging {
-                return;
+    fn process(&mut self, released: &mut Vec<Released>, out: &mut TwinOutput) {
+        for r in released.drain(..) {
+            match r {
+                Released::Step { t_ns, samples } => self.step(t_ns, &samples, out),
+                Released::Skipped { slots, t_ns } => {
+                    // Derivatives may not span the silence.
+                    let none = vec![None; self.bearers()];
+                    self.sync.estimator.step(&none);
+                    let tr = self.detector.skipped(slots, t_ns);
+                    self.transitions(tr, out);
+                }
+                Released::Late { bearer, sample } => out.rows.push(self.sync.late_row(bearer, sample)),
             }
-            let samples: Vec<Option<Sample>> = self.pending.iter_mut().map(VecDeque::pop_front).collect();
-            self.step(&samples, out);
         }
     }
 
-    fn step(&mut self, samples: &[Option<Sample>], out: &mut TwinOutput) {
-        // Bearers whose drive reports a trip (in telemetry or an event) are out of
-        // the working set.
-        let working: Vec<usize> = (0..samples.len())
-            .filter(|&b| {
-                !self.reported.tripped.get(b).copied().unwrap_or(false)
-                    && samples[b]
-                        .or(self.last[b])
-                        .is_none_or(|s| s.drive_status != DriveStatus::Tripped)
+    /// Bearers whose drive reports a trip (in its telemetry or an event).
+    fn tripped(&self, samples: &[Option<Sample>]) -> Vec<bool> {
+        (0..samples.len())
+            .map(|b| {
+                self.reported.tripped.get(b).copied().unwrap_or(false)
+                    || samples[b]
+                        .or(self.sync.last[b])
+                        .is_some_and(|s| s.drive_status == DriveStatus::Tripped)
             })
-            .collect();
-        if !working.is_empty() && working != self.sim.supports().working {
-            let _ = self.sim.set_working(&working);
-            let _ = self.estimator.set_working(&working);
-        }
-        for (b, s) in samples.iter().enumerate() {
-            let s = match s {
-                Some(s) => {
-                    self.last[b] = Some(*s);
-                    Some(*s)
-                }
-                None => {
-                    self.quality[b].held_steps += 1;
-                    self.last[b]
-                }
-            };
-            // A bridge that is off is an open circuit, not zero volts.
-            self.voltages[b] = s
-                .filter(|s| matches!(s.drive_status, DriveStatus::Running | DriveStatus::CurrentLimit))
-                .map(|s| f64::from(s.terminal_voltage_v));
-        }
-        self.sim.step_with_voltages(&self.voltages);
+            .collect()
+    }
+
+    fn step(&mut self, t_ns: i64, samples: &[Option<Sample>], out: &mut TwinOutput) {
+        let tripped = self.tripped(samples);
+        let working: Vec<usize> = (0..samples.len()).filter(|&b| !tripped[b]).collect();
+        self.sync.set_working(&working);
+        self.sync.step(samples, &mut out.rows);
         self.steps += 1;
-        let alpha = self.dt_s / RESIDUAL_TAU_S;
-        for (b, s) in samples.iter().enumerate() {
-            let Some(s) = s else { continue };
-            let state = &self.sim.bearers()[b];
-            let torque = self.sim.outputs()[b].cam_torque_nm;
-            let errs = [
-                state.motor.current_a - f64::from(s.current_a),
-                state.motor.speed_rad_s - f64::from(s.motor_speed_rad_s),
-                state.cam_angle_rad - f64::from(s.cam_angle_rad),
-            ];
-            for (ms, e) in self.residual_ms[b].iter_mut().zip(errs) {
-                *ms += alpha * (e * e - *ms);
-            }
-            out.rows.push(TelemetryRow {
-                switch_key: self.store_key,
-                bearer: b as u8 + 1,
-                sample: *s,
-                model_current_a: state.motor.current_a,
-                model_motor_speed_rad_s: state.motor.speed_rad_s,
-                model_cam_angle_rad: state.cam_angle_rad,
-                model_cam_torque_nm: torque,
-            });
+        if self.tracker.watch(&self.sync.estimator, &tripped) {
+            self.health_updated(t_ns);
         }
-        // The model predicted; now the estimator learns from the measurements and
-        // pulls the model's state onto them.
-        self.estimator.step(samples);
-        self.estimator
-            .correct(samples, self.sim.bearers(), &mut self.corrections);
-        for (b, c) in self.corrections.iter().enumerate() {
-            self.sim.correct(b, c);
-        }
-        self.watch_stuck();
-        self.detect_throw(samples, out);
+        let outputs = self.sync.sim.outputs();
+        let torque = |b: usize| outputs[b].cam_torque_nm;
+        let model = ModelAt {
+            working: &working,
+            cam_torque_nm: &torque,
+        };
+        let tr = self.detector.step(t_ns, self.sync.dt_s(), samples, &model);
+        self.transitions(tr, out);
         if self
             .view
             .as_ref()
             .is_some_and(|v| self.steps.is_multiple_of(v.every_steps))
-            && let Some(t_ns) = samples.iter().flatten().map(|s| s.t_ns).max()
         {
             self.send_frame(t_ns);
         }
     }
 
-    fn watch_stuck(&mut self) {
-        let mut changed = false;
-        for (b, flags) in self.stuck.iter_mut().enumerate() {
-            let now =
-                [Channel::Current, Channel::MotorSpeed, Channel::CamAngle].map(|c| self.estimator.bearer(b).stuck(c));
-            if now != *flags {
-                *flags = now;
-                changed = true;
-            }
+    fn transitions(&mut self, tr: Transitions, out: &mut TwinOutput) {
+        if let Some(e) = tr.ended {
+            self.finish(e, out);
         }
-        if changed {
-            self.monitor.live(&self.stuck);
-            self.health_updated(self.last_t_ns().unwrap_or(0));
+        if let Some(dir) = tr.started {
+            self.sync.estimator.throw_started(dir);
         }
     }
 
     /// Maintenance was recorded: baselines are learnt again, estimates move freely.
     pub fn maintenance(&mut self) {
-        self.monitor.maintenance();
-        self.estimator.maintained();
-        self.monitor.live(&self.stuck);
+        self.tracker.maintenance();
+        self.sync.estimator.maintained();
         self.health_updated(self.last_t_ns().unwrap_or(0));
     }
 
     pub fn health(&self) -> Health {
-        self.health.clone()
+        self.tracker.health().clone()
     }
 
-    /// Health was judged anew: cache it, flag it for the store, tell the viewer
-    /// if its causes changed.
+    /// Health was judged anew: flag it for the store, tell the viewer if its
+    /// causes changed.
     fn health_updated(&mut self, t_ns: i64) {
-        let health = self.monitor.health(self.bearers());
-        if health.causes != self.health.causes && self.view.is_some() {
+        let health = self.tracker.health();
+        if self.view.is_some() {
             let text = if health.causes.is_empty() {
                 "health ok".to_string()
             } else {
@@ -531,62 +467,44 @@ impl Twin {
                 format!("health {:?}: {text}", health.status).to_lowercase(),
             );
         }
-        self.health = health;
         self.health_changed = true;
     }
 
     pub fn in_throw(&self) -> bool {
-        self.active.is_some()
+        self.detector.active().is_some()
     }
 
-    /// A throw ended: judge it, and give the model the condition estimated.
-    fn judge_throw(&mut self, a: &ActiveThrow, direction: ThrowDirection) {
-        let stats = self.estimator.throw_ended();
-        let estimates = self.estimator.estimates();
-        let steps = f64::from(a.steps.max(1));
-        let supply = stats
-            .iter()
-            .find(|s| s.supply_samples > 0)
-            .map_or(0.0, |s| s.supply_sum_v / f64::from(s.supply_samples));
-        let bearers = stats
-            .iter()
-            .zip(&estimates)
-            .enumerate()
-            .map(|(b, (st, e))| BearerThrow {
-                working: !a.out_of_service.get(b).copied().unwrap_or(false),
-                friction_factor: e.friction_factor,
-                load_factor: e.load_factor,
-                resistance_factor: e.resistance_factor,
-                flank_gap_m: st.flank_gap_m,
-                excess_peak: st.peak_excess(20),
-                idle_fraction: f64::from(st.idle_steps) / steps,
-                missing_fraction: f64::from(a.held.get(b).copied().unwrap_or(0)) / steps,
-            })
-            .collect();
-        self.monitor.on_throw(ThrowMetrics {
-            direction,
-            supply_v: supply,
-            bearers,
-        });
-        let t_ns = self.last_t_ns().unwrap_or(a.started_ns);
-        self.health_updated(t_ns);
-        self.estimates_since_ns = Some(a.started_ns);
-        for (b, e) in estimates.iter().enumerate() {
-            let c = Condition {
-                friction_factor: e.friction_factor.clamp(0.1, 100.0),
-                resistance_factor: e.resistance_factor.clamp(0.5, 10.0),
-                ..*self.sim.condition(b)
-            };
-            let _ = self.sim.set_condition(b, c);
+    /// A throw ended: store it, judge it, and give the model the condition estimated.
+    fn finish(&mut self, e: Ended, out: &mut TwinOutput) {
+        let record = e.record(&self.site, &self.switch, self.reported.detection);
+        self.log(
+            record.ended_ns,
+            "INFO",
+            format!(
+                "throw {} in {:.2} s, {}, peak current {:.1} A, {:.0} J",
+                record.direction,
+                record.duration_s,
+                record.outcome.as_str().replace('_', " "),
+                record.peak_current_a,
+                record.electrical_energy_j
+            ),
+        );
+        out.throws.push(record);
+        self.throws += 1;
+        self.tracker.judge(&e, &mut self.sync.estimator);
+        self.health_updated(e.ended_ns);
+        self.estimates_since_ns = Some(e.throw.started_ns);
+        if e.outcome.moved() {
+            self.sync.feed_back_condition();
         }
         if let Some(v) = &self.view {
-            let sw = self.sim.switch();
-            let (at, found) = crate::margins::as_found(sw, &self.status());
+            let sw = self.sync.sim.switch();
+            let (at, found) = margins::as_found(sw, &self.status());
             if let Ok(m) = repoint_plant::margins::margins_as_found(sw, at, &found) {
                 v.sink.event(ViewEvent::Margins {
                     site: self.site.clone(),
                     switch: self.switch.clone(),
-                    t_ns,
+                    t_ns: e.ended_ns,
                     scenarios: m
                         .iter()
                         .map(|s| {
@@ -599,158 +517,32 @@ impl Twin {
         }
     }
 
-    fn detect_throw(&mut self, samples: &[Option<Sample>], out: &mut TwinOutput) {
-        let driving = samples
-            .iter()
-            .flatten()
-            .any(|s| matches!(s.drive_status, DriveStatus::Running | DriveStatus::CurrentLimit));
-        let Some(t_ns) = samples.iter().flatten().map(|s| s.t_ns).max() else {
-            return;
-        };
-        let cams: Vec<f64> = samples.iter().flatten().map(|s| f64::from(s.cam_angle_rad)).collect();
-        let mean_cam = cams.iter().sum::<f64>() / cams.len().max(1) as f64;
-        let n = samples.len();
-        if self.active.is_none() && driving {
-            let command = self
-                .reported
-                .command
-                .take_if(|c| (t_ns - c.t_ns).abs() < COMMAND_WINDOW_NS);
-            let reverse = command
-                .as_ref()
-                .map_or(mean_cam < std::f64::consts::FRAC_PI_2, |c: &Commanded| {
-                    c.to == Position::Reverse
-                });
-            self.estimator.throw_started(if reverse {
-                ThrowDirection::NormalToReverse
-            } else {
-                ThrowDirection::ReverseToNormal
-            });
-            self.active = Some(ActiveThrow {
-                steps: 0,
-                held: vec![0; n],
-                out_of_service: vec![false; n],
-                command,
-                started_ns: t_ns,
-                start_cam_rad: mean_cam,
-                peak_current_a: vec![0.0; n],
-                energy_j: vec![0.0; n],
-                peak_model_cam_torque_nm: vec![0.0; n],
-                idle_steps: 0,
-            });
-        }
-        let Some(a) = &mut self.active else { return };
-        a.steps += 1;
-        a.held.resize(n, 0);
-        a.out_of_service.resize(n, false);
-        for (b, s) in samples.iter().enumerate() {
-            if s.is_none() {
-                a.held[b] += 1;
-            }
-            if !self.sim.supports().working.contains(&b) {
-                a.out_of_service[b] = true;
-            }
-            if let Some(s) = s {
-                a.peak_current_a[b] = a.peak_current_a[b].max(f64::from(s.current_a).abs());
-                a.energy_j[b] += f64::from(s.terminal_voltage_v) * f64::from(s.current_a) * self.dt_s;
-                a.peak_model_cam_torque_nm[b] =
-                    a.peak_model_cam_torque_nm[b].max(self.sim.outputs()[b].cam_torque_nm.abs());
-            }
-        }
-        a.idle_steps = if driving { 0 } else { a.idle_steps + 1 };
-        if a.idle_steps < THROW_END_IDLE_STEPS {
-            return;
-        }
-        // The commanded target when the switch reported one, else where it started.
-        let forward = a
-            .command
-            .as_ref()
-            .map_or(a.start_cam_rad < std::f64::consts::FRAC_PI_2, |c| {
-                c.to == Position::Reverse
-            });
-        let target = if forward { std::f64::consts::PI } else { 0.0 };
-        let bearers: Vec<serde_json::Value> = (0..n)
-            .map(|b| {
-                serde_json::json!({
-                    "bearer": b + 1,
-                    "peak_current_a": a.peak_current_a[b],
-                    "electrical_energy_j": a.energy_j[b],
-                    "peak_model_cam_torque_nm": a.peak_model_cam_torque_nm[b],
-                })
-            })
-            .collect();
-        let ended_ns = t_ns - i64::from(THROW_END_IDLE_STEPS) * (self.dt_s * 1e9) as i64;
-        out.throws.push(ThrowRecord {
-            site: self.site.to_string(),
-            switch: self.switch.to_string(),
-            started_ns: a.started_ns,
-            ended_ns,
-            direction: if forward {
-                "normal_to_reverse"
-            } else {
-                "reverse_to_normal"
-            }
-            .into(),
-            duration_s: (ended_ns - a.started_ns) as f64 * 1e-9,
-            locked: (mean_cam - target).abs() < 0.05,
-            detected_locked: self
-                .reported
-                .detection
-                .filter(|d| d.0 >= a.started_ns)
-                .map(|(_, p, locked)| locked && p == if forward { Position::Reverse } else { Position::Normal }),
-            commanded_ns: a.command.as_ref().map(|c| c.t_ns),
-            request_id: a.command.as_ref().and_then(|c| c.request_id.clone()),
-            peak_current_a: a.peak_current_a.iter().copied().fold(0.0, f64::max),
-            electrical_energy_j: a.energy_j.iter().sum(),
-            bearers: serde_json::Value::Array(bearers),
-        });
-        self.throws += 1;
-        if let Some(t) = out.throws.last() {
-            self.log(
-                t.ended_ns,
-                "INFO",
-                format!(
-                    "throw {} in {:.2} s, {}, peak current {:.1} A, {:.0} J",
-                    t.direction,
-                    t.duration_s,
-                    if t.locked { "locked" } else { "NOT locked" },
-                    t.peak_current_a,
-                    t.electrical_energy_j
-                ),
-            );
-        }
-        if let Some(a) = self.active.take() {
-            let direction = if forward {
-                ThrowDirection::NormalToReverse
-            } else {
-                ThrowDirection::ReverseToNormal
-            };
-            self.judge_throw(&a, direction);
-        }
-    }
-
     pub fn status(&self) -> TwinStatus {
-        let working = &self.sim.supports().working;
+        let sim = &self.sync.sim;
+        let working = &sim.supports().working;
+        let quality = self.seq.quality();
+        let estimates = self.sync.estimator.estimates();
         TwinStatus {
             site: self.site.to_string(),
             switch: self.switch.to_string(),
-            position: self.sim.lock_state(),
-            in_throw: self.active.is_some(),
+            position: sim.lock_state(),
+            in_throw: self.in_throw(),
             throws: self.throws,
             steps: self.steps,
-            last_sample_t_ns: self.quality.iter().filter_map(|q| q.last_t_ns).max(),
+            last_sample_t_ns: self.last_t_ns(),
             reported_position: self.reported.detection.map(|d| d.1),
             reported_locked: self.reported.detection.map(|d| d.2),
-            health: self.health.clone(),
+            health: self.health(),
             estimates_since_ns: self.estimates_since_ns,
             bearers: (0..self.bearers())
                 .map(|b| {
-                    let st = &self.sim.bearers()[b];
-                    let last = self.last[b];
-                    let [ci, cw, cc] = self.residual_ms[b];
+                    let st = &sim.bearers()[b];
+                    let last = self.sync.last[b];
+                    let [ci, cw, cc] = self.sync.residual_ms[b];
                     BearerStatus {
                         bearer: b as u8 + 1,
                         working: working.contains(&b),
-                        quality: self.quality[b].clone(),
+                        quality: quality[b].clone(),
                         residuals: Residuals {
                             current_a: ci.sqrt(),
                             motor_speed_rad_s: cw.sqrt(),
@@ -760,12 +552,12 @@ impl Twin {
                         model_current_a: st.motor.current_a,
                         measured_cam_angle_rad: last.map(|s| s.cam_angle_rad),
                         model_cam_angle_rad: st.cam_angle_rad,
-                        model_cam_torque_nm: self.sim.outputs()[b].cam_torque_nm,
+                        model_cam_torque_nm: sim.outputs()[b].cam_torque_nm,
                         motor_temperature_c: last.map(|s| s.motor_temperature_c),
                         supply_voltage_v: last.map(|s| s.supply_voltage_v),
                         drive_status: last.map(|s| s.drive_status),
-                        estimates: self.estimator.estimates()[b],
-                        state_nis: self.estimator.bearer(b).state_nis(),
+                        estimates: estimates[b],
+                        state_nis: self.sync.estimator.bearer(b).state_nis(),
                     }
                 })
                 .collect(),
@@ -774,50 +566,74 @@ impl Twin {
 
     pub fn checkpoint(&self) -> Checkpoint {
         Checkpoint {
-            sim: self.sim.snapshot(),
-            quality: self.quality.clone(),
-            residual_ms: self.residual_ms.clone(),
+            sim: self.sync.sim.snapshot(),
+            quality: self.seq.quality().to_vec(),
+            residual_ms: self.sync.residual_ms.clone(),
             throws: self.throws,
-            active: self.active.clone(),
-            last: self.last.clone(),
+            last: self.sync.last.clone(),
             reported: self.reported.clone(),
-            estimator: Some(self.estimator.snapshot()),
-            monitor: Some(self.monitor.clone()),
+            estimator: Some(self.sync.estimator.snapshot()),
+            monitor: Some(self.tracker.monitor.clone()),
             estimates_since_ns: self.estimates_since_ns,
             steps: self.steps,
+            grid_phase_ns: self.seq.phase_ns(),
+            stepped_until_ns: self.seq.stepped_until_ns(),
         }
     }
 
+    /// The checkpoint as stored: JSON, floats exactly.
+    pub fn checkpoint_json(&self) -> Result<String, CheckpointError> {
+        serde_json::to_string(&self.checkpoint()).map_err(CheckpointError::Serialise)
+    }
+
+    pub fn restore_json(&mut self, json: &str) -> Result<(), CheckpointError> {
+        let c: Checkpoint = serde_json::from_str(json).map_err(CheckpointError::Parse)?;
+        self.restore(&c)?;
+        Ok(())
+    }
+
+    /// Resume from a checkpoint. The twin was down, not the switch: the time grid
+    /// starts again at the next sample newer than what was stepped, and a throw it
+    /// was following is taken up afresh where the telemetry resumes, so a restart
+    /// is never taken for missing telemetry.
     pub fn restore(&mut self, c: &Checkpoint) -> Result<(), repoint_plant::ParamError> {
-        if c.quality.len() != self.bearers() {
+        let n = self.bearers();
+        if c.quality.len() != n || c.residual_ms.len() != n || c.last.len() != n {
             return Err(repoint_plant::ParamError::new(
                 "checkpoint",
                 "bearer count differs from the switch's",
             ));
         }
-        self.sim.restore(&c.sim)?;
-        self.estimator.set_working(&c.sim.working)?;
-        self.quality = c.quality.clone();
-        self.residual_ms = c.residual_ms.clone();
-        self.throws = c.throws;
-        self.active = c.active.clone();
-        self.last = c.last.clone();
-        self.reported = c.reported.clone();
-        self.reported.tripped.resize(self.bearers(), false);
+        self.sync.sim.restore(&c.sim)?;
+        self.sync.estimator.set_working(&c.sim.working)?;
         if let Some(e) = &c.estimator {
-            self.estimator.restore(e)?;
+            self.sync.estimator.restore(e)?;
         }
+        self.seq.restore(&c.quality, c.grid_phase_ns, c.stepped_until_ns);
+        self.sync.residual_ms = c.residual_ms.clone();
+        self.sync.last = c.last.clone();
+        self.throws = c.throws;
+        self.reported = c.reported.clone();
+        self.reported.tripped.resize(n, false);
         if let Some(m) = &c.monitor {
-            self.monitor = m.clone();
+            self.tracker.restore(m.clone());
         }
+        self.detector.abandon();
         self.estimates_since_ns = c.estimates_since_ns;
         self.steps = c.steps;
-        self.health = self.monitor.health(self.bearers());
         Ok(())
     }
 
     /// Time of the newest sample the twin has, ns.
     pub fn last_t_ns(&self) -> Option<i64> {
-        self.quality.iter().filter_map(|q| q.last_t_ns).max()
+        self.seq.quality().iter().filter_map(|q| q.last_t_ns).max()
     }
+}
+
+/// Telemetry for a bearer the switch does not have.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("`bearer`: {bearer} is not a bearer of this switch (it has {bearers})")]
+pub struct UnknownBearer {
+    pub bearer: u8,
+    pub bearers: usize,
 }

@@ -4,7 +4,7 @@ use repoint_plant::Switch;
 use repoint_plant::condition::Condition;
 use repoint_plant::margins::{AsFound, Conditions};
 
-use crate::twin::TwinStatus;
+use crate::TwinStatus;
 
 /// Conditions and bearers as found: the lowest supply voltage last measured (the
 /// design supply before any telemetry), each bearer's measured winding temperature

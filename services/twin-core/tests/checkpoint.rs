@@ -1,12 +1,12 @@
-//! A twin restored from its checkpoint continues exactly as the original: same
-//! estimates, same health, same model state, on the same telemetry.
+//! A twin restored from a checkpoint taken between throws continues exactly as
+//! the original: same estimates, same health, same model state, on the same
+//! telemetry. (One taken mid-throw lets that throw go unjudged: see
+//! `real_telemetry.rs`.)
 
 use repoint_emulator::Scenario;
 use repoint_emulator::fleet::{FleetConfig, OFFLINE_EPOCH_NS};
 use repoint_emulator::switch::Output;
-use repoint_estimator::EstimatorParams;
-use repoint_estimator::health::HealthParams;
-use repoint_twin::twin::{Checkpoint, Twin, TwinOutput};
+use repoint_twin_core::{Twin, TwinConfig, TwinOutput};
 
 #[test]
 fn a_restored_twin_continues_with_the_same_estimates() {
@@ -21,11 +21,11 @@ fn a_restored_twin_continues_with_the_same_estimates() {
     .expect("scenario");
     let mut em = fleet.build(&faults, OFFLINE_EPOCH_NS).expect("fleet").remove(0);
     let sw = repoint_plant::presets::case_study();
-    let sync = (&EstimatorParams::default(), &HealthParams::default());
-    let mut a = Twin::new("site-1", "sw-001", 1, sw.clone(), 1000.0, sync).expect("twin");
+    let cfg = TwinConfig::default();
+    let mut a = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
     let mut b: Option<Twin> = None;
     let (mut out, mut ta, mut tb) = (Output::default(), TwinOutput::default(), TwinOutput::default());
-    // 9 throws at 2.5 s: the baseline is learnt by throw 7; checkpoint mid-way through throw 8.
+    // 9 throws at 2.5 s: the baseline is learnt by throw 7; checkpoint after throw 8.
     for step in 0..(24_000 + 2_000) {
         em.step(&mut out).expect("steps");
         for e in &out.events {
@@ -35,18 +35,17 @@ fn a_restored_twin_continues_with_the_same_estimates() {
             }
         }
         for batch in &out.batches {
-            a.ingest(batch, &mut ta);
+            a.ingest(batch, &mut ta).expect("a bearer of the switch");
             if let Some(b) = &mut b {
-                b.ingest(batch, &mut tb);
+                b.ingest(batch, &mut tb).expect("a bearer of the switch");
             }
         }
         let whole_step = out.batches.len() == 3;
         out.clear();
-        if b.is_none() && step >= 19_000 && whole_step && a.in_throw() {
-            let json = serde_json::to_string(&a.checkpoint()).expect("serialises");
-            let c: Checkpoint = serde_json::from_str(&json).expect("deserialises");
-            let mut fresh = Twin::new("site-1", "sw-001", 1, sw.clone(), 1000.0, sync).expect("twin");
-            fresh.restore(&c).expect("restores");
+        if b.is_none() && step >= 19_000 && whole_step && !a.in_throw() {
+            let json = a.checkpoint_json().expect("serialises");
+            let mut fresh = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
+            fresh.restore_json(&json).expect("restores");
             b = Some(fresh);
             ta = TwinOutput::default();
         }

@@ -41,8 +41,10 @@ pub struct ServiceConfig {
     pub estimator: repoint_estimator::EstimatorParams,
     /// Health thresholds and baseline learning.
     pub health: repoint_estimator::health::HealthParams,
+    /// Putting every bearer's samples on one time grid: reorder window, coasting.
+    pub sequencer: repoint_twin_core::SequencerParams,
     /// Streaming twins' state to Rerun (off unless `save` or `connect` is set).
-    pub rerun: crate::view::ViewConfig,
+    pub rerun: repoint_twin_core::view::ViewConfig,
     /// Switches registered at start-up (in addition to those stored).
     pub switches: Vec<SwitchRegistration>,
 }
@@ -85,6 +87,7 @@ impl Default for ServiceConfig {
             bus: BusConfig::default(),
             estimator: Default::default(),
             health: Default::default(),
+            sequencer: Default::default(),
             rerun: Default::default(),
             switches: vec![],
         }
@@ -99,6 +102,16 @@ pub struct ConfigError {
 }
 
 impl ServiceConfig {
+    /// What each twin is configured with.
+    pub fn twin(&self) -> repoint_twin_core::TwinConfig {
+        repoint_twin_core::TwinConfig {
+            sample_rate_hz: self.sample_rate_hz,
+            estimator: self.estimator.clone(),
+            health: self.health.clone(),
+            sequencer: self.sequencer,
+        }
+    }
+
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let c: ServiceConfig = toml::from_str(text).map_err(|e| {
             // The error's span is the offending value: name the line it is on.
@@ -162,6 +175,10 @@ impl ServiceConfig {
         }
         if self.rerun.queue == 0 || self.rerun.rail_points < 2 {
             return bad("rerun.queue", "queue must be > 0 and rail_points >= 2".into());
+        }
+        if let Err(reason) = self.sequencer.validate() {
+            let (field, reason) = reason.split_once(": ").unwrap_or(("sequencer", &reason));
+            return bad(field.trim_matches('`'), reason.to_string());
         }
         for (i, t) in self.auth_tokens.iter().enumerate() {
             if t.len() < 16 {

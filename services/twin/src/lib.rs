@@ -14,13 +14,12 @@
 //! queues and shows as drops, never as memory growth.
 
 pub mod config;
-pub mod margins;
 pub mod metrics;
 pub mod rest;
 pub mod service;
 pub mod store;
-pub mod twin;
-pub mod view;
+
+pub use repoint_twin_core::view;
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;

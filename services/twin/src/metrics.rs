@@ -21,6 +21,10 @@ pub struct Metrics {
     pub unregistered: AtomicU64,
     /// Batches dropped because a twin's queue was full (overload).
     pub dropped_overload: AtomicU64,
+    /// Batches for a bearer number the switch does not have.
+    pub dropped_unknown_bearer: AtomicU64,
+    /// Checkpoints that could not be serialised (the previous one is kept).
+    pub checkpoint_errors: AtomicU64,
     pub rows_written: AtomicU64,
     pub store_errors: AtomicU64,
     pub twins: AtomicI64,
@@ -127,7 +131,17 @@ impl Metrics {
                     "{cause=\"unregistered\"}".into(),
                     self.unregistered.load(Relaxed).to_string(),
                 ),
+                (
+                    "{cause=\"unknown_bearer\"}".into(),
+                    self.dropped_unknown_bearer.load(Relaxed).to_string(),
+                ),
             ],
+        );
+        c(
+            "repoint_checkpoint_errors_total",
+            "Twin checkpoints not taken (could not be serialised); the previous one stands.",
+            "counter",
+            one(self.checkpoint_errors.load(Relaxed)),
         );
         c(
             "repoint_ingest_lag_seconds",

@@ -19,7 +19,7 @@ use utoipa::{OpenApi, ToSchema};
 use crate::config::SwitchRegistration;
 use crate::service::{Service, now_ns};
 use crate::store::{QUANTITIES, ThrowRecord};
-use crate::twin::TwinStatus;
+use repoint_twin_core::TwinStatus;
 
 pub struct AppState {
     pub service: Arc<Service>,
@@ -297,7 +297,7 @@ async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) ->
             None => return not_found(&site, &switch),
         }
     };
-    let (at, found) = crate::margins::as_found(&sw, &twin);
+    let (at, found) = repoint_twin_core::margins::as_found(&sw, &twin);
     let estimated = twin.estimates_since_ns.is_some();
     match repoint_plant::margins::margins_as_found(&sw, at, if estimated { &found } else { &[] }) {
         Ok(m) => {

@@ -14,8 +14,8 @@ use tokio::task::JoinHandle;
 use crate::config::{ServiceConfig, SwitchRegistration};
 use crate::metrics::Metrics;
 use crate::store::{Store, StoreError, StoredSwitch, TelemetryRow, ThrowRecord};
-use crate::twin::{Checkpoint, Twin, TwinOutput, TwinStatus};
-use crate::view::ViewSink;
+use repoint_twin_core::view::ViewSink;
+use repoint_twin_core::{Twin, TwinOutput, TwinStatus};
 
 pub fn now_ns() -> i64 {
     std::time::SystemTime::now()
@@ -59,7 +59,8 @@ pub fn switch_of(reg: &SwitchRegistration) -> Result<(Switch, Option<String>), R
 pub enum TwinMsg {
     Batch(TelemetryBatch),
     Event(EventMessage),
-    /// Write a checkpoint now, and say when it is stored.
+    /// Step through what is held, write a checkpoint now, and say when it is
+    /// stored (shutdown, retirement).
     Checkpoint(oneshot::Sender<()>),
     /// Maintenance was done: learn the baseline again.
     Maintenance,
@@ -191,23 +192,12 @@ impl Service {
 
     async fn host(&self, reg: SwitchRegistration, sw: Switch) -> Result<(), crate::ServeError> {
         let key = self.store.switch_key(&reg.site, &reg.switch).await?;
-        let sync = (&self.config.estimator, &self.config.health);
-        let mut twin = Twin::new(
-            &reg.site,
-            &reg.switch,
-            key,
-            sw.clone(),
-            self.config.sample_rate_hz,
-            sync,
-        )
-        .map_err(|e| crate::ServeError::Config(e.to_string()))?;
+        let mut twin = Twin::new(&reg.site, &reg.switch, key, sw.clone(), &self.config.twin())
+            .map_err(|e| crate::ServeError::Config(e.to_string()))?;
         if let Some(json) = self.store.load_checkpoint(&reg.site, &reg.switch).await? {
-            match serde_json::from_str::<Checkpoint>(&json)
-                .map_err(|e| e.to_string())
-                .and_then(|c| twin.restore(&c).map_err(|e| e.to_string()))
-            {
+            match twin.restore_json(&json) {
                 Ok(()) => tracing::info!("{}/{}: resumed from checkpoint", reg.site, reg.switch),
-                Err(e) => tracing::warn!("{}/{}: checkpoint not used ({e}); starting fresh", reg.site, reg.switch),
+                Err(e) => tracing::warn!("{}/{}: {e}; starting fresh", reg.site, reg.switch),
             }
         }
         if let Some(v) = &self.view {
@@ -220,6 +210,7 @@ impl Service {
             rx,
             status_tx,
             self.store_tx.clone(),
+            self.metrics.clone(),
             self.config.checkpoint_interval_s,
         ));
         self.registry.write().await.insert(
@@ -353,17 +344,35 @@ async fn twin_actor(
     mut rx: mpsc::Receiver<TwinMsg>,
     status: watch::Sender<TwinStatus>,
     store: mpsc::Sender<StoreMsg>,
+    metrics: Arc<Metrics>,
     checkpoint_s: f64,
 ) {
     let mut out = TwinOutput::default();
     let mut last_status = Instant::now();
     let mut checkpoints = tokio::time::interval(Duration::from_secs_f64(checkpoint_s));
     checkpoints.tick().await;
-    let save = |twin: &Twin| StoreMsg::Checkpoint {
-        site: twin.site.to_string(),
-        switch: twin.switch.to_string(),
-        t_ns: twin.last_t_ns().unwrap_or(0),
-        json: serde_json::to_string(&twin.checkpoint()).unwrap_or_default(),
+    // A checkpoint that does not serialise is never stored: the last good one stands.
+    let save = |twin: &Twin| match twin.checkpoint_json() {
+        Ok(json) => Some(StoreMsg::Checkpoint {
+            site: twin.site.to_string(),
+            switch: twin.switch.to_string(),
+            t_ns: twin.last_t_ns().unwrap_or(0),
+            json,
+        }),
+        Err(e) => {
+            metrics.checkpoint_errors.fetch_add(1, Relaxed);
+            tracing::error!("{}/{}: {e}; the previous checkpoint stands", twin.site, twin.switch);
+            None
+        }
+    };
+    let send_out = async |out: &mut TwinOutput| -> bool {
+        if !out.rows.is_empty() && store.send(StoreMsg::Rows(std::mem::take(&mut out.rows))).await.is_err() {
+            return false;
+        }
+        for t in out.throws.drain(..) {
+            let _ = store.send(StoreMsg::Throw(t)).await;
+        }
+        true
     };
     loop {
         if std::mem::take(&mut twin.health_changed) {
@@ -380,12 +389,12 @@ async fn twin_actor(
         tokio::select! {
             msg = rx.recv() => match msg {
                 Some(TwinMsg::Batch(b)) => {
-                    twin.ingest(&b, &mut out);
-                    if !out.rows.is_empty() && store.send(StoreMsg::Rows(std::mem::take(&mut out.rows))).await.is_err() {
-                        return;
+                    if let Err(e) = twin.ingest(&b, &mut out) {
+                        metrics.dropped_unknown_bearer.fetch_add(1, Relaxed);
+                        tracing::debug!("{}/{}: {e}", twin.site, twin.switch);
                     }
-                    for t in out.throws.drain(..) {
-                        let _ = store.send(StoreMsg::Throw(t)).await;
+                    if !send_out(&mut out).await {
+                        return;
                     }
                     if last_status.elapsed() > Duration::from_millis(50) {
                         status.send_replace(twin.status());
@@ -395,8 +404,13 @@ async fn twin_actor(
                 Some(TwinMsg::Event(e)) => twin.event(&e),
                 Some(TwinMsg::Maintenance) => twin.maintenance(),
                 Some(TwinMsg::Checkpoint(done)) => {
+                    // Nothing held is lost: step through it, gaps and all.
+                    twin.flush(&mut out);
+                    send_out(&mut out).await;
                     status.send_replace(twin.status());
-                    let _ = store.send(save(&twin)).await;
+                    if let Some(m) = save(&twin) {
+                        let _ = store.send(m).await;
+                    }
                     let (tx, rx) = oneshot::channel();
                     let _ = store.send(StoreMsg::Flush(tx)).await;
                     let _ = rx.await;
@@ -406,7 +420,9 @@ async fn twin_actor(
             },
             _ = checkpoints.tick() => {
                 status.send_replace(twin.status());
-                let _ = store.send(save(&twin)).await;
+                if let Some(m) = save(&twin) {
+                    let _ = store.send(m).await;
+                }
             }
         }
     }

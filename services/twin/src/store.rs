@@ -5,8 +5,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use repoint_api::{Alarm, AlarmState, Sample};
-use serde::Serialize;
+use repoint_api::{Alarm, AlarmState};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Row, SqlitePool};
 
@@ -18,44 +17,13 @@ pub enum StoreError {
     Sql(#[from] sqlx::Error),
     #[error("database migration: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
+    #[error("encoding for the database: {0}")]
+    Encode(String),
+    #[error("stored data unreadable: {0}")]
+    Decode(String),
 }
 
-/// One stored telemetry row: a measured sample and the model's values at it.
-#[derive(Debug, Clone)]
-pub struct TelemetryRow {
-    /// The switch's key in the store (`Store::switch_key`).
-    pub switch_key: i64,
-    pub bearer: u8,
-    pub sample: Sample,
-    pub model_current_a: f64,
-    pub model_motor_speed_rad_s: f64,
-    pub model_cam_angle_rad: f64,
-    pub model_cam_torque_nm: f64,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct ThrowRecord {
-    pub site: String,
-    pub switch: String,
-    pub started_ns: i64,
-    pub ended_ns: i64,
-    /// `normal_to_reverse` or `reverse_to_normal`.
-    pub direction: String,
-    pub duration_s: f64,
-    /// Whether it ended locked at the far end, by the twin's reading of the cam angles.
-    pub locked: bool,
-    /// Whether the switch's own detection reported it locked at the far end
-    /// (`detection` event), if it reported.
-    pub detected_locked: Option<bool>,
-    /// When the switch reported the throw commanded (`throw_commanded` event), ns,
-    /// and the request it answered.
-    pub commanded_ns: Option<i64>,
-    pub request_id: Option<String>,
-    pub peak_current_a: f64,
-    pub electrical_energy_j: f64,
-    #[schema(value_type = Object)]
-    pub bearers: serde_json::Value,
-}
+pub use repoint_twin_core::records::{TelemetryRow, ThrowBearer, ThrowRecord};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct StoredSwitch {
@@ -201,10 +169,10 @@ impl Store {
                     .push_bind(f64::from(s.gearhead_temperature_c))
                     .push_bind(f64::from(s.supply_voltage_v))
                     .push_bind(s.drive_status as i64)
-                    .push_bind(r.model_current_a)
-                    .push_bind(r.model_motor_speed_rad_s)
-                    .push_bind(r.model_cam_angle_rad)
-                    .push_bind(r.model_cam_torque_nm);
+                    .push_bind(r.model.map(|m| m.current_a))
+                    .push_bind(r.model.map(|m| m.motor_speed_rad_s))
+                    .push_bind(r.model.map(|m| m.cam_angle_rad))
+                    .push_bind(r.model.map(|m| m.cam_torque_nm));
             });
             q.build().execute(&mut *tx).await?;
         }
@@ -213,10 +181,11 @@ impl Store {
     }
 
     pub async fn insert_throw(&self, t: &ThrowRecord) -> Result<(), StoreError> {
+        let bearers = serde_json::to_string(&t.bearers).map_err(|e| StoreError::Encode(e.to_string()))?;
         sqlx::query(
             "INSERT INTO throws (site, switch, started_ns, ended_ns, direction, duration_s, locked, peak_current_a, \
-             electrical_energy_j, bearers_json, detected_locked, commanded_ns, request_id) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+             electrical_energy_j, bearers_json, detected_locked, commanded_ns, request_id, outcome) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(&t.site)
         .bind(&t.switch)
@@ -227,10 +196,11 @@ impl Store {
         .bind(t.locked)
         .bind(t.peak_current_a)
         .bind(t.electrical_energy_j)
-        .bind(t.bearers.to_string())
+        .bind(bearers)
         .bind(t.detected_locked)
         .bind(t.commanded_ns)
         .bind(&t.request_id)
+        .bind(t.outcome.as_str())
         .execute(&self.pool)
         .await?;
         Ok(())
@@ -239,31 +209,36 @@ impl Store {
     pub async fn throws(&self, site: &str, switch: &str, limit: i64) -> Result<Vec<ThrowRecord>, StoreError> {
         let rows = sqlx::query(
             "SELECT site, switch, started_ns, ended_ns, direction, duration_s, locked, peak_current_a, electrical_energy_j, \
-             bearers_json, detected_locked, commanded_ns, request_id FROM throws WHERE site = ? AND switch = ? ORDER BY started_ns DESC LIMIT ?",
+             bearers_json, detected_locked, commanded_ns, request_id, outcome FROM throws WHERE site = ? AND switch = ? ORDER BY started_ns DESC LIMIT ?",
         )
         .bind(site)
         .bind(switch)
         .bind(limit)
         .fetch_all(&self.pool)
         .await?;
-        Ok(rows
-            .into_iter()
-            .map(|r| ThrowRecord {
-                site: r.get(0),
-                switch: r.get(1),
-                started_ns: r.get(2),
-                ended_ns: r.get(3),
-                direction: r.get(4),
-                duration_s: r.get(5),
-                locked: r.get(6),
-                peak_current_a: r.get(7),
-                electrical_energy_j: r.get(8),
-                bearers: serde_json::from_str(&r.get::<String, _>(9)).unwrap_or(serde_json::Value::Null),
-                detected_locked: r.get(10),
-                commanded_ns: r.get(11),
-                request_id: r.get(12),
+        rows.into_iter()
+            .map(|r| {
+                let bearers = serde_json::from_str(&r.get::<String, _>(9))
+                    .map_err(|e| StoreError::Decode(format!("throws.bearers_json: {e}")))?;
+                let outcome: Option<String> = r.get(13);
+                Ok(ThrowRecord {
+                    site: r.get(0),
+                    switch: r.get(1),
+                    started_ns: r.get(2),
+                    ended_ns: r.get(3),
+                    direction: r.get(4),
+                    duration_s: r.get(5),
+                    locked: r.get(6),
+                    peak_current_a: r.get(7),
+                    electrical_energy_j: r.get(8),
+                    bearers,
+                    outcome: outcome_of(outcome.as_deref(), r.get(6)),
+                    detected_locked: r.get(10),
+                    commanded_ns: r.get(11),
+                    request_id: r.get(12),
+                })
             })
-            .collect())
+            .collect()
     }
 
     pub async fn save_checkpoint(&self, site: &str, switch: &str, t_ns: i64, json: &str) -> Result<(), StoreError> {
@@ -570,4 +545,14 @@ fn severity_name(s: repoint_estimator::Severity) -> &'static str {
         repoint_estimator::Severity::Fault => "fault",
         _ => "degraded",
     }
+}
+
+/// A stored outcome; rows from before outcomes were kept say only `locked`.
+fn outcome_of(name: Option<&str>, locked: bool) -> repoint_estimator::ThrowOutcome {
+    use repoint_estimator::ThrowOutcome;
+    name.and_then(ThrowOutcome::from_name).unwrap_or(if locked {
+        ThrowOutcome::Locked
+    } else {
+        ThrowOutcome::NotLocked
+    })
 }

@@ -9,6 +9,7 @@ fn the_deploy_example_parses_and_documents_the_defaults() {
     let defaults = repoint_twin::ServiceConfig::default();
     assert_eq!(cfg.estimator, defaults.estimator);
     assert_eq!(cfg.health, defaults.health);
+    assert_eq!(cfg.sequencer, defaults.sequencer);
     assert_eq!(cfg.rerun, defaults.rerun);
     assert_eq!(cfg.switches.len(), 1);
 }
@@ -17,4 +18,10 @@ fn the_deploy_example_parses_and_documents_the_defaults() {
 fn a_bad_key_is_named() {
     let e = repoint_twin::ServiceConfig::from_toml("[health]\nfriction_ratio = [1.3]\n").expect_err("refused");
     assert!(e.to_string().contains("friction_ratio"), "{e}");
+}
+
+#[test]
+fn a_bad_sequencer_setting_is_named() {
+    let e = repoint_twin::ServiceConfig::from_toml("[sequencer]\nreorder_window_s = -1.0\n").expect_err("refused");
+    assert!(e.to_string().contains("sequencer.reorder_window_s"), "{e}");
 }

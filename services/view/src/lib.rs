@@ -22,7 +22,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
-use repoint_twin::view::{Frame, ViewConfig, ViewEvent, ViewSink};
+use repoint_twin_core::view::{Frame, ViewConfig, ViewEvent, ViewSink};
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
 pub mod replay;

@@ -5,11 +5,9 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use repoint_api::{Encoding, EventMessage, Key, decode_telemetry};
-use repoint_estimator::EstimatorParams;
-use repoint_estimator::health::HealthParams;
 use repoint_plant::Switch;
-use repoint_twin::twin::{Twin, TwinOutput};
-use repoint_twin::view::{ViewConfig, ViewSink};
+use repoint_twin_core::view::{ViewConfig, ViewSink};
+use repoint_twin_core::{Twin, TwinConfig, TwinOutput};
 
 use crate::{RerunSink, ViewError};
 
@@ -37,7 +35,7 @@ pub fn replay<'a>(
 ) -> Result<ReplayStats, ViewError> {
     let sink = RerunSink::start(cfg)?;
     let view: Arc<dyn ViewSink> = sink.clone();
-    let sync = (EstimatorParams::default(), HealthParams::default());
+    let sync = TwinConfig::default();
     let mut stats = ReplayStats::default();
     let mut out = TwinOutput::default();
     let mut twins: BTreeMap<(String, String), Twin> = BTreeMap::new();
@@ -51,7 +49,10 @@ pub fn replay<'a>(
                 };
                 let twin = twin_for(&mut twins, &site, &sw, switch, &sync, &view, cfg)?;
                 backpressure(&sink);
-                twin.ingest(&batch, &mut out);
+                if twin.ingest(&batch, &mut out).is_err() {
+                    stats.refused += 1;
+                    continue;
+                }
                 stats.batches += 1;
                 stats.throws += out.throws.len() as u64;
                 out.rows.clear();
@@ -67,6 +68,11 @@ pub fn replay<'a>(
             _ => stats.refused += 1,
         }
     }
+    for t in twins.values_mut() {
+        t.flush(&mut out);
+        stats.throws += out.throws.len() as u64;
+        out.throws.clear();
+    }
     stats.switches = twins.len();
     sink.close();
     stats.logged = sink.logged();
@@ -79,14 +85,13 @@ fn twin_for<'t>(
     site: &str,
     sw: &str,
     switch: &Switch,
-    sync: &(EstimatorParams, HealthParams),
+    sync: &TwinConfig,
     view: &Arc<dyn ViewSink>,
     cfg: &ViewConfig,
 ) -> Result<&'t mut Twin, ViewError> {
     let key = (site.to_string(), sw.to_string());
     if !twins.contains_key(&key) {
-        let mut t = Twin::new(site, sw, 0, switch.clone(), 1000.0, (&sync.0, &sync.1))
-            .map_err(|e| ViewError::Rerun(e.to_string()))?;
+        let mut t = Twin::new(site, sw, 0, switch.clone(), sync).map_err(|e| ViewError::Rerun(e.to_string()))?;
         t.set_view(view.clone(), cfg);
         twins.insert(key.clone(), t);
     }

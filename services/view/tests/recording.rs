@@ -8,10 +8,8 @@ use std::sync::Arc;
 use repoint_emulator::Scenario;
 use repoint_emulator::fleet::{FleetConfig, OFFLINE_EPOCH_NS};
 use repoint_emulator::switch::Output;
-use repoint_estimator::EstimatorParams;
-use repoint_estimator::health::HealthParams;
-use repoint_twin::twin::{Twin, TwinOutput};
-use repoint_twin::view::{ViewConfig, ViewSink};
+use repoint_twin_core::view::{ViewConfig, ViewSink};
+use repoint_twin_core::{Twin, TwinConfig, TwinOutput};
 use repoint_view::{RerunSink, TIMELINE};
 use rerun::log::{Chunk, LogMsg};
 
@@ -60,8 +58,7 @@ fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
     let sink = RerunSink::start(&cfg).expect("sink");
     let view: Arc<dyn ViewSink> = sink.clone();
     let sw = repoint_plant::presets::case_study();
-    let sync = (&EstimatorParams::default(), &HealthParams::default());
-    let mut twin = Twin::new("site-1", "sw-001", 0, sw, 1000.0, sync).expect("twin");
+    let mut twin = Twin::new("site-1", "sw-001", 0, sw, &TwinConfig::default()).expect("twin");
     twin.set_view(view, &cfg);
 
     let fleet = FleetConfig {
@@ -82,7 +79,7 @@ fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
             twin.event(e);
         }
         for b in &out.batches {
-            twin.ingest(b, &mut tout);
+            twin.ingest(b, &mut tout).expect("a bearer of the switch");
             last_t = last_t.max(b.samples.last().map_or(0, |s| s.t_ns));
         }
         out.clear();
@@ -131,7 +128,7 @@ fn a_full_queue_drops_and_counts_without_blocking() {
     let sink = RerunSink::start(&cfg).expect("sink");
     let offered = 20_000u64;
     for i in 0..offered {
-        sink.event(repoint_twin::view::ViewEvent::Log {
+        sink.event(repoint_twin_core::view::ViewEvent::Log {
             site: "site-1".into(),
             switch: "sw-001".into(),
             t_ns: OFFLINE_EPOCH_NS + i as i64,
@@ -245,14 +242,12 @@ fn a_headless_rerun_receives_the_stream() {
     };
     let sink = RerunSink::start(&cfg).expect("sink");
     let view: Arc<dyn ViewSink> = sink.clone();
-    let sync = (&EstimatorParams::default(), &HealthParams::default());
     let mut twin = Twin::new(
         "site-1",
         "sw-001",
         0,
         repoint_plant::presets::case_study(),
-        1000.0,
-        sync,
+        &TwinConfig::default(),
     )
     .expect("twin");
     twin.set_view(view, &cfg);
@@ -268,7 +263,7 @@ fn a_headless_rerun_receives_the_stream() {
     for _ in 0..2000 {
         em.step(&mut out).expect("steps");
         for b in &out.batches {
-            twin.ingest(b, &mut tout);
+            twin.ingest(b, &mut tout).expect("a bearer of the switch");
         }
         out.clear();
     }

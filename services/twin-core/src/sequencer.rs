@@ -1,0 +1,558 @@
+//! Puts every bearer's samples on one time grid, by `t_ns`, so a step of the
+//! model takes the samples of all bearers for one instant.
+//!
+//! Slot `k` is the instant `origin + k·period`; a sample goes to the nearest slot
+//! (jitter under half a period is absorbed). A slot is released when each bearer
+//! has filled it or is known not to: its own stream has gone a reorder window past
+//! the slot (a hole in it: a lost or dropped batch), or another bearer is a
+//! silence window past it (this bearer has stopped: a sensor out, or its batches
+//! still on their way, as when a restarted subscriber gets each publisher's cache
+//! in turn). The bearers still missing then have an explicit gap there. A sample for a slot already
+//! released is late: it is handed back to be stored, and counted, but never stepped.
+//! A run of slots with no bearer at all is coasted through for at most
+//! `max_coast` slots; past that the grid skips to the next data (the twin is told
+//! how far), so an hour's silence costs nothing.
+//!
+//! Assumption (not in the paper): the bearers of one switch share one clock (one
+//! controller samples them), so equal `t_ns` means the same instant.
+
+use std::collections::VecDeque;
+
+use repoint_api::Sample;
+use serde::{Deserialize, Serialize};
+
+use crate::BearerQuality;
+
+/// Sequencing settings, from the service's `sample_rate_hz` and `[sequencer]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SequencerParams {
+    /// How far a bearer's own stream may run past a hole in it before the hole
+    /// counts as missing, s: batches reordered within it are put back in order.
+    pub reorder_window_s: f64,
+    /// How far another bearer may run ahead of a bearer that has sent nothing newer
+    /// before that one counts as missing, s: longer than a publisher's cache (1 s)
+    /// takes to be replayed to a subscriber that (re)joins.
+    pub silence_window_s: f64,
+    /// Longest silence of every bearer the model coasts through step by step, s;
+    /// beyond it the grid skips to the next data.
+    pub max_coast_s: f64,
+    /// A sample this far before the released slots, with a newer sequence number
+    /// than its bearer's last, means the clock jumped back: the grid starts again, s.
+    pub clock_jump_s: f64,
+}
+
+impl Default for SequencerParams {
+    fn default() -> Self {
+        Self {
+            // Ten batches of 10 at 1 kHz: beyond any scheduling delay on one host,
+            // short beside a 2 s throw.
+            reorder_window_s: 0.1,
+            silence_window_s: 2.0,
+            max_coast_s: 2.0,
+            clock_jump_s: 5.0,
+        }
+    }
+}
+
+impl SequencerParams {
+    pub fn validate(&self) -> Result<(), String> {
+        let check = |name: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("`{name}`: must be within {lo} to {hi} s, got {v}"))
+            }
+        };
+        check("sequencer.reorder_window_s", self.reorder_window_s, 0.0, 10.0)?;
+        check(
+            "sequencer.silence_window_s",
+            self.silence_window_s,
+            self.reorder_window_s,
+            60.0,
+        )?;
+        check("sequencer.max_coast_s", self.max_coast_s, 0.0, 60.0)?;
+        check("sequencer.clock_jump_s", self.clock_jump_s, 0.1, 3600.0)
+    }
+}
+
+/// What the sequencer hands the twin, in order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Released {
+    /// One instant: each bearer's sample, or `None` (a gap), at slot time `t_ns`.
+    Step { t_ns: i64, samples: Vec<Option<Sample>> },
+    /// Every bearer was silent for `slots` slots beyond the coasting limit; the grid
+    /// moved on to `t_ns`.
+    Skipped { slots: u64, t_ns: i64 },
+    /// A sample of bearer `bearer` (0-based) that came after its instant was
+    /// stepped: to be stored, not stepped.
+    Late { bearer: usize, sample: Sample },
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sequencer {
+    params: SequencerParams,
+    period_ns: f64,
+    /// Time of slot 0, ns; set by the first sample.
+    origin_ns: Option<i64>,
+    /// A time on the grid, kept over restarts so the grid's phase is the switch
+    /// clock's, not that of the first sample after a restart.
+    phase_ns: Option<i64>,
+    /// The next slot to release; `held[0]` is that slot.
+    next: i64,
+    held: VecDeque<Vec<Option<Sample>>>,
+    /// Per bearer, whether each of the last `HISTORY` released slots had its
+    /// sample: a late copy of a stepped sample is a duplicate.
+    stepped: Vec<Stepped>,
+    /// All-silent slots released in a row.
+    silent_run: u64,
+    /// Per bearer, the newest slot it has filled.
+    newest: Vec<i64>,
+    /// Samples at or before this time were stepped before a restart (a publisher's
+    /// cache replays them to the new subscriber): repeats.
+    #[serde(default)]
+    seen_until_ns: Option<i64>,
+    quality: Vec<BearerQuality>,
+}
+
+/// Released slots remembered for telling duplicates from late samples: 8 s at
+/// 1 kHz, longer than a publisher cache takes to recover a batch twice.
+const HISTORY: i64 = 8192;
+
+/// One bit per slot, in a ring of `HISTORY`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Stepped(Vec<u64>);
+
+impl Default for Stepped {
+    fn default() -> Self {
+        Self(vec![0; HISTORY as usize / 64])
+    }
+}
+
+impl Stepped {
+    fn index(slot: i64) -> (usize, u32) {
+        let i = slot.rem_euclid(HISTORY) as usize;
+        (i / 64, (i % 64) as u32)
+    }
+
+    fn get(&self, slot: i64) -> bool {
+        let (w, bit) = Self::index(slot);
+        self.0[w] >> bit & 1 == 1
+    }
+
+    fn set(&mut self, slot: i64, on: bool) {
+        let (w, bit) = Self::index(slot);
+        self.0[w] = self.0[w] & !(1 << bit) | u64::from(on) << bit;
+    }
+
+    fn clear(&mut self) {
+        self.0.iter_mut().for_each(|w| *w = 0);
+    }
+}
+
+impl Sequencer {
+    pub fn new(bearers: usize, sample_rate_hz: f64, params: SequencerParams) -> Self {
+        Self {
+            params,
+            period_ns: 1e9 / sample_rate_hz,
+            origin_ns: None,
+            phase_ns: None,
+            next: 0,
+            held: VecDeque::new(),
+            stepped: vec![Stepped::default(); bearers],
+            silent_run: 0,
+            newest: vec![i64::MIN; bearers],
+            seen_until_ns: None,
+            quality: vec![BearerQuality::default(); bearers],
+        }
+    }
+
+    pub fn bearers(&self) -> usize {
+        self.quality.len()
+    }
+
+    pub fn quality(&self) -> &[BearerQuality] {
+        &self.quality
+    }
+
+    fn slots(&self, s: f64) -> i64 {
+        (s * 1e9 / self.period_ns).round() as i64
+    }
+
+    fn slot_time(&self, slot: i64) -> i64 {
+        self.origin_ns.unwrap_or(0) + (slot as f64 * self.period_ns).round() as i64
+    }
+
+    /// Take bearer `b`'s (0-based) validated sample; what it releases goes to `out`.
+    pub fn push(&mut self, b: usize, s: Sample, out: &mut Vec<Released>) {
+        if b >= self.quality.len() {
+            return;
+        }
+        if self.seen_until_ns.is_some_and(|t| s.t_ns <= t) {
+            self.quality[b].duplicates += 1;
+            return;
+        }
+        let origin = match self.origin_ns {
+            Some(o) => o,
+            None => {
+                // On the phase of the grid before a restart, if there was one.
+                let o = match self.phase_ns {
+                    Some(phase) => {
+                        let k = ((s.t_ns - phase) as f64 / self.period_ns).round();
+                        phase + (k * self.period_ns).round() as i64
+                    }
+                    None => s.t_ns,
+                };
+                self.origin_ns = Some(o);
+                self.phase_ns = Some(o);
+                o
+            }
+        };
+        let slot = ((s.t_ns - origin) as f64 / self.period_ns).round() as i64;
+        let q = &mut self.quality[b];
+        // A publisher that restarted counts from the beginning again, later in time.
+        if q.last_seq.is_some_and(|last| s.seq < last) && q.last_t_ns.is_some_and(|t| s.t_ns > t) {
+            q.restarts += 1;
+            q.last_seq = None;
+        }
+        let newer_seq = q.last_seq.is_none_or(|last| s.seq > last);
+        if slot < self.next {
+            let behind_s = (self.next - slot) as f64 * self.period_ns * 1e-9;
+            if behind_s > self.params.clock_jump_s && newer_seq {
+                // The clock went back: release what is held and start a new grid here.
+                q.clock_jumps += 1;
+                self.flush(out);
+                self.origin_ns = None;
+                self.phase_ns = None;
+                self.next = 0;
+                self.stepped.iter_mut().for_each(Stepped::clear);
+                self.newest.iter_mut().for_each(|n| *n = i64::MIN);
+                return self.push(b, s, out);
+            }
+            let age = self.next - 1 - slot;
+            if age < HISTORY && self.stepped[b].get(slot) {
+                q.duplicates += 1;
+            } else {
+                q.late += 1;
+                q.samples += 1;
+                out.push(Released::Late { bearer: b, sample: s });
+            }
+            return;
+        }
+        // Far beyond everything held (a long silence of every bearer): release what
+        // is held, then the silence, so the sample lands a window ahead.
+        let window = self.slots(self.params.silence_window_s);
+        let silence = slot - window - (self.next + self.held.len() as i64);
+        if silence > self.coast_slots() {
+            self.release(true, out);
+            self.silence(silence as u64, out);
+        }
+        let i = (slot - self.next) as usize;
+        let n = self.quality.len();
+        if self.held.len() <= i {
+            self.held.resize(i + 1, vec![None; n]);
+        }
+        let q = &mut self.quality[b];
+        if self.held[i][b].is_some() {
+            q.duplicates += 1;
+            return;
+        }
+        if newer_seq {
+            q.last_seq = Some(s.seq);
+        }
+        q.last_t_ns = Some(q.last_t_ns.map_or(s.t_ns, |t| t.max(s.t_ns)));
+        q.samples += 1;
+        self.held[i][b] = Some(s);
+        self.newest[b] = self.newest[b].max(slot);
+        self.release(false, out);
+    }
+
+    /// Release every slot that is complete or out of the reorder window; with
+    /// `all`, everything held (shutdown, a checkpoint's end).
+    fn release(&mut self, all: bool, out: &mut Vec<Released>) {
+        let reorder = self.slots(self.params.reorder_window_s);
+        let silence = self.slots(self.params.silence_window_s);
+        loop {
+            let Some(front) = self.held.front() else { return };
+            let k = self.next;
+            let newest_all = k + self.held.len() as i64 - 1;
+            let known = front
+                .iter()
+                .zip(&self.newest)
+                .all(|(s, &newest)| s.is_some() || newest >= k + reorder || newest_all >= k + silence);
+            if !(known || all) {
+                return;
+            }
+            let samples = self.held.pop_front().unwrap_or_default();
+            let slot = self.next;
+            self.next += 1;
+            let silent = samples.iter().all(Option::is_none);
+            for (b, s) in samples.iter().enumerate() {
+                self.stepped[b].set(slot, s.is_some());
+                if s.is_none() {
+                    self.quality[b].missing += 1;
+                }
+            }
+            if silent {
+                self.silent_run += 1;
+                if self.silent_run > self.coast_slots() as u64 {
+                    // Skip to the next slot with any data.
+                    let skip = self
+                        .held
+                        .iter()
+                        .position(|s| s.iter().any(Option::is_some))
+                        .unwrap_or(self.held.len());
+                    self.held.drain(..skip);
+                    self.skip(skip as u64, 1, out);
+                    continue;
+                }
+            } else {
+                self.silent_run = 0;
+            }
+            out.push(Released::Step {
+                t_ns: self.slot_time(slot),
+                samples,
+            });
+        }
+    }
+
+    fn coast_slots(&self) -> i64 {
+        (self.params.max_coast_s * 1e9 / self.period_ns) as i64
+    }
+
+    /// `slots` slots past the last released, with nothing held, in which no bearer
+    /// sent anything: coasted through up to the limit, skipped beyond it.
+    fn silence(&mut self, slots: u64, out: &mut Vec<Released>) {
+        let n = self.quality.len();
+        let coast = (self.coast_slots() as u64).saturating_sub(self.silent_run).min(slots);
+        for _ in 0..coast {
+            let slot = self.next;
+            self.next += 1;
+            self.silent_run += 1;
+            for (q, st) in self.quality.iter_mut().zip(&mut self.stepped) {
+                q.missing += 1;
+                st.set(slot, false);
+            }
+            out.push(Released::Step {
+                t_ns: self.slot_time(slot),
+                samples: vec![None; n],
+            });
+        }
+        if slots > coast {
+            self.skip(slots - coast, 0, out);
+        }
+    }
+
+    /// Move the grid on by `slots` unstepped slots (plus `released` already counted
+    /// as missing when they were released) and say so.
+    fn skip(&mut self, slots: u64, released: u64, out: &mut Vec<Released>) {
+        self.next += slots as i64;
+        for q in &mut self.quality {
+            q.missing += slots;
+        }
+        let from = self.next - slots as i64;
+        for st in &mut self.stepped {
+            if slots >= HISTORY as u64 {
+                st.clear();
+            } else {
+                (from..self.next).for_each(|k| st.set(k, false));
+            }
+        }
+        out.push(Released::Skipped {
+            slots: slots + released,
+            t_ns: self.slot_time(self.next),
+        });
+    }
+
+    /// Release everything held, gaps and all: nothing held is lost at shutdown.
+    pub fn flush(&mut self, out: &mut Vec<Released>) {
+        self.release(true, out);
+    }
+
+    /// Start a new grid at the next sample (after a restart: the twin was down,
+    /// not the telemetry, so the time it missed is no gap of the switch's).
+    pub fn restart(&mut self) {
+        self.origin_ns = None;
+        self.next = 0;
+        self.held.clear();
+        self.stepped.iter_mut().for_each(Stepped::clear);
+        self.silent_run = 0;
+        self.newest.iter_mut().for_each(|n| *n = i64::MIN);
+    }
+
+    /// A time on the grid, for a checkpoint.
+    pub fn phase_ns(&self) -> Option<i64> {
+        self.phase_ns
+    }
+
+    /// The time of the last instant stepped, ns.
+    pub fn stepped_until_ns(&self) -> Option<i64> {
+        (self.next > 0)
+            .then(|| self.slot_time(self.next - 1))
+            .or(self.seen_until_ns)
+    }
+
+    /// Restore a checkpoint: quality counters, the grid's phase and what was
+    /// stepped already (the grid starts again at the next newer sample).
+    pub fn restore(&mut self, quality: &[BearerQuality], phase_ns: Option<i64>, stepped_until_ns: Option<i64>) {
+        if quality.len() == self.quality.len() {
+            self.quality = quality.to_vec();
+        }
+        self.restart();
+        self.phase_ns = phase_ns;
+        self.seen_until_ns = stepped_until_ns;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use repoint_api::DriveStatus;
+
+    use super::*;
+
+    const T0: i64 = 1_000_000_000_000;
+    const MS: i64 = 1_000_000;
+
+    fn sample(seq: u64, t_ns: i64) -> Sample {
+        Sample {
+            seq,
+            t_ns,
+            terminal_voltage_v: 0.0,
+            current_a: 0.0,
+            motor_speed_rad_s: 0.0,
+            motor_angle_rad: 0.0,
+            cam_angle_rad: 0.0,
+            motor_temperature_c: 20.0,
+            gearhead_temperature_c: 20.0,
+            supply_voltage_v: 110.0,
+            drive_status: DriveStatus::Idle,
+        }
+    }
+
+    fn seq2() -> Sequencer {
+        Sequencer::new(2, 1000.0, SequencerParams::default())
+    }
+
+    /// (slot time, which bearers present) of the steps released.
+    fn steps(out: &[Released]) -> Vec<(i64, Vec<bool>)> {
+        out.iter()
+            .filter_map(|r| match r {
+                Released::Step { t_ns, samples } => Some((*t_ns, samples.iter().map(Option::is_some).collect())),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn samples_of_one_instant_are_stepped_together_whatever_their_order_and_jitter() {
+        let mut s = seq2();
+        let mut out = Vec::new();
+        // Bearer 1 runs 10 samples ahead (a batch); bearer 2 jitters ±0.3 ms.
+        for k in 0..10 {
+            s.push(0, sample(k + 1, T0 + k as i64 * MS), &mut out);
+        }
+        assert!(out.is_empty(), "nothing is released until bearer 2 has the instant");
+        for k in 0..10 {
+            let jitter = if k % 2 == 0 { 300_000 } else { -300_000 };
+            s.push(1, sample(k + 1, T0 + k as i64 * MS + jitter), &mut out);
+        }
+        let st = steps(&out);
+        assert_eq!(st.len(), 10);
+        for (k, (t, present)) in st.iter().enumerate() {
+            assert_eq!(*t, T0 + k as i64 * MS);
+            assert_eq!(present, &vec![true, true]);
+        }
+    }
+
+    #[test]
+    fn a_missing_sample_is_a_gap_once_the_window_has_passed() {
+        let mut s = seq2();
+        let mut out = Vec::new();
+        for k in 0..300 {
+            s.push(0, sample(k + 1, T0 + k as i64 * MS), &mut out);
+            if k != 50 {
+                s.push(1, sample(k + 1, T0 + k as i64 * MS), &mut out);
+            }
+        }
+        let st = steps(&out);
+        assert_eq!(st.len(), 300, "complete instants after the gap are not held up");
+        assert_eq!(st[50].1, vec![true, false]);
+        assert_eq!(s.quality()[1].missing, 1);
+        // A bearer silent for good: the other goes on, a silence window behind.
+        let mut s = seq2();
+        let mut out = Vec::new();
+        for k in 0..3000 {
+            s.push(0, sample(k + 1, T0 + k as i64 * MS), &mut out);
+        }
+        assert_eq!(steps(&out).len(), 3000 - 2000);
+        assert!(steps(&out).iter().all(|(_, p)| p == &vec![true, false]));
+    }
+
+    #[test]
+    fn late_samples_are_handed_back_and_repeats_counted() {
+        let mut s = seq2();
+        let mut out = Vec::new();
+        for k in 0..400 {
+            s.push(0, sample(k + 1, T0 + k as i64 * MS), &mut out);
+            if k >= 10 {
+                s.push(1, sample(k + 1, T0 + k as i64 * MS), &mut out);
+            }
+        }
+        // Bearer 2's first ten samples arrive 390 ms late: stepped already.
+        out.clear();
+        for k in 0..10 {
+            s.push(1, sample(k + 1, T0 + k as i64 * MS), &mut out);
+        }
+        assert_eq!(
+            out.iter()
+                .filter(|r| matches!(r, Released::Late { bearer: 1, .. }))
+                .count(),
+            10
+        );
+        assert_eq!(s.quality()[1].late, 10);
+        // A repeat of a stepped sample is a duplicate, not late.
+        out.clear();
+        s.push(0, sample(399, T0 + 398 * MS), &mut out);
+        s.push(0, sample(390, T0 + 389 * MS), &mut out);
+        assert!(out.is_empty());
+        assert_eq!(s.quality()[0].duplicates, 2);
+    }
+
+    #[test]
+    fn a_long_silence_is_skipped_and_a_clock_jumping_back_starts_a_new_grid() {
+        let mut s = seq2();
+        let mut out = Vec::new();
+        let push_both = |s: &mut Sequencer, seq: u64, t: i64, out: &mut Vec<Released>| {
+            s.push(0, sample(seq, t), out);
+            s.push(1, sample(seq, t), out);
+        };
+        for k in 0..10 {
+            push_both(&mut s, k + 1, T0 + k as i64 * MS, &mut out);
+        }
+        // An hour of silence, then data again.
+        for k in 0..200 {
+            push_both(&mut s, 11 + k, T0 + 3600 * 1000 * MS + k as i64 * MS, &mut out);
+        }
+        let skipped: u64 = out
+            .iter()
+            .map(|r| {
+                if let Released::Skipped { slots, .. } = r {
+                    *slots
+                } else {
+                    0
+                }
+            })
+            .sum();
+        assert!(skipped > 3_590_000, "{skipped}");
+        assert!(steps(&out).len() <= 2_000 + 210, "the silence is not stepped through");
+        // The clock goes back 10 s: a new grid, nothing taken as late.
+        out.clear();
+        for k in 0..20 {
+            push_both(&mut s, 300 + k, T0 + 3590 * 1000 * MS + k as i64 * MS, &mut out);
+        }
+        assert_eq!(s.quality()[0].clock_jumps, 1);
+        assert_eq!(s.quality()[0].late, 0);
+        s.flush(&mut out);
+        assert_eq!(steps(&out).iter().filter(|(_, p)| p == &vec![true, true]).count(), 20);
+    }
+}

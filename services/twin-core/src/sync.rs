@@ -1,0 +1,145 @@
+//! The synchroniser: the twin's plant model advanced by the measured terminal
+//! voltages, one aligned instant at a time, with the estimator learning each
+//! bearer's condition from the measurements and pulling the model's state onto them.
+//!
+//! A bearer with no sample at an instant goes on from the model's own prediction
+//! on its last measured voltage, for at most `HOLD_INPUT_S`; after that its bridge
+//! is taken as open (a drive left at a throw's voltage for seconds would run the
+//! model's cam into its stop). The estimator skips it and widens its uncertainty.
+
+use repoint_api::{DriveStatus, Sample};
+use repoint_estimator::{EstimatorParams, SwitchEstimator};
+use repoint_plant::condition::Condition;
+use repoint_plant::sim::StateCorrection;
+use repoint_plant::{ParamError, Switch, SwitchSim};
+
+use crate::records::{ModelValues, TelemetryRow};
+
+/// Time constant of the residual RMS, s.
+const RESIDUAL_TAU_S: f64 = 1.0;
+/// Longest a missing bearer's last voltage is held, s.
+const HOLD_INPUT_S: f64 = 0.1;
+
+pub struct Synchroniser {
+    pub sim: SwitchSim,
+    pub estimator: SwitchEstimator,
+    dt_s: f64,
+    store_key: i64,
+    /// The last sample of each bearer, and the steps since it.
+    pub last: Vec<Option<Sample>>,
+    since_last: Vec<u64>,
+    voltages: Vec<Option<f64>>,
+    corrections: Vec<StateCorrection>,
+    /// Exponentially weighted mean square of model minus measured: current, speed,
+    /// cam angle.
+    pub residual_ms: Vec<[f64; 3]>,
+}
+
+impl Synchroniser {
+    pub fn new(switch: Switch, params: &EstimatorParams, dt_s: f64, store_key: i64) -> Result<Self, ParamError> {
+        let n = switch.bearers.len();
+        Ok(Self {
+            estimator: SwitchEstimator::new(&switch, params.clone(), dt_s)?,
+            sim: SwitchSim::new(switch.clone(), &switch.all_bearers(), dt_s)?,
+            dt_s,
+            store_key,
+            last: vec![None; n],
+            since_last: vec![0; n],
+            voltages: vec![None; n],
+            corrections: Vec::with_capacity(n),
+            residual_ms: vec![[0.0; 3]; n],
+        })
+    }
+
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+
+    /// Take the working set (0-based bearers) the drives report.
+    pub fn set_working(&mut self, working: &[usize]) {
+        if !working.is_empty() && working != self.sim.supports().working {
+            // Both accept any non-empty subset of the switch's bearers.
+            let _ = self.sim.set_working(working);
+            let _ = self.estimator.set_working(working);
+        }
+    }
+
+    /// One aligned instant: predict with the measured voltages, then correct;
+    /// the rows to store go to `rows`.
+    pub fn step(&mut self, samples: &[Option<Sample>], rows: &mut Vec<TelemetryRow>) {
+        let hold_steps = (HOLD_INPUT_S / self.dt_s) as u64;
+        for (b, s) in samples.iter().enumerate() {
+            let input = match s {
+                Some(s) => {
+                    self.last[b] = Some(*s);
+                    self.since_last[b] = 0;
+                    Some(*s)
+                }
+                None => {
+                    self.since_last[b] += 1;
+                    self.last[b].filter(|_| self.since_last[b] <= hold_steps)
+                }
+            };
+            // A bridge that is off is an open circuit, not zero volts.
+            self.voltages[b] = input
+                .filter(|s| matches!(s.drive_status, DriveStatus::Running | DriveStatus::CurrentLimit))
+                .map(|s| f64::from(s.terminal_voltage_v));
+        }
+        self.sim.step_with_voltages(&self.voltages);
+        let alpha = self.dt_s / RESIDUAL_TAU_S;
+        for (b, s) in samples.iter().enumerate() {
+            let Some(s) = s else { continue };
+            let state = &self.sim.bearers()[b];
+            let errs = [
+                state.motor.current_a - f64::from(s.current_a),
+                state.motor.speed_rad_s - f64::from(s.motor_speed_rad_s),
+                state.cam_angle_rad - f64::from(s.cam_angle_rad),
+            ];
+            for (ms, e) in self.residual_ms[b].iter_mut().zip(errs) {
+                *ms += alpha * (e * e - *ms);
+            }
+            rows.push(TelemetryRow {
+                switch_key: self.store_key,
+                bearer: b as u8 + 1,
+                sample: *s,
+                model: Some(ModelValues {
+                    current_a: state.motor.current_a,
+                    motor_speed_rad_s: state.motor.speed_rad_s,
+                    cam_angle_rad: state.cam_angle_rad,
+                    cam_torque_nm: self.sim.outputs()[b].cam_torque_nm,
+                }),
+            });
+        }
+        // The model predicted; now the estimator learns from the measurements and
+        // pulls the model's state onto them.
+        self.estimator.step(samples);
+        self.estimator
+            .correct(samples, self.sim.bearers(), &mut self.corrections);
+        for (b, c) in self.corrections.iter().enumerate() {
+            self.sim.correct(b, c);
+        }
+    }
+
+    /// A throw was judged: give the model the condition estimated.
+    pub fn feed_back_condition(&mut self) {
+        for (b, e) in self.estimator.estimates().iter().enumerate() {
+            let c = Condition {
+                friction_factor: e.friction_factor.clamp(0.1, 100.0),
+                resistance_factor: e.resistance_factor.clamp(0.5, 10.0),
+                ..*self.sim.condition(b)
+            };
+            // Within the clamps the condition is valid.
+            let _ = self.sim.set_condition(b, c);
+        }
+    }
+
+    /// A row for a sample that came too late to be stepped: stored, with no model.
+    pub fn late_row(&self, bearer: usize, sample: Sample) -> TelemetryRow {
+        TelemetryRow {
+            switch_key: self.store_key,
+            bearer: bearer as u8 + 1,
+            sample,
+            model: None,
+        }
+    }
+}

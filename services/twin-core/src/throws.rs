@@ -1,0 +1,393 @@
+//! Throws as the data shows them: started by a drive running or by the switch's
+//! `throw_commanded`, ended by the cams locking at the far end, by the drives
+//! stopping, by the cams turning back mid-stroke, by a command that moves nothing,
+//! or by the telemetry of every bearer going silent.
+//!
+//! Each step gives the aligned samples (`None`: a gap). A gap is never evidence
+//! that the drives stopped: only steps with samples count towards ending a throw.
+
+use std::f64::consts::{FRAC_PI_2, PI};
+
+use repoint_api::{DriveStatus, Position, Sample};
+use repoint_estimator::{ThrowDirection, ThrowOutcome};
+use serde::{Deserialize, Serialize};
+
+use crate::records::{ThrowBearer, ThrowRecord};
+
+/// Steps with samples and every drive idle that end a throw short of the far end.
+const END_IDLE_STEPS: u32 = 20;
+/// A cam this close to the far end's angle is there, rad (the end stops' give
+/// under the rail's load is about 0.01).
+const AT_END_RAD: f64 = 0.05;
+/// The cams turning back this far from the furthest they reached is a reversal,
+/// rad: beyond the cam's own settling and any rack backlash seen at the cam.
+const REVERSAL_RAD: f64 = 0.2;
+/// A commanded throw with no motion for this long did not move, s: drives start
+/// within milliseconds of a command.
+const NO_MOTION_S: f64 = 1.0;
+/// Motor speed that shows which way a throw first seen mid-stroke is going, rad/s
+/// (a 2 s throw runs the motor at up to some 150).
+const MOVING_MOTOR_RAD_S: f64 = 10.0;
+/// Cam travel that counts as motion, rad.
+const MOTION_RAD: f64 = 0.02;
+/// A `throw_commanded` belongs to the throw the telemetry shows starting within
+/// this window around it, ns (events and telemetry travel separately).
+pub const COMMAND_WINDOW_NS: i64 = 2_000_000_000;
+
+/// A throw the switch reported commanding (`throw_commanded` event).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Commanded {
+    pub t_ns: i64,
+    pub to: Position,
+    pub request_id: Option<String>,
+}
+
+/// A throw under way.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActiveThrow {
+    pub started_ns: i64,
+    pub direction: ThrowDirection,
+    pub start_cam_rad: f64,
+    pub command: Option<Commanded>,
+    /// Whether a drive has run (a commanded throw may not have started yet).
+    pub driven: bool,
+    /// Furthest travel along the throw's direction, rad.
+    pub furthest_rad: f64,
+    pub idle_steps: u32,
+    /// Steps, and per bearer: steps without a sample, and whether it was ever out
+    /// of the working set.
+    pub steps: u64,
+    pub missing: Vec<u64>,
+    pub out_of_service: Vec<bool>,
+    pub peak_current_a: Vec<f64>,
+    pub energy_j: Vec<f64>,
+    pub peak_model_cam_torque_nm: Vec<f64>,
+}
+
+/// A throw that ended, with what it showed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ended {
+    pub throw: ActiveThrow,
+    pub outcome: ThrowOutcome,
+    pub ended_ns: i64,
+    pub end_cam_rad: f64,
+}
+
+impl Ended {
+    pub fn missing_fraction(&self, b: usize) -> f64 {
+        self.throw
+            .missing
+            .get(b)
+            .map_or(0.0, |&m| m as f64 / self.throw.steps.max(1) as f64)
+    }
+
+    pub fn record(&self, site: &str, switch: &str, detection: Option<(i64, Position, bool)>) -> ThrowRecord {
+        let a = &self.throw;
+        let forward = a.direction == ThrowDirection::NormalToReverse;
+        ThrowRecord {
+            site: site.into(),
+            switch: switch.into(),
+            started_ns: a.started_ns,
+            ended_ns: self.ended_ns,
+            direction: if forward {
+                "normal_to_reverse"
+            } else {
+                "reverse_to_normal"
+            }
+            .into(),
+            outcome: self.outcome,
+            duration_s: (self.ended_ns - a.started_ns) as f64 * 1e-9,
+            locked: self.outcome == ThrowOutcome::Locked,
+            detected_locked: detection
+                .filter(|d| d.0 >= a.started_ns)
+                .map(|(_, p, locked)| locked && p == if forward { Position::Reverse } else { Position::Normal }),
+            commanded_ns: a.command.as_ref().map(|c| c.t_ns),
+            request_id: a.command.as_ref().and_then(|c| c.request_id.clone()),
+            peak_current_a: a.peak_current_a.iter().copied().fold(0.0, f64::max),
+            electrical_energy_j: a.energy_j.iter().sum(),
+            bearers: (0..a.missing.len())
+                .map(|b| ThrowBearer {
+                    bearer: b as u8 + 1,
+                    peak_current_a: a.peak_current_a[b],
+                    electrical_energy_j: a.energy_j[b],
+                    peak_model_cam_torque_nm: a.peak_model_cam_torque_nm[b],
+                    missing_fraction: self.missing_fraction(b),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// What the detector reports from one step.
+#[derive(Debug, Default, PartialEq)]
+pub struct Transitions {
+    pub ended: Option<Ended>,
+    pub started: Option<ThrowDirection>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ThrowDetector {
+    bearers: usize,
+    active: Option<ActiveThrow>,
+    /// The last `throw_commanded` not yet matched to a throw.
+    command: Option<Commanded>,
+    /// Mean cam angle at the last step with samples, rad, and whether every bearer
+    /// has been silent since.
+    last_cam_rad: Option<f64>,
+    silent: bool,
+}
+
+fn direction_to(to: Position, cam_rad: f64) -> ThrowDirection {
+    match to {
+        Position::Reverse => ThrowDirection::NormalToReverse,
+        Position::Normal => ThrowDirection::ReverseToNormal,
+        Position::Moving | Position::Lost => direction_from(cam_rad),
+    }
+}
+
+/// The way a throw from `cam_rad` goes: towards the far end.
+fn direction_from(cam_rad: f64) -> ThrowDirection {
+    if cam_rad < FRAC_PI_2 {
+        ThrowDirection::NormalToReverse
+    } else {
+        ThrowDirection::ReverseToNormal
+    }
+}
+
+fn travel(dir: ThrowDirection, start_rad: f64, cam_rad: f64) -> f64 {
+    match dir {
+        ThrowDirection::NormalToReverse => cam_rad - start_rad,
+        ThrowDirection::ReverseToNormal => start_rad - cam_rad,
+    }
+}
+
+fn target(dir: ThrowDirection) -> f64 {
+    match dir {
+        ThrowDirection::NormalToReverse => PI,
+        ThrowDirection::ReverseToNormal => 0.0,
+    }
+}
+
+/// What the detector needs of the model at a step, per bearer.
+pub struct ModelAt<'a> {
+    pub working: &'a [usize],
+    pub cam_torque_nm: &'a dyn Fn(usize) -> f64,
+}
+
+impl ThrowDetector {
+    pub fn new(bearers: usize) -> Self {
+        Self {
+            bearers,
+            active: None,
+            command: None,
+            last_cam_rad: None,
+            silent: false,
+        }
+    }
+
+    pub fn active(&self) -> Option<&ActiveThrow> {
+        self.active.as_ref()
+    }
+
+    /// The switch reported a throw commanded.
+    pub fn commanded(&mut self, c: Commanded) {
+        // The throw may already be under way in the telemetry.
+        if let Some(a) = &mut self.active
+            && a.command.is_none()
+            && (c.t_ns - a.started_ns).abs() < COMMAND_WINDOW_NS
+        {
+            a.command = Some(c);
+            return;
+        }
+        self.command = Some(c);
+    }
+
+    /// After a restart the twin was down, not the switch: a throw it was following
+    /// cannot be judged (its middle is unseen), nor counted against the telemetry.
+    pub fn abandon(&mut self) {
+        self.active = None;
+        self.last_cam_rad = None;
+        self.silent = false;
+    }
+
+    fn start(&mut self, t_ns: i64, cam_rad: f64, command: Option<Commanded>, driven: bool) -> ThrowDirection {
+        self.start_moving(t_ns, cam_rad, 0.0, command, driven)
+    }
+
+    /// Start a throw; the motor speed tells its direction when it is first seen
+    /// mid-stroke (after a restart), where the cam's half does not (the cam turns
+    /// the way the motor does).
+    fn start_moving(
+        &mut self,
+        t_ns: i64,
+        cam_rad: f64,
+        motor_speed_rad_s: f64,
+        command: Option<Commanded>,
+        driven: bool,
+    ) -> ThrowDirection {
+        let direction = match &command {
+            Some(c) => direction_to(c.to, cam_rad),
+            None if motor_speed_rad_s.abs() > MOVING_MOTOR_RAD_S => {
+                if motor_speed_rad_s > 0.0 {
+                    ThrowDirection::NormalToReverse
+                } else {
+                    ThrowDirection::ReverseToNormal
+                }
+            }
+            None => direction_from(cam_rad),
+        };
+        let n = self.bearers;
+        self.active = Some(ActiveThrow {
+            started_ns: t_ns,
+            direction,
+            start_cam_rad: cam_rad,
+            command,
+            driven,
+            furthest_rad: 0.0,
+            idle_steps: 0,
+            steps: 0,
+            missing: vec![0; n],
+            out_of_service: vec![false; n],
+            peak_current_a: vec![0.0; n],
+            energy_j: vec![0.0; n],
+            peak_model_cam_torque_nm: vec![0.0; n],
+        });
+        direction
+    }
+
+    fn end(&mut self, outcome: ThrowOutcome, ended_ns: i64, end_cam_rad: f64) -> Option<Ended> {
+        self.active.take().map(|throw| Ended {
+            throw,
+            outcome,
+            ended_ns,
+            end_cam_rad,
+        })
+    }
+
+    /// Every bearer was silent for `slots` steps past the coasting limit: a throw
+    /// under way is over, unseen.
+    pub fn skipped(&mut self, slots: u64, t_ns: i64) -> Transitions {
+        self.silent = true;
+        let Some(a) = &mut self.active else {
+            return Transitions::default();
+        };
+        a.steps += slots;
+        a.missing.iter_mut().for_each(|m| *m += slots);
+        let cam = a.start_cam_rad
+            + a.furthest_rad
+                * if a.direction == ThrowDirection::NormalToReverse {
+                    1.0
+                } else {
+                    -1.0
+                };
+        Transitions {
+            ended: self.end(ThrowOutcome::Incomplete, t_ns, cam),
+            started: None,
+        }
+    }
+
+    /// One aligned step at `t_ns` (`dt_s` long) with the model's values after it.
+    pub fn step(&mut self, t_ns: i64, dt_s: f64, samples: &[Option<Sample>], model: &ModelAt<'_>) -> Transitions {
+        let mut tr = Transitions::default();
+        let present: Vec<&Sample> = samples.iter().flatten().collect();
+        let driving = present
+            .iter()
+            .any(|s| matches!(s.drive_status, DriveStatus::Running | DriveStatus::CurrentLimit));
+        let cam = (!present.is_empty())
+            .then(|| present.iter().map(|s| f64::from(s.cam_angle_rad)).sum::<f64>() / present.len() as f64);
+
+        // The telemetry came back after every bearer was silent, with the cams
+        // moved: a throw happened unseen.
+        if let (Some(now), Some(before), true, None) = (cam, self.last_cam_rad, self.silent, &self.active)
+            && (now - before).abs() > FRAC_PI_2
+        {
+            let command = self.command.take();
+            self.start(t_ns, before, command, true);
+            tr.ended = self.end(ThrowOutcome::Incomplete, t_ns, now);
+            if let Some(e) = &mut tr.ended {
+                e.throw.steps = 1;
+                e.throw.missing.iter_mut().for_each(|m| *m = 1);
+            }
+        }
+
+        if self.active.is_none() {
+            let due = self.command.as_ref().is_some_and(|c| c.t_ns <= t_ns);
+            if driving || due {
+                let command = self.command.take_if(|c| (t_ns - c.t_ns).abs() < COMMAND_WINDOW_NS);
+                let from = cam.or(self.last_cam_rad).unwrap_or(0.0);
+                let speed = (!present.is_empty()).then(|| {
+                    present.iter().map(|s| f64::from(s.motor_speed_rad_s)).sum::<f64>() / present.len() as f64
+                });
+                tr.started = Some(self.start_moving(t_ns, from, speed.unwrap_or(0.0), command, driving));
+            }
+        }
+        if let Some(c) = cam {
+            self.last_cam_rad = Some(c);
+            self.silent = false;
+        } else {
+            self.silent = true;
+        }
+        let Some(a) = &mut self.active else { return tr };
+        a.steps += 1;
+        for (b, s) in samples.iter().enumerate() {
+            if !model.working.contains(&b) {
+                a.out_of_service[b] = true;
+            }
+            let Some(s) = s else {
+                a.missing[b] += 1;
+                continue;
+            };
+            a.peak_current_a[b] = a.peak_current_a[b].max(f64::from(s.current_a).abs());
+            a.energy_j[b] += f64::from(s.terminal_voltage_v) * f64::from(s.current_a) * dt_s;
+            a.peak_model_cam_torque_nm[b] = a.peak_model_cam_torque_nm[b].max((model.cam_torque_nm)(b).abs());
+        }
+        let Some(cam) = cam else { return tr }; // a gap says nothing of the motion
+        let travelled = travel(a.direction, a.start_cam_rad, cam);
+        a.driven |= driving;
+        a.furthest_rad = a.furthest_rad.max(travelled);
+        a.idle_steps = if driving { 0 } else { a.idle_steps + 1 };
+        let at_end = present
+            .iter()
+            .all(|s| (f64::from(s.cam_angle_rad) - target(a.direction)).abs() < AT_END_RAD);
+
+        let outcome = if !a.driven && a.furthest_rad < MOTION_RAD {
+            // Commanded, not moving yet: give the drives time to start.
+            let waited_s = (t_ns - a.started_ns) as f64 * 1e-9;
+            (waited_s > NO_MOTION_S).then_some(ThrowOutcome::DidNotMove)
+        } else if at_end && !driving {
+            Some(ThrowOutcome::Locked)
+        } else if a.furthest_rad - travelled > REVERSAL_RAD {
+            Some(ThrowOutcome::Reversed)
+        } else if a.idle_steps >= END_IDLE_STEPS {
+            Some(if at_end {
+                ThrowOutcome::Locked
+            } else {
+                ThrowOutcome::NotLocked
+            })
+        } else {
+            None
+        };
+        let Some(outcome) = outcome else { return tr };
+        let ended_ns = if outcome == ThrowOutcome::NotLocked {
+            t_ns - (f64::from(END_IDLE_STEPS) * dt_s * 1e9) as i64
+        } else {
+            t_ns
+        };
+        tr.ended = self.end(outcome, ended_ns, cam);
+        if outcome == ThrowOutcome::Reversed && driving {
+            // Turned back under power: a new throw the other way, from here.
+            let command = self.command.take_if(|c| (t_ns - c.t_ns).abs() < COMMAND_WINDOW_NS);
+            let dir = self.start(t_ns, cam, command, true);
+            if let Some(a) = &mut self.active {
+                // Towards where it is now heading, whatever the cam's half.
+                a.direction = match tr.ended.as_ref().map(|e| e.throw.direction) {
+                    Some(ThrowDirection::NormalToReverse) => ThrowDirection::ReverseToNormal,
+                    Some(ThrowDirection::ReverseToNormal) => ThrowDirection::NormalToReverse,
+                    None => dir,
+                };
+                tr.started = Some(a.direction);
+            }
+        }
+        tr
+    }
+}

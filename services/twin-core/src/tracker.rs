@@ -1,0 +1,103 @@
+//! The health tracker: each ended throw turned into what the monitor judges, live
+//! evidence (stuck sensors, tripped drives) as it changes, and the health that
+//! results.
+
+use repoint_estimator::health::{BearerThrow, HealthParams, ThrowMetrics};
+use repoint_estimator::{Channel, Health, Monitor, SwitchEstimator};
+
+use crate::throws::Ended;
+
+/// Bins of cam travel an obstruction's mean excess torque needs samples in.
+const EXCESS_MIN_SAMPLES: u32 = 20;
+
+pub struct HealthTracker {
+    pub monitor: Monitor,
+    stuck: Vec<[bool; 3]>,
+    tripped: Vec<bool>,
+    health: Health,
+}
+
+impl HealthTracker {
+    pub fn new(params: HealthParams, bearers: usize) -> Self {
+        let monitor = Monitor::new(params);
+        Self {
+            health: monitor.health(bearers),
+            monitor,
+            stuck: vec![[false; 3]; bearers],
+            tripped: vec![false; bearers],
+        }
+    }
+
+    pub fn health(&self) -> &Health {
+        &self.health
+    }
+
+    /// Take the live evidence: stuck channels from the estimator, drives the
+    /// switch reports tripped. True if health changed.
+    pub fn watch(&mut self, estimator: &SwitchEstimator, tripped: &[bool]) -> bool {
+        let mut changed = tripped != self.tripped.as_slice();
+        for (b, flags) in self.stuck.iter_mut().enumerate() {
+            let now = [Channel::Current, Channel::MotorSpeed, Channel::CamAngle].map(|c| estimator.bearer(b).stuck(c));
+            if now != *flags {
+                *flags = now;
+                changed = true;
+            }
+        }
+        if changed {
+            self.tripped = tripped.to_vec();
+            self.refresh_live();
+        }
+        changed
+    }
+
+    fn refresh_live(&mut self) {
+        self.monitor.live(&self.stuck, &self.tripped);
+        self.health = self.monitor.health(self.stuck.len());
+    }
+
+    /// A throw ended: judge what it showed.
+    pub fn judge(&mut self, e: &Ended, estimator: &mut SwitchEstimator) {
+        let stats = estimator.throw_ended();
+        let estimates = estimator.estimates();
+        let steps = e.throw.steps.max(1) as f64;
+        let supply = stats
+            .iter()
+            .find(|s| s.supply_samples > 0)
+            .map_or(0.0, |s| s.supply_sum_v / f64::from(s.supply_samples));
+        let bearers = stats
+            .iter()
+            .zip(&estimates)
+            .enumerate()
+            .map(|(b, (st, est))| BearerThrow {
+                working: !e.throw.out_of_service.get(b).copied().unwrap_or(false),
+                friction_factor: est.friction_factor,
+                load_factor: est.load_factor,
+                resistance_factor: est.resistance_factor,
+                flank_gap_m: st.flank_gap_m,
+                excess_peak: st.peak_excess(EXCESS_MIN_SAMPLES),
+                idle_fraction: f64::from(st.idle_steps) / steps,
+                missing_fraction: e.missing_fraction(b),
+            })
+            .collect();
+        self.monitor.on_throw(ThrowMetrics {
+            direction: e.throw.direction,
+            outcome: e.outcome,
+            supply_v: supply,
+            bearers,
+        });
+        self.health = self.monitor.health(self.stuck.len());
+    }
+
+    /// Maintenance was recorded: the baseline is learnt again.
+    pub fn maintenance(&mut self) {
+        self.monitor.maintenance();
+        self.refresh_live();
+    }
+
+    /// Resume a checkpoint's monitor under the configuration's thresholds.
+    pub fn restore(&mut self, mut monitor: Monitor) {
+        monitor.set_params(self.monitor.params.clone());
+        self.monitor = monitor;
+        self.refresh_live();
+    }
+}

@@ -1,0 +1,531 @@
+//! The twin on telemetry as a network delivers it: lost, bursty, late, reordered
+//! and repeated batches, bearers that drop out, publishers that restart, throws
+//! back to back, a one-bearer switch that trips, and twin restarts in every health
+//! state. In each, no cause is named that is not true; a true one is named.
+//!
+//! Emulated switches (the plant under its controller, sensors with noise,
+//! quantisation, jitter and ripple) feed the twin offline, as the service does.
+
+use std::collections::VecDeque;
+
+use repoint_api::TelemetryBatch;
+use repoint_emulator::EmulatedSwitch;
+use repoint_emulator::fleet::OFFLINE_EPOCH_NS;
+use repoint_emulator::rng::Rng;
+use repoint_emulator::scenario::{Fault, FaultKind};
+use repoint_emulator::sensors::SensorParams;
+use repoint_emulator::switch::Output;
+use repoint_estimator::{CauseKind, ThrowOutcome};
+use repoint_twin_core::{ThrowRecord, Twin, TwinConfig, TwinOutput};
+
+const S: i64 = 1_000_000_000;
+
+/// One emulated switch and its twin, with what the twin said along the way.
+struct Bench {
+    em: EmulatedSwitch,
+    twin: Twin,
+    preset: &'static str,
+    cfg: TwinConfig,
+    /// Every cause named at any time: kind, bearer, message, throw count.
+    named: Vec<(CauseKind, Option<u8>, String, u64)>,
+    throws: Vec<ThrowRecord>,
+    /// Start of each of the emulator's throws, switch time ns.
+    throw_starts: Vec<i64>,
+    t_ns: i64,
+    delayed: VecDeque<(i64, TelemetryBatch)>,
+    rows_late: u64,
+    rows: u64,
+    /// Every `n`th batch is delivered again `delay` ns after the first copy.
+    repeat: Option<(u64, i64)>,
+    repeated: u64,
+    batches: u64,
+    /// The last second of batches each bearer's publisher keeps (its cache).
+    cache: Vec<VecDeque<TelemetryBatch>>,
+}
+
+fn fault(kind: FaultKind, bearer: Option<u8>, start_throw: u32, magnitude: f64, duration_s: Option<f64>) -> Fault {
+    Fault {
+        switch: "sw-001".into(),
+        bearer,
+        kind,
+        start_throw,
+        ramp_throws: 0,
+        magnitude,
+        at_deg: None,
+        width_deg: None,
+        duration_s,
+        channel: None,
+    }
+}
+
+impl Bench {
+    fn new(preset: &'static str, faults: Vec<Fault>, interval_s: f64, seed: u64) -> Self {
+        let sw = repoint_plant::presets::preset(preset).expect("preset");
+        let cfg = TwinConfig::default();
+        let em = EmulatedSwitch::new(
+            "site-1".into(),
+            "sw-001".into(),
+            sw.clone(),
+            cfg.sample_rate_hz,
+            10,
+            SensorParams::default(),
+            faults,
+            seed,
+            interval_s,
+            0.5,
+            OFFLINE_EPOCH_NS,
+        )
+        .expect("emulator");
+        let twin = Twin::new("site-1", "sw-001", 0, sw, &cfg).expect("twin");
+        Self {
+            em,
+            twin,
+            preset,
+            cfg,
+            named: Vec::new(),
+            throws: Vec::new(),
+            throw_starts: Vec::new(),
+            t_ns: OFFLINE_EPOCH_NS,
+            delayed: VecDeque::new(),
+            rows_late: 0,
+            rows: 0,
+            repeat: None,
+            repeated: 0,
+            batches: 0,
+            cache: Vec::new(),
+        }
+    }
+
+    /// Switch time since the start of the emulator's current throw, s.
+    fn throw_elapsed_s(&self) -> f64 {
+        self.throw_starts
+            .last()
+            .map_or(-1.0, |&t| (self.t_ns - t) as f64 * 1e-9)
+    }
+
+    fn deliver(&mut self, b: &TelemetryBatch) {
+        let mut out = TwinOutput::default();
+        self.twin.ingest(b, &mut out).expect("a bearer of the switch");
+        self.take(out);
+    }
+
+    fn take(&mut self, out: TwinOutput) {
+        self.rows += out.rows.len() as u64;
+        self.rows_late += out.rows.iter().filter(|r| r.model.is_none()).count() as u64;
+        self.throws.extend(out.throws);
+        let h = self.twin.health();
+        for c in &h.causes {
+            if !self.named.iter().any(|n| n.0 == c.kind && n.1 == c.bearer) {
+                self.named.push((c.kind, c.bearer, c.message.clone(), h.throws_judged));
+            }
+        }
+    }
+
+    /// Run until the emulator has made `throws` throws and the last is over; every
+    /// batch passes `net`, which says when (switch time, ns) it arrives, or never.
+    fn run(&mut self, throws: u32, net: impl FnMut(&Bench, &mut TelemetryBatch) -> Option<i64>) {
+        self.run_until(
+            |b| b.em.throws() >= throws && !b.em.sim().is_throwing() && b.throw_elapsed_s() > 2.4,
+            throws,
+            net,
+        );
+    }
+
+    /// Run until `stop` (at most `throws` + 2 throws' time).
+    fn run_until(
+        &mut self,
+        stop: impl Fn(&Bench) -> bool,
+        throws: u32,
+        mut net: impl FnMut(&Bench, &mut TelemetryBatch) -> Option<i64>,
+    ) {
+        let mut out = Output::default();
+        let limit = self.t_ns + i64::from(throws + 2) * 4 * S;
+        loop {
+            let before = self.em.throws();
+            self.em.step(&mut out).expect("steps");
+            self.t_ns += S / 1000;
+            if self.em.throws() > before {
+                self.throw_starts.push(self.t_ns);
+            }
+            for e in &out.events {
+                self.twin.event(e);
+            }
+            for mut b in std::mem::take(&mut out.batches) {
+                self.batches += 1;
+                let i = usize::from(b.bearer) - 1;
+                if self.cache.len() <= i {
+                    self.cache.resize(i + 1, VecDeque::new());
+                }
+                self.cache[i].push_back(b.clone());
+                if self.cache[i].len() > 100 {
+                    self.cache[i].pop_front();
+                }
+                if let Some(at) = net(self, &mut b) {
+                    if let Some((n, delay)) = self.repeat
+                        && self.batches.is_multiple_of(n)
+                    {
+                        self.repeated += 1;
+                        self.arrive(at + delay, b.clone());
+                    }
+                    self.arrive(at, b);
+                }
+            }
+            while self.delayed.front().is_some_and(|(t, _)| *t <= self.t_ns) {
+                if let Some((_, b)) = self.delayed.pop_front() {
+                    self.deliver(&b);
+                }
+            }
+            out.clear();
+            if stop(self) || self.t_ns > limit {
+                break;
+            }
+        }
+    }
+
+    /// Deliver what is still on its way, and step through what the twin holds.
+    fn finish(&mut self) {
+        while let Some((_, b)) = self.delayed.pop_front() {
+            self.deliver(&b);
+        }
+        let mut out = TwinOutput::default();
+        self.twin.flush(&mut out);
+        self.take(out);
+    }
+
+    fn arrive(&mut self, at: i64, b: TelemetryBatch) {
+        let i = self.delayed.partition_point(|(t, _)| *t <= at);
+        self.delayed.insert(i, (at, b));
+    }
+
+    /// Restart the twin from its checkpoint; `kill`: what it held is lost.
+    fn restart(&mut self, kill: bool) {
+        let mut out = TwinOutput::default();
+        if !kill {
+            self.twin.flush(&mut out);
+        }
+        self.take(out);
+        let json = self
+            .twin
+            .checkpoint_json()
+            .expect("every piece of twin state serialises");
+        let sw = repoint_plant::presets::preset(self.preset).expect("preset");
+        let mut twin = Twin::new("site-1", "sw-001", 0, sw, &self.cfg).expect("twin");
+        twin.restore_json(&json).expect("restores");
+        self.twin = twin;
+    }
+
+    /// A restarted subscriber gets each publisher's cache, one bearer after another,
+    /// the last bearer first.
+    fn replay_caches(&mut self) {
+        let cached: Vec<TelemetryBatch> = self.cache.iter().rev().flatten().cloned().collect();
+        for b in &cached {
+            self.deliver(b);
+        }
+    }
+
+    /// Causes named other than those allowed.
+    fn wrong(&self, allowed: &[(CauseKind, Option<u8>)]) -> Vec<String> {
+        self.named
+            .iter()
+            .filter(|n| !allowed.contains(&(n.0, n.1)))
+            .map(|n| format!("{} (after {} judged)", n.2, n.3))
+            .collect()
+    }
+
+    fn named(&self, kind: CauseKind, bearer: Option<u8>) -> bool {
+        self.named.iter().any(|n| n.0 == kind && n.1 == bearer)
+    }
+
+    fn standing(&self) -> Vec<String> {
+        self.twin.health().causes.iter().map(|c| c.message.clone()).collect()
+    }
+}
+
+fn on_time(b: &Bench, _: &mut TelemetryBatch) -> Option<i64> {
+    Some(b.t_ns)
+}
+
+/// Throws of the emulator before faults and drop-outs start: skip 1, learn 6.
+const BASELINE: u32 = 7;
+
+fn missing(b: u8) -> (CauseKind, Option<u8>) {
+    (CauseKind::TelemetryMissing, Some(b))
+}
+
+#[test]
+fn healthy_telemetry_on_time_names_nothing_and_every_throw_is_judged() {
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 1);
+    b.run(16, on_time);
+    assert!(b.wrong(&[]).is_empty(), "{:?}", b.wrong(&[]));
+    assert_eq!(b.throws.len(), 16);
+    assert!(
+        b.throws.iter().all(|t| t.outcome == ThrowOutcome::Locked),
+        "{:?}",
+        b.throws
+    );
+    assert_eq!(b.twin.health().throws_judged, 16 - u64::from(BASELINE));
+    assert_eq!(b.rows_late, 0);
+}
+
+#[test]
+fn one_lost_batch_on_one_bearer_leaves_the_bearers_aligned() {
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 2);
+    let mut lost = false;
+    b.run(16, |b, batch| {
+        let mid_throw = b.em.throws() == 9 && b.throw_elapsed_s() > 0.6;
+        if batch.bearer == 2 && mid_throw && !lost {
+            lost = true;
+            return None;
+        }
+        Some(b.t_ns)
+    });
+    assert!(lost);
+    assert!(b.wrong(&[]).is_empty(), "{:?}", b.wrong(&[]));
+    let q = &b.twin.status().bearers[1].quality;
+    assert_eq!(q.missing, 10, "{q:?}");
+    assert_eq!(b.twin.status().bearers[0].quality.missing, 0);
+}
+
+#[test]
+fn random_and_bursty_batch_loss_names_at_most_missing_telemetry() {
+    for (loss, burst, seed) in [(0.01, false, 3), (0.05, false, 4), (0.01, true, 5)] {
+        let mut rng = Rng::new(seed);
+        let mut b = Bench::new("case-study-mainline", vec![], 2.5, seed);
+        b.run(18, |b, _| {
+            // Bursts: 0.3 s of every bearer lost every 7 s.
+            let t_s = (b.t_ns - OFFLINE_EPOCH_NS) as f64 * 1e-9;
+            let in_burst = burst && t_s.rem_euclid(7.0) < 0.3;
+            (!in_burst && rng.uniform() >= loss).then_some(b.t_ns)
+        });
+        let allowed = [missing(1), missing(2), missing(3)];
+        assert!(
+            b.wrong(&allowed).is_empty(),
+            "loss {loss}, burst {burst}: {:?}",
+            b.wrong(&allowed)
+        );
+        assert!(b.twin.health().throws_judged >= 6, "loss {loss}: {:?}", b.twin.health());
+    }
+}
+
+#[test]
+fn a_dropout_of_any_length_on_any_bearers_names_only_missing_telemetry() {
+    let sets: [&[u8]; 3] = [&[2], &[1, 3], &[1, 2, 3]];
+    for (i, bearers) in sets.into_iter().enumerate() {
+        for (k, d) in [0.01, 0.25, 1.0, 2.0].into_iter().enumerate() {
+            let mut b = Bench::new("case-study-mainline", vec![], 2.5, 10 + 10 * i as u64 + k as u64);
+            b.run(BASELINE + 5, |b, batch| {
+                let into = b.throw_elapsed_s();
+                let out = b.em.throws() == BASELINE + 2 && (0.4..0.4 + d).contains(&into);
+                (!(out && bearers.contains(&batch.bearer))).then_some(b.t_ns)
+            });
+            let allowed: Vec<_> = bearers.iter().map(|&n| missing(n)).collect();
+            let ctx = format!("{d} s on bearers {bearers:?}");
+            assert!(b.wrong(&allowed).is_empty(), "{ctx}: {:?}", b.wrong(&allowed));
+            // Long enough to matter (over a tenth of a throw): named on each of them.
+            if d >= 0.25 {
+                for &n in bearers {
+                    assert!(b.named(CauseKind::TelemetryMissing, Some(n)), "{ctx}: {:?}", b.named);
+                }
+            }
+            // The throws after it are judged normally: nothing stands at the end.
+            assert!(b.standing().is_empty(), "{ctx}: {:?}", b.standing());
+        }
+    }
+}
+
+#[test]
+fn reordering_within_the_window_loses_nothing_and_beyond_it_is_stored_late() {
+    let mut rng = Rng::new(21);
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 21);
+    // A fifth of the batches 30 ms late: within the 100 ms window.
+    b.run(12, |b, _| {
+        Some(b.t_ns + if rng.uniform() < 0.2 { 30_000_000 } else { 0 })
+    });
+    assert!(b.wrong(&[]).is_empty(), "{:?}", b.wrong(&[]));
+    for q in b.twin.status().bearers.iter().map(|s| s.quality.clone()) {
+        assert_eq!((q.missing, q.late), (0, 0), "{q:?}");
+    }
+
+    let mut rng = Rng::new(22);
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 22);
+    // One in a hundred batches 300 ms late: beyond the window, stored, not stepped.
+    b.run(12, |b, _| {
+        Some(b.t_ns + if rng.uniform() < 0.01 { 300_000_000 } else { 0 })
+    });
+    let allowed = [missing(1), missing(2), missing(3)];
+    assert!(b.wrong(&allowed).is_empty(), "{:?}", b.wrong(&allowed));
+    let late: u64 = b.twin.status().bearers.iter().map(|s| s.quality.late).sum();
+    assert!(late > 0);
+    assert_eq!(late, b.rows_late, "every late sample stored, without model values");
+}
+
+#[test]
+fn duplicates_and_a_publisher_restart_are_counted_and_name_nothing() {
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 31);
+    let restart_at = OFFLINE_EPOCH_NS + 20 * S;
+    // One batch in fifty recovered twice from a publisher cache, half a second on.
+    b.repeat = Some((50, S / 2));
+    b.run(14, on_time);
+    b.finish();
+    // Replay the copies (a publisher cache recovered twice) and a restarted
+    // publisher's renumbered batches into a fresh run of the same switch.
+    let mut b2 = Bench::new("case-study-mainline", vec![], 2.5, 31);
+    let mut seq_base = [0u64; 3];
+    b2.run(14, |b, batch| {
+        if batch.samples[0].t_ns >= restart_at {
+            let base = &mut seq_base[usize::from(batch.bearer) - 1];
+            if *base == 0 {
+                *base = batch.samples[0].seq - 1;
+            }
+            for s in &mut batch.samples {
+                s.seq -= *base;
+            }
+        }
+        Some(b.t_ns).filter(|_| batch.samples[0].seq > 0)
+    });
+    let dup: u64 = b.twin.status().bearers.iter().map(|s| s.quality.duplicates).sum();
+    assert_eq!(dup, 10 * b.repeated, "every repeated sample counted");
+    assert!(b.repeated > 50);
+    let restarts: u64 = b2.twin.status().bearers.iter().map(|s| s.quality.restarts).sum();
+    assert_eq!(restarts, 3, "one publisher restart seen on each bearer");
+    assert!(b.wrong(&[]).is_empty(), "{:?}", b.wrong(&[]));
+    assert!(b2.wrong(&[]).is_empty(), "{:?}", b2.wrong(&[]));
+}
+
+#[test]
+fn back_to_back_throws_are_each_judged() {
+    for interval in [2.0, 2.3] {
+        let mut b = Bench::new(
+            "case-study-mainline",
+            vec![fault(FaultKind::FrictionRise, Some(2), 10, 2.0, None)],
+            interval,
+            40,
+        );
+        b.run(15, on_time);
+        assert!(b.throws.len() >= 14, "{interval} s: {} throws", b.throws.len());
+        assert!(
+            b.wrong(&[(CauseKind::FrictionRise, Some(2))]).is_empty(),
+            "{interval} s: {:?}",
+            b.named
+        );
+        assert!(b.named(CauseKind::FrictionRise, Some(2)), "{interval} s: {:?}", b.named);
+    }
+}
+
+#[test]
+fn a_one_bearer_switch_that_trips_or_goes_silent_is_named() {
+    let mut b = Bench::new(
+        "lab-demonstrator",
+        vec![fault(FaultKind::BearerFailure, Some(1), BASELINE + 1, 1.0, None)],
+        2.5,
+        50,
+    );
+    b.run(BASELINE + 4, on_time);
+    assert!(b.named(CauseKind::NotContributing, Some(1)), "{:?}", b.named);
+    assert!(
+        b.wrong(&[(CauseKind::NotContributing, Some(1))]).is_empty(),
+        "{:?}",
+        b.named
+    );
+    assert!(
+        b.throws.iter().any(|t| t.outcome == ThrowOutcome::DidNotMove),
+        "{:?}",
+        b.throws.iter().map(|t| t.outcome).collect::<Vec<_>>()
+    );
+
+    let mut b = Bench::new("lab-demonstrator", vec![], 2.5, 51);
+    b.run(BASELINE + 4, |b, _| {
+        let out = b.em.throws() == BASELINE + 2 && (0.3..1.3).contains(&b.throw_elapsed_s());
+        (!out).then_some(b.t_ns)
+    });
+    assert!(b.named(CauseKind::TelemetryMissing, Some(1)), "{:?}", b.named);
+    assert!(b.wrong(&[missing(1)]).is_empty(), "{:?}", b.named);
+}
+
+#[test]
+fn a_restart_in_every_health_state_keeps_what_was_learnt_and_raises_nothing() {
+    // Learning, healthy and judged, a fault standing; stopped cleanly and killed.
+    for kill in [false, true] {
+        for restart_before in [3, 10] {
+            let mut b = Bench::new("case-study-mainline", vec![], 2.5, 60);
+            b.run(restart_before, on_time);
+            let before = b.twin.status();
+            b.restart(kill);
+            b.replay_caches();
+            assert_eq!(
+                b.twin.status().throws,
+                before.throws,
+                "{:#?}",
+                &b.throws[b.throws.len().saturating_sub(3)..]
+            );
+            assert_eq!(b.twin.health().baseline_throws, before.health.baseline_throws);
+            b.run(restart_before + 6, on_time);
+            assert!(
+                b.wrong(&[]).is_empty(),
+                "restart before {restart_before}, kill {kill}: {:?}",
+                b.named
+            );
+        }
+        // Mid-throw: the restored twin takes the throw up where the caches resume it.
+        let mut b = Bench::new("case-study-mainline", vec![], 2.5, 62);
+        b.run_until(|b| b.em.throws() == BASELINE + 2 && b.throw_elapsed_s() > 1.0, 20, on_time);
+        let before = b.twin.status().throws;
+        b.restart(kill);
+        b.replay_caches();
+        b.run(BASELINE + 5, on_time);
+        assert!(b.twin.status().throws >= before + 3, "kill {kill}");
+        assert!(b.wrong(&[]).is_empty(), "mid-throw restart, kill {kill}: {:?}", b.named);
+
+        let mut b = Bench::new(
+            "case-study-mainline",
+            vec![fault(FaultKind::FrictionRise, Some(3), BASELINE + 1, 2.0, None)],
+            2.5,
+            61,
+        );
+        b.run(BASELINE + 5, on_time);
+        assert!(!b.standing().is_empty(), "the fault is named before the restart");
+        let judged = b.twin.health().throws_judged;
+        b.restart(kill);
+        b.replay_caches();
+        assert_eq!(
+            b.twin.health().throws_judged,
+            judged,
+            "the baseline and its count survive"
+        );
+        assert!(
+            b.standing().iter().any(|m| m.contains("bearer 3")),
+            "still named right after the restart: {:?}",
+            b.standing()
+        );
+        b.run(BASELINE + 8, on_time);
+        assert!(
+            b.standing().iter().any(|m| m.contains("friction")),
+            "{:?}",
+            b.standing()
+        );
+        assert!(
+            b.wrong(&[(CauseKind::FrictionRise, Some(3))]).is_empty(),
+            "{:?}",
+            b.named
+        );
+    }
+}
+
+#[test]
+fn the_configuration_s_settings_win_over_a_restored_checkpoint() {
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 70);
+    b.run(4, on_time);
+    let json = b.twin.checkpoint_json().expect("serialises");
+    let mut cfg = TwinConfig::default();
+    cfg.health.baseline_throws = 3;
+    cfg.health.friction_ratio = [1.2, 1.5];
+    let sw = repoint_plant::presets::case_study();
+    let mut twin = Twin::new("site-1", "sw-001", 0, sw, &cfg).expect("twin");
+    twin.restore_json(&json).expect("restores");
+    assert_eq!(twin.health().baseline_needed, 3);
+    let restored: serde_json::Value = serde_json::from_str(&twin.checkpoint_json().expect("serialises")).expect("json");
+    assert_eq!(
+        restored["monitor"]["params"]["friction_ratio"],
+        serde_json::json!([1.2, 1.5])
+    );
+}
