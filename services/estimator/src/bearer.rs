@@ -481,6 +481,7 @@ impl BearerEstimator {
             } else if !self.flank_gap_seen[d] {
                 self.flank_gap[d].reset([gap], [FLANK_GAP_NOISE_M]);
                 self.flank_gap_seen[d] = true;
+                self.flank_gap_outliers[d] = 0;
             }
         }
         Some(t)
@@ -536,4 +537,48 @@ impl BearerEstimator {
 
 fn sq(x: f64) -> f64 {
     x * x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A throw normal to reverse whose flank gap measures `gap_m`.
+    fn throw_with_gap(e: &mut BearerEstimator, gap_m: f64) -> Option<f64> {
+        e.throw_started(ThrowDirection::NormalToReverse);
+        if let Some(t) = &mut e.throw {
+            t.lead_sum_m = [gap_m * 100.0, 0.0];
+            t.lead_samples = [100, 100];
+        }
+        e.throw_ended().and_then(|t| t.flank_gap_m)
+    }
+
+    #[test]
+    fn the_flank_gap_wanders_by_its_setting_and_takes_a_step_change_after_two_throws() {
+        let p = EstimatorParams {
+            flank_gap_var_per_throw_m2: 4e-10,
+            ..EstimatorParams::default()
+        };
+        let mut e = BearerEstimator::new(&p);
+        assert_eq!(throw_with_gap(&mut e, 1e-3), Some(1e-3));
+        let var = |e: &BearerEstimator| e.flank_gap[0].sigma(0).powi(2);
+        let v0 = var(&e);
+        // A throw that does not see both flanks: only the random walk.
+        e.throw_started(ThrowDirection::NormalToReverse);
+        let _ = e.throw_ended();
+        assert!((var(&e) - v0 - 4e-10).abs() < 1e-15, "{} -> {}", v0, var(&e));
+        // A tooth broken: 1 mm more. Refused once as an outlier, then taken.
+        throw_with_gap(&mut e, 2e-3);
+        assert!(e.estimates().flank_gap_m[0].is_some_and(|g| g < 1.2e-3));
+        throw_with_gap(&mut e, 2e-3);
+        let g = e.estimates().flank_gap_m[0].expect("estimated");
+        assert!((g - 2e-3).abs() < 1e-5, "{g}");
+        // The setting applies to a restored estimator too.
+        let mut restored = e.clone();
+        restored.apply_params(&EstimatorParams::default());
+        let before = var(&restored);
+        restored.throw_started(ThrowDirection::NormalToReverse);
+        let _ = restored.throw_ended();
+        assert!((var(&restored) - before - EstimatorParams::default().flank_gap_var_per_throw_m2).abs() < 1e-15);
+    }
 }

@@ -90,9 +90,14 @@ impl SwitchEstimator {
         }
         self.switch.load_state_into(&self.supports, &self.cams, &mut self.load);
         // The rail couples the bearers: with one working bearer's cam unmeasured at
-        // this instant the rail's static torque on every cam is unknown, so no
-        // bearer's drivetrain equation is used (its armature equation still is).
-        let rail_known = self.supports.working.iter().all(|&b| samples[b].is_some());
+        // this instant (no sample, or its cam sensor stuck) the rail's static torque
+        // on every cam is unknown, so no bearer's drivetrain equation is used (its
+        // armature equation still is).
+        let rail_known = self
+            .supports
+            .working
+            .iter()
+            .all(|&b| samples[b].is_some() && !self.bearers[b].stuck(Channel::CamAngle));
         let loaded = |b: usize| samples[b].is_some_and(|s| f64::from(s.current_a).abs() > LOADED_CURRENT_A);
         for (b, s) in samples.iter().enumerate() {
             let Some(s) = s else {

@@ -370,7 +370,10 @@ impl Twin {
     fn process(&mut self, released: &mut Vec<Released>, out: &mut TwinOutput) {
         for r in released.drain(..) {
             match r {
-                Released::Step { t_ns, samples } => self.step(t_ns, &samples, out),
+                Released::Step { t_ns, samples } => {
+                    self.step(t_ns, &samples, out);
+                    self.seq.recycle(samples);
+                }
                 Released::Skipped { slots, t_ns } => {
                     // Derivatives may not span the silence.
                     let none = vec![None; self.bearers()];

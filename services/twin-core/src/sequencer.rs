@@ -108,12 +108,18 @@ pub struct Sequencer {
     silent_run: u64,
     /// Per bearer, the newest slot it has filled.
     newest: Vec<i64>,
+    /// Slot vectors handed back after stepping, for reuse (no allocation per instant).
+    #[serde(skip)]
+    spare: Vec<Vec<Option<Sample>>>,
     /// Samples at or before this time were stepped before a restart (a publisher's
     /// cache replays them to the new subscriber): repeats.
     #[serde(default)]
     seen_until_ns: Option<i64>,
     quality: Vec<BearerQuality>,
 }
+
+/// Slot vectors kept for reuse: more than a batch's worth per bearer.
+const SPARE_SLOTS: usize = 64;
 
 /// Released slots remembered for telling duplicates from late samples: 8 s at
 /// 1 kHz, longer than a publisher cache takes to recover a batch twice.
@@ -162,6 +168,7 @@ impl Sequencer {
             stepped: vec![Stepped::default(); bearers],
             silent_run: 0,
             newest: vec![i64::MIN; bearers],
+            spare: Vec::new(),
             seen_until_ns: None,
             quality: vec![BearerQuality::default(); bearers],
         }
@@ -249,8 +256,11 @@ impl Sequencer {
         }
         let i = (slot - self.next) as usize;
         let n = self.quality.len();
-        if self.held.len() <= i {
-            self.held.resize(i + 1, vec![None; n]);
+        while self.held.len() <= i {
+            let mut slot = self.spare.pop().unwrap_or_default();
+            slot.clear();
+            slot.resize(n, None);
+            self.held.push_back(slot);
         }
         let q = &mut self.quality[b];
         if self.held[i][b].is_some() {
@@ -362,6 +372,13 @@ impl Sequencer {
             slots: slots + released,
             t_ns: self.slot_time(self.next),
         });
+    }
+
+    /// Hand back a stepped instant's vector for reuse.
+    pub fn recycle(&mut self, samples: Vec<Option<Sample>>) {
+        if self.spare.len() < SPARE_SLOTS {
+            self.spare.push(samples);
+        }
     }
 
     /// Release everything held, gaps and all: nothing held is lost at shutdown.

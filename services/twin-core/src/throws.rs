@@ -391,3 +391,89 @@ impl ThrowDetector {
         tr
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: i64 = 1_000_000;
+
+    fn at(cam_rad: f64, speed: f32, status: DriveStatus) -> Option<Sample> {
+        Some(Sample {
+            seq: 0,
+            t_ns: 0,
+            terminal_voltage_v: 10.0,
+            current_a: 5.0,
+            motor_speed_rad_s: speed,
+            motor_angle_rad: 0.0,
+            cam_angle_rad: cam_rad as f32,
+            motor_temperature_c: 20.0,
+            gearhead_temperature_c: 20.0,
+            supply_voltage_v: 110.0,
+            drive_status: status,
+        })
+    }
+
+    /// Steps `samples` (one bearer) from `t0`, 1 ms apart; what ended and started.
+    fn run(d: &mut ThrowDetector, t0: i64, samples: &[Option<Sample>]) -> (Vec<Ended>, Vec<ThrowDirection>) {
+        let torque = |_: usize| 0.0;
+        let model = ModelAt {
+            working: &[0],
+            cam_torque_nm: &torque,
+        };
+        let (mut ended, mut started) = (Vec::new(), Vec::new());
+        for (k, s) in samples.iter().enumerate() {
+            let tr = d.step(t0 + k as i64 * MS, 1e-3, std::slice::from_ref(s), &model);
+            ended.extend(tr.ended);
+            started.extend(tr.started);
+        }
+        (ended, started)
+    }
+
+    #[test]
+    fn a_reversal_mid_stroke_ends_one_throw_and_starts_the_other_way() {
+        let mut d = ThrowDetector::new(1);
+        let out: Vec<_> = (0..1000)
+            .map(|k| at(1.5 * k as f64 / 1000.0, 100.0, DriveStatus::Running))
+            .collect();
+        let back: Vec<_> = (0..1000)
+            .map(|k| at(1.5 - 1.5 * k as f64 / 1000.0, -100.0, DriveStatus::Running))
+            .chain((0..30).map(|_| at(0.0, 0.0, DriveStatus::Idle)))
+            .collect();
+        let (e1, s1) = run(&mut d, 0, &out);
+        let (e2, s2) = run(&mut d, 1000 * MS, &back);
+        assert!(e1.is_empty());
+        assert_eq!(s1, vec![ThrowDirection::NormalToReverse]);
+        assert_eq!(e2.len(), 2, "{e2:?}");
+        assert_eq!(e2[0].outcome, ThrowOutcome::Reversed);
+        assert_eq!(s2, vec![ThrowDirection::ReverseToNormal]);
+        assert_eq!(e2[1].outcome, ThrowOutcome::Locked);
+    }
+
+    #[test]
+    fn a_gap_never_ends_a_throw_and_a_command_that_moves_nothing_fails() {
+        let mut d = ThrowDetector::new(1);
+        let samples: Vec<_> = (0..800)
+            .map(|k| at(0.001 * k as f64, 50.0, DriveStatus::Running))
+            .chain((0..500).map(|_| None))
+            .chain((0..1400).map(|k| at(0.8 + 0.0017 * k as f64, 50.0, DriveStatus::Running)))
+            .chain((0..5).map(|_| at(PI, 0.0, DriveStatus::Idle)))
+            .collect();
+        let (ended, _) = run(&mut d, 0, &samples);
+        assert_eq!(ended.len(), 1, "{ended:?}");
+        assert_eq!(ended[0].outcome, ThrowOutcome::Locked);
+        assert!((ended[0].missing_fraction(0) - 500.0 / 2705.0).abs() < 0.01);
+
+        let mut d = ThrowDetector::new(1);
+        d.commanded(Commanded {
+            t_ns: 10 * MS,
+            to: Position::Reverse,
+            request_id: None,
+        });
+        let idle: Vec<_> = (0..1200).map(|_| at(0.0, 0.0, DriveStatus::Tripped)).collect();
+        let (ended, started) = run(&mut d, 0, &idle);
+        assert_eq!(started, vec![ThrowDirection::NormalToReverse]);
+        assert_eq!(ended.len(), 1);
+        assert_eq!(ended[0].outcome, ThrowOutcome::DidNotMove);
+    }
+}

@@ -41,6 +41,7 @@ struct Bench {
     batches: u64,
     /// The last second of batches each bearer's publisher keeps (its cache).
     cache: Vec<VecDeque<TelemetryBatch>>,
+    delivered: u64,
 }
 
 fn fault(kind: FaultKind, bearer: Option<u8>, start_throw: u32, magnitude: f64, duration_s: Option<f64>) -> Fault {
@@ -93,6 +94,7 @@ impl Bench {
             repeated: 0,
             batches: 0,
             cache: Vec::new(),
+            delivered: 0,
         }
     }
 
@@ -104,6 +106,7 @@ impl Bench {
     }
 
     fn deliver(&mut self, b: &TelemetryBatch) {
+        self.delivered += b.samples.len() as u64;
         let mut out = TwinOutput::default();
         self.twin.ingest(b, &mut out).expect("a bearer of the switch");
         self.take(out);
@@ -468,7 +471,11 @@ fn a_restart_in_every_health_state_keeps_what_was_learnt_and_raises_nothing() {
         }
         // Mid-throw: the restored twin takes the throw up where the caches resume it.
         let mut b = Bench::new("case-study-mainline", vec![], 2.5, 62);
-        b.run_until(|b| b.em.throws() == BASELINE + 2 && b.throw_elapsed_s() > 1.0, 20, on_time);
+        b.run_until(
+            |b| b.em.throws() == BASELINE + 2 && b.throw_elapsed_s() > 1.0,
+            20,
+            on_time,
+        );
         let before = b.twin.status().throws;
         b.restart(kill);
         b.replay_caches();
@@ -528,4 +535,49 @@ fn the_configuration_s_settings_win_over_a_restored_checkpoint() {
         restored["monitor"]["params"]["friction_ratio"],
         serde_json::json!([1.2, 1.5])
     );
+}
+
+#[test]
+fn nothing_held_is_lost_at_shutdown() {
+    // Bearer 2 falls silent for the last second: the twin holds the others' samples
+    // for the silence window. A shutdown steps through them, and every sample
+    // delivered becomes a row.
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 80);
+    let end = OFFLINE_EPOCH_NS + 9 * S;
+    b.run_until(
+        |b| b.t_ns >= end,
+        5,
+        |b, batch| (batch.bearer != 2 || b.t_ns < end - S).then_some(b.t_ns),
+    );
+    let before = b.rows;
+    b.finish();
+    assert!(b.rows > before + 1500, "{} rows held", b.rows - before);
+    assert_eq!(b.rows, b.delivered, "every delivered sample stored");
+}
+
+#[test]
+fn overload_drops_at_the_twin_s_queue_name_at_most_missing_telemetry() {
+    // A full queue drops whatever comes, any bearer: 40 batches in a row, twice,
+    // one of them mid-throw.
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 90);
+    let mut dropped = [0; 2];
+    b.run(BASELINE + 6, |b, _| {
+        let t = b.throw_elapsed_s();
+        let window = match b.em.throws() {
+            n if n == BASELINE + 1 && t > 0.8 => Some(0),
+            n if n == BASELINE + 3 && t > 2.3 => Some(1),
+            _ => None,
+        };
+        if let Some(w) = window
+            && dropped[w] < 40
+        {
+            dropped[w] += 1;
+            return None;
+        }
+        Some(b.t_ns)
+    });
+    assert_eq!(dropped, [40, 40]);
+    let allowed = [missing(1), missing(2), missing(3)];
+    assert!(b.wrong(&allowed).is_empty(), "{:?}", b.wrong(&allowed));
+    assert!(b.standing().is_empty(), "{:?}", b.standing());
 }

@@ -127,7 +127,13 @@ pub async fn serve_with(
             loop {
                 match rx.recv().await {
                     Ok(m) => {
-                        let payload = serde_json::to_vec(&m).unwrap_or_default();
+                        let payload = match serde_json::to_vec(&m) {
+                            Ok(p) => p,
+                            Err(e) => {
+                                tracing::error!("alarm message not encoded: {e}");
+                                continue;
+                            }
+                        };
                         if let Err(e) = session
                             .put(repoint_api::keys::alarms(&m.site, &m.switch), payload)
                             .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)

@@ -315,7 +315,10 @@ async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) ->
                 current_min_margin_nm: current
                     .map(|c| c.bearers.iter().map(|b| b.min_margin_nm).fold(f64::INFINITY, f64::min)),
                 current_throw_in_target_time: current.map(|c| c.throw_in_target_time),
-                scenarios: serde_json::to_value(&m).unwrap_or_default(),
+                scenarios: match serde_json::to_value(&m) {
+                    Ok(v) => v,
+                    Err(e) => return problem(StatusCode::INTERNAL_SERVER_ERROR, "model error", e.to_string()),
+                },
                 provenance: Provenance {
                     model_version: format!("repoint-plant {}", env!("CARGO_PKG_VERSION")),
                     source: if estimated { "estimated" } else { "design" }.into(),

@@ -137,7 +137,7 @@ impl Service {
         for reg in &config.switches {
             let (sw, preset) = switch_of(reg)
                 .map_err(|e| crate::ServeError::Config(format!("switches: {}/{}: {e}", reg.site, reg.switch)))?;
-            svc.store.upsert_switch(&stored(reg, &sw, preset), now_ns()).await?;
+            svc.store.upsert_switch(&stored(reg, &sw, preset)?, now_ns()).await?;
         }
         for s in svc.store.active_switches().await? {
             let reg = SwitchRegistration {
@@ -158,10 +158,11 @@ impl Service {
     /// Register (or re-register) a switch and start its twin.
     pub async fn register(&self, reg: SwitchRegistration) -> Result<(), crate::ServeError> {
         let (sw, preset) = switch_of(&reg).map_err(crate::ServeError::Registration)?;
-        self.store.upsert_switch(&stored(&reg, &sw, preset), now_ns()).await?;
+        self.store.upsert_switch(&stored(&reg, &sw, preset)?, now_ns()).await?;
         self.retire(&reg.site, &reg.switch).await;
+        let params = serde_json::to_value(&sw.params).map_err(|e| StoreError::Encode(format!("switch params: {e}")))?;
         let reg = SwitchRegistration {
-            params: Some(serde_json::to_value(&sw.params).unwrap_or_default()),
+            params: Some(params),
             ..reg
         };
         self.host(reg, sw).await
@@ -330,13 +331,14 @@ fn alarm_message(site: &str, switch: &str, t_ns: i64, alarm: Alarm) -> AlarmMess
     }
 }
 
-fn stored(reg: &SwitchRegistration, sw: &Switch, preset: Option<String>) -> StoredSwitch {
-    StoredSwitch {
+fn stored(reg: &SwitchRegistration, sw: &Switch, preset: Option<String>) -> Result<StoredSwitch, StoreError> {
+    Ok(StoredSwitch {
         site: reg.site.clone(),
         switch: reg.switch.clone(),
         preset,
-        params_json: serde_json::to_string(&sw.params).unwrap_or_default(),
-    }
+        params_json: serde_json::to_string(&sw.params)
+            .map_err(|e| StoreError::Encode(format!("switch params: {e}")))?,
+    })
 }
 
 async fn twin_actor(
@@ -492,10 +494,12 @@ async fn store_writer(
                 t_ns,
                 health,
             }) => {
-                let json = serde_json::to_string(&health).unwrap_or_default();
-                let synced = match store.save_health(&site, &switch, t_ns, &json).await {
-                    Ok(()) => store.sync_alarms(&site, &switch, &health.causes, t_ns).await,
-                    Err(e) => Err(e),
+                let synced = match serde_json::to_string(&health) {
+                    Ok(json) => match store.save_health(&site, &switch, t_ns, &json).await {
+                        Ok(()) => store.sync_alarms(&site, &switch, &health.causes, t_ns).await,
+                        Err(e) => Err(e),
+                    },
+                    Err(e) => Err(StoreError::Encode(format!("health: {e}"))),
                 };
                 match synced {
                     Ok(changes) => {

@@ -380,7 +380,7 @@ impl Store {
                     sqlx::query("UPDATE alarms SET severity = ?, message = ?, evidence_json = ? WHERE id = ?")
                         .bind(severity)
                         .bind(&c.message)
-                        .bind(serde_json::to_string(&c.evidence).unwrap_or_default())
+                        .bind(evidence_json(c)?)
                         .bind(a.id)
                         .execute(&mut *tx)
                         .await?;
@@ -411,7 +411,7 @@ impl Store {
             .bind(c.kind.as_str())
             .bind(now_ns)
             .bind(&c.message)
-            .bind(serde_json::to_string(&c.evidence).unwrap_or_default())
+            .bind(evidence_json(c)?)
             .execute(&mut *tx)
             .await?;
             changes.push(Alarm {
@@ -545,6 +545,10 @@ fn severity_name(s: repoint_estimator::Severity) -> &'static str {
         repoint_estimator::Severity::Fault => "fault",
         _ => "degraded",
     }
+}
+
+fn evidence_json(c: &repoint_estimator::Cause) -> Result<String, StoreError> {
+    serde_json::to_string(&c.evidence).map_err(|e| StoreError::Encode(format!("alarm evidence: {e}")))
 }
 
 /// A stored outcome; rows from before outcomes were kept say only `locked`.

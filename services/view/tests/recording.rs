@@ -100,8 +100,10 @@ fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
     let cam = &series["site-1/sw-001/bearer/1/cam_angle_rad/model"];
     // Decimated to 50 Hz whatever the 1 kHz telemetry: one point per 20 samples.
     assert_eq!(cam.len(), steps / 20, "points");
-    // On the telemetry timeline, ending at the last sample, and matching the twin.
-    assert_eq!(cam.last().map(|p| p.0), Some(last_t));
+    // On the telemetry timeline, ending at the last instant (the grid's time of the
+    // last sample, within the sampling jitter), and matching the twin.
+    let end = cam.last().map_or(0, |p| p.0);
+    assert!((end - last_t).abs() < 500_000, "ends at {end}, last sample at {last_t}");
     let last = cam.last().map_or(f64::NAN, |p| p.1);
     assert!((last - status.bearers[0].model_cam_angle_rad).abs() < 1e-12, "{last}");
     assert!(last > 3.0, "the throw reached reverse: {last}");
