@@ -306,7 +306,19 @@ impl Monitor {
 
     /// Health of a switch of `bearers` bearers.
     pub fn health(&self, bearers: usize) -> Health {
-        let mut causes: Vec<Cause> = self.live_causes.iter().chain(&self.throw_causes).cloned().collect();
+        // A cause seen live (a drive reporting itself tripped) stands once, however
+        // the last throw also showed it.
+        let live = |c: &Cause| {
+            self.live_causes
+                .iter()
+                .any(|l| l.kind == c.kind && l.bearer == c.bearer)
+        };
+        let mut causes: Vec<Cause> = self
+            .live_causes
+            .iter()
+            .chain(self.throw_causes.iter().filter(|c| !live(c)))
+            .cloned()
+            .collect();
         causes.sort_by(|a, b| b.severity.cmp(&a.severity).then(a.bearer.cmp(&b.bearer)));
         Health {
             status: causes.iter().map(|c| c.severity).max().unwrap_or(Status::Ok),
@@ -810,7 +822,14 @@ mod tests {
             &[[true, true, true], [false; 3], [false; 3], [false; 3]],
             &[false, false, true, false],
         );
-        let kinds: Vec<CauseKind> = m.health(4).causes.iter().map(|c| c.kind).collect();
+        let causes = m.health(4).causes;
+        let kinds: Vec<CauseKind> = causes.iter().map(|c| c.kind).collect();
+        for (i, c) in causes.iter().enumerate() {
+            assert!(
+                !causes[..i].iter().any(|o| o.kind == c.kind && o.bearer == c.bearer),
+                "{c:?} stands twice"
+            );
+        }
         for k in [
             CauseKind::FrictionRise,
             CauseKind::RailLoadRise,
