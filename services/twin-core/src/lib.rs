@@ -374,11 +374,11 @@ impl Twin {
                     self.step(t_ns, &samples, out);
                     self.seq.recycle(samples);
                 }
-                Released::Skipped { slots, t_ns } => {
+                Released::Skipped { slots, .. } => {
                     // Derivatives may not span the silence.
                     let none = vec![None; self.bearers()];
                     self.sync.estimator.step(&none);
-                    let tr = self.detector.skipped(slots, t_ns);
+                    let tr = self.detector.skipped(slots);
                     self.transitions(tr, out);
                 }
                 Released::Late { bearer, sample } => out.rows.push(self.sync.late_row(bearer, sample)),
@@ -409,8 +409,19 @@ impl Twin {
         }
         let outputs = self.sync.sim.outputs();
         let torque = |b: usize| outputs[b].cam_torque_nm;
+        // A failed bearer's cam still shows the rail's motion; a stuck one does not.
+        let cam_ok: Vec<bool> = (0..samples.len())
+            .map(|b| {
+                !self
+                    .sync
+                    .estimator
+                    .bearer(b)
+                    .stuck(repoint_estimator::Channel::CamAngle)
+            })
+            .collect();
         let model = ModelAt {
             working: &working,
+            cam_ok: &cam_ok,
             cam_torque_nm: &torque,
         };
         let tr = self.detector.step(t_ns, self.sync.dt_s(), samples, &model);
@@ -621,6 +632,9 @@ impl Twin {
         if let Some(m) = &c.monitor {
             self.tracker.restore(m.clone());
         }
+        // Live evidence as it stood: drives reported tripped, channels stuck.
+        let tripped = self.tripped(&vec![None; n]);
+        self.tracker.watch(&self.sync.estimator, &tripped);
         self.detector.abandon();
         self.estimates_since_ns = c.estimates_since_ns;
         self.steps = c.steps;

@@ -11,7 +11,8 @@
 //! released is late: it is handed back to be stored, and counted, but never stepped.
 //! A run of slots with no bearer at all is coasted through for at most
 //! `max_coast` slots; past that the grid skips to the next data (the twin is told
-//! how far), so an hour's silence costs nothing.
+//! how far), so an hour's silence costs nothing. A timestamp far off the grid
+//! moves it only when ten in a row confirm the clock jumped.
 //!
 //! Assumption (not in the paper): the bearers of one switch share one clock (one
 //! controller samples them), so equal `t_ns` means the same instant.
@@ -37,8 +38,8 @@ pub struct SequencerParams {
     /// Longest silence of every bearer the model coasts through step by step, s;
     /// beyond it the grid skips to the next data.
     pub max_coast_s: f64,
-    /// A sample this far before the released slots, with a newer sequence number
-    /// than its bearer's last, means the clock jumped back: the grid starts again, s.
+    /// Samples this far off the grid, ten in a row from one bearer, mean its clock
+    /// jumped: back, the grid starts again; ahead, every bearer was silent, s.
     pub clock_jump_s: f64,
 }
 
@@ -111,12 +112,18 @@ pub struct Sequencer {
     /// Slot vectors handed back after stepping, for reuse (no allocation per instant).
     #[serde(skip)]
     spare: Vec<Vec<Option<Sample>>>,
+    /// Per bearer, samples off the grid by more than `clock_jump_s`, until enough
+    /// in a row confirm a jump.
+    off_grid: Vec<Vec<Sample>>,
     /// Samples at or before this time were stepped before a restart (a publisher's
     /// cache replays them to the new subscriber): repeats.
     #[serde(default)]
     seen_until_ns: Option<i64>,
     quality: Vec<BearerQuality>,
 }
+
+/// Samples in a row off the grid that confirm the bearer's clock jumped.
+const JUMP_SAMPLES: usize = 10;
 
 /// Slot vectors kept for reuse: more than a batch's worth per bearer.
 const SPARE_SLOTS: usize = 64;
@@ -169,6 +176,7 @@ impl Sequencer {
             silent_run: 0,
             newest: vec![i64::MIN; bearers],
             spare: Vec::new(),
+            off_grid: vec![Vec::new(); bearers],
             seen_until_ns: None,
             quality: vec![BearerQuality::default(); bearers],
         }
@@ -195,10 +203,82 @@ impl Sequencer {
         if b >= self.quality.len() {
             return;
         }
-        if self.seen_until_ns.is_some_and(|t| s.t_ns <= t) {
+        let jump_ns = (self.params.clock_jump_s * 1e9) as i64;
+        if self.seen_until_ns.is_some_and(|t| s.t_ns <= t && t - s.t_ns < jump_ns) {
             self.quality[b].duplicates += 1;
             return;
         }
+        if self.origin_ns.is_some() {
+            let slot = self.slot_of(s.t_ns);
+            let jump = self.slots(self.params.clock_jump_s);
+            let newest = self.newest.iter().copied().max().filter(|&n| n != i64::MIN);
+            let behind = slot < self.next - jump;
+            let ahead = newest.is_some_and(|n| slot > n + jump);
+            if behind || ahead {
+                return self.off_grid(b, s, behind, out);
+            }
+        }
+        if !self.off_grid[b].is_empty() {
+            // What looked like a jump was a few stray samples: late, not stepped.
+            for x in std::mem::take(&mut self.off_grid[b]) {
+                self.quality[b].late += 1;
+                self.quality[b].samples += 1;
+                out.push(Released::Late { bearer: b, sample: x });
+            }
+        }
+        self.place(b, s, out);
+    }
+
+    fn slot_of(&self, t_ns: i64) -> i64 {
+        ((t_ns - self.origin_ns.unwrap_or(t_ns)) as f64 / self.period_ns).round() as i64
+    }
+
+    /// A sample `clock_jump_s` or more off the grid: held until `JUMP_SAMPLES` in a
+    /// row from its bearer confirm the clock really moved (one stray timestamp must
+    /// not move the grid); then a clock gone back starts a new grid, and one gone
+    /// ahead is a silence.
+    fn off_grid(&mut self, b: usize, s: Sample, behind: bool, out: &mut Vec<Released>) {
+        let run = &mut self.off_grid[b];
+        if run.last().is_some_and(|l| s.t_ns <= l.t_ns) {
+            run.clear();
+        }
+        run.push(s);
+        if run.len() < JUMP_SAMPLES {
+            return;
+        }
+        let t_ns = run[0].t_ns;
+        if behind {
+            self.quality[b].clock_jumps += 1;
+            self.flush(out);
+            self.origin_ns = None;
+            self.phase_ns = None;
+            self.seen_until_ns = None;
+            self.next = 0;
+            self.stepped.iter_mut().for_each(Stepped::clear);
+            self.newest.iter_mut().for_each(|n| *n = i64::MIN);
+            for q in &mut self.quality {
+                q.last_seq = None;
+                q.last_t_ns = None;
+            }
+            // Whatever was under way is over, unseen.
+            out.push(Released::Skipped { slots: 0, t_ns });
+        }
+        // This bearer's run first (it sets the new grid), then any other's.
+        let mut runs: Vec<(usize, Vec<Sample>)> = vec![(b, std::mem::take(&mut self.off_grid[b]))];
+        for (o, r) in self.off_grid.iter_mut().enumerate() {
+            if o != b && !r.is_empty() {
+                runs.push((o, std::mem::take(r)));
+            }
+        }
+        for (o, run) in runs {
+            for x in run {
+                self.place(o, x, out);
+            }
+        }
+    }
+
+    /// Put a sample on the grid.
+    fn place(&mut self, b: usize, s: Sample, out: &mut Vec<Released>) {
         let origin = match self.origin_ns {
             Some(o) => o,
             None => {
@@ -224,24 +304,15 @@ impl Sequencer {
         }
         let newer_seq = q.last_seq.is_none_or(|last| s.seq > last);
         if slot < self.next {
-            let behind_s = (self.next - slot) as f64 * self.period_ns * 1e-9;
-            if behind_s > self.params.clock_jump_s && newer_seq {
-                // The clock went back: release what is held and start a new grid here.
-                q.clock_jumps += 1;
-                self.flush(out);
-                self.origin_ns = None;
-                self.phase_ns = None;
-                self.next = 0;
-                self.stepped.iter_mut().for_each(Stepped::clear);
-                self.newest.iter_mut().for_each(|n| *n = i64::MIN);
-                return self.push(b, s, out);
-            }
             let age = self.next - 1 - slot;
             if age < HISTORY && self.stepped[b].get(slot) {
                 q.duplicates += 1;
             } else {
                 q.late += 1;
                 q.samples += 1;
+                if age < HISTORY {
+                    self.stepped[b].set(slot, true); // a second copy is a duplicate
+                }
                 out.push(Released::Late { bearer: b, sample: s });
             }
             return;
@@ -395,6 +466,7 @@ impl Sequencer {
         self.stepped.iter_mut().for_each(Stepped::clear);
         self.silent_run = 0;
         self.newest.iter_mut().for_each(|n| *n = i64::MIN);
+        self.off_grid.iter_mut().for_each(Vec::clear);
     }
 
     /// A time on the grid, for a checkpoint.
@@ -571,5 +643,21 @@ mod tests {
         assert_eq!(s.quality()[0].late, 0);
         s.flush(&mut out);
         assert_eq!(steps(&out).iter().filter(|(_, p)| p == &vec![true, true]).count(), 20);
+
+        // One stray timestamp a year ahead moves nothing: it is late once the
+        // bearer's next sample is on the grid again.
+        let mut s = seq2();
+        let mut out = Vec::new();
+        for k in 0..300 {
+            let t = if k == 150 {
+                T0 + 365 * 86_400 * 1000 * MS
+            } else {
+                T0 + k as i64 * MS
+            };
+            push_both(&mut s, k + 1, t, &mut out);
+        }
+        assert!(!out.iter().any(|r| matches!(r, Released::Skipped { .. })));
+        assert_eq!(s.quality()[0].clock_jumps, 0);
+        assert_eq!(s.quality()[0].late, 1);
     }
 }

@@ -51,8 +51,13 @@ pub struct ActiveThrow {
     pub command: Option<Commanded>,
     /// Whether a drive has run (a commanded throw may not have started yet).
     pub driven: bool,
-    /// Furthest travel along the throw's direction, rad.
+    /// Furthest travel along the throw's direction, rad: of any bearer, and per bearer.
     pub furthest_rad: f64,
+    #[serde(default)]
+    pub furthest_by_bearer_rad: Vec<f64>,
+    /// The last instant stepped, ns.
+    #[serde(default)]
+    pub last_ns: i64,
     pub idle_steps: u32,
     /// Steps, and per bearer: steps without a sample, and whether it was ever out
     /// of the working set.
@@ -131,6 +136,10 @@ pub struct ThrowDetector {
     active: Option<ActiveThrow>,
     /// The last `throw_commanded` not yet matched to a throw.
     command: Option<Commanded>,
+    /// When the last throw started and ended, ns: a command that belongs to it
+    /// arriving late is not a new throw.
+    #[serde(default)]
+    last_throw_ns: Option<(i64, i64)>,
     /// Mean cam angle at the last step with samples, rad, and whether every bearer
     /// has been silent since.
     last_cam_rad: Option<f64>,
@@ -171,6 +180,8 @@ fn target(dir: ThrowDirection) -> f64 {
 /// What the detector needs of the model at a step, per bearer.
 pub struct ModelAt<'a> {
     pub working: &'a [usize],
+    /// Per bearer, whether its cam reading can be trusted (not stuck).
+    pub cam_ok: &'a [bool],
     pub cam_torque_nm: &'a dyn Fn(usize) -> f64,
 }
 
@@ -180,6 +191,7 @@ impl ThrowDetector {
             bearers,
             active: None,
             command: None,
+            last_throw_ns: None,
             last_cam_rad: None,
             silent: false,
         }
@@ -198,6 +210,12 @@ impl ThrowDetector {
         {
             a.command = Some(c);
             return;
+        }
+        if self
+            .last_throw_ns
+            .is_some_and(|(from, to)| (from - COMMAND_WINDOW_NS..=to).contains(&c.t_ns))
+        {
+            return; // the throw it commanded is over already
         }
         self.command = Some(c);
     }
@@ -244,6 +262,8 @@ impl ThrowDetector {
             command,
             driven,
             furthest_rad: 0.0,
+            furthest_by_bearer_rad: vec![f64::NEG_INFINITY; n],
+            last_ns: t_ns,
             idle_steps: 0,
             steps: 0,
             missing: vec![0; n],
@@ -256,6 +276,9 @@ impl ThrowDetector {
     }
 
     fn end(&mut self, outcome: ThrowOutcome, ended_ns: i64, end_cam_rad: f64) -> Option<Ended> {
+        if let Some(a) = &self.active {
+            self.last_throw_ns = Some((a.started_ns, ended_ns));
+        }
         self.active.take().map(|throw| Ended {
             throw,
             outcome,
@@ -266,7 +289,7 @@ impl ThrowDetector {
 
     /// Every bearer was silent for `slots` steps past the coasting limit: a throw
     /// under way is over, unseen.
-    pub fn skipped(&mut self, slots: u64, t_ns: i64) -> Transitions {
+    pub fn skipped(&mut self, slots: u64) -> Transitions {
         self.silent = true;
         let Some(a) = &mut self.active else {
             return Transitions::default();
@@ -280,8 +303,10 @@ impl ThrowDetector {
                 } else {
                     -1.0
                 };
+        // It ended, unseen, after the last instant seen.
+        let last = a.last_ns;
         Transitions {
-            ended: self.end(ThrowOutcome::Incomplete, t_ns, cam),
+            ended: self.end(ThrowOutcome::Incomplete, last, cam),
             started: None,
         }
     }
@@ -293,8 +318,14 @@ impl ThrowDetector {
         let driving = present
             .iter()
             .any(|s| matches!(s.drive_status, DriveStatus::Running | DriveStatus::CurrentLimit));
-        let cam = (!present.is_empty())
-            .then(|| present.iter().map(|s| f64::from(s.cam_angle_rad)).sum::<f64>() / present.len() as f64);
+        // The motion as the trusted cams show it: present, and not stuck.
+        let cams: Vec<(usize, f64)> = samples
+            .iter()
+            .enumerate()
+            .filter(|(b, _)| model.cam_ok.get(*b).copied().unwrap_or(true))
+            .filter_map(|(b, s)| s.map(|s| (b, f64::from(s.cam_angle_rad))))
+            .collect();
+        let cam = (!cams.is_empty()).then(|| cams.iter().map(|c| c.1).sum::<f64>() / cams.len() as f64);
 
         // The telemetry came back after every bearer was silent, with the cams
         // moved: a throw happened unseen.
@@ -311,6 +342,9 @@ impl ThrowDetector {
         }
 
         if self.active.is_none() {
+            // A command long past with nothing started by it (its telemetry lost)
+            // is over: it starts nothing now.
+            self.command.take_if(|c| t_ns - c.t_ns >= COMMAND_WINDOW_NS);
             let due = self.command.as_ref().is_some_and(|c| c.t_ns <= t_ns);
             if driving || due {
                 let command = self.command.take_if(|c| (t_ns - c.t_ns).abs() < COMMAND_WINDOW_NS);
@@ -341,14 +375,23 @@ impl ThrowDetector {
             a.energy_j[b] += f64::from(s.terminal_voltage_v) * f64::from(s.current_a) * dt_s;
             a.peak_model_cam_torque_nm[b] = a.peak_model_cam_torque_nm[b].max((model.cam_torque_nm)(b).abs());
         }
+        a.last_ns = t_ns;
         let Some(cam) = cam else { return tr }; // a gap says nothing of the motion
         let travelled = travel(a.direction, a.start_cam_rad, cam);
         a.driven |= driving;
         a.furthest_rad = a.furthest_rad.max(travelled);
+        a.furthest_by_bearer_rad.resize(samples.len(), f64::NEG_INFINITY);
+        // Turned back: every trusted cam seen now is well behind its own furthest
+        // (per bearer, so a change in which bearers are seen is not a reversal).
+        let mut turned_back = true;
+        for &(b, c) in &cams {
+            let t = travel(a.direction, a.start_cam_rad, c);
+            let furthest = &mut a.furthest_by_bearer_rad[b];
+            *furthest = furthest.max(t);
+            turned_back &= *furthest - t > REVERSAL_RAD;
+        }
         a.idle_steps = if driving { 0 } else { a.idle_steps + 1 };
-        let at_end = present
-            .iter()
-            .all(|s| (f64::from(s.cam_angle_rad) - target(a.direction)).abs() < AT_END_RAD);
+        let at_end = cams.iter().all(|&(_, c)| (c - target(a.direction)).abs() < AT_END_RAD);
 
         let outcome = if !a.driven && a.furthest_rad < MOTION_RAD {
             // Commanded, not moving yet: give the drives time to start.
@@ -356,7 +399,7 @@ impl ThrowDetector {
             (waited_s > NO_MOTION_S).then_some(ThrowOutcome::DidNotMove)
         } else if at_end && !driving {
             Some(ThrowOutcome::Locked)
-        } else if a.furthest_rad - travelled > REVERSAL_RAD {
+        } else if turned_back {
             Some(ThrowOutcome::Reversed)
         } else if a.idle_steps >= END_IDLE_STEPS {
             Some(if at_end {
@@ -419,6 +462,7 @@ mod tests {
         let torque = |_: usize| 0.0;
         let model = ModelAt {
             working: &[0],
+            cam_ok: &[true],
             cam_torque_nm: &torque,
         };
         let (mut ended, mut started) = (Vec::new(), Vec::new());
@@ -475,5 +519,30 @@ mod tests {
         assert_eq!(started, vec![ThrowDirection::NormalToReverse]);
         assert_eq!(ended.len(), 1);
         assert_eq!(ended[0].outcome, ThrowOutcome::DidNotMove);
+
+        // A command whose telemetry never came (3 s lost) starts nothing later,
+        // and a command arriving after its throw has ended is no new throw.
+        let mut d = ThrowDetector::new(1);
+        d.commanded(Commanded {
+            t_ns: 0,
+            to: Position::Reverse,
+            request_id: None,
+        });
+        let idle: Vec<_> = (0..3000).map(|_| at(0.0, 0.0, DriveStatus::Idle)).collect();
+        let (ended, started) = run(&mut d, 3000 * MS, &idle);
+        assert!(ended.is_empty() && started.is_empty(), "{ended:?}");
+        let throw: Vec<_> = (0..1000)
+            .map(|k| at(PI * k as f64 / 1000.0, 50.0, DriveStatus::Running))
+            .chain((0..5).map(|_| at(PI, 0.0, DriveStatus::Idle)))
+            .collect();
+        let (ended, _) = run(&mut d, 10_000 * MS, &throw);
+        assert_eq!(ended.len(), 1);
+        d.commanded(Commanded {
+            t_ns: 10_000 * MS,
+            to: Position::Reverse,
+            request_id: None,
+        });
+        let (ended, started) = run(&mut d, 11_005 * MS, &idle);
+        assert!(ended.is_empty() && started.is_empty(), "{ended:?}");
     }
 }
