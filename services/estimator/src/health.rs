@@ -192,6 +192,10 @@ pub struct ThrowMetrics {
     pub direction: ThrowDirection,
     #[serde(default)]
     pub outcome: ThrowOutcome,
+    /// Whether it was seen from its start at an end stop (not first seen
+    /// mid-stroke, after a restart or a reversal).
+    #[serde(default = "yes")]
+    pub from_start: bool,
     pub supply_v: f64,
     pub bearers: Vec<BearerThrow>,
 }
@@ -260,6 +264,10 @@ struct Run {
 }
 
 const PI_RAD: f64 = std::f64::consts::PI;
+
+fn yes() -> bool {
+    true
+}
 
 /// Recent throws kept for trends.
 const TREND_THROWS: usize = 8;
@@ -404,6 +412,7 @@ impl Monitor {
         // Only a throw that moved, with every bearer working and seen, is a
         // healthy example; a throw short of that is judged on what it does show.
         let clean = m.outcome.moved()
+            && m.from_start
             && m.bearers.iter().all(|t| {
                 t.working && t.missing_fraction <= p.missing_fraction[0] && t.idle_fraction <= p.idle_fraction[0]
             });
@@ -772,6 +781,7 @@ mod tests {
         ThrowMetrics {
             direction: ThrowDirection::NormalToReverse,
             outcome,
+            from_start: true,
             supply_v: 110.0,
             bearers,
         }
@@ -879,10 +889,15 @@ mod tests {
         // The next complete throw is judged normally.
         m.on_throw(throw(vec![healthy(0), healthy(1)], ThrowOutcome::Locked));
         assert!(m.health(2).causes.is_empty(), "{:?}", m.health(2).causes);
-        // A throw short of clean is never learnt into a baseline.
+        // A throw short of clean is never learnt into a baseline: incomplete, or
+        // first seen mid-stroke.
         let mut m = Monitor::new(HealthParams::default());
         for _ in 0..7 {
             m.on_throw(throw(vec![healthy(0)], ThrowOutcome::Incomplete));
+            m.on_throw(ThrowMetrics {
+                from_start: false,
+                ..throw(vec![healthy(0)], ThrowOutcome::Locked)
+            });
         }
         assert!(m.baseline.is_none());
     }

@@ -25,6 +25,8 @@ const REVERSAL_RAD: f64 = 0.2;
 /// A commanded throw with no motion for this long did not move, s: drives start
 /// within milliseconds of a command.
 const NO_MOTION_S: f64 = 1.0;
+/// A throw whose cams start this close to an end stop was seen from its start, rad.
+const AT_START_RAD: f64 = 0.15;
 /// Motor speed that shows which way a throw first seen mid-stroke is going, rad/s
 /// (a 2 s throw runs the motor at up to some 150).
 const MOVING_MOTOR_RAD_S: f64 = 10.0;
@@ -51,6 +53,9 @@ pub struct ActiveThrow {
     pub command: Option<Commanded>,
     /// Whether a drive has run (a commanded throw may not have started yet).
     pub driven: bool,
+    /// Whether it started at an end stop (not first seen mid-stroke).
+    #[serde(default)]
+    pub from_start: bool,
     /// Furthest travel along the throw's direction, rad: of any bearer, and per bearer.
     pub furthest_rad: f64,
     #[serde(default)]
@@ -261,6 +266,7 @@ impl ThrowDetector {
             start_cam_rad: cam_rad,
             command,
             driven,
+            from_start: cam_rad.abs() < AT_START_RAD || (cam_rad - PI).abs() < AT_START_RAD,
             furthest_rad: 0.0,
             furthest_by_bearer_rad: vec![f64::NEG_INFINITY; n],
             last_ns: t_ns,

@@ -82,6 +82,7 @@ impl HealthTracker {
         self.monitor.on_throw(ThrowMetrics {
             direction: e.throw.direction,
             outcome: e.outcome,
+            from_start: e.throw.from_start,
             supply_v: supply,
             bearers,
         });
