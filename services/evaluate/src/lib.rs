@@ -414,10 +414,6 @@ fn fault(case: &Case, kind: FaultKind, magnitude: f64) -> Fault {
     }
 }
 
-fn cause_label(c: &repoint_estimator::Cause) -> String {
-    c.message.clone()
-}
-
 fn run_case(plan: &Plan, case: &Case, magnitude: f64, seed: u64) -> anyhow::Result<(Outcome, f64)> {
     let want = case.kind.map(|k| (expected(k, case.channel), case.bearer));
     // Missing telemetry is a true finding wherever telemetry was lost.
@@ -465,11 +461,11 @@ fn run_case(plan: &Plan, case: &Case, magnitude: f64, seed: u64) -> anyhow::Resu
                 if want == Some(key) {
                     if outcome.throws_to_name.is_none() {
                         outcome.throws_to_name = Some(i64::from(judged) - full + 1);
-                        outcome.named = Some(cause_label(c));
+                        outcome.named = Some(c.message.clone());
                     }
                 } else if !(wrong_keys.contains(&key) || loses_telemetry && c.kind == CauseKind::TelemetryMissing) {
                     wrong_keys.push(key);
-                    outcome.wrong_causes.push(cause_label(c));
+                    outcome.wrong_causes.push(c.message.clone());
                 }
             }
         },

@@ -374,7 +374,7 @@ impl Twin {
                     self.step(t_ns, &samples, out);
                     self.seq.recycle(samples);
                 }
-                Released::Skipped { slots, .. } => {
+                Released::Skipped { slots } => {
                     // Derivatives may not span the silence.
                     let none = vec![None; self.bearers()];
                     self.sync.estimator.step(&none);

@@ -82,9 +82,9 @@ impl SequencerParams {
 pub enum Released {
     /// One instant: each bearer's sample, or `None` (a gap), at slot time `t_ns`.
     Step { t_ns: i64, samples: Vec<Option<Sample>> },
-    /// Every bearer was silent for `slots` slots beyond the coasting limit; the grid
-    /// moved on to `t_ns`.
-    Skipped { slots: u64, t_ns: i64 },
+    /// Every bearer was silent for `slots` slots beyond the coasting limit (or the
+    /// clock jumped back): the grid moved on without stepping them.
+    Skipped { slots: u64 },
     /// A sample of bearer `bearer` (0-based) that came after its instant was
     /// stepped: to be stored, not stepped.
     Late { bearer: usize, sample: Sample },
@@ -246,29 +246,26 @@ impl Sequencer {
         if run.len() < JUMP_SAMPLES {
             return;
         }
-        let t_ns = run[0].t_ns;
-        if behind {
-            self.quality[b].clock_jumps += 1;
-            self.flush(out);
-            self.origin_ns = None;
-            self.phase_ns = None;
-            self.seen_until_ns = None;
-            self.next = 0;
-            self.stepped.iter_mut().for_each(Stepped::clear);
-            self.newest.iter_mut().for_each(|n| *n = i64::MIN);
-            for q in &mut self.quality {
-                q.last_seq = None;
-                q.last_t_ns = None;
-            }
-            // Whatever was under way is over, unseen.
-            out.push(Released::Skipped { slots: 0, t_ns });
-        }
         // This bearer's run first (it sets the new grid), then any other's.
         let mut runs: Vec<(usize, Vec<Sample>)> = vec![(b, std::mem::take(&mut self.off_grid[b]))];
         for (o, r) in self.off_grid.iter_mut().enumerate() {
             if o != b && !r.is_empty() {
                 runs.push((o, std::mem::take(r)));
             }
+        }
+        if behind {
+            self.quality[b].clock_jumps += 1;
+            self.flush(out);
+            // A new grid on the new clock: nothing of the old one carries over.
+            self.restart();
+            self.phase_ns = None;
+            self.seen_until_ns = None;
+            for q in &mut self.quality {
+                q.last_seq = None;
+                q.last_t_ns = None;
+            }
+            // Whatever was under way is over, unseen.
+            out.push(Released::Skipped { slots: 0 });
         }
         for (o, run) in runs {
             for x in run {
@@ -279,23 +276,19 @@ impl Sequencer {
 
     /// Put a sample on the grid.
     fn place(&mut self, b: usize, s: Sample, out: &mut Vec<Released>) {
-        let origin = match self.origin_ns {
-            Some(o) => o,
-            None => {
-                // On the phase of the grid before a restart, if there was one.
-                let o = match self.phase_ns {
-                    Some(phase) => {
-                        let k = ((s.t_ns - phase) as f64 / self.period_ns).round();
-                        phase + (k * self.period_ns).round() as i64
-                    }
-                    None => s.t_ns,
-                };
-                self.origin_ns = Some(o);
-                self.phase_ns = Some(o);
-                o
-            }
-        };
-        let slot = ((s.t_ns - origin) as f64 / self.period_ns).round() as i64;
+        if self.origin_ns.is_none() {
+            // On the phase of the grid before a restart, if there was one.
+            let o = match self.phase_ns {
+                Some(phase) => {
+                    let k = ((s.t_ns - phase) as f64 / self.period_ns).round();
+                    phase + (k * self.period_ns).round() as i64
+                }
+                None => s.t_ns,
+            };
+            self.origin_ns = Some(o);
+            self.phase_ns = Some(o);
+        }
+        let slot = self.slot_of(s.t_ns);
         let q = &mut self.quality[b];
         // A publisher that restarted counts from the beginning again, later in time.
         if q.last_seq.is_some_and(|last| s.seq < last) && q.last_t_ns.is_some_and(|t| s.t_ns > t) {
@@ -441,7 +434,6 @@ impl Sequencer {
         }
         out.push(Released::Skipped {
             slots: slots + released,
-            t_ns: self.slot_time(self.next),
         });
     }
 
@@ -458,8 +450,9 @@ impl Sequencer {
     }
 
     /// Start a new grid at the next sample (after a restart: the twin was down,
-    /// not the telemetry, so the time it missed is no gap of the switch's).
-    pub fn restart(&mut self) {
+    /// not the telemetry, so the time it missed is no gap of the switch's; or
+    /// after the clock jumped back).
+    fn restart(&mut self) {
         self.origin_ns = None;
         self.next = 0;
         self.held.clear();
@@ -624,13 +617,7 @@ mod tests {
         }
         let skipped: u64 = out
             .iter()
-            .map(|r| {
-                if let Released::Skipped { slots, .. } = r {
-                    *slots
-                } else {
-                    0
-                }
-            })
+            .map(|r| if let Released::Skipped { slots } = r { *slots } else { 0 })
             .sum();
         assert!(skipped > 3_590_000, "{skipped}");
         assert!(steps(&out).len() <= 2_000 + 210, "the silence is not stepped through");
