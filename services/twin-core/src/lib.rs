@@ -223,12 +223,13 @@ impl Twin {
             return Err(repoint_plant::ParamError::new("sample_rate_hz", "must be > 0"));
         }
         let dt_s = 1.0 / cfg.sample_rate_hz;
+        let switch_throw_s = switch.params.control.throw_time_s;
         Ok(Self {
             site: site.into(),
             switch: switch_id.into(),
             seq: Sequencer::new(n, cfg.sample_rate_hz, cfg.sequencer),
             sync: Synchroniser::new(switch, &cfg.estimator, dt_s, store_key)?,
-            detector: ThrowDetector::new(n),
+            detector: ThrowDetector::new(n, (switch_throw_s / dt_s).round() as u64),
             tracker: HealthTracker::new(cfg.health.clone(), n),
             reported: Reported {
                 tripped: vec![false; n],

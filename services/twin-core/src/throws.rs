@@ -78,6 +78,9 @@ pub struct ActiveThrow {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Ended {
     pub throw: ActiveThrow,
+    /// Steps of a nominal throw: a throw seen only in part (after a restart) is
+    /// judged against a whole one, so a few missing samples are not most of it.
+    pub nominal_steps: u64,
     pub outcome: ThrowOutcome,
     pub ended_ns: i64,
     pub end_cam_rad: f64,
@@ -85,10 +88,8 @@ pub struct Ended {
 
 impl Ended {
     pub fn missing_fraction(&self, b: usize) -> f64 {
-        self.throw
-            .missing
-            .get(b)
-            .map_or(0.0, |&m| m as f64 / self.throw.steps.max(1) as f64)
+        let steps = self.throw.steps.max(self.nominal_steps).max(1);
+        self.throw.missing.get(b).map_or(0.0, |&m| m as f64 / steps as f64)
     }
 
     pub fn record(&self, site: &str, switch: &str, detection: Option<(i64, Position, bool)>) -> ThrowRecord {
@@ -138,6 +139,8 @@ pub struct Transitions {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ThrowDetector {
     bearers: usize,
+    #[serde(default)]
+    nominal_steps: u64,
     active: Option<ActiveThrow>,
     /// The last `throw_commanded` not yet matched to a throw.
     command: Option<Commanded>,
@@ -191,9 +194,11 @@ pub struct ModelAt<'a> {
 }
 
 impl ThrowDetector {
-    pub fn new(bearers: usize) -> Self {
+    /// For a switch of `bearers` whose throw takes `nominal_steps` steps.
+    pub fn new(bearers: usize, nominal_steps: u64) -> Self {
         Self {
             bearers,
+            nominal_steps,
             active: None,
             command: None,
             last_throw_ns: None,
@@ -285,8 +290,10 @@ impl ThrowDetector {
         if let Some(a) = &self.active {
             self.last_throw_ns = Some((a.started_ns, ended_ns));
         }
+        let nominal_steps = self.nominal_steps;
         self.active.take().map(|throw| Ended {
             throw,
+            nominal_steps,
             outcome,
             ended_ns,
             end_cam_rad,
@@ -342,8 +349,9 @@ impl ThrowDetector {
             self.start(t_ns, before, command, true);
             tr.ended = self.end(ThrowOutcome::Incomplete, t_ns, now);
             if let Some(e) = &mut tr.ended {
-                e.throw.steps = 1;
-                e.throw.missing.iter_mut().for_each(|m| *m = 1);
+                let whole = e.nominal_steps.max(1);
+                e.throw.steps = whole;
+                e.throw.missing.iter_mut().for_each(|m| *m = whole);
             }
         }
 
@@ -482,7 +490,7 @@ mod tests {
 
     #[test]
     fn a_reversal_mid_stroke_ends_one_throw_and_starts_the_other_way() {
-        let mut d = ThrowDetector::new(1);
+        let mut d = ThrowDetector::new(1, 0);
         let out: Vec<_> = (0..1000)
             .map(|k| at(1.5 * k as f64 / 1000.0, 100.0, DriveStatus::Running))
             .collect();
@@ -502,7 +510,7 @@ mod tests {
 
     #[test]
     fn a_gap_never_ends_a_throw_and_a_command_that_moves_nothing_fails() {
-        let mut d = ThrowDetector::new(1);
+        let mut d = ThrowDetector::new(1, 0);
         let samples: Vec<_> = (0..800)
             .map(|k| at(0.001 * k as f64, 50.0, DriveStatus::Running))
             .chain((0..500).map(|_| None))
@@ -514,7 +522,7 @@ mod tests {
         assert_eq!(ended[0].outcome, ThrowOutcome::Locked);
         assert!((ended[0].missing_fraction(0) - 500.0 / 2705.0).abs() < 0.01);
 
-        let mut d = ThrowDetector::new(1);
+        let mut d = ThrowDetector::new(1, 0);
         d.commanded(Commanded {
             t_ns: 10 * MS,
             to: Position::Reverse,
@@ -528,7 +536,7 @@ mod tests {
 
         // A command whose telemetry never came (3 s lost) starts nothing later,
         // and a command arriving after its throw has ended is no new throw.
-        let mut d = ThrowDetector::new(1);
+        let mut d = ThrowDetector::new(1, 0);
         d.commanded(Commanded {
             t_ns: 0,
             to: Position::Reverse,

@@ -59,7 +59,7 @@ impl HealthTracker {
     pub fn judge(&mut self, e: &Ended, estimator: &mut SwitchEstimator) {
         let stats = estimator.throw_ended();
         let estimates = estimator.estimates();
-        let steps = e.throw.steps.max(1) as f64;
+        let steps = e.throw.steps.max(e.nominal_steps).max(1) as f64;
         let supply = stats
             .iter()
             .find(|s| s.supply_samples > 0)
