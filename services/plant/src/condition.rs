@@ -39,6 +39,13 @@ pub struct Condition {
     pub obstruction: Option<Obstruction>,
     /// Commutation torque ripple, a fraction of the motor torque.
     pub torque_ripple_fraction: f64,
+    /// Multiplies the rail's static load on the bearer's cam (1: as designed):
+    /// something binding on the slide chairs near it, or a support packed stiffer,
+    /// makes the rail resist the hopper more there.
+    pub rail_load_factor: f64,
+    /// Multiplies the motor's torque constant and back-emf constant together (1:
+    /// the datasheet's; real motors carry ±5-10 %, K_t = K_e in SI).
+    pub motor_constant_factor: f64,
 }
 
 impl Default for Condition {
@@ -49,6 +56,8 @@ impl Default for Condition {
             resistance_factor: 1.0,
             obstruction: None,
             torque_ripple_fraction: 0.0,
+            rail_load_factor: 1.0,
+            motor_constant_factor: 1.0,
         }
     }
 }
@@ -59,6 +68,8 @@ impl Condition {
         in_range("extra_backlash_m", self.extra_backlash_m, 0.0, 0.02)?;
         in_range("resistance_factor", self.resistance_factor, 0.5, 10.0)?;
         in_range("torque_ripple_fraction", self.torque_ripple_fraction, 0.0, 0.5)?;
+        in_range("rail_load_factor", self.rail_load_factor, 0.1, 20.0)?;
+        in_range("motor_constant_factor", self.motor_constant_factor, 0.5, 2.0)?;
         if let Some(o) = &self.obstruction {
             in_range("obstruction.at_rad", o.at_rad, 0.0, std::f64::consts::PI)?;
             in_range("obstruction.width_rad", o.width_rad, 1e-3, std::f64::consts::PI)?;
@@ -67,8 +78,9 @@ impl Condition {
         Ok(())
     }
 
-    /// The bearer as it is: its design `base` with this condition applied.
-    pub fn apply(&self, base: &Bearer) -> Bearer {
+    /// The bearer as it is: its design `base` with this condition applied, its
+    /// grease at `gear_temperature_c`.
+    pub fn apply(&self, base: &Bearer, gear_temperature_c: f64) -> Bearer {
         let (mut motor, mut gear, mut linkage, mut cam) = (
             base.motor.clone(),
             base.gearhead.clone(),
@@ -76,9 +88,12 @@ impl Condition {
             base.cam.clone(),
         );
         motor.resistance_ohm_20c *= self.resistance_factor;
-        gear.viscous_damping_nm_s_per_rad *= self.friction_factor;
-        linkage.rack_friction_n_s_per_m *= self.friction_factor;
-        cam.friction_nm_s_per_rad *= self.friction_factor;
+        motor.torque_constant_nm_per_a *= self.motor_constant_factor;
+        motor.back_emf_v_s_per_rad *= self.motor_constant_factor;
+        let friction = self.friction_factor * base.gearhead.friction_temperature_factor(gear_temperature_c);
+        gear.viscous_damping_nm_s_per_rad *= friction;
+        linkage.rack_friction_n_s_per_m *= friction;
+        cam.friction_nm_s_per_rad *= friction;
         linkage.backlash_m += self.extra_backlash_m;
         Bearer::new(base.position_m, motor, gear, linkage, cam)
     }
@@ -92,6 +107,12 @@ impl Condition {
         }
         let bump = 0.5 * (1.0 + (std::f64::consts::PI * x).cos()); // smooth in and out
         -o.torque_nm * bump * (cam_speed_rad_s / OBSTRUCTION_SPEED_RAD_S).tanh()
+    }
+
+    /// Torque the rail's extra load puts on the cam, given the rail's static cam
+    /// torque as designed, N·m (a disturbance: the sign of the cam's torque balance).
+    pub fn rail_load_torque_nm(&self, static_cam_torque_nm: f64) -> f64 {
+        -(self.rail_load_factor - 1.0) * static_cam_torque_nm
     }
 
     /// Ripple torque on the rotor for a motor torque and rotor angle, N·m.

@@ -17,6 +17,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ParamError, in_range, non_negative, positive};
+use crate::units::REFERENCE_TEMPERATURE_C;
 
 /// Input speed below which the efficiency loss is regularised (made linear in
 /// speed), rad/s. Small beside a throw's ~150 rad/s; it lets the implicit step
@@ -66,12 +67,24 @@ pub struct GearheadParams {
     pub heat_capacity_j_per_k: f64,
     /// Heat dissipation `K_g`, W/K.
     pub heat_dissipation_w_per_k: f64,
+    /// Temperature coefficient `k` of the bearer's grease: the viscous friction of
+    /// gearhead, rack and cams is multiplied by `exp(−k (T_g − 20 °C))` at the
+    /// gearhead temperature `T_g`, 1/K (0: none). Lubricant viscosity falls
+    /// roughly exponentially with temperature (Andrade/Vogel).
+    #[serde(default)]
+    pub friction_temperature_coeff_per_k: f64,
 }
 
 impl GearheadParams {
     pub fn validate(&self) -> Result<(), ParamError> {
         in_range("ratio", self.ratio, 1.0, 10_000.0)?;
         in_range("efficiency", self.efficiency, 0.05, 1.0)?;
+        in_range(
+            "friction_temperature_coeff_per_k",
+            self.friction_temperature_coeff_per_k,
+            0.0,
+            0.2,
+        )?;
         positive("input_inertia_kg_m2", self.input_inertia_kg_m2)?;
         non_negative("viscous_damping_nm_s_per_rad", self.viscous_damping_nm_s_per_rad)?;
         positive("shaft_stiffness_nm_per_rad", self.shaft_stiffness_nm_per_rad)?;
@@ -119,6 +132,11 @@ impl GearheadParams {
     }
 
     /// Eq. (8): rate of change of gearhead temperature, K/s.
+    /// What the grease does to the viscous friction at `temperature_c`: a factor.
+    pub fn friction_temperature_factor(&self, temperature_c: f64) -> f64 {
+        (-self.friction_temperature_coeff_per_k * (temperature_c - REFERENCE_TEMPERATURE_C)).exp()
+    }
+
     pub fn temperature_rate_k_s(&self, loss_w: f64, temperature_c: f64, ambient_c: f64) -> f64 {
         (loss_w - self.heat_dissipation_w_per_k * (temperature_c - ambient_c)) / self.heat_capacity_j_per_k
     }

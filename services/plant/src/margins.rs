@@ -99,7 +99,10 @@ pub fn margins_as_found(switch: &Switch, at: Conditions, found: &[AsFound]) -> R
     let mut switch = switch.clone();
     for (b, f) in found.iter().enumerate().take(switch.bearers.len()) {
         f.condition.validate()?;
-        switch.bearers[b] = f.condition.apply(&switch.bearers[b]);
+        // The friction estimate is what the bearer shows now, temperature and all.
+        switch.bearers[b] = f
+            .condition
+            .apply(&switch.bearers[b], crate::units::REFERENCE_TEMPERATURE_C);
     }
     let switch = &switch;
     let points = 181;

@@ -159,6 +159,9 @@ pub struct SimSnapshot {
     pub bearers: Vec<BearerState>,
     pub conditions: Vec<Condition>,
     pub ledger: EnergyLedger,
+    /// The gearhead temperature each bearer's grease friction was last taken at, °C.
+    #[serde(default)]
+    pub grease_c: Vec<f64>,
 }
 
 /// A switch and its state, advanced in fixed steps.
@@ -179,6 +182,8 @@ pub struct SwitchSim {
     /// Each bearer as designed (what the controller knows) and its condition.
     design: Vec<Bearer>,
     conditions: Vec<Condition>,
+    /// The gearhead temperature each bearer's grease friction was taken at, °C.
+    grease_c: Vec<f64>,
     /// The bearers that are not powered.
     failed: Vec<usize>,
     angles: Vec<f64>,
@@ -241,6 +246,7 @@ impl SwitchSim {
             supply_voltage_v: switch.params.drive.supply_voltage_v,
             design: switch.bearers.clone(),
             conditions: vec![Condition::default(); n],
+            grease_c: vec![amb; n],
             switch,
             powered,
             supports,
@@ -268,6 +274,7 @@ impl SwitchSim {
             bearers: self.bearers.clone(),
             conditions: self.conditions.clone(),
             ledger: self.ledger,
+            grease_c: self.grease_c.clone(),
         }
     }
 
@@ -280,6 +287,9 @@ impl SwitchSim {
             ));
         }
         self.set_working(&s.working)?;
+        if s.grease_c.len() == self.grease_c.len() {
+            self.grease_c = s.grease_c.clone();
+        }
         for (b, c) in s.conditions.iter().enumerate() {
             self.set_condition(b, *c)?;
         }
@@ -326,9 +336,28 @@ impl SwitchSim {
         condition
             .validate()
             .map_err(|e| e.within(&format!("bearers[{bearer}].condition")))?;
-        self.switch.bearers[bearer] = condition.apply(&self.design[bearer]);
+        self.switch.bearers[bearer] = condition.apply(&self.design[bearer], self.grease_c[bearer]);
         self.conditions[bearer] = condition;
         Ok(())
+    }
+
+    /// Take the grease's friction at the bearers' present gearhead temperatures
+    /// (it changes with them slowly; called at the start of each throw).
+    fn follow_temperatures(&mut self) {
+        for b in 0..self.bearers.len() {
+            self.grease_c[b] = self.bearers[b].gear.temperature_c;
+            self.switch.bearers[b] = self.conditions[b].apply(&self.design[b], self.grease_c[b]);
+        }
+    }
+
+    /// The air around the switch, °C (a day's cycle, the weather).
+    pub fn set_ambient_temperature_c(&mut self, ambient_c: f64) {
+        self.switch.params.ambient_temperature_c = ambient_c;
+    }
+
+    /// The gearhead temperature bearer `bearer`'s grease friction was taken at, °C.
+    pub fn grease_temperature_c(&self, bearer: usize) -> f64 {
+        self.grease_c[bearer]
     }
 
     pub fn condition(&self, bearer: usize) -> &Condition {
@@ -436,6 +465,7 @@ impl SwitchSim {
             _ => NORMAL_RAD,
         };
         let from = self.mean_working_angle();
+        self.follow_temperatures();
         for b in &mut self.bearers {
             b.controller = ControllerState::default();
         }
@@ -573,7 +603,8 @@ impl SwitchSim {
                 load_nm: self.load.cam_torque_nm[j] + tie_reaction_nm * inv_n_work + 0.5 * h * self.cross_rate[j],
                 load_damping: 0.5 * h * self.load.own_stiffness_nm_per_rad[j],
                 motor_disturbance_nm: condition.ripple_nm(p.motor.torque_nm(b.motor.current_a), b.motor.angle_rad),
-                cam_disturbance_nm: condition.obstruction_torque_nm(b.cam_angle_rad, b.cam_speed_rad_s),
+                cam_disturbance_nm: condition.obstruction_torque_nm(b.cam_angle_rad, b.cam_speed_rad_s)
+                    + condition.rail_load_torque_nm(self.load.cam_torque_nm[j]),
                 ..DrivetrainInputs::default()
             };
             let mut out = step_drivetrain(p, b, &inputs, h, amb, &mut self.ledger);
