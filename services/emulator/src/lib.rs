@@ -9,6 +9,7 @@ pub mod rng;
 pub mod scenario;
 pub mod sensors;
 pub mod switch;
+pub mod truth;
 
 pub use fleet::{FleetConfig, RunStats, run_offline, run_online};
 pub use scenario::Scenario;

@@ -35,6 +35,37 @@ pub enum FaultKind {
     SensorDropout,
     /// `channel` freezes at its value for `duration_s`.
     SensorStuck,
+    /// The rail's load on the bearer's cam multiplied by `magnitude` (e.g. 1.5):
+    /// something binding on the slide chairs near it.
+    RailLoadRise,
+}
+
+impl FaultKind {
+    pub const ALL: [Self; 9] = [
+        Self::FrictionRise,
+        Self::RailLoadRise,
+        Self::BacklashGrowth,
+        Self::BearerFailure,
+        Self::Obstruction,
+        Self::ResistanceRise,
+        Self::SupplySag,
+        Self::SensorDropout,
+        Self::SensorStuck,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::FrictionRise => "friction_rise",
+            Self::RailLoadRise => "rail_load_rise",
+            Self::BacklashGrowth => "backlash_growth",
+            Self::BearerFailure => "bearer_failure",
+            Self::Obstruction => "obstruction",
+            Self::ResistanceRise => "resistance_rise",
+            Self::SupplySag => "supply_sag",
+            Self::SensorDropout => "sensor_dropout",
+            Self::SensorStuck => "sensor_stuck",
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -62,6 +93,12 @@ pub struct Fault {
     pub duration_s: Option<f64>,
     #[serde(default)]
     pub channel: Option<Channel>,
+    /// An intermittent fault: once started, present for `on_throws` throws, then
+    /// absent for `off_throws`, and again (both needed; none: always present).
+    #[serde(default)]
+    pub on_throws: Option<u32>,
+    #[serde(default)]
+    pub off_throws: Option<u32>,
 }
 
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -112,6 +149,7 @@ impl Scenario {
             let m = f.magnitude;
             let ok = match f.kind {
                 FaultKind::FrictionRise => (1.0..=50.0).contains(&m),
+                FaultKind::RailLoadRise => (1.0..=10.0).contains(&m),
                 FaultKind::ResistanceRise => (1.0..=5.0).contains(&m),
                 FaultKind::BacklashGrowth => (0.0..=0.02).contains(&m),
                 FaultKind::Obstruction => (0.0..=5000.0).contains(&m),
@@ -136,6 +174,13 @@ impl Scenario {
             if f.duration_s.is_some_and(|d| d.is_nan() || d <= 0.0) {
                 return Err(err("duration_s", "must be > 0".into()));
             }
+            match (f.on_throws, f.off_throws) {
+                (None, None) => {}
+                (Some(on), Some(_)) if on > 0 => {}
+                (Some(0), Some(_)) => return Err(err("on_throws", "must be > 0".into())),
+                (None, Some(_)) => return Err(err("on_throws", "an intermittent fault needs on_throws too".into())),
+                _ => return Err(err("off_throws", "an intermittent fault needs off_throws too".into())),
+            }
         }
         Ok(())
     }
@@ -145,12 +190,23 @@ impl Fault {
     /// How far the fault has developed at throw `throw` (0 before it starts, 1 at
     /// full magnitude).
     pub fn progress(&self, throw: u32) -> f64 {
-        if throw < self.start_throw {
+        if throw < self.start_throw || !self.present(throw) {
             0.0
         } else if self.ramp_throws == 0 {
             1.0
         } else {
             (f64::from(throw - self.start_throw + 1) / f64::from(self.ramp_throws)).min(1.0)
+        }
+    }
+
+    /// Whether an intermittent fault is present at throw `throw` (always for a
+    /// fault that is not intermittent).
+    pub fn present(&self, throw: u32) -> bool {
+        match (self.on_throws, self.off_throws) {
+            (Some(on), Some(off)) if throw >= self.start_throw && on > 0 => {
+                (throw - self.start_throw) % (on + off) < on
+            }
+            _ => true,
         }
     }
 }

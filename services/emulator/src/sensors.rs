@@ -8,6 +8,7 @@ use repoint_plant::sim::BearerState;
 use serde::{Deserialize, Serialize};
 
 use crate::rng::Rng;
+use crate::truth::BearerSensorErrors;
 
 /// Sensor characteristics (assumed: typical of an industrial servo drive).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -71,6 +72,10 @@ pub struct BearerSensors {
     pub stuck: Option<(Channel, f64)>,
     /// The last sample measured (a stuck channel freezes at its value).
     pub last: Option<Sample>,
+    /// This sensor set's own errors (gain, offset, lag).
+    pub errors: BearerSensorErrors,
+    /// The temperatures as the lagging sensors read them: winding, gearhead, °C.
+    lagged_c: Option<(f64, f64)>,
 }
 
 impl BearerSensors {
@@ -80,7 +85,24 @@ impl BearerSensors {
             speed_filtered: 0.0,
             stuck: None,
             last: None,
+            errors: BearerSensorErrors::default(),
+            lagged_c: None,
         }
+    }
+
+    /// The temperatures the sensors read: the true ones through a first-order lag.
+    fn temperatures_c(&mut self, b: &BearerState, period_s: f64) -> (f64, f64) {
+        let truth = (b.motor.temperature_c, b.gear.temperature_c);
+        let lag = self.errors.temperature_lag_s;
+        let read = match self.lagged_c {
+            Some((m, g)) if lag > 0.0 => {
+                let a = (period_s / lag).min(1.0);
+                (m + a * (truth.0 - m), g + a * (truth.1 - g))
+            }
+            _ => truth,
+        };
+        self.lagged_c = Some(read);
+        read
     }
 
     /// Measure `b` at `t_ns`.
@@ -102,7 +124,10 @@ impl BearerSensors {
         self.last_motor_angle_q = Some(motor_q);
         self.speed_filtered += 0.25 * (raw_speed - self.speed_filtered);
         let cam_q = quantise(b.cam_angle_rad, TAU / f64::from(p.cam_encoder_counts.max(1)));
-        let mut current = quantise(b.motor.current_a + p.current_noise_a * rng.normal(), p.current_lsb_a);
+        let e = self.errors;
+        let measured_a = e.current_gain * b.motor.current_a + e.current_offset_a;
+        let mut current = quantise(measured_a + p.current_noise_a * rng.normal(), p.current_lsb_a);
+        let (winding_c, gear_c) = self.temperatures_c(b, period_s);
         let mut speed = self.speed_filtered;
         let mut cam = cam_q;
         if let Some((channel, value)) = self.stuck {
@@ -125,14 +150,8 @@ impl BearerSensors {
             motor_speed_rad_s: speed as f32,
             motor_angle_rad: motor_q,
             cam_angle_rad: cam as f32,
-            motor_temperature_c: quantise(
-                b.motor.temperature_c + p.temperature_noise_k * rng.normal(),
-                p.temperature_lsb_k,
-            ) as f32,
-            gearhead_temperature_c: quantise(
-                b.gear.temperature_c + p.temperature_noise_k * rng.normal(),
-                p.temperature_lsb_k,
-            ) as f32,
+            motor_temperature_c: quantise(winding_c + p.temperature_noise_k * rng.normal(), p.temperature_lsb_k) as f32,
+            gearhead_temperature_c: quantise(gear_c + p.temperature_noise_k * rng.normal(), p.temperature_lsb_k) as f32,
             supply_voltage_v: quantise(supply_v + p.voltage_noise_v * rng.normal(), p.voltage_lsb_v).max(0.0) as f32,
             drive_status,
         };

@@ -10,6 +10,7 @@ use repoint_plant::{LockState, Switch, SwitchSim};
 use crate::rng::Rng;
 use crate::scenario::{Fault, FaultKind};
 use crate::sensors::{BearerSensors, SensorParams};
+use crate::truth::{Ambient, BearerSensorErrors};
 
 /// What one step produced.
 #[derive(Debug, Default)]
@@ -48,6 +49,7 @@ pub struct EmulatedSwitch {
     supply_jitter_v: f64,
     start_t_ns: i64,
     step: u64,
+    ambient: Option<Ambient>,
 }
 
 fn position(l: LockState) -> Position {
@@ -108,7 +110,20 @@ impl EmulatedSwitch {
             supply_jitter_v: 0.0,
             start_t_ns,
             step: 0,
+            ambient: None,
         })
+    }
+
+    /// Make the switch a real one: its sensors' own errors (one per bearer) and
+    /// the day's ambient cycle.
+    pub fn set_truth(&mut self, sensors: &[BearerSensorErrors], ambient: Option<Ambient>) {
+        for (s, e) in self.sensors.iter_mut().zip(sensors) {
+            s.errors = *e;
+        }
+        self.ambient = ambient;
+        if let Some(a) = ambient {
+            self.sim.set_ambient_temperature_c(a.at_c(self.sim.time_s()));
+        }
     }
 
     /// Let the supply vary from throw to throw by up to `volts` either way (a
@@ -164,11 +179,17 @@ impl EmulatedSwitch {
             if p <= 0.0 {
                 continue;
             }
+            // An intermittent fault's duration runs from the start of each spell.
+            let new_spell = f.on_throws.is_some() && self.throws > 0 && !f.present(self.throws - 1);
+            if new_spell || self.throws == f.start_throw {
+                self.fault_started_s[k] = Some(now);
+            }
             self.fault_started_s[k].get_or_insert(now);
             let b = f.bearer.map_or(0, |b| usize::from(b) - 1);
             let c = &mut conditions[b];
             match f.kind {
                 FaultKind::FrictionRise => c.friction_factor *= 1.0 + p * (f.magnitude - 1.0),
+                FaultKind::RailLoadRise => c.rail_load_factor *= 1.0 + p * (f.magnitude - 1.0),
                 FaultKind::ResistanceRise => c.resistance_factor *= 1.0 + p * (f.magnitude - 1.0),
                 FaultKind::BacklashGrowth => c.extra_backlash_m += p * f.magnitude,
                 FaultKind::Obstruction => {
@@ -179,7 +200,7 @@ impl EmulatedSwitch {
                     });
                 }
                 // A failure with a duration is repaired at the first throw after it.
-                FaultKind::BearerFailure => failed[b] |= self.fault_active(k),
+                FaultKind::BearerFailure => failed[b] |= self.fault_active_at(k, self.throws),
                 FaultKind::SupplySag => sag += p * f.magnitude,
                 FaultKind::SensorDropout | FaultKind::SensorStuck => {}
             }
@@ -219,10 +240,17 @@ impl EmulatedSwitch {
         Ok(())
     }
 
-    /// Whether fault `k` (a sensor fault or a bearer failure) is active now.
+    /// Whether fault `k` (a sensor fault or a bearer failure) is active now,
+    /// during the throw last commanded.
     fn fault_active(&self, k: usize) -> bool {
+        self.fault_active_at(k, self.throws.saturating_sub(1))
+    }
+
+    /// Whether fault `k` is active now, in throw `throw` (0-based).
+    fn fault_active_at(&self, k: usize, throw: u32) -> bool {
         let f = &self.faults[k];
-        self.fault_started_s[k].is_some_and(|t0| f.duration_s.is_none_or(|d| self.sim.time_s() < t0 + d))
+        f.present(throw)
+            && self.fault_started_s[k].is_some_and(|t0| f.duration_s.is_none_or(|d| self.sim.time_s() < t0 + d))
     }
 
     fn start_throw_if_due(&mut self, out: &mut Output) -> Result<(), repoint_plant::ParamError> {
@@ -268,6 +296,12 @@ impl EmulatedSwitch {
         self.start_throw_if_due(out)?;
         self.sim.step();
         self.step += 1;
+        // The air changes over hours: once a second is plenty.
+        if let Some(a) = self.ambient
+            && self.step.is_multiple_of(1000)
+        {
+            self.sim.set_ambient_temperature_c(a.at_c(self.sim.time_s()));
+        }
         let t_ns = self.t_ns();
         let pos = position(self.sim.lock_state());
         if pos != self.last_position {
