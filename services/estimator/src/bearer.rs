@@ -6,12 +6,17 @@
 //! and speed, cam angle, temperatures) and the terminal voltage, so what is unknown
 //! is the bearer's condition, and it enters the equations linearly:
 //!
-//! - armature, eq. (1): `V − K_v ω − L dI/dt = r · R_20 (1 + α(τ − 20)) I`,
+//! - armature, eq. (1): `V − L dI/dt = r · R_20 (1 + α(τ − 20)) I + κ K_v ω`,
 //!   giving the winding resistance factor `r` (temperature-corrected by the
-//!   measured winding temperature);
+//!   measured winding temperature) and the motor-constant factor `κ` together:
+//!   a datasheet's K_e is off by 5-10 %, and with it fixed the resistance
+//!   estimate absorbs the back-emf error and creeps with speed. Current and speed
+//!   vary independently over a throw (current limit at the start, the rail's load
+//!   changing sign at constant speed), so both are identifiable;
 //! - drivetrain, eq. (3) with (5)-(10) as one rigid body once the backlash is
-//!   closed, at the motor: `K_t I − (J_m + J_g + e c² J_c) α − B_m ω
-//!   = f (B_g + e c² B_c) ω + k e c T_s(θ)`, giving the friction factor `f` and
+//!   closed, at the motor: `κ K_t I − (J_m + J_g + e c² J_c) α − B_m ω
+//!   = f (B_g + e c² B_c) ω + k e c T_s(θ)` (K_t = K_e in SI: one `κ` for both),
+//!   giving the friction factor `f` and
 //!   the rail-load factor `k` (`T_s` is the rail's static cam torque at the
 //!   measured cam angles, `c` cam per motor radian, `e` the gearhead's `1/η` or `η`);
 //! - backlash: the rack leads the cam gear by `d = R_p θ_m / n − R_h θ_c`; early
@@ -19,6 +24,9 @@
 //!   changes sign (about 96°) it brakes on the other, so `d` early minus `d` late is
 //!   the gap plus the mesh and shaft compliance under the two loads. Its change
 //!   from the switch's baseline is the backlash growth. Per direction, once a throw.
+//!
+//! The current sensor's offset is learnt while the drive is idle (no current
+//! flows) and taken off every reading first.
 //!
 //! Linear measurement equations make a linear Kalman filter on the parameters
 //! exact, with no linearisation error and 1x1 and 2x2 algebra per sample. An
@@ -59,6 +67,14 @@ const FLANK_GAP_NOISE_M: f64 = 2e-5;
 /// Throws in a row whose flank gap is beyond the filter's gate before it is taken
 /// as a step change of the backlash.
 const FLANK_GAP_JUMP_THROWS: u32 = 2;
+/// Share of a throw's drivetrain samples refused by the gate that marks a step
+/// change of friction or rail load (an obstruction covers under a tenth of the
+/// stroke), and the uncertainty the factors start again with.
+const STEP_GATED_SHARE: f64 = 0.3;
+const STEP_SIGMA: [f64; 2] = [0.05, 0.02];
+/// A motor speed no motor reaches (six times this one's top speed): an angle step
+/// between samples faster than it is a jump, not motion, rad/s.
+const MOTOR_JUMP_RAD_S: f64 = 1000.0;
 /// Consecutive identical readings during motion that mark a sensor stuck.
 const STUCK_SAMPLES: u32 = 50;
 /// Rack travel, m, the motor must make with the cam reading unchanged before the
@@ -168,10 +184,26 @@ struct Unchanged {
 /// What one throw showed about a bearer.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct ThrowStats {
-    /// Mean mechanical innovation per bin of cam travel, as cam torque, N·m
+    /// Summed drivetrain residual per bin of cam travel, as cam torque, N·m
     /// (positive: more resistance than the model expects), and samples per bin.
+    /// The residual is against the friction and rail-load factors as they stand
+    /// at the end of the throw: a load that rose since the last throw is then in
+    /// the factor, not mistaken in the first bins for an obstruction.
     pub excess_cam_torque_nm: Vec<f64>,
     pub bin_samples: Vec<u32>,
+    /// Per bin, the drivetrain equation's measured side and its two regressors,
+    /// each as cam torque, summed: the residual for any factors.
+    #[serde(default)]
+    bin_sums: Vec<[f64; 3]>,
+    /// Drivetrain samples the filter's gate refused this throw.
+    #[serde(default)]
+    pub mechanical_gated: u32,
+    /// Least squares of this throw's drivetrain samples alone: normal
+    /// matrix and right-hand side over (friction, rail-load) factors.
+    #[serde(default)]
+    normal: [[f64; 2]; 2],
+    #[serde(default)]
+    rhs: [f64; 2],
     /// Rack-to-cam-gear lead driving minus braking this throw (backlash plus
     /// compliance), m.
     pub flank_gap_m: Option<f64>,
@@ -185,6 +217,8 @@ pub struct ThrowStats {
     pub mechanical_updates: u32,
     pub supply_sum_v: f64,
     pub supply_samples: u32,
+    /// Sum of the gearhead (grease) temperature readings, °C.
+    pub gear_temperature_sum_c: f64,
 }
 
 impl ThrowStats {
@@ -192,8 +226,23 @@ impl ThrowStats {
         Self {
             excess_cam_torque_nm: vec![0.0; CAM_BINS],
             bin_samples: vec![0; CAM_BINS],
+            bin_sums: vec![[0.0; 3]; CAM_BINS],
             ..Self::default()
         }
+    }
+
+    /// This throw's friction and rail-load factors from its samples alone, when
+    /// they determine both.
+    fn own_fit(&self) -> Option<(f64, f64)> {
+        let [[a, b], [c, d]] = self.normal;
+        let det = a * d - b * c;
+        if self.mechanical_updates + self.mechanical_gated < 200 || !(det > 1e-9 * a * d) {
+            return None;
+        }
+        Some((
+            (d * self.rhs[0] - b * self.rhs[1]) / det,
+            (a * self.rhs[1] - c * self.rhs[0]) / det,
+        ))
     }
 
     /// The largest mean excess over bins with enough samples: (N·m, bin centre rad).
@@ -217,6 +266,11 @@ pub struct Estimates {
     pub friction_factor_sigma: f64,
     pub load_factor: f64,
     pub load_factor_sigma: f64,
+    /// Motor constants (K_t and K_e) against the definition's.
+    pub motor_constant_factor: f64,
+    pub motor_constant_factor_sigma: f64,
+    /// The current sensor's offset, learnt at rest, A.
+    pub current_offset_a: f64,
     /// Flank gap per direction (normal to reverse, reverse to normal), m.
     pub flank_gap_m: [Option<f64>; 2],
     pub flank_gap_sigma_m: [f64; 2],
@@ -231,7 +285,12 @@ pub struct Estimates {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BearerEstimator {
     window: VecDeque<(Sample, Option<f64>)>,
-    electrical: ParamFilter<1>,
+    /// Winding resistance factor and motor-constant factor. A checkpoint of the
+    /// older one-parameter layout has none: the armature is learnt again.
+    #[serde(default = "new_armature")]
+    armature: ParamFilter<2>,
+    #[serde(default)]
+    offset: CurrentOffset,
     mechanical: ParamFilter<2>,
     flank_gap: [ParamFilter<1>; 2],
     flank_gap_seen: [bool; 2],
@@ -245,11 +304,42 @@ pub struct BearerEstimator {
     throw: Option<ThrowStats>,
 }
 
+/// The current sensor's offset: the mean reading while the drive is idle.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+struct CurrentOffset {
+    mean_a: f64,
+    samples: u64,
+}
+
+/// Idle samples the offset's mean runs over (10 s at 1 kHz): long enough that
+/// the sensor noise averages out, short beside its thermal drift.
+const OFFSET_WINDOW: f64 = 10_000.0;
+
+impl CurrentOffset {
+    fn observe(&mut self, s: &Sample) {
+        if s.drive_status == DriveStatus::Idle {
+            self.samples += 1;
+            let w = 1.0 / (self.samples as f64).min(OFFSET_WINDOW);
+            self.mean_a += w * (f64::from(s.current_a) - self.mean_a);
+        }
+    }
+
+    fn current_a(&self, s: &Sample) -> f64 {
+        f64::from(s.current_a) - self.mean_a
+    }
+}
+
+fn new_armature() -> ParamFilter<2> {
+    let p = EstimatorParams::default();
+    ParamFilter::new([1.0, 1.0], [0.3, 0.1], [p.resistance_q_per_s, p.motor_constant_q_per_s])
+}
+
 impl BearerEstimator {
     pub fn new(p: &EstimatorParams) -> Self {
         Self {
             window: VecDeque::with_capacity(2 * p.half_window + 2),
-            electrical: ParamFilter::new([1.0], [0.3], [p.resistance_q_per_s]),
+            armature: ParamFilter::new([1.0, 1.0], [0.3, 0.1], [p.resistance_q_per_s, p.motor_constant_q_per_s]),
+            offset: CurrentOffset::default(),
             mechanical: ParamFilter::new([1.0, 1.0], [1.0, 0.5], [p.friction_q_per_s, p.load_q_per_s]),
             flank_gap: std::array::from_fn(|_| ParamFilter::new([0.0], [1e-2], [p.flank_gap_var_per_throw_m2])),
             flank_gap_outliers: [0; 2],
@@ -268,7 +358,7 @@ impl BearerEstimator {
         let nu = |c: Channel, measured: f64, model: f64| (!self.stuck[c as usize]).then_some(measured - model);
         let (ni, nw, nc) = match s {
             Some(s) => (
-                nu(Channel::Current, f64::from(s.current_a), model.motor.current_a),
+                nu(Channel::Current, self.offset.current_a(s), model.motor.current_a),
                 nu(
                     Channel::MotorSpeed,
                     f64::from(s.motor_speed_rad_s),
@@ -291,14 +381,15 @@ impl BearerEstimator {
     pub fn missing(&mut self, dt_s: f64) {
         self.window.clear();
         if self.throw.is_some() {
-            self.electrical.predict(dt_s);
+            self.armature.predict(dt_s);
             self.mechanical.predict(dt_s);
         }
     }
 
-    /// Take one measured sample with the rail's static cam torque at the measured
-    /// cam angles, N·m (`None`: unknown at this instant, another working bearer's
-    /// cam is unmeasured). `dt_s` is the nominal sample period.
+    /// Take one measured sample with the rail's static cam torque at the centre
+    /// of the difference window (`half_window` samples back), N·m, from the cam
+    /// angles smoothed about it (`None`: unknown there, a working bearer's cam
+    /// unmeasured within the window). `dt_s` is the nominal sample period.
     pub fn observe(
         &mut self,
         k: &Constants,
@@ -307,11 +398,15 @@ impl BearerEstimator {
         static_torque_nm: Option<f64>,
         dt_s: f64,
     ) {
-        self.watch_for_stuck(k, s);
+        self.watch_for_stuck(k, s, dt_s);
+        if !self.stuck[Channel::Current as usize] {
+            self.offset.observe(s);
+        }
         if let Some(t) = &mut self.throw {
             t.steps += 1;
             t.supply_sum_v += f64::from(s.supply_voltage_v);
             t.supply_samples += 1;
+            t.gear_temperature_sum_c += f64::from(s.gearhead_temperature_c);
         }
         self.watch_flanks(k, s);
         if self.window.len() == 2 * p.half_window + 2 {
@@ -334,15 +429,17 @@ impl BearerEstimator {
         // Window index i is sample c − w − 1 + i, for the centre c = w + 1.
         let w = p.half_window;
         let at = |i: usize| &self.window[i].0;
-        let (c, static_nm) = self.window[w + 1];
-        let rail_known = self.window.iter().all(|(_, t)| t.is_some());
-        let static_nm = static_nm.unwrap_or(0.0);
+        let c = self.window[w + 1].0;
+        // The rail's torque at the centre instant came with the newest sample.
+        let centre_static_nm = self.window[2 * w + 1].1;
+        let rail_known = centre_static_nm.is_some();
+        let static_nm = centre_static_nm.unwrap_or(0.0);
         let wf = w as f64;
         // Speed over the steps c−w..c+w; acceleration and current slope centred half
         // a step before c, as the model's difference equations have them.
         let omega = (at(2 * w + 1).motor_angle_rad - at(0).motor_angle_rad) / ((2.0 * wf + 1.0) * dt_s);
         let accel = (at(2 * w).motor_angle_rad - 2.0 * at(w).motor_angle_rad + at(0).motor_angle_rad) / sq(wf * dt_s);
-        let current = f64::from(c.current_a);
+        let current = self.offset.current_a(&c);
         let di_dt = f64::from(at(2 * w).current_a - at(1).current_a) / ((2.0 * wf - 1.0) * dt_s);
         let span_s = (2.0 * wf + 1.0) * dt_s;
         let (a, b) = (*at(0), *at(2 * w + 1));
@@ -353,12 +450,12 @@ impl BearerEstimator {
         let current_ok = !self.stuck[Channel::Current as usize];
 
         if powered && current_ok && current.abs() >= p.min_current_a {
-            let z = f64::from(c.terminal_voltage_v) - k.kv * omega - k.inductance_h * di_dt;
+            let z = f64::from(c.terminal_voltage_v) - k.inductance_h * di_dt;
             let r_t = k.r20_ohm * (1.0 + k.alpha_per_k * (f64::from(c.motor_temperature_c) - REFERENCE_TEMPERATURE_C));
-            self.electrical.predict(dt_s);
+            self.armature.predict(dt_s);
             if let Update::Accepted { .. } =
-                self.electrical
-                    .update([r_t * current], z, sq(p.electrical_noise_v), p.gate_nis)
+                self.armature
+                    .update([r_t * current, k.kv * omega], z, sq(p.electrical_noise_v), p.gate_nis)
                 && let Some(t) = &mut self.throw
             {
                 t.electrical_updates += 1;
@@ -375,31 +472,53 @@ impl BearerEstimator {
             let cc = k.cam_per_motor;
             let driving = (static_nm + k.bc * cc * omega) * omega >= 0.0;
             let e = if driving { 1.0 / k.efficiency } else { k.efficiency };
-            let y = k.kt * current - (k.motor_side_inertia + e * cc * cc * k.cam_side_inertia) * accel - k.bm * omega;
+            let y = self.armature.value(1) * k.kt * current
+                - (k.motor_side_inertia + e * cc * cc * k.cam_side_inertia) * accel
+                - k.bm * omega;
             let h = [(k.bg + e * cc * cc * k.bc) * omega, e * cc * static_nm];
             self.mechanical.predict(dt_s);
             let update = self.mechanical.update(h, y, sq(p.mechanical_noise_nm), p.gate_nis);
             if let Some(t) = &mut self.throw {
-                let (Update::Accepted { innovation, .. } | Update::Gated { innovation, .. }) = update;
                 if matches!(update, Update::Accepted { .. }) {
                     t.mechanical_updates += 1;
+                } else {
+                    t.mechanical_gated += 1;
                 }
-                // Resistance beyond the model's shows as a positive innovation when
-                // driving forwards; report it as cam torque opposing the motion.
+                for i in 0..2 {
+                    t.rhs[i] += h[i] * y;
+                    for j in 0..2 {
+                        t.normal[i][j] += h[i] * h[j];
+                    }
+                }
+                // Resistance beyond the model's shows as a positive residual when
+                // driving forwards; kept as cam torque opposing the motion.
                 let bin = ((cam / PI * CAM_BINS as f64) as usize).min(CAM_BINS - 1);
-                t.excess_cam_torque_nm[bin] += innovation * omega.signum() / (e * cc);
+                let w = omega.signum() / (e * cc);
+                let sums = &mut t.bin_sums[bin];
+                sums[0] += y * w;
+                sums[1] += h[0] * w;
+                sums[2] += h[1] * w;
                 t.bin_samples[bin] += 1;
             }
         }
     }
 
-    fn watch_for_stuck(&mut self, k: &Constants, s: &Sample) {
+    fn watch_for_stuck(&mut self, k: &Constants, s: &Sample, dt_s: f64) {
         // Motion seen by the motor encoder (an independent channel) is the evidence
         // that a frozen reading is a fault, not a switch at rest.
-        let moving = self
+        let step = self
             .window
             .back()
-            .is_some_and(|(last, _)| (s.motor_angle_rad - last.motor_angle_rad).abs() > 1e-3);
+            .map_or(0.0, |(last, _)| (s.motor_angle_rad - last.motor_angle_rad).abs());
+        let moving = step > 1e-3;
+        // A jump no motor can make in one sample (a drive re-seated after a repair,
+        // its encoder re-zeroed) is not motion: the evidence starts again.
+        if step > MOTOR_JUMP_RAD_S * dt_s {
+            for u in &mut self.unchanged {
+                u.run = 0;
+                u.motor_rad = s.motor_angle_rad;
+            }
+        }
         for (i, v) in [s.current_a, s.motor_speed_rad_s, s.cam_angle_rad]
             .into_iter()
             .enumerate()
@@ -458,6 +577,20 @@ impl BearerEstimator {
     pub fn throw_ended(&mut self) -> Option<ThrowStats> {
         let dir = self.direction.take()?;
         let mut t = self.throw.take()?;
+        // The residual against this throw's own fit: a load or friction that changed
+        // since the last throw is in the fit, an obstruction (whose samples the
+        // filter's gate refuses, and which covers a few bins) is not.
+        let own = t.own_fit();
+        let (f, k) = own.unwrap_or((self.mechanical.value(0), self.mechanical.value(1)));
+        // Most of a throw refused by the gate is a step change (a load that rose,
+        // lubrication lost at once), not outliers: start from the throw's own fit.
+        let seen = t.mechanical_updates + t.mechanical_gated;
+        if own.is_some() && f64::from(t.mechanical_gated) > STEP_GATED_SHARE * f64::from(seen) {
+            self.mechanical.reset([f, k], STEP_SIGMA);
+        }
+        for (excess, sums) in t.excess_cam_torque_nm.iter_mut().zip(&t.bin_sums) {
+            *excess = sums[0] - f * sums[1] - k * sums[2];
+        }
         if t.lead_samples.iter().all(|&n| n >= MIN_LEAD_SAMPLES) {
             let mean = |i: usize| t.lead_sum_m[i] / f64::from(t.lead_samples[i]);
             let sign = match dir {
@@ -498,15 +631,18 @@ impl BearerEstimator {
     pub fn estimates(&self) -> Estimates {
         let m = self.mechanical.nis();
         Estimates {
-            resistance_factor: self.electrical.value(0),
-            resistance_factor_sigma: self.electrical.sigma(0),
+            resistance_factor: self.armature.value(0),
+            resistance_factor_sigma: self.armature.sigma(0),
+            motor_constant_factor: self.armature.value(1),
+            motor_constant_factor_sigma: self.armature.sigma(1),
+            current_offset_a: self.offset.mean_a,
             friction_factor: self.mechanical.value(0),
             friction_factor_sigma: self.mechanical.sigma(0),
             load_factor: self.mechanical.value(1),
             load_factor_sigma: self.mechanical.sigma(1),
             flank_gap_m: std::array::from_fn(|d| self.flank_gap_seen[d].then(|| self.flank_gap[d].value(0))),
             flank_gap_sigma_m: std::array::from_fn(|d| self.flank_gap[d].sigma(0)),
-            electrical_nis: self.electrical.nis().mean,
+            electrical_nis: self.armature.nis().mean,
             mechanical_nis: m.mean,
             mechanical_gated_fraction: m.gated as f64 / (m.gated + m.accepted).max(1) as f64,
         }
@@ -519,7 +655,7 @@ impl BearerEstimator {
 
     /// Take the rates of `p` (the configuration's), keeping what was learnt.
     pub fn apply_params(&mut self, p: &EstimatorParams) {
-        self.electrical.set_q([p.resistance_q_per_s]);
+        self.armature.set_q([p.resistance_q_per_s, p.motor_constant_q_per_s]);
         self.mechanical.set_q([p.friction_q_per_s, p.load_q_per_s]);
         for f in &mut self.flank_gap {
             f.set_q([p.flank_gap_var_per_throw_m2]);
@@ -529,7 +665,7 @@ impl BearerEstimator {
     /// After maintenance the condition may have changed a lot: widen the
     /// uncertainty so the estimates move quickly to the new values.
     pub fn maintained(&mut self) {
-        self.electrical.widen([0.05]);
+        self.armature.widen([0.05, 0.01]);
         self.mechanical.widen([0.25, 0.05]);
         self.flank_gap_seen = [false; 2];
     }

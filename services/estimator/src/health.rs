@@ -13,6 +13,7 @@ use std::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 
 use crate::bearer::{Channel, ThrowDirection};
+use crate::calibration::{Calibrated, FrictionLaw, Quantity};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -139,6 +140,27 @@ pub struct BearerThrow {
     pub idle_fraction: f64,
     /// Share of the throw's steps with no sample from this bearer.
     pub missing_fraction: f64,
+    /// Mean gearhead (grease) temperature over the throw, °C.
+    #[serde(default = "reference_c")]
+    pub gear_temperature_c: f64,
+    /// Motor constants against the definition's, and σ of it and of the
+    /// resistance factor.
+    #[serde(default = "one")]
+    pub motor_constant_factor: f64,
+    #[serde(default)]
+    pub motor_constant_factor_sigma: f64,
+    #[serde(default)]
+    pub resistance_factor_sigma: f64,
+    #[serde(default)]
+    pub current_offset_a: f64,
+}
+
+fn reference_c() -> f64 {
+    repoint_plant::units::REFERENCE_TEMPERATURE_C
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// How a throw ended, as the telemetry shows it.
@@ -253,6 +275,18 @@ struct Baseline {
     /// Per bearer: the largest excess cam torque a healthy throw showed, N·m.
     excess_floor_nm: Vec<f64>,
     supply_v: f64,
+    /// Per bearer: motor-constant factor, and σ of it, of the resistance and of
+    /// the rail-load factor (the filter's, or the throws' scatter if larger).
+    #[serde(default)]
+    motor_constant: Vec<f64>,
+    #[serde(default)]
+    motor_constant_sigma: Vec<f64>,
+    #[serde(default)]
+    resistance_sigma: Vec<f64>,
+    #[serde(default)]
+    load_sigma: Vec<f64>,
+    #[serde(default)]
+    current_offset_a: Vec<f64>,
 }
 
 /// A cause beyond its threshold for `throws` throws in a row.
@@ -284,11 +318,22 @@ pub struct Monitor {
     throw_causes: Vec<Cause>,
     live_causes: Vec<Cause>,
     judged: u64,
+    /// The definition's temperature coefficient of friction per bearer, 1/K: the
+    /// prior of each bearer's friction law.
+    #[serde(default)]
+    friction_prior_per_k: Vec<f64>,
+    /// Each bearer's friction against temperature, from its healthy throws.
+    #[serde(default)]
+    laws: Vec<FrictionLaw>,
 }
 
 impl Monitor {
-    pub fn new(params: HealthParams) -> Self {
+    /// A monitor for bearers whose definition gives these temperature
+    /// coefficients of friction (1/K; one per bearer).
+    pub fn new(params: HealthParams, friction_prior_per_k: Vec<f64>) -> Self {
         Self {
+            laws: friction_prior_per_k.iter().map(|&k| FrictionLaw::new(k)).collect(),
+            friction_prior_per_k,
             params,
             seen: 0,
             learning: Vec::new(),
@@ -309,7 +354,71 @@ impl Monitor {
 
     /// Maintenance was recorded: learn the baseline again from the next throws.
     pub fn maintenance(&mut self) {
-        *self = Self::new(self.params.clone());
+        *self = Self::new(self.params.clone(), self.friction_prior_per_k.clone());
+    }
+
+    /// The bearer's friction law (made from the prior if a checkpoint of the older
+    /// layout had none).
+    fn law(&mut self, b: usize) -> &mut FrictionLaw {
+        while self.laws.len() <= b {
+            let k = self.friction_prior_per_k.get(self.laws.len()).copied().unwrap_or(0.0);
+            self.laws.push(FrictionLaw::new(k));
+        }
+        &mut self.laws[b]
+    }
+
+    /// What the baseline found the switch to be against its definition (empty
+    /// until the baseline is learnt): factors, except the temperature coefficient
+    /// (1/K) and the current offset (A).
+    pub fn calibration(&self) -> Vec<Calibrated> {
+        let Some(base) = &self.baseline else { return Vec::new() };
+        let n = base.resistance.len();
+        let learnt = self.params.baseline_throws;
+        let at = |v: &Vec<f64>, b: usize, default: f64| v.get(b).copied().unwrap_or(default);
+        let mut out = Vec::new();
+        for b in 0..n {
+            let bearer = b as u8 + 1;
+            let mut push = |quantity, value, sigma, throws| {
+                out.push(Calibrated {
+                    bearer,
+                    quantity,
+                    value,
+                    sigma,
+                    throws,
+                })
+            };
+            push(
+                Quantity::Resistance20c,
+                base.resistance[b],
+                at(&base.resistance_sigma, b, f64::NAN),
+                learnt,
+            );
+            let (kc, ks) = (
+                at(&base.motor_constant, b, 1.0),
+                at(&base.motor_constant_sigma, b, f64::NAN),
+            );
+            push(Quantity::BackEmfConstant, kc, ks, learnt);
+            push(Quantity::TorqueConstant, kc, ks, learnt);
+            if let Some(law) = self.laws.get(b) {
+                let (f20, s) = law.at_reference();
+                push(Quantity::FrictionFactor20c, f20, f20 * s, law.throws);
+                let (k, s) = law.coefficient_per_k();
+                push(Quantity::FrictionTemperatureCoeff, k, s, law.throws);
+            }
+            push(
+                Quantity::RailLoadFactor,
+                base.load[b],
+                at(&base.load_sigma, b, f64::NAN),
+                learnt,
+            );
+            push(
+                Quantity::CurrentOffset,
+                at(&base.current_offset_a, b, 0.0),
+                f64::NAN,
+                learnt,
+            );
+        }
+        out
     }
 
     /// Health of a switch of `bearers` bearers.
@@ -424,6 +533,9 @@ impl Monitor {
             if self.seen <= p.baseline_skip {
                 return;
             }
+            for (b, t) in m.bearers.iter().enumerate() {
+                self.law(b).observe(t.friction_factor, t.gear_temperature_c);
+            }
             self.learning.push(m);
             if self.learning.len() as u32 >= self.params.baseline_throws {
                 self.baseline = Some(learn(&self.learning));
@@ -443,6 +555,8 @@ impl Monitor {
         // What this throw cannot say anything about keeps its standing cause and run:
         // (bearer, 0: the switch) whose condition causes carry over.
         let mut unjudged: Vec<u8> = Vec::new();
+        // Healthy throws teach each bearer's friction law further.
+        let mut learn_law: Vec<(usize, f64, f64)> = Vec::new();
         for (b, t) in m.bearers.iter().enumerate() {
             let n = b as u8 + 1;
             let trend = |f: fn(&BearerThrow) -> f64| self.trend(b, f);
@@ -493,19 +607,33 @@ impl Monitor {
                 unjudged.push(n);
                 continue;
             }
-            let ratio = t.friction_factor / base.friction[b];
+            // Friction against what the bearer's law expects at this temperature;
+            // the threshold widened by that expectation's own uncertainty (2 σ).
+            let (expected, sigma) = self
+                .laws
+                .get(b)
+                .map_or((base.friction[b], 0.0), |l| l.expected(t.gear_temperature_c));
+            let ratio = t.friction_factor / expected;
+            let widen = (2.0 * sigma).exp();
+            let thresholds = p.friction_ratio.map(|r| r * widen);
+            if ratio.ln().abs() < 0.5 * p.friction_ratio[0].ln() {
+                learn_law.push((b, t.friction_factor, t.gear_temperature_c));
+            }
             found.push((
                 CauseKind::FrictionRise,
                 Some(n),
                 evidence(
-                    "friction / baseline",
+                    "friction / expected at this temperature",
                     "x",
                     ratio,
                     1.0,
-                    &p.friction_ratio,
+                    &thresholds,
                     trend(|t| t.friction_factor),
                 ),
-                format!("friction {ratio:.2}x baseline on bearer {n}"),
+                format!(
+                    "friction {ratio:.2}x baseline on bearer {n} (at {:.0} °C)",
+                    t.gear_temperature_c
+                ),
                 ratio,
             ));
             let ratio = t.load_factor / base.load[b];
@@ -646,7 +774,9 @@ impl Monitor {
                 continue;
             }
             ev.throws_beyond = run;
-            let fault = threshold_pair(kind, &p)[1];
+            // A threshold widened by the twin's own uncertainty widens its fault level alike.
+            let [degraded, fault] = threshold_pair(kind, &p);
+            let fault = fault * if degraded != 0.0 { ev.threshold / degraded } else { 1.0 };
             let severity = if value > fault { Status::Fault } else { Status::Degraded };
             let margin = (value - ev.threshold) / (fault - ev.threshold).abs().max(1e-12);
             let confidence = (1.0 - (-2.0 * margin.max(0.0) - 0.3 * f64::from(run)).exp()).clamp(0.0, 0.99);
@@ -661,6 +791,9 @@ impl Monitor {
         }
         self.beyond = still;
         self.throw_causes = causes;
+        for (b, f, t) in learn_law {
+            self.law(b).observe(f, t);
+        }
     }
 
     /// Least-squares slope of a bearer's quantity over the recent throws.
@@ -757,7 +890,33 @@ fn learn(throws: &[ThrowMetrics]) -> Baseline {
             })
             .collect(),
         supply_v: throws.iter().map(|t| t.supply_v).sum::<f64>() / throws.len().max(1) as f64,
+        motor_constant: (0..n)
+            .map(|b| mean(&|t| Some(t.motor_constant_factor), b).unwrap_or(1.0))
+            .collect(),
+        motor_constant_sigma: (0..n)
+            .map(|b| spread(throws, b, |t| (t.motor_constant_factor, t.motor_constant_factor_sigma)))
+            .collect(),
+        resistance_sigma: (0..n)
+            .map(|b| spread(throws, b, |t| (t.resistance_factor, t.resistance_factor_sigma)))
+            .collect(),
+        load_sigma: (0..n).map(|b| spread(throws, b, |t| (t.load_factor, 0.0))).collect(),
+        current_offset_a: (0..n)
+            .map(|b| mean(&|t| Some(t.current_offset_a), b).unwrap_or(0.0))
+            .collect(),
     }
+}
+
+/// The uncertainty of a baseline mean: the last throw's filter σ, or the throws'
+/// standard error if that is larger (the estimate still moving).
+fn spread(throws: &[ThrowMetrics], b: usize, f: impl Fn(&BearerThrow) -> (f64, f64)) -> f64 {
+    let v: Vec<(f64, f64)> = throws.iter().filter_map(|t| t.bearers.get(b)).map(&f).collect();
+    let n = v.len() as f64;
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mean = v.iter().map(|x| x.0).sum::<f64>() / n;
+    let sd = (v.iter().map(|x| (x.0 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+    v.last().map_or(0.0, |x| x.1).max(sd / n.sqrt())
 }
 
 #[cfg(test)]
@@ -774,6 +933,11 @@ mod tests {
             excess_peak: Some((5.0, 1.0)),
             idle_fraction: 0.0,
             missing_fraction: 0.0,
+            gear_temperature_c: 20.0,
+            motor_constant_factor: 1.0,
+            motor_constant_factor_sigma: 0.001,
+            resistance_factor_sigma: 0.001,
+            current_offset_a: 0.0,
         }
     }
 
@@ -788,7 +952,7 @@ mod tests {
     }
 
     fn learnt(bearers: usize) -> Monitor {
-        let mut m = Monitor::new(HealthParams::default());
+        let mut m = Monitor::new(HealthParams::default(), vec![0.0; 3]);
         for _ in 0..7 {
             m.on_throw(throw((0..bearers).map(healthy).collect(), ThrowOutcome::Locked));
         }
@@ -891,7 +1055,7 @@ mod tests {
         assert!(m.health(2).causes.is_empty(), "{:?}", m.health(2).causes);
         // A throw short of clean is never learnt into a baseline: incomplete, or
         // first seen mid-stroke.
-        let mut m = Monitor::new(HealthParams::default());
+        let mut m = Monitor::new(HealthParams::default(), vec![0.0; 3]);
         for _ in 0..7 {
             m.on_throw(throw(vec![healthy(0)], ThrowOutcome::Incomplete));
             m.on_throw(ThrowMetrics {

@@ -11,9 +11,12 @@
 //! ```
 
 pub mod bearer;
+pub mod calibration;
 pub mod health;
 pub mod kalman;
 pub mod params;
+
+use std::collections::VecDeque;
 
 use repoint_api::Sample;
 use repoint_plant::rail::Supports;
@@ -23,6 +26,7 @@ use repoint_plant::{ParamError, Switch};
 use serde::{Deserialize, Serialize};
 
 pub use bearer::{BearerEstimator, Channel, Estimates, ThrowDirection, ThrowStats};
+pub use calibration::{Calibrated, FrictionLaw, Quantity};
 pub use health::{Cause, CauseKind, Health, Monitor, Severity, Status, ThrowOutcome};
 pub use params::EstimatorParams;
 
@@ -39,6 +43,8 @@ pub struct SwitchEstimator {
     load: LoadState,
     cams: Vec<f64>,
     last: Vec<Option<Sample>>,
+    /// Each bearer's cam angles over the difference window (`None`: missing).
+    cam_history: Vec<VecDeque<Option<f64>>>,
     bearers: Vec<BearerEstimator>,
     dt_s: f64,
 }
@@ -48,6 +54,8 @@ pub struct SwitchEstimator {
 pub struct EstimatorSnapshot {
     bearers: Vec<BearerEstimator>,
     last: Vec<Option<Sample>>,
+    #[serde(default)]
+    cam_history: Vec<VecDeque<Option<f64>>>,
 }
 
 impl SwitchEstimator {
@@ -60,6 +68,7 @@ impl SwitchEstimator {
             load: LoadState::default(),
             cams: vec![0.0; n],
             last: vec![None; n],
+            cam_history: vec![VecDeque::with_capacity(2 * params.half_window + 1); n],
             bearers: (0..n).map(|_| BearerEstimator::new(&params)).collect(),
             switch: switch.clone(),
             params,
@@ -78,45 +87,77 @@ impl SwitchEstimator {
     /// One step: this step's sample of each bearer (`None`: missing, a gap that
     /// derivatives may not span and that widens the estimates' uncertainty).
     pub fn step(&mut self, samples: &[Option<Sample>]) {
+        let span = 2 * self.params.half_window + 1;
         for (b, s) in samples.iter().enumerate() {
             if s.is_some() {
                 self.last[b] = *s;
             }
+            let h = &mut self.cam_history[b];
+            if h.len() == span {
+                h.pop_front();
+            }
+            h.push_back(s.map(|s| f64::from(s.cam_angle_rad)));
         }
-        let k = self.supports.len();
-        self.cams.resize(k, 0.0);
-        for (j, &b) in self.supports.working.iter().enumerate() {
-            self.cams[j] = self.last[b].map_or(0.0, |s| f64::from(s.cam_angle_rad));
-        }
-        self.switch.load_state_into(&self.supports, &self.cams, &mut self.load);
-        // The rail couples the bearers: with one working bearer's cam unmeasured at
-        // this instant (no sample, or its cam sensor stuck) the rail's static torque
-        // on every cam is unknown, so no bearer's drivetrain equation is used (its
-        // armature equation still is).
-        let rail_known = self
-            .supports
-            .working
-            .iter()
-            .all(|&b| samples[b].is_some() && !self.bearers[b].stuck(Channel::CamAngle));
+        let rail_known = self.rail_torque_at_centre(span);
         let loaded = |b: usize| samples[b].is_some_and(|s| f64::from(s.current_a).abs() > LOADED_CURRENT_A);
         for (b, s) in samples.iter().enumerate() {
             let Some(s) = s else {
                 self.bearers[b].missing(self.dt_s);
                 continue;
             };
-            if (0..samples.len()).any(|o| o != b && loaded(o)) && f64::from(s.current_a).abs() < IDLE_CURRENT_A {
+            // A bearer whose current sensor is stuck cannot show it carries nothing.
+            let measured = !self.bearers[b].stuck(Channel::Current);
+            if measured
+                && (0..samples.len()).any(|o| o != b && loaded(o) && !self.bearers[o].stuck(Channel::Current))
+                && f64::from(s.current_a).abs() < IDLE_CURRENT_A
+            {
                 self.bearers[b].note_idle();
             }
             // A bearer out of the working set carries none of the rail.
-            let static_nm = self
-                .supports
-                .working
-                .iter()
-                .position(|&w| w == b)
-                .map_or(0.0, |j| self.load.cam_torque_nm[j]);
-            let static_nm = rail_known.then_some(static_nm);
+            let static_nm = rail_known.then(|| {
+                self.supports
+                    .working
+                    .iter()
+                    .position(|&w| w == b)
+                    .map_or(0.0, |j| self.load.cam_torque_nm[j])
+            });
             self.bearers[b].observe(&self.constants[b], &self.params, s, static_nm, self.dt_s);
         }
+    }
+
+    /// The rail's static torque on each working cam at the centre of the
+    /// difference window, from each cam's angle smoothed over the window
+    /// (Savitzky-Golay, quadratic): short spans between bearers are stiff, and
+    /// the cam encoder's quantisation (0.38 mrad) on raw angles put tens of N·m of
+    /// noise on the coupling forces, which biased the rail-load factor of a
+    /// five-bearer switch's outer bearers to 0.1-0.4. `None` when a working
+    /// bearer's cam is unmeasured anywhere in the window, or stuck: the rail couples
+    /// the bearers, so then no bearer's drivetrain equation is used. Into
+    /// `self.load`; false when unknown.
+    fn rail_torque_at_centre(&mut self, span: usize) -> bool {
+        let known = self.supports.working.iter().all(|&b| {
+            let h = &self.cam_history[b];
+            h.len() == span && h.iter().all(Option::is_some) && !self.bearers[b].stuck(Channel::CamAngle)
+        });
+        if !known {
+            return false;
+        }
+        let m = self.params.half_window as f64;
+        let norm = (2.0 * m - 1.0) * (2.0 * m + 1.0) * (2.0 * m + 3.0);
+        let k = self.supports.len();
+        self.cams.resize(k, 0.0);
+        for (j, &b) in self.supports.working.iter().enumerate() {
+            self.cams[j] = self.cam_history[b]
+                .iter()
+                .enumerate()
+                .map(|(i, a)| {
+                    let x = i as f64 - m;
+                    (3.0 * (3.0 * m * m + 3.0 * m - 1.0) - 15.0 * x * x) / norm * a.unwrap_or(0.0)
+                })
+                .sum();
+        }
+        self.switch.load_state_into(&self.supports, &self.cams, &mut self.load);
+        true
     }
 
     /// Kalman corrections of the model's state (`model`: the twin's bearers after
@@ -146,6 +187,11 @@ impl SwitchEstimator {
         self.bearers.iter().map(BearerEstimator::estimates).collect()
     }
 
+    /// The switch as defined, which the estimates are relative to.
+    pub fn definition(&self) -> &Switch {
+        &self.switch
+    }
+
     pub fn bearer(&self, b: usize) -> &BearerEstimator {
         &self.bearers[b]
     }
@@ -159,6 +205,7 @@ impl SwitchEstimator {
         EstimatorSnapshot {
             bearers: self.bearers.clone(),
             last: self.last.clone(),
+            cam_history: self.cam_history.clone(),
         }
     }
 
@@ -168,6 +215,9 @@ impl SwitchEstimator {
         }
         self.bearers = s.bearers.clone();
         self.last = s.last.clone();
+        if s.cam_history.len() == self.cam_history.len() {
+            self.cam_history = s.cam_history.clone();
+        }
         for b in &mut self.bearers {
             b.apply_params(&self.params);
         }

@@ -25,6 +25,9 @@ pub struct EstimatorParams {
     pub resistance_q_per_s: f64,
     pub friction_q_per_s: f64,
     pub load_q_per_s: f64,
+    /// Random walk of the motor-constant factor per second of driving: magnets
+    /// age slowly (0.001 per throw allowed).
+    pub motor_constant_q_per_s: f64,
     /// Random walk of the flank gap (backlash) per throw, m² (0.05 mm per throw).
     pub flank_gap_var_per_throw_m2: f64,
     /// Updates whose NIS exceeds this are refused as outliers (χ²₁ beyond 5 σ).
@@ -56,6 +59,7 @@ impl Default for EstimatorParams {
             resistance_q_per_s: 5e-5,
             friction_q_per_s: 5e-4,
             load_q_per_s: 2e-4,
+            motor_constant_q_per_s: 5e-7,
             flank_gap_var_per_throw_m2: 2.5e-9,
             gate_nis: 25.0,
             min_current_a: 2.0,
