@@ -8,6 +8,7 @@
 //!   --> HealthTracker: each ended throw judged against the baseline; live evidence
 //! ```
 
+pub mod calibration;
 pub mod margins;
 pub mod records;
 pub mod sequencer;
@@ -173,6 +174,9 @@ pub struct TwinStatus {
     /// and live margins rest on runs from there to `last_sample_t_ns`.
     pub estimates_since_ns: Option<i64>,
     pub bearers: Vec<BearerStatus>,
+    /// What the baseline found the switch to be against its definition (empty
+    /// until it is learnt).
+    pub calibration: Vec<calibration::CalibrationValue>,
 }
 
 /// Why a checkpoint could not be taken or used.
@@ -224,13 +228,18 @@ impl Twin {
         }
         let dt_s = 1.0 / cfg.sample_rate_hz;
         let switch_throw_s = switch.params.control.throw_time_s;
+        let friction_priors = switch
+            .bearers
+            .iter()
+            .map(|b| b.gearhead.friction_temperature_coeff_per_k)
+            .collect();
         Ok(Self {
             site: site.into(),
             switch: switch_id.into(),
             seq: Sequencer::new(n, cfg.sample_rate_hz, cfg.sequencer),
             sync: Synchroniser::new(switch, &cfg.estimator, dt_s, store_key)?,
             detector: ThrowDetector::new(n, (switch_throw_s / dt_s).round() as u64),
-            tracker: HealthTracker::new(cfg.health.clone(), n),
+            tracker: HealthTracker::new(cfg.health.clone(), friction_priors),
             reported: Reported {
                 tripped: vec![false; n],
                 ..Reported::default()
@@ -576,7 +585,13 @@ impl Twin {
                     }
                 })
                 .collect(),
+            calibration: self.calibration(),
         }
+    }
+
+    /// What the baseline found the switch to be against its definition.
+    pub fn calibration(&self) -> Vec<calibration::CalibrationValue> {
+        calibration::values(self.sync.estimator.definition(), &self.tracker.monitor.calibration())
     }
 
     pub fn checkpoint(&self) -> Checkpoint {

@@ -32,6 +32,7 @@ pub fn as_found(sw: &Switch, twin: &TwinStatus) -> (Conditions, Vec<AsFound>) {
             condition: Condition {
                 friction_factor: b.estimates.friction_factor.clamp(0.1, 100.0),
                 resistance_factor: b.estimates.resistance_factor.clamp(0.5, 10.0),
+                motor_constant_factor: b.estimates.motor_constant_factor.clamp(0.5, 2.0),
                 ..Condition::default()
             },
             load_factor: b.estimates.load_factor.max(0.0),

@@ -123,9 +123,15 @@ impl Synchroniser {
     /// A throw was judged: give the model the condition estimated.
     pub fn feed_back_condition(&mut self) {
         for (b, e) in self.estimator.estimates().iter().enumerate() {
+            // The estimate is the friction as found, its grease's temperature in it;
+            // the model's bearers take theirs at the temperature they were set at.
+            let grease = self.sim.switch().bearers[b]
+                .gearhead
+                .friction_temperature_factor(self.sim.grease_temperature_c(b));
             let c = Condition {
-                friction_factor: e.friction_factor.clamp(0.1, 100.0),
+                friction_factor: (e.friction_factor / grease).clamp(0.1, 100.0),
                 resistance_factor: e.resistance_factor.clamp(0.5, 10.0),
+                motor_constant_factor: e.motor_constant_factor.clamp(0.5, 2.0),
                 ..*self.sim.condition(b)
             };
             // Within the clamps the condition is valid.

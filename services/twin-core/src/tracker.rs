@@ -18,8 +18,11 @@ pub struct HealthTracker {
 }
 
 impl HealthTracker {
-    pub fn new(params: HealthParams, bearers: usize) -> Self {
-        let monitor = Monitor::new(params);
+    /// For bearers whose definition gives these temperature coefficients of
+    /// friction, 1/K.
+    pub fn new(params: HealthParams, friction_prior_per_k: Vec<f64>) -> Self {
+        let bearers = friction_prior_per_k.len();
+        let monitor = Monitor::new(params, friction_prior_per_k);
         Self {
             health: monitor.health(bearers),
             monitor,
@@ -77,6 +80,15 @@ impl HealthTracker {
                 excess_peak: st.peak_excess(EXCESS_MIN_SAMPLES),
                 idle_fraction: f64::from(st.idle_steps) / steps,
                 missing_fraction: e.missing_fraction(b),
+                gear_temperature_c: if st.steps > 0 {
+                    st.gear_temperature_sum_c / f64::from(st.steps)
+                } else {
+                    repoint_plant::units::REFERENCE_TEMPERATURE_C
+                },
+                motor_constant_factor: est.motor_constant_factor,
+                motor_constant_factor_sigma: est.motor_constant_factor_sigma,
+                resistance_factor_sigma: est.resistance_factor_sigma,
+                current_offset_a: est.current_offset_a,
             })
             .collect();
         self.monitor.on_throw(ThrowMetrics {

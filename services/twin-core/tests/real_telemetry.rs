@@ -56,6 +56,8 @@ fn fault(kind: FaultKind, bearer: Option<u8>, start_throw: u32, magnitude: f64, 
         width_deg: None,
         duration_s,
         channel: None,
+        on_throws: None,
+        off_throws: None,
     }
 }
 

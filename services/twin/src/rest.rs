@@ -102,6 +102,21 @@ pub struct Health {
     pub twin: TwinStatus,
 }
 
+/// The switch as its twin found it against its definition.
+#[derive(Serialize, ToSchema)]
+pub struct CalibrationResponse {
+    pub site: String,
+    pub switch: String,
+    /// Calibrated once the baseline is learnt (`baseline_throws` of
+    /// `baseline_needed`); maintenance starts it again.
+    pub calibrated: bool,
+    pub baseline_throws: u32,
+    pub baseline_needed: u32,
+    /// Per bearer and quantity: the definition's value, the calibrated one, its
+    /// 1 σ and the healthy throws it rests on.
+    pub values: Vec<repoint_twin_core::calibration::CalibrationValue>,
+}
+
 #[derive(Serialize, ToSchema)]
 pub struct Margins {
     pub site: String,
@@ -284,6 +299,26 @@ async fn health(State(st): St, Path((site, switch)): Path<(String, String)>) -> 
         baseline_throws: twin.health.baseline_throws,
         baseline_needed: twin.health.baseline_needed,
         twin,
+    })
+    .into_response()
+}
+
+#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/calibration", responses((status = 200, body = CalibrationResponse), (status = 404, body = Problem)))]
+async fn calibration(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
+    let twin = {
+        let reg = st.service.registry.read().await;
+        match reg.get(&(site.clone(), switch.clone())) {
+            Some(h) => h.status.borrow().clone(),
+            None => return not_found(&site, &switch),
+        }
+    };
+    Json(CalibrationResponse {
+        site,
+        switch,
+        calibrated: !twin.calibration.is_empty(),
+        baseline_throws: twin.health.baseline_throws,
+        baseline_needed: twin.health.baseline_needed,
+        values: twin.calibration,
     })
     .into_response()
 }
@@ -550,9 +585,9 @@ impl utoipa::Modify for BearerAuth {
 #[derive(OpenApi)]
 #[openapi(
     info(title = "repoint-twin", description = "Digital twins of Repoint track switches: status, health, torque margins, throws, history."),
-    paths(list_switches, register, get_switch, decommission, health, margins, throws, history, alarms, switch_alarms,
+    paths(list_switches, register, get_switch, decommission, health, calibration, margins, throws, history, alarms, switch_alarms,
         acknowledge, maintenance),
-    components(schemas(Problem, SwitchSummary, SwitchDetail, Health, Margins, Provenance, HistoryPoint, SwitchRegistration,
+    components(schemas(Problem, SwitchSummary, SwitchDetail, Health, CalibrationResponse, Margins, Provenance, HistoryPoint, SwitchRegistration,
         ThrowRecord, TwinStatus, AlarmView, MaintenanceRecord)),
     modifiers(&BearerAuth)
 )]
@@ -609,6 +644,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/api/v1/switches", get(list_switches))
         .route("/api/v1/switches/{site}/{switch}", get(get_switch))
         .route("/api/v1/switches/{site}/{switch}/health", get(health))
+        .route("/api/v1/switches/{site}/{switch}/calibration", get(calibration))
         .route("/api/v1/switches/{site}/{switch}/margins", get(margins))
         .route("/api/v1/switches/{site}/{switch}/throws", get(throws))
         .route("/api/v1/switches/{site}/{switch}/history", get(history))

@@ -1,0 +1,47 @@
+//! The switch as its twin found it against its definition: each calibrated value
+//! with its uncertainty, the definition's value and the throws it came from.
+
+use repoint_estimator::{Calibrated, Quantity};
+use repoint_plant::Switch;
+use serde::Serialize;
+
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct CalibrationValue {
+    pub bearer: u8,
+    #[schema(value_type = String)]
+    pub quantity: Quantity,
+    pub unit: &'static str,
+    pub definition: f64,
+    pub calibrated: f64,
+    /// 1 σ, in the value's unit; none where the twin has no measure of it.
+    pub sigma: Option<f64>,
+    /// Healthy throws it rests on.
+    pub throws: u32,
+}
+
+/// The calibrated values in the definition's units.
+pub fn values(definition: &Switch, learnt: &[Calibrated]) -> Vec<CalibrationValue> {
+    learnt
+        .iter()
+        .filter_map(|c| {
+            let b = definition.bearers.get(usize::from(c.bearer).checked_sub(1)?)?;
+            let (definition, scale) = match c.quantity {
+                Quantity::Resistance20c => (b.motor.resistance_ohm_20c, b.motor.resistance_ohm_20c),
+                Quantity::BackEmfConstant => (b.motor.back_emf_v_s_per_rad, b.motor.back_emf_v_s_per_rad),
+                Quantity::TorqueConstant => (b.motor.torque_constant_nm_per_a, b.motor.torque_constant_nm_per_a),
+                Quantity::FrictionFactor20c | Quantity::RailLoadFactor => (1.0, 1.0),
+                Quantity::FrictionTemperatureCoeff => (b.gearhead.friction_temperature_coeff_per_k, 1.0),
+                Quantity::CurrentOffset => (0.0, 1.0),
+            };
+            Some(CalibrationValue {
+                bearer: c.bearer,
+                quantity: c.quantity,
+                unit: c.quantity.unit(),
+                definition,
+                calibrated: c.value * scale,
+                sigma: c.sigma.is_finite().then_some(c.sigma * scale),
+                throws: c.throws,
+            })
+        })
+        .collect()
+}
