@@ -17,23 +17,33 @@ use repoint_emulator::rng::Rng;
 use repoint_emulator::scenario::{Fault, FaultKind};
 use repoint_emulator::sensors::{Channel, SensorParams};
 use repoint_emulator::switch::Output;
-use repoint_estimator::{CauseKind, Health};
+use repoint_emulator::truth::{Ambient, DrawnSwitch, Grease, SensorErrors, Spread, TruthSpec};
+use repoint_estimator::{CauseKind, Health, Quantity};
 use repoint_plant::Switch;
+use repoint_twin_core::calibration::CalibrationValue;
 use repoint_twin_core::{Twin, TwinConfig, TwinOutput};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Plan {
-    #[serde(default = "default_preset")]
-    pub preset: String,
+    /// The switch the twins are told of: a preset's name or a switch file
+    /// (relative to the plan). `preset` is the older name of the key.
+    #[serde(default = "default_preset", alias = "preset")]
+    pub twin: String,
     #[serde(default = "default_interval")]
     pub throw_interval_s: f64,
     #[serde(default)]
     pub seed: u64,
+    /// How every emulated switch differs from what its twin is told.
+    #[serde(default)]
+    pub truth: Truth,
     pub healthy: Healthy,
     #[serde(rename = "case", default)]
     pub cases: Vec<Case>,
+    /// Where relative switch files are found (the plan's directory).
+    #[serde(skip)]
+    pub dir: std::path::PathBuf,
 }
 
 fn default_preset() -> String {
@@ -42,6 +52,30 @@ fn default_preset() -> String {
 
 fn default_interval() -> f64 {
     2.5
+}
+
+/// The true switches: drawn around the twin's definition (or around `truth`
+/// files), seen through imperfect sensors, in a changing climate, over a network.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Truth {
+    pub spread: Spread,
+    pub sensors: SensorErrors,
+    pub grease: Option<Grease>,
+    pub ambient: Option<Ambient>,
+    /// The network every run has unless it gives its own.
+    pub network: Network,
+}
+
+impl Truth {
+    fn spec(&self) -> TruthSpec {
+        TruthSpec {
+            spread: self.spread.clone(),
+            sensors: self.sensors.clone(),
+            grease: self.grease.clone(),
+            ambient: self.ambient,
+        }
+    }
 }
 
 /// What the network and the service do to a switch's telemetry on its way to the
@@ -113,8 +147,9 @@ pub struct Restarts {
     pub checkpoint_age_s: f64,
 }
 
-/// Healthy switches: each its own ambient temperature and nominal supply (cycled
-/// from the lists), the supply varying from throw to throw.
+/// Healthy switches: each its own ambient temperature (the daily mean when the
+/// truth has an ambient cycle, each switch starting at another hour of it) and
+/// nominal supply (cycled from the lists), the supply varying from throw to throw.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Healthy {
@@ -125,13 +160,49 @@ pub struct Healthy {
     #[serde(default)]
     pub supply_jitter_v: f64,
     #[serde(default)]
-    pub network: Network,
+    pub throw_interval_s: Option<f64>,
+    #[serde(default)]
+    pub network: Option<Network>,
     #[serde(default)]
     pub restarts: Restarts,
+    /// The twin's definition and the truth's base, as for a case.
+    #[serde(default)]
+    pub twin: Option<String>,
+    #[serde(default)]
+    pub truth: Option<String>,
 }
 
-/// One case, run once per magnitude on a fresh switch: a fault (or none: the
-/// network and restarts alone), under a network and restarts.
+/// A fault: what, where, from when, how badly, and whether it comes and goes.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultSpec {
+    pub kind: Option<FaultKind>,
+    #[serde(default)]
+    pub bearer: Option<u8>,
+    #[serde(default)]
+    pub magnitude: f64,
+    #[serde(default)]
+    pub start_throw: u32,
+    #[serde(default)]
+    pub ramp_throws: u32,
+    /// Intermittent: present `on_throws` throws, absent `off_throws`, and again.
+    #[serde(default)]
+    pub on_throws: Option<u32>,
+    #[serde(default)]
+    pub off_throws: Option<u32>,
+    #[serde(default)]
+    pub at_deg: Option<f64>,
+    #[serde(default)]
+    pub width_deg: Option<f64>,
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    #[serde(default)]
+    pub channel: Option<Channel>,
+}
+
+/// One case, run once per magnitude (and per bearer with `every_bearer`) on a
+/// fresh switch: a fault (or none: the network and restarts alone), with any
+/// further faults `also` present, under a network and restarts.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Case {
@@ -141,12 +212,19 @@ pub struct Case {
     pub kind: Option<FaultKind>,
     #[serde(default)]
     pub bearer: Option<u8>,
+    /// Run the case on each bearer of the switch in turn.
+    #[serde(default)]
+    pub every_bearer: bool,
     #[serde(default = "default_magnitudes")]
     pub magnitudes: Vec<f64>,
     #[serde(default)]
     pub start_throw: u32,
     #[serde(default)]
     pub ramp_throws: u32,
+    #[serde(default)]
+    pub on_throws: Option<u32>,
+    #[serde(default)]
+    pub off_throws: Option<u32>,
     /// Throws run in all.
     pub throws: u32,
     #[serde(default)]
@@ -157,6 +235,9 @@ pub struct Case {
     pub duration_s: Option<f64>,
     #[serde(default)]
     pub channel: Option<Channel>,
+    /// Further faults at the same time (each to be named too).
+    #[serde(default)]
+    pub also: Vec<FaultSpec>,
     #[serde(default = "default_ambient")]
     pub ambient_c: f64,
     #[serde(default = "default_supply")]
@@ -164,9 +245,16 @@ pub struct Case {
     #[serde(default)]
     pub throw_interval_s: Option<f64>,
     #[serde(default)]
-    pub network: Network,
+    pub network: Option<Network>,
     #[serde(default)]
     pub restarts: Restarts,
+    /// The twin's definition (a preset or a switch file; the plan's otherwise).
+    #[serde(default)]
+    pub twin: Option<String>,
+    /// The truth's base, which the plan's spread is drawn around (the twin's
+    /// definition otherwise).
+    #[serde(default)]
+    pub truth: Option<String>,
 }
 
 fn default_magnitudes() -> Vec<f64> {
@@ -185,6 +273,8 @@ fn default_supply() -> f64 {
 #[derive(Debug, Clone, Serialize)]
 pub struct Outcome {
     pub name: String,
+    /// The switch definition the twin was told (preset or file).
+    pub switch: String,
     /// The fault kind, `none` for a case of network and restarts alone.
     pub kind: String,
     pub bearer: Option<u8>,
@@ -194,7 +284,10 @@ pub struct Outcome {
     pub throws_to_name: Option<i64>,
     /// The cause it was named as, when first named.
     pub named: Option<String>,
-    /// Named with the right cause on the right bearer, and nothing else wrong.
+    /// The named cause's evidence value (its estimate of the fault), last seen.
+    pub estimated: Option<f64>,
+    /// Named with the right cause on the right bearer, every further fault named
+    /// too, and nothing else wrong.
     pub right: bool,
     /// Every wrong cause named during the case (after the baseline), once each.
     pub wrong_causes: Vec<String>,
@@ -208,12 +301,28 @@ pub struct HealthyReport {
     pub false_alarms: u64,
     /// The distinct causes they named.
     pub causes: Vec<String>,
+    /// Range of ambient temperature the healthy switches saw, °C.
+    pub ambient_range_c: Option<(f64, f64)>,
+}
+
+/// One calibrated value of a healthy switch's twin beside the truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct CalibrationRow {
+    pub switch: String,
+    pub quantity: Quantity,
+    pub bearer: u8,
+    #[serde(rename = "true")]
+    pub truth: f64,
+    pub definition: f64,
+    pub calibrated: f64,
+    pub sigma: Option<f64>,
 }
 
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Report {
     pub cases: Vec<Outcome>,
     pub healthy: HealthyReport,
+    pub calibration: Vec<CalibrationRow>,
     pub simulated_s: f64,
     pub wall_s: f64,
 }
@@ -222,6 +331,7 @@ pub struct Report {
 fn expected(kind: FaultKind, channel: Option<Channel>) -> CauseKind {
     match kind {
         FaultKind::FrictionRise => CauseKind::FrictionRise,
+        FaultKind::RailLoadRise => CauseKind::RailLoadRise,
         FaultKind::BacklashGrowth => CauseKind::BacklashGrowth,
         FaultKind::BearerFailure => CauseKind::NotContributing,
         FaultKind::Obstruction => CauseKind::Obstruction,
@@ -237,16 +347,15 @@ fn expected(kind: FaultKind, channel: Option<Channel>) -> CauseKind {
 }
 
 fn kind_name(kind: Option<FaultKind>) -> String {
-    kind.and_then(|k| serde_json::to_value(k).ok())
-        .and_then(|v| v.as_str().map(String::from))
-        .unwrap_or_else(|| "none".into())
+    kind.map_or_else(|| "none".into(), |k| k.as_str().into())
 }
 
-/// Where an emulated switch runs: ambient, nominal supply and its throw-to-throw
-/// variation.
+/// Where an emulated switch runs: ambient (the daily mean under a cycle), the
+/// hour of the cycle it starts at, nominal supply and its throw-to-throw variation.
 #[derive(Debug, Clone, Copy)]
 struct Site {
     ambient_c: f64,
+    start_h: f64,
     supply_v: f64,
     jitter_v: f64,
 }
@@ -303,32 +412,66 @@ impl<'a> Link<'a> {
     }
 }
 
-/// One emulated switch through `throws` throws, feeding its twin over `net`, with
-/// `restarts`; `check` sees the twin's health after every batch with the number of
-/// throws judged or under way so far. Returns switch time run, s, and the throws
-/// the twin judged.
-#[allow(clippy::too_many_arguments)]
-fn run_switch(
-    plan: &Plan,
+/// One run: the twin's definition, the true switch, where it stands, what goes
+/// wrong, how long, over which network, with which restarts.
+struct Run<'a> {
+    twin: &'a Switch,
+    truth: DrawnSwitch,
+    ambient: Option<Ambient>,
     site: Site,
     faults: Vec<Fault>,
     throws: u32,
     interval_s: f64,
-    net: &Network,
-    restarts: &Restarts,
+    net: &'a Network,
+    restarts: &'a Restarts,
     seed: u64,
-    mut check: impl FnMut(u32, &Health),
-) -> anyhow::Result<(f64, u64)> {
-    let mut params = repoint_plant::presets::preset(&plan.preset)?.params;
-    params.ambient_temperature_c = site.ambient_c;
-    params.drive.supply_voltage_v = site.supply_v;
-    let sw = Switch::new(params)?;
+}
+
+/// What a run gave besides what `check` saw: switch time, s; throws the twin
+/// judged; its calibration at the end; the ambient range, °C.
+struct Ran {
+    simulated_s: f64,
+    judged: u64,
+    calibration: Vec<CalibrationValue>,
+    ambient_range_c: (f64, f64),
+}
+
+/// One emulated switch through `throws` throws, feeding its twin over `net`, with
+/// `restarts`; `check` sees the twin's health after every batch with the number of
+/// throws judged or under way so far.
+fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result<Ran> {
+    let Run {
+        twin: definition,
+        truth,
+        ambient,
+        site,
+        faults,
+        throws,
+        interval_s,
+        net,
+        restarts,
+        seed,
+    } = r;
+    let mut twin_def = definition.clone();
+    twin_def.params.ambient_temperature_c = site.ambient_c;
+    twin_def.params.drive.supply_voltage_v = site.supply_v;
+    let mut sw = truth.switch;
+    sw.params.ambient_temperature_c = site.ambient_c;
+    sw.params.drive.supply_voltage_v = site.supply_v;
+    let cycle = ambient.map(|a| Ambient {
+        mean_c: site.ambient_c,
+        start_h: site.start_h,
+        ..a
+    });
+    if let Some(c) = &cycle {
+        sw.params.ambient_temperature_c = c.at_c(0.0);
+    }
     let cfg = TwinConfig::default();
     let rate_hz = cfg.sample_rate_hz;
     let mut em = EmulatedSwitch::new(
         "site-1".into(),
         "sw-001".into(),
-        sw.clone(),
+        sw,
         rate_hz,
         10,
         SensorParams::default(),
@@ -339,7 +482,8 @@ fn run_switch(
         OFFLINE_EPOCH_NS,
     )?;
     em.set_supply_jitter_v(site.jitter_v);
-    let new_twin = || Twin::new("site-1", "sw-001", 0, sw.clone(), &cfg);
+    em.set_truth(&truth.sensors, cycle);
+    let new_twin = || Twin::new("site-1", "sw-001", 0, twin_def.clone(), &cfg);
     let mut twin = new_twin()?;
     let mut link = Link::new(net, seed);
     let (mut out, mut tout) = (Output::default(), TwinOutput::default());
@@ -350,6 +494,8 @@ fn run_switch(
     let mut down_until: Option<u64> = None;
     let mut periodic: Option<String> = None;
     let checkpoint_every = (restarts.checkpoint_age_s.max(0.0) * rate_hz) as u64;
+    let t0 = em.sim().switch().params.ambient_temperature_c;
+    let mut ambient_range_c = (t0, t0);
     while judged < throws && steps < max_steps {
         if pending_restarts
             .front()
@@ -371,6 +517,10 @@ fn run_switch(
         }
         em.step(&mut out)?;
         steps += 1;
+        if steps.is_multiple_of(1000) {
+            let a = em.sim().switch().params.ambient_temperature_c;
+            ambient_range_c = (ambient_range_c.0.min(a), ambient_range_c.1.max(a));
+        }
         if checkpoint_every > 0 && steps.is_multiple_of(checkpoint_every) {
             periodic = Some(twin.checkpoint_json()?);
         }
@@ -393,31 +543,113 @@ fn run_switch(
         }
         out.clear();
     }
-    Ok((steps as f64 / rate_hz, twin.health().throws_judged))
+    Ok(Ran {
+        simulated_s: steps as f64 / rate_hz,
+        judged: twin.health().throws_judged,
+        calibration: twin.calibration(),
+        ambient_range_c,
+    })
 }
 
-/// The case's fault at `magnitude`; for sensor faults the magnitude is how long,
-/// s, unless `duration_s` fixes it.
-fn fault(case: &Case, kind: FaultKind, magnitude: f64) -> Fault {
+/// A fault at `magnitude`; for sensor faults the magnitude is how long, s, unless
+/// `duration_s` fixes it.
+fn fault(f: &FaultSpec, kind: FaultKind, magnitude: f64) -> Fault {
     let sensor = matches!(kind, FaultKind::SensorDropout | FaultKind::SensorStuck);
     Fault {
         switch: "sw-001".into(),
-        bearer: case.bearer,
+        bearer: f.bearer,
         kind,
-        start_throw: case.start_throw,
-        ramp_throws: case.ramp_throws,
+        start_throw: f.start_throw,
+        ramp_throws: f.ramp_throws,
         magnitude,
-        at_deg: case.at_deg,
-        width_deg: case.width_deg,
-        duration_s: case.duration_s.or(sensor.then_some(magnitude)),
-        channel: case.channel,
+        at_deg: f.at_deg,
+        width_deg: f.width_deg,
+        duration_s: f.duration_s.or(sensor.then_some(magnitude)),
+        channel: f.channel,
+        on_throws: f.on_throws,
+        off_throws: f.off_throws,
     }
 }
 
-fn run_case(plan: &Plan, case: &Case, magnitude: f64, seed: u64) -> anyhow::Result<(Outcome, f64)> {
-    let want = case.kind.map(|k| (expected(k, case.channel), case.bearer));
+impl Case {
+    /// The case's own fault, as a fault of its own.
+    fn main_fault(&self, bearer: Option<u8>) -> FaultSpec {
+        FaultSpec {
+            kind: self.kind,
+            bearer,
+            magnitude: 0.0,
+            start_throw: self.start_throw,
+            ramp_throws: self.ramp_throws,
+            on_throws: self.on_throws,
+            off_throws: self.off_throws,
+            at_deg: self.at_deg,
+            width_deg: self.width_deg,
+            duration_s: self.duration_s,
+            channel: self.channel,
+        }
+    }
+}
+
+/// The switches a plan uses, resolved once: name, definition, truth base.
+struct Switches {
+    plan: (Switch, Switch),
+    named: Vec<(String, Switch)>,
+}
+
+impl Switches {
+    fn get(&self, name: Option<&String>) -> Option<&Switch> {
+        let n = name?;
+        self.named.iter().find(|(k, _)| k == n).map(|(_, s)| s)
+    }
+
+    /// (twin's definition, truth's base) for a run naming them.
+    fn pair(&self, twin: Option<&String>, truth: Option<&String>) -> (&Switch, &Switch) {
+        let t = self.get(twin).unwrap_or(&self.plan.0);
+        (
+            t,
+            self.get(truth).unwrap_or(if twin.is_some() { t } else { &self.plan.1 }),
+        )
+    }
+}
+
+/// A switch from a preset's name or a switch file (relative to `dir`).
+pub fn resolve_switch(spec: &str, dir: &std::path::Path) -> anyhow::Result<Switch> {
+    if let Some(text) = repoint_plant::presets::preset_text(spec) {
+        return Ok(Switch::from_toml(text)?);
+    }
+    let path = dir.join(spec);
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "`{spec}` is neither a preset nor a readable switch file ({})",
+            path.display()
+        )
+    })?;
+    Switch::from_toml(&text).with_context(|| format!("switch file {}", path.display()))
+}
+
+fn run_case(
+    plan: &Plan,
+    switches: &Switches,
+    case: &Case,
+    bearer: Option<u8>,
+    magnitude: f64,
+    seed: u64,
+) -> anyhow::Result<(Outcome, f64)> {
+    let (def, base) = switches.pair(case.twin.as_ref(), case.truth.as_ref());
+    let spec = plan.truth.spec();
+    let truth = spec.draw(base, &mut Rng::new(seed ^ 0x7472_7574_6800))?;
+    let main = case.main_fault(bearer);
+    let want = case.kind.map(|k| (expected(k, case.channel), bearer));
+    let also: Vec<(CauseKind, Option<u8>)> = case
+        .also
+        .iter()
+        .filter_map(|f| f.kind.map(|k| (expected(k, f.channel), f.bearer)))
+        .collect();
+    let net = case.network.as_ref().unwrap_or(&plan.truth.network);
     // Missing telemetry is a true finding wherever telemetry was lost.
-    let loses_telemetry = case.network.impaired() || case.kind == Some(FaultKind::SensorDropout);
+    let loses_telemetry = net.impaired()
+        || case.kind == Some(FaultKind::SensorDropout)
+        || case.also.iter().any(|f| f.kind == Some(FaultKind::SensorDropout));
     // The throw of index `start + ramp − 1` (0-based) is the first at full
     // magnitude: the `start + ramp`-th throw seen.
     let full = i64::from(case.start_throw + case.ramp_throws.max(1));
@@ -427,31 +659,43 @@ fn run_case(plan: &Plan, case: &Case, magnitude: f64, seed: u64) -> anyhow::Resu
     };
     let mut outcome = Outcome {
         name: case.name.clone().unwrap_or_else(|| kind_name(case.kind)),
+        switch: case.twin.clone().unwrap_or_else(|| plan.twin.clone()),
         kind: kind_name(case.kind),
-        bearer: case.bearer,
+        bearer,
         magnitude,
         throws_to_name: None,
         named: None,
+        estimated: None,
         right: false,
         wrong_causes: Vec::new(),
     };
     let mut wrong_keys: Vec<(CauseKind, Option<u8>)> = Vec::new();
+    let mut also_seen = vec![false; also.len()];
     let site = Site {
         ambient_c: case.ambient_c,
+        start_h: 0.0,
         supply_v: case.supply_v,
         jitter_v: 0.0,
     };
-    let faults = case.kind.map(|k| fault(case, k, magnitude)).into_iter().collect();
-    let interval = case.throw_interval_s.unwrap_or(plan.throw_interval_s);
-    let (sim_s, _) = run_switch(
-        plan,
-        site,
-        faults,
-        case.throws,
-        interval,
-        &case.network,
-        &case.restarts,
-        seed,
+    let mut faults: Vec<Fault> = case.kind.map(|k| fault(&main, k, magnitude)).into_iter().collect();
+    faults.extend(
+        case.also
+            .iter()
+            .filter_map(|f| f.kind.map(|k| fault(f, k, f.magnitude))),
+    );
+    let ran = run_switch(
+        Run {
+            twin: def,
+            truth,
+            ambient: plan.truth.ambient,
+            site,
+            faults,
+            throws: case.throws,
+            interval_s: case.throw_interval_s.unwrap_or(plan.throw_interval_s),
+            net,
+            restarts: &case.restarts,
+            seed,
+        },
         |judged, h| {
             if judged <= learning {
                 return;
@@ -463,6 +707,9 @@ fn run_case(plan: &Plan, case: &Case, magnitude: f64, seed: u64) -> anyhow::Resu
                         outcome.throws_to_name = Some(i64::from(judged) - full + 1);
                         outcome.named = Some(c.message.clone());
                     }
+                    outcome.estimated = Some(c.evidence.value);
+                } else if let Some(i) = also.iter().position(|k| *k == key) {
+                    also_seen[i] = true;
                 } else if !(wrong_keys.contains(&key) || loses_telemetry && c.kind == CauseKind::TelemetryMissing) {
                     wrong_keys.push(key);
                     outcome.wrong_causes.push(c.message.clone());
@@ -470,8 +717,10 @@ fn run_case(plan: &Plan, case: &Case, magnitude: f64, seed: u64) -> anyhow::Resu
             }
         },
     )?;
-    outcome.right = outcome.wrong_causes.is_empty() && (want.is_none() || outcome.throws_to_name.is_some());
-    Ok((outcome, sim_s))
+    outcome.right = outcome.wrong_causes.is_empty()
+        && (want.is_none() || outcome.throws_to_name.is_some())
+        && also_seen.iter().all(|&s| s);
+    Ok((outcome, ran.simulated_s))
 }
 
 /// What one run gave: a fault case's outcome, or a healthy switch's counts.
@@ -481,48 +730,102 @@ struct RunResult {
     judged: u64,
     alarmed_throws: u64,
     alarms: Vec<String>,
+    calibration: Vec<CalibrationRow>,
+    ambient_range_c: Option<(f64, f64)>,
     simulated_s: f64,
+}
+
+/// The true value of each calibrated quantity of a drawn switch.
+fn truth_of(def: &Switch, truth: &DrawnSwitch, q: Quantity, b: usize) -> f64 {
+    let (t, d) = (&truth.switch.bearers[b], &def.bearers[b]);
+    // The friction the drivetrain equation scales: gearhead and cam side at the
+    // motor (through the gearhead when driving).
+    let friction = |x: &repoint_plant::switch::Bearer| {
+        let c = x.cam_per_motor();
+        x.gearhead.viscous_damping_nm_s_per_rad + c * c * x.cam_side_friction_nm_s_per_rad() / x.gearhead.efficiency
+    };
+    match q {
+        Quantity::Resistance20c => t.motor.resistance_ohm_20c,
+        Quantity::BackEmfConstant => t.motor.back_emf_v_s_per_rad,
+        Quantity::TorqueConstant => t.motor.torque_constant_nm_per_a,
+        Quantity::FrictionFactor20c => friction(t) / friction(d),
+        Quantity::FrictionTemperatureCoeff => t.gearhead.friction_temperature_coeff_per_k,
+        Quantity::RailLoadFactor => truth.switch.params.rail.youngs_modulus_pa / def.params.rail.youngs_modulus_pa,
+        Quantity::CurrentOffset => truth.sensors[b].current_offset_a,
+    }
 }
 
 pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {
     let began = Instant::now();
+    let switches = plan_switches(plan)?;
+    let switches = &switches;
     let mut jobs: Vec<Job<'_, anyhow::Result<RunResult>>> = Vec::new();
     for (i, case) in plan.cases.iter().enumerate() {
-        for (k, &m) in case.magnitudes.iter().enumerate() {
-            let seed = plan.seed.wrapping_add(1000 + 10 * i as u64 + k as u64);
-            jobs.push(Box::new(move || {
-                let (o, s) = run_case(plan, case, m, seed)?;
-                Ok(RunResult {
-                    outcome: Some(o),
-                    simulated_s: s,
-                    ..RunResult::default()
-                })
-            }));
+        let (def, _) = switches.pair(case.twin.as_ref(), case.truth.as_ref());
+        let bearers: Vec<Option<u8>> = if case.every_bearer {
+            (1..=def.bearers.len() as u8).map(Some).collect()
+        } else {
+            vec![case.bearer]
+        };
+        for (j, &bearer) in bearers.iter().enumerate() {
+            for (k, &m) in case.magnitudes.iter().enumerate() {
+                let seed = plan
+                    .seed
+                    .wrapping_add(1000 + 1000 * i as u64 + 10 * j as u64 + k as u64);
+                jobs.push(Box::new(move || {
+                    let (o, s) = run_case(plan, switches, case, bearer, m, seed)?;
+                    Ok(RunResult {
+                        outcome: Some(o),
+                        simulated_s: s,
+                        ..RunResult::default()
+                    })
+                }));
+            }
         }
     }
     let h = &plan.healthy;
+    let spec = plan.truth.spec();
+    let (def, base) = switches.pair(h.twin.as_ref(), h.truth.as_ref());
     for i in 0..h.switches {
         let ambient = h.ambient_c[i % h.ambient_c.len()];
         let supply = h.supply_v[i % h.supply_v.len()];
         let seed = plan.seed.wrapping_add(i as u64);
+        let start_h = plan
+            .truth
+            .ambient
+            .map_or(0.0, |a| a.period_h * i as f64 / h.switches as f64);
+        let spec = spec.clone();
         jobs.push(Box::new(move || {
+            let truth = spec.draw(base, &mut Rng::new(seed ^ 0x7472_7574_6800))?;
+            let rows: Vec<(Quantity, usize, f64)> = Quantity::ALL
+                .iter()
+                .flat_map(|&q| (0..def.bearers.len()).map(move |b| (q, b)))
+                .map(|(q, b)| (q, b, truth_of(def, &truth, q, b)))
+                .collect();
             let mut seen: Vec<String> = Vec::new();
             let (mut alarmed, mut last_judged) = (0u64, 0u32);
             let site = Site {
                 ambient_c: ambient,
+                start_h,
                 supply_v: supply,
                 jitter_v: h.supply_jitter_v,
             };
-            let lossy = h.network.impaired();
-            let (s, judged) = run_switch(
-                plan,
-                site,
-                vec![],
-                h.throws,
-                plan.throw_interval_s,
-                &h.network,
-                &h.restarts,
-                seed,
+            let net = h.network.as_ref().unwrap_or(&plan.truth.network);
+            let lossy = net.impaired();
+            let name = format!("healthy-{}", i + 1);
+            let ran = run_switch(
+                Run {
+                    twin: def,
+                    truth,
+                    ambient: plan.truth.ambient,
+                    site,
+                    faults: vec![],
+                    throws: h.throws,
+                    interval_s: h.throw_interval_s.unwrap_or(plan.throw_interval_s),
+                    net,
+                    restarts: &h.restarts,
+                    seed,
+                },
                 |judged, health| {
                     // Telemetry lost on the way is a true finding, not a false alarm.
                     let false_causes = health
@@ -536,19 +839,38 @@ pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {
                         }
                     }
                     for c in false_causes {
-                        let m = format!("{} (ambient {ambient} °C, supply {supply} V)", c.message);
+                        let m = format!("{} ({name}, ambient {ambient} °C, supply {supply} V)", c.message);
                         if !seen.contains(&m) {
                             seen.push(m);
                         }
                     }
                 },
             )?;
+            let calibration = ran
+                .calibration
+                .iter()
+                .filter_map(|c| {
+                    let b = usize::from(c.bearer).checked_sub(1)?;
+                    let truth = rows.iter().find(|r| r.0 == c.quantity && r.1 == b)?.2;
+                    Some(CalibrationRow {
+                        switch: name.clone(),
+                        quantity: c.quantity,
+                        bearer: c.bearer,
+                        truth,
+                        definition: c.definition,
+                        calibrated: c.calibrated,
+                        sigma: c.sigma,
+                    })
+                })
+                .collect();
             Ok(RunResult {
                 outcome: None,
-                judged,
+                judged: ran.judged,
                 alarmed_throws: alarmed,
                 alarms: seen,
-                simulated_s: s,
+                calibration,
+                ambient_range_c: Some(ran.ambient_range_c),
+                simulated_s: ran.simulated_s,
             })
         }));
     }
@@ -560,10 +882,39 @@ pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {
         report.healthy.throws_judged += r.judged;
         report.healthy.false_alarms += r.alarmed_throws;
         report.healthy.causes.extend(r.alarms);
+        report.calibration.extend(r.calibration);
+        if let Some((lo, hi)) = r.ambient_range_c {
+            let (l, h) = report.healthy.ambient_range_c.unwrap_or((lo, hi));
+            report.healthy.ambient_range_c = Some((l.min(lo), h.max(hi)));
+        }
         report.simulated_s += r.simulated_s;
     }
     report.wall_s = began.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// Every switch the plan names, resolved (errors name the key).
+fn plan_switches(plan: &Plan) -> anyhow::Result<Switches> {
+    let twin = resolve_switch(&plan.twin, &plan.dir).context("`twin`")?;
+    let mut named: Vec<(String, Switch)> = Vec::new();
+    let mut add = |name: &Option<String>, at: String| -> anyhow::Result<()> {
+        if let Some(n) = name
+            && !named.iter().any(|(k, _)| k == n)
+        {
+            named.push((n.clone(), resolve_switch(n, &plan.dir).context(at)?));
+        }
+        Ok(())
+    };
+    add(&plan.healthy.twin, "`healthy.twin`".into())?;
+    add(&plan.healthy.truth, "`healthy.truth`".into())?;
+    for (i, c) in plan.cases.iter().enumerate() {
+        add(&c.twin, format!("`case[{i}].twin`"))?;
+        add(&c.truth, format!("`case[{i}].truth`"))?;
+    }
+    Ok(Switches {
+        plan: (twin.clone(), twin),
+        named,
+    })
 }
 
 type Job<'a, T> = Box<dyn FnOnce() -> T + Send + 'a>;
@@ -596,10 +947,11 @@ fn run_parallel<T: Send>(jobs: Vec<Job<'_, T>>) -> Vec<T> {
 }
 
 impl Report {
-    /// The Markdown table for the README.
+    /// The Markdown tables for the README: cases, detection thresholds, estimate
+    /// bias, calibration, healthy switches.
     pub fn table(&self) -> String {
         let mut t = String::from(
-            "| case | bearer | magnitude | throws to name it (at full magnitude) | named as | right | wrong causes named |\n|---|---|---|---|---|---|---|\n",
+            "| case | switch | bearer | magnitude | throws to name it (at full magnitude) | estimated | right | wrong causes named |\n|---|---|---|---|---|---|---|---|\n",
         );
         for o in &self.cases {
             let after = match (o.kind.as_str(), o.throws_to_name) {
@@ -609,11 +961,12 @@ impl Report {
                 (_, None) => "not named".into(),
             };
             t.push_str(&format!(
-                "| {} | {} | {} | {after} | {} | {} | {} |\n",
+                "| {} | {} | {} | {} | {after} | {} | {} | {} |\n",
                 o.name,
+                o.switch,
                 o.bearer.map_or("-".into(), |b| b.to_string()),
                 o.magnitude,
-                o.named.as_deref().unwrap_or("-"),
+                o.estimated.map_or("-".into(), |v| format!("{v:.3}")),
                 if o.right { "yes" } else { "no" },
                 if o.wrong_causes.is_empty() {
                     "none".to_string()
@@ -622,11 +975,15 @@ impl Report {
                 },
             ));
         }
+        t.push_str(&self.thresholds());
+        t.push_str(&self.calibration_table());
         let h = &self.healthy;
         t.push_str(&format!(
-            "\nHealthy: {} throws judged (after baselines), {} with any cause standing{}.\n",
+            "\nHealthy: {} throws judged (after baselines), {} with any cause standing{}{}.\n",
             h.throws_judged,
             h.false_alarms,
+            h.ambient_range_c
+                .map_or(String::new(), |(lo, hi)| format!(", ambient {lo:.1} to {hi:.1} °C")),
             if h.causes.is_empty() {
                 String::new()
             } else {
@@ -642,15 +999,110 @@ impl Report {
         t
     }
 
+    /// Per fault kind and switch: the smallest magnitude named rightly within 5
+    /// throws on every bearer it was tried on, the largest that was not, and the
+    /// estimate's bias against the injected magnitude where the cause measures it.
+    pub fn thresholds(&self) -> String {
+        let mut t = String::from(
+            "\n| fault kind | switch | magnitudes tried | smallest named within 5 throws on every bearer | largest missed | estimated / injected (mean, at that magnitude) |\n|---|---|---|---|---|---|\n",
+        );
+        let mut keys: Vec<(&str, &str)> = self
+            .cases
+            .iter()
+            .filter(|o| o.kind != "none")
+            .map(|o| (o.kind.as_str(), o.switch.as_str()))
+            .collect();
+        keys.sort();
+        keys.dedup();
+        for (kind, switch) in keys {
+            let of: Vec<&Outcome> = self
+                .cases
+                .iter()
+                .filter(|o| o.kind == kind && o.switch == switch)
+                .collect();
+            let mut mags: Vec<f64> = of.iter().map(|o| o.magnitude).collect();
+            mags.sort_by(f64::total_cmp);
+            mags.dedup();
+            let ok = |o: &&Outcome| o.right && o.throws_to_name.is_some_and(|n| n <= 5);
+            let named_at = |m: f64| of.iter().filter(|o| o.magnitude == m).all(ok);
+            let smallest = mags.iter().copied().find(|&m| named_at(m));
+            let missed = mags.iter().copied().filter(|&m| !named_at(m)).last();
+            let bias = smallest.and_then(|m| {
+                let ratios: Vec<f64> = of
+                    .iter()
+                    .filter(|o| o.magnitude == m)
+                    .filter_map(|o| Some(o.estimated? / injected(kind, m)?))
+                    .collect();
+                (!ratios.is_empty()).then(|| ratios.iter().sum::<f64>() / ratios.len() as f64)
+            });
+            t.push_str(&format!(
+                "| {kind} | {switch} | {} | {} | {} | {} |\n",
+                mags.iter().map(|m| m.to_string()).collect::<Vec<_>>().join(", "),
+                smallest.map_or("none".into(), |m| m.to_string()),
+                missed.map_or("-".into(), |m| m.to_string()),
+                bias.map_or("-".into(), |b| format!("{b:.2}")),
+            ));
+        }
+        t
+    }
+
+    /// Per quantity over every healthy bearer: calibrated against true, relative
+    /// error (mean and worst), and the share within 2 σ.
+    pub fn calibration_table(&self) -> String {
+        let mut t = String::from(
+            "\n| calibrated quantity | bearers | definition off the truth (worst) | calibrated off the truth: mean | worst | within 2 σ |\n|---|---|---|---|---|---|\n",
+        );
+        for q in Quantity::ALL {
+            let rows: Vec<&CalibrationRow> = self.calibration.iter().filter(|r| r.quantity == q).collect();
+            if rows.is_empty() {
+                continue;
+            }
+            let absolute = matches!(q, Quantity::FrictionTemperatureCoeff | Quantity::CurrentOffset);
+            let err = |v: f64, r: &CalibrationRow| if absolute { v - r.truth } else { v / r.truth - 1.0 };
+            let fmt = |e: f64| {
+                if absolute {
+                    format!("{e:+.4} {}", q.unit())
+                } else {
+                    format!("{:+.1}%", 100.0 * e)
+                }
+            };
+            let worst = |f: &dyn Fn(&CalibrationRow) -> f64| {
+                rows.iter()
+                    .map(|r| f(r))
+                    .fold(0.0_f64, |a, e| if e.abs() > a.abs() { e } else { a })
+            };
+            let mean = rows.iter().map(|r| err(r.calibrated, r)).sum::<f64>() / rows.len() as f64;
+            let within = rows
+                .iter()
+                .filter(|r| r.sigma.is_some_and(|s| (r.calibrated - r.truth).abs() <= 2.0 * s))
+                .count();
+            t.push_str(&format!(
+                "| {} | {} | {} | {} | {} | {within} of {} |\n",
+                q.as_str(),
+                rows.len(),
+                fmt(worst(&|r| err(r.definition, r))),
+                fmt(mean),
+                fmt(worst(&|r| err(r.calibrated, r))),
+                rows.len(),
+            ));
+        }
+        t
+    }
+
     /// The targets: every case right (fault kinds: within 5 throws at their largest
     /// magnitude), no wrong cause anywhere, and no healthy throw with a cause.
     pub fn meets_targets(&self) -> bool {
-        let mut names: Vec<&str> = self.cases.iter().map(|o| o.name.as_str()).collect();
+        let mut names: Vec<(&str, &str, Option<u8>)> = self
+            .cases
+            .iter()
+            .map(|o| (o.name.as_str(), o.switch.as_str(), o.bearer))
+            .collect();
+        names.sort();
         names.dedup();
-        let largest_ok = names.iter().all(|k| {
+        let largest_ok = names.iter().all(|&(k, sw, b)| {
             self.cases
                 .iter()
-                .filter(|o| o.name == *k)
+                .filter(|o| o.name == k && o.switch == sw && o.bearer == b)
                 .max_by(|a, b| a.magnitude.total_cmp(&b.magnitude))
                 .is_some_and(|o| o.right && (o.kind == "none" || o.throws_to_name.is_some_and(|n| n <= 5)))
         });
@@ -659,54 +1111,150 @@ impl Report {
     }
 }
 
+/// What the named cause's evidence value should read for a fault kind injected
+/// at `m` (none: the cause does not measure the magnitude).
+fn injected(kind: &str, m: f64) -> Option<f64> {
+    match kind {
+        "friction_rise" | "rail_load_rise" => Some(m),
+        "backlash_growth" | "obstruction" => Some(m),
+        "resistance_rise" => Some(m - 1.0),
+        _ => None,
+    }
+}
+
 /// Read and check a plan: every value that could not be run is refused, naming it.
 pub fn load(path: &std::path::Path) -> anyhow::Result<Plan> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    parse(&text).with_context(|| format!("{}", path.display()))
+    let dir = path.parent().unwrap_or(std::path::Path::new("."));
+    parse_in(&text, dir).with_context(|| format!("{}", path.display()))
 }
 
+/// A plan whose switch files are relative to the working directory.
 pub fn parse(text: &str) -> anyhow::Result<Plan> {
-    let plan: Plan = toml::from_str(text)?;
-    let bearers = repoint_plant::presets::preset(&plan.preset)
-        .context("`preset`")?
-        .bearers
-        .len();
+    parse_in(text, std::path::Path::new("."))
+}
+
+fn interval_ok(at: &str, i: f64) -> anyhow::Result<()> {
     ensure!(
-        plan.throw_interval_s.is_finite() && (1.0..=600.0).contains(&plan.throw_interval_s),
-        "`throw_interval_s`: must be 1 to 600 s, got {}",
-        plan.throw_interval_s
+        i.is_finite() && (1.0..=600.0).contains(&i),
+        "`{at}`: must be 1 to 600 s, got {i}"
     );
+    Ok(())
+}
+
+/// The fault scenario's own checks, under the plan's names for the fields.
+fn check_fault(at: &str, f: &Fault, bearers: usize) -> anyhow::Result<()> {
+    let sc = repoint_emulator::Scenario {
+        faults: vec![f.clone()],
+    };
+    sc.validate(&[("sw-001".into(), bearers)])
+        .map_err(|e| anyhow::anyhow!("`{at}.{}`: {}", e.field.trim_start_matches("fault[0]."), e.reason))
+}
+
+pub fn parse_in(text: &str, dir: &std::path::Path) -> anyhow::Result<Plan> {
+    let mut plan: Plan = toml::from_str(text)?;
+    plan.dir = dir.to_path_buf();
+    let switches = plan_switches(&plan)?;
+    interval_ok("throw_interval_s", plan.throw_interval_s)?;
+    plan.truth
+        .spec()
+        .validate("truth")
+        .map_err(|e| anyhow::anyhow!("`{}`: {}", e.field, e.reason))?;
     let h = &plan.healthy;
     ensure!(
         !h.ambient_c.is_empty() && !h.supply_v.is_empty(),
         "`healthy.ambient_c` and `healthy.supply_v`: need at least one value each"
     );
-    h.network.validate("healthy", bearers)?;
+    for (k, v) in h
+        .ambient_c
+        .iter()
+        .map(|v| ("ambient_c", *v))
+        .chain(h.supply_v.iter().map(|v| ("supply_v", *v)))
+    {
+        ensure!(
+            v.is_finite() && (-60.0..=600.0).contains(&v),
+            "`healthy.{k}`: {v} is out of range"
+        );
+    }
+    ensure!(
+        h.switches <= 10_000,
+        "`healthy.switches`: at most 10000, got {}",
+        h.switches
+    );
+    ensure!(
+        h.throws <= 100_000,
+        "`healthy.throws`: at most 100000, got {}",
+        h.throws
+    );
+    if let Some(i) = h.throw_interval_s {
+        interval_ok("healthy.throw_interval_s", i)?;
+    }
+    let (hdef, _) = switches.pair(h.twin.as_ref(), h.truth.as_ref());
+    plan.truth.network.validate("truth", hdef.bearers.len())?;
+    if let Some(n) = &h.network {
+        n.validate("healthy", hdef.bearers.len())?;
+    }
     for (i, c) in plan.cases.iter().enumerate() {
         let at = format!("case[{i}]");
-        c.network.validate(&at, bearers)?;
+        let (def, base) = switches.pair(c.twin.as_ref(), c.truth.as_ref());
+        let bearers = def.bearers.len();
+        ensure!(
+            base.bearers.len() == bearers,
+            "`{at}.truth`: has {} bearers, the twin's definition {bearers}",
+            base.bearers.len()
+        );
+        if let Some(n) = &c.network {
+            n.validate(&at, bearers)?;
+        }
         if let Some(b) = c.bearer {
             ensure!(
                 (1..=bearers).contains(&usize::from(b)),
                 "`{at}.bearer`: bearer {b} does not exist (the switch has {bearers})"
             );
         }
-        match c.kind {
-            Some(FaultKind::SupplySag) | None => {}
-            Some(_) if c.bearer.is_none() => bail!("`{at}.bearer`: this fault kind needs a bearer"),
-            Some(_) => {}
-        }
+        ensure!(
+            !(c.every_bearer && c.bearer.is_some()),
+            "`{at}.every_bearer`: give either a bearer or every_bearer, not both"
+        );
         ensure!(!c.magnitudes.is_empty(), "`{at}.magnitudes`: give at least one");
         ensure!(
-            c.magnitudes.iter().all(|m| m.is_finite()),
-            "`{at}.magnitudes`: every magnitude must be a finite number"
+            c.throws > 0 && c.throws <= 100_000,
+            "`{at}.throws`: must be 1 to 100000, got {}",
+            c.throws
         );
-        ensure!(c.throws > 0, "`{at}.throws`: must be > 0");
         if let Some(i) = c.throw_interval_s {
-            ensure!(
-                i.is_finite() && (1.0..=600.0).contains(&i),
-                "`{at}.throw_interval_s`: must be 1 to 600 s, got {i}"
-            );
+            interval_ok(&format!("{at}.throw_interval_s"), i)?;
+        }
+        ensure!(
+            c.ambient_c.is_finite() && (-60.0..=70.0).contains(&c.ambient_c),
+            "`{at}.ambient_c`: must be -60 to 70 °C, got {}",
+            c.ambient_c
+        );
+        ensure!(
+            c.supply_v.is_finite() && (1.0..=600.0).contains(&c.supply_v),
+            "`{at}.supply_v`: must be 1 to 600 V, got {}",
+            c.supply_v
+        );
+        match c.kind {
+            Some(FaultKind::SupplySag) | None => {}
+            Some(_) if c.bearer.is_none() && !c.every_bearer => {
+                bail!("`{at}.bearer`: this fault kind needs a bearer (or every_bearer = true)")
+            }
+            Some(_) => {}
+        }
+        if let Some(kind) = c.kind {
+            let b = c.bearer.or(c.every_bearer.then_some(1));
+            for &m in &c.magnitudes {
+                let main = c.main_fault(b);
+                check_fault(&format!("{at} (magnitude {m})"), &fault(&main, kind, m), bearers)?;
+            }
+        }
+        for (j, f) in c.also.iter().enumerate() {
+            let at = format!("{at}.also[{j}]");
+            let Some(kind) = f.kind else {
+                bail!("`{at}.kind`: a further fault needs its kind")
+            };
+            check_fault(&at, &fault(f, kind, f.magnitude), bearers)?;
         }
     }
     Ok(plan)
