@@ -194,6 +194,32 @@ async fn faults_are_named_margins_follow_failures_and_alarms_have_a_lifecycle() 
     assert!(seen("sw-001", "friction_rise", repoint_api::AlarmState::Acknowledged));
     assert!(seen("sw-002", "not_contributing", repoint_api::AlarmState::Cleared));
 
+    // The switch as the twin found it: every bearer's winding resistance and motor
+    // constant calibrated, with σ, the definition beside it, from the baseline.
+    let cal = get_json(&addr, "/api/v1/switches/site-1/sw-001/calibration").await;
+    assert_eq!(cal["calibrated"], true, "{cal}");
+    let values = cal["values"].as_array().expect("values");
+    for q in [
+        "resistance_20c",
+        "back_emf_constant",
+        "torque_constant",
+        "friction_temperature_coeff",
+    ] {
+        let of: Vec<_> = values.iter().filter(|v| v["quantity"] == q).collect();
+        assert_eq!(of.len(), 3, "{q}: {cal}");
+        for v in of {
+            let (c, d) = (
+                v["calibrated"].as_f64().expect("a number"),
+                v["definition"].as_f64().expect("a number"),
+            );
+            assert!(v["sigma"].as_f64().is_some_and(|s| s > 0.0), "{v}");
+            // The emulated switches are the definition here: found within 2 %.
+            if q != "friction_temperature_coeff" {
+                assert!((c / d - 1.0).abs() < 0.02, "{v}");
+            }
+        }
+    }
+
     // Maintenance recorded: the baseline is learnt again.
     let m = client
         .post(format!("http://{addr}/api/v1/switches/site-1/sw-001/maintenance"))
@@ -209,6 +235,9 @@ async fn faults_are_named_margins_follow_failures_and_alarms_have_a_lifecycle() 
         })
         .await
     );
+    let cal = get_json(&addr, "/api/v1/switches/site-1/sw-001/calibration").await;
+    assert_eq!(cal["calibrated"], false, "maintenance starts calibration again: {cal}");
+    assert_eq!(cal["values"].as_array().map(Vec::len), Some(0), "{cal}");
 
     emulator.abort();
     let _ = tokio::time::timeout(Duration::from_secs(20), service.stop()).await;

@@ -95,6 +95,18 @@ async fn a_fault_survives_sigterm_and_sigkill_and_the_neighbours_stay_quiet() {
         health(&addr, "sw-001").await
     );
     let baseline = health(&addr, "sw-001").await["twin"]["health"]["baseline_throws"].clone();
+    // What the baseline calibrated (resistance, motor constants) is in the checkpoint.
+    let calibrated = |v: &serde_json::Value| -> Vec<serde_json::Value> {
+        v["values"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter(|v| v["quantity"] == "resistance_20c" || v["quantity"] == "back_emf_constant")
+            .cloned()
+            .collect()
+    };
+    let calibration = calibrated(&get_json(&addr, "/api/v1/switches/site-1/sw-001/calibration").await);
+    assert_eq!(calibration.len(), 6, "{calibration:?}");
     let open_before = alarms(&addr, "sw-001").await;
     let friction_alarm: Vec<_> = open_before.iter().filter(|a| a.1 == "friction_rise" && a.3).collect();
     assert_eq!(friction_alarm.len(), 1, "{open_before:?}");
@@ -116,6 +128,11 @@ async fn a_fault_survives_sigterm_and_sigkill_and_the_neighbours_stay_quiet() {
         let h = health(&addr, "sw-001").await;
         assert!(friction_named(&addr).await, "kill {kill}: fault forgotten: {h}");
         assert_eq!(h["twin"]["health"]["baseline_throws"], baseline, "kill {kill}: {h}");
+        assert_eq!(
+            calibrated(&get_json(&addr, "/api/v1/switches/site-1/sw-001/calibration").await),
+            calibration,
+            "kill {kill}: the calibration was lost"
+        );
         assert!(
             judged(&addr).await + 2 >= before,
             "kill {kill}: throws judged went back"

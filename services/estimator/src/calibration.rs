@@ -97,12 +97,14 @@ impl FrictionLaw {
 #[serde(rename_all = "snake_case")]
 pub enum Quantity {
     /// Winding resistance at 20 °C, Ω.
+    #[serde(rename = "resistance_20c")]
     Resistance20c,
     /// Back-emf constant K_e, V·s/rad.
     BackEmfConstant,
     /// Torque constant K_t, N·m/A (= K_e in SI: calibrated with it).
     TorqueConstant,
     /// Viscous friction of the drivetrain at 20 °C against the definition's, a factor.
+    #[serde(rename = "friction_factor_20c")]
     FrictionFactor20c,
     /// The grease's temperature coefficient of friction, 1/K.
     FrictionTemperatureCoeff,
@@ -163,6 +165,13 @@ pub struct Calibrated {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn quantities_serialise_by_their_names() {
+        for q in Quantity::ALL {
+            assert_eq!(serde_json::to_value(q).ok(), Some(serde_json::Value::from(q.as_str())));
+        }
+    }
 
     #[test]
     fn the_law_recovers_a_coefficient_from_throws_at_different_temperatures() {

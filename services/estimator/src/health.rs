@@ -303,6 +303,10 @@ fn yes() -> bool {
     true
 }
 
+/// Uncertainty of a learnt current offset, A: 0.05 A of sensor noise and its
+/// 0.01 A resolution over a 10 s idle mean, with margin for drift.
+const OFFSET_SIGMA_A: f64 = 0.002;
+
 /// Recent throws kept for trends.
 const TREND_THROWS: usize = 8;
 
@@ -411,10 +415,11 @@ impl Monitor {
                 at(&base.load_sigma, b, f64::NAN),
                 learnt,
             );
+            // The idle mean's standard error: sensor noise over its window.
             push(
                 Quantity::CurrentOffset,
                 at(&base.current_offset_a, b, 0.0),
-                f64::NAN,
+                OFFSET_SIGMA_A,
                 learnt,
             );
         }

@@ -460,7 +460,7 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
     sw.params.drive.supply_voltage_v = site.supply_v;
     let cycle = ambient.map(|a| Ambient {
         mean_c: site.ambient_c,
-        start_h: site.start_h,
+        start_h: a.start_h + site.start_h,
         ..a
     });
     if let Some(c) = &cycle {
@@ -750,9 +750,32 @@ fn truth_of(def: &Switch, truth: &DrawnSwitch, q: Quantity, b: usize) -> f64 {
         Quantity::TorqueConstant => t.motor.torque_constant_nm_per_a,
         Quantity::FrictionFactor20c => friction(t) / friction(d),
         Quantity::FrictionTemperatureCoeff => t.gearhead.friction_temperature_coeff_per_k,
-        Quantity::RailLoadFactor => truth.switch.params.rail.youngs_modulus_pa / def.params.rail.youngs_modulus_pa,
+        Quantity::RailLoadFactor => rail_load_factor(def, &truth.switch, b),
         Quantity::CurrentOffset => truth.sensors[b].current_offset_a,
     }
+}
+
+/// The rail-load factor the drivetrain equation should find on bearer `b`: the
+/// true switch's quasi-static motor torque against the definition's over both
+/// strokes, by least squares (the rail's stiffness, the hopper's weight and the
+/// gearhead's efficiency all in it, as the equation sees them).
+fn rail_load_factor(def: &Switch, truth: &Switch, b: usize) -> f64 {
+    use repoint_plant::quasi_static::{Direction, profile, stroke_angles};
+    let angles = stroke_angles(91);
+    let (mut num, mut den) = (0.0, 0.0);
+    for dir in [Direction::NormalToReverse, Direction::ReverseToNormal] {
+        let (Ok(d), Ok(t)) = (
+            profile(def, &def.all_bearers(), &angles, dir),
+            profile(truth, &truth.all_bearers(), &angles, dir),
+        ) else {
+            return f64::NAN;
+        };
+        for (md, mt) in d.bearers[b].motor_torque_nm.iter().zip(&t.bearers[b].motor_torque_nm) {
+            num += md * mt;
+            den += md * md;
+        }
+    }
+    num / den
 }
 
 pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {

@@ -2,6 +2,7 @@
 //! its bearer, healthy throws stay quiet, a fault too late to be named fails the
 //! targets, and bad plans are refused naming the field.
 
+use repoint_estimator::Quantity;
 use repoint_evaluate::{Report, evaluate, parse};
 
 const HEALTHY: &str = r#"
@@ -99,8 +100,151 @@ fn bad_plans_are_refused_naming_the_field() {
             "case[0].network.batch_loss",
         ),
         ("[[case]]\nthrows = 0\n", "case[0].throws"),
+        ("[truth.spread]\nresistance = -0.1\n", "truth.spread.resistance"),
+        ("[truth.grease]\nk_per_k = [0.03, 0.01]\n", "truth.grease.k_per_k"),
+        ("[truth.ambient]\nmean_c = 10\nswing_c = 80\n", "truth.ambient.swing_c"),
+        ("[[case]]\nthrows = 3\ntwin = \"no-such-switch.toml\"\n", "case[0].twin"),
+        (
+            "[[case]]\nkind = \"friction_rise\"\nbearer = 1\nmagnitudes = [0.5]\nthrows = 3\n",
+            "case[0] (magnitude 0.5).magnitude",
+        ),
+        (
+            "[[case]]\nkind = \"friction_rise\"\nbearer = 1\nmagnitudes = [2.0]\nthrows = 3\non_throws = 2\n",
+            "off_throws",
+        ),
+        (
+            "[[case]]\nkind = \"friction_rise\"\nbearer = 1\nmagnitudes = [2.0]\nthrows = 3\nalso = [{ bearer = 2, magnitude = 2.0 }]\n",
+            "case[0].also[0].kind",
+        ),
+        (
+            "[[case]]\nkind = \"rail_load_rise\"\nbearer = 2\nmagnitudes = [2.0]\nthrows = 3\nalso = [{ kind = \"obstruction\", bearer = 5, magnitude = 50.0, at_deg = 90.0 }]\n",
+            "case[0].also[0].bearer",
+        ),
     ] {
         let err = parse(&format!("{HEALTHY}{plan}")).expect_err(plan).to_string();
         assert!(err.contains(field), "{plan}: {err}");
+    }
+}
+
+/// The issue's spread of the physics around the definition (no current-sensor
+/// gain error: the armature equation cannot tell it from the resistance).
+const SPREAD: &str = r#"
+[truth.spread]
+torque_constant = 0.07
+resistance = 0.05
+inductance = 0.1
+friction = 0.3
+gearhead_efficiency_abs = 0.04
+hopper_mass = 0.2
+rail_stiffness = 0.1
+backlash_m_abs = 0.0002
+[truth.sensors]
+current_offset_a = 0.1
+temperature_lag_s = 120
+"#;
+
+#[test]
+fn a_switch_off_its_datasheet_is_calibrated_judged_against_itself_and_its_faults_named() {
+    let r = run(&format!(
+        "seed = 5
+{SPREAD}
+[healthy]
+switches = 2
+throws = 16
+ambient_c = [5.0, 30.0]
+supply_v = [110.0]
+supply_jitter_v = 3.0
+
+[[case]]
+kind = \"rail_load_rise\"
+bearer = 2
+magnitudes = [1.8]
+start_throw = 8
+throws = 14
+also = [{{ kind = \"friction_rise\", bearer = 3, magnitude = 2.0, start_throw = 8 }}]
+
+[[case]]
+name = \"obstruction, intermittent\"
+kind = \"obstruction\"
+bearer = 1
+magnitudes = [150.0]
+at_deg = 110.0
+start_throw = 8
+on_throws = 2
+off_throws = 2
+throws = 16
+"
+    ));
+    assert_eq!(r.healthy.false_alarms, 0, "{}", r.table());
+    assert_eq!(r.healthy.throws_judged, 18, "{:?}", r.healthy);
+    for case in &r.cases {
+        assert!(case.right, "{}", r.table());
+    }
+    // R(20 °C) and K_e within 2 % of the truth on every bearer; K_t with K_e; the
+    // definition itself was further off than that somewhere.
+    let rows = |q: Quantity| r.calibration.iter().filter(move |c| c.quantity == q);
+    for q in [
+        Quantity::Resistance20c,
+        Quantity::BackEmfConstant,
+        Quantity::TorqueConstant,
+    ] {
+        assert_eq!(rows(q).count(), 6, "{q:?}");
+        for c in rows(q) {
+            let err = c.calibrated / c.truth - 1.0;
+            assert!(
+                err.abs() < 0.02,
+                "{q:?} bearer {} of {}: {:+.2}%",
+                c.bearer,
+                c.switch,
+                100.0 * err
+            );
+        }
+        assert!(
+            rows(q).any(|c| (c.definition / c.truth - 1.0).abs() > 0.02),
+            "{q:?}: the spread drew nothing"
+        );
+    }
+    for c in rows(Quantity::CurrentOffset) {
+        assert!((c.calibrated - c.truth).abs() < 0.01, "{c:?}");
+    }
+    for c in rows(Quantity::RailLoadFactor) {
+        assert!((c.calibrated / c.truth - 1.0).abs() < 0.1, "{c:?}");
+    }
+}
+
+#[test]
+fn a_cold_morning_that_doubles_the_greases_friction_is_not_a_friction_rise() {
+    // The day compressed to 2 h, starting at its warmest: the switch cools 60 K of
+    // air (its gearhead, lagging, some 40 K) over the hour after its baseline;
+    // with k = 0.03 /K its friction rises 3x. The twin's definition says 0.02.
+    let r = run(r#"
+seed = 9
+[truth.grease]
+k_per_k = [0.03, 0.03]
+[truth.ambient]
+mean_c = 5
+swing_c = 30
+period_h = 2
+start_h = 0.5
+[healthy]
+switches = 1
+throws = 160
+throw_interval_s = 22
+ambient_c = [5.0]
+supply_v = [110.0]
+"#);
+    let (lo, hi) = r.healthy.ambient_range_c.expect("an ambient range");
+    assert!(hi - lo > 50.0, "{lo} to {hi}");
+    assert_eq!(r.healthy.false_alarms, 0, "{}", r.table());
+    // Learnt from those throws: the coefficient moved from the prior to the truth.
+    let k: Vec<f64> = r
+        .calibration
+        .iter()
+        .filter(|c| c.quantity == Quantity::FrictionTemperatureCoeff)
+        .map(|c| c.calibrated)
+        .collect();
+    assert_eq!(k.len(), 3);
+    for k in k {
+        assert!((k - 0.03).abs() < 0.006, "{k}");
     }
 }
