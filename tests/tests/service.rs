@@ -227,6 +227,7 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     assert_eq!(margins["scenarios"].as_array().map(Vec::len), Some(7));
     let doc = get_json(&addr, "/api/v1/openapi.json").await;
     assert!(doc["paths"]["/api/v1/switches/{site}/{switch}/margins"].is_object());
+    assert!(doc["paths"]["/api/v1/switches/{site}/{switch}/calibration"].is_object());
 
     let _ = emulator.await;
     service.stop().await.expect("served and shut down cleanly");

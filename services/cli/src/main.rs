@@ -537,8 +537,9 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 print!("{}", report.table());
             }
+            // On standard error: standard output is the report (JSON parses as is).
             if report.meets_targets() {
-                println!(
+                eprintln!(
                     "targets met: every fault kind named rightly within 5 throws at its largest magnitude; no false alarm"
                 );
             } else {

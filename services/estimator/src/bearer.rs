@@ -236,7 +236,7 @@ impl ThrowStats {
     fn own_fit(&self) -> Option<(f64, f64)> {
         let [[a, b], [c, d]] = self.normal;
         let det = a * d - b * c;
-        if self.mechanical_updates + self.mechanical_gated < 200 || !(det > 1e-9 * a * d) {
+        if self.mechanical_updates + self.mechanical_gated < 200 || det.is_nan() || det <= 1e-9 * a * d {
             return None;
         }
         Some((

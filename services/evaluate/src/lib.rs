@@ -1049,7 +1049,7 @@ impl Report {
             let ok = |o: &&Outcome| o.right && o.throws_to_name.is_some_and(|n| n <= 5);
             let named_at = |m: f64| of.iter().filter(|o| o.magnitude == m).all(ok);
             let smallest = mags.iter().copied().find(|&m| named_at(m));
-            let missed = mags.iter().copied().filter(|&m| !named_at(m)).last();
+            let missed = mags.iter().copied().rfind(|&m| !named_at(m));
             let bias = smallest.and_then(|m| {
                 let ratios: Vec<f64> = of
                     .iter()

@@ -109,12 +109,6 @@ impl Condition {
         -o.torque_nm * bump * (cam_speed_rad_s / OBSTRUCTION_SPEED_RAD_S).tanh()
     }
 
-    /// Torque the rail's extra load puts on the cam, given the rail's static cam
-    /// torque as designed, N·m (a disturbance: the sign of the cam's torque balance).
-    pub fn rail_load_torque_nm(&self, static_cam_torque_nm: f64) -> f64 {
-        -(self.rail_load_factor - 1.0) * static_cam_torque_nm
-    }
-
     /// Ripple torque on the rotor for a motor torque and rotor angle, N·m.
     pub fn ripple_nm(&self, motor_torque_nm: f64, motor_angle_rad: f64) -> f64 {
         self.torque_ripple_fraction * motor_torque_nm * (RIPPLE_PER_REV * motor_angle_rad).sin()

@@ -27,12 +27,23 @@ pub struct DriveParams {
     pub supply_voltage_v: f64,
     /// Drive current limit, A.
     pub current_limit_a: f64,
+    /// The drive's current sensor gain tolerance, relative (±). Nothing the drive
+    /// measures separates it from the winding resistance, so a twin's calibrated
+    /// resistance (and rail-load factor) carries it in its uncertainty.
+    #[serde(default)]
+    pub current_sensor_gain_tolerance: f64,
 }
 
 impl DriveParams {
     pub fn validate(&self) -> Result<(), ParamError> {
         in_range("supply_voltage_v", self.supply_voltage_v, 1.0, 1000.0)?;
         positive("current_limit_a", self.current_limit_a)?;
+        in_range(
+            "current_sensor_gain_tolerance",
+            self.current_sensor_gain_tolerance,
+            0.0,
+            0.5,
+        )?;
         Ok(())
     }
 }

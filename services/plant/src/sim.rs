@@ -598,18 +598,24 @@ impl SwitchSim {
             };
             // Rail load at the start of the step plus half its change over the step:
             // the other cams' part from their last speeds, this cam's implicitly.
+            // A rail-load factor scales the rail's part, implicitly like the rest;
+            // beyond the rail's potential, its extra is work done on the cam.
+            let f = condition.rail_load_factor;
+            let rail_nm = self.load.cam_torque_nm[j] + 0.5 * h * self.cross_rate[j];
+            let rail_damping = 0.5 * h * self.load.own_stiffness_nm_per_rad[j];
             let inputs = DrivetrainInputs {
                 voltage_v,
-                load_nm: self.load.cam_torque_nm[j] + tie_reaction_nm * inv_n_work + 0.5 * h * self.cross_rate[j],
-                load_damping: 0.5 * h * self.load.own_stiffness_nm_per_rad[j],
+                load_nm: f * rail_nm + tie_reaction_nm * inv_n_work,
+                load_damping: f * rail_damping,
                 motor_disturbance_nm: condition.ripple_nm(p.motor.torque_nm(b.motor.current_a), b.motor.angle_rad),
-                cam_disturbance_nm: condition.obstruction_torque_nm(b.cam_angle_rad, b.cam_speed_rad_s)
-                    + condition.rail_load_torque_nm(self.load.cam_torque_nm[j]),
+                cam_disturbance_nm: condition.obstruction_torque_nm(b.cam_angle_rad, b.cam_speed_rad_s),
                 ..DrivetrainInputs::default()
             };
             let mut out = step_drivetrain(p, b, &inputs, h, amb, &mut self.ledger);
-            out.static_cam_torque_nm = self.load.cam_torque_nm[j];
-            out.cam_torque_nm += self.load.cam_torque_nm[j];
+            let wc = b.cam_speed_rad_s;
+            self.ledger.disturbance_work_j -= h * (f - 1.0) * (rail_nm + rail_damping * wc) * wc;
+            out.static_cam_torque_nm = f * self.load.cam_torque_nm[j];
+            out.cam_torque_nm += out.static_cam_torque_nm;
             out.p_v_n = self.load.loads.vertical_n[j];
             out.p_h_n = self.load.loads.lateral_n[j];
             self.outputs[i] = out;

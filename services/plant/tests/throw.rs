@@ -208,6 +208,58 @@ fn conditions_change_the_plant_not_the_controller() {
 }
 
 #[test]
+fn a_rail_load_factor_scales_the_rails_torque_on_the_cam_and_the_ledger_closes() {
+    use repoint_plant::condition::Condition;
+    // All three working (one bearer alone cannot lift 1.5 times its load within
+    // its current limit), the factor on bearer 3.
+    let mut s = sim(&[0, 1, 2], 1e-3);
+    s.set_condition(
+        2,
+        Condition {
+            rail_load_factor: 1.5,
+            ..Condition::default()
+        },
+    )
+    .expect("valid");
+    let e0 = s.stored_energy_j();
+    // Each step's load is the rail's at the angles the step started from.
+    let (mut last, mut worst) = (None::<Vec<f64>>, 0.0_f64);
+    let summary = s.run_throw(LockState::Reverse, 4.0, |sim| {
+        if let Some(cams) = &last {
+            let design = sim.switch().load_state(sim.supports(), cams).cam_torque_nm[2];
+            worst = worst.max((sim.outputs()[2].static_cam_torque_nm - 1.5 * design).abs());
+        }
+        last = Some(sim.bearers().iter().map(|b| b.cam_angle_rad).collect());
+    });
+    assert!(summary.duration_s.is_some(), "did not lock");
+    assert!(worst < 1e-9, "{worst}");
+    let l = *s.ledger();
+    assert!(l.disturbance_work_j < -1.0, "{l:?}");
+    let residual = l.electrical_in_j + l.disturbance_work_j - l.losses_j() - (s.stored_energy_j() - e0);
+    assert!(
+        residual.abs() < 0.01 * l.electrical_in_j,
+        "{residual} J of {} J",
+        l.electrical_in_j
+    );
+}
+
+#[test]
+fn the_greases_friction_follows_the_gearhead_temperature() {
+    // exp(−k (T − 20)) with k = 0.02 /K: twice the friction at about −14.7 °C.
+    let sw = repoint_plant::presets::case_study();
+    let g = &sw.bearers[0].gearhead;
+    assert!((g.friction_temperature_factor(20.0) - 1.0).abs() < 1e-15);
+    assert!((g.friction_temperature_factor(20.0 - 2f64.ln() / 0.02) - 2.0).abs() < 1e-12);
+    let cold = repoint_plant::condition::Condition::default().apply(&sw.bearers[0], -14.657_359_027_997_266);
+    let ratio = cold.cam_side_friction_nm_s_per_rad() / sw.bearers[0].cam_side_friction_nm_s_per_rad();
+    assert!((ratio - 2.0).abs() < 1e-9, "{ratio}");
+    assert_eq!(
+        cold.motor, sw.bearers[0].motor,
+        "the motor's own friction is not grease"
+    );
+}
+
+#[test]
 fn a_bearer_failing_between_throws_moves_its_load_to_the_others() {
     let mut s = sim(&[0, 1, 2], 1e-3);
     let all = s.run_throw(LockState::Reverse, 4.0, |_| {});

@@ -20,11 +20,11 @@ pub struct CalibrationValue {
 }
 
 /// The calibrated values in the definition's units.
-pub fn values(definition: &Switch, learnt: &[Calibrated]) -> Vec<CalibrationValue> {
+pub fn values(definition_switch: &Switch, learnt: &[Calibrated]) -> Vec<CalibrationValue> {
     learnt
         .iter()
         .filter_map(|c| {
-            let b = definition.bearers.get(usize::from(c.bearer).checked_sub(1)?)?;
+            let b = definition_switch.bearers.get(usize::from(c.bearer).checked_sub(1)?)?;
             let (definition, scale) = match c.quantity {
                 Quantity::Resistance20c => (b.motor.resistance_ohm_20c, b.motor.resistance_ohm_20c),
                 Quantity::BackEmfConstant => (b.motor.back_emf_v_s_per_rad, b.motor.back_emf_v_s_per_rad),
@@ -33,13 +33,25 @@ pub fn values(definition: &Switch, learnt: &[Calibrated]) -> Vec<CalibrationValu
                 Quantity::FrictionTemperatureCoeff => (b.gearhead.friction_temperature_coeff_per_k, 1.0),
                 Quantity::CurrentOffset => (0.0, 1.0),
             };
+            // The current sensor's gain error enters R and the rail-load factor
+            // unseen (uniform ±tolerance: σ = tolerance / √3).
+            let gain = match c.quantity {
+                Quantity::Resistance20c | Quantity::RailLoadFactor => {
+                    definition_switch.params.drive.current_sensor_gain_tolerance / 3f64.sqrt()
+                }
+                _ => 0.0,
+            };
+            let calibrated = c.value * scale;
             Some(CalibrationValue {
                 bearer: c.bearer,
                 quantity: c.quantity,
                 unit: c.quantity.unit(),
                 definition,
-                calibrated: c.value * scale,
-                sigma: c.sigma.is_finite().then_some(c.sigma * scale),
+                calibrated,
+                sigma: c
+                    .sigma
+                    .is_finite()
+                    .then(|| (c.sigma * scale).hypot(gain * calibrated.abs())),
                 throws: c.throws,
             })
         })
