@@ -71,6 +71,8 @@ impl FaultKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Fault {
+    /// The switch's id (a plan's further fault may leave it out: the case's).
+    #[serde(default)]
     pub switch: String,
     #[serde(default)]
     pub bearer: Option<u8>,

@@ -43,8 +43,11 @@ pub struct SwitchEstimator {
     load: LoadState,
     cams: Vec<f64>,
     last: Vec<Option<Sample>>,
-    /// Each bearer's cam angles over the difference window (`None`: missing).
-    cam_history: Vec<VecDeque<Option<f64>>>,
+    /// Each bearer's cam angles over the difference window, the samples in a row
+    /// it has had, and the smoothing weights at the window's centre.
+    cam_history: Vec<VecDeque<f64>>,
+    measured_run: Vec<usize>,
+    smoothing: Vec<f64>,
     bearers: Vec<BearerEstimator>,
     dt_s: f64,
 }
@@ -55,7 +58,22 @@ pub struct EstimatorSnapshot {
     bearers: Vec<BearerEstimator>,
     last: Vec<Option<Sample>>,
     #[serde(default)]
-    cam_history: Vec<VecDeque<Option<f64>>>,
+    cam_history: Vec<VecDeque<f64>>,
+    #[serde(default)]
+    measured_run: Vec<usize>,
+}
+
+/// Savitzky-Golay weights (quadratic, `2m + 1` points) for the value at the
+/// centre: exact for a parabola, so the cams' acceleration is not smoothed away.
+fn savitzky_golay_quadratic(m: usize) -> Vec<f64> {
+    let m = m as f64;
+    let norm = (2.0 * m - 1.0) * (2.0 * m + 1.0) * (2.0 * m + 3.0);
+    (0..=(2.0 * m) as usize)
+        .map(|i| {
+            let x = i as f64 - m;
+            (3.0 * (3.0 * m * m + 3.0 * m - 1.0) - 15.0 * x * x) / norm
+        })
+        .collect()
 }
 
 impl SwitchEstimator {
@@ -69,6 +87,8 @@ impl SwitchEstimator {
             cams: vec![0.0; n],
             last: vec![None; n],
             cam_history: vec![VecDeque::with_capacity(2 * params.half_window + 1); n],
+            measured_run: vec![0; n],
+            smoothing: savitzky_golay_quadratic(params.half_window),
             bearers: (0..n).map(|_| BearerEstimator::new(&params)).collect(),
             switch: switch.clone(),
             params,
@@ -96,7 +116,8 @@ impl SwitchEstimator {
             if h.len() == span {
                 h.pop_front();
             }
-            h.push_back(s.map(|s| f64::from(s.cam_angle_rad)));
+            h.push_back(s.map_or(0.0, |s| f64::from(s.cam_angle_rad)));
+            self.measured_run[b] = if s.is_some() { self.measured_run[b] + 1 } else { 0 };
         }
         let rail_known = self.rail_torque_at_centre(span);
         let loaded = |b: usize| samples[b].is_some_and(|s| f64::from(s.current_a).abs() > LOADED_CURRENT_A);
@@ -135,25 +156,21 @@ impl SwitchEstimator {
     /// the bearers, so then no bearer's drivetrain equation is used. Into
     /// `self.load`; false when unknown.
     fn rail_torque_at_centre(&mut self, span: usize) -> bool {
-        let known = self.supports.working.iter().all(|&b| {
-            let h = &self.cam_history[b];
-            h.len() == span && h.iter().all(Option::is_some) && !self.bearers[b].stuck(Channel::CamAngle)
-        });
+        let known = self
+            .supports
+            .working
+            .iter()
+            .all(|&b| self.measured_run[b] >= span && !self.bearers[b].stuck(Channel::CamAngle));
         if !known {
             return false;
         }
-        let m = self.params.half_window as f64;
-        let norm = (2.0 * m - 1.0) * (2.0 * m + 1.0) * (2.0 * m + 3.0);
         let k = self.supports.len();
         self.cams.resize(k, 0.0);
         for (j, &b) in self.supports.working.iter().enumerate() {
             self.cams[j] = self.cam_history[b]
                 .iter()
-                .enumerate()
-                .map(|(i, a)| {
-                    let x = i as f64 - m;
-                    (3.0 * (3.0 * m * m + 3.0 * m - 1.0) - 15.0 * x * x) / norm * a.unwrap_or(0.0)
-                })
+                .zip(&self.smoothing)
+                .map(|(a, c)| c * a)
                 .sum();
         }
         self.switch.load_state_into(&self.supports, &self.cams, &mut self.load);
@@ -206,6 +223,7 @@ impl SwitchEstimator {
             bearers: self.bearers.clone(),
             last: self.last.clone(),
             cam_history: self.cam_history.clone(),
+            measured_run: self.measured_run.clone(),
         }
     }
 
@@ -215,12 +233,30 @@ impl SwitchEstimator {
         }
         self.bearers = s.bearers.clone();
         self.last = s.last.clone();
-        if s.cam_history.len() == self.cam_history.len() {
+        if s.cam_history.len() == self.cam_history.len() && s.measured_run.len() == self.measured_run.len() {
             self.cam_history = s.cam_history.clone();
+            self.measured_run = s.measured_run.clone();
         }
         for b in &mut self.bearers {
             b.apply_params(&self.params);
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::savitzky_golay_quadratic;
+
+    #[test]
+    fn the_smoothing_keeps_a_parabola_and_quarters_white_noise() {
+        let w = savitzky_golay_quadratic(10);
+        assert_eq!(w.len(), 21);
+        let at = |f: &dyn Fn(f64) -> f64| w.iter().enumerate().map(|(i, c)| c * f(i as f64 - 10.0)).sum::<f64>();
+        assert!((at(&|_| 1.0) - 1.0).abs() < 1e-12);
+        assert!((at(&|x| 3.0 + 0.5 * x - 0.2 * x * x) - 3.0).abs() < 1e-12);
+        // Independent noise of σ 1 comes out with σ √Σc² ≈ 0.33.
+        let gain = w.iter().map(|c| c * c).sum::<f64>().sqrt();
+        assert!((0.3..0.36).contains(&gain), "{gain}");
     }
 }

@@ -172,34 +172,6 @@ pub struct Healthy {
     pub truth: Option<String>,
 }
 
-/// A fault: what, where, from when, how badly, and whether it comes and goes.
-#[derive(Debug, Clone, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FaultSpec {
-    pub kind: Option<FaultKind>,
-    #[serde(default)]
-    pub bearer: Option<u8>,
-    #[serde(default)]
-    pub magnitude: f64,
-    #[serde(default)]
-    pub start_throw: u32,
-    #[serde(default)]
-    pub ramp_throws: u32,
-    /// Intermittent: present `on_throws` throws, absent `off_throws`, and again.
-    #[serde(default)]
-    pub on_throws: Option<u32>,
-    #[serde(default)]
-    pub off_throws: Option<u32>,
-    #[serde(default)]
-    pub at_deg: Option<f64>,
-    #[serde(default)]
-    pub width_deg: Option<f64>,
-    #[serde(default)]
-    pub duration_s: Option<f64>,
-    #[serde(default)]
-    pub channel: Option<Channel>,
-}
-
 /// One case, run once per magnitude (and per bearer with `every_bearer`) on a
 /// fresh switch: a fault (or none: the network and restarts alone), with any
 /// further faults `also` present, under a network and restarts.
@@ -235,9 +207,10 @@ pub struct Case {
     pub duration_s: Option<f64>,
     #[serde(default)]
     pub channel: Option<Channel>,
-    /// Further faults at the same time (each to be named too).
+    /// Further faults at the same time (each to be named too), as in a scenario
+    /// file (their `switch` is the case's).
     #[serde(default)]
-    pub also: Vec<FaultSpec>,
+    pub also: Vec<Fault>,
     #[serde(default = "default_ambient")]
     pub ambient_c: f64,
     #[serde(default = "default_supply")]
@@ -551,42 +524,39 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
     })
 }
 
-/// A fault at `magnitude`; for sensor faults the magnitude is how long, s, unless
-/// `duration_s` fixes it.
-fn fault(f: &FaultSpec, kind: FaultKind, magnitude: f64) -> Fault {
-    let sensor = matches!(kind, FaultKind::SensorDropout | FaultKind::SensorStuck);
-    Fault {
-        switch: "sw-001".into(),
-        bearer: f.bearer,
-        kind,
-        start_throw: f.start_throw,
-        ramp_throws: f.ramp_throws,
-        magnitude,
-        at_deg: f.at_deg,
-        width_deg: f.width_deg,
-        duration_s: f.duration_s.or(sensor.then_some(magnitude)),
-        channel: f.channel,
-        on_throws: f.on_throws,
-        off_throws: f.off_throws,
+/// For sensor faults the magnitude is how long, s, unless `duration_s` fixes it.
+fn with_sensor_duration(mut f: Fault) -> Fault {
+    if matches!(f.kind, FaultKind::SensorDropout | FaultKind::SensorStuck) {
+        f.duration_s = f.duration_s.or(Some(f.magnitude));
     }
+    f
 }
 
 impl Case {
-    /// The case's own fault, as a fault of its own.
-    fn main_fault(&self, bearer: Option<u8>) -> FaultSpec {
-        FaultSpec {
-            kind: self.kind,
+    /// The case's own fault on `bearer` at `magnitude`.
+    fn fault(&self, kind: FaultKind, bearer: Option<u8>, magnitude: f64) -> Fault {
+        with_sensor_duration(Fault {
+            switch: "sw-001".into(),
             bearer,
-            magnitude: 0.0,
+            kind,
             start_throw: self.start_throw,
             ramp_throws: self.ramp_throws,
-            on_throws: self.on_throws,
-            off_throws: self.off_throws,
+            magnitude,
             at_deg: self.at_deg,
             width_deg: self.width_deg,
             duration_s: self.duration_s,
             channel: self.channel,
-        }
+            on_throws: self.on_throws,
+            off_throws: self.off_throws,
+        })
+    }
+
+    /// A further fault of the case, on the case's switch.
+    fn also_fault(f: &Fault) -> Fault {
+        with_sensor_duration(Fault {
+            switch: "sw-001".into(),
+            ..f.clone()
+        })
     }
 }
 
@@ -638,18 +608,17 @@ fn run_case(
     let (def, base) = switches.pair(case.twin.as_ref(), case.truth.as_ref());
     let spec = plan.truth.spec();
     let truth = spec.draw(base, &mut Rng::new(seed ^ 0x7472_7574_6800))?;
-    let main = case.main_fault(bearer);
     let want = case.kind.map(|k| (expected(k, case.channel), bearer));
     let also: Vec<(CauseKind, Option<u8>)> = case
         .also
         .iter()
-        .filter_map(|f| f.kind.map(|k| (expected(k, f.channel), f.bearer)))
+        .map(|f| (expected(f.kind, f.channel), f.bearer))
         .collect();
     let net = case.network.as_ref().unwrap_or(&plan.truth.network);
     // Missing telemetry is a true finding wherever telemetry was lost.
     let loses_telemetry = net.impaired()
         || case.kind == Some(FaultKind::SensorDropout)
-        || case.also.iter().any(|f| f.kind == Some(FaultKind::SensorDropout));
+        || case.also.iter().any(|f| f.kind == FaultKind::SensorDropout);
     // The throw of index `start + ramp − 1` (0-based) is the first at full
     // magnitude: the `start + ramp`-th throw seen.
     let full = i64::from(case.start_throw + case.ramp_throws.max(1));
@@ -677,12 +646,12 @@ fn run_case(
         supply_v: case.supply_v,
         jitter_v: 0.0,
     };
-    let mut faults: Vec<Fault> = case.kind.map(|k| fault(&main, k, magnitude)).into_iter().collect();
-    faults.extend(
-        case.also
-            .iter()
-            .filter_map(|f| f.kind.map(|k| fault(f, k, f.magnitude))),
-    );
+    let mut faults: Vec<Fault> = case
+        .kind
+        .map(|k| case.fault(k, bearer, magnitude))
+        .into_iter()
+        .collect();
+    faults.extend(case.also.iter().map(Case::also_fault));
     let ran = run_switch(
         Run {
             twin: def,
@@ -989,7 +958,7 @@ impl Report {
                 o.switch,
                 o.bearer.map_or("-".into(), |b| b.to_string()),
                 o.magnitude,
-                o.estimated.map_or("-".into(), |v| format!("{v:.3}")),
+                o.estimated.map_or("-".into(), significant),
                 if o.right { "yes" } else { "no" },
                 if o.wrong_causes.is_empty() {
                     "none".to_string()
@@ -1134,6 +1103,16 @@ impl Report {
     }
 }
 
+/// Three significant figures (a backlash in metres, a torque in N·m alike).
+fn significant(v: f64) -> String {
+    let digits = if v == 0.0 || !v.is_finite() {
+        0
+    } else {
+        (2 - v.abs().log10().floor() as i32).max(0) as usize
+    };
+    format!("{v:.digits$}")
+}
+
 /// What the named cause's evidence value should read for a fault kind injected
 /// at `m` (none: the cause does not measure the magnitude).
 fn injected(kind: &str, m: f64) -> Option<f64> {
@@ -1268,16 +1247,11 @@ pub fn parse_in(text: &str, dir: &std::path::Path) -> anyhow::Result<Plan> {
         if let Some(kind) = c.kind {
             let b = c.bearer.or(c.every_bearer.then_some(1));
             for &m in &c.magnitudes {
-                let main = c.main_fault(b);
-                check_fault(&format!("{at} (magnitude {m})"), &fault(&main, kind, m), bearers)?;
+                check_fault(&format!("{at} (magnitude {m})"), &c.fault(kind, b, m), bearers)?;
             }
         }
         for (j, f) in c.also.iter().enumerate() {
-            let at = format!("{at}.also[{j}]");
-            let Some(kind) = f.kind else {
-                bail!("`{at}.kind`: a further fault needs its kind")
-            };
-            check_fault(&at, &fault(f, kind, f.magnitude), bearers)?;
+            check_fault(&format!("{at}.also[{j}]"), &Case::also_fault(f), bearers)?;
         }
     }
     Ok(plan)

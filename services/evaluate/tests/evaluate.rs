@@ -114,7 +114,7 @@ fn bad_plans_are_refused_naming_the_field() {
         ),
         (
             "[[case]]\nkind = \"friction_rise\"\nbearer = 1\nmagnitudes = [2.0]\nthrows = 3\nalso = [{ bearer = 2, magnitude = 2.0 }]\n",
-            "case[0].also[0].kind",
+            "missing field `kind`",
         ),
         (
             "[[case]]\nkind = \"rail_load_rise\"\nbearer = 2\nmagnitudes = [2.0]\nthrows = 3\nalso = [{ kind = \"obstruction\", bearer = 5, magnitude = 50.0, at_deg = 90.0 }]\n",
