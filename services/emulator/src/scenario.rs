@@ -176,6 +176,15 @@ impl Scenario {
             if f.duration_s.is_some_and(|d| d.is_nan() || d <= 0.0) {
                 return Err(err("duration_s", "must be > 0".into()));
             }
+            if f.on_throws.is_some_and(|n| n > 100_000) || f.off_throws.is_some_and(|n| n > 100_000) {
+                return Err(err("on_throws", "on_throws and off_throws: at most 100000".into()));
+            }
+            if f.start_throw > 1_000_000 || f.ramp_throws > 1_000_000 {
+                return Err(err(
+                    "start_throw",
+                    "start_throw and ramp_throws: at most 1000000".into(),
+                ));
+            }
             match (f.on_throws, f.off_throws) {
                 (None, None) => {}
                 (Some(on), Some(_)) if on > 0 => {}
@@ -206,7 +215,7 @@ impl Fault {
     pub fn present(&self, throw: u32) -> bool {
         match (self.on_throws, self.off_throws) {
             (Some(on), Some(off)) if throw >= self.start_throw && on > 0 => {
-                (throw - self.start_throw) % (on + off) < on
+                (throw - self.start_throw) % on.saturating_add(off) < on
             }
             _ => true,
         }

@@ -162,8 +162,8 @@ impl TruthSpec {
         check(&se, "temperature_lag_s", self.sensors.temperature_lag_s, 86_400.0)?;
         if let Some(g) = &self.grease {
             let [lo, hi] = g.k_per_k;
-            check(&format!("{at}.grease"), "k_per_k", lo, 0.2)?;
-            check(&format!("{at}.grease"), "k_per_k", hi, 0.2)?;
+            check(&format!("{at}.grease"), "k_per_k", lo, 0.1)?;
+            check(&format!("{at}.grease"), "k_per_k", hi, 0.1)?;
             if lo > hi {
                 return Err(ParamError::new(
                     format!("{at}.grease.k_per_k"),

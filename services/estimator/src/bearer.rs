@@ -186,9 +186,10 @@ struct Unchanged {
 pub struct ThrowStats {
     /// Summed drivetrain residual per bin of cam travel, as cam torque, N·m
     /// (positive: more resistance than the model expects), and samples per bin.
-    /// The residual is against the friction and rail-load factors as they stand
-    /// at the end of the throw: a load that rose since the last throw is then in
-    /// the factor, not mistaken in the first bins for an obstruction.
+    /// The residual is against this throw's own least-squares fit of the friction
+    /// and rail-load factors: a load that rose since the last throw is then in the
+    /// factor, not mistaken in the first bins for an obstruction (which covers a
+    /// few bins and moves the whole-stroke fit little).
     pub excess_cam_torque_nm: Vec<f64>,
     pub bin_samples: Vec<u32>,
     /// Per bin, the drivetrain equation's measured side and its two regressors,
@@ -218,6 +219,7 @@ pub struct ThrowStats {
     pub supply_sum_v: f64,
     pub supply_samples: u32,
     /// Sum of the gearhead (grease) temperature readings, °C.
+    #[serde(default)]
     pub gear_temperature_sum_c: f64,
 }
 
@@ -494,6 +496,9 @@ impl BearerEstimator {
                 // driving forwards; kept as cam torque opposing the motion.
                 let bin = ((cam / PI * CAM_BINS as f64) as usize).min(CAM_BINS - 1);
                 let w = omega.signum() / (e * cc);
+                if t.bin_sums.len() != CAM_BINS {
+                    t.bin_sums.resize(CAM_BINS, [0.0; 3]); // a throw from an older checkpoint
+                }
                 let sums = &mut t.bin_sums[bin];
                 sums[0] += y * w;
                 sums[1] += h[0] * w;
@@ -577,10 +582,13 @@ impl BearerEstimator {
     pub fn throw_ended(&mut self) -> Option<ThrowStats> {
         let dir = self.direction.take()?;
         let mut t = self.throw.take()?;
-        // The residual against this throw's own fit: a load or friction that changed
-        // since the last throw is in the fit, an obstruction (whose samples the
-        // filter's gate refuses, and which covers a few bins) is not.
-        let own = t.own_fit();
+        // The residual against this throw's own fit (all its samples, gated ones
+        // too): a load or friction that changed since the last throw is in the fit;
+        // an obstruction, over a few bins of the stroke, moves it little. A fit
+        // outside what a drivetrain can be is not used.
+        let own = t
+            .own_fit()
+            .filter(|&(f, k)| (0.1..=100.0).contains(&f) && (0.1..=20.0).contains(&k));
         let (f, k) = own.unwrap_or((self.mechanical.value(0), self.mechanical.value(1)));
         // Most of a throw refused by the gate is a step change (a load that rose,
         // lubrication lost at once), not outliers: start from the throw's own fit.
@@ -618,6 +626,11 @@ impl BearerEstimator {
             }
         }
         Some(t)
+    }
+
+    /// A sample's current with the sensor's learnt offset taken off, A.
+    pub fn current_a(&self, s: &Sample) -> f64 {
+        self.offset.current_a(s)
     }
 
     pub fn in_throw(&self) -> bool {

@@ -160,6 +160,9 @@ pub struct Calibrated {
     pub sigma: f64,
     /// Throws it rests on.
     pub throws: u32,
+    /// For friction's law: the gearhead temperatures those throws were at, °C (a
+    /// coefficient from one temperature is its prior, as its σ says).
+    pub temperature_range_c: Option<[f64; 2]>,
 }
 
 #[cfg(test)]

@@ -152,6 +152,8 @@ pub struct BearerThrow {
     #[serde(default)]
     pub resistance_factor_sigma: f64,
     #[serde(default)]
+    pub load_factor_sigma: f64,
+    #[serde(default)]
     pub current_offset_a: f64,
 }
 
@@ -356,6 +358,16 @@ impl Monitor {
         self.params = params;
     }
 
+    pub fn friction_prior_per_k(&self) -> &[f64] {
+        &self.friction_prior_per_k
+    }
+
+    /// Take the definition's friction priors over a restored monitor's (an older
+    /// checkpoint has none): they seed laws not yet made and those after maintenance.
+    pub fn set_friction_prior(&mut self, friction_prior_per_k: Vec<f64>) {
+        self.friction_prior_per_k = friction_prior_per_k;
+    }
+
     /// Maintenance was recorded: learn the baseline again from the next throws.
     pub fn maintenance(&mut self) {
         *self = Self::new(self.params.clone(), self.friction_prior_per_k.clone());
@@ -382,13 +394,14 @@ impl Monitor {
         let mut out = Vec::new();
         for b in 0..n {
             let bearer = b as u8 + 1;
-            let mut push = |quantity, value, sigma, throws| {
+            let mut push = |quantity, value, sigma, throws, range: &Option<[f64; 2]>| {
                 out.push(Calibrated {
                     bearer,
                     quantity,
                     value,
                     sigma,
                     throws,
+                    temperature_range_c: *range,
                 })
             };
             push(
@@ -396,24 +409,28 @@ impl Monitor {
                 base.resistance[b],
                 at(&base.resistance_sigma, b, f64::NAN),
                 learnt,
+                &None,
             );
             let (kc, ks) = (
                 at(&base.motor_constant, b, 1.0),
                 at(&base.motor_constant_sigma, b, f64::NAN),
             );
-            push(Quantity::BackEmfConstant, kc, ks, learnt);
-            push(Quantity::TorqueConstant, kc, ks, learnt);
+            push(Quantity::BackEmfConstant, kc, ks, learnt, &None);
+            push(Quantity::TorqueConstant, kc, ks, learnt, &None);
             if let Some(law) = self.laws.get(b) {
+                // What they rest on: the gearhead temperatures the throws were at.
+                let range = law.temperature_range_c.map(|(lo, hi)| [lo, hi]);
                 let (f20, s) = law.at_reference();
-                push(Quantity::FrictionFactor20c, f20, f20 * s, law.throws);
+                push(Quantity::FrictionFactor20c, f20, f20 * s, law.throws, &range);
                 let (k, s) = law.coefficient_per_k();
-                push(Quantity::FrictionTemperatureCoeff, k, s, law.throws);
+                push(Quantity::FrictionTemperatureCoeff, k, s, law.throws, &range);
             }
             push(
                 Quantity::RailLoadFactor,
                 base.load[b],
                 at(&base.load_sigma, b, f64::NAN),
                 learnt,
+                &None,
             );
             // The idle mean's standard error: sensor noise over its window.
             push(
@@ -421,6 +438,7 @@ impl Monitor {
                 at(&base.current_offset_a, b, 0.0),
                 OFFSET_SIGMA_A,
                 learnt,
+                &None,
             );
         }
         out
@@ -621,7 +639,9 @@ impl Monitor {
             let ratio = t.friction_factor / expected;
             let widen = (2.0 * sigma).exp();
             let thresholds = p.friction_ratio.map(|r| r * widen);
-            if ratio.ln().abs() < 0.5 * p.friction_ratio[0].ln() {
+            // Only a clean throw near what the law expects teaches it (a fault's
+            // rise is not learnt away; a slow one inside this band partly is).
+            if clean && ratio.ln().abs() < 0.5 * p.friction_ratio[0].ln() {
                 learn_law.push((b, t.friction_factor, t.gear_temperature_c));
             }
             found.push((
@@ -904,7 +924,9 @@ fn learn(throws: &[ThrowMetrics]) -> Baseline {
         resistance_sigma: (0..n)
             .map(|b| spread(throws, b, |t| (t.resistance_factor, t.resistance_factor_sigma)))
             .collect(),
-        load_sigma: (0..n).map(|b| spread(throws, b, |t| (t.load_factor, 0.0))).collect(),
+        load_sigma: (0..n)
+            .map(|b| spread(throws, b, |t| (t.load_factor, t.load_factor_sigma)))
+            .collect(),
         current_offset_a: (0..n)
             .map(|b| mean(&|t| Some(t.current_offset_a), b).unwrap_or(0.0))
             .collect(),
@@ -942,6 +964,7 @@ mod tests {
             motor_constant_factor: 1.0,
             motor_constant_factor_sigma: 0.001,
             resistance_factor_sigma: 0.001,
+            load_factor_sigma: 0.001,
             current_offset_a: 0.0,
         }
     }

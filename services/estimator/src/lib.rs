@@ -120,18 +120,23 @@ impl SwitchEstimator {
             self.measured_run[b] = if s.is_some() { self.measured_run[b] + 1 } else { 0 };
         }
         let rail_known = self.rail_torque_at_centre(span);
-        let loaded = |b: usize| samples[b].is_some_and(|s| f64::from(s.current_a).abs() > LOADED_CURRENT_A);
+        // Currents with each sensor's learnt offset off; a stuck sensor says nothing
+        // (so a bearer whose current sensor is stuck cannot show it carries nothing).
+        let current = |e: &BearerEstimator, s: &Option<Sample>| {
+            s.as_ref()
+                .filter(|_| !e.stuck(Channel::Current))
+                .map(|s| e.current_a(s).abs())
+        };
+        let loaded: u32 = (0..samples.len())
+            .map(|b| u32::from(current(&self.bearers[b], &samples[b]).is_some_and(|i| i > LOADED_CURRENT_A)))
+            .sum();
         for (b, s) in samples.iter().enumerate() {
             let Some(s) = s else {
                 self.bearers[b].missing(self.dt_s);
                 continue;
             };
-            // A bearer whose current sensor is stuck cannot show it carries nothing.
-            let measured = !self.bearers[b].stuck(Channel::Current);
-            if measured
-                && (0..samples.len()).any(|o| o != b && loaded(o) && !self.bearers[o].stuck(Channel::Current))
-                && f64::from(s.current_a).abs() < IDLE_CURRENT_A
-            {
+            // Idle below IDLE_CURRENT_A (so not itself among the loaded) while another carries.
+            if current(&self.bearers[b], &samples[b]).is_some_and(|i| i < IDLE_CURRENT_A) && loaded > 0 {
                 self.bearers[b].note_idle();
             }
             // A bearer out of the working set carries none of the rail.

@@ -843,7 +843,11 @@ pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {
                 .iter()
                 .filter_map(|c| {
                     let b = usize::from(c.bearer).checked_sub(1)?;
+                    // No truth to compare with (a profile that failed): no row.
                     let truth = rows.iter().find(|r| r.0 == c.quantity && r.1 == b)?.2;
+                    if !truth.is_finite() {
+                        return None;
+                    }
                     Some(CalibrationRow {
                         switch: name.clone(),
                         quantity: c.quantity,
@@ -1136,6 +1140,19 @@ pub fn parse(text: &str) -> anyhow::Result<Plan> {
     parse_in(text, std::path::Path::new("."))
 }
 
+/// The plant's ambient range, °C: a site's daily mean with the truth's swing
+/// must stay in it.
+const AMBIENT_RANGE_C: (f64, f64) = (-50.0, 80.0);
+
+fn ambient_ok(at: &str, mean_c: f64, swing_c: f64) -> anyhow::Result<()> {
+    let (lo, hi) = AMBIENT_RANGE_C;
+    ensure!(
+        mean_c.is_finite() && mean_c - swing_c >= lo && mean_c + swing_c <= hi,
+        "`{at}`: {mean_c} °C with the daily swing of ±{swing_c} °C leaves {lo} to {hi} °C"
+    );
+    Ok(())
+}
+
 fn interval_ok(at: &str, i: f64) -> anyhow::Result<()> {
     ensure!(
         i.is_finite() && (1.0..=600.0).contains(&i),
@@ -1167,15 +1184,14 @@ pub fn parse_in(text: &str, dir: &std::path::Path) -> anyhow::Result<Plan> {
         !h.ambient_c.is_empty() && !h.supply_v.is_empty(),
         "`healthy.ambient_c` and `healthy.supply_v`: need at least one value each"
     );
-    for (k, v) in h
-        .ambient_c
-        .iter()
-        .map(|v| ("ambient_c", *v))
-        .chain(h.supply_v.iter().map(|v| ("supply_v", *v)))
-    {
+    let swing = plan.truth.ambient.map_or(0.0, |a| a.swing_c);
+    for &v in &h.ambient_c {
+        ambient_ok("healthy.ambient_c", v, swing)?;
+    }
+    for &v in &h.supply_v {
         ensure!(
-            v.is_finite() && (-60.0..=600.0).contains(&v),
-            "`healthy.{k}`: {v} is out of range"
+            v.is_finite() && (1.0..=600.0).contains(&v),
+            "`healthy.supply_v`: must be 1 to 600 V, got {v}"
         );
     }
     ensure!(
@@ -1227,10 +1243,10 @@ pub fn parse_in(text: &str, dir: &std::path::Path) -> anyhow::Result<Plan> {
         if let Some(i) = c.throw_interval_s {
             interval_ok(&format!("{at}.throw_interval_s"), i)?;
         }
+        ambient_ok(&format!("{at}.ambient_c"), c.ambient_c, swing)?;
         ensure!(
-            c.ambient_c.is_finite() && (-60.0..=70.0).contains(&c.ambient_c),
-            "`{at}.ambient_c`: must be -60 to 70 °C, got {}",
-            c.ambient_c
+            c.start_throw <= 100_000 && c.ramp_throws <= 100_000,
+            "`{at}.start_throw`, `{at}.ramp_throws`: at most 100000"
         );
         ensure!(
             c.supply_v.is_finite() && (1.0..=600.0).contains(&c.supply_v),

@@ -103,6 +103,15 @@ fn bad_plans_are_refused_naming_the_field() {
         ("[truth.spread]\nresistance = -0.1\n", "truth.spread.resistance"),
         ("[truth.grease]\nk_per_k = [0.03, 0.01]\n", "truth.grease.k_per_k"),
         ("[truth.ambient]\nmean_c = 10\nswing_c = 80\n", "truth.ambient.swing_c"),
+        (
+            "[truth.ambient]\nmean_c = 10\nswing_c = 30\n[[case]]\nthrows = 3\nambient_c = -40.0\n",
+            "case[0].ambient_c",
+        ),
+        ("[[case]]\nthrows = 3\nsupply_v = 0.0\n", "case[0].supply_v"),
+        (
+            "[[case]]\nkind = \"friction_rise\"\nbearer = 1\nmagnitudes = [2.0]\nthrows = 3\non_throws = 4294967295\noff_throws = 4294967295\n",
+            "on_throws",
+        ),
         ("[[case]]\nthrows = 3\ntwin = \"no-such-switch.toml\"\n", "case[0].twin"),
         (
             "[[case]]\nkind = \"friction_rise\"\nbearer = 1\nmagnitudes = [0.5]\nthrows = 3\n",

@@ -83,7 +83,7 @@ impl GearheadParams {
             "friction_temperature_coeff_per_k",
             self.friction_temperature_coeff_per_k,
             0.0,
-            0.2,
+            0.1,
         )?;
         positive("input_inertia_kg_m2", self.input_inertia_kg_m2)?;
         non_negative("viscous_damping_nm_s_per_rad", self.viscous_damping_nm_s_per_rad)?;
@@ -131,12 +131,12 @@ impl GearheadParams {
         }
     }
 
-    /// Eq. (8): rate of change of gearhead temperature, K/s.
     /// What the grease does to the viscous friction at `temperature_c`: a factor.
     pub fn friction_temperature_factor(&self, temperature_c: f64) -> f64 {
         (-self.friction_temperature_coeff_per_k * (temperature_c - REFERENCE_TEMPERATURE_C)).exp()
     }
 
+    /// Eq. (8): rate of change of gearhead temperature, K/s.
     pub fn temperature_rate_k_s(&self, loss_w: f64, temperature_c: f64, ambient_c: f64) -> f64 {
         (loss_w - self.heat_dissipation_w_per_k * (temperature_c - ambient_c)) / self.heat_capacity_j_per_k
     }

@@ -17,6 +17,8 @@ pub struct CalibrationValue {
     pub sigma: Option<f64>,
     /// Healthy throws it rests on.
     pub throws: u32,
+    /// For friction's temperature law: the gearhead temperatures of those throws, °C.
+    pub temperature_range_c: Option<[f64; 2]>,
 }
 
 /// The calibrated values in the definition's units.
@@ -33,10 +35,10 @@ pub fn values(definition_switch: &Switch, learnt: &[Calibrated]) -> Vec<Calibrat
                 Quantity::FrictionTemperatureCoeff => (b.gearhead.friction_temperature_coeff_per_k, 1.0),
                 Quantity::CurrentOffset => (0.0, 1.0),
             };
-            // The current sensor's gain error enters R and the rail-load factor
-            // unseen (uniform ±tolerance: σ = tolerance / √3).
+            // The current sensor's gain error enters R, the friction and the
+            // rail-load factor unseen (uniform ±tolerance: σ = tolerance / √3).
             let gain = match c.quantity {
-                Quantity::Resistance20c | Quantity::RailLoadFactor => {
+                Quantity::Resistance20c | Quantity::RailLoadFactor | Quantity::FrictionFactor20c => {
                     definition_switch.params.drive.current_sensor_gain_tolerance / 3f64.sqrt()
                 }
                 _ => 0.0,
@@ -53,6 +55,7 @@ pub fn values(definition_switch: &Switch, learnt: &[Calibrated]) -> Vec<Calibrat
                     .is_finite()
                     .then(|| (c.sigma * scale).hypot(gain * calibrated.abs())),
                 throws: c.throws,
+                temperature_range_c: c.temperature_range_c,
             })
         })
         .collect()

@@ -88,6 +88,7 @@ impl HealthTracker {
                 motor_constant_factor: est.motor_constant_factor,
                 motor_constant_factor_sigma: est.motor_constant_factor_sigma,
                 resistance_factor_sigma: est.resistance_factor_sigma,
+                load_factor_sigma: est.load_factor_sigma,
                 current_offset_a: est.current_offset_a,
             })
             .collect();
@@ -110,6 +111,7 @@ impl HealthTracker {
     /// Resume a checkpoint's monitor under the configuration's thresholds.
     pub fn restore(&mut self, mut monitor: Monitor) {
         monitor.set_params(self.monitor.params.clone());
+        monitor.set_friction_prior(self.monitor.friction_prior_per_k().to_vec());
         self.monitor = monitor;
         self.refresh_live();
     }
