@@ -28,6 +28,7 @@ pub fn config(dir: &std::path::Path, switches: usize) -> repoint_twin::ServiceCo
                 preset: Some("case-study-mainline".into()),
                 params: None,
                 layout: None,
+                replace: false,
             })
             .collect(),
         ..repoint_twin::ServiceConfig::default()

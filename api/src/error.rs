@@ -19,10 +19,13 @@ pub enum Reason {
     TimeBackwards,
     Oversize,
     UnknownEncoding,
+    /// Stamped further ahead of the receiver's clock than `MAX_AHEAD_NS`: a
+    /// publisher's clock that is wrong (checked on receipt, against the clock).
+    FutureTime,
 }
 
 impl Reason {
-    pub const ALL: [Reason; 9] = [
+    pub const ALL: [Reason; 10] = [
         Reason::Malformed,
         Reason::Truncated,
         Reason::UnknownVersion,
@@ -32,6 +35,7 @@ impl Reason {
         Reason::TimeBackwards,
         Reason::Oversize,
         Reason::UnknownEncoding,
+        Reason::FutureTime,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -45,6 +49,7 @@ impl Reason {
             Reason::TimeBackwards => "time_backwards",
             Reason::Oversize => "oversize",
             Reason::UnknownEncoding => "unknown_encoding",
+            Reason::FutureTime => "future_time",
         }
     }
 }

@@ -168,7 +168,31 @@ impl Sample {
     }
 }
 
+/// How far ahead of the receiver's clock a sample may be stamped, ns: NTP-synced
+/// drives agree within milliseconds; a minute allows a drifting one, and refuses
+/// a clock set to the wrong year (which would hide real ingest lag).
+pub const MAX_AHEAD_NS: i64 = 60_000_000_000;
+
 impl TelemetryBatch {
+    /// On receipt: refused as `future_time` if a sample is stamped more than
+    /// `MAX_AHEAD_NS` after `now_ns` (the receiver's UTC clock).
+    pub fn check_received(&self, now_ns: i64) -> Result<(), ApiError> {
+        let limit = now_ns.saturating_add(MAX_AHEAD_NS);
+        match self.samples.iter().position(|s| s.t_ns > limit) {
+            Some(i) => Err(ApiError::new(
+                Reason::FutureTime,
+                format!("samples[{i}].t_ns"),
+                format!(
+                    "{} is {:.1} s ahead of the receiver's clock (at most {} s)",
+                    self.samples[i].t_ns,
+                    self.samples[i].t_ns.saturating_sub(now_ns) as f64 * 1e-9,
+                    MAX_AHEAD_NS / 1_000_000_000
+                ),
+            )),
+            None => Ok(()),
+        }
+    }
+
     /// Check the whole batch, and that it belongs on `key` if one is given.
     pub fn validate(&self, key: Option<&Key>) -> Result<(), ApiError> {
         crate::codec::check_version(self.version)?;

@@ -227,3 +227,20 @@ fn events_are_validated_against_their_key() {
     let e = EventMessage::decode(&bytes[..bytes.len() - 3], Some(key)).expect_err("refused");
     assert_eq!(e.reason, Reason::Truncated);
 }
+
+#[test]
+fn a_batch_stamped_too_far_ahead_of_the_receiver_is_refused_naming_the_sample() {
+    let b = batch(5);
+    let last = b.samples.last().map(|s| s.t_ns).expect("samples");
+    // Up to a minute ahead of the receiver's clock is a drifting drive: taken.
+    assert!(b.check_received(last - repoint_api::telemetry::MAX_AHEAD_NS).is_ok());
+    let e = b
+        .check_received(last - repoint_api::telemetry::MAX_AHEAD_NS - 1)
+        .expect_err("refused");
+    assert_eq!(e.reason, Reason::FutureTime);
+    assert_eq!(e.field, "samples[4].t_ns");
+    assert_eq!(e.reason.as_str(), "future_time");
+    // No overflow at the ends of time.
+    assert!(b.check_received(i64::MAX).is_ok());
+    assert!(b.check_received(i64::MIN).is_err());
+}

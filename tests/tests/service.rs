@@ -55,9 +55,15 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     let bin = encode_telemetry(&good, Encoding::Binary);
     let mut nan = good.clone();
     nan.samples[0].current_a = f32::NAN;
+    // A publisher whose clock is some 30 years ahead: refused, and the lag gauge unmoved.
+    let mut future = good.clone();
+    for s in &mut future.samples {
+        s.t_ns += 1_000_000_000_000_000_000;
+    }
     for (k, payload) in [
         (key.clone(), bin[..bin.len() - 3].to_vec()),
         (key.clone(), encode_telemetry(&nan, Encoding::Binary)),
+        (key.clone(), encode_telemetry(&future, Encoding::Binary)),
         (keys::telemetry("site-1", "sw-001", 2), bin.clone()),
     ] {
         rogue
@@ -118,6 +124,9 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
         "{metrics}"
     );
     assert_eq!(value("repoint_ingest_rejects_total{reason=\"not_finite\"}"), 1.0);
+    assert_eq!(value("repoint_ingest_rejects_total{reason=\"future_time\"}"), 1.0);
+    let lag = value("repoint_ingest_lag_seconds");
+    assert!((0.0..60.0).contains(&lag), "lag {lag} s: {metrics}");
     assert_eq!(value("repoint_ingest_rejects_total{reason=\"malformed_key\"}"), 1.0);
     assert_eq!(
         value("repoint_ingest_event_rejects_total{reason=\"malformed_key\"}"),
@@ -178,6 +187,40 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     .expect("req");
     assert_eq!(bad.status(), 400);
     assert_eq!(bad.headers()["content-type"], "application/problem+json");
+    // Values out of range are refused by name, never a panic; unknown switches are 404.
+    for (query, field) in [
+        ("quantity=current_a&bearer=1&from_ns=-8000000000000000000", "from_ns"),
+        ("quantity=current_a&bearer=1&to_ns=-1", "to_ns"),
+        ("quantity=current_a&bearer=1&points=0", "points"),
+        ("quantity=current_a&bearer=1&points=-5", "points"),
+        ("quantity=current_a&bearer=0", "bearer"),
+        ("quantity=current_a&bearer=4", "bearer"),
+    ] {
+        let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001/history?{query}"))
+            .await
+            .expect("req");
+        assert_eq!(r.status(), 400, "{query}");
+        assert_eq!(r.headers()["content-type"], "application/problem+json");
+        let body = r.text().await.expect("body");
+        assert!(body.contains(field), "{query}: {body}");
+    }
+    let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001/throws?limit=0"))
+        .await
+        .expect("req");
+    assert_eq!(r.status(), 400);
+    for path in [
+        "throws",
+        "alarms",
+        "history?quantity=current_a&bearer=1",
+        "health",
+        "calibration",
+    ] {
+        let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/no-such-switch/{path}"))
+            .await
+            .expect("req");
+        assert_eq!(r.status(), 404, "{path}");
+        assert_eq!(r.headers()["content-type"], "application/problem+json");
+    }
 
     // Changes need the token; bad registrations name the field.
     let client = reqwest::Client::new();
@@ -207,6 +250,26 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
         .post(format!("http://{addr}/api/v1/switches"))
         .bearer_auth(TOKEN)
         .json(&reg)
+        .send()
+        .await
+        .expect("post");
+    assert_eq!(r.status(), 201);
+    // Registering it again is refused unless the request says to replace it.
+    let r = client
+        .post(format!("http://{addr}/api/v1/switches"))
+        .bearer_auth(TOKEN)
+        .json(&reg)
+        .send()
+        .await
+        .expect("post");
+    assert_eq!(r.status(), 409);
+    assert!(r.text().await.expect("body").contains("replace"));
+    let mut replace = reg.clone();
+    replace["replace"] = serde_json::Value::Bool(true);
+    let r = client
+        .post(format!("http://{addr}/api/v1/switches"))
+        .bearer_auth(TOKEN)
+        .json(&replace)
         .send()
         .await
         .expect("post");

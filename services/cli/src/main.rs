@@ -466,6 +466,7 @@ fn run(cli: Cli) -> Result<()> {
                         preset: Some(fleet.preset.clone()),
                         params: None,
                         layout: None,
+                        replace: false,
                     })
                     .collect(),
                 ..repoint_twin::ServiceConfig::default()

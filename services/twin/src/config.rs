@@ -65,6 +65,10 @@ pub struct SwitchRegistration {
     /// Override the layout of the preset or parameters (`offset` or `y`).
     #[serde(default)]
     pub layout: Option<String>,
+    /// Replace a switch already hosted under this id (its twin starts again);
+    /// without it, registering an existing switch is refused (409).
+    #[serde(default)]
+    pub replace: bool,
 }
 
 impl Default for ServiceConfig {

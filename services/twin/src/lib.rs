@@ -90,7 +90,7 @@ pub async fn serve_with(
         let svc = service.clone();
         tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
-                match repoint_bus::decode(&sample) {
+                match repoint_bus::decode(&sample).and_then(|b| b.check_received(service::now_ns()).map(|()| b)) {
                     Ok(batch) => svc.route(batch).await,
                     Err(e) => {
                         svc.metrics.rejects.add(e.reason);

@@ -53,6 +53,45 @@ fn problem(status: StatusCode, title: &str, detail: impl Into<String>) -> Respon
     r
 }
 
+/// An internal failure: logged here, once; the client is told only that it
+/// happened (internals, SQL among them, are never sent).
+fn internal(title: &str, e: &impl std::fmt::Display) -> Response {
+    tracing::error!("{title}: {e}");
+    problem(
+        StatusCode::INTERNAL_SERVER_ERROR,
+        title,
+        "an internal error; see the service log",
+    )
+}
+
+fn store_failed(e: &impl std::fmt::Display) -> Response {
+    internal("store error", e)
+}
+
+/// The switch's bearer count if it is hosted, `None` if it is known only to the
+/// store (decommissioned: its history kept); 404 if neither.
+async fn known(st: &AppState, site: &str, switch: &str) -> Result<Option<usize>, Response> {
+    if let Some(h) = st
+        .service
+        .registry
+        .read()
+        .await
+        .get(&(site.to_string(), switch.to_string()))
+    {
+        return Ok(Some(h.switch.bearers.len()));
+    }
+    match st.service.store.is_known(site, switch).await {
+        Ok(true) => Ok(None),
+        Ok(false) => Err(not_found(site, switch)),
+        Err(e) => Err(store_failed(&e)),
+    }
+}
+
+/// A query value outside its range, named.
+fn out_of_range(field: &str, reason: String) -> Response {
+    problem(StatusCode::BAD_REQUEST, "invalid query", format!("`{field}`: {reason}"))
+}
+
 fn not_found(site: &str, switch: &str) -> Response {
     problem(
         StatusCode::NOT_FOUND,
@@ -154,7 +193,7 @@ pub struct Provenance {
 
 #[derive(Deserialize, utoipa::IntoParams)]
 pub struct ThrowsQuery {
-    /// Most recent first, at most this many (default 50, at most 1000).
+    /// Most recent first, at most this many, 1 to 1000 (default 50).
     pub limit: Option<i64>,
 }
 
@@ -164,12 +203,12 @@ pub struct HistoryQuery {
     /// motor_temperature_c, gearhead_temperature_c, supply_voltage_v, model_current_a,
     /// model_cam_torque_nm.
     pub quantity: String,
-    /// Bearer number, from 1.
+    /// Bearer number, 1 to the switch's bearers.
     pub bearer: u8,
-    /// Range, UTC ns since the epoch (default: the last hour).
+    /// Range, UTC ns since the epoch, >= 0 (default: the last hour).
     pub from_ns: Option<i64>,
     pub to_ns: Option<i64>,
-    /// Buckets to average into (default 500, at most 10000).
+    /// Buckets to average into, 1 to 10000 (default 500).
     pub points: Option<i64>,
     /// `json` (default) or `csv`.
     pub format: Option<String>,
@@ -239,7 +278,8 @@ async fn list_switches(State(st): St) -> Json<Vec<SwitchSummary>> {
 }
 
 #[utoipa::path(post, path = "/api/v1/switches", request_body = SwitchRegistration,
-    responses((status = 201, description = "hosted"), (status = 401, body = Problem), (status = 422, body = Problem)),
+    responses((status = 201, description = "hosted"), (status = 401, body = Problem),
+        (status = 409, body = Problem, description = "hosted already; `replace: true` replaces it"), (status = 422, body = Problem)),
     security(("bearer" = [])))]
 async fn register(
     State(st): St,
@@ -249,12 +289,28 @@ async fn register(
         Ok(b) => b,
         Err(e) => return problem(StatusCode::UNPROCESSABLE_ENTITY, "invalid registration", e.body_text()),
     };
+    let exists = st
+        .service
+        .registry
+        .read()
+        .await
+        .contains_key(&(reg.site.clone(), reg.switch.clone()));
+    if exists && !reg.replace {
+        return problem(
+            StatusCode::CONFLICT,
+            "switch exists",
+            format!(
+                "{}/{} is hosted already; send \"replace\": true to replace it",
+                reg.site, reg.switch
+            ),
+        );
+    }
     match st.service.register(reg).await {
         Ok(()) => StatusCode::CREATED.into_response(),
         Err(crate::ServeError::Registration(e)) => {
             problem(StatusCode::UNPROCESSABLE_ENTITY, "invalid registration", e.to_string())
         }
-        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "registration failed", e.to_string()),
+        Err(e) => internal("registration failed", &e),
     }
 }
 
@@ -278,7 +334,7 @@ async fn decommission(State(st): St, Path((site, switch)): Path<(String, String)
     match st.service.decommission(&site, &switch).await {
         Ok(true) => StatusCode::NO_CONTENT.into_response(),
         Ok(false) => not_found(&site, &switch),
-        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
+        Err(e) => store_failed(&e),
     }
 }
 
@@ -352,7 +408,7 @@ async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) ->
                 current_throw_in_target_time: current.map(|c| c.throw_in_target_time),
                 scenarios: match serde_json::to_value(&m) {
                     Ok(v) => v,
-                    Err(e) => return problem(StatusCode::INTERNAL_SERVER_ERROR, "model error", e.to_string()),
+                    Err(e) => return internal("model error", &e),
                 },
                 provenance: Provenance {
                     model_version: format!("repoint-plant {}", env!("CARGO_PKG_VERSION")),
@@ -377,16 +433,22 @@ async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) ->
             })
             .into_response()
         }
-        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "model error", e.to_string()),
+        Err(e) => internal("model error", &e),
     }
 }
 
 #[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/throws", params(ThrowsQuery), responses((status = 200, body = [ThrowRecord])))]
 async fn throws(State(st): St, Path((site, switch)): Path<(String, String)>, Query(q): Query<ThrowsQuery>) -> Response {
-    let limit = q.limit.unwrap_or(50).clamp(1, 1000);
+    if let Err(r) = known(&st, &site, &switch).await {
+        return r;
+    }
+    let limit = q.limit.unwrap_or(50);
+    if !(1..=1000).contains(&limit) {
+        return out_of_range("limit", format!("must be 1 to 1000, got {limit}"));
+    }
     match st.service.store.throws(&site, &switch, limit).await {
         Ok(t) => Json(t).into_response(),
-        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
+        Err(e) => store_failed(&e),
     }
 }
 
@@ -409,12 +471,31 @@ async fn history(
             format!("quantity `{}` unknown; one of {}", q.quantity, names.join(", ")),
         );
     };
-    let to = q.to_ns.unwrap_or_else(now_ns);
-    let from = q.from_ns.unwrap_or(to - 3_600_000_000_000);
-    if from >= to {
-        return problem(StatusCode::BAD_REQUEST, "invalid query", "from_ns must be before to_ns");
+    let bearers = match known(&st, &site, &switch).await {
+        Ok(b) => b,
+        Err(r) => return r,
+    };
+    if q.bearer == 0 || bearers.is_some_and(|n| usize::from(q.bearer) > n) {
+        let n = bearers.map_or("its bearers".to_string(), |n| format!("1 to {n}"));
+        return out_of_range("bearer", format!("must be {n}, got {}", q.bearer));
     }
-    let points = q.points.unwrap_or(500).clamp(1, 10_000);
+    // Telemetry times are UTC ns since 1970: never negative.
+    for (field, v) in [("from_ns", q.from_ns), ("to_ns", q.to_ns)] {
+        if let Some(v) = v
+            && v < 0
+        {
+            return out_of_range(field, format!("must be >= 0 (ns since 1970), got {v}"));
+        }
+    }
+    let to = q.to_ns.unwrap_or_else(now_ns);
+    let from = q.from_ns.unwrap_or(to.saturating_sub(3_600_000_000_000).max(0));
+    if from >= to {
+        return out_of_range("from_ns", "must be before to_ns".into());
+    }
+    let points = q.points.unwrap_or(500);
+    if !(1..=10_000).contains(&points) {
+        return out_of_range("points", format!("must be 1 to 10000, got {points}"));
+    }
     let rows = match st
         .service
         .store
@@ -422,7 +503,7 @@ async fn history(
         .await
     {
         Ok(r) => r,
-        Err(e) => return problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
+        Err(e) => return store_failed(&e),
     };
     match q.format.as_deref() {
         Some("csv") => {
@@ -464,7 +545,10 @@ pub struct AlarmView {
 }
 
 async fn alarms_of(st: &AppState, switch: Option<(&str, &str)>, q: &AlarmsQuery) -> Response {
-    let limit = q.limit.unwrap_or(200).clamp(1, 1000);
+    let limit = q.limit.unwrap_or(200);
+    if !(1..=1000).contains(&limit) {
+        return out_of_range("limit", format!("must be 1 to 1000, got {limit}"));
+    }
     match st.service.store.alarms(switch, q.open.unwrap_or(false), limit).await {
         Ok(rows) => Json(
             rows.into_iter()
@@ -472,7 +556,7 @@ async fn alarms_of(st: &AppState, switch: Option<(&str, &str)>, q: &AlarmsQuery)
                 .collect::<Vec<_>>(),
         )
         .into_response(),
-        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
+        Err(e) => store_failed(&e),
     }
 }
 
@@ -488,6 +572,9 @@ async fn switch_alarms(
     Path((site, switch)): Path<(String, String)>,
     Query(q): Query<AlarmsQuery>,
 ) -> Response {
+    if let Err(r) = known(&st, &site, &switch).await {
+        return r;
+    }
     alarms_of(&st, Some((&site, &switch)), &q).await
 }
 
@@ -502,7 +589,7 @@ async fn acknowledge(State(st): St, Path((site, switch, id)): Path<(String, Stri
             "unknown alarm",
             format!("{site}/{switch} has no alarm {id}"),
         ),
-        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
+        Err(e) => store_failed(&e),
     }
 }
 
@@ -543,7 +630,7 @@ async fn maintenance(
     match st.service.record_maintenance(&site, &switch, &rec.note).await {
         Ok(true) => StatusCode::ACCEPTED.into_response(),
         Ok(false) => not_found(&site, &switch),
-        Err(e) => problem(StatusCode::INTERNAL_SERVER_ERROR, "store error", e.to_string()),
+        Err(e) => store_failed(&e),
     }
 }
 

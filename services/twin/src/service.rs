@@ -146,6 +146,7 @@ impl Service {
                 preset: s.preset.clone(),
                 params: serde_json::from_str(&s.params_json).ok(),
                 layout: None,
+                replace: false,
             };
             match switch_of(&reg) {
                 Ok((sw, _)) => svc.host(reg, sw).await?,

@@ -113,6 +113,17 @@ impl Store {
         Ok(r.get(0))
     }
 
+    /// Whether the switch was ever registered here (hosted now or decommissioned,
+    /// its history kept).
+    pub async fn is_known(&self, site: &str, switch: &str) -> Result<bool, StoreError> {
+        let r = sqlx::query("SELECT 1 FROM switches WHERE site = ? AND switch = ? LIMIT 1")
+            .bind(site)
+            .bind(switch)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(r.is_some())
+    }
+
     pub async fn decommission(&self, site: &str, switch: &str, now_ns: i64) -> Result<bool, StoreError> {
         let r = sqlx::query(
             "UPDATE switches SET decommissioned_ns = ? WHERE site = ? AND switch = ? AND decommissioned_ns IS NULL",
@@ -276,7 +287,8 @@ impl Store {
     ) -> Result<Vec<(i64, f64, i64)>, StoreError> {
         // `column` comes from QUANTITIES, never from the request text.
         debug_assert!(QUANTITIES.iter().any(|(_, c)| *c == column));
-        let bucket = ((to_ns - from_ns) / points.max(1)).max(1);
+        // Callers validate the range; saturate rather than overflow all the same.
+        let bucket = (to_ns.saturating_sub(from_ns) / points.max(1)).max(1);
         let sql = format!(
             "SELECT b, SUM(v * n) / SUM(n), SUM(n) FROM ( \
                SELECT (t_ns - ?1) / ?2 AS b, {column} AS v, 1 AS n FROM telemetry \
