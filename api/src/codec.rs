@@ -185,6 +185,14 @@ fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
     check_version(version)?;
     let (bearer, site_len, switch_len) = (p[6], usize::from(p[7]), usize::from(p[8]));
     let count = usize::from(u16::from_le_bytes([p[10], p[11]]));
+    // Reserved bytes are zero: a non-zero one is a writer of another layout.
+    if p[9] != 0 {
+        return Err(ApiError::new(
+            Reason::Malformed,
+            "reserved",
+            format!("header byte 9 is reserved and must be 0, got {}", p[9]),
+        ));
+    }
     if count > MAX_SAMPLES {
         return Err(ApiError::new(
             Reason::Oversize,
@@ -220,7 +228,14 @@ fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
         let t_ns = i64::from_le_bytes(r.take());
         let motor_angle_rad = f64::from_le_bytes(r.take());
         let (v, c, w, cam, tm, tg, vs) = (r.f32(), r.f32(), r.f32(), r.f32(), r.f32(), r.f32(), r.f32());
-        let [status, ..] = r.take::<4>();
+        let [status, pad @ ..] = r.take::<4>();
+        if pad != [0; 3] {
+            return Err(ApiError::new(
+                Reason::Malformed,
+                format!("samples[{i}].padding"),
+                format!("the 3 bytes after drive_status must be 0, got {pad:?}"),
+            ));
+        }
         let drive_status = DriveStatus::from_u8(status).ok_or_else(|| {
             ApiError::new(
                 Reason::Malformed,

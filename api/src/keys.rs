@@ -80,7 +80,9 @@ impl Key {
         let (site, switch) = (site.to_string(), switch.to_string());
         match &parts[3..] {
             ["bearer", n, "telemetry"] => {
-                let bearer: u8 = n.parse().map_err(|_| {
+                // One spelling per bearer: decimal digits, no sign, no leading zero.
+                let canonical = !n.is_empty() && n.bytes().all(|c| c.is_ascii_digit()) && !n.starts_with('0');
+                let bearer: u8 = n.parse().ok().filter(|_| canonical).ok_or_else(|| {
                     ApiError::new(
                         Reason::MalformedKey,
                         "key.bearer",

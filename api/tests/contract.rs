@@ -244,3 +244,34 @@ fn a_batch_stamped_too_far_ahead_of_the_receiver_is_refused_naming_the_sample() 
     assert!(b.check_received(i64::MAX).is_ok());
     assert!(b.check_received(i64::MIN).is_err());
 }
+
+#[test]
+fn one_spelling_only_reserved_and_padding_bytes_zero() {
+    for k in [
+        "repoint/loughborough/sw-101/bearer/01/telemetry",
+        "repoint/loughborough/sw-101/bearer/+1/telemetry",
+        "repoint/loughborough/sw-101/bearer/ 1/telemetry",
+        "repoint/loughborough/sw-101/bearer/0/telemetry",
+    ] {
+        let e = Key::parse(k).expect_err(k);
+        assert_eq!(
+            (e.reason, e.field.as_str()),
+            (Reason::MalformedKey, "key.bearer"),
+            "{k}"
+        );
+    }
+    assert!(Key::parse("repoint/loughborough/sw-101/bearer/12/telemetry").is_ok());
+    let b = batch(2);
+    let good = encode_telemetry(&b, Encoding::Binary);
+    let mut reserved = good.clone();
+    reserved[9] = 1;
+    let e = decode_telemetry(&reserved, Encoding::Binary, Some(KEY)).expect_err("reserved");
+    assert_eq!((e.reason, e.field.as_str()), (Reason::Malformed, "reserved"));
+    // The second sample's padding: after seq, t_ns, angle (3 x 8) and 7 f32 and the status.
+    let header = repoint_api::codec::HEADER_BYTES + b.site.len() + b.switch.len();
+    let mut padded = good.clone();
+    padded[header + SAMPLE_BYTES + 24 + 28 + 2] = 7;
+    let e = decode_telemetry(&padded, Encoding::Binary, Some(KEY)).expect_err("padding");
+    assert_eq!((e.reason, e.field.as_str()), (Reason::Malformed, "samples[1].padding"));
+    assert!(decode_telemetry(&good, Encoding::Binary, Some(KEY)).is_ok());
+}
