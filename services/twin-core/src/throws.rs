@@ -152,7 +152,20 @@ pub struct ThrowDetector {
     /// has been silent since.
     last_cam_rad: Option<f64>,
     silent: bool,
+    /// After the twin resumed from a checkpoint: until when gaps are the
+    /// service's own downtime, not missing telemetry (`None` and `resumed`: set
+    /// at the first step).
+    #[serde(default)]
+    resumed: bool,
+    #[serde(default)]
+    own_gaps_until_ns: Option<i64>,
 }
+
+/// How long after the twin resumes gaps are its own, ns: a restarted subscriber
+/// gets each publisher's cache (1-2 s deep) interleaved with live batches, so a
+/// bearer whose cache did not reach back to the outage shows a gap there that the
+/// switch never had.
+const OWN_GAPS_NS: i64 = 5_000_000_000;
 
 fn direction_to(to: Position, cam_rad: f64) -> ThrowDirection {
     match to {
@@ -204,6 +217,8 @@ impl ThrowDetector {
             last_throw_ns: None,
             last_cam_rad: None,
             silent: false,
+            resumed: false,
+            own_gaps_until_ns: None,
         }
     }
 
@@ -236,6 +251,8 @@ impl ThrowDetector {
         self.active = None;
         self.last_cam_rad = None;
         self.silent = false;
+        self.resumed = true;
+        self.own_gaps_until_ns = None;
     }
 
     fn start(&mut self, t_ns: i64, cam_rad: f64, command: Option<Commanded>, driven: bool) -> ThrowDirection {
@@ -375,6 +392,10 @@ impl ThrowDetector {
         } else {
             self.silent = true;
         }
+        if std::mem::take(&mut self.resumed) {
+            self.own_gaps_until_ns = Some(t_ns.saturating_add(OWN_GAPS_NS));
+        }
+        let own_gap = self.own_gaps_until_ns.is_some_and(|u| t_ns <= u);
         let Some(a) = &mut self.active else { return tr };
         a.steps += 1;
         for (b, s) in samples.iter().enumerate() {
@@ -382,7 +403,9 @@ impl ThrowDetector {
                 a.out_of_service[b] = true;
             }
             let Some(s) = s else {
-                a.missing[b] += 1;
+                if !own_gap {
+                    a.missing[b] += 1;
+                }
                 continue;
             };
             a.peak_current_a[b] = a.peak_current_a[b].max(f64::from(s.current_a).abs());
