@@ -583,3 +583,27 @@ fn overload_drops_at_the_twin_s_queue_name_at_most_missing_telemetry() {
     assert!(b.wrong(&allowed).is_empty(), "{:?}", b.wrong(&allowed));
     assert!(b.standing().is_empty(), "{:?}", b.standing());
 }
+
+#[test]
+fn a_restarted_subscriber_whose_cache_misses_part_of_the_outage_names_nothing() {
+    // Killed mid-throw and down 0.5 s; on the way back bearer 1's publisher has kept
+    // only its last 0.1 s, the others reach back over the outage: bearer 1 shows a
+    // gap that is the service's own, not the switch's.
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 63);
+    b.run_until(
+        |b| b.em.throws() == BASELINE + 2 && b.throw_elapsed_s() > 0.4,
+        20,
+        on_time,
+    );
+    b.restart(true);
+    let up = b.t_ns + S / 2;
+    b.run_until(|b| b.t_ns >= up, 20, |_, _| None);
+    if let Some(c) = b.cache.get_mut(0) {
+        while c.len() > 10 {
+            c.pop_front();
+        }
+    }
+    b.replay_caches();
+    b.run(BASELINE + 5, on_time);
+    assert!(b.wrong(&[]).is_empty(), "{:?}", b.named);
+}
