@@ -74,6 +74,23 @@ impl CommandMessage {
 }
 
 impl EventMessage {
+    /// On receipt: refused as `future_time` if stamped more than `MAX_AHEAD_NS`
+    /// after `now_ns` (the receiver's UTC clock), as telemetry is.
+    pub fn check_received(&self, now_ns: i64) -> Result<(), ApiError> {
+        if self.t_ns > now_ns.saturating_add(crate::telemetry::MAX_AHEAD_NS) {
+            return Err(ApiError::new(
+                Reason::FutureTime,
+                "t_ns",
+                format!(
+                    "{} is {:.1} s ahead of the receiver's clock",
+                    self.t_ns,
+                    self.t_ns.saturating_sub(now_ns) as f64 * 1e-9
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// Decode and validate an event; `key` (the Zenoh key it arrived on) must agree.
     pub fn decode(payload: &[u8], key: Option<&str>) -> Result<Self, ApiError> {
         let key = key.map(Key::parse).transpose()?;

@@ -74,7 +74,8 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     }
     // An event for another switch on sw-001's key, and one that is not JSON.
     let stray = br#"{"version":1,"site":"site-1","switch":"sw-002","t_ns":5,"event":{"kind":"detection","position":"normal","locked":true}}"#;
-    for payload in [&stray[..], b"{not json"] {
+    let ahead = br#"{"version":1,"site":"site-1","switch":"sw-001","t_ns":9000000000000000000,"event":{"kind":"detection","position":"normal","locked":true}}"#;
+    for payload in [&stray[..], b"{not json", &ahead[..]] {
         rogue
             .put(keys::events("site-1", "sw-001"), payload.to_vec())
             .await
@@ -133,6 +134,7 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
         1.0
     );
     assert_eq!(value("repoint_ingest_event_rejects_total{reason=\"malformed\"}"), 1.0);
+    assert_eq!(value("repoint_ingest_event_rejects_total{reason=\"future_time\"}"), 1.0);
     assert!(
         value("repoint_ingest_events_total") >= 2.0,
         "throw and detection events accepted"

@@ -110,7 +110,9 @@ pub async fn serve_with(
         tokio::spawn(async move {
             while let Ok(sample) = events.recv_async().await {
                 let key = sample.key_expr().as_str();
-                match repoint_api::EventMessage::decode(&sample.payload().to_bytes(), Some(key)) {
+                match repoint_api::EventMessage::decode(&sample.payload().to_bytes(), Some(key))
+                    .and_then(|e| e.check_received(service::now_ns()).map(|()| e))
+                {
                     Ok(ev) => svc.route_event(ev).await,
                     Err(e) => {
                         svc.metrics.event_rejects.add(e.reason);
