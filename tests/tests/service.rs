@@ -60,7 +60,21 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     for s in &mut future.samples {
         s.t_ns += 1_000_000_000_000_000_000;
     }
+    // Bearer 5 of a three-bearer switch: valid by the contract, dropped by the service.
+    let mut fifth = good.clone();
+    fifth.bearer = 5;
+    let now_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64);
+    let shift = now_ns - fifth.samples[0].t_ns;
+    for s in &mut fifth.samples {
+        s.t_ns += shift; // stamped now: not refused for its time
+    }
     for (k, payload) in [
+        (
+            keys::telemetry("site-1", "sw-001", 5),
+            encode_telemetry(&fifth, Encoding::Binary),
+        ),
         (key.clone(), bin[..bin.len() - 3].to_vec()),
         (key.clone(), encode_telemetry(&nan, Encoding::Binary)),
         (key.clone(), encode_telemetry(&future, Encoding::Binary)),
@@ -126,8 +140,13 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     );
     assert_eq!(value("repoint_ingest_rejects_total{reason=\"not_finite\"}"), 1.0);
     assert_eq!(value("repoint_ingest_rejects_total{reason=\"future_time\"}"), 1.0);
+    assert_eq!(
+        value("repoint_ingest_dropped_total{cause=\"unknown_bearer\"}"),
+        1.0,
+        "{metrics}"
+    );
     let lag = value("repoint_ingest_lag_seconds");
-    assert!((0.0..60.0).contains(&lag), "lag {lag} s: {metrics}");
+    assert!((-1.0..60.0).contains(&lag), "lag {lag} s: {metrics}"); // clocks agree within ms
     assert_eq!(value("repoint_ingest_rejects_total{reason=\"malformed_key\"}"), 1.0);
     assert_eq!(
         value("repoint_ingest_event_rejects_total{reason=\"malformed_key\"}"),

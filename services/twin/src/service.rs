@@ -236,6 +236,12 @@ impl Service {
             self.metrics.unregistered.fetch_add(1, Relaxed);
             return;
         };
+        // A bearer the switch does not have is dropped here, counted, never
+        // counted as accepted.
+        if usize::from(batch.bearer) > h.switch.bearers.len() {
+            self.metrics.dropped_unknown_bearer.fetch_add(1, Relaxed);
+            return;
+        }
         let n = batch.samples.len() as u64;
         let last_t = batch.samples.last().map_or(0, |s| s.t_ns);
         match h.tx.try_send(TwinMsg::Batch(batch)) {
