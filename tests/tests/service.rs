@@ -312,6 +312,32 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     let doc = get_json(&addr, "/api/v1/openapi.json").await;
     assert!(doc["paths"]["/api/v1/switches/{site}/{switch}/margins"].is_object());
     assert!(doc["paths"]["/api/v1/switches/{site}/{switch}/calibration"].is_object());
+    // The document says what the server does: query parameters in the query,
+    // scenarios an array, problems as problem+json.
+    let params = doc["paths"]["/api/v1/switches/{site}/{switch}/history"]["get"]["parameters"]
+        .as_array()
+        .expect("history's parameters")
+        .clone();
+    let quantity = params
+        .iter()
+        .find(|p| p["name"] == "quantity")
+        .expect("quantity documented");
+    assert_eq!(quantity["in"], "query", "{quantity}");
+    let from = params
+        .iter()
+        .find(|p| p["name"] == "from_ns")
+        .expect("from_ns documented");
+    assert_eq!(
+        (from["in"].as_str(), from["required"].as_bool()),
+        (Some("query"), Some(false)),
+        "{from}"
+    );
+    assert_eq!(
+        doc["components"]["schemas"]["Margins"]["properties"]["scenarios"]["type"],
+        "array"
+    );
+    let not_found = &doc["paths"]["/api/v1/switches/{site}/{switch}/health"]["get"]["responses"]["404"]["content"];
+    assert!(not_found["application/problem+json"].is_object(), "{not_found}");
 
     let _ = emulator.await;
     service.stop().await.expect("served and shut down cleanly");

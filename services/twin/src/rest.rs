@@ -168,7 +168,7 @@ pub struct Margins {
     /// Every scenario: all working, each N-1, each bearer alone. Per working bearer:
     /// the minimum over the stroke of available minus required motor torque, N·m,
     /// the cam angle where it occurs, and both torques there.
-    #[schema(value_type = Object)]
+    #[schema(value_type = Vec<Object>)]
     pub scenarios: serde_json::Value,
     /// Where the numbers came from.
     pub provenance: Provenance,
@@ -192,12 +192,14 @@ pub struct Provenance {
 }
 
 #[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct ThrowsQuery {
     /// Most recent first, at most this many, 1 to 1000 (default 50).
     pub limit: Option<i64>,
 }
 
 #[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct HistoryQuery {
     /// One of: terminal_voltage_v, current_a, motor_speed_rad_s, cam_angle_rad,
     /// motor_temperature_c, gearhead_temperature_c, supply_voltage_v, model_current_a,
@@ -278,8 +280,8 @@ async fn list_switches(State(st): St) -> Json<Vec<SwitchSummary>> {
 }
 
 #[utoipa::path(post, path = "/api/v1/switches", request_body = SwitchRegistration,
-    responses((status = 201, description = "hosted"), (status = 401, body = Problem),
-        (status = 409, body = Problem, description = "hosted already; `replace: true` replaces it"), (status = 422, body = Problem)),
+    responses((status = 201, description = "hosted"), (status = 401, body = Problem, content_type = "application/problem+json"),
+        (status = 409, body = Problem, description = "hosted already; `replace: true` replaces it"), (status = 422, body = Problem, content_type = "application/problem+json")),
     security(("bearer" = [])))]
 async fn register(
     State(st): St,
@@ -314,7 +316,7 @@ async fn register(
     }
 }
 
-#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}", responses((status = 200, body = SwitchDetail), (status = 404, body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}", responses((status = 200, body = SwitchDetail), (status = 404, body = Problem, content_type = "application/problem+json")))]
 async fn get_switch(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
     let reg = st.service.registry.read().await;
     match reg.get(&(site.clone(), switch.clone())) {
@@ -328,7 +330,7 @@ async fn get_switch(State(st): St, Path((site, switch)): Path<(String, String)>)
 }
 
 #[utoipa::path(delete, path = "/api/v1/switches/{site}/{switch}",
-    responses((status = 204, description = "decommissioned; history kept"), (status = 401, body = Problem), (status = 404, body = Problem)),
+    responses((status = 204, description = "decommissioned; history kept"), (status = 401, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json")),
     security(("bearer" = [])))]
 async fn decommission(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
     match st.service.decommission(&site, &switch).await {
@@ -338,7 +340,7 @@ async fn decommission(State(st): St, Path((site, switch)): Path<(String, String)
     }
 }
 
-#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/health", responses((status = 200, body = Health), (status = 404, body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/health", responses((status = 200, body = Health), (status = 404, body = Problem, content_type = "application/problem+json")))]
 async fn health(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
     let reg = st.service.registry.read().await;
     let Some(h) = reg.get(&(site.clone(), switch.clone())) else {
@@ -359,7 +361,7 @@ async fn health(State(st): St, Path((site, switch)): Path<(String, String)>) -> 
     .into_response()
 }
 
-#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/calibration", responses((status = 200, body = CalibrationResponse), (status = 404, body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/calibration", responses((status = 200, body = CalibrationResponse), (status = 404, body = Problem, content_type = "application/problem+json")))]
 async fn calibration(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
     let twin = {
         let reg = st.service.registry.read().await;
@@ -379,7 +381,7 @@ async fn calibration(State(st): St, Path((site, switch)): Path<(String, String)>
     .into_response()
 }
 
-#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/margins", responses((status = 200, body = Margins), (status = 404, body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/margins", responses((status = 200, body = Margins), (status = 404, body = Problem, content_type = "application/problem+json")))]
 async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
     let (sw, twin) = {
         let reg = st.service.registry.read().await;
@@ -453,7 +455,7 @@ async fn throws(State(st): St, Path((site, switch)): Path<(String, String)>, Que
 }
 
 #[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/history", params(HistoryQuery),
-    responses((status = 200, body = [HistoryPoint], description = "JSON, or CSV with format=csv"), (status = 400, body = Problem)))]
+    responses((status = 200, body = [HistoryPoint], description = "JSON, or CSV with format=csv"), (status = 400, body = Problem, content_type = "application/problem+json")))]
 async fn history(
     State(st): St,
     Path((site, switch)): Path<(String, String)>,
@@ -528,6 +530,7 @@ async fn history(
 }
 
 #[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct AlarmsQuery {
     /// Only alarms not cleared (default false).
     pub open: Option<bool>,
@@ -579,7 +582,7 @@ async fn switch_alarms(
 }
 
 #[utoipa::path(post, path = "/api/v1/switches/{site}/{switch}/alarms/{id}/acknowledge",
-    responses((status = 200, body = AlarmView), (status = 401, body = Problem), (status = 404, body = Problem)),
+    responses((status = 200, body = AlarmView), (status = 401, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json")),
     security(("bearer" = [])))]
 async fn acknowledge(State(st): St, Path((site, switch, id)): Path<(String, String, i64)>) -> Response {
     match st.service.acknowledge(&site, &switch, id).await {
@@ -602,8 +605,8 @@ pub struct MaintenanceRecord {
 
 /// Record maintenance: the twin learns its baseline again from the next healthy throws.
 #[utoipa::path(post, path = "/api/v1/switches/{site}/{switch}/maintenance", request_body = MaintenanceRecord,
-    responses((status = 202, description = "recorded; baseline being learnt again"), (status = 401, body = Problem),
-        (status = 404, body = Problem), (status = 422, body = Problem)),
+    responses((status = 202, description = "recorded; baseline being learnt again"), (status = 401, body = Problem, content_type = "application/problem+json"),
+        (status = 404, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json")),
     security(("bearer" = [])))]
 async fn maintenance(
     State(st): St,
