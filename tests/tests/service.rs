@@ -267,42 +267,23 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
         .await
         .expect("delete");
     assert_eq!(r.status(), 401);
-    let r = client
-        .post(format!("http://{addr}/api/v1/switches"))
-        .bearer_auth(TOKEN)
-        .json(&reg)
-        .send()
-        .await
-        .expect("post");
-    assert_eq!(r.status(), 201);
+    let register = |body: serde_json::Value| {
+        client
+            .post(format!("http://{addr}/api/v1/switches"))
+            .bearer_auth(TOKEN)
+            .json(&body)
+            .send()
+    };
+    assert_eq!(register(reg.clone()).await.expect("post").status(), 201);
     // Registering it again is refused unless the request says to replace it.
-    let r = client
-        .post(format!("http://{addr}/api/v1/switches"))
-        .bearer_auth(TOKEN)
-        .json(&reg)
-        .send()
-        .await
-        .expect("post");
+    let r = register(reg.clone()).await.expect("post");
     assert_eq!(r.status(), 409);
     assert!(r.text().await.expect("body").contains("replace"));
     let mut replace = reg.clone();
     replace["replace"] = serde_json::Value::Bool(true);
-    let r = client
-        .post(format!("http://{addr}/api/v1/switches"))
-        .bearer_auth(TOKEN)
-        .json(&replace)
-        .send()
-        .await
-        .expect("post");
-    assert_eq!(r.status(), 201);
+    assert_eq!(register(replace).await.expect("post").status(), 201);
     let bad_reg = serde_json::json!({"site": "Site 2", "switch": "x", "preset": "lab-demonstrator"});
-    let r = client
-        .post(format!("http://{addr}/api/v1/switches"))
-        .bearer_auth(TOKEN)
-        .json(&bad_reg)
-        .send()
-        .await
-        .expect("post");
+    let r = register(bad_reg).await.expect("post");
     assert_eq!(r.status(), 422);
     assert!(r.text().await.expect("body").contains("site"));
     let list = get_json(&addr, "/api/v1/switches").await;
