@@ -41,18 +41,6 @@ pub enum FaultKind {
 }
 
 impl FaultKind {
-    pub const ALL: [Self; 9] = [
-        Self::FrictionRise,
-        Self::RailLoadRise,
-        Self::BacklashGrowth,
-        Self::BearerFailure,
-        Self::Obstruction,
-        Self::ResistanceRise,
-        Self::SupplySag,
-        Self::SensorDropout,
-        Self::SensorStuck,
-    ];
-
     pub fn as_str(self) -> &'static str {
         match self {
             Self::FrictionRise => "friction_rise",

@@ -42,7 +42,6 @@ pub struct SwitchEstimator {
     supports: Supports,
     load: LoadState,
     cams: Vec<f64>,
-    last: Vec<Option<Sample>>,
     /// Each bearer's cam angles over the difference window, the samples in a row
     /// it has had, and the smoothing weights at the window's centre.
     cam_history: Vec<VecDeque<f64>>,
@@ -56,7 +55,6 @@ pub struct SwitchEstimator {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EstimatorSnapshot {
     bearers: Vec<BearerEstimator>,
-    last: Vec<Option<Sample>>,
     #[serde(default)]
     cam_history: Vec<VecDeque<f64>>,
     #[serde(default)]
@@ -85,7 +83,6 @@ impl SwitchEstimator {
             supports: switch.supports(&switch.all_bearers())?,
             load: LoadState::default(),
             cams: vec![0.0; n],
-            last: vec![None; n],
             cam_history: vec![VecDeque::with_capacity(2 * params.half_window + 1); n],
             measured_run: vec![0; n],
             smoothing: savitzky_golay_quadratic(params.half_window),
@@ -109,9 +106,6 @@ impl SwitchEstimator {
     pub fn step(&mut self, samples: &[Option<Sample>]) {
         let span = 2 * self.params.half_window + 1;
         for (b, s) in samples.iter().enumerate() {
-            if s.is_some() {
-                self.last[b] = *s;
-            }
             let h = &mut self.cam_history[b];
             if h.len() == span {
                 h.pop_front();
@@ -226,18 +220,16 @@ impl SwitchEstimator {
     pub fn snapshot(&self) -> EstimatorSnapshot {
         EstimatorSnapshot {
             bearers: self.bearers.clone(),
-            last: self.last.clone(),
             cam_history: self.cam_history.clone(),
             measured_run: self.measured_run.clone(),
         }
     }
 
     pub fn restore(&mut self, s: &EstimatorSnapshot) -> Result<(), ParamError> {
-        if s.bearers.len() != self.bearers.len() || s.last.len() != self.last.len() {
+        if s.bearers.len() != self.bearers.len() {
             return Err(ParamError::new("estimator", "bearer count differs from the switch's"));
         }
         self.bearers = s.bearers.clone();
-        self.last = s.last.clone();
         if s.cam_history.len() == self.cam_history.len() && s.measured_run.len() == self.measured_run.len() {
             self.cam_history = s.cam_history.clone();
             self.measured_run = s.measured_run.clone();

@@ -560,9 +560,9 @@ impl Case {
     }
 }
 
-/// The switches a plan uses, resolved once: name, definition, truth base.
+/// The switches a plan uses, resolved once: the plan's twin, and each one named.
 struct Switches {
-    plan: (Switch, Switch),
+    plan: Switch,
     named: Vec<(String, Switch)>,
 }
 
@@ -572,13 +572,11 @@ impl Switches {
         self.named.iter().find(|(k, _)| k == n).map(|(_, s)| s)
     }
 
-    /// (twin's definition, truth's base) for a run naming them.
+    /// (twin's definition, truth's base) for a run naming them: the truth is
+    /// drawn around the twin's definition unless it names its own.
     fn pair(&self, twin: Option<&String>, truth: Option<&String>) -> (&Switch, &Switch) {
-        let t = self.get(twin).unwrap_or(&self.plan.0);
-        (
-            t,
-            self.get(truth).unwrap_or(if twin.is_some() { t } else { &self.plan.1 }),
-        )
+        let t = self.get(twin).unwrap_or(&self.plan);
+        (t, self.get(truth).unwrap_or(t))
     }
 }
 
@@ -907,10 +905,7 @@ fn plan_switches(plan: &Plan) -> anyhow::Result<Switches> {
         add(&c.twin, format!("`case[{i}].twin`"))?;
         add(&c.truth, format!("`case[{i}].truth`"))?;
     }
-    Ok(Switches {
-        plan: (twin.clone(), twin),
-        named,
-    })
+    Ok(Switches { plan: twin, named })
 }
 
 type Job<'a, T> = Box<dyn FnOnce() -> T + Send + 'a>;
