@@ -142,6 +142,26 @@ impl Drop for ServeProcess {
     }
 }
 
+/// A counter or gauge from `/metrics`, summed over its label sets (`name`
+/// may carry labels: `repoint_store_rows_lost_total{cause="disk_full"}`).
+pub async fn metric(addr: &str, name: &str) -> u64 {
+    let Ok(r) = reqwest::get(format!("http://{addr}/metrics")).await else {
+        return 0;
+    };
+    let Ok(text) = r.text().await else { return 0 };
+    text.lines()
+        .filter(|l| l.strip_prefix(name).is_some_and(|rest| rest.starts_with([' ', '{'])))
+        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .sum::<f64>() as u64
+}
+
+/// The status `GET path` answers with (0 if it does not answer).
+pub async fn status_of(addr: &str, path: &str) -> u16 {
+    reqwest::get(format!("http://{addr}{path}"))
+        .await
+        .map_or(0, |r| r.status().as_u16())
+}
+
 /// Wait until `GET /readyz` answers 200, at most `limit`.
 pub async fn ready(addr: &str, limit: Duration) -> bool {
     eventually(limit, || async {

@@ -209,7 +209,7 @@ async fn run(switches: usize, seconds: f64, rerun: bool) -> Report {
     let rejected = metric(&addr, "repoint_ingest_rejects_total").await;
     assert!(svc.terminate(), "graceful shutdown");
 
-    let store = Store::open(&cfg.database).await.expect("database opens");
+    let store = Store::open(&cfg.database, None).await.expect("database opens");
     let mut persisted = 0;
     for s in &cfg.switches {
         persisted += store.telemetry_rows(&s.site, &s.switch).await.expect("count") as u64;
@@ -273,18 +273,6 @@ async fn probe(addr: String, switches: usize, stop: Arc<AtomicBool>) -> (Vec<f64
     (lat, errors)
 }
 
-/// A counter from `/metrics`, summed over its labels.
-async fn metric(addr: &str, name: &str) -> u64 {
-    let Ok(r) = reqwest::get(format!("http://{addr}/metrics")).await else {
-        return 0;
-    };
-    let text = r.text().await.unwrap_or_default();
-    text.lines()
-        .filter(|l| l.strip_prefix(name).is_some_and(|rest| rest.starts_with([' ', '{'])))
-        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
-        .sum::<f64>() as u64
-}
-
 /// User plus system CPU seconds of a process so far.
 fn cpu_s(pid: u32) -> f64 {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
@@ -306,7 +294,9 @@ async fn bare_insert(dir: &std::path::Path, fleet: &FleetConfig, seconds: f64, r
     let mut batches: Vec<TelemetryBatch> = Vec::new();
     repoint_emulator::fleet::run_offline(&mut emulated, seconds, one.rate_hz, |b| batches.push(b.clone()), |_| {})
         .expect("offline run");
-    let store = Store::open(&dir.join("bare.sqlite")).await.expect("database opens");
+    let store = Store::open(&dir.join("bare.sqlite"), None)
+        .await
+        .expect("database opens");
     let mut keys = Vec::new();
     for i in 0..fleet.switches {
         keys.push(

@@ -29,6 +29,12 @@ pub struct ServiceConfig {
     pub store_flush_ms: u64,
     /// Store queue depth (messages) before twins wait for the writer.
     pub store_queue: usize,
+    /// Telemetry rows the writer keeps while the database cannot take them (disk
+    /// full, locked), retrying; beyond it the oldest are counted lost. About 110
+    /// bytes a row.
+    pub store_backlog_rows: usize,
+    /// Cap on the database's size, MiB (none: the disk's own size).
+    pub database_max_mib: Option<u64>,
     /// Keep raw telemetry this long, hours; older rows become one-second means.
     pub raw_retention_hours: f64,
     /// Keep one-second means this long, days.
@@ -84,6 +90,8 @@ impl Default for ServiceConfig {
             store_batch_rows: 5000,
             store_flush_ms: 200,
             store_queue: 256,
+            store_backlog_rows: 1_000_000,
+            database_max_mib: None,
             raw_retention_hours: 24.0,
             downsampled_retention_days: 365.0,
             maintenance_interval_s: 60.0,
@@ -160,6 +168,12 @@ impl ServiceConfig {
         }
         if self.store_batch_rows > 100_000 {
             return bad("store_batch_rows", "at most 100000".into());
+        }
+        if self.store_backlog_rows < self.store_batch_rows {
+            return bad("store_backlog_rows", "must hold at least store_batch_rows".into());
+        }
+        if self.database_max_mib == Some(0) {
+            return bad("database_max_mib", "must be > 0 (leave it out for no cap)".into());
         }
         for (field, v) in [
             ("raw_retention_hours", self.raw_retention_hours),

@@ -18,6 +18,7 @@ pub mod metrics;
 pub mod rest;
 pub mod service;
 pub mod store;
+pub mod writer;
 
 pub use repoint_twin_core::view;
 

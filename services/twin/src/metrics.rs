@@ -3,7 +3,11 @@
 use std::fmt::Write;
 use std::sync::atomic::{AtomicI64, AtomicU64, Ordering::Relaxed};
 
+use std::sync::Mutex;
+
 use repoint_api::Reason;
+
+use crate::store::{StoreError, WriteFault};
 
 /// Upper bounds of the REST latency histogram, s.
 const LATENCY_BUCKETS_S: [f64; 10] = [0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0];
@@ -27,6 +31,8 @@ pub struct Metrics {
     pub checkpoint_errors: AtomicU64,
     pub rows_written: AtomicU64,
     pub store_errors: AtomicU64,
+    /// Whether the store can write, what waits, what was lost.
+    pub store: StoreHealth,
     pub twins: AtomicI64,
     /// Newest sample time seen by ingest, ns.
     pub last_sample_t_ns: AtomicI64,
@@ -58,6 +64,77 @@ impl ByReason {
             .iter()
             .map(|r| (format!("{{reason=\"{}\"}}", r.as_str()), self.get(*r).to_string()))
             .collect()
+    }
+}
+
+/// The store writer's state, for `/readyz`, health and `/metrics`.
+#[derive(Default)]
+pub struct StoreHealth {
+    /// Why writes fail now, since when (wall clock, ns), and the database's words.
+    failing: Mutex<Option<StoreFailure>>,
+    /// Telemetry rows waiting in the writer's backlog.
+    pub backlog_rows: AtomicU64,
+    pub retries: AtomicU64,
+    /// Lost for good, by table and cause: `LOST_TABLES` × `WriteFault::ALL`.
+    lost: [[AtomicU64; WriteFault::ALL.len()]; LOST_TABLES.len()],
+}
+
+#[derive(Debug, Clone)]
+pub struct StoreFailure {
+    pub fault: WriteFault,
+    pub since_ns: i64,
+    pub detail: String,
+}
+
+const LOST_TABLES: [&str; 4] = ["telemetry", "throws", "checkpoints", "health"];
+
+impl StoreHealth {
+    fn state(&self) -> std::sync::MutexGuard<'_, Option<StoreFailure>> {
+        self.failing.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Why the store cannot write now, if it cannot.
+    pub fn failure(&self) -> Option<StoreFailure> {
+        self.state().clone()
+    }
+
+    pub fn fault(&self) -> Option<WriteFault> {
+        self.state().as_ref().map(|f| f.fault)
+    }
+
+    /// A write failed for a passing reason; true if the store was writing till now.
+    pub fn failing(&self, fault: WriteFault, e: &StoreError) -> bool {
+        let mut s = self.state();
+        let first = s.is_none();
+        let since_ns = s.as_ref().map_or_else(crate::service::now_ns, |f| f.since_ns);
+        *s = Some(StoreFailure {
+            fault,
+            since_ns,
+            detail: e.to_string(),
+        });
+        first
+    }
+
+    /// A write succeeded; true if the store was failing till now.
+    pub fn recovered(&self) -> bool {
+        self.state().take().is_some()
+    }
+
+    pub fn lose(&self, table: &str, fault: WriteFault, n: usize) {
+        let t = LOST_TABLES.iter().position(|x| *x == table).unwrap_or(0);
+        let f = WriteFault::ALL.iter().position(|x| *x == fault).unwrap_or(0);
+        self.lost[t][f].fetch_add(n as u64, Relaxed);
+    }
+
+    /// Telemetry rows lost for good, all causes.
+    pub fn rows_lost(&self) -> u64 {
+        self.lost[0].iter().map(|c| c.load(Relaxed)).sum()
+    }
+
+    pub fn lost(&self, table: &str, fault: WriteFault) -> u64 {
+        let t = LOST_TABLES.iter().position(|x| *x == table).unwrap_or(0);
+        let f = WriteFault::ALL.iter().position(|x| *x == fault).unwrap_or(0);
+        self.lost[t][f].load(Relaxed)
     }
 }
 
@@ -160,6 +237,54 @@ impl Metrics {
             "Failed store transactions.",
             "counter",
             one(self.store_errors.load(Relaxed)),
+        );
+        c(
+            "repoint_store_rows_lost_total",
+            "Telemetry rows given up on, by cause (the store could not take them in time).",
+            "counter",
+            WriteFault::ALL
+                .iter()
+                .map(|f| {
+                    (
+                        format!("{{cause=\"{}\"}}", f.as_str()),
+                        self.store.lost("telemetry", *f).to_string(),
+                    )
+                })
+                .collect(),
+        );
+        c(
+            "repoint_store_records_lost_total",
+            "Throws, checkpoints and health snapshots given up on, by table and cause.",
+            "counter",
+            LOST_TABLES[1..]
+                .iter()
+                .flat_map(|t| {
+                    WriteFault::ALL.iter().map(move |f| {
+                        (
+                            format!("{{table=\"{t}\",cause=\"{}\"}}", f.as_str()),
+                            self.store.lost(t, *f).to_string(),
+                        )
+                    })
+                })
+                .collect(),
+        );
+        c(
+            "repoint_store_backlog_rows",
+            "Telemetry rows waiting to be written.",
+            "gauge",
+            one(self.store.backlog_rows.load(Relaxed)),
+        );
+        c(
+            "repoint_store_writable",
+            "1 while the store writes, 0 while its writes fail.",
+            "gauge",
+            one(u64::from(self.store.fault().is_none())),
+        );
+        c(
+            "repoint_store_retries_total",
+            "Writes tried again after a passing failure.",
+            "counter",
+            one(self.store.retries.load(Relaxed)),
         );
         if let Some(d) = view_dropped {
             c(

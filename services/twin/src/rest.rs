@@ -347,7 +347,13 @@ async fn health(State(st): St, Path((site, switch)): Path<(String, String)>) -> 
         return not_found(&site, &switch);
     };
     let twin = h.status.borrow().clone();
-    let (status, data_quality) = health_of(&twin, now_ns());
+    let (mut status, mut data_quality) = health_of(&twin, now_ns());
+    if let Some(why) = store_quality(&st.service.metrics.store, now_ns()) {
+        data_quality.push(why);
+        if status == "ok" {
+            status = "degraded".into();
+        }
+    }
     Json(Health {
         site,
         switch,
@@ -641,12 +647,27 @@ async fn livez() -> &'static str {
     "ok"
 }
 
+/// Ready: started, and the store writes (while it cannot, history is only held).
 async fn readyz(State(st): St) -> Response {
-    if st.ready.load(Relaxed) {
-        "ready".into_response()
-    } else {
-        problem(StatusCode::SERVICE_UNAVAILABLE, "starting", "not ready yet")
+    if !st.ready.load(Relaxed) {
+        return problem(StatusCode::SERVICE_UNAVAILABLE, "starting", "not ready yet");
     }
+    match store_quality(&st.service.metrics.store, now_ns()) {
+        None => "ready".into_response(),
+        Some(why) => problem(StatusCode::SERVICE_UNAVAILABLE, "store cannot write", why),
+    }
+}
+
+/// What a store that cannot write means for the data, in words; `None` if it writes.
+fn store_quality(h: &crate::metrics::StoreHealth, now: i64) -> Option<String> {
+    let f = h.failure()?;
+    Some(format!(
+        "history not stored for {:.0} s ({}): {} rows waiting, {} lost",
+        (now - f.since_ns).max(0) as f64 * 1e-9,
+        f.fault.as_str(),
+        h.backlog_rows.load(Relaxed),
+        h.rows_lost()
+    ))
 }
 
 async fn metrics(State(st): St) -> Response {

@@ -6,14 +6,14 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
 use repoint_api::{Alarm, AlarmMessage, EventMessage, TelemetryBatch};
-use repoint_estimator::Health;
 use repoint_plant::{Switch, SwitchParams};
 use tokio::sync::{RwLock, broadcast, mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 
 use crate::config::{ServiceConfig, SwitchRegistration};
 use crate::metrics::Metrics;
-use crate::store::{Store, StoreError, StoredSwitch, TelemetryRow, ThrowRecord};
+use crate::store::{Store, StoreError, StoredSwitch};
+use crate::writer::{StoreMsg, WriterConfig};
 use repoint_twin_core::view::ViewSink;
 use repoint_twin_core::{Twin, TwinOutput, TwinStatus};
 
@@ -66,25 +66,6 @@ pub enum TwinMsg {
     Maintenance,
 }
 
-pub enum StoreMsg {
-    Rows(Vec<TelemetryRow>),
-    Throw(ThrowRecord),
-    Checkpoint {
-        site: String,
-        switch: String,
-        t_ns: i64,
-        json: String,
-    },
-    /// Health judged anew: snapshot it and bring the alarms in line.
-    Health {
-        site: String,
-        switch: String,
-        t_ns: i64,
-        health: Health,
-    },
-    Flush(oneshot::Sender<()>),
-}
-
 pub struct SwitchHandle {
     pub registration: SwitchRegistration,
     pub switch: Switch,
@@ -113,17 +94,20 @@ impl Service {
         config: ServiceConfig,
         view: Option<Arc<dyn ViewSink>>,
     ) -> Result<(Arc<Self>, JoinHandle<()>), crate::ServeError> {
-        let store = Store::open(&config.database).await?;
+        let store = Store::open(&config.database, config.database_max_mib).await?;
         let metrics = Arc::new(Metrics::default());
         let (store_tx, store_rx) = mpsc::channel(config.store_queue);
         let (alarm_events, _) = broadcast::channel(ALARM_EVENTS);
-        let writer = tokio::spawn(store_writer(
+        let writer = tokio::spawn(crate::writer::run(
             store.clone(),
             store_rx,
             metrics.clone(),
             alarm_events.clone(),
-            config.store_batch_rows,
-            config.store_flush_ms,
+            WriterConfig {
+                batch_rows: config.store_batch_rows,
+                flush_every: Duration::from_millis(config.store_flush_ms),
+                backlog_rows: config.store_backlog_rows,
+            },
         ));
         let svc = Arc::new(Self {
             store,
@@ -328,7 +312,7 @@ impl Service {
 /// Alarm changes held for slow listeners before the oldest are dropped.
 const ALARM_EVENTS: usize = 1024;
 
-fn alarm_message(site: &str, switch: &str, t_ns: i64, alarm: Alarm) -> AlarmMessage {
+pub(crate) fn alarm_message(site: &str, switch: &str, t_ns: i64, alarm: Alarm) -> AlarmMessage {
     AlarmMessage {
         version: repoint_api::VERSION,
         site: site.into(),
@@ -422,7 +406,8 @@ async fn twin_actor(
                     }
                     let (tx, rx) = oneshot::channel();
                     let _ = store.send(StoreMsg::Flush(tx)).await;
-                    let _ = rx.await;
+                    // A failing store keeps it; shutdown and retirement do not wait forever.
+                    let _ = tokio::time::timeout(Duration::from_secs(10), rx).await;
                     let _ = done.send(());
                 }
                 None => return,
@@ -433,103 +418,6 @@ async fn twin_actor(
                     let _ = store.send(m).await;
                 }
             }
-        }
-    }
-}
-
-/// Commits rows in batches of up to `batch_rows`, at least every `flush_ms`.
-async fn store_writer(
-    store: Store,
-    mut rx: mpsc::Receiver<StoreMsg>,
-    metrics: Arc<Metrics>,
-    alarm_events: broadcast::Sender<AlarmMessage>,
-    batch_rows: usize,
-    flush_ms: u64,
-) {
-    let mut rows: Vec<TelemetryRow> = Vec::with_capacity(batch_rows);
-    let flush_every = Duration::from_millis(flush_ms);
-    let mut last_flush = Instant::now();
-    let commit = |rows: &mut Vec<TelemetryRow>| {
-        let store = store.clone();
-        let metrics = metrics.clone();
-        let batch = std::mem::take(rows);
-        async move {
-            match store.insert_rows(&batch).await {
-                Ok(()) => {
-                    metrics.rows_written.fetch_add(batch.len() as u64, Relaxed);
-                }
-                Err(e) => {
-                    metrics.store_errors.fetch_add(1, Relaxed);
-                    tracing::error!("store: {} rows not written: {e}", batch.len());
-                }
-            }
-        }
-    };
-    loop {
-        let msg = match tokio::time::timeout(flush_every, rx.recv()).await {
-            Ok(Some(m)) => Some(m),
-            Ok(None) => {
-                commit(&mut rows).await;
-                return;
-            }
-            Err(_) => None,
-        };
-        match msg {
-            Some(StoreMsg::Rows(mut r)) => rows.append(&mut r),
-            Some(StoreMsg::Throw(t)) => {
-                if let Err(e) = store.insert_throw(&t).await {
-                    metrics.store_errors.fetch_add(1, Relaxed);
-                    tracing::error!("store: throw not written: {e}");
-                }
-            }
-            Some(StoreMsg::Checkpoint {
-                site,
-                switch,
-                t_ns,
-                json,
-            }) => {
-                commit(&mut rows).await; // the checkpoint must not be ahead of the rows
-                last_flush = Instant::now();
-                if let Err(e) = store.save_checkpoint(&site, &switch, t_ns, &json).await {
-                    metrics.store_errors.fetch_add(1, Relaxed);
-                    tracing::error!("store: checkpoint not written: {e}");
-                }
-            }
-            Some(StoreMsg::Health {
-                site,
-                switch,
-                t_ns,
-                health,
-            }) => {
-                let synced = match serde_json::to_string(&health) {
-                    Ok(json) => match store.save_health(&site, &switch, t_ns, &json).await {
-                        Ok(()) => store.sync_alarms(&site, &switch, &health.causes, t_ns).await,
-                        Err(e) => Err(e),
-                    },
-                    Err(e) => Err(StoreError::Encode(format!("health: {e}"))),
-                };
-                match synced {
-                    Ok(changes) => {
-                        for a in changes {
-                            let _ = alarm_events.send(alarm_message(&site, &switch, t_ns, a));
-                        }
-                    }
-                    Err(e) => {
-                        metrics.store_errors.fetch_add(1, Relaxed);
-                        tracing::error!("store: health of {site}/{switch} not written: {e}");
-                    }
-                }
-            }
-            Some(StoreMsg::Flush(done)) => {
-                commit(&mut rows).await;
-                last_flush = Instant::now();
-                let _ = done.send(());
-            }
-            None => {}
-        }
-        if rows.len() >= batch_rows || (!rows.is_empty() && last_flush.elapsed() >= flush_every) {
-            commit(&mut rows).await;
-            last_flush = Instant::now();
         }
     }
 }

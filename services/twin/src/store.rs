@@ -6,8 +6,9 @@ use std::path::Path;
 use std::time::Duration;
 
 use repoint_api::{Alarm, AlarmState};
+use sqlx::pool::PoolConnection;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{QueryBuilder, Row, SqlitePool};
+use sqlx::{QueryBuilder, Row, Sqlite, SqliteConnection, SqlitePool};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -21,6 +22,112 @@ pub enum StoreError {
     Encode(String),
     #[error("stored data unreadable: {0}")]
     Decode(String),
+}
+
+/// Why a write did not happen, as counted and reported.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum WriteFault {
+    /// The disk, or the database's size cap, has no room (SQLITE_FULL).
+    DiskFull,
+    /// Another connection holds the database (SQLITE_BUSY, SQLITE_LOCKED).
+    Locked,
+    /// The file could not be read or written (SQLITE_IOERR, CANTOPEN, READONLY).
+    Io,
+    /// The store was healthy but slower than ingest for longer than the backlog holds.
+    Overload,
+    /// The database refused this write for good (constraint, encoding).
+    Rejected,
+}
+
+impl WriteFault {
+    pub const ALL: [Self; 5] = [Self::DiskFull, Self::Locked, Self::Io, Self::Overload, Self::Rejected];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::DiskFull => "disk_full",
+            Self::Locked => "locked",
+            Self::Io => "io_error",
+            Self::Overload => "overload",
+            Self::Rejected => "rejected",
+        }
+    }
+
+    /// Whether the same write may succeed later unchanged.
+    pub fn passes(self) -> bool {
+        matches!(self, Self::DiskFull | Self::Locked | Self::Io)
+    }
+}
+
+impl StoreError {
+    /// The fault behind this error, from SQLite's primary result code.
+    pub fn fault(&self) -> WriteFault {
+        match self {
+            Self::Sql(sqlx::Error::Database(e)) => {
+                let code = e.code().and_then(|c| c.parse::<i32>().ok()).unwrap_or(0) & 0xff;
+                match code {
+                    13 => WriteFault::DiskFull,
+                    5 | 6 => WriteFault::Locked,
+                    8 | 10 | 14 => WriteFault::Io,
+                    _ => WriteFault::Rejected,
+                }
+            }
+            Self::Sql(sqlx::Error::PoolTimedOut) => WriteFault::Locked,
+            Self::Sql(sqlx::Error::Io(_) | sqlx::Error::WorkerCrashed | sqlx::Error::PoolClosed) => WriteFault::Io,
+            _ => WriteFault::Rejected,
+        }
+    }
+}
+
+/// A write transaction on a connection of its own. A transaction that does not
+/// commit is rolled back and its connection closed, never returned to the pool
+/// half-way: after a failed COMMIT (disk full) sqlx's own transaction leaves the
+/// connection at a non-zero depth and every later `begin` on it fails.
+struct WriteTx {
+    conn: PoolConnection<Sqlite>,
+    open: bool,
+}
+
+impl WriteTx {
+    async fn begin(pool: &SqlitePool) -> Result<Self, StoreError> {
+        let mut conn = pool.acquire().await?;
+        sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
+        Ok(Self { conn, open: true })
+    }
+
+    async fn commit(mut self) -> Result<(), StoreError> {
+        match sqlx::query("COMMIT").execute(&mut *self.conn).await {
+            Ok(_) => {
+                self.open = false;
+                Ok(())
+            }
+            Err(e) => {
+                let _ = sqlx::query("ROLLBACK").execute(&mut *self.conn).await;
+                Err(e.into())
+            }
+        }
+    }
+}
+
+impl std::ops::Deref for WriteTx {
+    type Target = SqliteConnection;
+    fn deref(&self) -> &SqliteConnection {
+        &self.conn
+    }
+}
+
+impl std::ops::DerefMut for WriteTx {
+    fn deref_mut(&mut self) -> &mut SqliteConnection {
+        &mut self.conn
+    }
+}
+
+impl Drop for WriteTx {
+    fn drop(&mut self) {
+        if self.open {
+            // Closing a SQLite connection rolls its transaction back.
+            self.conn.close_on_drop();
+        }
+    }
 }
 
 pub use repoint_twin_core::records::{TelemetryRow, ThrowBearer, ThrowRecord};
@@ -56,8 +163,9 @@ const COLUMNS: usize = 17;
 const ROWS_PER_STATEMENT: usize = 32_000 / COLUMNS;
 
 impl Store {
-    pub async fn open(path: &Path) -> Result<Self, StoreError> {
-        let opts = SqliteConnectOptions::new()
+    /// Open (and migrate) the database; `max_mib` caps its size.
+    pub async fn open(path: &Path, max_mib: Option<u64>) -> Result<Self, StoreError> {
+        let mut opts = SqliteConnectOptions::new()
             .filename(path)
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
@@ -68,6 +176,10 @@ impl Store {
             // Together about +50% insert rate (measured, see the ingest benchmark).
             .pragma("cache_size", "-65536")
             .pragma("wal_autocheckpoint", "16384");
+        if let Some(mib) = max_mib {
+            // Pages of 4096 bytes, SQLite's default (page_size is not changed here).
+            opts = opts.pragma("max_page_count", (mib * 256).to_string());
+        }
         let pool = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(opts)
@@ -157,7 +269,7 @@ impl Store {
         if rows.is_empty() {
             return Ok(());
         }
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = WriteTx::begin(&self.pool).await?;
         for chunk in rows.chunks(ROWS_PER_STATEMENT) {
             let mut q = QueryBuilder::new(
                 "INSERT OR IGNORE INTO telemetry (switch_id, bearer, t_ns, seq, terminal_voltage_v, current_a, \
@@ -326,7 +438,7 @@ impl Store {
     /// Retention: raw rows older than `raw_before_ns` become one-second means; means
     /// older than `mean_before_ns` are deleted. Returns raw rows removed.
     pub async fn apply_retention(&self, raw_before_ns: i64, mean_before_ns: i64) -> Result<u64, StoreError> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = WriteTx::begin(&self.pool).await?;
         sqlx::query(
             "INSERT OR REPLACE INTO telemetry_1s SELECT switch_id, bearer, (t_ns / 1000000000) * 1000000000, COUNT(*), \
              AVG(terminal_voltage_v), AVG(current_a), MAX(ABS(current_a)), AVG(motor_speed_rad_s), AVG(cam_angle_rad), \
@@ -351,14 +463,23 @@ impl Store {
 
     /// Bring the open alarms of a switch in line with its causes now: raise new
     /// ones, update changed severities, clear those gone. Returns the changes.
-    pub async fn sync_alarms(
+    /// With it, in the same transaction, the health snapshot `health_json`.
+    pub async fn record_health(
         &self,
         site: &str,
         switch: &str,
+        health_json: &str,
         causes: &[repoint_estimator::Cause],
         now_ns: i64,
     ) -> Result<Vec<Alarm>, StoreError> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = WriteTx::begin(&self.pool).await?;
+        sqlx::query("INSERT OR REPLACE INTO health_snapshots (site, switch, t_ns, json) VALUES (?, ?, ?, ?)")
+            .bind(site)
+            .bind(switch)
+            .bind(now_ns)
+            .bind(health_json)
+            .execute(&mut *tx)
+            .await?;
         let open: Vec<Alarm> = sqlx::query(&format!(
             "{ALARM_COLUMNS} WHERE site = ? AND switch = ? AND cleared_ns IS NULL"
         ))
@@ -501,17 +622,6 @@ impl Store {
             .bind(switch)
             .bind(t_ns)
             .bind(note)
-            .execute(&self.pool)
-            .await?;
-        Ok(())
-    }
-
-    pub async fn save_health(&self, site: &str, switch: &str, t_ns: i64, json: &str) -> Result<(), StoreError> {
-        sqlx::query("INSERT OR REPLACE INTO health_snapshots (site, switch, t_ns, json) VALUES (?, ?, ?, ?)")
-            .bind(site)
-            .bind(switch)
-            .bind(t_ns)
-            .bind(json)
             .execute(&self.pool)
             .await?;
         Ok(())

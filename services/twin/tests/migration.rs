@@ -31,7 +31,7 @@ async fn a_database_of_the_previous_layout_migrates_without_losing_rows() {
         }
         pool.close().await;
     }
-    let store = Store::open(&path).await.expect("migrates");
+    let store = Store::open(&path, None).await.expect("migrates");
     let row: (i64, f64, Option<f64>) =
         sqlx::query_as("SELECT seq, current_a, model_cam_torque_nm FROM telemetry WHERE bearer = 2")
             .fetch_one(&store.pool)

@@ -1,0 +1,416 @@
+//! The store writer: one task that commits what the twins produce, in order and
+//! in batches. A write the database refuses for a passing reason (disk full,
+//! locked, I/O) stays in a bounded backlog and is retried with backoff while new
+//! writes keep arriving; what the backlog cannot hold is counted lost, by cause.
+//! Twins never wait on the disk: the writer receives while a commit runs.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::Duration;
+
+use repoint_api::{Alarm, AlarmMessage};
+use repoint_estimator::Health;
+use tokio::sync::{broadcast, mpsc, oneshot};
+use tokio::task::JoinHandle;
+use tokio::time::Instant;
+
+use crate::metrics::Metrics;
+use crate::store::{Store, StoreError, TelemetryRow, ThrowRecord, WriteFault};
+
+pub enum StoreMsg {
+    Rows(Vec<TelemetryRow>),
+    Throw(ThrowRecord),
+    /// A twin's state; only the newest of a switch is worth keeping.
+    Checkpoint {
+        site: String,
+        switch: String,
+        t_ns: i64,
+        json: String,
+    },
+    /// Health judged anew: snapshot it and bring the alarms in line.
+    Health {
+        site: String,
+        switch: String,
+        t_ns: i64,
+        health: Health,
+    },
+    /// Answered once everything sent before it is stored, or given up on.
+    Flush(oneshot::Sender<()>),
+}
+
+impl StoreMsg {
+    fn rows(&self) -> usize {
+        match self {
+            Self::Rows(r) => r.len(),
+            _ => 0,
+        }
+    }
+
+    /// Table name for the lost-records counter.
+    fn table(&self) -> &'static str {
+        match self {
+            Self::Rows(_) => "telemetry",
+            Self::Throw(_) => "throws",
+            Self::Checkpoint { .. } => "checkpoints",
+            Self::Health { .. } => "health",
+            Self::Flush(_) => "none",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct WriterConfig {
+    /// Rows per transaction at most.
+    pub batch_rows: usize,
+    /// Longest a part-filled batch waits.
+    pub flush_every: Duration,
+    /// Rows the backlog holds while the store cannot keep up or cannot write.
+    pub backlog_rows: usize,
+}
+
+/// Records other than telemetry rows (throws, health) the backlog holds at most.
+const BACKLOG_RECORDS: usize = 10_000;
+/// Retry backoff: first wait, and the longest.
+const BACKOFF_FIRST: Duration = Duration::from_millis(100);
+const BACKOFF_MAX: Duration = Duration::from_secs(5);
+/// At shutdown, how long the backlog is still retried before it is given up.
+const SHUTDOWN_GRACE: Duration = Duration::from_secs(10);
+
+/// What is waiting to be written, oldest first.
+struct Backlog {
+    items: VecDeque<StoreMsg>,
+    rows: usize,
+    records: usize,
+    cfg: WriterConfig,
+}
+
+impl Backlog {
+    fn new(cfg: WriterConfig) -> Self {
+        Self {
+            items: VecDeque::new(),
+            rows: 0,
+            records: 0,
+            cfg,
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        self.items.is_empty()
+    }
+
+    /// Take in a message; `lost(msg_table, count)` hears of whatever had to go.
+    fn push(&mut self, msg: StoreMsg, mut lost: impl FnMut(&StoreMsg, usize)) {
+        match msg {
+            StoreMsg::Rows(mut r) => {
+                self.rows += r.len();
+                match self.items.back_mut() {
+                    Some(StoreMsg::Rows(tail)) if tail.len() + r.len() <= self.cfg.batch_rows => tail.append(&mut r),
+                    _ => self.items.push_back(StoreMsg::Rows(r)),
+                }
+                // Over the bound: the oldest rows go.
+                while self.rows > self.cfg.backlog_rows {
+                    let Some(i) = self.items.iter().position(|m| m.rows() > 0) else {
+                        break;
+                    };
+                    let StoreMsg::Rows(oldest) = &mut self.items[i] else {
+                        break;
+                    };
+                    let n = oldest.len().min(self.rows - self.cfg.backlog_rows);
+                    let gone: Vec<TelemetryRow> = oldest.drain(..n).collect();
+                    self.rows -= n;
+                    lost(&StoreMsg::Rows(gone), n);
+                    if oldest.is_empty() {
+                        self.items.remove(i);
+                    }
+                }
+            }
+            StoreMsg::Checkpoint {
+                ref site, ref switch, ..
+            } => {
+                // An older checkpoint of the switch still waiting is superseded; the
+                // new one goes last, so it is never ahead of the rows before it.
+                self.items.retain(
+                    |m| !matches!(m, StoreMsg::Checkpoint { site: s, switch: w, .. } if s == site && w == switch),
+                );
+                self.items.push_back(msg);
+            }
+            StoreMsg::Throw(_) | StoreMsg::Health { .. } => {
+                self.records += 1;
+                self.items.push_back(msg);
+                if self.records > BACKLOG_RECORDS
+                    && let Some(i) = self
+                        .items
+                        .iter()
+                        .position(|m| matches!(m, StoreMsg::Throw(_) | StoreMsg::Health { .. }))
+                    && let Some(m) = self.items.remove(i)
+                {
+                    self.records -= 1;
+                    lost(&m, 1);
+                }
+            }
+            StoreMsg::Flush(_) => self.items.push_back(msg),
+        }
+    }
+
+    /// The next write to attempt: the oldest, unless it is the batch still filling
+    /// and not yet due.
+    fn pop(&mut self, due: bool) -> Option<StoreMsg> {
+        let front = self.items.front()?;
+        if self.items.len() == 1 && front.rows() > 0 && front.rows() < self.cfg.batch_rows && !due {
+            return None;
+        }
+        let m = self.items.pop_front()?;
+        self.forget(&m);
+        Some(m)
+    }
+
+    /// Put back a write that failed, to be tried first again.
+    fn unpop(&mut self, m: StoreMsg) {
+        self.rows += m.rows();
+        if matches!(m, StoreMsg::Throw(_) | StoreMsg::Health { .. }) {
+            self.records += 1;
+        }
+        self.items.push_front(m);
+    }
+
+    fn forget(&mut self, m: &StoreMsg) {
+        self.rows -= m.rows();
+        if matches!(m, StoreMsg::Throw(_) | StoreMsg::Health { .. }) {
+            self.records -= 1;
+        }
+    }
+}
+
+type Attempt = JoinHandle<(StoreMsg, Result<Vec<Alarm>, StoreError>)>;
+
+/// Write one message; alarm changes come back from a health write.
+async fn write(store: Store, msg: StoreMsg) -> (StoreMsg, Result<Vec<Alarm>, StoreError>) {
+    let r = match &msg {
+        StoreMsg::Rows(rows) => store.insert_rows(rows).await.map(|()| vec![]),
+        StoreMsg::Throw(t) => store.insert_throw(t).await.map(|()| vec![]),
+        StoreMsg::Checkpoint {
+            site,
+            switch,
+            t_ns,
+            json,
+        } => store.save_checkpoint(site, switch, *t_ns, json).await.map(|()| vec![]),
+        StoreMsg::Health {
+            site,
+            switch,
+            t_ns,
+            health,
+        } => match serde_json::to_string(health) {
+            Ok(json) => store.record_health(site, switch, &json, &health.causes, *t_ns).await,
+            Err(e) => Err(StoreError::Encode(format!("health: {e}"))),
+        },
+        StoreMsg::Flush(_) => Ok(vec![]),
+    };
+    (msg, r)
+}
+
+/// Runs until every sender is gone and the backlog is written (or, after
+/// `SHUTDOWN_GRACE` of failing, given up and counted).
+pub async fn run(
+    store: Store,
+    mut rx: mpsc::Receiver<StoreMsg>,
+    metrics: Arc<Metrics>,
+    alarm_events: broadcast::Sender<AlarmMessage>,
+    cfg: WriterConfig,
+) {
+    let health = &metrics.store;
+    let mut backlog = Backlog::new(cfg);
+    let mut attempt: Option<Attempt> = None;
+    let mut backoff = BACKOFF_FIRST;
+    let mut retry_at = Instant::now();
+    let mut last_commit = Instant::now();
+    let mut closed_at: Option<Instant> = None;
+    let lost = |m: &StoreMsg, n: usize| health.lose(m.table(), health.fault().unwrap_or(WriteFault::Overload), n);
+    loop {
+        let now = Instant::now();
+        if attempt.is_none() && now >= retry_at {
+            let due = closed_at.is_some() || now >= last_commit + cfg.flush_every;
+            while let Some(m) = backlog.pop(due) {
+                if let StoreMsg::Flush(done) = m {
+                    let _ = done.send(());
+                    continue;
+                }
+                attempt = Some(tokio::spawn(write(store.clone(), m)));
+                break;
+            }
+        }
+        health.backlog_rows.store((backlog.rows) as u64, Relaxed);
+        if let Some(t) = closed_at
+            && attempt.is_none()
+        {
+            if backlog.is_empty() {
+                return;
+            }
+            if t.elapsed() >= SHUTDOWN_GRACE {
+                while let Some(m) = backlog.pop(true) {
+                    match m {
+                        StoreMsg::Flush(done) => {
+                            let _ = done.send(());
+                        }
+                        m => lost(&m, m.rows().max(1)),
+                    }
+                }
+                tracing::error!("store: shutting down with writes the database refused; counted lost");
+                return;
+            }
+        }
+        let wake = if attempt.is_some() {
+            now + BACKOFF_MAX
+        } else if health.fault().is_some() {
+            retry_at
+        } else {
+            last_commit + cfg.flush_every
+        };
+        tokio::select! {
+            msg = rx.recv(), if closed_at.is_none() => match msg {
+                Some(m) => backlog.push(m, lost),
+                None => closed_at = Some(Instant::now()),
+            },
+            done = async { attempt.as_mut().expect("guarded").await }, if attempt.is_some() => {
+                attempt = None;
+                let (msg, result) = match done {
+                    Ok(r) => r,
+                    Err(e) => {
+                        tracing::error!("store: a write task failed: {e}");
+                        continue;
+                    }
+                };
+                match result {
+                    Ok(changes) => {
+                        if let StoreMsg::Rows(r) = &msg {
+                            metrics.rows_written.fetch_add(r.len() as u64, Relaxed);
+                            last_commit = Instant::now();
+                        }
+                        for a in changes {
+                            if let StoreMsg::Health { site, switch, t_ns, .. } = &msg {
+                                let _ = alarm_events.send(crate::service::alarm_message(site, switch, *t_ns, a));
+                            }
+                        }
+                        if health.recovered() {
+                            tracing::info!("store: writing again");
+                        }
+                        backoff = BACKOFF_FIRST;
+                    }
+                    Err(e) => {
+                        metrics.store_errors.fetch_add(1, Relaxed);
+                        let fault = e.fault();
+                        if fault.passes() {
+                            if health.failing(fault, &e) {
+                                tracing::error!("store: cannot write ({e}); keeping up to {} rows and retrying", cfg.backlog_rows);
+                            }
+                            health.retries.fetch_add(1, Relaxed);
+                            backlog.unpop(msg);
+                            retry_at = Instant::now() + backoff;
+                            backoff = (backoff * 2).min(BACKOFF_MAX);
+                        } else {
+                            tracing::error!("store: {} refused for good: {e}", msg.table());
+                            health.lose(msg.table(), fault, msg.rows().max(1));
+                        }
+                    }
+                }
+            },
+            _ = tokio::time::sleep_until(wake) => {}
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use repoint_api::Sample;
+
+    fn rows(n: usize, t0: i64) -> Vec<TelemetryRow> {
+        (0..n)
+            .map(|i| TelemetryRow {
+                switch_key: 1,
+                bearer: 1,
+                sample: Sample {
+                    seq: i as u64,
+                    t_ns: t0 + i as i64,
+                    terminal_voltage_v: 0.0,
+                    current_a: 0.0,
+                    motor_speed_rad_s: 0.0,
+                    motor_angle_rad: 0.0,
+                    cam_angle_rad: 0.0,
+                    motor_temperature_c: 20.0,
+                    gearhead_temperature_c: 20.0,
+                    supply_voltage_v: 48.0,
+                    drive_status: repoint_api::DriveStatus::Idle,
+                },
+                model: None,
+            })
+            .collect()
+    }
+
+    fn cfg(batch_rows: usize, backlog_rows: usize) -> WriterConfig {
+        WriterConfig {
+            batch_rows,
+            flush_every: Duration::from_millis(10),
+            backlog_rows,
+        }
+    }
+
+    #[test]
+    fn rows_fill_batches_and_the_oldest_go_first_when_full() {
+        let mut b = Backlog::new(cfg(100, 250));
+        let mut gone = Vec::new();
+        for k in 0..4 {
+            b.push(StoreMsg::Rows(rows(80, k * 80)), |m, n| {
+                if let StoreMsg::Rows(r) = m {
+                    gone.extend(r.iter().map(|r| r.sample.t_ns));
+                }
+                assert_eq!(m.rows(), n);
+            });
+        }
+        assert_eq!(b.rows, 250);
+        assert_eq!(gone, (0..70).collect::<Vec<_>>(), "the oldest 70 of 320 went");
+        // The partly filled last batch waits until due; the others do not.
+        let mut taken = 0;
+        while let Some(m) = b.pop(false) {
+            taken += m.rows();
+        }
+        assert_eq!(taken, 170);
+        assert_eq!(b.pop(true).map(|m| m.rows()), Some(80));
+        assert!(b.is_empty());
+    }
+
+    #[test]
+    fn a_newer_checkpoint_replaces_the_waiting_one_and_goes_after_the_rows() {
+        let mut b = Backlog::new(cfg(100, 1000));
+        let cp = |t_ns| StoreMsg::Checkpoint {
+            site: "s".into(),
+            switch: "w".into(),
+            t_ns,
+            json: "{}".into(),
+        };
+        b.push(cp(1), |_, _| panic!("nothing lost"));
+        b.push(StoreMsg::Rows(rows(10, 0)), |_, _| panic!("nothing lost"));
+        b.push(cp(2), |_, _| panic!("nothing lost"));
+        let order: Vec<String> = std::iter::from_fn(|| b.pop(true))
+            .map(|m| match m {
+                StoreMsg::Checkpoint { t_ns, .. } => format!("cp{t_ns}"),
+                m => format!("rows{}", m.rows()),
+            })
+            .collect();
+        assert_eq!(order, ["rows10", "cp2"]);
+    }
+
+    #[test]
+    fn a_failed_write_is_tried_first_again_and_counted_once() {
+        let mut b = Backlog::new(cfg(100, 1000));
+        b.push(StoreMsg::Rows(rows(100, 0)), |_, _| {});
+        b.push(StoreMsg::Rows(rows(50, 100)), |_, _| {});
+        let first = b.pop(false).expect("a full batch is ready");
+        assert_eq!(b.rows, 50);
+        b.unpop(first);
+        assert_eq!(b.rows, 150);
+        let again = b.pop(false).expect("ready");
+        let StoreMsg::Rows(r) = again else { panic!("rows") };
+        assert_eq!(r[0].sample.t_ns, 0, "the same batch again, first");
+    }
+}

@@ -1,0 +1,194 @@
+//! The store under faults, end to end: an emulated switch over Zenoh into a
+//! real service while its SQLite file fills up, or is locked by another process.
+//! Every accepted sample is stored or counted lost; the service says it cannot
+//! write while it cannot, and writes again by itself.
+
+use std::time::Duration;
+
+use repoint_bus::BusConfig;
+use repoint_e2e::*;
+use repoint_emulator::Scenario;
+use repoint_emulator::fleet::FleetConfig;
+use sqlx::Connection;
+
+/// One switch publishing for at most `secs`, or until `stop` is sent.
+fn emulate(zport: u16, secs: u64) -> (tokio::task::JoinHandle<()>, tokio::sync::oneshot::Sender<()>) {
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        let fleet = FleetConfig {
+            switches: 1,
+            throw_interval_s: 3.0,
+            ..FleetConfig::default()
+        };
+        repoint_emulator::run_online(
+            &fleet,
+            &Scenario::default(),
+            &BusConfig::connect_to(zport),
+            Some(Duration::from_secs(secs)),
+            async move {
+                let _ = stopped.await;
+            },
+        )
+        .await
+        .expect("emulator runs");
+    });
+    (task, stop)
+}
+
+/// Wait until the writer's backlog is empty.
+async fn drained(addr: &str) -> bool {
+    eventually(Duration::from_secs(15), || async {
+        metric(addr, "repoint_store_backlog_rows").await == 0
+    })
+    .await
+}
+
+async fn db(path: &std::path::Path) -> sqlx::SqliteConnection {
+    let url = format!("sqlite://{}", path.display());
+    sqlx::SqliteConnection::connect(&url).await.expect("database opens")
+}
+
+async fn stored_rows(path: &std::path::Path) -> i64 {
+    let mut c = db(path).await;
+    sqlx::query_scalar("SELECT COUNT(*) FROM telemetry")
+        .fetch_one(&mut c)
+        .await
+        .expect("counted")
+}
+
+async fn health_quality(addr: &str) -> String {
+    get_json(addr, "/api/v1/switches/site-1/sw-001/health").await["data_quality"].to_string()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_full_disk_is_said_counted_and_recovered_from_when_room_returns() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut cfg = config(dir.path(), 1);
+    // About seven seconds of one switch's telemetry, and a backlog of another seven.
+    cfg.database_max_mib = Some(3);
+    cfg.store_backlog_rows = 20_000;
+    let (addr, zport, path) = (addr_of(&cfg), zenoh_port(&cfg), cfg.database.clone());
+    let svc = spawn_service(cfg);
+    assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");
+    let (emu, stop) = emulate(zport, 60);
+
+    assert!(
+        eventually(Duration::from_secs(25), || async {
+            status_of(&addr, "/readyz").await == 503
+        })
+        .await,
+        "readyz still 200 with the database full"
+    );
+    assert_eq!(metric(&addr, "repoint_store_writable").await, 0);
+    let q = health_quality(&addr).await;
+    assert!(q.contains("history not stored") && q.contains("disk_full"), "{q}");
+    assert!(
+        eventually(Duration::from_secs(20), || async {
+            metric(&addr, "repoint_store_rows_lost_total{cause=\"disk_full\"}").await > 0
+        })
+        .await,
+        "the backlog never overflowed"
+    );
+
+    // Room returns: another process deletes the stored telemetry.
+    let mut c = db(&path).await;
+    let deleted = loop {
+        match sqlx::query("DELETE FROM telemetry").execute(&mut c).await {
+            Ok(r) => break r.rows_affected(),
+            Err(e) => {
+                assert!(e.to_string().contains("locked"), "{e}");
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+    };
+    drop(c);
+    assert!(
+        eventually(Duration::from_secs(15), || async {
+            status_of(&addr, "/readyz").await == 200
+        })
+        .await,
+        "did not recover with room again"
+    );
+    assert_eq!(metric(&addr, "repoint_store_writable").await, 1);
+    assert!(!health_quality(&addr).await.contains("history not stored"));
+    // Stop before the disk fills again.
+    let _ = stop.send(());
+    emu.await.expect("emulator joined");
+    assert!(drained(&addr).await, "backlog not written after recovery");
+    assert_eq!(metric(&addr, "repoint_store_writable").await, 1);
+
+    let accepted = metric(&addr, "repoint_ingest_samples_total").await;
+    let lost = metric(&addr, "repoint_store_rows_lost_total").await;
+    assert_eq!(
+        metric(&addr, "repoint_store_rows_lost_total{cause=\"overload\"}").await,
+        0
+    );
+    svc.stop().await.expect("clean stop");
+    let stored = stored_rows(&path).await as u64;
+    assert!(stored > 0, "nothing written after recovery");
+    assert_eq!(
+        stored + deleted + lost,
+        accepted,
+        "every accepted sample stored or counted lost ({stored} stored, {deleted} deleted, {lost} lost)"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_lock_held_past_the_busy_timeout_loses_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = config(dir.path(), 1);
+    let (addr, zport, path) = (addr_of(&cfg), zenoh_port(&cfg), cfg.database.clone());
+    let svc = spawn_service(cfg);
+    assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");
+    let (emu, _stop) = emulate(zport, 22);
+    assert!(
+        eventually(Duration::from_secs(10), || async {
+            metric(&addr, "repoint_store_rows_total").await > 0
+        })
+        .await,
+        "nothing stored"
+    );
+
+    // Another process takes the write lock for 9 s (the service waits 5 s a try).
+    let mut c = db(&path).await;
+    sqlx::query("BEGIN EXCLUSIVE")
+        .execute(&mut c)
+        .await
+        .expect("lock taken");
+    let held = tokio::time::Instant::now();
+    assert!(
+        eventually(Duration::from_secs(9), || async {
+            status_of(&addr, "/readyz").await == 503
+        })
+        .await,
+        "readyz still 200 while the database is locked"
+    );
+    assert!(health_quality(&addr).await.contains("locked"));
+    tokio::time::sleep_until(held + Duration::from_secs(9)).await;
+    sqlx::query("COMMIT").execute(&mut c).await.expect("lock released");
+    drop(c);
+    assert!(
+        eventually(Duration::from_secs(15), || async {
+            status_of(&addr, "/readyz").await == 200
+        })
+        .await,
+        "did not recover after the lock"
+    );
+    emu.await.expect("emulator joined");
+    assert!(drained(&addr).await, "backlog not written after the lock");
+
+    let accepted = metric(&addr, "repoint_ingest_samples_total").await;
+    assert_eq!(metric(&addr, "repoint_store_rows_lost_total").await, 0);
+    assert_eq!(
+        metric(&addr, "repoint_ingest_dropped_total{cause=\"overload\"}").await,
+        0,
+        "twins' queues overflowed while the store waited"
+    );
+    assert!(metric(&addr, "repoint_store_retries_total").await > 0);
+    svc.stop().await.expect("clean stop");
+    assert_eq!(
+        stored_rows(&path).await as u64,
+        accepted,
+        "every accepted sample stored"
+    );
+}
