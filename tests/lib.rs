@@ -18,7 +18,7 @@ pub fn config(dir: &std::path::Path, switches: usize) -> repoint_twin::ServiceCo
     repoint_twin::ServiceConfig {
         http_listen: format!("127.0.0.1:{}", free_port()),
         database: dir.join("twin.sqlite"),
-        auth_tokens: vec![TOKEN.into()],
+        auth_tokens: vec![repoint_twin::config::TokenEntry::Admin(TOKEN.into())],
         bus: repoint_bus::BusConfig::listen_on(free_port()),
         checkpoint_interval_s: 1.0,
         switches: (0..switches)

@@ -456,7 +456,7 @@ fn run(cli: Cli) -> Result<()> {
             let cfg = repoint_twin::ServiceConfig {
                 http_listen: http,
                 database,
-                auth_tokens: vec![token.clone()],
+                auth_tokens: vec![repoint_twin::config::TokenEntry::Admin(token.clone())],
                 bus: repoint_bus::BusConfig::listen_on(zenoh_port),
                 rerun: rerun.clone(),
                 switches: (0..switches)

@@ -17,8 +17,10 @@ pub struct ServiceConfig {
     pub telemetry_key: String,
     /// Event key space.
     pub events_key: String,
-    /// Bearer tokens allowed to change things (register, decommission, acknowledge).
-    pub auth_tokens: Vec<String>,
+    /// Bearer tokens and their roles. A bare string is an `admin` token.
+    pub auth_tokens: Vec<TokenEntry>,
+    /// Whether reads (every GET under /api/v1, and /metrics) need a `read` token too.
+    pub read_needs_token: bool,
     /// Telemetry sample rate the twins step at, Hz.
     pub sample_rate_hz: f64,
     /// Batches each twin's queue holds before ingest drops (and counts) new ones.
@@ -55,14 +57,88 @@ pub struct ServiceConfig {
     pub switches: Vec<SwitchRegistration>,
 }
 
+/// A string, one of `values`, or null.
+fn nullable_one_of(values: impl IntoIterator<Item = &'static str>) -> utoipa::openapi::schema::Object {
+    use utoipa::openapi::schema::{ObjectBuilder, SchemaType, Type};
+    let mut allowed: Vec<serde_json::Value> = values.into_iter().map(Into::into).collect();
+    allowed.push(serde_json::Value::Null);
+    ObjectBuilder::new()
+        .schema_type(SchemaType::from_iter([Type::String, Type::Null]))
+        .enum_values(Some(allowed))
+        .build()
+}
+
+fn preset_schema() -> utoipa::openapi::schema::Object {
+    nullable_one_of(repoint_plant::presets::PRESETS.iter().map(|(n, _)| *n))
+}
+
+fn layout_schema() -> utoipa::openapi::schema::Object {
+    nullable_one_of(["offset", "y"])
+}
+
+/// What a REST token may do; each role may do what the ones before it may.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// Read status, health, margins, history, alarms, metrics.
+    Read,
+    /// Also acknowledge alarms and record maintenance.
+    Operate,
+    /// Also register and decommission switches.
+    Admin,
+}
+
+impl Role {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Read => "read",
+            Self::Operate => "operate",
+            Self::Admin => "admin",
+        }
+    }
+}
+
+/// A REST bearer token: `"…"` (admin) or `{ token = "…", role = "read" }`.
+#[derive(Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum TokenEntry {
+    Admin(String),
+    WithRole { token: String, role: Role },
+}
+
+impl TokenEntry {
+    pub fn token(&self) -> &str {
+        match self {
+            Self::Admin(t) | Self::WithRole { token: t, .. } => t,
+        }
+    }
+
+    pub fn role(&self) -> Role {
+        match self {
+            Self::Admin(_) => Role::Admin,
+            Self::WithRole { role, .. } => *role,
+        }
+    }
+}
+
+/// Tokens are secrets: never in a log or a debug print.
+impl std::fmt::Debug for TokenEntry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "TokenEntry({}, ***)", self.role().as_str())
+    }
+}
+
 /// A switch to host: where it is and what it is (a preset, or full parameters).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SwitchRegistration {
+    #[schema(pattern = "^[a-z0-9][a-z0-9_-]*$", min_length = 1, max_length = 64)]
     pub site: String,
+    #[schema(pattern = "^[a-z0-9][a-z0-9_-]*$", min_length = 1, max_length = 64)]
     pub switch: String,
     /// A preset name (`repoint presets`); ignored if `params` is given.
     #[serde(default)]
+    #[schema(schema_with = preset_schema)]
     pub preset: Option<String>,
     /// Full switch parameters, as in a switch file.
     #[serde(default)]
@@ -70,6 +146,7 @@ pub struct SwitchRegistration {
     pub params: Option<serde_json::Value>,
     /// Override the layout of the preset or parameters (`offset` or `y`).
     #[serde(default)]
+    #[schema(schema_with = layout_schema)]
     pub layout: Option<String>,
     /// Replace a switch already hosted under this id (its twin starts again);
     /// without it, registering an existing switch is refused (409).
@@ -85,6 +162,7 @@ impl Default for ServiceConfig {
             telemetry_key: repoint_api::keys::ALL_TELEMETRY.into(),
             events_key: "repoint/*/*/events".into(),
             auth_tokens: vec![],
+            read_needs_token: false,
             sample_rate_hz: 1000.0,
             twin_queue_batches: 512,
             store_batch_rows: 5000,
@@ -199,7 +277,7 @@ impl ServiceConfig {
             return bad(field.trim_matches('`'), reason.to_string());
         }
         for (i, t) in self.auth_tokens.iter().enumerate() {
-            if t.len() < 16 {
+            if t.token().len() < 16 {
                 return bad(
                     &format!("auth_tokens[{i}]"),
                     "tokens must be at least 16 characters".into(),

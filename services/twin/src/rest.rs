@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use subtle::ConstantTimeEq;
 use utoipa::{OpenApi, ToSchema};
 
-use crate::config::SwitchRegistration;
+use crate::config::{Role, SwitchRegistration};
 use crate::service::{Service, now_ns};
 use crate::store::{QUANTITIES, ThrowRecord};
 use repoint_twin_core::TwinStatus;
@@ -195,7 +195,24 @@ pub struct Provenance {
 #[into_params(parameter_in = Query)]
 pub struct ThrowsQuery {
     /// Most recent first, at most this many, 1 to 1000 (default 50).
+    #[param(minimum = 1, maximum = 1000)]
     pub limit: Option<i64>,
+}
+
+/// A string schema allowing only `values`.
+fn one_of(values: impl IntoIterator<Item = &'static str>) -> utoipa::openapi::schema::Object {
+    utoipa::openapi::schema::ObjectBuilder::new()
+        .schema_type(utoipa::openapi::schema::Type::String)
+        .enum_values(Some(values))
+        .build()
+}
+
+fn quantity_schema() -> utoipa::openapi::schema::Object {
+    one_of(QUANTITIES.iter().map(|(name, _)| *name))
+}
+
+fn format_schema() -> utoipa::openapi::schema::Object {
+    one_of(["json", "csv"])
 }
 
 #[derive(Deserialize, utoipa::IntoParams)]
@@ -204,15 +221,21 @@ pub struct HistoryQuery {
     /// One of: terminal_voltage_v, current_a, motor_speed_rad_s, cam_angle_rad,
     /// motor_temperature_c, gearhead_temperature_c, supply_voltage_v, model_current_a,
     /// model_cam_torque_nm.
+    #[param(schema_with = quantity_schema)]
     pub quantity: String,
-    /// Bearer number, 1 to the switch's bearers.
+    /// Bearer number, 1 to the switch's bearers (a bearer it does not have: 404).
+    #[param(minimum = 1, maximum = 16)]
     pub bearer: u8,
-    /// Range, UTC ns since the epoch, >= 0 (default: the last hour).
+    /// Range, UTC ns since the epoch, >= 0, from before to (default: the last hour).
+    #[param(minimum = 0)]
     pub from_ns: Option<i64>,
+    #[param(minimum = 0)]
     pub to_ns: Option<i64>,
     /// Buckets to average into, 1 to 10000 (default 500).
+    #[param(minimum = 1, maximum = 10000)]
     pub points: Option<i64>,
     /// `json` (default) or `csv`.
+    #[param(schema_with = format_schema)]
     pub format: Option<String>,
 }
 
@@ -281,7 +304,7 @@ async fn list_switches(State(st): St) -> Json<Vec<SwitchSummary>> {
 
 #[utoipa::path(post, path = "/api/v1/switches", request_body = SwitchRegistration,
     responses((status = 201, description = "hosted"), (status = 401, body = Problem, content_type = "application/problem+json"),
-        (status = 409, body = Problem, description = "hosted already; `replace: true` replaces it"), (status = 422, body = Problem, content_type = "application/problem+json")),
+        (status = 409, body = Problem, content_type = "application/problem+json", description = "hosted already; `replace: true` replaces it"), (status = 422, body = Problem, content_type = "application/problem+json")),
     security(("bearer" = [])))]
 async fn register(
     State(st): St,
@@ -289,7 +312,7 @@ async fn register(
 ) -> Response {
     let Json(reg) = match body {
         Ok(b) => b,
-        Err(e) => return problem(StatusCode::UNPROCESSABLE_ENTITY, "invalid registration", e.body_text()),
+        Err(e) => return problem(e.status(), "invalid registration", e.body_text()),
     };
     let exists = st
         .service
@@ -461,7 +484,8 @@ async fn throws(State(st): St, Path((site, switch)): Path<(String, String)>, Que
 }
 
 #[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/history", params(HistoryQuery),
-    responses((status = 200, body = [HistoryPoint], description = "JSON, or CSV with format=csv"), (status = 400, body = Problem, content_type = "application/problem+json")))]
+    responses((status = 200, description = "JSON, or CSV (`t_ns,<quantity>,samples`) with format=csv",
+        content((Vec<HistoryPoint> = "application/json"), (String = "text/csv")))))]
 async fn history(
     State(st): St,
     Path((site, switch)): Path<(String, String)>,
@@ -483,9 +507,20 @@ async fn history(
         Ok(b) => b,
         Err(r) => return r,
     };
-    if q.bearer == 0 || bearers.is_some_and(|n| usize::from(q.bearer) > n) {
-        let n = bearers.map_or("its bearers".to_string(), |n| format!("1 to {n}"));
-        return out_of_range("bearer", format!("must be {n}, got {}", q.bearer));
+    if q.bearer == 0 || q.bearer > repoint_api::keys::MAX_BEARERS {
+        return out_of_range(
+            "bearer",
+            format!("must be 1 to {}, got {}", repoint_api::keys::MAX_BEARERS, q.bearer),
+        );
+    }
+    if let Some(n) = bearers
+        && usize::from(q.bearer) > n
+    {
+        return problem(
+            StatusCode::NOT_FOUND,
+            "unknown bearer",
+            format!("`bearer`: {site}/{switch} has bearers 1 to {n}, not {}", q.bearer),
+        );
     }
     // Telemetry times are UTC ns since 1970: never negative.
     for (field, v) in [("from_ns", q.from_ns), ("to_ns", q.to_ns)] {
@@ -541,6 +576,7 @@ pub struct AlarmsQuery {
     /// Only alarms not cleared (default false).
     pub open: Option<bool>,
     /// Most recent first, at most this many (default 200, at most 1000).
+    #[param(minimum = 1, maximum = 1000)]
     pub limit: Option<i64>,
 }
 
@@ -622,11 +658,7 @@ async fn maintenance(
     let Json(rec) = match body {
         Ok(b) => b,
         Err(e) => {
-            return problem(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "invalid maintenance record",
-                e.body_text(),
-            );
+            return problem(e.status(), "invalid maintenance record", e.body_text());
         }
     };
     if rec.note.len() > 2000 {
@@ -704,31 +736,141 @@ impl utoipa::Modify for BearerAuth {
 )]
 pub struct ApiDoc;
 
-async fn openapi() -> Response {
-    Json(ApiDoc::openapi()).into_response()
+/// The document as this server runs: the errors every operation can give, and
+/// reads marked as needing a token when they do.
+async fn openapi(State(st): St) -> Response {
+    let mut doc = ApiDoc::openapi();
+    document_errors(&mut doc, st.service.config.read_needs_token);
+    Json(doc).into_response()
 }
 
-async fn require_token(State(st): St, req: Request, next: Next) -> Response {
+/// Add the problem responses the layers give to every operation: 400 (query or
+/// path), 414, 500 everywhere; 404 where a switch is named; 401 and 403 where a
+/// token is needed; 413, 415 and 422 where a body is read.
+fn document_errors(doc: &mut utoipa::openapi::OpenApi, reads_need_token: bool) {
+    use utoipa::openapi::path::{HttpMethod, Operation};
+    use utoipa::openapi::{Content, Ref, ResponseBuilder, security::SecurityRequirement};
+    let problem = |what: &str| {
+        ResponseBuilder::new()
+            .description(what)
+            .content(
+                "application/problem+json",
+                Content::new(Some(Ref::from_schema_name("Problem"))),
+            )
+            .build()
+    };
+    let add = |op: &mut Operation, code: u16, what: &str| {
+        op.responses
+            .responses
+            .entry(code.to_string())
+            .or_insert_with(|| problem(what).into());
+    };
+    for (path, item) in doc.paths.paths.iter_mut() {
+        for (method, op) in [
+            (HttpMethod::Get, item.get.as_mut()),
+            (HttpMethod::Post, item.post.as_mut()),
+            (HttpMethod::Delete, item.delete.as_mut()),
+        ] {
+            let Some(op) = op else { continue };
+            add(op, 400, "a query or path value that is not valid, the field named");
+            add(op, 414, "request target too long");
+            add(op, 500, "an internal error (details only in the service log)");
+            if path.contains("{switch}") {
+                add(op, 404, "no such switch (or alarm)");
+            }
+            if method == HttpMethod::Get && reads_need_token {
+                op.security = Some(vec![SecurityRequirement::new("bearer", Vec::<String>::new())]);
+            }
+            if op.security.is_some() {
+                add(op, 401, "no valid bearer token");
+                add(op, 403, "the token's role may not do this");
+            }
+            if op.request_body.is_some() {
+                add(op, 413, "body over 1 MiB");
+                add(op, 415, "body not application/json");
+                add(op, 422, "body not valid, the field named");
+            }
+        }
+    }
+}
+
+/// The role of the bearer token given, if it is one of ours. Every configured
+/// token is compared, in constant time, so timing tells nothing of which.
+fn role_of(st: &AppState, req: &Request) -> Option<Role> {
     let given = req
         .headers()
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "));
-    let ok = given.is_some_and(|g| {
-        // Compare against every token, in constant time, so timing tells nothing.
-        st.service.config.auth_tokens.iter().fold(0u8, |acc, t| {
-            acc | u8::from(bool::from(t.as_bytes().ct_eq(g.as_bytes())))
-        }) == 1
-    });
-    if ok {
-        next.run(req).await
-    } else {
-        problem(
-            StatusCode::UNAUTHORIZED,
-            "unauthorised",
-            "a valid bearer token is needed to change anything",
-        )
+        .and_then(|v| v.strip_prefix("Bearer "))?;
+    st.service.config.auth_tokens.iter().fold(None, |found, t| {
+        let hit = bool::from(t.token().as_bytes().ct_eq(given.as_bytes()));
+        if hit { found.max(Some(t.role())) } else { found }
+    })
+}
+
+/// Lets a request through if its token's role is at least `needed`: 401 without
+/// a valid token, 403 with one of too low a role.
+async fn authorise(State((st, needed)): State<(Arc<AppState>, Role)>, req: Request, next: Next) -> Response {
+    match role_of(&st, &req) {
+        Some(r) if r >= needed => next.run(req).await,
+        Some(r) => problem(
+            StatusCode::FORBIDDEN,
+            "forbidden",
+            format!("this needs a token of role `{}`; the one given is `{}`", needed.as_str(), r.as_str()),
+        ),
+        None => {
+            let mut r = problem(
+                StatusCode::UNAUTHORIZED,
+                "unauthorised",
+                format!("a valid bearer token of role `{}` or above is needed", needed.as_str()),
+            );
+            r.headers_mut()
+                .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+            r
+        }
     }
+}
+
+/// Longest request target served, bytes (hyper itself refuses over 64 KiB, bodiless).
+const MAX_URI_BYTES: usize = 8192;
+
+async fn uri_limit(req: Request, next: Next) -> Response {
+    let n = req.uri().path_and_query().map_or(0, |p| p.as_str().len());
+    if n > MAX_URI_BYTES {
+        return problem(
+            StatusCode::URI_TOO_LONG,
+            "request target too long",
+            format!("{n} bytes; at most {MAX_URI_BYTES}"),
+        );
+    }
+    next.run(req).await
+}
+
+/// The one error layer: any error response not already a problem (the
+/// framework's own rejections: 400, 405, 413, 415, 422) becomes one, its text the
+/// detail, its headers (Allow, WWW-Authenticate) kept.
+async fn as_problem(r: Response) -> Response {
+    let status = r.status();
+    let is_problem = r
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .is_some_and(|v| v.as_bytes().starts_with(b"application/problem+json"));
+    if is_problem || !(status.is_client_error() || status.is_server_error()) {
+        return r;
+    }
+    let (parts, body) = r.into_parts();
+    let text = axum::body::to_bytes(body, 4096)
+        .await
+        .map(|b| String::from_utf8_lossy(&b).trim().to_string())
+        .unwrap_or_default();
+    let reason = status.canonical_reason().unwrap_or("error");
+    let mut p = problem(status, reason, if text.is_empty() { reason.to_string() } else { text });
+    for (k, v) in &parts.headers {
+        if k != header::CONTENT_TYPE && k != header::CONTENT_LENGTH {
+            p.headers_mut().insert(k.clone(), v.clone());
+        }
+    }
+    p
 }
 
 async fn timing(State(st): St, req: Request, next: Next) -> Response {
@@ -739,9 +881,12 @@ async fn timing(State(st): St, req: Request, next: Next) -> Response {
 }
 
 pub fn router(state: Arc<AppState>) -> Router {
-    let changes = Router::new()
+    let needs = |role: Role| middleware::from_fn_with_state((state.clone(), role), authorise);
+    let admin = Router::new()
         .route("/api/v1/switches", axum::routing::post(register))
         .route("/api/v1/switches/{site}/{switch}", axum::routing::delete(decommission))
+        .route_layer(needs(Role::Admin));
+    let operate = Router::new()
         .route(
             "/api/v1/switches/{site}/{switch}/alarms/{id}/acknowledge",
             axum::routing::post(acknowledge),
@@ -750,8 +895,8 @@ pub fn router(state: Arc<AppState>) -> Router {
             "/api/v1/switches/{site}/{switch}/maintenance",
             axum::routing::post(maintenance),
         )
-        .route_layer(middleware::from_fn_with_state(state.clone(), require_token));
-    Router::new()
+        .route_layer(needs(Role::Operate));
+    let mut reads = Router::new()
         .route("/api/v1/switches", get(list_switches))
         .route("/api/v1/switches/{site}/{switch}", get(get_switch))
         .route("/api/v1/switches/{site}/{switch}/health", get(health))
@@ -761,11 +906,17 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/api/v1/switches/{site}/{switch}/history", get(history))
         .route("/api/v1/alarms", get(alarms))
         .route("/api/v1/switches/{site}/{switch}/alarms", get(switch_alarms))
+        .route("/metrics", get(metrics));
+    if state.service.config.read_needs_token {
+        reads = reads.route_layer(needs(Role::Read));
+    }
+    Router::new()
         .route("/api/v1/openapi.json", get(openapi))
         .route("/livez", get(livez))
         .route("/readyz", get(readyz))
-        .route("/metrics", get(metrics))
-        .merge(changes)
+        .merge(reads)
+        .merge(admin)
+        .merge(operate)
         .fallback(|| async {
             problem(
                 StatusCode::NOT_FOUND,
@@ -773,7 +924,13 @@ pub fn router(state: Arc<AppState>) -> Router {
                 "no such endpoint; see /api/v1/openapi.json",
             )
         })
+        .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .layer(middleware::map_response(as_problem))
+        .layer(middleware::from_fn(uri_limit))
         .layer(middleware::from_fn_with_state(state.clone(), timing))
-        .layer(tower_http::limit::RequestBodyLimitLayer::new(1 << 20))
+        .layer(tower_http::limit::RequestBodyLimitLayer::new(MAX_BODY_BYTES))
         .with_state(state)
 }
+
+/// Largest request body, bytes (a registration with full parameters is ~10 kB).
+const MAX_BODY_BYTES: usize = 1 << 20;
