@@ -16,10 +16,12 @@ fn schemathesis() -> Option<PathBuf> {
         Some(root.join("target/py/bin/schemathesis")),
         Some(PathBuf::from("schemathesis")),
     ];
-    candidates
-        .into_iter()
-        .flatten()
-        .find(|p| Command::new(p).arg("--version").output().is_ok_and(|o| o.status.success()))
+    candidates.into_iter().flatten().find(|p| {
+        Command::new(p)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    })
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -225,9 +225,11 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
         assert!(body.contains(field), "{query}: {body}");
     }
     // A bearer the switch does not have is not there: 404, named.
-    let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001/history?quantity=current_a&bearer=4"))
-        .await
-        .expect("req");
+    let r = reqwest::get(format!(
+        "http://{addr}/api/v1/switches/site-1/sw-001/history?quantity=current_a&bearer=4"
+    ))
+    .await
+    .expect("req");
     assert_eq!(r.status(), 404);
     assert!(r.text().await.expect("body").contains("bearer"));
     let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001/throws?limit=0"))

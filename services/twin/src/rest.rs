@@ -816,7 +816,11 @@ async fn authorise(State((st, needed)): State<(Arc<AppState>, Role)>, req: Reque
         Some(r) => problem(
             StatusCode::FORBIDDEN,
             "forbidden",
-            format!("this needs a token of role `{}`; the one given is `{}`", needed.as_str(), r.as_str()),
+            format!(
+                "this needs a token of role `{}`; the one given is `{}`",
+                needed.as_str(),
+                r.as_str()
+            ),
         ),
         None => {
             let mut r = problem(
@@ -925,10 +929,10 @@ pub fn router(state: Arc<AppState>) -> Router {
             )
         })
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY_BYTES))
-        .layer(middleware::map_response(as_problem))
-        .layer(middleware::from_fn(uri_limit))
-        .layer(middleware::from_fn_with_state(state.clone(), timing))
         .layer(tower_http::limit::RequestBodyLimitLayer::new(MAX_BODY_BYTES))
+        .layer(middleware::from_fn(uri_limit))
+        .layer(middleware::map_response(as_problem))
+        .layer(middleware::from_fn_with_state(state.clone(), timing))
         .with_state(state)
 }
 
