@@ -3,6 +3,7 @@
 //! cache and sample-miss detection) and one way to receive it (advanced
 //! subscriber with history and recovery), decoding with the api crate.
 
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use repoint_api::{ApiError, Encoding, TelemetryBatch, decode_telemetry};
@@ -35,6 +36,24 @@ pub struct BusConfig {
     pub listen: Vec<String>,
     /// Endpoints to connect to (other peers or a router).
     pub connect: Vec<String>,
+    /// Certificates for `tls/...` endpoints, mutual: this node shows its own and
+    /// takes only peers whose certificate the CA signed.
+    pub tls: Option<BusTls>,
+    /// Zenoh access control for what this node receives and sends: a JSON5 file
+    /// holding Zenoh's own `access_control` section (`deploy/zenoh-router.json5`
+    /// has one). Subjects are named by their certificates' common names.
+    pub access_control: Option<PathBuf>,
+}
+
+/// PEM files for TLS links.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BusTls {
+    /// The certificate authority that signs every node of this network.
+    pub root_ca: PathBuf,
+    /// This node's certificate (its common name is its identity to access control).
+    pub certificate: PathBuf,
+    pub private_key: PathBuf,
 }
 
 impl Default for BusConfig {
@@ -43,6 +62,8 @@ impl Default for BusConfig {
             mode: "peer".into(),
             listen: vec!["tcp/127.0.0.1:7447".into()],
             connect: vec![],
+            tls: None,
+            access_control: None,
         }
     }
 }
@@ -104,6 +125,36 @@ impl BusConfig {
             "connect/endpoints",
             serde_json::to_string(&self.connect).unwrap_or_default(),
         )?;
+        if let Some(t) = &self.tls {
+            let path = |key: &'static str, p: &Path| -> Result<String, BusError> {
+                if !p.is_file() {
+                    return Err(BusError::Config {
+                        key,
+                        detail: format!("`{}` is not a readable file", p.display()),
+                    });
+                }
+                serde_json::to_string(&p.display().to_string()).map_err(|e| BusError::Config {
+                    key,
+                    detail: e.to_string(),
+                })
+            };
+            let ca = path("tls.root_ca", &t.root_ca)?;
+            let cert = path("tls.certificate", &t.certificate)?;
+            let key = path("tls.private_key", &t.private_key)?;
+            set("transport/link/tls/root_ca_certificate", ca)?;
+            set("transport/link/tls/listen_certificate", cert.clone())?;
+            set("transport/link/tls/listen_private_key", key.clone())?;
+            set("transport/link/tls/connect_certificate", cert)?;
+            set("transport/link/tls/connect_private_key", key)?;
+            set("transport/link/tls/enable_mtls", "true".into())?;
+        }
+        if let Some(file) = &self.access_control {
+            let text = std::fs::read_to_string(file).map_err(|e| BusError::Config {
+                key: "access_control",
+                detail: format!("{}: {e}", file.display()),
+            })?;
+            set("access_control", text)?;
+        }
         Ok(c)
     }
 }

@@ -198,6 +198,7 @@ impl BusArgs {
             mode: "peer".into(),
             listen,
             connect,
+            ..Default::default()
         }
     }
 }

@@ -138,6 +138,7 @@ async fn a_subscriber_that_misses_samples_recovers_them_from_the_cache() {
         mode: "client".into(),
         listen: vec![],
         connect: vec![format!("tcp/127.0.0.1:{port}")],
+        ..BusConfig::default()
     };
     let router = zenoh::open(router_config(port)).await.expect("router");
     let a = repoint_bus::open(&client(port)).await.expect("publisher");

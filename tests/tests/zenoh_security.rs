@@ -1,0 +1,202 @@
+//! Strangers kept out of the Zenoh network: the shipped router configuration
+//! (`deploy/zenoh-router.json5`: TLS with mutual authentication, access control by
+//! certificate name) run on loopback with certificates made here. A logger of
+//! the site is heard and an operator's command reaches its switch; a session with
+//! a certificate of the same CA but another name gets neither telemetry nor
+//! commands through, and one with a certificate of another CA gets no link at all.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, KeyPair};
+use repoint_bus::{BusConfig, BusTls};
+use repoint_e2e::*;
+use repoint_emulator::Scenario;
+use repoint_emulator::fleet::FleetConfig;
+
+struct Ca {
+    cert: rcgen::Certificate,
+    key: KeyPair,
+}
+
+fn ca(dir: &Path, name: &str) -> (Ca, PathBuf) {
+    let key = KeyPair::generate().expect("key");
+    let mut p = CertificateParams::new(Vec::<String>::new()).expect("params");
+    p.distinguished_name.push(DnType::CommonName, name);
+    p.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    let cert = p.self_signed(&key).expect("self-signed");
+    let path = dir.join(format!("{name}.pem"));
+    std::fs::write(&path, cert.pem()).expect("written");
+    (Ca { cert, key }, path)
+}
+
+/// A certificate named `cn` (valid for 127.0.0.1) signed by `ca`: (cert, key) paths.
+fn issue(dir: &Path, ca: &Ca, cn: &str) -> (PathBuf, PathBuf) {
+    let key = KeyPair::generate().expect("key");
+    let mut p = CertificateParams::new(vec!["127.0.0.1".to_string()]).expect("params");
+    p.distinguished_name.push(DnType::CommonName, cn);
+    let cert = p.signed_by(&key, &ca.cert, &ca.key).expect("signed");
+    let (c, k) = (dir.join(format!("{cn}.pem")), dir.join(format!("{cn}.key")));
+    std::fs::write(&c, cert.pem()).expect("written");
+    std::fs::write(&k, key.serialize_pem()).expect("written");
+    (c, k)
+}
+
+fn client(port: u16, ca: &Path, (certificate, private_key): (PathBuf, PathBuf)) -> BusConfig {
+    BusConfig {
+        mode: "client".into(),
+        listen: vec![],
+        connect: vec![format!("tls/127.0.0.1:{port}")],
+        tls: Some(BusTls {
+            root_ca: ca.to_path_buf(),
+            certificate,
+            private_key,
+        }),
+        access_control: None,
+    }
+}
+
+/// The shipped router configuration, on a loopback port with these certificates.
+fn router(port: u16, ca: &Path, (cert, key): (PathBuf, PathBuf)) -> zenoh::Config {
+    let shipped = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh-router.json5");
+    let mut c = zenoh::Config::from_file(&shipped).expect("the shipped router configuration loads");
+    let q = |p: &Path| format!("{:?}", p.display().to_string());
+    for (k, v) in [
+        ("listen/endpoints", format!("[\"tls/127.0.0.1:{port}\"]")),
+        ("connect/endpoints", "[]".into()),
+        ("transport/link/tls/root_ca_certificate", q(ca)),
+        ("transport/link/tls/listen_certificate", q(&cert)),
+        ("transport/link/tls/listen_private_key", q(&key)),
+        ("transport/link/tls/connect_certificate", q(&cert)),
+        ("transport/link/tls/connect_private_key", q(&key)),
+    ] {
+        c.insert_json5(k, &v).expect("override");
+    }
+    c
+}
+
+fn publish(bus: BusConfig, secs: u64) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        let fleet = FleetConfig {
+            switches: 1,
+            throw_interval_s: 100.0,
+            ..FleetConfig::default()
+        };
+        repoint_emulator::run_online(
+            &fleet,
+            &Scenario::default(),
+            &bus,
+            Some(Duration::from_secs(secs)),
+            std::future::pending(),
+        )
+        .await
+        .expect("emulator runs");
+    })
+}
+
+async fn heard(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+) -> Vec<String> {
+    let mut out = Vec::new();
+    while let Ok(Some(s)) = sub.try_recv() {
+        out.push(String::from_utf8_lossy(&s.payload().to_bytes()).into_owned());
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn only_authorised_nodes_are_heard_through_the_shipped_router() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let (site_ca, ca_path) = ca(d, "site-ca");
+    let (other_ca, other_ca_path) = ca(d, "other-ca");
+    let port = free_port();
+    let _router = zenoh::open(router(port, &ca_path, issue(d, &site_ca, "router.site-1")))
+        .await
+        .expect("router opens");
+
+    // The twin service, a client of the router.
+    let mut cfg = config(d, 1);
+    cfg.bus = client(port, &ca_path, issue(d, &site_ca, "twin"));
+    let addr = addr_of(&cfg);
+    let svc = spawn_service(cfg);
+    assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");
+
+    // A stranger (another CA) gets no link at all.
+    let stranger = client(port, &other_ca_path, issue(d, &other_ca, "logger.site-1"));
+    assert!(
+        repoint_bus::open(&stranger).await.is_err(),
+        "a certificate of another CA was let in"
+    );
+
+    // An intruder with a certificate of the site's CA, but not a logger's name,
+    // publishes valid telemetry of sw-001 for 3 s: none of it arrives.
+    let intruder = client(port, &ca_path, issue(d, &site_ca, "intruder"));
+    publish(intruder.clone(), 3).await.expect("intruder ran");
+    assert_eq!(
+        metric(&addr, "repoint_ingest_samples_total").await,
+        0,
+        "intruder's telemetry arrived"
+    );
+    assert_eq!(metric(&addr, "repoint_ingest_rejects_total").await, 0);
+
+    // The site's logger is heard.
+    let logger = client(port, &ca_path, issue(d, &site_ca, "logger.site-1"));
+    let run = publish(logger.clone(), 3);
+    assert!(
+        eventually(Duration::from_secs(10), || async {
+            metric(&addr, "repoint_ingest_samples_total").await > 1000
+        })
+        .await,
+        "the logger's telemetry did not arrive"
+    );
+    run.await.expect("logger ran");
+
+    // Commands: the switch's controller (a logger of the site) listens; the
+    // intruder's commands never reach it, the operator's do.
+    let controller = repoint_bus::open(&logger).await.expect("controller");
+    let commands = controller
+        .declare_subscriber("repoint/site-1/sw-001/command")
+        .await
+        .expect("subscribes");
+    let intruder = repoint_bus::open(&intruder)
+        .await
+        .expect("intruder connects (TLS is valid)");
+    let operator = repoint_bus::open(&client(port, &ca_path, issue(d, &site_ca, "operator")))
+        .await
+        .expect("operator");
+    let mut got = Vec::new();
+    for _ in 0..50 {
+        intruder
+            .put("repoint/site-1/sw-001/command", "intruder")
+            .await
+            .expect("put");
+        operator
+            .put("repoint/site-1/sw-001/command", "operator")
+            .await
+            .expect("put");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        got.extend(heard(&commands).await);
+        if got.len() >= 5 {
+            break;
+        }
+    }
+    for _ in 0..10 {
+        intruder
+            .put("repoint/site-1/sw-001/command", "intruder")
+            .await
+            .expect("put");
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    got.extend(heard(&commands).await);
+    assert!(
+        got.iter().any(|c| c == "operator"),
+        "the operator's command never arrived"
+    );
+    assert!(
+        got.iter().all(|c| c == "operator"),
+        "an intruder's command arrived: {got:?}"
+    );
+    drop((intruder, operator, controller));
+    svc.stop().await.expect("clean stop");
+}
