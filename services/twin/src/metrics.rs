@@ -67,6 +67,28 @@ impl ByReason {
     }
 }
 
+/// Sums of the hosted twins' per-bearer data quality.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct TwinTotals {
+    pub stepped: u64,
+    pub late: u64,
+    pub duplicates: u64,
+    pub missing: u64,
+    pub restarts: u64,
+    pub clock_jumps: u64,
+}
+
+impl TwinTotals {
+    pub fn add(&mut self, q: &repoint_twin_core::BearerQuality) {
+        self.stepped += q.samples.saturating_sub(q.late);
+        self.late += q.late;
+        self.duplicates += q.duplicates;
+        self.missing += q.missing;
+        self.restarts += q.restarts;
+        self.clock_jumps += q.clock_jumps;
+    }
+}
+
 /// The store writer's state, for `/readyz`, health and `/metrics`.
 #[derive(Default)]
 pub struct StoreHealth {
@@ -155,8 +177,9 @@ impl Metrics {
         if last == 0 { 0.0 } else { (now_ns - last) as f64 * 1e-9 }
     }
 
-    /// The metrics in Prometheus text; `view_dropped`: frames the viewer sink dropped.
-    pub fn render(&self, now_ns: i64, view_dropped: Option<u64>) -> String {
+    /// The metrics in Prometheus text; `view_dropped`: frames the viewer sink
+    /// dropped; `twins`: what the hosted twins' sequencers counted.
+    pub fn render(&self, now_ns: i64, view_dropped: Option<u64>, twins: &TwinTotals) -> String {
         let mut s = String::new();
         let mut c = |name: &str, help: &str, kind: &str, lines: Vec<(String, String)>| {
             let _ = writeln!(s, "# HELP {name} {help}\n# TYPE {name} {kind}");
@@ -213,6 +236,35 @@ impl Metrics {
                     self.dropped_unknown_bearer.load(Relaxed).to_string(),
                 ),
             ],
+        );
+        c(
+            "repoint_twin_samples_total",
+            "Bearer-samples the hosted twins took in, by what became of them: stepped, \
+             stored late (after their instant was stepped), or dropped as a duplicate.",
+            "counter",
+            vec![
+                ("{outcome=\"stepped\"}".into(), twins.stepped.to_string()),
+                ("{outcome=\"late\"}".into(), twins.late.to_string()),
+                ("{outcome=\"duplicate\"}".into(), twins.duplicates.to_string()),
+            ],
+        );
+        c(
+            "repoint_twin_samples_missing_total",
+            "Instants the hosted twins stepped without a bearer's sample (lost on the way).",
+            "counter",
+            one(twins.missing),
+        );
+        c(
+            "repoint_twin_publisher_restarts_total",
+            "Publisher restarts the hosted twins saw (sequence numbers begun again, later in time).",
+            "counter",
+            one(twins.restarts),
+        );
+        c(
+            "repoint_twin_clock_jumps_total",
+            "Times a bearer's clock went back and its twin's time grid started again.",
+            "counter",
+            one(twins.clock_jumps),
         );
         c(
             "repoint_checkpoint_errors_total",

@@ -703,11 +703,16 @@ fn store_quality(h: &crate::metrics::StoreHealth, now: i64) -> Option<String> {
 }
 
 async fn metrics(State(st): St) -> Response {
+    let mut twins = crate::metrics::TwinTotals::default();
+    for h in st.service.registry.read().await.values() {
+        for b in &h.status.borrow().bearers {
+            twins.add(&b.quality);
+        }
+    }
+    let view_dropped = st.service.view.as_ref().map(|v| v.dropped());
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
-        st.service
-            .metrics
-            .render(now_ns(), st.service.view.as_ref().map(|v| v.dropped())),
+        st.service.metrics.render(now_ns(), view_dropped, &twins),
     )
         .into_response()
 }

@@ -1,0 +1,172 @@
+//! Telemetry links as the world has them: a publisher that restarts at once, and
+//! a link that flaps. Nothing new is lost to a restart; what a flap loses is
+//! counted, and the twin resumes by itself.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+use std::time::Duration;
+
+use repoint_bus::BusConfig;
+use repoint_e2e::*;
+use repoint_emulator::Scenario;
+use repoint_emulator::fleet::FleetConfig;
+use sqlx::Connection;
+
+async fn emulate(bus: BusConfig, secs: u64) -> repoint_emulator::fleet::RunStats {
+    let fleet = FleetConfig {
+        switches: 1,
+        throw_interval_s: 2.5,
+        ..FleetConfig::default()
+    };
+    repoint_emulator::run_online(
+        &fleet,
+        &Scenario::default(),
+        &bus,
+        Some(Duration::from_secs(secs)),
+        std::future::pending(),
+    )
+    .await
+    .expect("emulator runs")
+}
+
+async fn rows_since(path: &std::path::Path, t_ns: i64) -> i64 {
+    let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", path.display()))
+        .await
+        .expect("database opens");
+    sqlx::query_scalar("SELECT COUNT(*) FROM telemetry WHERE t_ns >= ?")
+        .bind(t_ns)
+        .fetch_one(&mut c)
+        .await
+        .expect("counted")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_publisher_restarted_at_once_loses_none_of_its_new_samples() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = config(dir.path(), 1);
+    let (addr, zport, path) = (addr_of(&cfg), zenoh_port(&cfg), cfg.database.clone());
+    let svc = spawn_service(cfg);
+    assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");
+    emulate(BusConfig::connect_to(zport), 3).await;
+    // The same switch's publisher again at once: sequence numbers from the start.
+    let restarted_ns = repoint_twin::service::now_ns();
+    let second = emulate(BusConfig::connect_to(zport), 3).await;
+    assert!(
+        eventually(Duration::from_secs(10), || async {
+            metric(&addr, "repoint_twin_publisher_restarts_total").await >= 3
+        })
+        .await,
+        "the restart was not seen on every bearer"
+    );
+    let dup = metric(&addr, "repoint_twin_samples_total{outcome=\"duplicate\"}").await;
+    svc.stop().await.expect("clean stop");
+    let stored = rows_since(&path, restarted_ns).await as u64;
+    assert_eq!(
+        stored, second.samples,
+        "every sample of the restarted publisher stored ({dup} counted duplicate)"
+    );
+}
+
+/// A TCP relay that can be cut: while down, it drops every connection.
+struct Relay {
+    port: u16,
+    up: Arc<AtomicBool>,
+    cut: tokio::sync::watch::Sender<u64>,
+}
+
+impl Relay {
+    async fn start(to: u16) -> Self {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("binds");
+        let port = listener.local_addr().expect("addr").port();
+        let up = Arc::new(AtomicBool::new(true));
+        let (cut, cuts) = tokio::sync::watch::channel(0u64);
+        let flag = up.clone();
+        tokio::spawn(async move {
+            while let Ok((mut inbound, _)) = listener.accept().await {
+                if !flag.load(Relaxed) {
+                    continue; // dropped: refused while down
+                }
+                let mut cuts = cuts.clone();
+                cuts.mark_unchanged(); // only cuts after this connection began end it
+                tokio::spawn(async move {
+                    let Ok(mut out) = tokio::net::TcpStream::connect(("127.0.0.1", to)).await else {
+                        return;
+                    };
+                    tokio::select! {
+                        _ = tokio::io::copy_bidirectional(&mut inbound, &mut out) => {}
+                        _ = cuts.changed() => {}
+                    }
+                });
+            }
+        });
+        Self { port, up, cut }
+    }
+
+    fn down(&self) {
+        self.up.store(false, Relaxed);
+        self.cut.send_modify(|n| *n += 1);
+    }
+
+    fn up(&self) {
+        self.up.store(true, Relaxed);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_flapping_link_loses_only_what_it_was_down_for_counted_and_the_twin_resumes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = config(dir.path(), 1);
+    let (addr, zport) = (addr_of(&cfg), zenoh_port(&cfg));
+    let svc = spawn_service(cfg);
+    assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");
+    let relay = Relay::start(zport).await;
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let bus = BusConfig::connect_to(relay.port);
+    let publisher = tokio::spawn(async move {
+        let fleet = FleetConfig {
+            switches: 1,
+            throw_interval_s: 2.5,
+            ..FleetConfig::default()
+        };
+        let stop = async move {
+            let _ = stopped.await;
+        };
+        repoint_emulator::run_online(&fleet, &Scenario::default(), &bus, Some(Duration::from_secs(60)), stop)
+            .await
+            .expect("emulator runs")
+    });
+    let samples = || metric(&addr, "repoint_ingest_samples_total");
+    assert!(
+        eventually(Duration::from_secs(15), || async { samples().await > 3000 }).await,
+        "no telemetry through the relay"
+    );
+    for flap in 0..3 {
+        relay.down();
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        relay.up();
+        let before = samples().await;
+
+        assert!(
+            eventually(Duration::from_secs(15), || async { samples().await > before + 3000 }).await,
+            "telemetry did not resume after flap {flap}"
+        );
+    }
+    let _ = stop.send(());
+    let published = publisher.await.expect("publisher joined").samples;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let accepted = samples().await;
+    let missing = metric(&addr, "repoint_twin_samples_missing_total").await;
+    assert!(missing > 0, "what the flaps lost is counted as missing");
+    assert_eq!(
+        accepted + missing,
+        published,
+        "every published sample accepted or counted missing ({accepted} + {missing})"
+    );
+    let health = get_json(&addr, "/api/v1/switches/site-1/sw-001/health").await;
+    let causes = health["causes"].as_array().cloned().unwrap_or_default();
+    assert!(
+        causes.iter().all(|c| c["kind"] == "telemetry_missing"),
+        "a flap named something other than missing telemetry: {causes:?}"
+    );
+    svc.stop().await.expect("clean stop");
+}
