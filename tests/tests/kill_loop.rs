@@ -20,7 +20,9 @@ async fn committed_rows(path: &std::path::Path) -> i64 {
 }
 
 async fn twin_throws(addr: &str) -> Option<u64> {
-    let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001")).await.ok()?;
+    let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001"))
+        .await
+        .ok()?;
     r.json::<serde_json::Value>().await.ok()?["status"]["throws"].as_u64()
 }
 
@@ -70,7 +72,10 @@ async fn kills_at_random_moments_lose_no_committed_row_and_twins_resume() {
         child.kill();
         kills += 1;
         let after = committed_rows(&db).await;
-        assert!(after >= before, "seed {seed}, round {round}: committed rows {before} -> {after}");
+        assert!(
+            after >= before,
+            "seed {seed}, round {round}: committed rows {before} -> {after}"
+        );
         child = ServeProcess::start(&path);
         assert!(
             ready(&addr, Duration::from_secs(20)).await,
@@ -86,7 +91,10 @@ async fn kills_at_random_moments_lose_no_committed_row_and_twins_resume() {
     // And it goes on: telemetry is taken in and throws are counted again.
     let last = twin_throws(&addr).await.unwrap_or(0);
     assert!(
-        eventually(Duration::from_secs(20), || async { twin_throws(&addr).await.unwrap_or(0) > last }).await,
+        eventually(Duration::from_secs(20), || async {
+            twin_throws(&addr).await.unwrap_or(0) > last
+        })
+        .await,
         "seed {seed}: the twin did not resume counting throws"
     );
     child.kill();

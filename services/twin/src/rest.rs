@@ -239,6 +239,86 @@ pub struct HistoryQuery {
     pub format: Option<String>,
 }
 
+/// A query value out of its range, by name.
+#[derive(Debug, PartialEq)]
+pub struct FieldError {
+    pub field: &'static str,
+    pub reason: String,
+}
+
+/// A history request whose every value is in range.
+#[derive(Debug, PartialEq)]
+pub struct HistoryRequest {
+    pub column: &'static str,
+    pub bearer: u8,
+    pub from_ns: i64,
+    pub to_ns: i64,
+    pub points: i64,
+    pub csv: bool,
+}
+
+impl HistoryQuery {
+    /// Check every value (defaults: the hour before `now_ns`, 500 points, JSON);
+    /// the first out of range is named. Overflow-free for any input.
+    pub fn check(&self, now_ns: i64) -> Result<HistoryRequest, FieldError> {
+        let bad = |field, reason| Err(FieldError { field, reason });
+        let Some((_, column)) = QUANTITIES.iter().find(|(name, _)| *name == self.quantity) else {
+            let names: Vec<_> = QUANTITIES.iter().map(|(n, _)| *n).collect();
+            return bad(
+                "quantity",
+                format!("`{}` unknown; one of {}", self.quantity, names.join(", ")),
+            );
+        };
+        if self.bearer == 0 || self.bearer > repoint_api::keys::MAX_BEARERS {
+            let max = repoint_api::keys::MAX_BEARERS;
+            return bad("bearer", format!("must be 1 to {max}, got {}", self.bearer));
+        }
+        // Telemetry times are UTC ns since 1970: never negative.
+        for (field, v) in [("from_ns", self.from_ns), ("to_ns", self.to_ns)] {
+            if let Some(v) = v
+                && v < 0
+            {
+                return bad(field, format!("must be >= 0 (ns since 1970), got {v}"));
+            }
+        }
+        let to_ns = self.to_ns.unwrap_or(now_ns.max(1));
+        let from_ns = self.from_ns.unwrap_or(to_ns.saturating_sub(3_600_000_000_000).max(0));
+        if from_ns >= to_ns {
+            return bad("from_ns", format!("must be before to_ns ({from_ns} >= {to_ns})"));
+        }
+        let points = self.points.unwrap_or(500);
+        if !(1..=10_000).contains(&points) {
+            return bad("points", format!("must be 1 to 10000, got {points}"));
+        }
+        let csv = match self.format.as_deref() {
+            None | Some("json") => false,
+            Some("csv") => true,
+            Some(other) => return bad("format", format!("`{other}`: use json or csv")),
+        };
+        Ok(HistoryRequest {
+            column,
+            bearer: self.bearer,
+            from_ns,
+            to_ns,
+            points,
+            csv,
+        })
+    }
+}
+
+/// A `limit` query value: `default` if absent, else 1 to `max`.
+pub fn limit_of(v: Option<i64>, default: i64, max: i64) -> Result<i64, FieldError> {
+    let limit = v.unwrap_or(default);
+    if (1..=max).contains(&limit) {
+        Ok(limit)
+    } else {
+        Err(FieldError {
+            field: "limit",
+            reason: format!("must be 1 to {max}, got {limit}"),
+        })
+    }
+}
+
 #[derive(Serialize, ToSchema)]
 pub struct HistoryPoint {
     pub t_ns: i64,
@@ -473,10 +553,10 @@ async fn throws(State(st): St, Path((site, switch)): Path<(String, String)>, Que
     if let Err(r) = known(&st, &site, &switch).await {
         return r;
     }
-    let limit = q.limit.unwrap_or(50);
-    if !(1..=1000).contains(&limit) {
-        return out_of_range("limit", format!("must be 1 to 1000, got {limit}"));
-    }
+    let limit = match limit_of(q.limit, 50, 1000) {
+        Ok(l) => l,
+        Err(e) => return out_of_range(e.field, e.reason),
+    };
     match st.service.store.throws(&site, &switch, limit).await {
         Ok(t) => Json(t).into_response(),
         Err(e) => store_failed(&e),
@@ -495,78 +575,47 @@ async fn history(
         Ok(q) => q,
         Err(e) => return problem(StatusCode::BAD_REQUEST, "invalid query", e.body_text()),
     };
-    let Some((_, column)) = QUANTITIES.iter().find(|(name, _)| *name == q.quantity) else {
-        let names: Vec<_> = QUANTITIES.iter().map(|(n, _)| *n).collect();
-        return problem(
-            StatusCode::BAD_REQUEST,
-            "invalid query",
-            format!("quantity `{}` unknown; one of {}", q.quantity, names.join(", ")),
-        );
+    let r = match q.check(now_ns()) {
+        Ok(r) => r,
+        Err(e) => return out_of_range(e.field, e.reason),
     };
     let bearers = match known(&st, &site, &switch).await {
         Ok(b) => b,
         Err(r) => return r,
     };
-    if q.bearer == 0 || q.bearer > repoint_api::keys::MAX_BEARERS {
-        return out_of_range(
-            "bearer",
-            format!("must be 1 to {}, got {}", repoint_api::keys::MAX_BEARERS, q.bearer),
-        );
-    }
     if let Some(n) = bearers
-        && usize::from(q.bearer) > n
+        && usize::from(r.bearer) > n
     {
         return problem(
             StatusCode::NOT_FOUND,
             "unknown bearer",
-            format!("`bearer`: {site}/{switch} has bearers 1 to {n}, not {}", q.bearer),
+            format!("`bearer`: {site}/{switch} has bearers 1 to {n}, not {}", r.bearer),
         );
     }
-    // Telemetry times are UTC ns since 1970: never negative.
-    for (field, v) in [("from_ns", q.from_ns), ("to_ns", q.to_ns)] {
-        if let Some(v) = v
-            && v < 0
-        {
-            return out_of_range(field, format!("must be >= 0 (ns since 1970), got {v}"));
-        }
-    }
-    let to = q.to_ns.unwrap_or_else(now_ns);
-    let from = q.from_ns.unwrap_or(to.saturating_sub(3_600_000_000_000).max(0));
-    if from >= to {
-        return out_of_range("from_ns", "must be before to_ns".into());
-    }
-    let points = q.points.unwrap_or(500);
-    if !(1..=10_000).contains(&points) {
-        return out_of_range("points", format!("must be 1 to 10000, got {points}"));
-    }
+    let (from, to, points, column) = (r.from_ns, r.to_ns, r.points, r.column);
     let rows = match st
         .service
         .store
-        .history(&site, &switch, q.bearer, column, from, to, points)
+        .history(&site, &switch, r.bearer, column, from, to, points)
         .await
     {
         Ok(r) => r,
         Err(e) => return store_failed(&e),
     };
-    match q.format.as_deref() {
-        Some("csv") => {
+    match r.csv {
+        true => {
             let mut csv = format!("t_ns,{},samples\n", q.quantity);
             for (t, v, n) in rows {
                 csv.push_str(&format!("{t},{v},{n}\n"));
             }
             ([(header::CONTENT_TYPE, "text/csv")], csv).into_response()
         }
-        None | Some("json") => Json(
+        false => Json(
             rows.into_iter()
                 .map(|(t_ns, value, samples)| HistoryPoint { t_ns, value, samples })
                 .collect::<Vec<_>>(),
         )
         .into_response(),
-        Some(other) => problem(
-            StatusCode::BAD_REQUEST,
-            "invalid query",
-            format!("format `{other}`: use json or csv"),
-        ),
     }
 }
 
@@ -590,10 +639,10 @@ pub struct AlarmView {
 }
 
 async fn alarms_of(st: &AppState, switch: Option<(&str, &str)>, q: &AlarmsQuery) -> Response {
-    let limit = q.limit.unwrap_or(200);
-    if !(1..=1000).contains(&limit) {
-        return out_of_range("limit", format!("must be 1 to 1000, got {limit}"));
-    }
+    let limit = match limit_of(q.limit, 200, 1000) {
+        Ok(l) => l,
+        Err(e) => return out_of_range(e.field, e.reason),
+    };
     match st.service.store.alarms(switch, q.open.unwrap_or(false), limit).await {
         Ok(rows) => Json(
             rows.into_iter()
