@@ -214,7 +214,7 @@ async fn run(switches: usize, seconds: f64, rerun: bool) -> Report {
     for s in &cfg.switches {
         persisted += store.telemetry_rows(&s.site, &s.switch).await.expect("count") as u64;
     }
-    store.pool.close().await;
+    store.close().await;
 
     let bare_s = bare_insert(dir.path(), &fleet, seconds, persisted as usize, cfg.store_batch_rows).await;
     Report {
@@ -335,6 +335,6 @@ async fn bare_insert(dir: &std::path::Path, fleet: &FleetConfig, seconds: f64, r
     }
     store.insert_rows(&pending).await.expect("insert");
     let elapsed = t.elapsed().as_secs_f64();
-    store.pool.close().await;
+    store.close().await;
     elapsed
 }

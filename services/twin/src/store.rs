@@ -153,9 +153,15 @@ pub const QUANTITIES: &[(&str, &str)] = &[
     ("model_cam_torque_nm", "model_cam_torque_nm"),
 ];
 
+/// Two pools on one file: SQLite takes one writer at a time, so writes have a
+/// pool of their own with the large page cache the insert path needs; reads
+/// (REST) have a small cache each. Together they bound the store's memory.
 #[derive(Clone)]
 pub struct Store {
+    /// Reads.
     pub pool: SqlitePool,
+    /// Writes: the store writer, registrations, acknowledgements.
+    pub writes: SqlitePool,
 }
 
 const COLUMNS: usize = 17;
@@ -165,31 +171,46 @@ const ROWS_PER_STATEMENT: usize = 32_000 / COLUMNS;
 impl Store {
     /// Open (and migrate) the database; `max_mib` caps its size.
     pub async fn open(path: &Path, max_mib: Option<u64>) -> Result<Self, StoreError> {
-        let mut opts = SqliteConnectOptions::new()
+        let base = SqliteConnectOptions::new()
             .filename(path)
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Normal)
-            .busy_timeout(Duration::from_secs(5))
-            // Inserts land in one hot leaf page per bearer; a 64 MiB page cache holds
-            // them, and a 64 MiB WAL between checkpoints writes each page less often.
-            // Together about +50% insert rate (measured, see the ingest benchmark).
+            .busy_timeout(Duration::from_secs(5));
+        // Inserts land in one hot leaf page per bearer; a 64 MiB page cache holds
+        // them, and a 64 MiB WAL between checkpoints writes each page less often.
+        // Together about +50% insert rate (measured, see the ingest benchmark).
+        let mut write_opts = base
+            .clone()
             .pragma("cache_size", "-65536")
             .pragma("wal_autocheckpoint", "16384");
         if let Some(mib) = max_mib {
             // Pages of 4096 bytes, SQLite's default (page_size is not changed here).
-            opts = opts.pragma("max_page_count", (mib * 256).to_string());
+            write_opts = write_opts.pragma("max_page_count", (mib * 256).to_string());
         }
-        let pool = SqlitePoolOptions::new()
-            .max_connections(4)
-            .connect_with(opts)
+        let failed = |e: sqlx::Error| StoreError::Open {
+            path: path.display().to_string(),
+            detail: e.to_string(),
+        };
+        let writes = SqlitePoolOptions::new()
+            .max_connections(2)
+            .connect_with(write_opts)
             .await
-            .map_err(|e| StoreError::Open {
-                path: path.display().to_string(),
-                detail: e.to_string(),
-            })?;
-        sqlx::migrate!("../../migrations").run(&pool).await?;
-        Ok(Self { pool })
+            .map_err(failed)?;
+        sqlx::migrate!("../../migrations").run(&writes).await?;
+        // 8 MiB each: a history query scans one switch's rows in key order.
+        let pool = SqlitePoolOptions::new()
+            .max_connections(3)
+            .connect_with(base.read_only(true).pragma("cache_size", "-8192"))
+            .await
+            .map_err(failed)?;
+        Ok(Self { pool, writes })
+    }
+
+    /// Close both pools (every write is committed by then).
+    pub async fn close(&self) {
+        self.writes.close().await;
+        self.pool.close().await;
     }
 
     pub async fn upsert_switch(&self, s: &StoredSwitch, now_ns: i64) -> Result<(), StoreError> {
@@ -203,7 +224,7 @@ impl Store {
         .bind(&s.preset)
         .bind(&s.params_json)
         .bind(now_ns)
-        .execute(&self.pool)
+        .execute(&self.writes)
         .await?;
         self.switch_key(&s.site, &s.switch).await?;
         Ok(())
@@ -215,7 +236,7 @@ impl Store {
         sqlx::query("INSERT OR IGNORE INTO switch_ids (site, switch) VALUES (?, ?)")
             .bind(site)
             .bind(switch)
-            .execute(&self.pool)
+            .execute(&self.writes)
             .await?;
         let r = sqlx::query("SELECT id FROM switch_ids WHERE site = ? AND switch = ?")
             .bind(site)
@@ -243,7 +264,7 @@ impl Store {
         .bind(now_ns)
         .bind(site)
         .bind(switch)
-        .execute(&self.pool)
+        .execute(&self.writes)
         .await?;
         Ok(r.rows_affected() > 0)
     }
@@ -269,7 +290,7 @@ impl Store {
         if rows.is_empty() {
             return Ok(());
         }
-        let mut tx = WriteTx::begin(&self.pool).await?;
+        let mut tx = WriteTx::begin(&self.writes).await?;
         for chunk in rows.chunks(ROWS_PER_STATEMENT) {
             let mut q = QueryBuilder::new(
                 "INSERT OR IGNORE INTO telemetry (switch_id, bearer, t_ns, seq, terminal_voltage_v, current_a, \
@@ -324,7 +345,7 @@ impl Store {
         .bind(t.commanded_ns)
         .bind(&t.request_id)
         .bind(t.outcome.as_str())
-        .execute(&self.pool)
+        .execute(&self.writes)
         .await?;
         Ok(())
     }
@@ -370,7 +391,7 @@ impl Store {
             .bind(switch)
             .bind(t_ns)
             .bind(json)
-            .execute(&self.pool)
+            .execute(&self.writes)
             .await?;
         Ok(())
     }
@@ -438,7 +459,7 @@ impl Store {
     /// Retention: raw rows older than `raw_before_ns` become one-second means; means
     /// older than `mean_before_ns` are deleted. Returns raw rows removed.
     pub async fn apply_retention(&self, raw_before_ns: i64, mean_before_ns: i64) -> Result<u64, StoreError> {
-        let mut tx = WriteTx::begin(&self.pool).await?;
+        let mut tx = WriteTx::begin(&self.writes).await?;
         sqlx::query(
             "INSERT OR REPLACE INTO telemetry_1s SELECT switch_id, bearer, (t_ns / 1000000000) * 1000000000, COUNT(*), \
              AVG(terminal_voltage_v), AVG(current_a), MAX(ABS(current_a)), AVG(motor_speed_rad_s), AVG(cam_angle_rad), \
@@ -472,7 +493,7 @@ impl Store {
         causes: &[repoint_estimator::Cause],
         now_ns: i64,
     ) -> Result<Vec<Alarm>, StoreError> {
-        let mut tx = WriteTx::begin(&self.pool).await?;
+        let mut tx = WriteTx::begin(&self.writes).await?;
         sqlx::query("INSERT OR REPLACE INTO health_snapshots (site, switch, t_ns, json) VALUES (?, ?, ?, ?)")
             .bind(site)
             .bind(switch)
@@ -578,7 +599,7 @@ impl Store {
         .bind(id)
         .bind(site)
         .bind(switch)
-        .execute(&self.pool)
+        .execute(&self.writes)
         .await?;
         let row = sqlx::query(&format!("{ALARM_COLUMNS} WHERE id = ? AND site = ? AND switch = ?"))
             .bind(id)
@@ -622,7 +643,7 @@ impl Store {
             .bind(switch)
             .bind(t_ns)
             .bind(note)
-            .execute(&self.pool)
+            .execute(&self.writes)
             .await?;
         Ok(())
     }
