@@ -144,15 +144,25 @@ impl Drop for ServeProcess {
 
 /// A counter or gauge from `/metrics`, summed over its label sets (`name`
 /// may carry labels: `repoint_store_rows_lost_total{cause="disk_full"}`).
+/// Panics if the service does not answer: a silent 0 would pass `== 0` checks.
 pub async fn metric(addr: &str, name: &str) -> u64 {
-    let Ok(r) = reqwest::get(format!("http://{addr}/metrics")).await else {
-        return 0;
-    };
-    let Ok(text) = r.text().await else { return 0 };
+    let r = reqwest::get(format!("http://{addr}/metrics"))
+        .await
+        .unwrap_or_else(|e| panic!("GET /metrics: {e}"));
+    assert!(r.status().is_success(), "GET /metrics: {}", r.status());
+    let text = r.text().await.unwrap_or_else(|e| panic!("GET /metrics: {e}"));
     text.lines()
         .filter(|l| l.strip_prefix(name).is_some_and(|rest| rest.starts_with([' ', '{'])))
         .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
         .sum::<f64>() as u64
+}
+
+/// Throws sw-001 of site-1's twin has counted (None while it does not answer).
+pub async fn twin_throws(addr: &str) -> Option<u64> {
+    let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001"))
+        .await
+        .ok()?;
+    r.json::<serde_json::Value>().await.ok()?["status"]["throws"].as_u64()
 }
 
 /// The status `GET path` answers with (0 if it does not answer).

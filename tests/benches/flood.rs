@@ -208,6 +208,7 @@ struct Report {
     garbage_sent: u64,
     valid_samples: u64,
     valid_batches: u64,
+    accepted: u64,
     persisted: u64,
     classes: BTreeMap<&'static str, (u64, u64)>,
     rest_ok_ms: Vec<f64>,
@@ -231,10 +232,11 @@ impl Report {
             println!("    {class:<28} sent {sent:>9}  counted {counted:>9}");
         }
         println!(
-            "  valid    {} batches = {:.0} /s ({} bearer-samples), {} rows persisted",
+            "  valid    {} batches = {:.0} /s ({} bearer-samples), {} accepted, {} rows persisted",
             self.valid_batches,
             self.valid_batches as f64 / self.seconds,
             self.valid_samples,
+            self.accepted,
             self.persisted
         );
         let mut ms = self.rest_ok_ms.clone();
@@ -402,14 +404,17 @@ async fn run(switches: usize, seconds: f64) -> Report {
         v
     };
     let mut last = counted().await;
-    for _ in 0..50 {
+    let mut still = 0;
+    for _ in 0..100 {
         tokio::time::sleep(Duration::from_millis(200)).await;
         let now = counted().await;
-        if now == last {
+        still = if now == last { still + 1 } else { 0 };
+        last = now;
+        if still == 5 {
             break;
         }
-        last = now;
     }
+    let accepted = metric(&addr, "repoint_ingest_samples_total").await;
     // Classes sharing a counter are compared as one.
     let mut classes: BTreeMap<&'static str, (u64, u64)> = BTreeMap::new();
     for (i, c) in CLASSES.iter().enumerate() {
@@ -448,6 +453,7 @@ async fn run(switches: usize, seconds: f64) -> Report {
         garbage_sent: sent.iter().map(|s| s.load(Relaxed)).sum(),
         valid_samples: stats.samples,
         valid_batches: stats.batches,
+        accepted,
         persisted,
         classes: named,
         rest_ok_ms,

@@ -19,13 +19,6 @@ async fn committed_rows(path: &std::path::Path) -> i64 {
         .expect("counted")
 }
 
-async fn twin_throws(addr: &str) -> Option<u64> {
-    let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001"))
-        .await
-        .ok()?;
-    r.json::<serde_json::Value>().await.ok()?["status"]["throws"].as_u64()
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn kills_at_random_moments_lose_no_committed_row_and_twins_resume() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -107,4 +100,8 @@ async fn kills_at_random_moments_lose_no_committed_row_and_twins_resume() {
         .await
         .expect("checked");
     assert_eq!(check, "ok", "seed {seed}: after {kills} kills");
+    println!(
+        "{kills} SIGKILLs (seed {seed}): every committed row found after each, integrity ok, {} rows",
+        committed_rows(&db).await
+    );
 }

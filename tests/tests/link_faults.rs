@@ -61,6 +61,10 @@ async fn a_publisher_restarted_at_once_loses_none_of_its_new_samples() {
     let dup = metric(&addr, "repoint_twin_samples_total{outcome=\"duplicate\"}").await;
     svc.stop().await.expect("clean stop");
     let stored = rows_since(&path, restarted_ns).await as u64;
+    println!(
+        "publisher restart: {} published after, {stored} stored, {dup} duplicates",
+        second.samples
+    );
     assert_eq!(
         stored, second.samples,
         "every sample of the restarted publisher stored ({dup} counted duplicate)"
@@ -153,14 +157,34 @@ async fn a_flapping_link_loses_only_what_it_was_down_for_counted_and_the_twin_re
     }
     let _ = stop.send(());
     let published = publisher.await.expect("publisher joined").samples;
-    tokio::time::sleep(Duration::from_secs(3)).await;
-    let accepted = samples().await;
-    let missing = metric(&addr, "repoint_twin_samples_missing_total").await;
-    assert!(missing > 0, "what the flaps lost is counted as missing");
-    assert_eq!(
-        accepted + missing,
-        published,
-        "every published sample accepted or counted missing ({accepted} + {missing})"
+    // Settled: nothing moves over a second.
+    let counts = || async {
+        (
+            samples().await,
+            metric(&addr, "repoint_twin_samples_missing_total").await,
+            metric(&addr, "repoint_twin_samples_total{outcome=\"late\"}").await,
+        )
+    };
+    let mut last = counts().await;
+    for _ in 0..20 {
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        let now = counts().await;
+        if now == last {
+            break;
+        }
+        last = now;
+    }
+    let (accepted, missing, late) = last;
+    let lost = published - accepted;
+    println!(
+        "3 flaps of 1.5 s: {published} published = {accepted} accepted + {lost} lost; {missing} counted missing, {late} late"
+    );
+    assert!(lost > 0, "the flaps lost nothing: the relay did not cut");
+    // Every lost sample is a missing instant; a missing instant is a lost sample
+    // or one that came after its instant was stepped (stored late).
+    assert!(
+        lost <= missing && missing <= lost + late,
+        "lost {lost}, missing {missing}, late {late}"
     );
     let health = get_json(&addr, "/api/v1/switches/site-1/sw-001/health").await;
     let causes = health["causes"].as_array().cloned().unwrap_or_default();

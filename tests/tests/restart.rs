@@ -20,13 +20,6 @@ async fn throws(addr: &str) -> usize {
     }
 }
 
-async fn twin_throws(addr: &str) -> Option<u64> {
-    let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001"))
-        .await
-        .ok()?;
-    r.json::<serde_json::Value>().await.ok()?["status"]["throws"].as_u64()
-}
-
 async fn rows(addr: &str) -> i64 {
     let url = format!(
         "http://{addr}/api/v1/switches/site-1/sw-001/history?quantity=current_a&bearer=1&from_ns=0&to_ns=4000000000000000000&points=1"

@@ -125,6 +125,7 @@ async fn a_full_disk_is_said_counted_and_recovered_from_when_room_returns() {
     );
     svc.stop().await.expect("clean stop");
     let stored = stored_rows(&path).await as u64;
+    println!("disk full: {accepted} accepted = {stored} stored + {deleted} deleted to make room + {lost} counted lost");
     assert!(stored > 0, "nothing written after recovery");
     assert_eq!(
         stored + deleted + lost,

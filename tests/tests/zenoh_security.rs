@@ -1,9 +1,10 @@
 //! Strangers kept out of the Zenoh network: the shipped router configuration
 //! (`deploy/zenoh-router.json5`: TLS with mutual authentication, access control by
 //! certificate name) run on loopback with certificates made here. A logger of
-//! the site is heard and an operator's command reaches its switch; a session with
-//! a certificate of the same CA but another name gets neither telemetry nor
-//! commands through, and one with a certificate of another CA gets no link at all.
+//! the site is heard and an operator's command throws its switch (the emulated
+//! controller hearing it as it does in the field); a session with a certificate
+//! of the same CA but another name gets neither telemetry nor commands through,
+//! and one with a certificate of another CA gets no link at all.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -94,16 +95,6 @@ fn publish(bus: BusConfig, secs: u64) -> tokio::task::JoinHandle<()> {
     })
 }
 
-async fn heard(
-    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
-) -> Vec<String> {
-    let mut out = Vec::new();
-    while let Ok(Some(s)) = sub.try_recv() {
-        out.push(String::from_utf8_lossy(&s.payload().to_bytes()).into_owned());
-    }
-    out
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn only_authorised_nodes_are_heard_through_the_shipped_router() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -140,63 +131,82 @@ async fn only_authorised_nodes_are_heard_through_the_shipped_router() {
     );
     assert_eq!(metric(&addr, "repoint_ingest_rejects_total").await, 0);
 
-    // The site's logger is heard.
+    // The site's logger (the switch's controller too) is heard: its first throw,
+    // at half a second, is summarised by the twin; it throws again only when told.
     let logger = client(port, &ca_path, issue(d, &site_ca, "logger.site-1"));
-    let run = publish(logger.clone(), 3);
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let controller = tokio::spawn(async move {
+        let fleet = FleetConfig {
+            switches: 1,
+            throw_interval_s: 100_000.0,
+            ..FleetConfig::default()
+        };
+        let stop = async move {
+            let _ = stopped.await;
+        };
+        repoint_emulator::run_online(
+            &fleet,
+            &Scenario::default(),
+            &logger,
+            Some(Duration::from_secs(60)),
+            stop,
+        )
+        .await
+        .expect("controller runs")
+    });
     assert!(
-        eventually(Duration::from_secs(10), || async {
-            metric(&addr, "repoint_ingest_samples_total").await > 1000
+        eventually(Duration::from_secs(15), || async {
+            twin_throws(&addr).await == Some(1)
         })
         .await,
-        "the logger's telemetry did not arrive"
+        "the logger's telemetry did not arrive (no throw summarised)"
     );
-    run.await.expect("logger ran");
+    assert!(metric(&addr, "repoint_ingest_samples_total").await > 1000);
 
-    // Commands: the switch's controller (a logger of the site) listens; the
-    // intruder's commands never reach it, the operator's do.
-    let controller = repoint_bus::open(&logger).await.expect("controller");
-    let commands = controller
-        .declare_subscriber("repoint/site-1/sw-001/command")
-        .await
-        .expect("subscribes");
+    // Commands: the intruder's never reach the switch, the operator's does.
+    let command = |id: &str| {
+        serde_json::to_vec(&repoint_api::CommandMessage {
+            version: repoint_api::VERSION,
+            request_id: id.into(),
+            throw_to: repoint_api::Position::Normal, // back: the first throw went to reverse
+        })
+        .expect("command encodes")
+    };
+    let key = repoint_api::keys::command("site-1", "sw-001");
     let intruder = repoint_bus::open(&intruder)
         .await
-        .expect("intruder connects (TLS is valid)");
-    let operator = repoint_bus::open(&client(port, &ca_path, issue(d, &site_ca, "operator")))
-        .await
-        .expect("operator");
-    let mut got = Vec::new();
-    for _ in 0..50 {
+        .expect("intruder connects (its TLS is valid)");
+    for k in 0..20 {
         intruder
-            .put("repoint/site-1/sw-001/command", "intruder")
-            .await
-            .expect("put");
-        operator
-            .put("repoint/site-1/sw-001/command", "operator")
+            .put(&key, command(&format!("intruder-{k}")))
             .await
             .expect("put");
         tokio::time::sleep(Duration::from_millis(100)).await;
-        got.extend(heard(&commands).await);
-        if got.len() >= 5 {
-            break;
-        }
     }
-    for _ in 0..10 {
-        intruder
-            .put("repoint/site-1/sw-001/command", "intruder")
-            .await
-            .expect("put");
-    }
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    got.extend(heard(&commands).await);
-    assert!(
-        got.iter().any(|c| c == "operator"),
-        "the operator's command never arrived"
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    assert_eq!(
+        twin_throws(&addr).await,
+        Some(1),
+        "an intruder's command threw the switch"
     );
+    let operator = repoint_bus::open(&client(port, &ca_path, issue(d, &site_ca, "operator")))
+        .await
+        .expect("operator");
+    operator.put(&key, command("operator-1")).await.expect("put");
     assert!(
-        got.iter().all(|c| c == "operator"),
-        "an intruder's command arrived: {got:?}"
+        eventually(Duration::from_secs(15), || async {
+            twin_throws(&addr).await == Some(2)
+        })
+        .await,
+        "the operator's command did not throw the switch"
     );
-    drop((intruder, operator, controller));
+    let _ = stop.send(());
+    let stats = controller.await.expect("controller joined");
+    assert_eq!(
+        (stats.commands, stats.rejected_commands),
+        (1, 0),
+        "only the operator's command arrived"
+    );
+    drop((intruder, operator));
     svc.stop().await.expect("clean stop");
 }

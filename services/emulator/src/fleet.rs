@@ -214,11 +214,18 @@ pub async fn run_online(
                 .map_err(|e| EmulatorError::Bus(e.to_string()))?,
         );
     }
-    let commands = session
-        .declare_subscriber("repoint/*/*/command")
-        .with(zenoh::handlers::FifoChannel::new(256))
-        .await
-        .map_err(|e| EmulatorError::Bus(e.to_string()))?;
+    // Each switch hears its own command key, as a controller does (and as the
+    // site router's access control allows: no wildcard over sites).
+    let mut commands = Vec::with_capacity(fleet.len());
+    for sw in &fleet {
+        commands.push(
+            session
+                .declare_subscriber(keys::command(&sw.site, &sw.id))
+                .with(zenoh::handlers::FifoChannel::new(64))
+                .await
+                .map_err(|e| EmulatorError::Bus(e.to_string()))?,
+        );
+    }
     let period = Duration::from_secs_f64(cfg.batch_samples as f64 / cfg.rate_hz);
     let mut tick = tokio::time::interval(period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
@@ -238,8 +245,10 @@ pub async fn run_online(
         if duration.is_some_and(|d| began.elapsed() >= d) {
             break;
         }
-        while let Ok(Some(sample)) = commands.try_recv() {
-            handle_command(&mut fleet, &sample, &mut stats);
+        for sub in &commands {
+            while let Ok(Some(sample)) = sub.try_recv() {
+                handle_command(&mut fleet, &sample, &mut stats);
+            }
         }
         for (i, sw) in fleet.iter_mut().enumerate() {
             for _ in 0..cfg.batch_samples {
@@ -256,7 +265,7 @@ pub async fn run_online(
             }
             for ev in &out.events {
                 stats.events += 1;
-                let payload = serde_json::to_vec(ev).unwrap_or_default();
+                let payload = serde_json::to_vec(ev).map_err(|e| EmulatorError::Bus(format!("event: {e}")))?;
                 event_pubs[i]
                     .put(payload)
                     .await

@@ -985,6 +985,11 @@ pub fn router(state: Arc<AppState>) -> Router {
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY_BYTES))
         .layer(tower_http::limit::RequestBodyLimitLayer::new(MAX_BODY_BYTES))
         .layer(middleware::from_fn(uri_limit))
+        // A handler that panics is a bug: answered 500 (a problem, below), logged.
+        .layer(tower_http::catch_panic::CatchPanicLayer::custom(|_| {
+            tracing::error!("a REST handler panicked");
+            StatusCode::INTERNAL_SERVER_ERROR.into_response()
+        }))
         .layer(middleware::map_response(as_problem))
         .layer(middleware::from_fn_with_state(state.clone(), timing))
         .with_state(state)

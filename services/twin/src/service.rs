@@ -279,18 +279,38 @@ impl Service {
         Ok(tx.send(TwinMsg::Maintenance).await.is_ok())
     }
 
-    /// Checkpoint every twin and flush the store: for shutdown.
+    /// Checkpoint every twin and flush the store: for shutdown. The twins
+    /// checkpoint at once, all together, under one deadline (a failing store
+    /// keeps each waiting for its flush).
     pub async fn flush(&self) {
         let handles: Vec<mpsc::Sender<TwinMsg>> = self.registry.read().await.values().map(|h| h.tx.clone()).collect();
+        let mut waiting = Vec::new();
         for tx in handles {
             let (done, rx) = oneshot::channel();
-            if tx.send(TwinMsg::Checkpoint(done)).await.is_ok() {
-                let _ = tokio::time::timeout(Duration::from_secs(5), rx).await;
+            if tx.try_send(TwinMsg::Checkpoint(done)).is_ok() {
+                waiting.push(rx);
+            } else {
+                // A full queue: wait for room (still under the deadline below).
+                let (done, rx) = oneshot::channel();
+                if tokio::time::timeout(SHUTDOWN_DEADLINE, tx.send(TwinMsg::Checkpoint(done)))
+                    .await
+                    .is_ok_and(|r| r.is_ok())
+                {
+                    waiting.push(rx);
+                }
             }
         }
-        let (done, rx) = oneshot::channel();
-        if self.store_tx.send(StoreMsg::Flush(done)).await.is_ok() {
-            let _ = tokio::time::timeout(Duration::from_secs(10), rx).await;
+        let all = async {
+            for rx in waiting {
+                let _ = rx.await;
+            }
+            let (done, rx) = oneshot::channel();
+            if self.store_tx.send(StoreMsg::Flush(done)).await.is_ok() {
+                let _ = rx.await;
+            }
+        };
+        if tokio::time::timeout(SHUTDOWN_DEADLINE, all).await.is_err() {
+            tracing::error!("shutdown: twins or store not flushed within {SHUTDOWN_DEADLINE:?}");
         }
     }
 
@@ -308,6 +328,9 @@ impl Service {
         }
     }
 }
+
+/// How long shutdown waits for every twin's checkpoint and the store's flush.
+const SHUTDOWN_DEADLINE: Duration = Duration::from_secs(15);
 
 /// Alarm changes held for slow listeners before the oldest are dropped.
 const ALARM_EVENTS: usize = 1024;

@@ -89,9 +89,13 @@ struct WriteTx {
 
 impl WriteTx {
     async fn begin(pool: &SqlitePool) -> Result<Self, StoreError> {
-        let mut conn = pool.acquire().await?;
-        sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
-        Ok(Self { conn, open: true })
+        // Guarded before BEGIN: a caller cancelled mid-BEGIN closes the connection.
+        let mut tx = Self {
+            conn: pool.acquire().await?,
+            open: true,
+        };
+        sqlx::query("BEGIN IMMEDIATE").execute(&mut *tx.conn).await?;
+        Ok(tx)
     }
 
     async fn commit(mut self) -> Result<(), StoreError> {
@@ -162,6 +166,8 @@ pub struct Store {
     pub pool: SqlitePool,
     /// Writes: the store writer, registrations, acknowledgements.
     pub writes: SqlitePool,
+    /// The size cap, pages (from `database_max_mib`).
+    max_pages: Option<u64>,
 }
 
 const COLUMNS: usize = 17;
@@ -184,9 +190,10 @@ impl Store {
             .clone()
             .pragma("cache_size", "-65536")
             .pragma("wal_autocheckpoint", "16384");
-        if let Some(mib) = max_mib {
-            // Pages of 4096 bytes, SQLite's default (page_size is not changed here).
-            write_opts = write_opts.pragma("max_page_count", (mib * 256).to_string());
+        // Pages of 4096 bytes, SQLite's default (page_size is not changed here).
+        let max_pages = max_mib.map(|mib| mib.saturating_mul(256));
+        if let Some(pages) = max_pages {
+            write_opts = write_opts.pragma("max_page_count", pages.to_string());
         }
         let failed = |e: sqlx::Error| StoreError::Open {
             path: path.display().to_string(),
@@ -204,7 +211,11 @@ impl Store {
             .connect_with(base.read_only(true).pragma("cache_size", "-8192"))
             .await
             .map_err(failed)?;
-        Ok(Self { pool, writes })
+        Ok(Self {
+            pool,
+            writes,
+            max_pages,
+        })
     }
 
     /// Close both pools (every write is committed by then).
@@ -457,28 +468,53 @@ impl Store {
     }
 
     /// Retention: raw rows older than `raw_before_ns` become one-second means; means
-    /// older than `mean_before_ns` are deleted. Returns raw rows removed.
+    /// older than `mean_before_ns` are deleted. Returns raw rows removed. One
+    /// transaction per switch (along its key, short enough never to hold the
+    /// writer past its busy timeout), and past the size cap: the means it adds
+    /// must fit even when the cap is reached, so the rows they replace can go.
     pub async fn apply_retention(&self, raw_before_ns: i64, mean_before_ns: i64) -> Result<u64, StoreError> {
-        let mut tx = WriteTx::begin(&self.writes).await?;
-        sqlx::query(
-            "INSERT OR REPLACE INTO telemetry_1s SELECT switch_id, bearer, (t_ns / 1000000000) * 1000000000, COUNT(*), \
-             AVG(terminal_voltage_v), AVG(current_a), MAX(ABS(current_a)), AVG(motor_speed_rad_s), AVG(cam_angle_rad), \
-             AVG(motor_temperature_c), AVG(gearhead_temperature_c), AVG(supply_voltage_v), AVG(model_current_a), \
-             AVG(model_cam_torque_nm) FROM telemetry WHERE t_ns < ? GROUP BY switch_id, bearer, t_ns / 1000000000",
-        )
-        .bind(raw_before_ns)
-        .execute(&mut *tx)
-        .await?;
-        let removed = sqlx::query("DELETE FROM telemetry WHERE t_ns < ?")
+        let ids: Vec<i64> = sqlx::query_scalar("SELECT id FROM switch_ids")
+            .fetch_all(&self.pool)
+            .await?;
+        let mut removed = 0;
+        for id in ids {
+            let mut tx = WriteTx::begin(&self.writes).await?;
+            if self.max_pages.is_some() {
+                sqlx::query("PRAGMA max_page_count = 4294967294")
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            sqlx::query("DELETE FROM telemetry_1s WHERE switch_id = ? AND t_ns < ?")
+                .bind(id)
+                .bind(mean_before_ns)
+                .execute(&mut *tx)
+                .await?;
+            sqlx::query(
+                "INSERT OR REPLACE INTO telemetry_1s SELECT switch_id, bearer, (t_ns / 1000000000) * 1000000000, COUNT(*), \
+                 AVG(terminal_voltage_v), AVG(current_a), MAX(ABS(current_a)), AVG(motor_speed_rad_s), AVG(cam_angle_rad), \
+                 AVG(motor_temperature_c), AVG(gearhead_temperature_c), AVG(supply_voltage_v), AVG(model_current_a), \
+                 AVG(model_cam_torque_nm) FROM telemetry WHERE switch_id = ? AND t_ns < ? \
+                 GROUP BY switch_id, bearer, t_ns / 1000000000",
+            )
+            .bind(id)
             .bind(raw_before_ns)
             .execute(&mut *tx)
-            .await?
-            .rows_affected();
-        sqlx::query("DELETE FROM telemetry_1s WHERE t_ns < ?")
-            .bind(mean_before_ns)
-            .execute(&mut *tx)
             .await?;
-        tx.commit().await?;
+            removed += sqlx::query("DELETE FROM telemetry WHERE switch_id = ? AND t_ns < ?")
+                .bind(id)
+                .bind(raw_before_ns)
+                .execute(&mut *tx)
+                .await?
+                .rows_affected();
+            if let Some(pages) = self.max_pages {
+                // Back under the cap on this connection; if that fails the
+                // connection must not serve uncapped: it is closed.
+                sqlx::query(&format!("PRAGMA max_page_count = {pages}"))
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            tx.commit().await?;
+        }
         Ok(removed)
     }
 

@@ -138,16 +138,7 @@ impl Backlog {
             StoreMsg::Throw(_) | StoreMsg::Health { .. } => {
                 self.records += 1;
                 self.items.push_back(msg);
-                if self.records > BACKLOG_RECORDS
-                    && let Some(i) = self
-                        .items
-                        .iter()
-                        .position(|m| matches!(m, StoreMsg::Throw(_) | StoreMsg::Health { .. }))
-                    && let Some(m) = self.items.remove(i)
-                {
-                    self.records -= 1;
-                    lost(&m, 1);
-                }
+                self.trim(&mut lost);
             }
             StoreMsg::Flush(_) => self.items.push_back(msg),
         }
@@ -165,13 +156,48 @@ impl Backlog {
         Some(m)
     }
 
-    /// Put back a write that failed, to be tried first again.
-    fn unpop(&mut self, m: StoreMsg) {
+    /// Put back a write that failed, to be tried first again (what arrived
+    /// meanwhile may push the oldest out).
+    fn unpop(&mut self, m: StoreMsg, mut lost: impl FnMut(&StoreMsg, usize)) {
         self.rows += m.rows();
         if matches!(m, StoreMsg::Throw(_) | StoreMsg::Health { .. }) {
             self.records += 1;
         }
         self.items.push_front(m);
+        self.trim(&mut lost);
+    }
+
+    /// Over a bound, the oldest go: rows beyond `backlog_rows`, throws and health
+    /// snapshots beyond `BACKLOG_RECORDS`.
+    fn trim(&mut self, lost: &mut impl FnMut(&StoreMsg, usize)) {
+        while self.rows > self.cfg.backlog_rows {
+            let Some(i) = self.items.iter().position(|m| m.rows() > 0) else {
+                break;
+            };
+            let StoreMsg::Rows(oldest) = &mut self.items[i] else {
+                break;
+            };
+            let n = oldest.len().min(self.rows - self.cfg.backlog_rows);
+            let gone: Vec<TelemetryRow> = oldest.drain(..n).collect();
+            self.rows -= n;
+            lost(&StoreMsg::Rows(gone), n);
+            if oldest.is_empty() {
+                self.items.remove(i);
+            }
+        }
+        while self.records > BACKLOG_RECORDS {
+            let Some(i) = self
+                .items
+                .iter()
+                .position(|m| matches!(m, StoreMsg::Throw(_) | StoreMsg::Health { .. }))
+            else {
+                break;
+            };
+            if let Some(m) = self.items.remove(i) {
+                self.records -= 1;
+                lost(&m, 1);
+            }
+        }
     }
 
     fn forget(&mut self, m: &StoreMsg) {
@@ -220,7 +246,8 @@ pub async fn run(
 ) {
     let health = &metrics.store;
     let mut backlog = Backlog::new(cfg);
-    let mut attempt: Option<Attempt> = None;
+    // The write in flight, with what it carries (counted lost if its task dies).
+    let mut attempt: Option<(Attempt, &'static str, usize)> = None;
     let mut backoff = BACKOFF_FIRST;
     let mut retry_at = Instant::now();
     let mut last_commit = Instant::now();
@@ -235,11 +262,12 @@ pub async fn run(
                     let _ = done.send(());
                     continue;
                 }
-                attempt = Some(tokio::spawn(write(store.clone(), m)));
+                let (table, n) = (m.table(), m.rows().max(1));
+                attempt = Some((tokio::spawn(write(store.clone(), m)), table, n));
                 break;
             }
         }
-        health.backlog_rows.store((backlog.rows) as u64, Relaxed);
+        health.backlog_rows.store(backlog.rows as u64, Relaxed);
         if let Some(t) = closed_at
             && attempt.is_none()
         {
@@ -247,54 +275,63 @@ pub async fn run(
                 return;
             }
             if t.elapsed() >= SHUTDOWN_GRACE {
+                let mut gone = 0;
                 while let Some(m) = backlog.pop(true) {
                     match m {
                         StoreMsg::Flush(done) => {
                             let _ = done.send(());
                         }
-                        m => lost(&m, m.rows().max(1)),
+                        m => {
+                            gone += m.rows();
+                            lost(&m, m.rows().max(1));
+                        }
                     }
                 }
-                tracing::error!("store: shutting down with writes the database refused; counted lost");
+                tracing::error!("store: shut down with the database refusing writes; {gone} rows counted lost");
                 return;
             }
         }
-        let wake = if attempt.is_some() {
-            now + BACKOFF_MAX
-        } else if health.fault().is_some() {
-            retry_at
-        } else {
-            last_commit + cfg.flush_every
+        // Nothing to wait for but messages, unless a retry or a part-filled
+        // batch is due later (both in the future here: else it was popped above).
+        let wake = match (&attempt, backlog.is_empty()) {
+            (None, false) if now < retry_at => Some(retry_at),
+            (None, false) => Some(last_commit + cfg.flush_every),
+            _ => None,
         };
         tokio::select! {
             msg = rx.recv(), if closed_at.is_none() => match msg {
                 Some(m) => backlog.push(m, lost),
                 None => closed_at = Some(Instant::now()),
             },
-            done = async { attempt.as_mut().expect("guarded").await }, if attempt.is_some() => {
-                attempt = None;
+            done = async { (&mut attempt.as_mut().expect("guarded").0).await }, if attempt.is_some() => {
+                let Some((_, table, n)) = attempt.take() else { continue };
                 let (msg, result) = match done {
                     Ok(r) => r,
                     Err(e) => {
-                        tracing::error!("store: a write task failed: {e}");
+                        tracing::error!("store: a write task failed ({e}); its {n} {table} rows counted lost");
+                        health.lose(table, WriteFault::Rejected, n);
                         continue;
                     }
                 };
                 match result {
                     Ok(changes) => {
+                        let rows = matches!(msg, StoreMsg::Rows(_));
                         if let StoreMsg::Rows(r) = &msg {
                             metrics.rows_written.fetch_add(r.len() as u64, Relaxed);
                             last_commit = Instant::now();
                         }
-                        for a in changes {
-                            if let StoreMsg::Health { site, switch, t_ns, .. } = &msg {
+                        if let StoreMsg::Health { site, switch, t_ns, .. } = &msg {
+                            for a in changes {
                                 let _ = alarm_events.send(crate::service::alarm_message(site, switch, *t_ns, a));
                             }
                         }
-                        if health.recovered() {
+                        // A small record may fit where rows do not (a full disk's
+                        // last free page): only rows written, or nothing but
+                        // records waiting, mean the store writes again.
+                        if (rows || backlog.rows == 0) && health.recovered() {
                             tracing::info!("store: writing again");
+                            backoff = BACKOFF_FIRST;
                         }
-                        backoff = BACKOFF_FIRST;
                     }
                     Err(e) => {
                         metrics.store_errors.fetch_add(1, Relaxed);
@@ -304,7 +341,7 @@ pub async fn run(
                                 tracing::error!("store: cannot write ({e}); keeping up to {} rows and retrying", cfg.backlog_rows);
                             }
                             health.retries.fetch_add(1, Relaxed);
-                            backlog.unpop(msg);
+                            backlog.unpop(msg, lost);
                             retry_at = Instant::now() + backoff;
                             backoff = (backoff * 2).min(BACKOFF_MAX);
                         } else {
@@ -314,7 +351,7 @@ pub async fn run(
                     }
                 }
             },
-            _ = tokio::time::sleep_until(wake) => {}
+            _ = async { tokio::time::sleep_until(wake.expect("guarded")).await }, if wake.is_some() => {}
         }
     }
 }
@@ -407,7 +444,7 @@ mod tests {
         b.push(StoreMsg::Rows(rows(50, 100)), |_, _| {});
         let first = b.pop(false).expect("a full batch is ready");
         assert_eq!(b.rows, 50);
-        b.unpop(first);
+        b.unpop(first, |_, _| panic!("nothing lost"));
         assert_eq!(b.rows, 150);
         let again = b.pop(false).expect("ready");
         let StoreMsg::Rows(r) = again else { panic!("rows") };

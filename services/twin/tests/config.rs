@@ -25,3 +25,27 @@ fn a_bad_sequencer_setting_is_named() {
     let e = repoint_twin::ServiceConfig::from_toml("[sequencer]\nreorder_window_s = -1.0\n").expect_err("refused");
     assert!(e.to_string().contains("sequencer.reorder_window_s"), "{e}");
 }
+
+#[test]
+fn tokens_have_roles_and_never_show_in_a_debug_print() {
+    use repoint_twin::config::Role;
+    let text = r#"
+auth_tokens = ["admin-token-0123456789", { token = "reader-token-0123456789", role = "read" }]
+read_needs_token = true
+"#;
+    let cfg = repoint_twin::ServiceConfig::from_toml(text).expect("valid");
+    let roles: Vec<Role> = cfg.auth_tokens.iter().map(|t| t.role()).collect();
+    assert_eq!(roles, [Role::Admin, Role::Read]);
+    let shown = format!("{cfg:?}");
+    assert!(
+        !shown.contains("admin-token") && !shown.contains("reader-token"),
+        "{shown}"
+    );
+    let e = repoint_twin::ServiceConfig::from_toml(r#"auth_tokens = [{ token = "short", role = "read" }]"#)
+        .expect_err("refused");
+    assert!(e.to_string().contains("auth_tokens[0]"), "{e}");
+    let e =
+        repoint_twin::ServiceConfig::from_toml(r#"auth_tokens = [{ token = "x-0123456789abcdef", role = "root" }]"#)
+            .expect_err("refused");
+    assert!(e.to_string().contains("auth_tokens"), "{e}");
+}
