@@ -339,6 +339,8 @@ async fn run(switches: usize, seconds: f64) -> Report {
                     sent[i].fetch_add(1, Relaxed);
                 }
             }
+            // What is still queued goes out before the session closes.
+            tokio::time::sleep(Duration::from_millis(500)).await;
             let _ = session.close().await;
         })
     };

@@ -434,7 +434,7 @@ impl Store {
         // Callers validate the range; saturate rather than overflow all the same.
         let bucket = (to_ns.saturating_sub(from_ns) / points.max(1)).max(1);
         let sql = format!(
-            "SELECT b, SUM(v * n) / SUM(n), SUM(n) FROM ( \
+            "SELECT b, SUM(v * n) / SUM(IIF(v IS NULL, 0, n)), SUM(IIF(v IS NULL, 0, n)) FROM ( \
                SELECT (t_ns - ?1) / ?2 AS b, {column} AS v, 1 AS n FROM telemetry \
                  WHERE switch_id = {key} AND bearer = ?5 AND t_ns >= ?1 AND t_ns < ?6 \
                UNION ALL \
@@ -469,52 +469,75 @@ impl Store {
 
     /// Retention: raw rows older than `raw_before_ns` become one-second means; means
     /// older than `mean_before_ns` are deleted. Returns raw rows removed. One
-    /// transaction per switch (along its key, short enough never to hold the
-    /// writer past its busy timeout), and past the size cap: the means it adds
-    /// must fit even when the cap is reached, so the rows they replace can go.
+    /// short transaction per switch and bearer, each a range of the tables' key
+    /// (switch, bearer, time), and only where a read finds something to do: the
+    /// writer is never held past its busy timeout. The means added may go past
+    /// the size cap, so that the rows they replace can go when the cap is reached.
     pub async fn apply_retention(&self, raw_before_ns: i64, mean_before_ns: i64) -> Result<u64, StoreError> {
         let ids: Vec<i64> = sqlx::query_scalar("SELECT id FROM switch_ids")
             .fetch_all(&self.pool)
             .await?;
         let mut removed = 0;
         for id in ids {
-            let mut tx = WriteTx::begin(&self.writes).await?;
-            if self.max_pages.is_some() {
-                sqlx::query("PRAGMA max_page_count = 4294967294")
-                    .execute(&mut *tx)
-                    .await?;
-            }
-            sqlx::query("DELETE FROM telemetry_1s WHERE switch_id = ? AND t_ns < ?")
+            for bearer in 1..=i64::from(repoint_api::keys::MAX_BEARERS) {
+                let due: Option<i64> = sqlx::query_scalar(
+                    "SELECT 1 WHERE EXISTS (SELECT 1 FROM telemetry WHERE switch_id = ?1 AND bearer = ?2 AND t_ns < ?3) \
+                     OR EXISTS (SELECT 1 FROM telemetry_1s WHERE switch_id = ?1 AND bearer = ?2 AND t_ns < ?4)",
+                )
                 .bind(id)
+                .bind(bearer)
+                .bind(raw_before_ns)
                 .bind(mean_before_ns)
+                .fetch_optional(&self.pool)
+                .await?;
+                if due.is_some() {
+                    removed += self.retain(id, bearer, raw_before_ns, mean_before_ns).await?;
+                }
+            }
+        }
+        Ok(removed)
+    }
+
+    async fn retain(&self, id: i64, bearer: i64, raw_before_ns: i64, mean_before_ns: i64) -> Result<u64, StoreError> {
+        let mut tx = WriteTx::begin(&self.writes).await?;
+        if self.max_pages.is_some() {
+            sqlx::query("PRAGMA max_page_count = 4294967294")
                 .execute(&mut *tx)
                 .await?;
-            sqlx::query(
-                "INSERT OR REPLACE INTO telemetry_1s SELECT switch_id, bearer, (t_ns / 1000000000) * 1000000000, COUNT(*), \
-                 AVG(terminal_voltage_v), AVG(current_a), MAX(ABS(current_a)), AVG(motor_speed_rad_s), AVG(cam_angle_rad), \
-                 AVG(motor_temperature_c), AVG(gearhead_temperature_c), AVG(supply_voltage_v), AVG(model_current_a), \
-                 AVG(model_cam_torque_nm) FROM telemetry WHERE switch_id = ? AND t_ns < ? \
-                 GROUP BY switch_id, bearer, t_ns / 1000000000",
-            )
+        }
+        sqlx::query("DELETE FROM telemetry_1s WHERE switch_id = ? AND bearer = ? AND t_ns < ?")
             .bind(id)
-            .bind(raw_before_ns)
+            .bind(bearer)
+            .bind(mean_before_ns)
             .execute(&mut *tx)
             .await?;
-            removed += sqlx::query("DELETE FROM telemetry WHERE switch_id = ? AND t_ns < ?")
-                .bind(id)
-                .bind(raw_before_ns)
+        sqlx::query(
+            "INSERT OR REPLACE INTO telemetry_1s SELECT switch_id, bearer, (t_ns / 1000000000) * 1000000000, COUNT(*), \
+             AVG(terminal_voltage_v), AVG(current_a), MAX(ABS(current_a)), AVG(motor_speed_rad_s), AVG(cam_angle_rad), \
+             AVG(motor_temperature_c), AVG(gearhead_temperature_c), AVG(supply_voltage_v), AVG(model_current_a), \
+             AVG(model_cam_torque_nm) FROM telemetry WHERE switch_id = ? AND bearer = ? AND t_ns < ? \
+             GROUP BY switch_id, bearer, t_ns / 1000000000",
+        )
+        .bind(id)
+        .bind(bearer)
+        .bind(raw_before_ns)
+        .execute(&mut *tx)
+        .await?;
+        let removed = sqlx::query("DELETE FROM telemetry WHERE switch_id = ? AND bearer = ? AND t_ns < ?")
+            .bind(id)
+            .bind(bearer)
+            .bind(raw_before_ns)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+        if let Some(pages) = self.max_pages {
+            // Back under the cap on this connection; if that fails the
+            // connection must not serve uncapped: it is closed.
+            sqlx::query(&format!("PRAGMA max_page_count = {pages}"))
                 .execute(&mut *tx)
-                .await?
-                .rows_affected();
-            if let Some(pages) = self.max_pages {
-                // Back under the cap on this connection; if that fails the
-                // connection must not serve uncapped: it is closed.
-                sqlx::query(&format!("PRAGMA max_page_count = {pages}"))
-                    .execute(&mut *tx)
-                    .await?;
-            }
-            tx.commit().await?;
+                .await?;
         }
+        tx.commit().await?;
         Ok(removed)
     }
 
