@@ -65,15 +65,15 @@ proptest! {
                 ),
             }
         }
-        if let Ok(Query(t)) = Query::<ThrowsQuery>::try_from_uri(&u) {
-            if let Ok(l) = limit_of(t.limit, 50, 1000) {
-                prop_assert!((1..=1000).contains(&l));
-            }
+        if let Ok(Query(t)) = Query::<ThrowsQuery>::try_from_uri(&u)
+            && let Ok(l) = limit_of(t.limit, 50, 1000)
+        {
+            prop_assert!((1..=1000).contains(&l));
         }
-        if let Ok(Query(a)) = Query::<AlarmsQuery>::try_from_uri(&u) {
-            if let Ok(l) = limit_of(a.limit, 200, 1000) {
-                prop_assert!((1..=1000).contains(&l));
-            }
+        if let Ok(Query(a)) = Query::<AlarmsQuery>::try_from_uri(&u)
+            && let Ok(l) = limit_of(a.limit, 200, 1000)
+        {
+            prop_assert!((1..=1000).contains(&l));
         }
     }
 
