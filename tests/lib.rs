@@ -157,6 +157,61 @@ pub async fn metric(addr: &str, name: &str) -> u64 {
         .sum::<f64>() as u64
 }
 
+/// An emulated fleet of `switches` (site-1, sw-001...) publishing in real time
+/// on `bus` for at most `limit`, or until `stop`.
+pub struct Fleet {
+    pub task: tokio::task::JoinHandle<repoint_emulator::fleet::RunStats>,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+}
+
+pub fn fleet(bus: repoint_bus::BusConfig, switches: usize, throw_interval_s: f64, limit: Duration) -> Fleet {
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        let fleet = repoint_emulator::fleet::FleetConfig {
+            switches,
+            throw_interval_s,
+            ..Default::default()
+        };
+        let stop = async move {
+            if stopped.await.is_err() {
+                std::future::pending::<()>().await; // dropped: run to the limit
+            }
+        };
+        repoint_emulator::run_online(&fleet, &repoint_emulator::Scenario::default(), &bus, Some(limit), stop)
+            .await
+            .expect("emulated fleet runs")
+    });
+    Fleet { task, stop: Some(stop) }
+}
+
+impl Fleet {
+    /// Stop publishing and say what was published.
+    pub async fn stop(mut self) -> repoint_emulator::fleet::RunStats {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        (&mut self.task).await.expect("fleet joined")
+    }
+
+    /// Run to the limit and say what was published.
+    pub async fn finish(mut self) -> repoint_emulator::fleet::RunStats {
+        (&mut self.task).await.expect("fleet joined")
+    }
+}
+
+/// Telemetry rows in the database file at `db` stamped at or after `since_ns`,
+/// read by a connection of its own.
+pub async fn stored_rows(db: &std::path::Path, since_ns: i64) -> i64 {
+    use sqlx::Connection;
+    let url = format!("sqlite://{}", db.display());
+    let mut c = sqlx::SqliteConnection::connect(&url).await.expect("database opens");
+    sqlx::query_scalar("SELECT COUNT(*) FROM telemetry WHERE t_ns >= ?")
+        .bind(since_ns)
+        .fetch_one(&mut c)
+        .await
+        .expect("counted")
+}
+
 /// Throws sw-001 of site-1's twin has counted (None while it does not answer).
 pub async fn twin_throws(addr: &str) -> Option<u64> {
     let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001"))

@@ -6,18 +6,7 @@ use std::time::Duration;
 
 use repoint_bus::BusConfig;
 use repoint_e2e::*;
-use repoint_emulator::Scenario;
-use repoint_emulator::fleet::FleetConfig;
 use sqlx::Connection;
-
-async fn committed_rows(path: &std::path::Path) -> i64 {
-    let url = format!("sqlite://{}?mode=ro", path.display());
-    let mut c = sqlx::SqliteConnection::connect(&url).await.expect("database opens");
-    sqlx::query_scalar("SELECT COUNT(*) FROM telemetry")
-        .fetch_one(&mut c)
-        .await
-        .expect("counted")
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn kills_at_random_moments_lose_no_committed_row_and_twins_resume() {
@@ -40,31 +29,17 @@ async fn kills_at_random_moments_lose_no_committed_row_and_twins_resume() {
 
     let mut child = ServeProcess::start(&path);
     assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");
-    let fleet = tokio::spawn(async move {
-        let fleet = FleetConfig {
-            switches: 1,
-            throw_interval_s: 2.5,
-            ..FleetConfig::default()
-        };
-        repoint_emulator::run_online(
-            &fleet,
-            &Scenario::default(),
-            &BusConfig::connect_to(zport),
-            Some(Duration::from_secs(90)),
-            std::future::pending(),
-        )
-        .await
-    });
+    let publishing = fleet(BusConfig::connect_to(zport), 1, 2.5, Duration::from_secs(90));
     let mut kills = 0;
     for round in 0..6 {
         // 1.5 to 5 s of running, then SIGKILL wherever it is.
         let wait_ms = 1500 + next() % 3500;
         tokio::time::sleep(Duration::from_millis(wait_ms)).await;
-        let before = committed_rows(&db).await;
+        let before = stored_rows(&db, i64::MIN).await;
         let throws_before = twin_throws(&addr).await.unwrap_or(0);
         child.kill();
         kills += 1;
-        let after = committed_rows(&db).await;
+        let after = stored_rows(&db, i64::MIN).await;
         assert!(
             after >= before,
             "seed {seed}, round {round}: committed rows {before} -> {after}"
@@ -91,7 +66,7 @@ async fn kills_at_random_moments_lose_no_committed_row_and_twins_resume() {
         "seed {seed}: the twin did not resume counting throws"
     );
     child.kill();
-    fleet.abort();
+    publishing.stop().await;
     let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display()))
         .await
         .expect("opens");
@@ -102,6 +77,6 @@ async fn kills_at_random_moments_lose_no_committed_row_and_twins_resume() {
     assert_eq!(check, "ok", "seed {seed}: after {kills} kills");
     println!(
         "{kills} SIGKILLs (seed {seed}): every committed row found after each, integrity ok, {} rows",
-        committed_rows(&db).await
+        stored_rows(&db, i64::MIN).await
     );
 }

@@ -8,37 +8,6 @@ use std::time::Duration;
 
 use repoint_bus::BusConfig;
 use repoint_e2e::*;
-use repoint_emulator::Scenario;
-use repoint_emulator::fleet::FleetConfig;
-use sqlx::Connection;
-
-async fn emulate(bus: BusConfig, secs: u64) -> repoint_emulator::fleet::RunStats {
-    let fleet = FleetConfig {
-        switches: 1,
-        throw_interval_s: 2.5,
-        ..FleetConfig::default()
-    };
-    repoint_emulator::run_online(
-        &fleet,
-        &Scenario::default(),
-        &bus,
-        Some(Duration::from_secs(secs)),
-        std::future::pending(),
-    )
-    .await
-    .expect("emulator runs")
-}
-
-async fn rows_since(path: &std::path::Path, t_ns: i64) -> i64 {
-    let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", path.display()))
-        .await
-        .expect("database opens");
-    sqlx::query_scalar("SELECT COUNT(*) FROM telemetry WHERE t_ns >= ?")
-        .bind(t_ns)
-        .fetch_one(&mut c)
-        .await
-        .expect("counted")
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_publisher_restarted_at_once_loses_none_of_its_new_samples() {
@@ -47,10 +16,14 @@ async fn a_publisher_restarted_at_once_loses_none_of_its_new_samples() {
     let (addr, zport, path) = (addr_of(&cfg), zenoh_port(&cfg), cfg.database.clone());
     let svc = spawn_service(cfg);
     assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");
-    emulate(BusConfig::connect_to(zport), 3).await;
+    fleet(BusConfig::connect_to(zport), 1, 2.5, Duration::from_secs(3))
+        .finish()
+        .await;
     // The same switch's publisher again at once: sequence numbers from the start.
     let restarted_ns = repoint_twin::service::now_ns();
-    let second = emulate(BusConfig::connect_to(zport), 3).await;
+    let second = fleet(BusConfig::connect_to(zport), 1, 2.5, Duration::from_secs(3))
+        .finish()
+        .await;
     assert!(
         eventually(Duration::from_secs(10), || async {
             metric(&addr, "repoint_twin_publisher_restarts_total").await >= 3
@@ -60,7 +33,7 @@ async fn a_publisher_restarted_at_once_loses_none_of_its_new_samples() {
     );
     let dup = metric(&addr, "repoint_twin_samples_total{outcome=\"duplicate\"}").await;
     svc.stop().await.expect("clean stop");
-    let stored = rows_since(&path, restarted_ns).await as u64;
+    let stored = stored_rows(&path, restarted_ns).await as u64;
     println!(
         "publisher restart: {} published after, {stored} stored, {dup} duplicates",
         second.samples
@@ -124,21 +97,7 @@ async fn a_flapping_link_loses_only_what_it_was_down_for_counted_and_the_twin_re
     let svc = spawn_service(cfg);
     assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");
     let relay = Relay::start(zport).await;
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let bus = BusConfig::connect_to(relay.port);
-    let publisher = tokio::spawn(async move {
-        let fleet = FleetConfig {
-            switches: 1,
-            throw_interval_s: 2.5,
-            ..FleetConfig::default()
-        };
-        let stop = async move {
-            let _ = stopped.await;
-        };
-        repoint_emulator::run_online(&fleet, &Scenario::default(), &bus, Some(Duration::from_secs(60)), stop)
-            .await
-            .expect("emulator runs")
-    });
+    let publisher = fleet(BusConfig::connect_to(relay.port), 1, 2.5, Duration::from_secs(60));
     let samples = || metric(&addr, "repoint_ingest_samples_total");
     assert!(
         eventually(Duration::from_secs(15), || async { samples().await > 3000 }).await,
@@ -155,8 +114,7 @@ async fn a_flapping_link_loses_only_what_it_was_down_for_counted_and_the_twin_re
             "telemetry did not resume after flap {flap}"
         );
     }
-    let _ = stop.send(());
-    let published = publisher.await.expect("publisher joined").samples;
+    let published = publisher.stop().await.samples;
     // Settled: nothing moves over a second.
     let counts = || async {
         (

@@ -7,33 +7,7 @@ use std::time::Duration;
 
 use repoint_bus::BusConfig;
 use repoint_e2e::*;
-use repoint_emulator::Scenario;
-use repoint_emulator::fleet::FleetConfig;
 use sqlx::Connection;
-
-/// One switch publishing for at most `secs`, or until `stop` is sent.
-fn emulate(zport: u16, secs: u64) -> (tokio::task::JoinHandle<()>, tokio::sync::oneshot::Sender<()>) {
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(async move {
-        let fleet = FleetConfig {
-            switches: 1,
-            throw_interval_s: 3.0,
-            ..FleetConfig::default()
-        };
-        repoint_emulator::run_online(
-            &fleet,
-            &Scenario::default(),
-            &BusConfig::connect_to(zport),
-            Some(Duration::from_secs(secs)),
-            async move {
-                let _ = stopped.await;
-            },
-        )
-        .await
-        .expect("emulator runs");
-    });
-    (task, stop)
-}
 
 /// Wait until the writer's backlog is empty.
 async fn drained(addr: &str) -> bool {
@@ -46,14 +20,6 @@ async fn drained(addr: &str) -> bool {
 async fn db(path: &std::path::Path) -> sqlx::SqliteConnection {
     let url = format!("sqlite://{}", path.display());
     sqlx::SqliteConnection::connect(&url).await.expect("database opens")
-}
-
-async fn stored_rows(path: &std::path::Path) -> i64 {
-    let mut c = db(path).await;
-    sqlx::query_scalar("SELECT COUNT(*) FROM telemetry")
-        .fetch_one(&mut c)
-        .await
-        .expect("counted")
 }
 
 async fn health_quality(addr: &str) -> String {
@@ -70,7 +36,7 @@ async fn a_full_disk_is_said_counted_and_recovered_from_when_room_returns() {
     let (addr, zport, path) = (addr_of(&cfg), zenoh_port(&cfg), cfg.database.clone());
     let svc = spawn_service(cfg);
     assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");
-    let (emu, stop) = emulate(zport, 60);
+    let emu = fleet(BusConfig::connect_to(zport), 1, 3.0, Duration::from_secs(60));
 
     assert!(
         eventually(Duration::from_secs(25), || async {
@@ -112,8 +78,7 @@ async fn a_full_disk_is_said_counted_and_recovered_from_when_room_returns() {
     assert_eq!(metric(&addr, "repoint_store_writable").await, 1);
     assert!(!health_quality(&addr).await.contains("history not stored"));
     // Stop before the disk fills again.
-    let _ = stop.send(());
-    emu.await.expect("emulator joined");
+    emu.stop().await;
     assert!(drained(&addr).await, "backlog not written after recovery");
     assert_eq!(metric(&addr, "repoint_store_writable").await, 1);
 
@@ -124,7 +89,7 @@ async fn a_full_disk_is_said_counted_and_recovered_from_when_room_returns() {
         0
     );
     svc.stop().await.expect("clean stop");
-    let stored = stored_rows(&path).await as u64;
+    let stored = stored_rows(&path, i64::MIN).await as u64;
     println!("disk full: {accepted} accepted = {stored} stored + {deleted} deleted to make room + {lost} counted lost");
     assert!(stored > 0, "nothing written after recovery");
     assert_eq!(
@@ -141,7 +106,7 @@ async fn a_lock_held_past_the_busy_timeout_loses_nothing() {
     let (addr, zport, path) = (addr_of(&cfg), zenoh_port(&cfg), cfg.database.clone());
     let svc = spawn_service(cfg);
     assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");
-    let (emu, _stop) = emulate(zport, 22);
+    let emu = fleet(BusConfig::connect_to(zport), 1, 3.0, Duration::from_secs(22));
     assert!(
         eventually(Duration::from_secs(10), || async {
             metric(&addr, "repoint_store_rows_total").await > 0
@@ -175,7 +140,7 @@ async fn a_lock_held_past_the_busy_timeout_loses_nothing() {
         .await,
         "did not recover after the lock"
     );
-    emu.await.expect("emulator joined");
+    emu.finish().await;
     assert!(drained(&addr).await, "backlog not written after the lock");
 
     let accepted = metric(&addr, "repoint_ingest_samples_total").await;
@@ -185,11 +150,10 @@ async fn a_lock_held_past_the_busy_timeout_loses_nothing() {
         0,
         "twins' queues overflowed while the store waited"
     );
-    assert!(metric(&addr, "repoint_store_retries_total").await > 0);
+    let retries = metric(&addr, "repoint_store_retries_total").await;
+    assert!(retries > 0);
     svc.stop().await.expect("clean stop");
-    assert_eq!(
-        stored_rows(&path).await as u64,
-        accepted,
-        "every accepted sample stored"
-    );
+    let stored = stored_rows(&path, i64::MIN).await as u64;
+    println!("lock 9 s: {accepted} accepted, {stored} stored, 0 lost, {retries} retries");
+    assert_eq!(stored, accepted, "every accepted sample stored");
 }

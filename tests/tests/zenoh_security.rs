@@ -12,8 +12,6 @@ use std::time::Duration;
 use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, KeyPair};
 use repoint_bus::{BusConfig, BusTls};
 use repoint_e2e::*;
-use repoint_emulator::Scenario;
-use repoint_emulator::fleet::FleetConfig;
 
 struct Ca {
     cert: rcgen::Certificate,
@@ -76,25 +74,6 @@ fn router(port: u16, ca: &Path, (cert, key): (PathBuf, PathBuf)) -> zenoh::Confi
     c
 }
 
-fn publish(bus: BusConfig, secs: u64) -> tokio::task::JoinHandle<()> {
-    tokio::spawn(async move {
-        let fleet = FleetConfig {
-            switches: 1,
-            throw_interval_s: 100.0,
-            ..FleetConfig::default()
-        };
-        repoint_emulator::run_online(
-            &fleet,
-            &Scenario::default(),
-            &bus,
-            Some(Duration::from_secs(secs)),
-            std::future::pending(),
-        )
-        .await
-        .expect("emulator runs");
-    })
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn only_authorised_nodes_are_heard_through_the_shipped_router() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -123,7 +102,7 @@ async fn only_authorised_nodes_are_heard_through_the_shipped_router() {
     // An intruder with a certificate of the site's CA, but not a logger's name,
     // publishes valid telemetry of sw-001 for 3 s: none of it arrives.
     let intruder = client(port, &ca_path, issue(d, &site_ca, "intruder"));
-    publish(intruder.clone(), 3).await.expect("intruder ran");
+    fleet(intruder.clone(), 1, 2.5, Duration::from_secs(3)).finish().await;
     assert_eq!(
         metric(&addr, "repoint_ingest_samples_total").await,
         0,
@@ -134,26 +113,7 @@ async fn only_authorised_nodes_are_heard_through_the_shipped_router() {
     // The site's logger (the switch's controller too) is heard: its first throw,
     // at half a second, is summarised by the twin; it throws again only when told.
     let logger = client(port, &ca_path, issue(d, &site_ca, "logger.site-1"));
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let controller = tokio::spawn(async move {
-        let fleet = FleetConfig {
-            switches: 1,
-            throw_interval_s: 100_000.0,
-            ..FleetConfig::default()
-        };
-        let stop = async move {
-            let _ = stopped.await;
-        };
-        repoint_emulator::run_online(
-            &fleet,
-            &Scenario::default(),
-            &logger,
-            Some(Duration::from_secs(60)),
-            stop,
-        )
-        .await
-        .expect("controller runs")
-    });
+    let controller = fleet(logger, 1, 100_000.0, Duration::from_secs(60));
     assert!(
         eventually(Duration::from_secs(15), || async {
             twin_throws(&addr).await == Some(1)
@@ -200,8 +160,7 @@ async fn only_authorised_nodes_are_heard_through_the_shipped_router() {
         .await,
         "the operator's command did not throw the switch"
     );
-    let _ = stop.send(());
-    let stats = controller.await.expect("controller joined");
+    let stats = controller.stop().await;
     assert_eq!(
         (stats.commands, stats.rejected_commands),
         (1, 0),

@@ -108,22 +108,7 @@ impl Backlog {
                     Some(StoreMsg::Rows(tail)) if tail.len() + r.len() <= self.cfg.batch_rows => tail.append(&mut r),
                     _ => self.items.push_back(StoreMsg::Rows(r)),
                 }
-                // Over the bound: the oldest rows go.
-                while self.rows > self.cfg.backlog_rows {
-                    let Some(i) = self.items.iter().position(|m| m.rows() > 0) else {
-                        break;
-                    };
-                    let StoreMsg::Rows(oldest) = &mut self.items[i] else {
-                        break;
-                    };
-                    let n = oldest.len().min(self.rows - self.cfg.backlog_rows);
-                    let gone: Vec<TelemetryRow> = oldest.drain(..n).collect();
-                    self.rows -= n;
-                    lost(&StoreMsg::Rows(gone), n);
-                    if oldest.is_empty() {
-                        self.items.remove(i);
-                    }
-                }
+                self.trim(&mut lost);
             }
             StoreMsg::Checkpoint {
                 ref site, ref switch, ..
