@@ -40,8 +40,11 @@ async fn schemathesis_finds_no_failure_with_every_check() {
     let conf = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("conformance/schemathesis.toml");
     let out = tokio::task::spawn_blocking({
         let addr = addr.clone();
+        // Schemathesis keeps a cache where it runs: not in the source tree.
+        let work = dir.path().to_path_buf();
         move || {
             Command::new(st)
+                .current_dir(work)
                 .arg("--config-file")
                 .arg(conf)
                 .args(["run", &format!("http://{addr}/api/v1/openapi.json")])
