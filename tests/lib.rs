@@ -212,6 +212,48 @@ pub async fn stored_rows(db: &std::path::Path, since_ns: i64) -> i64 {
         .expect("counted")
 }
 
+/// A valid batch of bearer 1 of an emulated sw-001 (site-1), stamped in 2027, to
+/// send as is or spoil.
+pub fn emulated_batch() -> repoint_api::TelemetryBatch {
+    let mut fleet = repoint_emulator::fleet::FleetConfig {
+        switches: 1,
+        ..Default::default()
+    }
+    .build(&repoint_emulator::Scenario::default(), 1_800_000_000_000_000_000)
+    .expect("fleet");
+    let mut out = Vec::new();
+    repoint_emulator::run_offline(&mut fleet, 0.05, 1000.0, |b| out.push(b.clone()), |_| {}).expect("runs");
+    out.into_iter()
+        .find(|b| b.bearer == 1 && b.samples.len() >= 4)
+        .expect("a batch")
+}
+
+/// A bench's command line: `--bench` (a full run, as `cargo bench` passes) and
+/// `--name value` numbers.
+pub struct BenchArgs {
+    pub full: bool,
+    args: Vec<String>,
+}
+
+impl BenchArgs {
+    pub fn from_env() -> Self {
+        let args: Vec<String> = std::env::args().collect();
+        Self {
+            full: args.iter().any(|a| a == "--bench"),
+            args,
+        }
+    }
+
+    /// `--name`'s value, else `full` in a full run and `small` otherwise.
+    pub fn get(&self, name: &str, full: f64, small: f64) -> f64 {
+        self.args
+            .windows(2)
+            .find(|w| w[0] == name)
+            .and_then(|w| w[1].parse().ok())
+            .unwrap_or(if self.full { full } else { small })
+    }
+}
+
 /// Throws sw-001 of site-1's twin has counted (None while it does not answer).
 pub async fn twin_throws(addr: &str) -> Option<u64> {
     let r = reqwest::get(format!("http://{addr}/api/v1/switches/site-1/sw-001"))

@@ -23,16 +23,10 @@ use repoint_emulator::Scenario;
 use repoint_emulator::fleet::FleetConfig;
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let full = args.iter().any(|a| a == "--bench");
-    let arg = |name: &str, default: f64| {
-        args.windows(2)
-            .find(|w| w[0] == name)
-            .and_then(|w| w[1].parse().ok())
-            .unwrap_or(default)
-    };
-    let seconds = arg("--seconds", if full { 600.0 } else { 6.0 });
-    let switches = arg("--switches", if full { 10.0 } else { 2.0 }) as usize;
+    let args = BenchArgs::from_env();
+    let full = args.full;
+    let seconds = args.get("--seconds", 600.0, 6.0);
+    let switches = args.get("--switches", 10.0, 2.0) as usize;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -317,7 +311,7 @@ async fn run(switches: usize, seconds: f64) -> Report {
             let session = repoint_bus::open(&BusConfig::connect_to(zport))
                 .await
                 .expect("hostile session");
-            let good = template();
+            let good = emulated_batch();
             for round in 0..50_000_000u64 {
                 if stop.load(Relaxed) {
                     break;
@@ -462,19 +456,4 @@ async fn run(switches: usize, seconds: f64) -> Report {
         rest_bad,
         rss_mb: rss,
     }
-}
-
-/// A valid batch of sw-001's bearer 1, to spoil.
-fn template() -> TelemetryBatch {
-    let mut fleet = FleetConfig {
-        switches: 1,
-        ..FleetConfig::default()
-    }
-    .build(&Scenario::default(), 1_800_000_000_000_000_000)
-    .expect("fleet");
-    let mut out = Vec::new();
-    repoint_emulator::run_offline(&mut fleet, 0.05, 1000.0, |b| out.push(b.clone()), |_| {}).expect("runs");
-    out.into_iter()
-        .find(|b| b.bearer == 1 && b.samples.len() >= 4)
-        .expect("a batch")
 }

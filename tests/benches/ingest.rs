@@ -29,16 +29,10 @@ const PROBE_PERIOD: Duration = Duration::from_millis(20);
 const MAX_PROBES: usize = 100_000;
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let full = args.iter().any(|a| a == "--bench");
-    let arg = |name: &str, default: f64| {
-        args.windows(2)
-            .find(|w| w[0] == name)
-            .and_then(|w| w[1].parse().ok())
-            .unwrap_or(default)
-    };
-    let switches = arg("--switches", if full { 50.0 } else { 2.0 }) as usize;
-    let seconds = arg("--seconds", if full { 20.0 } else { 2.0 });
+    let args = BenchArgs::from_env();
+    let full = args.full;
+    let switches = args.get("--switches", 50.0, 2.0) as usize;
+    let seconds = args.get("--seconds", 20.0, 2.0);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

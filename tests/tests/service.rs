@@ -40,17 +40,7 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
         .await
         .expect("rogue session");
     tokio::time::sleep(Duration::from_millis(1500)).await;
-    let good = {
-        let mut fleet = FleetConfig {
-            switches: 1,
-            ..FleetConfig::default()
-        }
-        .build(&Scenario::default(), 1_800_000_000_000_000_000)
-        .expect("fleet");
-        let mut out = Vec::new();
-        repoint_emulator::run_offline(&mut fleet, 0.05, 1000.0, |b| out.push(b.clone()), |_| {}).expect("runs");
-        out.into_iter().find(|b| b.bearer == 1).expect("a batch")
-    };
+    let good = emulated_batch();
     let key = keys::telemetry("site-1", "sw-001", 1);
     let bin = encode_telemetry(&good, Encoding::Binary);
     let mut nan = good.clone();
