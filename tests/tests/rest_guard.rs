@@ -29,24 +29,33 @@ async fn call(method: reqwest::Method, url: String, token: Option<&str>, body: O
     (status, ct, r.text().await.expect("body"))
 }
 
-/// A request written by hand: `head` then `body` in chunks, so no length is known up front.
-async fn chunked(addr: &str, head: &str, body_bytes: usize) -> String {
+/// A request written by hand: `head`, then a body of `body_bytes` in chunks
+/// (`chunked`: no length known up front) or plain (the head gives its length).
+/// The server may answer and close before all is sent: writing stops then, and
+/// the answer is read all the same.
+async fn by_hand(addr: &str, head: &str, body_bytes: usize, chunked: bool) -> String {
     let mut s = tokio::net::TcpStream::connect(addr).await.expect("connects");
     s.write_all(head.as_bytes()).await.expect("head");
     let chunk = vec![b' '; 64 * 1024];
     let mut sent = 0;
     while sent < body_bytes {
-        let frame = format!("{:x}\r\n", chunk.len());
-        // The server may answer and close before all is sent: stop writing then.
+        let frame = if chunked {
+            format!("{:x}\r\n", chunk.len())
+        } else {
+            String::new()
+        };
+        let end: &[u8] = if chunked { b"\r\n" } else { b"" };
         if s.write_all(frame.as_bytes()).await.is_err()
             || s.write_all(&chunk).await.is_err()
-            || s.write_all(b"\r\n").await.is_err()
+            || s.write_all(end).await.is_err()
         {
             break;
         }
         sent += chunk.len();
     }
-    let _ = s.write_all(b"0\r\n\r\n").await;
+    if chunked {
+        let _ = s.write_all(b"0\r\n\r\n").await;
+    }
     let mut out = Vec::new();
     let _ = tokio::time::timeout(Duration::from_secs(10), s.read_to_end(&mut out)).await;
     String::from_utf8_lossy(&out).into_owned()
@@ -135,14 +144,23 @@ async fn roles_guard_changes_and_reads_and_every_refusal_is_a_problem() {
     let long = format!("/api/v1/switches?x={}", "a".repeat(10_000));
     let (s, ct, _) = call(M::GET, url(&long), Some(READ), None).await;
     assert_eq!((s, ct.as_str()), (414, "application/problem+json"));
-    let big = "x".repeat(2 << 20);
-    let (s, ct, _) = call(M::POST, url("/api/v1/switches"), Some(TOKEN), Some(&big)).await;
-    assert_eq!((s, ct.as_str()), (413, "application/problem+json"));
+    let sized = format!(
+        "POST /api/v1/switches HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {TOKEN}\r\n\
+         Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+        2 << 20
+    );
+    let answer = by_hand(&addr, &sized, 2 << 20, false).await;
+    assert!(
+        answer.starts_with("HTTP/1.1 413"),
+        "a 2 MiB body: {}",
+        answer.lines().next().unwrap_or("")
+    );
+    assert!(answer.contains("application/problem+json"));
     let head = format!(
         "POST /api/v1/switches HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {TOKEN}\r\n\
          Content-Type: application/json\r\nTransfer-Encoding: chunked\r\nConnection: close\r\n\r\n"
     );
-    let answer = chunked(&addr, &head, 100 << 20).await;
+    let answer = by_hand(&addr, &head, 100 << 20, true).await;
     assert!(
         answer.starts_with("HTTP/1.1 413"),
         "a streamed 100 MB body: {}",
