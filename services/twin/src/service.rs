@@ -284,23 +284,15 @@ impl Service {
     /// keeps each waiting for its flush).
     pub async fn flush(&self) {
         let handles: Vec<mpsc::Sender<TwinMsg>> = self.registry.read().await.values().map(|h| h.tx.clone()).collect();
-        let mut waiting = Vec::new();
-        for tx in handles {
-            let (done, rx) = oneshot::channel();
-            if tx.try_send(TwinMsg::Checkpoint(done)).is_ok() {
-                waiting.push(rx);
-            } else {
-                // A full queue: wait for room (still under the deadline below).
+        let all = async {
+            // Every twin is asked first, so they checkpoint together.
+            let mut waiting = Vec::new();
+            for tx in handles {
                 let (done, rx) = oneshot::channel();
-                if tokio::time::timeout(SHUTDOWN_DEADLINE, tx.send(TwinMsg::Checkpoint(done)))
-                    .await
-                    .is_ok_and(|r| r.is_ok())
-                {
+                if tx.send(TwinMsg::Checkpoint(done)).await.is_ok() {
                     waiting.push(rx);
                 }
             }
-        }
-        let all = async {
             for rx in waiting {
                 let _ = rx.await;
             }
