@@ -420,6 +420,19 @@ impl BearerEstimator {
         }
     }
 
+    /// Take a sample at rest (see `SwitchEstimator::step_at_rest`): as `observe`
+    /// with no rail torque known and no equations, which would learn nothing.
+    pub fn observe_at_rest(&mut self, k: &Constants, p: &EstimatorParams, s: &Sample, dt_s: f64) {
+        self.watch_for_stuck(k, s, dt_s);
+        if !self.stuck[Channel::Current as usize] {
+            self.offset.observe(s);
+        }
+        if self.window.len() == 2 * p.half_window + 2 {
+            self.window.pop_front();
+        }
+        self.window.push_back((*s, None));
+    }
+
     /// Count a step on which the others carried the load and this bearer did not.
     pub fn note_idle(&mut self) {
         if let Some(t) = &mut self.throw {

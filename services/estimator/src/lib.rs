@@ -145,6 +145,29 @@ impl SwitchEstimator {
         }
     }
 
+    /// A step with every drive off and no motor moving faster than
+    /// `min_motor_speed_rad_s`: what `step` does then, without the rail's load
+    /// and the parameter equations, which need a powered or moving drive and so
+    /// learn nothing at rest. The windows, the current sensor's offset and the
+    /// stuck-channel watch go on as in `step`.
+    pub fn step_at_rest(&mut self, samples: &[Option<Sample>]) {
+        let span = 2 * self.params.half_window + 1;
+        for (b, s) in samples.iter().enumerate() {
+            let h = &mut self.cam_history[b];
+            if h.len() == span {
+                h.pop_front();
+            }
+            h.push_back(s.map_or(0.0, |s| f64::from(s.cam_angle_rad)));
+            self.measured_run[b] = if s.is_some() { self.measured_run[b] + 1 } else { 0 };
+        }
+        for (b, s) in samples.iter().enumerate() {
+            match s {
+                Some(s) => self.bearers[b].observe_at_rest(&self.constants[b], &self.params, s, self.dt_s),
+                None => self.bearers[b].missing(self.dt_s),
+            }
+        }
+    }
+
     /// The rail's static torque on each working cam at the centre of the
     /// difference window, from each cam's angle smoothed over the window
     /// (Savitzky-Golay, quadratic): short spans between bearers are stiff, and

@@ -407,6 +407,41 @@ impl SwitchSim {
         self.trajectory = None;
     }
 
+    /// Whether nothing moves and no current flows: every bearer's motor, gearhead
+    /// and cam speed below `speed_rad_s` and its current below `current_a`.
+    pub fn at_rest(&self, speed_rad_s: f64, current_a: f64) -> bool {
+        self.bearers.iter().all(|b| {
+            b.motor.speed_rad_s.abs() < speed_rad_s
+                && b.gear.input_speed_rad_s.abs() < speed_rad_s
+                && b.cam_speed_rad_s.abs() < speed_rad_s
+                && b.motor.current_a.abs() < current_a
+        })
+    }
+
+    /// Advance `duration_s` at rest (see `at_rest`), every drive open: nothing
+    /// moves, no loss heats anything, so each winding and gearhead relaxes to the
+    /// ambient temperature exactly, `T − T_a ∝ exp(−h t / C)` (eq. 4's and the
+    /// gearhead's thermal balance with no heat in). Stepping does the same to
+    /// first order in the step, at the cost of the whole coupled model per step.
+    pub fn rest(&mut self, duration_s: f64) {
+        let amb = self.switch.params.ambient_temperature_c;
+        for (st, p) in self.bearers.iter_mut().zip(&self.switch.bearers) {
+            let relax = |t: f64, h: f64, c: f64| amb + (t - amb) * (-h / c * duration_s).exp();
+            st.motor.temperature_c = relax(
+                st.motor.temperature_c,
+                p.motor.heat_dissipation_w_per_k,
+                p.motor.heat_capacity_j_per_k,
+            );
+            st.gear.temperature_c = relax(
+                st.gear.temperature_c,
+                p.gearhead.heat_dissipation_w_per_k,
+                p.gearhead.heat_capacity_j_per_k,
+            );
+            st.voltage_v = 0.0;
+        }
+        self.t_s += duration_s;
+    }
+
     pub fn switch(&self) -> &Switch {
         &self.switch
     }

@@ -215,3 +215,41 @@ fn backlash_contact_is_continuous_and_never_pulls() {
     assert_eq!(l.contact_force_n(half + 1e-6, -10.0), 0.0);
     assert_eq!(l.contact_force_n(-half - 1e-6, 10.0), 0.0);
 }
+
+#[test]
+fn a_switch_at_rest_cools_as_stepping_it_would_in_one_closed_form_step() {
+    use repoint_plant::SwitchSim;
+    let sw = presets::preset("case-study-mainline").expect("preset").clone();
+    let mut stepped = SwitchSim::new(sw.clone(), &sw.all_bearers(), 1e-3).expect("sim");
+    // Settle at the normal stop with the drives open, then warm the windings.
+    let open = vec![None; sw.bearers.len()];
+    for _ in 0..2000 {
+        stepped.step_with_voltages(&open);
+    }
+    assert!(stepped.at_rest(1e-3, 1e-3), "{:?}", stepped.bearers()[0]);
+    let mut snap = stepped.snapshot();
+    for b in &mut snap.bearers {
+        b.motor.temperature_c += 30.0;
+        b.gear.temperature_c += 10.0;
+    }
+    stepped.restore(&snap).expect("restore");
+    let mut rested = SwitchSim::new(sw.clone(), &sw.all_bearers(), 1e-3).expect("sim");
+    rested.restore(&snap).expect("restore");
+    let seconds = 600.0;
+    for _ in 0..(seconds * 1e3) as usize {
+        stepped.step_with_voltages(&open);
+    }
+    rested.rest(seconds);
+    for (a, b) in stepped.bearers().iter().zip(rested.bearers()) {
+        // Euler's (1 − h/τ)^n against exp(−t/τ): equal to O(h/τ) of the change.
+        assert!(
+            (a.motor.temperature_c - b.motor.temperature_c).abs() < 1e-3,
+            "{a:?} {b:?}"
+        );
+        assert!((a.gear.temperature_c - b.gear.temperature_c).abs() < 1e-3);
+        assert!((a.cam_angle_rad - b.cam_angle_rad).abs() < 1e-9, "nothing moved");
+    }
+    assert!((stepped.time_s() - rested.time_s()).abs() < 1e-6);
+    let cooled = snap.bearers[0].motor.temperature_c - rested.bearers()[0].motor.temperature_c;
+    assert!(cooled > 1.0, "cooled {cooled} K in 10 min");
+}

@@ -315,6 +315,7 @@ fn loads_panel<'a>(title: &'a str, p: &Profile) -> Panel<'a> {
     let pts = |v: &[f64]| deg.iter().copied().zip(v.iter().map(|x| x / 1e3)).collect();
     let tangential: Vec<f64> = b.cam_torque_nm.iter().map(|t| t / r_c).collect();
     Panel {
+        fills: vec![],
         title,
         x_label: "cam angle (deg)",
         y_label: "load (kN)",
@@ -339,6 +340,7 @@ fn torque_panel<'a>(title: &'a str, p: &Profile) -> Panel<'a> {
     let b = &p.bearers[0];
     let deg: Vec<f64> = p.cam_angle_rad.iter().map(|a| a.to_degrees()).collect();
     Panel {
+        fills: vec![],
         title,
         x_label: "cam angle (deg)",
         y_label: "torque (N·m)",
@@ -370,24 +372,28 @@ fn throw_panels<'a>(title: &'a str, t: &Trace) -> Vec<Panel<'a>> {
     };
     vec![
         Panel {
+            fills: vec![],
             title,
             x_label: "time (s)",
             y_label: "motor current (A)",
             series: series(&|s| s.current_a),
         },
         Panel {
+            fills: vec![],
             title: "motor speed",
             x_label: "time (s)",
             y_label: "rad/s",
             series: series(&|s| s.motor_speed_rad_s),
         },
         Panel {
+            fills: vec![],
             title: "cam angle",
             x_label: "time (s)",
             y_label: "deg",
             series: series(&|s| s.cam_angle_rad.to_degrees()),
         },
         Panel {
+            fills: vec![],
             title: "cam torque",
             x_label: "time (s)",
             y_label: "N·m",

@@ -13,12 +13,22 @@ pub struct Series<'a> {
     pub points: Vec<(f64, f64)>,
 }
 
-/// One panel of a figure.
+/// A filled area between two curves on the same x values: a band (grey) or a
+/// deviation (red).
+pub struct Fill<'a> {
+    pub name: &'a str,
+    pub deviation: bool,
+    pub lower: Vec<(f64, f64)>,
+    pub upper: Vec<(f64, f64)>,
+}
+
+/// One panel of a figure: filled areas under its lines.
 pub struct Panel<'a> {
     pub title: &'a str,
     pub x_label: &'a str,
     pub y_label: &'a str,
     pub series: Vec<Series<'a>>,
+    pub fills: Vec<Fill<'a>>,
 }
 
 const COLOURS: [RGBColor; 6] = [
@@ -64,55 +74,119 @@ fn ensure_font() -> Result<(), ReportError> {
 
 /// Draw `panels` stacked vertically into a PNG at `path`.
 pub fn write_png(path: &Path, panels: &[Panel<'_>]) -> Result<(), ReportError> {
+    let png = render_png(panels, 1, 900, 360)?;
+    std::fs::write(path, png).map_err(|e| ReportError::Plot(format!("{}: {e}", path.display())))
+}
+
+/// Draw `panels` on a grid `columns` wide, each `width` x `height` pixels, as
+/// the bytes of a PNG.
+pub fn render_png(panels: &[Panel<'_>], columns: usize, width: u32, height: u32) -> Result<Vec<u8>, ReportError> {
     ensure_font()?;
-    let height = 360 * panels.len() as u32;
-    let root = BitMapBackend::new(path, (900, height)).into_drawing_area();
-    let draw = |e: String| ReportError::Plot(format!("{}: {e}", path.display()));
-    root.fill(&WHITE).map_err(|e| draw(e.to_string()))?;
-    for (area, panel) in root.split_evenly((panels.len(), 1)).iter().zip(panels) {
-        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-        for s in &panel.series {
-            for &(x, y) in &s.points {
-                x0 = x0.min(x);
-                x1 = x1.max(x);
-                y0 = y0.min(y);
-                y1 = y1.max(y);
+    let columns = columns.max(1);
+    let rows = panels.len().div_ceil(columns).max(1);
+    let (w, h) = (width * columns as u32, height * rows as u32);
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    let draw = |e: String| ReportError::Plot(e);
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw(e.to_string()))?;
+        for (area, panel) in root.split_evenly((rows, columns)).iter().zip(panels) {
+            draw_panel(area, panel).map_err(draw)?;
+        }
+        root.present().map_err(|e| draw(e.to_string()))?;
+    }
+    let mut png = Vec::new();
+    let mut enc = png::Encoder::new(&mut png, w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.write_header()
+        .and_then(|mut wr| wr.write_image_data(&rgb))
+        .map_err(|e| draw(format!("PNG encoding: {e}")))?;
+    Ok(png)
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    panel: &Panel<'_>,
+) -> Result<(), String> {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let all = panel
+        .series
+        .iter()
+        .flat_map(|s| s.points.iter())
+        .chain(panel.fills.iter().flat_map(|f| f.lower.iter().chain(&f.upper)));
+    for &(x, y) in all {
+        if x.is_finite() && y.is_finite() {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if !(x0.is_finite() && y0.is_finite()) {
+        return Ok(());
+    }
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let pad = ((y1 - y0) * 0.08).max(1e-9);
+    let mut chart = ChartBuilder::on(area)
+        .caption(panel.title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1.max(x0 + 1e-9), (y0 - pad)..(y1 + pad))
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(panel.x_label)
+        .y_desc(panel.y_label)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(e)?;
+    for f in &panel.fills {
+        let colour = if f.deviation {
+            RGBColor(214, 39, 40).mix(0.35)
+        } else {
+            RGBColor(120, 120, 120).mix(0.25)
+        };
+        // One polygon per run of finite points (a bin with no samples breaks it).
+        let mut run: Vec<((f64, f64), (f64, f64))> = Vec::new();
+        let mut runs = Vec::new();
+        for (lo, hi) in f.lower.iter().zip(&f.upper) {
+            if lo.1.is_finite() && hi.1.is_finite() {
+                run.push((*lo, *hi));
+            } else if !run.is_empty() {
+                runs.push(std::mem::take(&mut run));
             }
         }
-        if !(x0.is_finite() && y0.is_finite()) {
-            continue;
+        runs.push(run);
+        let mut first = true;
+        for run in runs.into_iter().filter(|r| r.len() > 1) {
+            let outline: Vec<(f64, f64)> = run.iter().map(|p| p.1).chain(run.iter().rev().map(|p| p.0)).collect();
+            let drawn = chart
+                .draw_series(std::iter::once(Polygon::new(outline, colour.filled())))
+                .map_err(e)?;
+            if std::mem::take(&mut first) {
+                drawn
+                    .label(f.name)
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.filled()));
+            }
         }
-        let pad = ((y1 - y0) * 0.08).max(1e-9);
-        let mut chart = ChartBuilder::on(area)
-            .caption(panel.title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x0..x1.max(x0 + 1e-9), (y0 - pad)..(y1 + pad))
-            .map_err(|e| draw(e.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc(panel.x_label)
-            .y_desc(panel.y_label)
-            .label_style(("sans-serif", 14))
-            .draw()
-            .map_err(|e| draw(e.to_string()))?;
-        for (k, s) in panel.series.iter().enumerate() {
-            let colour = COLOURS[k % COLOURS.len()];
-            chart
-                .draw_series(LineSeries::new(s.points.iter().copied(), colour.stroke_width(2)))
-                .map_err(|e| draw(e.to_string()))?
-                .label(s.name)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(|e| draw(e.to_string()))?;
     }
-    root.present().map_err(|e| draw(e.to_string()))?;
+    for (k, s) in panel.series.iter().enumerate() {
+        let colour = COLOURS[k % COLOURS.len()];
+        let points = s.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite());
+        chart
+            .draw_series(LineSeries::new(points, colour.stroke_width(2)))
+            .map_err(e)?
+            .label(s.name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(e)?;
     Ok(())
 }

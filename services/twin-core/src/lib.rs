@@ -10,6 +10,7 @@
 
 pub mod calibration;
 pub mod margins;
+pub mod recorder;
 pub mod records;
 pub mod sequencer;
 pub mod sync;
@@ -26,7 +27,8 @@ use repoint_plant::sim::SimSnapshot;
 use repoint_plant::{LockState, Switch};
 use serde::{Deserialize, Serialize};
 
-pub use records::{ModelValues, TelemetryRow, ThrowBearer, ThrowRecord};
+pub use recorder::{RecordParams, Recorder};
+pub use records::{Channel, ModelValues, Stat, Summary, TelemetryRow, ThrowBearer, ThrowRecord, ThrowRecording};
 pub use sequencer::{Released, Sequencer, SequencerParams};
 use sync::Synchroniser;
 use throws::{Commanded, Ended, ModelAt, ThrowDetector, Transitions};
@@ -45,6 +47,7 @@ pub struct TwinConfig {
     pub estimator: EstimatorParams,
     pub health: HealthParams,
     pub sequencer: SequencerParams,
+    pub record: RecordParams,
 }
 
 impl Default for TwinConfig {
@@ -54,6 +57,7 @@ impl Default for TwinConfig {
             estimator: EstimatorParams::default(),
             health: HealthParams::default(),
             sequencer: SequencerParams::default(),
+            record: RecordParams::default(),
         }
     }
 }
@@ -204,14 +208,29 @@ pub struct Twin {
     /// Set when health was judged anew (a throw ended, live evidence changed).
     pub health_changed: bool,
     released: Vec<Released>,
+    recorder: Recorder,
+    /// Rows of the instant being stepped, on their way to the recorder.
+    rows: Vec<TelemetryRow>,
     view: Option<View>,
 }
 
 /// What a twin produced from one batch.
 #[derive(Debug, Default)]
 pub struct TwinOutput {
+    /// Every row, only when the raw ring is kept (`RecordParams::raw_rows`).
     pub rows: Vec<TelemetryRow>,
+    /// Throws as they end (judged at once).
     pub throws: Vec<ThrowRecord>,
+    /// Throws kept whole, once the margin after each has passed.
+    pub recordings: Vec<ThrowRecording>,
+    /// Closed summary intervals.
+    pub summaries: Vec<Summary>,
+}
+
+impl TwinOutput {
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty() && self.throws.is_empty() && self.recordings.is_empty() && self.summaries.is_empty()
+    }
 }
 
 impl Twin {
@@ -226,6 +245,7 @@ impl Twin {
         if !(cfg.sample_rate_hz.is_finite() && cfg.sample_rate_hz > 0.0) {
             return Err(repoint_plant::ParamError::new("sample_rate_hz", "must be > 0"));
         }
+        cfg.record.validate()?;
         let dt_s = 1.0 / cfg.sample_rate_hz;
         let switch_throw_s = switch.params.control.throw_time_s;
         let friction_priors = switch
@@ -249,6 +269,8 @@ impl Twin {
             estimates_since_ns: None,
             health_changed: false,
             released: Vec::new(),
+            recorder: Recorder::new(n, store_key, cfg.record),
+            rows: Vec::with_capacity(n),
             view: None,
         })
     }
@@ -358,6 +380,7 @@ impl Twin {
         self.seq.flush(&mut released);
         self.process(&mut released, out);
         self.released = released;
+        self.recorder.flush(out);
     }
 
     /// Take a validated event of this switch.
@@ -391,7 +414,7 @@ impl Twin {
                     let tr = self.detector.skipped(slots);
                     self.transitions(tr, out);
                 }
-                Released::Late { bearer, sample } => out.rows.push(self.sync.late_row(bearer, sample)),
+                Released::Late { bearer, sample } => self.recorder.row(self.sync.late_row(bearer, sample), out),
             }
         }
     }
@@ -412,7 +435,15 @@ impl Twin {
         let tripped = self.tripped(samples);
         let working: Vec<usize> = (0..samples.len()).filter(|&b| !tripped[b]).collect();
         self.sync.set_working(&working);
-        self.sync.step(samples, &mut out.rows);
+        // Idle well over 99 % of the day: at rest only what rest needs is done.
+        if self.detector.active().is_none() && self.sync.can_rest(samples) {
+            self.sync.step_at_rest(samples, &mut self.rows);
+        } else {
+            self.sync.step(samples, &mut self.rows);
+        }
+        for r in self.rows.drain(..) {
+            self.recorder.row(r, out);
+        }
         self.steps += 1;
         if self.tracker.watch(&self.sync.estimator, &tripped) {
             self.health_updated(t_ns);
@@ -436,6 +467,7 @@ impl Twin {
         };
         let tr = self.detector.step(t_ns, self.sync.dt_s(), samples, &model);
         self.transitions(tr, out);
+        self.recorder.tick(t_ns, out);
         if self
             .view
             .as_ref()
@@ -451,6 +483,9 @@ impl Twin {
         }
         if let Some(dir) = tr.started {
             self.sync.estimator.throw_started(dir);
+            if let Some(a) = self.detector.active() {
+                self.recorder.throw_started(a.started_ns);
+            }
         }
     }
 
@@ -513,9 +548,13 @@ impl Twin {
                 record.electrical_energy_j
             ),
         );
-        out.throws.push(record);
         self.throws += 1;
+        let learnt_before = self.tracker.health().baseline_throws;
         self.tracker.judge(&e, &mut self.sync.estimator);
+        // Learnt into the baseline: one of the switch's reference throws.
+        let reference = self.tracker.health().baseline_throws > learnt_before;
+        self.recorder.throw_ended(record.clone(), reference);
+        out.throws.push(record);
         self.health_updated(e.ended_ns);
         self.estimates_since_ns = Some(e.throw.started_ns);
         if e.outcome.moved() {
@@ -652,6 +691,7 @@ impl Twin {
         let tripped = self.tripped(&vec![None; n]);
         self.tracker.watch(&self.sync.estimator, &tripped);
         self.detector.abandon();
+        self.recorder.abandon();
         self.estimates_since_ns = c.estimates_since_ns;
         self.steps = c.steps;
         Ok(())

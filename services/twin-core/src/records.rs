@@ -27,6 +27,9 @@ pub struct ModelValues {
 
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct ThrowRecord {
+    /// The throw's number in the store (`.../throws/{id}/curves`); none until stored.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub id: Option<i64>,
     pub site: String,
     pub switch: String,
     pub started_ns: i64,
@@ -52,6 +55,11 @@ pub struct ThrowRecord {
     /// Per bearer: peak current, electrical energy, peak model cam torque, and the
     /// share of the throw without its samples.
     pub bearers: Vec<ThrowBearer>,
+    /// Learnt into the switch's baseline: one of the throws its reference
+    /// curves are drawn from.
+    pub reference: bool,
+    /// Whether its samples are kept at full rate (`.../curves`).
+    pub recorded: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
@@ -62,4 +70,147 @@ pub struct ThrowBearer {
     pub peak_model_cam_torque_nm: f64,
     #[serde(default)]
     pub missing_fraction: f64,
+}
+
+/// The channels a bearer's row carries, in one order for every form they are
+/// kept in (throw recordings, summaries, history, CSV): the measured ones, then
+/// the model's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Channel {
+    TerminalVoltage,
+    Current,
+    MotorSpeed,
+    MotorAngle,
+    CamAngle,
+    MotorTemperature,
+    GearheadTemperature,
+    SupplyVoltage,
+    DriveStatus,
+    ModelCurrent,
+    ModelMotorSpeed,
+    ModelCamAngle,
+    ModelCamTorque,
+}
+
+/// How a channel's values are kept at full rate: what the wire carries (the
+/// measurements are `f32`, the encoder's angle `f64`, the status a byte) and the
+/// model's values as computed (`f64`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Width {
+    U8,
+    F32,
+    F64,
+}
+
+impl Channel {
+    pub const ALL: [Channel; 13] = [
+        Channel::TerminalVoltage,
+        Channel::Current,
+        Channel::MotorSpeed,
+        Channel::MotorAngle,
+        Channel::CamAngle,
+        Channel::MotorTemperature,
+        Channel::GearheadTemperature,
+        Channel::SupplyVoltage,
+        Channel::DriveStatus,
+        Channel::ModelCurrent,
+        Channel::ModelMotorSpeed,
+        Channel::ModelCamAngle,
+        Channel::ModelCamTorque,
+    ];
+
+    /// The name it has in the store, the REST API and CSV (its unit in it).
+    pub fn name(self) -> &'static str {
+        match self {
+            Channel::TerminalVoltage => "terminal_voltage_v",
+            Channel::Current => "current_a",
+            Channel::MotorSpeed => "motor_speed_rad_s",
+            Channel::MotorAngle => "motor_angle_rad",
+            Channel::CamAngle => "cam_angle_rad",
+            Channel::MotorTemperature => "motor_temperature_c",
+            Channel::GearheadTemperature => "gearhead_temperature_c",
+            Channel::SupplyVoltage => "supply_voltage_v",
+            Channel::DriveStatus => "drive_status",
+            Channel::ModelCurrent => "model_current_a",
+            Channel::ModelMotorSpeed => "model_motor_speed_rad_s",
+            Channel::ModelCamAngle => "model_cam_angle_rad",
+            Channel::ModelCamTorque => "model_cam_torque_nm",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Channel> {
+        Channel::ALL.into_iter().find(|c| c.name() == name)
+    }
+
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn is_model(self) -> bool {
+        self >= Channel::ModelCurrent
+    }
+
+    pub fn width(self) -> Width {
+        match self {
+            Channel::DriveStatus => Width::U8,
+            Channel::MotorAngle => Width::F64,
+            c if c.is_model() => Width::F64,
+            _ => Width::F32,
+        }
+    }
+
+    /// The channel's value in a row (`None`: a model value the model never gave).
+    pub fn of(self, sample: &Sample, model: Option<&ModelValues>) -> Option<f64> {
+        let m = |f: fn(&ModelValues) -> f64| model.map(f);
+        Some(match self {
+            Channel::TerminalVoltage => f64::from(sample.terminal_voltage_v),
+            Channel::Current => f64::from(sample.current_a),
+            Channel::MotorSpeed => f64::from(sample.motor_speed_rad_s),
+            Channel::MotorAngle => sample.motor_angle_rad,
+            Channel::CamAngle => f64::from(sample.cam_angle_rad),
+            Channel::MotorTemperature => f64::from(sample.motor_temperature_c),
+            Channel::GearheadTemperature => f64::from(sample.gearhead_temperature_c),
+            Channel::SupplyVoltage => f64::from(sample.supply_voltage_v),
+            Channel::DriveStatus => f64::from(sample.drive_status as u8),
+            Channel::ModelCurrent => return m(|m| m.current_a),
+            Channel::ModelMotorSpeed => return m(|m| m.motor_speed_rad_s),
+            Channel::ModelCamAngle => return m(|m| m.cam_angle_rad),
+            Channel::ModelCamTorque => return m(|m| m.cam_torque_nm),
+        })
+    }
+}
+
+/// Mean, least and greatest of one channel over an interval (`None` where no
+/// sample of the interval had the channel: a model value on late samples only).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Stat {
+    pub mean: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+/// One bearer's samples over one summary interval: every channel's mean, min and
+/// max. Summaries cover all the time, throws included.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    pub switch_key: i64,
+    pub bearer: u8,
+    /// Start of the interval, ns (a multiple of the interval).
+    pub t_ns: i64,
+    pub interval_ns: i64,
+    pub samples: u32,
+    pub stats: [Option<Stat>; 13],
+}
+
+/// A throw as kept: its record, and every sample of every bearer from the margin
+/// before it to the margin after it, at full rate, with the model beside each.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ThrowRecording {
+    pub record: ThrowRecord,
+    pub from_ns: i64,
+    pub to_ns: i64,
+    /// By bearer, then time.
+    pub rows: Vec<TelemetryRow>,
+    /// Samples past the recording's length cap, left to the summaries.
+    pub truncated: bool,
 }

@@ -19,6 +19,11 @@ use crate::records::{ModelValues, TelemetryRow};
 const RESIDUAL_TAU_S: f64 = 1.0;
 /// Longest a missing bearer's last voltage is held, s.
 const HOLD_INPUT_S: f64 = 0.1;
+/// The model is at rest below these (its own settling after a throw is slower).
+const REST_SPEED_RAD_S: f64 = 1e-3;
+const REST_CURRENT_A: f64 = 1e-3;
+/// At rest, the model's temperatures are brought up to date this often, steps.
+const SETTLE_EVERY_STEPS: u64 = 1000;
 
 pub struct Synchroniser {
     pub sim: SwitchSim,
@@ -33,6 +38,8 @@ pub struct Synchroniser {
     /// Exponentially weighted mean square of model minus measured: current, speed,
     /// cam angle.
     pub residual_ms: Vec<[f64; 3]>,
+    /// Instants passed at rest that the model has not yet been advanced over.
+    rest_steps: u64,
 }
 
 impl Synchroniser {
@@ -48,6 +55,7 @@ impl Synchroniser {
             voltages: vec![None; n],
             corrections: Vec::with_capacity(n),
             residual_ms: vec![[0.0; 3]; n],
+            rest_steps: 0,
         })
     }
 
@@ -67,6 +75,7 @@ impl Synchroniser {
     /// One aligned instant: predict with the measured voltages, then correct;
     /// the rows to store go to `rows`.
     pub fn step(&mut self, samples: &[Option<Sample>], rows: &mut Vec<TelemetryRow>) {
+        self.settle();
         let hold_steps = (HOLD_INPUT_S / self.dt_s) as u64;
         for (b, s) in samples.iter().enumerate() {
             let input = match s {
@@ -117,6 +126,71 @@ impl Synchroniser {
             .correct(samples, self.sim.bearers(), &mut self.corrections);
         for (b, c) in self.corrections.iter().enumerate() {
             self.sim.correct(b, c);
+        }
+    }
+
+    /// Whether this instant may be stepped at rest: the model at rest, every
+    /// drive reporting its bridge off, and no motor turning as fast as the
+    /// estimator's `moving` speed (measured, and by its encoder since the last
+    /// sample), so the model would stand still and the estimator learn nothing.
+    pub fn can_rest(&self, samples: &[Option<Sample>]) -> bool {
+        let moving = self.estimator.params.min_motor_speed_rad_s;
+        self.sim.at_rest(REST_SPEED_RAD_S, REST_CURRENT_A)
+            && samples.iter().enumerate().all(|(b, s)| {
+                s.is_none_or(|s| {
+                    !matches!(s.drive_status, DriveStatus::Running | DriveStatus::CurrentLimit)
+                        && f64::from(s.motor_speed_rad_s).abs() < moving
+                        && self.last[b]
+                            .is_none_or(|l| (s.motor_angle_rad - l.motor_angle_rad).abs() < moving * self.dt_s)
+                })
+            })
+    }
+
+    /// One aligned instant at rest (`can_rest`): the model stands still, so it
+    /// is not stepped (it is advanced over the rest in one closed-form step
+    /// later); the estimator takes the samples at rest; rows as in `step`.
+    pub fn step_at_rest(&mut self, samples: &[Option<Sample>], rows: &mut Vec<TelemetryRow>) {
+        let alpha = self.dt_s / RESIDUAL_TAU_S;
+        for (b, s) in samples.iter().enumerate() {
+            let Some(s) = s else {
+                self.since_last[b] += 1;
+                continue;
+            };
+            self.last[b] = Some(*s);
+            self.since_last[b] = 0;
+            let state = &self.sim.bearers()[b];
+            let errs = [
+                state.motor.current_a - f64::from(s.current_a),
+                state.motor.speed_rad_s - f64::from(s.motor_speed_rad_s),
+                state.cam_angle_rad - f64::from(s.cam_angle_rad),
+            ];
+            for (ms, e) in self.residual_ms[b].iter_mut().zip(errs) {
+                *ms += alpha * (e * e - *ms);
+            }
+            rows.push(TelemetryRow {
+                switch_key: self.store_key,
+                bearer: b as u8 + 1,
+                sample: *s,
+                model: Some(ModelValues {
+                    current_a: state.motor.current_a,
+                    motor_speed_rad_s: state.motor.speed_rad_s,
+                    cam_angle_rad: state.cam_angle_rad,
+                    cam_torque_nm: self.sim.outputs()[b].cam_torque_nm,
+                }),
+            });
+        }
+        self.estimator.step_at_rest(samples);
+        self.rest_steps += 1;
+        if self.rest_steps >= SETTLE_EVERY_STEPS {
+            self.settle();
+        }
+    }
+
+    /// Advance the model over the instants passed at rest.
+    pub fn settle(&mut self) {
+        if self.rest_steps > 0 {
+            self.sim.rest(self.rest_steps as f64 * self.dt_s);
+            self.rest_steps = 0;
         }
     }
 

@@ -96,6 +96,9 @@ impl Ended {
         let a = &self.throw;
         let forward = a.direction == ThrowDirection::NormalToReverse;
         ThrowRecord {
+            id: None,
+            reference: false,
+            recorded: false,
             site: site.into(),
             switch: switch.into(),
             started_ns: a.started_ns,

@@ -37,10 +37,17 @@ pub struct ServiceConfig {
     pub store_backlog_rows: usize,
     /// Cap on the database's size, MiB (none: the disk's own size).
     pub database_max_mib: Option<u64>,
-    /// Keep raw telemetry this long, hours; older rows become one-second means.
-    pub raw_retention_hours: f64,
-    /// Keep one-second means this long, days.
-    pub downsampled_retention_days: f64,
+    /// What is kept of the telemetry: each throw whole (margins before and
+    /// after), summaries of every interval.
+    pub record: repoint_twin_core::RecordParams,
+    /// Keep every raw row this long too, minutes (0: no raw ring), for diagnosis.
+    /// Every row is then written, which costs what throws-only storage saves.
+    pub raw_ring_minutes: f64,
+    /// Keep throws (record and recording) this long, days.
+    pub throw_retention_days: f64,
+    /// Keep summaries this long, days.
+    #[serde(alias = "downsampled_retention_days")]
+    pub summary_retention_days: f64,
     /// How often retention runs, and twins checkpoint, s.
     pub maintenance_interval_s: f64,
     pub checkpoint_interval_s: f64,
@@ -170,8 +177,10 @@ impl Default for ServiceConfig {
             store_queue: 256,
             store_backlog_rows: 1_000_000,
             database_max_mib: None,
-            raw_retention_hours: 24.0,
-            downsampled_retention_days: 365.0,
+            record: Default::default(),
+            raw_ring_minutes: 0.0,
+            throw_retention_days: 3650.0,
+            summary_retention_days: 3650.0,
             maintenance_interval_s: 60.0,
             checkpoint_interval_s: 10.0,
             bus: BusConfig::default(),
@@ -183,6 +192,10 @@ impl Default for ServiceConfig {
         }
     }
 }
+
+/// Summaries stay rows this long, s (recent history reads them by SQL; older
+/// ones are compacted into hourly blocks, a tenth of the bytes).
+pub const SUMMARY_ROWS_S: f64 = 600.0;
 
 #[derive(Debug, thiserror::Error)]
 #[error("configuration `{field}`: {reason}")]
@@ -199,6 +212,24 @@ impl ServiceConfig {
             estimator: self.estimator.clone(),
             health: self.health.clone(),
             sequencer: self.sequencer,
+            record: repoint_twin_core::RecordParams {
+                raw_rows: self.raw_ring_minutes > 0.0,
+                ..self.record
+            },
+        }
+    }
+
+    /// Retention's lines at `now_ns`: the raw ring, summaries compacted after
+    /// `SUMMARY_ROWS_S`, each class's age.
+    pub fn retention(&self, now_ns: i64) -> crate::recordings::Retention {
+        let ago = |s: f64| now_ns.saturating_sub((s * 1e9) as i64);
+        crate::recordings::Retention {
+            raw_before_ns: ago(self.raw_ring_minutes * 60.0),
+            compact_before_ns: ago(SUMMARY_ROWS_S),
+            summaries_before_ns: ago(self.summary_retention_days * 86_400.0),
+            throws_before_ns: ago(self.throw_retention_days * 86_400.0),
+            margin_before_ns: (self.record.margin_before_s * 1e9) as i64,
+            margin_after_ns: (self.record.margin_after_s * 1e9) as i64,
         }
     }
 
@@ -253,9 +284,18 @@ impl ServiceConfig {
         if self.database_max_mib == Some(0) {
             return bad("database_max_mib", "must be > 0 (leave it out for no cap)".into());
         }
+        if !(0.0..=10_080.0).contains(&self.raw_ring_minutes) {
+            return bad(
+                "raw_ring_minutes",
+                format!("must be 0 (off) to 10080 (a week), got {}", self.raw_ring_minutes),
+            );
+        }
+        if let Err(e) = self.record.validate() {
+            return bad(&format!("record.{}", e.field), e.reason);
+        }
         for (field, v) in [
-            ("raw_retention_hours", self.raw_retention_hours),
-            ("downsampled_retention_days", self.downsampled_retention_days),
+            ("throw_retention_days", self.throw_retention_days),
+            ("summary_retention_days", self.summary_retention_days),
             ("maintenance_interval_s", self.maintenance_interval_s),
             ("checkpoint_interval_s", self.checkpoint_interval_s),
         ] {

@@ -13,8 +13,11 @@
 //! wait for the store writer's bounded queue, so a slow disk backs up into twin
 //! queues and shows as drops, never as memory growth.
 
+pub mod blocks;
 pub mod config;
+pub mod curves;
 pub mod metrics;
+pub mod recordings;
 pub mod rest;
 pub mod service;
 pub mod store;

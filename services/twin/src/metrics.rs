@@ -29,7 +29,13 @@ pub struct Metrics {
     pub dropped_unknown_bearer: AtomicU64,
     /// Checkpoints that could not be serialised (the previous one is kept).
     pub checkpoint_errors: AtomicU64,
+    /// Raw ring rows committed.
     pub rows_written: AtomicU64,
+    /// Samples committed in summaries (every sample a twin took), and at full
+    /// rate in throw recordings; throws committed.
+    pub samples_summarised: AtomicU64,
+    pub samples_recorded: AtomicU64,
+    pub throws_written: AtomicU64,
     pub store_errors: AtomicU64,
     /// Whether the store can write, what waits, what was lost.
     pub store: StoreHealth,
@@ -280,9 +286,30 @@ impl Metrics {
         );
         c(
             "repoint_store_rows_total",
-            "Telemetry rows committed.",
+            "Raw ring rows committed (none unless raw_ring_minutes is set).",
             "counter",
             one(self.rows_written.load(Relaxed)),
+        );
+        c(
+            "repoint_store_samples_total",
+            "Samples committed: in summaries (every sample taken) and at full rate in throw recordings.",
+            "counter",
+            vec![
+                (
+                    "{class=\"summarised\"}".into(),
+                    self.samples_summarised.load(Relaxed).to_string(),
+                ),
+                (
+                    "{class=\"recorded\"}".into(),
+                    self.samples_recorded.load(Relaxed).to_string(),
+                ),
+            ],
+        );
+        c(
+            "repoint_store_throws_total",
+            "Throws committed with their recordings.",
+            "counter",
+            one(self.throws_written.load(Relaxed)),
         );
         c(
             "repoint_store_errors_total",

@@ -18,7 +18,8 @@ use utoipa::{OpenApi, ToSchema};
 
 use crate::config::{Role, SwitchRegistration};
 use crate::service::{Service, now_ns};
-use crate::store::{QUANTITIES, ThrowRecord};
+use crate::store::ThrowRecord;
+use repoint_twin_core::Channel;
 use repoint_twin_core::TwinStatus;
 
 pub struct AppState {
@@ -208,7 +209,7 @@ fn one_of(values: impl IntoIterator<Item = &'static str>) -> utoipa::openapi::sc
 }
 
 fn quantity_schema() -> utoipa::openapi::schema::Object {
-    one_of(QUANTITIES.iter().map(|(name, _)| *name))
+    one_of(Channel::ALL.iter().map(|c| c.name()))
 }
 
 fn format_schema() -> utoipa::openapi::schema::Object {
@@ -218,9 +219,10 @@ fn format_schema() -> utoipa::openapi::schema::Object {
 #[derive(Deserialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct HistoryQuery {
-    /// One of: terminal_voltage_v, current_a, motor_speed_rad_s, cam_angle_rad,
-    /// motor_temperature_c, gearhead_temperature_c, supply_voltage_v, model_current_a,
-    /// model_cam_torque_nm.
+    /// A channel: terminal_voltage_v, current_a, motor_speed_rad_s,
+    /// motor_angle_rad, cam_angle_rad, motor_temperature_c, gearhead_temperature_c,
+    /// supply_voltage_v, drive_status, model_current_a, model_motor_speed_rad_s,
+    /// model_cam_angle_rad, model_cam_torque_nm.
     #[param(schema_with = quantity_schema)]
     pub quantity: String,
     /// Bearer number, 1 to the switch's bearers (a bearer it does not have: 404).
@@ -249,7 +251,7 @@ pub struct FieldError {
 /// A history request whose every value is in range.
 #[derive(Debug, PartialEq)]
 pub struct HistoryRequest {
-    pub column: &'static str,
+    pub channel: Channel,
     pub bearer: u8,
     pub from_ns: i64,
     pub to_ns: i64,
@@ -262,8 +264,8 @@ impl HistoryQuery {
     /// the first out of range is named. Overflow-free for any input.
     pub fn check(&self, now_ns: i64) -> Result<HistoryRequest, FieldError> {
         let bad = |field, reason| Err(FieldError { field, reason });
-        let Some((_, column)) = QUANTITIES.iter().find(|(name, _)| *name == self.quantity) else {
-            let names: Vec<_> = QUANTITIES.iter().map(|(n, _)| *n).collect();
+        let Some(channel) = Channel::from_name(&self.quantity) else {
+            let names: Vec<_> = Channel::ALL.iter().map(|c| c.name()).collect();
             return bad(
                 "quantity",
                 format!("`{}` unknown; one of {}", self.quantity, names.join(", ")),
@@ -296,7 +298,7 @@ impl HistoryQuery {
             Some(other) => return bad("format", format!("`{other}`: use json or csv")),
         };
         Ok(HistoryRequest {
-            column,
+            channel,
             bearer: self.bearer,
             from_ns,
             to_ns,
@@ -563,6 +565,89 @@ async fn throws(State(st): St, Path((site, switch)): Path<(String, String)>, Que
     }
 }
 
+fn curves_format_schema() -> utoipa::openapi::schema::Object {
+    one_of(["json", "csv", "png"])
+}
+
+#[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct CurvesQuery {
+    /// `json` (default), `csv` (`bearer,against,x,quantity,value`) or `png` (a plot).
+    #[param(schema_with = curves_format_schema)]
+    pub format: Option<String>,
+    /// Another throw of this switch to overlay (its id).
+    #[param(minimum = 1)]
+    pub compare: Option<i64>,
+}
+
+#[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/throws/{id}/curves", params(CurvesQuery),
+    responses((status = 200, description = "every bearer's measured and model curves against time and cam angle, \
+        with the reference curve from the switch's baseline and the deviation from it",
+        content((crate::curves::ThrowCurves = "application/json"), (String = "text/csv"), (Vec<u8> = "image/png")))))]
+async fn throw_curves(
+    State(st): St,
+    Path((site, switch, id)): Path<(String, String, i64)>,
+    q: Result<Query<CurvesQuery>, axum::extract::rejection::QueryRejection>,
+) -> Response {
+    let Query(q) = match q {
+        Ok(q) => q,
+        Err(e) => return problem(StatusCode::BAD_REQUEST, "invalid query", e.body_text()),
+    };
+    let format = q.format.as_deref().unwrap_or("json");
+    if !matches!(format, "json" | "csv" | "png") {
+        return out_of_range("format", format!("`{format}`: use json, csv or png"));
+    }
+    if let Err(r) = known(&st, &site, &switch).await {
+        return r;
+    }
+    let store = &st.service.store;
+    let needed = crate::curves::channels_needed();
+    let not_found = |field: &str, id: i64| {
+        problem(
+            StatusCode::NOT_FOUND,
+            "unknown throw",
+            format!("`{field}`: {site}/{switch} has no throw {id} with its samples kept"),
+        )
+    };
+    let rec = match store.recording(&site, &switch, id, &needed).await {
+        Ok(Some(r)) if r.record.recorded => r,
+        Ok(_) => return not_found("id", id),
+        Err(e) => return store_failed(&e),
+    };
+    let compare = match q.compare {
+        None => None,
+        Some(c) => match store.recording(&site, &switch, c, &needed).await {
+            Ok(Some(r)) if r.record.recorded => Some(r),
+            Ok(_) => return not_found("compare", c),
+            Err(e) => return store_failed(&e),
+        },
+    };
+    let ids = match store
+        .reference_throws(&site, &switch, &rec.record.direction, rec.record.started_ns)
+        .await
+    {
+        Ok(ids) => ids,
+        Err(e) => return store_failed(&e),
+    };
+    let mut refs = Vec::with_capacity(ids.len());
+    for r in ids {
+        match store.recording(&site, &switch, r, &needed).await {
+            Ok(Some(r)) => refs.push(r),
+            Ok(None) => {}
+            Err(e) => return store_failed(&e),
+        }
+    }
+    let c = crate::curves::curves(&rec, &refs, compare.as_ref());
+    match format {
+        "csv" => ([(header::CONTENT_TYPE, "text/csv")], crate::curves::csv(&c)).into_response(),
+        "png" => match crate::curves::png(&c) {
+            Ok(png) => ([(header::CONTENT_TYPE, "image/png")], png).into_response(),
+            Err(e) => problem(StatusCode::SERVICE_UNAVAILABLE, "plot not drawn", e.to_string()),
+        },
+        _ => Json(c).into_response(),
+    }
+}
+
 #[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/history", params(HistoryQuery),
     responses((status = 200, description = "JSON, or CSV (`t_ns,<quantity>,samples`) with format=csv",
         content((Vec<HistoryPoint> = "application/json"), (String = "text/csv")))))]
@@ -592,7 +677,7 @@ async fn history(
             format!("`bearer`: {site}/{switch} has bearers 1 to {n}, not {}", r.bearer),
         );
     }
-    let (from, to, points, column) = (r.from_ns, r.to_ns, r.points, r.column);
+    let (from, to, points, column) = (r.from_ns, r.to_ns, r.points, r.channel);
     let rows = match st
         .service
         .store
@@ -782,10 +867,10 @@ impl utoipa::Modify for BearerAuth {
 #[derive(OpenApi)]
 #[openapi(
     info(title = "repoint-twin", description = "Digital twins of Repoint track switches: status, health, torque margins, throws, history."),
-    paths(list_switches, register, get_switch, decommission, health, calibration, margins, throws, history, alarms, switch_alarms,
+    paths(list_switches, register, get_switch, decommission, health, calibration, margins, throws, throw_curves, history, alarms, switch_alarms,
         acknowledge, maintenance),
     components(schemas(Problem, SwitchSummary, SwitchDetail, Health, CalibrationResponse, Margins, Provenance, HistoryPoint, SwitchRegistration,
-        ThrowRecord, TwinStatus, AlarmView, MaintenanceRecord)),
+        ThrowRecord, crate::curves::ThrowCurves, TwinStatus, AlarmView, MaintenanceRecord)),
     modifiers(&BearerAuth)
 )]
 pub struct ApiDoc;
@@ -961,6 +1046,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/api/v1/switches/{site}/{switch}/calibration", get(calibration))
         .route("/api/v1/switches/{site}/{switch}/margins", get(margins))
         .route("/api/v1/switches/{site}/{switch}/throws", get(throws))
+        .route("/api/v1/switches/{site}/{switch}/throws/{id}/curves", get(throw_curves))
         .route("/api/v1/switches/{site}/{switch}/history", get(history))
         .route("/api/v1/alarms", get(alarms))
         .route("/api/v1/switches/{site}/{switch}/alarms", get(switch_alarms))

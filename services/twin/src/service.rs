@@ -311,11 +311,12 @@ impl Service {
         let every = Duration::from_secs_f64(self.config.maintenance_interval_s);
         loop {
             tokio::time::sleep(every).await;
-            let now = now_ns();
-            let raw = now - (self.config.raw_retention_hours * 3.6e12) as i64;
-            let means = now - (self.config.downsampled_retention_days * 8.64e13) as i64;
-            if let Err(e) = self.store.apply_retention(raw, means).await {
-                tracing::warn!("retention: {e}");
+            match self.store.apply_retention(&self.config.retention(now_ns())).await {
+                Ok(done) if done.legacy_rows_moved > 0 => {
+                    tracing::info!("retention: {} rows of the earlier layout moved", done.legacy_rows_moved)
+                }
+                Ok(_) => {}
+                Err(e) => tracing::warn!("retention: {e}"),
             }
         }
     }
@@ -377,8 +378,20 @@ async fn twin_actor(
         if !out.rows.is_empty() && store.send(StoreMsg::Rows(std::mem::take(&mut out.rows))).await.is_err() {
             return false;
         }
-        for t in out.throws.drain(..) {
-            let _ = store.send(StoreMsg::Throw(t)).await;
+        if !out.summaries.is_empty()
+            && store
+                .send(StoreMsg::Summaries(std::mem::take(&mut out.summaries)))
+                .await
+                .is_err()
+        {
+            return false;
+        }
+        // Throws are stored with their recordings, once the margin after each is over.
+        out.throws.clear();
+        for t in out.recordings.drain(..) {
+            if store.send(StoreMsg::Throw(Box::new(t))).await.is_err() {
+                return false;
+            }
         }
         true
     };

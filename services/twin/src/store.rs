@@ -82,13 +82,13 @@ impl StoreError {
 /// commit is rolled back and its connection closed, never returned to the pool
 /// half-way: after a failed COMMIT (disk full) sqlx's own transaction leaves the
 /// connection at a non-zero depth and every later `begin` on it fails.
-struct WriteTx {
+pub(crate) struct WriteTx {
     conn: PoolConnection<Sqlite>,
     open: bool,
 }
 
 impl WriteTx {
-    async fn begin(pool: &SqlitePool) -> Result<Self, StoreError> {
+    pub(crate) async fn begin(pool: &SqlitePool) -> Result<Self, StoreError> {
         // Guarded before BEGIN: a caller cancelled mid-BEGIN closes the connection.
         let mut tx = Self {
             conn: pool.acquire().await?,
@@ -98,7 +98,7 @@ impl WriteTx {
         Ok(tx)
     }
 
-    async fn commit(mut self) -> Result<(), StoreError> {
+    pub(crate) async fn commit(mut self) -> Result<(), StoreError> {
         match sqlx::query("COMMIT").execute(&mut *self.conn).await {
             Ok(_) => {
                 self.open = false;
@@ -144,19 +144,6 @@ pub struct StoredSwitch {
     pub params_json: String,
 }
 
-/// Quantities the history endpoint can return, and their columns.
-pub const QUANTITIES: &[(&str, &str)] = &[
-    ("terminal_voltage_v", "terminal_voltage_v"),
-    ("current_a", "current_a"),
-    ("motor_speed_rad_s", "motor_speed_rad_s"),
-    ("cam_angle_rad", "cam_angle_rad"),
-    ("motor_temperature_c", "motor_temperature_c"),
-    ("gearhead_temperature_c", "gearhead_temperature_c"),
-    ("supply_voltage_v", "supply_voltage_v"),
-    ("model_current_a", "model_current_a"),
-    ("model_cam_torque_nm", "model_cam_torque_nm"),
-];
-
 /// Two pools on one file: SQLite takes one writer at a time, so writes have a
 /// pool of their own with the large page cache the insert path needs; reads
 /// (REST) have a small cache each. Together they bound the store's memory.
@@ -167,7 +154,7 @@ pub struct Store {
     /// Writes: the store writer, registrations, acknowledgements.
     pub writes: SqlitePool,
     /// The size cap, pages (from `database_max_mib`).
-    max_pages: Option<u64>,
+    pub(crate) max_pages: Option<u64>,
 }
 
 const COLUMNS: usize = 17;
@@ -335,65 +322,16 @@ impl Store {
         Ok(())
     }
 
-    pub async fn insert_throw(&self, t: &ThrowRecord) -> Result<(), StoreError> {
-        let bearers = serde_json::to_string(&t.bearers).map_err(|e| StoreError::Encode(e.to_string()))?;
-        sqlx::query(
-            "INSERT INTO throws (site, switch, started_ns, ended_ns, direction, duration_s, locked, peak_current_a, \
-             electrical_energy_j, bearers_json, detected_locked, commanded_ns, request_id, outcome) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-        )
-        .bind(&t.site)
-        .bind(&t.switch)
-        .bind(t.started_ns)
-        .bind(t.ended_ns)
-        .bind(&t.direction)
-        .bind(t.duration_s)
-        .bind(t.locked)
-        .bind(t.peak_current_a)
-        .bind(t.electrical_energy_j)
-        .bind(bearers)
-        .bind(t.detected_locked)
-        .bind(t.commanded_ns)
-        .bind(&t.request_id)
-        .bind(t.outcome.as_str())
-        .execute(&self.writes)
-        .await?;
-        Ok(())
-    }
-
     pub async fn throws(&self, site: &str, switch: &str, limit: i64) -> Result<Vec<ThrowRecord>, StoreError> {
-        let rows = sqlx::query(
-            "SELECT site, switch, started_ns, ended_ns, direction, duration_s, locked, peak_current_a, electrical_energy_j, \
-             bearers_json, detected_locked, commanded_ns, request_id, outcome FROM throws WHERE site = ? AND switch = ? ORDER BY started_ns DESC LIMIT ?",
-        )
+        let rows = sqlx::query(&format!(
+            "{THROW_COLUMNS} WHERE site = ? AND switch = ? ORDER BY started_ns DESC LIMIT ?"
+        ))
         .bind(site)
         .bind(switch)
         .bind(limit)
         .fetch_all(&self.pool)
         .await?;
-        rows.into_iter()
-            .map(|r| {
-                let bearers = serde_json::from_str(&r.get::<String, _>(9))
-                    .map_err(|e| StoreError::Decode(format!("throws.bearers_json: {e}")))?;
-                let outcome: Option<String> = r.get(13);
-                Ok(ThrowRecord {
-                    site: r.get(0),
-                    switch: r.get(1),
-                    started_ns: r.get(2),
-                    ended_ns: r.get(3),
-                    direction: r.get(4),
-                    duration_s: r.get(5),
-                    locked: r.get(6),
-                    peak_current_a: r.get(7),
-                    electrical_energy_j: r.get(8),
-                    bearers,
-                    outcome: outcome_of(outcome.as_deref(), r.get(6)),
-                    detected_locked: r.get(10),
-                    commanded_ns: r.get(11),
-                    request_id: r.get(12),
-                })
-            })
-            .collect()
+        rows.iter().map(throw_of).collect()
     }
 
     pub async fn save_checkpoint(&self, site: &str, switch: &str, t_ns: i64, json: &str) -> Result<(), StoreError> {
@@ -414,131 +352,6 @@ impl Store {
             .fetch_optional(&self.pool)
             .await?;
         Ok(row.map(|r| r.get(0)))
-    }
-
-    /// `points` averages of `column` between `from_ns` and `to_ns` (raw rows, then
-    /// one-second means for older times): `(bucket start, mean, samples)`.
-    #[allow(clippy::too_many_arguments)] // the query's own fields, bound in order
-    pub async fn history(
-        &self,
-        site: &str,
-        switch: &str,
-        bearer: u8,
-        column: &str,
-        from_ns: i64,
-        to_ns: i64,
-        points: i64,
-    ) -> Result<Vec<(i64, f64, i64)>, StoreError> {
-        // `column` comes from QUANTITIES, never from the request text.
-        debug_assert!(QUANTITIES.iter().any(|(_, c)| *c == column));
-        // Callers validate the range; saturate rather than overflow all the same.
-        let bucket = (to_ns.saturating_sub(from_ns) / points.max(1)).max(1);
-        let sql = format!(
-            "SELECT b, SUM(v * n) / SUM(IIF(v IS NULL, 0, n)), SUM(IIF(v IS NULL, 0, n)) FROM ( \
-               SELECT (t_ns - ?1) / ?2 AS b, {column} AS v, 1 AS n FROM telemetry \
-                 WHERE switch_id = {key} AND bearer = ?5 AND t_ns >= ?1 AND t_ns < ?6 \
-               UNION ALL \
-               SELECT (t_ns - ?1) / ?2 AS b, {one_s} AS v, samples AS n FROM telemetry_1s \
-                 WHERE switch_id = {key} AND bearer = ?5 AND t_ns >= ?1 AND t_ns < ?6 \
-             ) GROUP BY b ORDER BY b",
-            key = "(SELECT id FROM switch_ids WHERE site = ?3 AND switch = ?4)",
-            one_s = if column == "model_motor_speed_rad_s" || column == "motor_angle_rad" {
-                "NULL"
-            } else {
-                column
-            },
-        );
-        let rows = sqlx::query(&sql)
-            .bind(from_ns)
-            .bind(bucket)
-            .bind(site)
-            .bind(switch)
-            .bind(i64::from(bearer))
-            .bind(to_ns)
-            .fetch_all(&self.pool)
-            .await?;
-        Ok(rows
-            .into_iter()
-            .filter_map(|r| {
-                let b: i64 = r.get(0);
-                let v: Option<f64> = r.get(1);
-                v.map(|v| (from_ns + b * bucket, v, r.get(2)))
-            })
-            .collect())
-    }
-
-    /// Retention: raw rows older than `raw_before_ns` become one-second means; means
-    /// older than `mean_before_ns` are deleted. Returns raw rows removed. One
-    /// short transaction per switch and bearer, each a range of the tables' key
-    /// (switch, bearer, time), and only where a read finds something to do: the
-    /// writer is never held past its busy timeout. The means added may go past
-    /// the size cap, so that the rows they replace can go when the cap is reached.
-    pub async fn apply_retention(&self, raw_before_ns: i64, mean_before_ns: i64) -> Result<u64, StoreError> {
-        let ids: Vec<i64> = sqlx::query_scalar("SELECT id FROM switch_ids")
-            .fetch_all(&self.pool)
-            .await?;
-        let mut removed = 0;
-        for id in ids {
-            for bearer in 1..=i64::from(repoint_api::keys::MAX_BEARERS) {
-                let due: Option<i64> = sqlx::query_scalar(
-                    "SELECT 1 WHERE EXISTS (SELECT 1 FROM telemetry WHERE switch_id = ?1 AND bearer = ?2 AND t_ns < ?3) \
-                     OR EXISTS (SELECT 1 FROM telemetry_1s WHERE switch_id = ?1 AND bearer = ?2 AND t_ns < ?4)",
-                )
-                .bind(id)
-                .bind(bearer)
-                .bind(raw_before_ns)
-                .bind(mean_before_ns)
-                .fetch_optional(&self.pool)
-                .await?;
-                if due.is_some() {
-                    removed += self.retain(id, bearer, raw_before_ns, mean_before_ns).await?;
-                }
-            }
-        }
-        Ok(removed)
-    }
-
-    async fn retain(&self, id: i64, bearer: i64, raw_before_ns: i64, mean_before_ns: i64) -> Result<u64, StoreError> {
-        let mut tx = WriteTx::begin(&self.writes).await?;
-        if self.max_pages.is_some() {
-            sqlx::query("PRAGMA max_page_count = 4294967294")
-                .execute(&mut *tx)
-                .await?;
-        }
-        sqlx::query("DELETE FROM telemetry_1s WHERE switch_id = ? AND bearer = ? AND t_ns < ?")
-            .bind(id)
-            .bind(bearer)
-            .bind(mean_before_ns)
-            .execute(&mut *tx)
-            .await?;
-        sqlx::query(
-            "INSERT OR REPLACE INTO telemetry_1s SELECT switch_id, bearer, (t_ns / 1000000000) * 1000000000, COUNT(*), \
-             AVG(terminal_voltage_v), AVG(current_a), MAX(ABS(current_a)), AVG(motor_speed_rad_s), AVG(cam_angle_rad), \
-             AVG(motor_temperature_c), AVG(gearhead_temperature_c), AVG(supply_voltage_v), AVG(model_current_a), \
-             AVG(model_cam_torque_nm) FROM telemetry WHERE switch_id = ? AND bearer = ? AND t_ns < ? \
-             GROUP BY switch_id, bearer, t_ns / 1000000000",
-        )
-        .bind(id)
-        .bind(bearer)
-        .bind(raw_before_ns)
-        .execute(&mut *tx)
-        .await?;
-        let removed = sqlx::query("DELETE FROM telemetry WHERE switch_id = ? AND bearer = ? AND t_ns < ?")
-            .bind(id)
-            .bind(bearer)
-            .bind(raw_before_ns)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected();
-        if let Some(pages) = self.max_pages {
-            // Back under the cap on this connection; if that fails the
-            // connection must not serve uncapped: it is closed.
-            sqlx::query(&format!("PRAGMA max_page_count = {pages}"))
-                .execute(&mut *tx)
-                .await?;
-        }
-        tx.commit().await?;
-        Ok(removed)
     }
 
     /// Bring the open alarms of a switch in line with its causes now: raise new
@@ -706,16 +519,72 @@ impl Store {
             .await?;
         Ok(())
     }
+}
 
-    pub async fn telemetry_rows(&self, site: &str, switch: &str) -> Result<i64, StoreError> {
-        let r = sqlx::query(
-            "SELECT COUNT(*) FROM telemetry WHERE switch_id = (SELECT id FROM switch_ids WHERE site = ? AND switch = ?)",
-        )
-            .bind(site)
-            .bind(switch)
-            .fetch_one(&self.pool)
-            .await?;
-        Ok(r.get(0))
+pub(crate) const THROW_COLUMNS: &str = "SELECT id, site, switch, started_ns, ended_ns, direction, duration_s, locked, \
+    peak_current_a, electrical_energy_j, bearers_json, detected_locked, commanded_ns, request_id, outcome, reference, \
+    recorded_from_ns, recorded_to_ns, truncated FROM throws";
+
+pub(crate) fn throw_of(r: &sqlx::sqlite::SqliteRow) -> Result<ThrowRecord, StoreError> {
+    let bearers = serde_json::from_str(&r.get::<String, _>("bearers_json"))
+        .map_err(|e| StoreError::Decode(format!("throws.bearers_json: {e}")))?;
+    let outcome: Option<String> = r.get("outcome");
+    let locked: bool = r.get("locked");
+    Ok(ThrowRecord {
+        id: Some(r.get("id")),
+        site: r.get("site"),
+        switch: r.get("switch"),
+        started_ns: r.get("started_ns"),
+        ended_ns: r.get("ended_ns"),
+        direction: r.get("direction"),
+        duration_s: r.get("duration_s"),
+        locked,
+        peak_current_a: r.get("peak_current_a"),
+        electrical_energy_j: r.get("electrical_energy_j"),
+        bearers,
+        outcome: outcome_of(outcome.as_deref(), locked),
+        detected_locked: r.get("detected_locked"),
+        commanded_ns: r.get("commanded_ns"),
+        request_id: r.get("request_id"),
+        reference: r.get("reference"),
+        recorded: r.get::<Option<i64>, _>("recorded_from_ns").is_some(),
+    })
+}
+
+/// A raw row (the ring's, or the earlier layout's) from `bearer, t_ns, seq`
+/// and the channels in the table's order, starting at column `at`.
+pub(crate) fn row_of(switch_key: i64, r: &sqlx::sqlite::SqliteRow, at: usize) -> TelemetryRow {
+    let f = |i: usize| r.get::<f64, _>(at + i) as f32;
+    let m = |i: usize| r.get::<Option<f64>, _>(at + i);
+    let model = match (m(12), m(13), m(14), m(15)) {
+        (Some(current_a), Some(motor_speed_rad_s), Some(cam_angle_rad), Some(cam_torque_nm)) => {
+            Some(repoint_twin_core::ModelValues {
+                current_a,
+                motor_speed_rad_s,
+                cam_angle_rad,
+                cam_torque_nm,
+            })
+        }
+        _ => None,
+    };
+    TelemetryRow {
+        switch_key,
+        bearer: u8::try_from(r.get::<i64, _>(at)).unwrap_or(0),
+        sample: repoint_api::Sample {
+            t_ns: r.get(at + 1),
+            seq: r.get::<i64, _>(at + 2) as u64,
+            terminal_voltage_v: f(3),
+            current_a: f(4),
+            motor_speed_rad_s: f(5),
+            motor_angle_rad: r.get(at + 6),
+            cam_angle_rad: f(7),
+            motor_temperature_c: f(8),
+            gearhead_temperature_c: f(9),
+            supply_voltage_v: f(10),
+            drive_status: repoint_api::DriveStatus::from_u8(r.get::<i64, _>(at + 11) as u8)
+                .unwrap_or(repoint_api::DriveStatus::Idle),
+        },
+        model,
     }
 }
 

@@ -16,11 +16,15 @@ use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
 use crate::metrics::Metrics;
-use crate::store::{Store, StoreError, TelemetryRow, ThrowRecord, WriteFault};
+use crate::store::{Store, StoreError, TelemetryRow, WriteFault};
+use repoint_twin_core::{Summary, ThrowRecording};
 
 pub enum StoreMsg {
+    /// Raw ring rows.
     Rows(Vec<TelemetryRow>),
-    Throw(ThrowRecord),
+    Summaries(Vec<Summary>),
+    /// A throw and its recording.
+    Throw(Box<ThrowRecording>),
     /// A twin's state; only the newest of a switch is worth keeping.
     Checkpoint {
         site: String,
@@ -40,17 +44,30 @@ pub enum StoreMsg {
 }
 
 impl StoreMsg {
+    /// Rows it writes (raw or summary): what batches and the backlog count.
     fn rows(&self) -> usize {
         match self {
             Self::Rows(r) => r.len(),
+            Self::Summaries(s) => s.len(),
             _ => 0,
         }
+    }
+
+    /// Take in `other` if both are rows of one kind and the sum fits `max`.
+    fn absorb(&mut self, other: &mut StoreMsg, max: usize) -> bool {
+        match (self, other) {
+            (Self::Rows(a), Self::Rows(b)) if a.len() + b.len() <= max => a.append(b),
+            (Self::Summaries(a), Self::Summaries(b)) if a.len() + b.len() <= max => a.append(b),
+            _ => return false,
+        }
+        true
     }
 
     /// Table name for the lost-records counter.
     fn table(&self) -> &'static str {
         match self {
             Self::Rows(_) => "telemetry",
+            Self::Summaries(_) => "summaries",
             Self::Throw(_) => "throws",
             Self::Checkpoint { .. } => "checkpoints",
             Self::Health { .. } => "health",
@@ -102,11 +119,14 @@ impl Backlog {
     /// Take in a message; `lost(msg_table, count)` hears of whatever had to go.
     fn push(&mut self, msg: StoreMsg, mut lost: impl FnMut(&StoreMsg, usize)) {
         match msg {
-            StoreMsg::Rows(mut r) => {
-                self.rows += r.len();
-                match self.items.back_mut() {
-                    Some(StoreMsg::Rows(tail)) if tail.len() + r.len() <= self.cfg.batch_rows => tail.append(&mut r),
-                    _ => self.items.push_back(StoreMsg::Rows(r)),
+            mut m @ (StoreMsg::Rows(_) | StoreMsg::Summaries(_)) => {
+                self.rows += m.rows();
+                let absorbed = self
+                    .items
+                    .back_mut()
+                    .is_some_and(|tail| tail.absorb(&mut m, self.cfg.batch_rows));
+                if !absorbed {
+                    self.items.push_back(m);
                 }
                 self.trim(&mut lost);
             }
@@ -159,14 +179,22 @@ impl Backlog {
             let Some(i) = self.items.iter().position(|m| m.rows() > 0) else {
                 break;
             };
-            let StoreMsg::Rows(oldest) = &mut self.items[i] else {
-                break;
+            let excess = self.rows - self.cfg.backlog_rows;
+            let (gone, empty) = match &mut self.items[i] {
+                StoreMsg::Rows(oldest) => {
+                    let n = oldest.len().min(excess);
+                    (StoreMsg::Rows(oldest.drain(..n).collect()), oldest.is_empty())
+                }
+                StoreMsg::Summaries(oldest) => {
+                    let n = oldest.len().min(excess);
+                    (StoreMsg::Summaries(oldest.drain(..n).collect()), oldest.is_empty())
+                }
+                _ => break,
             };
-            let n = oldest.len().min(self.rows - self.cfg.backlog_rows);
-            let gone: Vec<TelemetryRow> = oldest.drain(..n).collect();
+            let n = gone.rows();
             self.rows -= n;
-            lost(&StoreMsg::Rows(gone), n);
-            if oldest.is_empty() {
+            lost(&gone, n);
+            if empty {
                 self.items.remove(i);
             }
         }
@@ -199,7 +227,8 @@ type Attempt = JoinHandle<(StoreMsg, Result<Vec<Alarm>, StoreError>)>;
 async fn write(store: Store, msg: StoreMsg) -> (StoreMsg, Result<Vec<Alarm>, StoreError>) {
     let r = match &msg {
         StoreMsg::Rows(rows) => store.insert_rows(rows).await.map(|()| vec![]),
-        StoreMsg::Throw(t) => store.insert_throw(t).await.map(|()| vec![]),
+        StoreMsg::Summaries(s) => store.insert_summaries(s).await.map(|()| vec![]),
+        StoreMsg::Throw(t) => store.insert_recording(t).await.map(|_| vec![]),
         StoreMsg::Checkpoint {
             site,
             switch,
@@ -300,9 +329,19 @@ pub async fn run(
                 };
                 match result {
                     Ok(changes) => {
-                        let rows = matches!(msg, StoreMsg::Rows(_));
-                        if let StoreMsg::Rows(r) = &msg {
-                            metrics.rows_written.fetch_add(r.len() as u64, Relaxed);
+                        let rows = msg.rows() > 0;
+                        match &msg {
+                            StoreMsg::Rows(r) => metrics.rows_written.fetch_add(r.len() as u64, Relaxed),
+                            StoreMsg::Summaries(s) => metrics
+                                .samples_summarised
+                                .fetch_add(s.iter().map(|s| u64::from(s.samples)).sum(), Relaxed),
+                            StoreMsg::Throw(t) => {
+                                metrics.throws_written.fetch_add(1, Relaxed);
+                                metrics.samples_recorded.fetch_add(t.rows.len() as u64, Relaxed)
+                            }
+                            _ => 0,
+                        };
+                        if rows {
                             last_commit = Instant::now();
                         }
                         if let StoreMsg::Health { site, switch, t_ns, .. } = &msg {

@@ -1,72 +1,201 @@
-//! A database written by the layout before migration 0005 (telemetry whose model
-//! columns were required, throws without an outcome) opens with its rows intact,
-//! and then takes a late sample without model values.
+//! A database written by the previous layout (every raw row in `telemetry`,
+//! one-second means in `telemetry_1s`, throws without recordings) moves to the
+//! throw-as-unit layout without losing what it holds: the raw rows within a
+//! throw's window become its recording, exactly; all raw rows become summaries
+//! equal to a direct computation over them; the old means stay summaries; and
+//! history across the old and new classes reads on.
 
 use std::borrow::Cow;
 
 use repoint_api::{DriveStatus, Sample};
+use repoint_twin::recordings::Retention;
 use repoint_twin::store::{Store, TelemetryRow};
+use repoint_twin_core::{Channel, ModelValues};
 use sqlx::sqlite::SqliteConnectOptions;
 
+const T0: i64 = 1_767_225_600_000_000_000;
+const MS: i64 = 1_000_000;
+
+/// Three bearers, 4 s at 1 kHz, a throw from 1.0 s to 3.0 s; late rows (no model)
+/// every 97th.
+fn raw_rows() -> Vec<TelemetryRow> {
+    (0..4000i64)
+        .flat_map(|i| {
+            (1..=3u8).map(move |b| {
+                let moving = (1000..3000).contains(&i);
+                let x = i as f32 * 1e-3;
+                TelemetryRow {
+                    switch_key: 1,
+                    bearer: b,
+                    sample: Sample {
+                        seq: i as u64,
+                        t_ns: T0 + i * MS,
+                        terminal_voltage_v: if moving { 40.0 + x } else { 0.0 },
+                        current_a: if moving {
+                            10.0 * (x - 1.0).sin() + f32::from(b)
+                        } else {
+                            0.01 * (i % 3) as f32
+                        },
+                        motor_speed_rad_s: if moving { 150.0 } else { 0.0 },
+                        motor_angle_rad: i as f64 * 0.15,
+                        cam_angle_rad: (x - 1.0).clamp(0.0, 2.0) * 1.5,
+                        motor_temperature_c: 20.0 + x,
+                        gearhead_temperature_c: 18.0,
+                        supply_voltage_v: 110.0 - 0.1 * (i % 7) as f32,
+                        drive_status: if moving {
+                            DriveStatus::Running
+                        } else {
+                            DriveStatus::Idle
+                        },
+                    },
+                    model: (i % 97 != 0).then(|| ModelValues {
+                        current_a: f64::from(x).cos() * 9.0,
+                        motor_speed_rad_s: 149.5,
+                        cam_angle_rad: f64::from(x) * 0.7,
+                        cam_torque_nm: 123.456 + f64::from(b),
+                    }),
+                }
+            })
+        })
+        .collect()
+}
+
 #[tokio::test(flavor = "multi_thread")]
-async fn a_database_of_the_previous_layout_migrates_without_losing_rows() {
+async fn a_database_of_the_previous_layout_moves_to_recordings_and_summaries_losing_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("old.sqlite");
+    let rows = raw_rows();
     {
         let pool = sqlx::SqlitePool::connect_with(SqliteConnectOptions::new().filename(&path).create_if_missing(true))
             .await
             .expect("pool");
         let mut old = sqlx::migrate!("../../migrations");
-        old.migrations = Cow::Owned(old.migrations.iter().filter(|m| m.version <= 4).cloned().collect());
+        old.migrations = Cow::Owned(old.migrations.iter().filter(|m| m.version <= 6).cloned().collect());
         old.run(&pool).await.expect("the previous layout");
         for q in [
             "INSERT INTO switches VALUES ('site-1', 'sw-001', 'case-study-mainline', '{}', 1, NULL)",
             "INSERT INTO switch_ids (site, switch) VALUES ('site-1', 'sw-001')",
-            "INSERT INTO telemetry VALUES (1, 2, 1000, 7, 1.0, 2.0, 3.0, 4.0, 0.5, 20.0, 21.0, 110.0, 1, 2.1, 3.1, 0.51, 99.0)",
-            "INSERT INTO throws (site, switch, started_ns, ended_ns, direction, duration_s, locked, peak_current_a, \
-             electrical_energy_j, bearers_json) VALUES ('site-1', 'sw-001', 0, 2000000000, 'normal_to_reverse', 2.0, 0, \
-             20.0, 500.0, '[]')",
+            // A mean of the old layout, an hour before the raw rows.
+            "INSERT INTO telemetry_1s VALUES (1, 1, 1767222000000000000, 1000, 0.0, 0.25, 0.5, 0.0, 0.0, 15.0, 14.0, 111.0, NULL, 80.0)",
         ] {
             sqlx::query(q).execute(&pool).await.expect(q);
+        }
+        sqlx::query(
+            "INSERT INTO throws (site, switch, started_ns, ended_ns, direction, duration_s, locked, peak_current_a, \
+             electrical_energy_j, bearers_json, outcome) VALUES ('site-1', 'sw-001', ?, ?, 'normal_to_reverse', 2.0, 1, \
+             20.0, 500.0, '[]', 'locked')",
+        )
+        .bind(T0 + 1000 * MS)
+        .bind(T0 + 3000 * MS)
+        .execute(&pool)
+        .await
+        .expect("a throw");
+        for r in &rows {
+            let s = &r.sample;
+            sqlx::query("INSERT INTO telemetry VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)")
+                .bind(1)
+                .bind(i64::from(r.bearer))
+                .bind(s.t_ns)
+                .bind(s.seq as i64)
+                .bind(f64::from(s.terminal_voltage_v))
+                .bind(f64::from(s.current_a))
+                .bind(f64::from(s.motor_speed_rad_s))
+                .bind(s.motor_angle_rad)
+                .bind(f64::from(s.cam_angle_rad))
+                .bind(f64::from(s.motor_temperature_c))
+                .bind(f64::from(s.gearhead_temperature_c))
+                .bind(f64::from(s.supply_voltage_v))
+                .bind(s.drive_status as i64)
+                .bind(r.model.map(|m| m.current_a))
+                .bind(r.model.map(|m| m.motor_speed_rad_s))
+                .bind(r.model.map(|m| m.cam_angle_rad))
+                .bind(r.model.map(|m| m.cam_torque_nm))
+                .execute(&pool)
+                .await
+                .expect("a raw row");
         }
         pool.close().await;
     }
     let store = Store::open(&path, None).await.expect("migrates");
-    let row: (i64, f64, Option<f64>) =
-        sqlx::query_as("SELECT seq, current_a, model_cam_torque_nm FROM telemetry WHERE bearer = 2")
-            .fetch_one(&store.pool)
-            .await
-            .expect("the old row");
-    assert_eq!(row, (7, 2.0, Some(99.0)));
+    let margin = 500 * MS;
+    let done = store
+        .apply_retention(&Retention {
+            raw_before_ns: i64::MAX,
+            compact_before_ns: 0,
+            summaries_before_ns: 0,
+            throws_before_ns: 0,
+            margin_before_ns: margin,
+            margin_after_ns: margin,
+        })
+        .await
+        .expect("retention moves the old rows");
+    assert_eq!(done.legacy_rows_moved as usize, rows.len());
+    let legacy: Option<i64> = sqlx::query_scalar("SELECT 1 FROM sqlite_master WHERE name = 'legacy_telemetry'")
+        .fetch_optional(&store.pool)
+        .await
+        .expect("asked");
+    assert!(legacy.is_none(), "the old table is gone once moved");
+
+    // The throw's recording: the raw rows of its window with the margins, exactly.
     let throws = store.throws("site-1", "sw-001", 10).await.expect("throws");
     assert_eq!(throws.len(), 1);
-    assert_eq!(throws[0].outcome, repoint_estimator::ThrowOutcome::NotLocked);
-    // A late sample: stored, no model values.
-    let sample = Sample {
-        seq: 8,
-        t_ns: 2000,
-        terminal_voltage_v: 1.0,
-        current_a: 2.5,
-        motor_speed_rad_s: 3.0,
-        motor_angle_rad: 4.0,
-        cam_angle_rad: 0.5,
-        motor_temperature_c: 20.0,
-        gearhead_temperature_c: 21.0,
-        supply_voltage_v: 110.0,
-        drive_status: DriveStatus::Running,
-    };
-    store
-        .insert_rows(&[TelemetryRow {
-            switch_key: 1,
-            bearer: 2,
-            sample,
-            model: None,
-        }])
+    assert!(throws[0].recorded);
+    let id = throws[0].id.expect("stored throws have ids");
+    let rec = store
+        .recording("site-1", "sw-001", id, &[])
         .await
-        .expect("a late row");
-    let late: (f64, Option<f64>) = sqlx::query_as("SELECT current_a, model_current_a FROM telemetry WHERE t_ns = 2000")
-        .fetch_one(&store.pool)
+        .expect("read")
+        .expect("recorded");
+    assert_eq!((rec.from_ns, rec.to_ns), (T0 + 500 * MS, T0 + 3500 * MS));
+    for b in &rec.bearers {
+        let want: Vec<TelemetryRow> = rows
+            .iter()
+            .filter(|r| r.bearer == b.bearer && (rec.from_ns..=rec.to_ns).contains(&r.sample.t_ns))
+            .cloned()
+            .collect();
+        assert_eq!(b.rows(1), want, "bearer {}", b.bearer);
+    }
+
+    // Summaries of every second, against a direct computation over the rows.
+    for bearer in 1..=3u8 {
+        let points = store
+            .summary_points(1, bearer, Channel::Current, T0, T0 + 4000 * MS)
+            .await
+            .expect("summaries");
+        assert_eq!(points.len(), 4);
+        for p in &points {
+            let v: Vec<f64> = rows
+                .iter()
+                .filter(|r| r.bearer == bearer && (p.t_ns..p.t_ns + p.interval_ns).contains(&r.sample.t_ns))
+                .map(|r| f64::from(r.sample.current_a))
+                .collect();
+            let s = p.stat.expect("current summarised");
+            assert_eq!(p.samples as usize, v.len());
+            assert!((s.mean - v.iter().sum::<f64>() / v.len() as f64).abs() < 1e-9);
+            assert_eq!(s.min, v.iter().copied().fold(f64::INFINITY, f64::min));
+            assert_eq!(s.max, v.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+        }
+    }
+    // The old mean is a summary still, and history reads across both.
+    let hour = 3_600_000_000_000;
+    let h = store
+        .history("site-1", "sw-001", 1, Channel::Current, T0 - hour, T0 + 4000 * MS, 2)
         .await
-        .expect("the late row");
-    assert_eq!(late, (2.5, None));
+        .expect("history");
+    assert_eq!(h.len(), 2, "{h:?}");
+    assert_eq!((h[0].1, h[0].2), (0.25, 1000), "the old mean, its samples");
+    assert_eq!(h[1].2, 4000, "the moved rows");
+    let torque = store
+        .history(
+            "site-1",
+            "sw-001",
+            1,
+            Channel::ModelCamTorque,
+            T0 - hour,
+            T0 - hour + 1_000_000_000,
+            1,
+        )
+        .await
+        .expect("history");
+    assert_eq!(torque, vec![(T0 - hour, 80.0, 1000)]);
 }

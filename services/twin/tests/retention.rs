@@ -1,8 +1,9 @@
-//! Retention on a database at its size cap: the store refuses rows as a full
-//! disk, retention still turns old rows into means (past the cap, briefly) and
-//! frees their room, and rows are taken again.
+//! Retention on a database at its size cap: the store refuses raw ring rows as
+//! a full disk, retention still trims the ring and compacts summaries (past the
+//! cap, briefly), frees their room, and rows are taken again.
 
 use repoint_api::{DriveStatus, Sample};
+use repoint_twin::recordings::Retention;
 use repoint_twin::store::{Store, TelemetryRow, WriteFault};
 
 fn rows(from: usize, n: usize) -> Vec<TelemetryRow> {
@@ -45,18 +46,41 @@ async fn retention_frees_room_at_the_size_cap() {
     };
     assert_eq!(fault, WriteFault::DiskFull);
     assert!(written > 3000, "only {written} rows fit");
-    // Everything older than the last second of rows becomes means.
-    let last_t = rows(written - 1, 1)[0].sample.t_ns;
-    let removed = store
-        .apply_retention(last_t - 1_000_000_000, 0)
+    // Summaries of the same rows, then everything but the last second of the
+    // ring goes and the summaries older than it are compacted.
+    let all = rows(0, written);
+    let mut rec = repoint_twin_core::Recorder::new(3, 1, Default::default());
+    let mut out = repoint_twin_core::TwinOutput::default();
+    for r in &all {
+        rec.row(r.clone(), &mut out);
+    }
+    rec.flush(&mut out);
+    let last_t = all[all.len() - 1].sample.t_ns;
+    let compact_at = last_t + 7_200_000_000_000;
+    let retention = Retention {
+        raw_before_ns: last_t - 1_000_000_000,
+        compact_before_ns: compact_at,
+        summaries_before_ns: 0,
+        throws_before_ns: 0,
+        margin_before_ns: 0,
+        margin_after_ns: 0,
+    };
+    let done = store
+        .apply_retention(&retention)
         .await
         .expect("retention runs at the cap");
-    assert!(removed > 0);
+    assert!(done.raw_rows_removed > 0, "{done:?}");
     store.insert_rows(&rows(written, 3000)).await.expect("room again");
-    let means: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM telemetry_1s")
+    // The summaries are taken at the cap too (their room came from the ring).
+    store.insert_summaries(&out.summaries).await.expect("summaries stored");
+    let done = store.apply_retention(&retention).await.expect("compaction runs");
+    assert_eq!(done.summaries_compacted as usize, out.summaries.len(), "{done:?}");
+    let blocks: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM summary_blocks")
         .fetch_one(&store.pool)
         .await
         .expect("counted");
-    assert!(means > 0, "the old rows live on as means");
+    assert!(blocks > 0, "the summaries live on in blocks");
+    let summarised = store.summarised_samples("site-1", "sw-001").await.expect("counted");
+    assert_eq!(summarised as usize, written, "every row summarised once");
     store.close().await;
 }
