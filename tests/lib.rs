@@ -199,14 +199,26 @@ impl Fleet {
     }
 }
 
-/// Telemetry rows in the database file at `db` stamped at or after `since_ns`,
-/// read by a connection of its own.
+/// Raw ring rows (`raw_ring_minutes` set) in the database file at `db` stamped
+/// at or after `since_ns`, read by a connection of its own.
 pub async fn stored_rows(db: &std::path::Path, since_ns: i64) -> i64 {
     use sqlx::Connection;
     let url = format!("sqlite://{}", db.display());
     let mut c = sqlx::SqliteConnection::connect(&url).await.expect("database opens");
     sqlx::query_scalar("SELECT COUNT(*) FROM telemetry WHERE t_ns >= ?")
         .bind(since_ns)
+        .fetch_one(&mut c)
+        .await
+        .expect("counted")
+}
+
+/// Samples the summaries in the database file at `db` account for (every
+/// sample the twins took and the store committed), by a connection of its own.
+pub async fn summarised_samples(db: &std::path::Path) -> i64 {
+    use sqlx::Connection;
+    let url = format!("sqlite://{}", db.display());
+    let mut c = sqlx::SqliteConnection::connect(&url).await.expect("database opens");
+    sqlx::query_scalar("SELECT COALESCE(SUM(samples), 0) FROM summaries")
         .fetch_one(&mut c)
         .await
         .expect("counted")

@@ -436,7 +436,7 @@ async fn run(switches: usize, seconds: f64) -> Report {
         let mut n = 0;
         for i in 0..switches {
             n += store
-                .telemetry_rows("site-1", &format!("sw-{:03}", i + 1))
+                .summarised_samples("site-1", &format!("sw-{:03}", i + 1))
                 .await
                 .expect("counted") as u64;
         }

@@ -1,13 +1,17 @@
-//! Sustained end-to-end ingest. An emulated fleet (every switch throwing every
-//! 2.5 s, 3 bearers at 1 kHz, binary telemetry) publishes over Zenoh on loopback to
-//! a real `repoint serve` process, which steps a twin per switch and persists every
-//! sample to SQLite, while a client measures REST latency. Baseline, in the same
-//! run: the same number of rows written by a bare batched insert loop (the store's
-//! own `insert_rows`, no Zenoh, no twins).
+//! Switches per instance. An emulated fleet (every switch streaming 1 kHz on
+//! three bearers, binary telemetry, throwing every 60 s, the first throws
+//! spread over the minute) publishes over Zenoh on loopback from this process
+//! to a real `repoint serve` process with default settings, while a client
+//! measures REST latency. Every sample is counted end to end: offered by the
+//! fleet, then summarised in the database after a graceful stop. Baseline, in
+//! the same run: 50 switches with every row written as well (the raw ring on,
+//! which is what the previous layout did for every sample). Then 500, 750 and
+//! 1,000 switches on the default layout, stopping at the first that loses
+//! samples, falls behind real time or passes 50 ms REST p99: the ceiling.
 //!
 //! ```text
 //! cargo build --release -p repoint && cargo bench -p repoint-e2e --bench ingest
-//! cargo bench -p repoint-e2e --bench ingest -- --switches 100 --seconds 20
+//! cargo bench -p repoint-e2e --bench ingest -- --seconds 30 --max-switches 500
 //! ```
 //! Under `cargo test` it runs a small version and checks nothing was lost.
 
@@ -15,52 +19,56 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 use std::time::{Duration, Instant};
 
-use repoint_api::TelemetryBatch;
 use repoint_bus::BusConfig;
 use repoint_e2e::*;
 use repoint_emulator::Scenario;
-use repoint_emulator::fleet::{FleetConfig, OFFLINE_EPOCH_NS};
-use repoint_twin::store::{Store, TelemetryRow};
-use repoint_twin_core::ModelValues;
+use repoint_emulator::fleet::FleetConfig;
+use repoint_twin::store::Store;
 
 /// Clock ticks per second in /proc/PID/stat (USER_HZ, 100 on Linux).
 const USER_HZ: f64 = 100.0;
 const PROBE_PERIOD: Duration = Duration::from_millis(20);
 const MAX_PROBES: usize = 100_000;
+const THROW_INTERVAL_S: f64 = 60.0;
+const P99_LIMIT_MS: f64 = 50.0;
 
 fn main() {
     let args = BenchArgs::from_env();
-    let full = args.full;
-    let switches = args.get("--switches", 50.0, 2.0) as usize;
-    let seconds = args.get("--seconds", 20.0, 2.0);
+    let seconds = args.get("--seconds", 40.0, 3.0);
+    let max = args.get("--max-switches", 1000.0, 10.0) as usize;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .expect("runtime");
-    // The same load twice: Rerun off, then on (every twin streamed to an .rrd file).
-    let off = rt.block_on(run(switches, seconds, false));
-    let on = rt.block_on(run(switches, seconds, true));
+    let plan: Vec<(usize, bool)> = if args.full {
+        [(50, true), (500, false), (750, false), (1000, false)]
+            .into_iter()
+            .filter(|(n, _)| *n <= max)
+            .collect()
+    } else {
+        vec![(3, true), (10, false)]
+    };
+    let mut reports = Vec::new();
+    for (switches, raw) in plan {
+        let r = rt.block_on(run(switches, seconds, raw));
+        r.print();
+        let held = r.held();
+        reports.push(r);
+        if args.full && !raw && !held {
+            break;
+        }
+    }
     rt.shutdown_timeout(Duration::from_secs(2));
-    off.print();
-    on.print();
-    let rate = |r: &Report| r.persisted as f64 / (r.publish_s + r.drain_s);
-    println!(
-        "Rerun on / off: {:.3} of the end-to-end ingest rate (recording {} bytes, {} frames and events dropped)",
-        rate(&on) / rate(&off),
-        on.view_bytes,
-        on.view_dropped
-    );
-    // A full run past capacity shows its drops; the small runs must lose nothing.
-    if !full {
-        for r in [&off, &on] {
+    if !args.full {
+        for r in &reports {
             assert_eq!(
                 r.persisted, r.offered,
                 "samples lost between the fleet and the database"
             );
             assert_eq!(r.dropped + r.rejected, 0, "batches dropped or rejected");
+            assert!(r.throws > 0, "no throw recorded");
         }
-        assert!(on.view_bytes > 0, "nothing reached the recording");
     }
 }
 
@@ -76,94 +84,105 @@ struct Report {
     bench_cpu_s: f64,
     latencies_ms: Vec<f64>,
     http_errors: usize,
-    bare_s: f64,
-    rerun: bool,
-    view_bytes: u64,
-    view_dropped: u64,
+    raw: bool,
+    throws: u64,
+    recorded: u64,
+    overruns: u64,
+    db_bytes: u64,
 }
 
 impl Report {
+    fn pct(&self, q: f64) -> f64 {
+        let n = self.latencies_ms.len();
+        if n == 0 {
+            return f64::NAN;
+        }
+        self.latencies_ms[((q * n as f64).ceil() as usize).clamp(1, n) - 1]
+    }
+
+    /// Nothing lost, real time kept, REST fast.
+    fn held(&self) -> bool {
+        let nominal = self.switches as f64 * 3000.0 * self.publish_s;
+        self.persisted == self.offered
+            && self.dropped + self.rejected == 0
+            && self.offered as f64 >= 0.98 * nominal
+            && self.pct(0.99) < P99_LIMIT_MS
+    }
+
     fn print(&self) {
         let wall = self.publish_s + self.drain_s;
-        let rate = self.persisted as f64 / wall;
-        let bare = self.persisted as f64 / self.bare_s;
-        let pct = |q: f64| {
-            let n = self.latencies_ms.len();
-            if n == 0 {
-                return f64::NAN;
-            }
-            self.latencies_ms[((q * n as f64).ceil() as usize).clamp(1, n) - 1]
-        };
         println!(
-            "ingest: {} switches x 3 bearers at 1 kHz, binary telemetry, Rerun {}",
+            "ingest: {} switches x 3 bearers at 1 kHz, throwing every {THROW_INTERVAL_S:.0} s, {}",
             self.switches,
-            if self.rerun {
-                "on (50 Hz frames per twin to an .rrd file)"
+            if self.raw {
+                "every row written too (raw ring on: the previous layout)"
             } else {
-                "off"
+                "default settings"
             }
         );
         println!(
-            "  offered   {} bearer-samples in {:.1} s = {:.0} /s",
+            "  offered   {} bearer-samples in {:.1} s = {:.0} /s ({:.0} % of real time; emulator overran {} ticks)",
             self.offered,
             self.publish_s,
-            self.offered as f64 / self.publish_s
+            self.offered as f64 / self.publish_s,
+            100.0 * self.offered as f64 / (self.switches as f64 * 3000.0 * self.publish_s),
+            self.overruns
         );
         println!(
-            "  persisted {} rows, last {:.2} s after publishing ended: {rate:.0} bearer-samples/s end to end",
-            self.persisted, self.drain_s
+            "  persisted {} samples summarised, {} at full rate in {} throws; database {:.1} MB",
+            self.persisted,
+            self.recorded,
+            self.throws,
+            self.db_bytes as f64 / 1e6
         );
         println!(
             "  dropped {} batches (overload), rejected {}: {}",
             self.dropped,
             self.rejected,
-            if self.persisted == self.offered {
-                "kept up, nothing lost"
+            if self.held() {
+                "HELD: nothing lost, real time, REST p99 under 50 ms"
             } else {
-                "DID NOT KEEP UP"
+                "DID NOT HOLD"
             }
         );
         println!(
             "  REST: {} requests, p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms, {} errors",
             self.latencies_ms.len(),
-            pct(0.5),
-            pct(0.99),
-            pct(1.0),
+            self.pct(0.5),
+            self.pct(0.99),
+            self.pct(1.0),
             self.http_errors
         );
         println!(
-            "  service CPU {:.2} core ({:.2}% of a core per twin); bench process (emulator, client) {:.2} core",
+            "  service CPU {:.2} core ({:.3}% of a core per switch); bench process (emulator, client) {:.2} core",
             self.service_cpu_s / wall,
             100.0 * self.service_cpu_s / wall / self.switches as f64,
             self.bench_cpu_s / wall
         );
-        println!(
-            "  baseline: bare batched insert of the same rows {:.2} s = {bare:.0} rows/s; end to end / bare = {:.2}",
-            self.bare_s,
-            rate / bare
-        );
     }
 }
 
-async fn run(switches: usize, seconds: f64, rerun: bool) -> Report {
+async fn run(switches: usize, seconds: f64, raw: bool) -> Report {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut cfg = config(dir.path(), switches);
-    cfg.checkpoint_interval_s = 10.0;
-    if rerun {
-        cfg.rerun.save = Some(dir.path().join("ingest.rrd"));
+    // The service's own defaults, but for the test ports, token and switches.
+    cfg.checkpoint_interval_s = repoint_twin::ServiceConfig::default().checkpoint_interval_s;
+    if raw {
+        cfg.raw_ring_minutes = 60.0;
     }
     let addr = addr_of(&cfg);
     let path = dir.path().join("repoint.toml");
     std::fs::write(&path, toml_of(&cfg)).expect("config written");
     let svc = ServeProcess::start(&path);
     assert!(
-        ready(&addr, Duration::from_secs(30)).await,
+        ready(&addr, Duration::from_secs(60)).await,
         "service did not become ready"
     );
 
     let fleet = FleetConfig {
         switches,
-        throw_interval_s: 2.5,
+        throw_interval_s: THROW_INTERVAL_S,
+        stagger_s: Some((seconds.min(THROW_INTERVAL_S) - 5.0).max(1.0)),
         ..FleetConfig::default()
     };
     let stop = Arc::new(AtomicBool::new(false));
@@ -181,13 +200,13 @@ async fn run(switches: usize, seconds: f64, rerun: bool) -> Report {
     .expect("fleet runs");
     let publish_s = t0.elapsed().as_secs_f64();
 
-    // Wait for the last rows to be committed (bounded: no progress for 3 s ends it).
-    let (mut rows, mut progressed) = (0, Instant::now());
+    // Wait for the twins to take the last batches (bounded: no progress for 3 s ends it).
+    let (mut taken, mut progressed) = (0, Instant::now());
     let mut done_at = Instant::now();
-    while rows < stats.samples && progressed.elapsed() < Duration::from_secs(3) {
-        let now = metric(&addr, "repoint_store_rows_total").await;
-        if now > rows {
-            rows = now;
+    while taken < stats.samples && progressed.elapsed() < Duration::from_secs(3) {
+        let now = metric(&addr, "repoint_twin_samples_total").await;
+        if now > taken {
+            taken = now;
             progressed = Instant::now();
             done_at = progressed;
         }
@@ -199,18 +218,27 @@ async fn run(switches: usize, seconds: f64, rerun: bool) -> Report {
     let (mut latencies_ms, http_errors) = prober.await.expect("prober");
     latencies_ms.sort_by(f64::total_cmp);
     let dropped = metric(&addr, "repoint_ingest_dropped_total").await;
-    let view_dropped = metric(&addr, "repoint_view_dropped_total").await;
     let rejected = metric(&addr, "repoint_ingest_rejects_total").await;
+    // The summaries of the last seconds are written at the graceful stop.
     assert!(svc.terminate(), "graceful shutdown");
 
     let store = Store::open(&cfg.database, None).await.expect("database opens");
-    let mut persisted = 0;
+    let (mut persisted, mut throws, mut recorded) = (0, 0, 0);
     for s in &cfg.switches {
-        persisted += store.telemetry_rows(&s.site, &s.switch).await.expect("count") as u64;
+        persisted += store.summarised_samples(&s.site, &s.switch).await.expect("count") as u64;
+        for t in store.throws(&s.site, &s.switch, 1000).await.expect("throws") {
+            throws += 1;
+            let id = t.id.expect("id");
+            if let Some(r) = store
+                .recording(&s.site, &s.switch, id, &[repoint_twin_core::Channel::Current])
+                .await
+                .expect("recording")
+            {
+                recorded += r.bearers.iter().map(|b| b.t_ns.len() as u64).sum::<u64>();
+            }
+        }
     }
     store.close().await;
-
-    let bare_s = bare_insert(dir.path(), &fleet, seconds, persisted as usize, cfg.store_batch_rows).await;
     Report {
         switches,
         offered: stats.samples,
@@ -223,18 +251,15 @@ async fn run(switches: usize, seconds: f64, rerun: bool) -> Report {
         bench_cpu_s: self1 - self0,
         latencies_ms,
         http_errors,
-        bare_s,
-        rerun,
-        view_bytes: if rerun {
-            file_bytes(&dir.path().join("ingest.rrd"))
-        } else {
-            0
-        },
-        view_dropped,
+        raw,
+        throws,
+        recorded,
+        overruns: stats.overruns,
+        db_bytes: file_bytes(&cfg.database),
     }
 }
 
-/// Size of a recording, bytes.
+/// Size of a file, bytes.
 fn file_bytes(path: &std::path::Path) -> u64 {
     std::fs::metadata(path).map_or(0, |m| m.len())
 }
@@ -274,61 +299,4 @@ fn cpu_s(pid: u32) -> f64 {
     let rest = stat.rsplit_once(") ").map_or("", |(_, r)| r);
     let f: Vec<f64> = rest.split(' ').map(|x| x.parse().unwrap_or(0.0)).collect();
     f.get(11).zip(f.get(12)).map_or(0.0, |(u, s)| (u + s) / USER_HZ)
-}
-
-/// Seconds to write `rows` telemetry rows, as the fleet produced them, in batches of
-/// `batch_rows` through the store, into a fresh database.
-async fn bare_insert(dir: &std::path::Path, fleet: &FleetConfig, seconds: f64, rows: usize, batch_rows: usize) -> f64 {
-    // One switch's telemetry, copied to every switch id (the insert cost is the same).
-    let one = FleetConfig {
-        switches: 1,
-        ..fleet.clone()
-    };
-    let mut emulated = one.build(&Scenario::default(), OFFLINE_EPOCH_NS).expect("fleet");
-    let mut batches: Vec<TelemetryBatch> = Vec::new();
-    repoint_emulator::fleet::run_offline(&mut emulated, seconds, one.rate_hz, |b| batches.push(b.clone()), |_| {})
-        .expect("offline run");
-    let store = Store::open(&dir.join("bare.sqlite"), None)
-        .await
-        .expect("database opens");
-    let mut keys = Vec::new();
-    for i in 0..fleet.switches {
-        keys.push(
-            store
-                .switch_key("site-1", &FleetConfig::switch_id(i))
-                .await
-                .expect("key"),
-        );
-    }
-    let t = Instant::now();
-    let (mut pending, mut written) = (Vec::with_capacity(batch_rows), 0);
-    'outer: for b in &batches {
-        for &switch_key in &keys {
-            for s in &b.samples {
-                if written + pending.len() == rows {
-                    break 'outer;
-                }
-                pending.push(TelemetryRow {
-                    switch_key,
-                    bearer: b.bearer,
-                    sample: *s,
-                    model: Some(ModelValues {
-                        current_a: f64::from(s.current_a),
-                        motor_speed_rad_s: f64::from(s.motor_speed_rad_s),
-                        cam_angle_rad: f64::from(s.cam_angle_rad),
-                        cam_torque_nm: 0.0,
-                    }),
-                });
-                if pending.len() == batch_rows {
-                    store.insert_rows(&pending).await.expect("insert");
-                    written += pending.len();
-                    pending.clear();
-                }
-            }
-        }
-    }
-    store.insert_rows(&pending).await.expect("insert");
-    let elapsed = t.elapsed().as_secs_f64();
-    store.close().await;
-    elapsed
 }

@@ -35,14 +35,14 @@ async fn kills_at_random_moments_lose_no_committed_row_and_twins_resume() {
         // 1.5 to 5 s of running, then SIGKILL wherever it is.
         let wait_ms = 1500 + next() % 3500;
         tokio::time::sleep(Duration::from_millis(wait_ms)).await;
-        let before = stored_rows(&db, i64::MIN).await;
+        let before = summarised_samples(&db).await;
         let throws_before = twin_throws(&addr).await.unwrap_or(0);
         child.kill();
         kills += 1;
-        let after = stored_rows(&db, i64::MIN).await;
+        let after = summarised_samples(&db).await;
         assert!(
             after >= before,
-            "seed {seed}, round {round}: committed rows {before} -> {after}"
+            "seed {seed}, round {round}: committed samples {before} -> {after}"
         );
         child = ServeProcess::start(&path);
         assert!(
@@ -76,7 +76,7 @@ async fn kills_at_random_moments_lose_no_committed_row_and_twins_resume() {
         .expect("checked");
     assert_eq!(check, "ok", "seed {seed}: after {kills} kills");
     println!(
-        "{kills} SIGKILLs (seed {seed}): every committed row found after each, integrity ok, {} rows",
-        stored_rows(&db, i64::MIN).await
+        "{kills} SIGKILLs (seed {seed}): every committed summary found after each, integrity ok, {} samples summarised",
+        summarised_samples(&db).await
     );
 }

@@ -12,7 +12,9 @@ use repoint_e2e::*;
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_publisher_restarted_at_once_loses_none_of_its_new_samples() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let cfg = config(dir.path(), 1);
+    let mut cfg = config(dir.path(), 1);
+    // Every sample as a row, to count those after the restart exactly.
+    cfg.raw_ring_minutes = 60.0;
     let (addr, zport, path) = (addr_of(&cfg), zenoh_port(&cfg), cfg.database.clone());
     let svc = spawn_service(cfg);
     assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");

@@ -30,8 +30,10 @@ async fn health_quality(addr: &str) -> String {
 async fn a_full_disk_is_said_counted_and_recovered_from_when_room_returns() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut cfg = config(dir.path(), 1);
+    // Every row written (the raw ring) fills the disk in seconds.
+    cfg.raw_ring_minutes = 60.0;
     // About seven seconds of one switch's telemetry, and a backlog of another seven.
-    cfg.database_max_mib = Some(3);
+    cfg.database_max_mib = Some(4);
     cfg.store_backlog_rows = 20_000;
     let (addr, zport, path) = (addr_of(&cfg), zenoh_port(&cfg), cfg.database.clone());
     let svc = spawn_service(cfg);
@@ -102,7 +104,8 @@ async fn a_full_disk_is_said_counted_and_recovered_from_when_room_returns() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_lock_held_past_the_busy_timeout_loses_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let cfg = config(dir.path(), 1);
+    let mut cfg = config(dir.path(), 1);
+    cfg.raw_ring_minutes = 60.0;
     let (addr, zport, path) = (addr_of(&cfg), zenoh_port(&cfg), cfg.database.clone());
     let svc = spawn_service(cfg);
     assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");

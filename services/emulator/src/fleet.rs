@@ -32,6 +32,9 @@ pub struct FleetConfig {
     pub throw_interval_s: f64,
     pub encoding: EncodingName,
     pub sensors: SensorParams,
+    /// Switch `i` throws first at 0.5 s + (0.37 i s mod this), so the fleet
+    /// does not move in lockstep (default: the throw interval, at most 5 s).
+    pub stagger_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -62,6 +65,7 @@ impl Default for FleetConfig {
             throw_interval_s: 10.0,
             encoding: EncodingName::Binary,
             sensors: SensorParams::default(),
+            stagger_s: None,
         }
     }
 }
@@ -91,6 +95,11 @@ impl FleetConfig {
                 "batch_samples",
                 format!("must be 1 to 1000, got {}", self.batch_samples),
             );
+        }
+        if let Some(s) = self.stagger_s
+            && !(s > 0.0 && s <= 86_400.0)
+        {
+            return bad("stagger_s", format!("must be > 0 s and at most a day, got {s}"));
         }
         if self.throw_interval_s.is_nan() || self.throw_interval_s < 1.0 {
             return bad(
@@ -122,7 +131,8 @@ impl FleetConfig {
             .map(|i| {
                 let id = Self::switch_id(i);
                 let faults = scenario.faults.iter().filter(|f| f.switch == id).cloned().collect();
-                let first = 0.5 + (i as f64 * 0.37) % self.throw_interval_s.min(5.0);
+                let stagger = self.stagger_s.unwrap_or(self.throw_interval_s.min(5.0));
+                let first = 0.5 + (i as f64 * 0.37) % stagger;
                 Ok(EmulatedSwitch::new(
                     self.site_id(i),
                     id,

@@ -26,6 +26,10 @@ impl Output {
     }
 }
 
+/// Below these the plant is at rest (its settling after a throw takes longer).
+const REST_SPEED_RAD_S: f64 = 1e-4;
+const REST_CURRENT_A: f64 = 1e-4;
+
 pub struct EmulatedSwitch {
     pub site: String,
     pub id: String,
@@ -294,7 +298,13 @@ impl EmulatedSwitch {
     /// Advance one sample period; completed batches and events go to `out`.
     pub fn step(&mut self, out: &mut Output) -> Result<(), repoint_plant::ParamError> {
         self.start_throw_if_due(out)?;
-        self.sim.step();
+        // A switch is idle well over 99 % of the day: at rest, with the drives
+        // off, only its temperatures change, and those in closed form.
+        if !self.sim.is_throwing() && self.sim.at_rest(REST_SPEED_RAD_S, REST_CURRENT_A) {
+            self.sim.rest(self.sim.dt_s());
+        } else {
+            self.sim.step();
+        }
         self.step += 1;
         // The air changes over hours: once a second is plenty.
         if let Some(a) = self.ambient

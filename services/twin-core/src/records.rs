@@ -93,8 +93,9 @@ pub enum Channel {
 }
 
 /// How a channel's values are kept at full rate: what the wire carries (the
-/// measurements are `f32`, the encoder's angle `f64`, the status a byte) and the
-/// model's values as computed (`f64`).
+/// measurements are `f32`, the encoder's angle `f64`, the status a byte), and
+/// the model's values to `f32` as well: seven digits, far finer than the model's
+/// own error (about 1 %), at half the bytes of a throw's model columns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Width {
     U8,
@@ -154,7 +155,7 @@ impl Channel {
         match self {
             Channel::DriveStatus => Width::U8,
             Channel::MotorAngle => Width::F64,
-            c if c.is_model() => Width::F64,
+            c if c.is_model() => Width::F32,
             _ => Width::F32,
         }
     }

@@ -64,7 +64,9 @@ fn fault(kind: FaultKind, bearer: Option<u8>, start_throw: u32, magnitude: f64, 
 impl Bench {
     fn new(preset: &'static str, faults: Vec<Fault>, interval_s: f64, seed: u64) -> Self {
         let sw = repoint_plant::presets::preset(preset).expect("preset");
-        let cfg = TwinConfig::default();
+        let mut cfg = TwinConfig::default();
+        // Every row handed on, to count what the twin took sample by sample.
+        cfg.record.raw_rows = true;
         let em = EmulatedSwitch::new(
             "site-1".into(),
             "sw-001".into(),

@@ -182,9 +182,23 @@ fn summary_insert_head() -> String {
     )
 }
 
-/// Columns of a summary block: times, interval, samples, the stat columns, the
-/// largest current magnitude; each a column block, length-prefixed.
+/// Columns of a summary block: times, interval, samples (`i64`), the stat
+/// columns and the largest current magnitude (`f32`: a summary's statistics to
+/// seven digits, finer than any sensor; min and max of a measurement exactly,
+/// it is `f32` on the wire); each a column block, length-prefixed.
 const BLOCK_FIXED: usize = 3;
+
+fn block_width(column: usize) -> usize {
+    if column < BLOCK_FIXED { 8 } else { 4 }
+}
+
+fn stat_bits(v: Option<f64>) -> u64 {
+    u64::from(v.map_or(f32::NAN, |v| v as f32).to_bits())
+}
+
+fn stat_value(b: u64) -> f64 {
+    f64::from(f32::from_bits(b as u32))
+}
 
 fn pack(columns: &[Vec<u8>]) -> Vec<u8> {
     let mut out = Vec::with_capacity(columns.iter().map(|c| c.len() + 4).sum());
@@ -409,7 +423,7 @@ impl Store {
                 let c = cols
                     .get(i)
                     .ok_or_else(|| StoreError::Decode("summary block: column missing".into()))?;
-                blocks::decode(c, 8, rows).map_err(corrupt("summary block"))
+                blocks::decode(c, block_width(i), rows).map_err(corrupt("summary block"))
             };
             let (t, iv, samples) = (col(0)?, col(1)?, col(2)?);
             let (mean, min, max) = (col(at)?, col(at + 1)?, col(at + 2)?);
@@ -418,15 +432,15 @@ impl Store {
                 if !(from_ns..to_ns).contains(&t_ns) {
                     continue;
                 }
-                let mean = f64::from_bits(mean[i]);
+                let mean = stat_value(mean[i]);
                 out.push(SummaryPoint {
                     t_ns,
                     interval_ns: iv[i] as i64,
                     samples: samples[i] as i64,
                     stat: (!mean.is_nan()).then_some(Stat {
                         mean,
-                        min: f64::from_bits(min[i]),
-                        max: f64::from_bits(max[i]),
+                        min: stat_value(min[i]),
+                        max: stat_value(max[i]),
                     }),
                 });
             }
@@ -716,7 +730,7 @@ impl Store {
             cols[1].push(r.get::<i64, _>(1) as u64);
             cols[2].push(r.get::<i64, _>(2) as u64);
             for (k, col) in cols.iter_mut().enumerate().skip(BLOCK_FIXED) {
-                col.push(r.get::<Option<f64>, _>(k).unwrap_or(f64::NAN).to_bits());
+                col.push(stat_bits(r.get::<Option<f64>, _>(k)));
             }
         }
         for (hour, mut cols) in hours {
@@ -731,7 +745,7 @@ impl Store {
             if let Some((n, data)) = old {
                 let n = usize::try_from(n).unwrap_or(0);
                 for (k, c) in unpack(&data)?.into_iter().enumerate().take(ncols) {
-                    let mut v = blocks::decode(c, 8, n).map_err(corrupt("summary block"))?;
+                    let mut v = blocks::decode(c, block_width(k), n).map_err(corrupt("summary block"))?;
                     v.append(&mut cols[k]);
                     cols[k] = v;
                 }
@@ -748,7 +762,13 @@ impl Store {
                 .map(|i| cols[0][i] as i64 + cols[1][i] as i64)
                 .max()
                 .unwrap_or(hour);
-            let data = pack(&cols.iter().map(|c| blocks::encode(c, 8)).collect::<Vec<_>>());
+            let data = pack(
+                &cols
+                    .iter()
+                    .enumerate()
+                    .map(|(k, c)| blocks::encode(c, block_width(k)))
+                    .collect::<Vec<_>>(),
+            );
             sqlx::query(
                 "INSERT OR REPLACE INTO summary_blocks (switch_id, bearer, hour_ns, rows, first_ns, end_ns, data) \
                  VALUES (?, ?, ?, ?, ?, ?, ?)",

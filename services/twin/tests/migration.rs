@@ -1,7 +1,8 @@
 //! A database written by the previous layout (every raw row in `telemetry`,
 //! one-second means in `telemetry_1s`, throws without recordings) moves to the
 //! throw-as-unit layout without losing what it holds: the raw rows within a
-//! throw's window become its recording, exactly; all raw rows become summaries
+//! throw's window become its recording (measurements exactly, the model to
+//! f32); all raw rows become summaries
 //! equal to a direct computation over them; the old means stay summaries; and
 //! history across the old and new classes reads on.
 
@@ -58,6 +59,19 @@ fn raw_rows() -> Vec<TelemetryRow> {
             })
         })
         .collect()
+}
+
+/// A row as a recording keeps it: measurements as they are, the model to f32.
+fn kept(r: &TelemetryRow) -> TelemetryRow {
+    TelemetryRow {
+        model: r.model.map(|m| ModelValues {
+            current_a: f64::from(m.current_a as f32),
+            motor_speed_rad_s: f64::from(m.motor_speed_rad_s as f32),
+            cam_angle_rad: f64::from(m.cam_angle_rad as f32),
+            cam_torque_nm: f64::from(m.cam_torque_nm as f32),
+        }),
+        ..r.clone()
+    }
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -151,7 +165,7 @@ async fn a_database_of_the_previous_layout_moves_to_recordings_and_summaries_los
         let want: Vec<TelemetryRow> = rows
             .iter()
             .filter(|r| r.bearer == b.bearer && (rec.from_ns..=rec.to_ns).contains(&r.sample.t_ns))
-            .cloned()
+            .map(kept)
             .collect();
         assert_eq!(b.rows(1), want, "bearer {}", b.bearer);
     }

@@ -5,7 +5,7 @@
 use axum::extract::Query;
 use proptest::prelude::*;
 use repoint_twin::rest::{AlarmsQuery, HistoryQuery, ThrowsQuery, limit_of};
-use repoint_twin::store::QUANTITIES;
+use repoint_twin_core::Channel;
 
 const NOW: i64 = 1_765_000_000_000_000_000;
 
@@ -57,7 +57,7 @@ proptest! {
                     prop_assert!(0 <= r.from_ns && r.from_ns < r.to_ns);
                     prop_assert!((1..=10_000).contains(&r.points));
                     prop_assert!((1..=16).contains(&r.bearer));
-                    prop_assert!(QUANTITIES.iter().any(|(_, c)| *c == r.column));
+                    prop_assert!(Channel::ALL.contains(&r.channel));
                 }
                 Err(e) => prop_assert!(
                     ["quantity", "bearer", "from_ns", "to_ns", "points", "format"].contains(&e.field),

@@ -1,5 +1,6 @@
 //! Storage by what the data is, on a twin fed an emulated switch's telemetry:
-//! each throw stored and read back identical (measured and model), summaries
+//! each throw stored and read back identical (measured bit for bit, the model
+//! to the f32 it is kept as), summaries
 //! against a direct computation over the raw samples (as rows and after
 //! compaction into blocks), and history across the classes (full rate inside
 //! the throws' recordings, summaries between them) against the raw samples.
@@ -76,7 +77,21 @@ async fn throws_summaries_and_history_read_back_as_the_twin_made_them() {
             .expect("made");
         let rows: Vec<TelemetryRow> = back.bearers.iter().flat_map(|b| b.rows(1)).collect();
         assert_eq!(rows.len(), made.rows.len());
-        assert!(rows == made.rows, "throw {id} read back differs");
+        // Measurements bit for bit; the model's values as kept, to f32.
+        let as_kept: Vec<TelemetryRow> = made
+            .rows
+            .iter()
+            .map(|r| TelemetryRow {
+                model: r.model.map(|m| repoint_twin_core::ModelValues {
+                    current_a: f64::from(m.current_a as f32),
+                    motor_speed_rad_s: f64::from(m.motor_speed_rad_s as f32),
+                    cam_angle_rad: f64::from(m.cam_angle_rad as f32),
+                    cam_torque_nm: f64::from(m.cam_torque_nm as f32),
+                }),
+                ..r.clone()
+            })
+            .collect();
+        assert!(rows == as_kept, "throw {id} read back differs");
         assert!(
             made.rows.iter().all(|r| r.model.is_some()),
             "stepped rows carry the model"
@@ -90,7 +105,9 @@ async fn throws_summaries_and_history_read_back_as_the_twin_made_them() {
     // Summaries against the raw rows, as rows and after compaction.
     let t0 = out.rows[0].sample.t_ns.div_euclid(SECOND) * SECOND;
     let t1 = out.rows.last().expect("rows").sample.t_ns + 1;
-    let check = |points: &[repoint_twin::recordings::SummaryPoint], bearer: u8, c: Channel| {
+    // Rows keep every statistic as computed; blocks keep them as f32 (seven
+    // digits; a measurement's min and max exactly, it came as f32).
+    let check = |points: &[repoint_twin::recordings::SummaryPoint], bearer: u8, c: Channel, tol: f64| {
         assert!(points.len() >= 12, "{} summaries", points.len());
         for p in points {
             let v: Vec<f64> = out
@@ -101,12 +118,18 @@ async fn throws_summaries_and_history_read_back_as_the_twin_made_them() {
                 .collect();
             let s = p.stat.expect("summarised");
             assert!(
-                (s.mean - mean(&v)).abs() <= 1e-9 * s.mean.abs().max(1.0),
+                (s.mean - mean(&v)).abs() <= tol * s.mean.abs().max(1.0),
                 "{c:?} at {}",
                 p.t_ns
             );
-            assert_eq!(s.min, v.iter().copied().fold(f64::INFINITY, f64::min));
-            assert_eq!(s.max, v.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+            let (lo, hi) = (
+                v.iter().copied().fold(f64::INFINITY, f64::min),
+                v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            );
+            assert!(
+                (s.min - lo).abs() <= tol * lo.abs() && (s.max - hi).abs() <= tol * hi.abs(),
+                "{c:?}"
+            );
         }
     };
     for c in [Channel::Current, Channel::MotorTemperature, Channel::ModelCamTorque] {
@@ -115,6 +138,7 @@ async fn throws_summaries_and_history_read_back_as_the_twin_made_them() {
                 &store.summary_points(1, bearer, c, t0, t1).await.expect("rows"),
                 bearer,
                 c,
+                1e-12,
             );
         }
     }
@@ -128,13 +152,24 @@ async fn throws_summaries_and_history_read_back_as_the_twin_made_them() {
     };
     let done = store.apply_retention(&retention).await.expect("compacts");
     assert_eq!(done.summaries_compacted as usize, out.summaries.len());
-    check(
-        &store
-            .summary_points(1, 2, Channel::Current, t0, t1)
-            .await
-            .expect("blocks"),
-        2,
-        Channel::Current,
+    for c in [Channel::Current, Channel::ModelCamTorque] {
+        check(
+            &store.summary_points(1, 2, c, t0, t1).await.expect("blocks"),
+            2,
+            c,
+            1e-7,
+        );
+    }
+    // A measurement's extremes come back exactly.
+    let exact = store
+        .summary_points(1, 2, Channel::SupplyVoltage, t0, t1)
+        .await
+        .expect("blocks");
+    check(&exact, 2, Channel::SupplyVoltage, 1e-7);
+    assert!(
+        exact
+            .iter()
+            .all(|p| p.stat.is_some_and(|s| f64::from(s.min as f32) == s.min))
     );
     assert_eq!(
         store.summarised_samples("site-1", "sw-001").await.expect("counted") as usize,
@@ -155,7 +190,10 @@ async fn throws_summaries_and_history_read_back_as_the_twin_made_them() {
             .map(|r| f64::from(r.sample.current_a))
             .collect();
         assert_eq!(*n as usize, raw.len());
-        assert!((v - mean(&raw)).abs() < 1e-9);
+        assert!(
+            (v - mean(&raw)).abs() < 1e-6 * v.abs().max(1.0),
+            "f32 statistics in blocks"
+        );
     }
     // Fine buckets (0.1 s): full rate within the recordings, each summary at
     // its interval's start elsewhere.
