@@ -32,9 +32,10 @@ async fn a_full_disk_is_said_counted_and_recovered_from_when_room_returns() {
     let mut cfg = config(dir.path(), 1);
     // Every row written (the raw ring) fills the disk in seconds.
     cfg.raw_ring_minutes = 60.0;
-    // About seven seconds of one switch's telemetry, and a backlog of another seven.
+    // About seven seconds of one switch's rows beside its throw recordings, and
+    // a backlog of another two (small enough to fit in the room made below).
     cfg.database_max_mib = Some(4);
-    cfg.store_backlog_rows = 20_000;
+    cfg.store_backlog_rows = 6_000;
     let (addr, zport, path) = (addr_of(&cfg), zenoh_port(&cfg), cfg.database.clone());
     let svc = spawn_service(cfg);
     assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");
@@ -58,7 +59,9 @@ async fn a_full_disk_is_said_counted_and_recovered_from_when_room_returns() {
         "the backlog never overflowed"
     );
 
-    // Room returns: another process deletes the stored telemetry.
+    // The switch stops (so the room made is not filled again at once), then
+    // room returns: another process deletes the stored telemetry.
+    emu.stop().await;
     let mut c = db(&path).await;
     let deleted = loop {
         match sqlx::query("DELETE FROM telemetry").execute(&mut c).await {
@@ -79,9 +82,12 @@ async fn a_full_disk_is_said_counted_and_recovered_from_when_room_returns() {
     );
     assert_eq!(metric(&addr, "repoint_store_writable").await, 1);
     assert!(!health_quality(&addr).await.contains("history not stored"));
-    // Stop before the disk fills again.
-    emu.stop().await;
-    assert!(drained(&addr).await, "backlog not written after recovery");
+    assert!(
+        drained(&addr).await,
+        "backlog not written after recovery: {} rows waiting, writable {}",
+        metric(&addr, "repoint_store_backlog_rows").await,
+        metric(&addr, "repoint_store_writable").await
+    );
     assert_eq!(metric(&addr, "repoint_store_writable").await, 1);
 
     let accepted = metric(&addr, "repoint_ingest_samples_total").await;

@@ -148,6 +148,27 @@ enum Command {
         #[arg(long)]
         rerun_connect: Option<String>,
     },
+    /// Show a stored throw against its reference (and, with --compare, another
+    /// throw) in the Rerun viewer: every bearer's current, speed and cam torque
+    /// against cam angle and time, as the REST `.../throws/{id}/curves` draws them.
+    Curves {
+        /// The service's database (read while it runs, or a copy).
+        #[arg(long)]
+        database: PathBuf,
+        /// The switch, as `site/switch`.
+        switch: String,
+        /// The throw's id (from `.../throws`).
+        throw: i64,
+        /// Another throw's id to overlay.
+        #[arg(long)]
+        compare: Option<i64>,
+        /// Write the recording to this `.rrd` file.
+        #[arg(long, required_unless_present = "rerun_connect")]
+        rerun_save: Option<PathBuf>,
+        /// Stream to this viewer, e.g. rerun+http://127.0.0.1:9876/proxy.
+        #[arg(long)]
+        rerun_connect: Option<String>,
+    },
     /// Publish a recording again with its original timing; or, with
     /// `--rerun-save`, run it through twins offline into a Rerun recording.
     Replay {
@@ -303,6 +324,36 @@ fn run(cli: Cli) -> Result<()> {
             let cs = CaseStudy::run(&presets::case_study())?;
             for f in cs.write(&out)? {
                 println!("wrote {}", f.display());
+            }
+        }
+        Command::Curves {
+            database,
+            switch,
+            throw,
+            compare,
+            rerun_save,
+            rerun_connect,
+        } => {
+            let Some((site, switch)) = switch.split_once('/') else {
+                bail!("SWITCH `{switch}`: give it as site/switch, e.g. site-1/sw-002");
+            };
+            if !database.is_file() {
+                bail!("--database `{}`: no such file", database.display());
+            }
+            let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+            let curves = rt.block_on(async {
+                let store = repoint_twin::store::Store::open(&database, None).await?;
+                anyhow::Ok(repoint_twin::curves::load(&store, site, switch, throw, compare).await?)
+            })?;
+            let view = repoint_twin::view::ViewConfig {
+                save: rerun_save.clone(),
+                connect: rerun_connect,
+                ..Default::default()
+            };
+            repoint_view::curves::show(&view, &curves)?;
+            print!("{}", repoint_view::curves::summary(&curves));
+            if let Some(path) = rerun_save {
+                println!("wrote {}", path.display());
             }
         }
         Command::Presets => {

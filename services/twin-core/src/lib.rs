@@ -9,6 +9,7 @@
 //! ```
 
 pub mod calibration;
+pub mod curves;
 pub mod margins;
 pub mod recorder;
 pub mod records;

@@ -25,6 +25,23 @@ pub struct ModelValues {
     pub cam_torque_nm: f64,
 }
 
+impl ModelValues {
+    /// From the four values as stored; `None` unless every one is there.
+    pub fn from_parts(
+        current_a: Option<f64>,
+        speed: Option<f64>,
+        cam: Option<f64>,
+        torque: Option<f64>,
+    ) -> Option<Self> {
+        Some(Self {
+            current_a: current_a?,
+            motor_speed_rad_s: speed?,
+            cam_angle_rad: cam?,
+            cam_torque_nm: torque?,
+        })
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct ThrowRecord {
     /// The throw's number in the store (`.../throws/{id}/curves`); none until stored.

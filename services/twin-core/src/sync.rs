@@ -95,29 +95,10 @@ impl Synchroniser {
                 .map(|s| f64::from(s.terminal_voltage_v));
         }
         self.sim.step_with_voltages(&self.voltages);
-        let alpha = self.dt_s / RESIDUAL_TAU_S;
         for (b, s) in samples.iter().enumerate() {
-            let Some(s) = s else { continue };
-            let state = &self.sim.bearers()[b];
-            let errs = [
-                state.motor.current_a - f64::from(s.current_a),
-                state.motor.speed_rad_s - f64::from(s.motor_speed_rad_s),
-                state.cam_angle_rad - f64::from(s.cam_angle_rad),
-            ];
-            for (ms, e) in self.residual_ms[b].iter_mut().zip(errs) {
-                *ms += alpha * (e * e - *ms);
+            if let Some(s) = s {
+                self.take(b, s, rows);
             }
-            rows.push(TelemetryRow {
-                switch_key: self.store_key,
-                bearer: b as u8 + 1,
-                sample: *s,
-                model: Some(ModelValues {
-                    current_a: state.motor.current_a,
-                    motor_speed_rad_s: state.motor.speed_rad_s,
-                    cam_angle_rad: state.cam_angle_rad,
-                    cam_torque_nm: self.sim.outputs()[b].cam_torque_nm,
-                }),
-            });
         }
         // The model predicted; now the estimator learns from the measurements and
         // pulls the model's state onto them.
@@ -150,7 +131,6 @@ impl Synchroniser {
     /// is not stepped (it is advanced over the rest in one closed-form step
     /// later); the estimator takes the samples at rest; rows as in `step`.
     pub fn step_at_rest(&mut self, samples: &[Option<Sample>], rows: &mut Vec<TelemetryRow>) {
-        let alpha = self.dt_s / RESIDUAL_TAU_S;
         for (b, s) in samples.iter().enumerate() {
             let Some(s) = s else {
                 self.since_last[b] += 1;
@@ -158,32 +138,38 @@ impl Synchroniser {
             };
             self.last[b] = Some(*s);
             self.since_last[b] = 0;
-            let state = &self.sim.bearers()[b];
-            let errs = [
-                state.motor.current_a - f64::from(s.current_a),
-                state.motor.speed_rad_s - f64::from(s.motor_speed_rad_s),
-                state.cam_angle_rad - f64::from(s.cam_angle_rad),
-            ];
-            for (ms, e) in self.residual_ms[b].iter_mut().zip(errs) {
-                *ms += alpha * (e * e - *ms);
-            }
-            rows.push(TelemetryRow {
-                switch_key: self.store_key,
-                bearer: b as u8 + 1,
-                sample: *s,
-                model: Some(ModelValues {
-                    current_a: state.motor.current_a,
-                    motor_speed_rad_s: state.motor.speed_rad_s,
-                    cam_angle_rad: state.cam_angle_rad,
-                    cam_torque_nm: self.sim.outputs()[b].cam_torque_nm,
-                }),
-            });
+            self.take(b, s, rows);
         }
         self.estimator.step_at_rest(samples);
         self.rest_steps += 1;
         if self.rest_steps >= SETTLE_EVERY_STEPS {
             self.settle();
         }
+    }
+
+    /// A measured sample against the model's state now: its residuals, its row.
+    fn take(&mut self, b: usize, s: &Sample, rows: &mut Vec<TelemetryRow>) {
+        let alpha = self.dt_s / RESIDUAL_TAU_S;
+        let state = &self.sim.bearers()[b];
+        let errs = [
+            state.motor.current_a - f64::from(s.current_a),
+            state.motor.speed_rad_s - f64::from(s.motor_speed_rad_s),
+            state.cam_angle_rad - f64::from(s.cam_angle_rad),
+        ];
+        for (ms, e) in self.residual_ms[b].iter_mut().zip(errs) {
+            *ms += alpha * (e * e - *ms);
+        }
+        rows.push(TelemetryRow {
+            switch_key: self.store_key,
+            bearer: b as u8 + 1,
+            sample: *s,
+            model: Some(ModelValues {
+                current_a: state.motor.current_a,
+                motor_speed_rad_s: state.motor.speed_rad_s,
+                cam_angle_rad: state.cam_angle_rad,
+                cam_torque_nm: self.sim.outputs()[b].cam_torque_nm,
+            }),
+        });
     }
 
     /// Advance the model over the instants passed at rest.

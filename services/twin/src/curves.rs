@@ -11,13 +11,12 @@
 //! floor because a baseline of three throws a direction gives a poor σ (an
 //! assumption, not from the paper).
 
-use repoint_twin_core::{Channel, ThrowRecord};
-use serde::Serialize;
-use utoipa::ToSchema;
+use repoint_twin_core::Channel;
+pub use repoint_twin_core::curves::{AngleQuantity, BearerCurves, CAM_BINS, Series, ThrowCurves};
 
 use crate::recordings::{BearerSeries, StoredRecording};
+use crate::store::{Store, StoreError};
 
-pub const CAM_BINS: usize = 90;
 /// The band's floor, as a share of the reference's peak magnitude.
 const BAND_FLOOR: f64 = 0.05;
 /// Quantities drawn against cam angle, with a reference each.
@@ -45,52 +44,6 @@ pub fn channels_needed() -> Vec<Channel> {
     c.sort();
     c.dedup();
     c
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
-pub struct Series {
-    pub quantity: String,
-    pub values: Vec<Option<f64>>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
-pub struct AngleQuantity {
-    pub quantity: String,
-    /// This throw's mean in each bin (null: no sample there).
-    pub value: Vec<Option<f64>>,
-    /// The reference: mean and band, per bin (absent without reference throws).
-    pub reference: Option<Vec<Option<f64>>>,
-    pub reference_lo: Option<Vec<Option<f64>>>,
-    pub reference_hi: Option<Vec<Option<f64>>>,
-    /// This throw minus the reference, per bin.
-    pub deviation: Option<Vec<Option<f64>>>,
-    /// Bins where this throw lies outside the band.
-    pub bins_outside_band: usize,
-    /// The compared throw's mean in each bin, if one was asked for.
-    pub compare: Option<Vec<Option<f64>>>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
-pub struct BearerCurves {
-    pub bearer: u8,
-    /// Time from the throw's start, s, at full rate (the recording's margins included).
-    pub time_s: Vec<f64>,
-    pub by_time: Vec<Series>,
-    /// Bin centres, rad.
-    pub cam_angle_rad: Vec<f64>,
-    pub by_cam_angle: Vec<AngleQuantity>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
-pub struct ThrowCurves {
-    pub throw: ThrowRecord,
-    /// The throws the reference is drawn from (same direction, learnt into the
-    /// baseline in force at this throw).
-    pub reference_throws: Vec<i64>,
-    /// Why there is no reference, when there is none.
-    pub reference_missing: Option<String>,
-    pub compare: Option<ThrowRecord>,
-    pub bearers: Vec<BearerCurves>,
 }
 
 /// Bin means of `c` against the measured cam angle, over the throw itself.
@@ -214,6 +167,64 @@ pub fn curves(
         compare: compare.map(|c| c.record.clone()),
         bearers,
     }
+}
+
+/// Why a throw's curves could not be drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum CurvesError {
+    /// `field` names the request's part (`id` or `compare`).
+    #[error("`{field}`: {site}/{switch} has no throw {id} with its samples kept")]
+    NotRecorded {
+        field: &'static str,
+        site: String,
+        switch: String,
+        id: i64,
+    },
+    #[error(transparent)]
+    Store(#[from] StoreError),
+}
+
+/// Throw `id` of a switch read from the store with its reference throws (same
+/// direction, learnt into the baseline in force at it) and, if asked, another
+/// throw to compare; drawn by [`curves`].
+pub async fn load(
+    store: &Store,
+    site: &str,
+    switch: &str,
+    id: i64,
+    compare: Option<i64>,
+) -> Result<ThrowCurves, CurvesError> {
+    let needed = channels_needed();
+    let recorded = |field: &'static str, id: i64| {
+        let needed = &needed;
+        async move {
+            match store.recording(site, switch, id, needed).await? {
+                Some(r) if r.record.recorded => Ok(r),
+                _ => Err(CurvesError::NotRecorded {
+                    field,
+                    site: site.into(),
+                    switch: switch.into(),
+                    id,
+                }),
+            }
+        }
+    };
+    let rec = recorded("id", id).await?;
+    let compare = match compare {
+        Some(c) => Some(recorded("compare", c).await?),
+        None => None,
+    };
+    let ids = store
+        .reference_throws(site, switch, &rec.record.direction, rec.record.started_ns)
+        .await?;
+    let mut refs = Vec::with_capacity(ids.len());
+    for r in ids {
+        // A reference throw whose samples have aged out is left out of the reference.
+        if let Some(r) = store.recording(site, switch, r, &needed).await? {
+            refs.push(r);
+        }
+    }
+    Ok(curves(&rec, &refs, compare.as_ref()))
 }
 
 /// The curves as CSV, long form: `bearer,against,x,quantity,value`.

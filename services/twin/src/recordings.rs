@@ -43,22 +43,12 @@ impl BearerSeries {
         let f = |c: Channel, i: usize| v(c, i).unwrap_or(f64::NAN) as f32;
         (0..self.t_ns.len())
             .map(|i| {
-                let model = match (
+                let model = ModelValues::from_parts(
                     v(Channel::ModelCurrent, i),
                     v(Channel::ModelMotorSpeed, i),
                     v(Channel::ModelCamAngle, i),
                     v(Channel::ModelCamTorque, i),
-                ) {
-                    (Some(current_a), Some(motor_speed_rad_s), Some(cam_angle_rad), Some(cam_torque_nm)) => {
-                        Some(ModelValues {
-                            current_a,
-                            motor_speed_rad_s,
-                            cam_angle_rad,
-                            cam_torque_nm,
-                        })
-                    }
-                    _ => None,
-                };
+                );
                 TelemetryRow {
                     switch_key,
                     bearer: self.bearer,

@@ -600,44 +600,13 @@ async fn throw_curves(
     if let Err(r) = known(&st, &site, &switch).await {
         return r;
     }
-    let store = &st.service.store;
-    let needed = crate::curves::channels_needed();
-    let not_found = |field: &str, id: i64| {
-        problem(
-            StatusCode::NOT_FOUND,
-            "unknown throw",
-            format!("`{field}`: {site}/{switch} has no throw {id} with its samples kept"),
-        )
-    };
-    let rec = match store.recording(&site, &switch, id, &needed).await {
-        Ok(Some(r)) if r.record.recorded => r,
-        Ok(_) => return not_found("id", id),
-        Err(e) => return store_failed(&e),
-    };
-    let compare = match q.compare {
-        None => None,
-        Some(c) => match store.recording(&site, &switch, c, &needed).await {
-            Ok(Some(r)) if r.record.recorded => Some(r),
-            Ok(_) => return not_found("compare", c),
-            Err(e) => return store_failed(&e),
-        },
-    };
-    let ids = match store
-        .reference_throws(&site, &switch, &rec.record.direction, rec.record.started_ns)
-        .await
-    {
-        Ok(ids) => ids,
-        Err(e) => return store_failed(&e),
-    };
-    let mut refs = Vec::with_capacity(ids.len());
-    for r in ids {
-        match store.recording(&site, &switch, r, &needed).await {
-            Ok(Some(r)) => refs.push(r),
-            Ok(None) => {}
-            Err(e) => return store_failed(&e),
+    let c = match crate::curves::load(&st.service.store, &site, &switch, id, q.compare).await {
+        Ok(c) => c,
+        Err(e @ crate::curves::CurvesError::NotRecorded { .. }) => {
+            return problem(StatusCode::NOT_FOUND, "unknown throw", e.to_string());
         }
-    }
-    let c = crate::curves::curves(&rec, &refs, compare.as_ref());
+        Err(crate::curves::CurvesError::Store(e)) => return store_failed(&e),
+    };
     match format {
         "csv" => ([(header::CONTENT_TYPE, "text/csv")], crate::curves::csv(&c)).into_response(),
         "png" => match crate::curves::png(&c) {

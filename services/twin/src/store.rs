@@ -556,17 +556,7 @@ pub(crate) fn throw_of(r: &sqlx::sqlite::SqliteRow) -> Result<ThrowRecord, Store
 pub(crate) fn row_of(switch_key: i64, r: &sqlx::sqlite::SqliteRow, at: usize) -> TelemetryRow {
     let f = |i: usize| r.get::<f64, _>(at + i) as f32;
     let m = |i: usize| r.get::<Option<f64>, _>(at + i);
-    let model = match (m(12), m(13), m(14), m(15)) {
-        (Some(current_a), Some(motor_speed_rad_s), Some(cam_angle_rad), Some(cam_torque_nm)) => {
-            Some(repoint_twin_core::ModelValues {
-                current_a,
-                motor_speed_rad_s,
-                cam_angle_rad,
-                cam_torque_nm,
-            })
-        }
-        _ => None,
-    };
+    let model = repoint_twin_core::ModelValues::from_parts(m(12), m(13), m(14), m(15));
     TelemetryRow {
         switch_key,
         bearer: u8::try_from(r.get::<i64, _>(at)).unwrap_or(0),

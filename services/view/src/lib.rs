@@ -25,7 +25,11 @@ use std::thread::JoinHandle;
 use repoint_twin_core::view::{Frame, ViewConfig, ViewEvent, ViewSink};
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
+pub mod curves;
 pub mod replay;
+
+/// The application every recording is logged under (the viewer keeps a layout per id).
+pub const APPLICATION_ID: &str = "repoint-twin";
 
 /// The timeline everything is logged on.
 pub const TIMELINE: &str = "telemetry";
@@ -65,43 +69,7 @@ pub struct RerunSink {
 impl RerunSink {
     /// Open the recording on the configured sinks and start the logging thread.
     pub fn start(cfg: &ViewConfig) -> Result<Arc<Self>, ViewError> {
-        let mut sinks: Vec<Box<dyn rerun::sink::LogSink>> = Vec::new();
-        if let Some(path) = &cfg.save {
-            let file = rerun::sink::FileSink::new(path).map_err(|e| ViewError::Save {
-                path: path.display().to_string(),
-                detail: e.to_string(),
-            })?;
-            sinks.push(Box::new(file));
-        }
-        if let Some(url) = &cfg.connect {
-            let uri = url
-                .parse()
-                .map_err(|e: rerun::external::re_uri::Error| ViewError::Connect {
-                    url: url.clone(),
-                    detail: e.to_string(),
-                })?;
-            let rerun::external::re_uri::RedapUri::Proxy(proxy) = uri else {
-                return Err(ViewError::Connect {
-                    url: url.clone(),
-                    detail: "not a viewer proxy address like rerun+http://127.0.0.1:9876/proxy".into(),
-                });
-            };
-            warn_if_no_viewer(url, &proxy);
-            sinks.push(Box::new(rerun::sink::GrpcSink::new(proxy)));
-        }
-        // Many entities with a row each per frame: batch them for half a second, so
-        // each chunk holds many rows (the default, a few ms, made one-row chunks and
-        // cost ingest its cores).
-        let batching = rerun::log::ChunkBatcherConfig {
-            flush_tick: std::time::Duration::from_millis(500),
-            flush_num_bytes: 32 << 20,
-            flush_num_rows: u64::MAX,
-            ..rerun::log::ChunkBatcherConfig::DEFAULT
-        };
-        let rec = RecordingStreamBuilder::new("repoint-twin")
-            .batcher_config(batching)
-            .set_sinks(sinks)
-            .map_err(|e| ViewError::Rerun(e.to_string()))?;
+        let rec = open(cfg)?;
         let capacity = cfg.queue.max(1);
         let (tx, rx) = sync_channel(capacity);
         let logged = Arc::new(AtomicU64::new(0));
@@ -202,6 +170,47 @@ impl ViewSink for RerunSink {
     fn dropped(&self) -> u64 {
         self.dropped.load(Relaxed)
     }
+}
+
+/// A recording on the configured sinks (file, viewer, or both).
+pub fn open(cfg: &ViewConfig) -> Result<RecordingStream, ViewError> {
+    let mut sinks: Vec<Box<dyn rerun::sink::LogSink>> = Vec::new();
+    if let Some(path) = &cfg.save {
+        let file = rerun::sink::FileSink::new(path).map_err(|e| ViewError::Save {
+            path: path.display().to_string(),
+            detail: e.to_string(),
+        })?;
+        sinks.push(Box::new(file));
+    }
+    if let Some(url) = &cfg.connect {
+        let uri = url
+            .parse()
+            .map_err(|e: rerun::external::re_uri::Error| ViewError::Connect {
+                url: url.clone(),
+                detail: e.to_string(),
+            })?;
+        let rerun::external::re_uri::RedapUri::Proxy(proxy) = uri else {
+            return Err(ViewError::Connect {
+                url: url.clone(),
+                detail: "not a viewer proxy address like rerun+http://127.0.0.1:9876/proxy".into(),
+            });
+        };
+        warn_if_no_viewer(url, &proxy);
+        sinks.push(Box::new(rerun::sink::GrpcSink::new(proxy)));
+    }
+    // Many entities with a row each per frame: batch them for half a second, so
+    // each chunk holds many rows (the default, a few ms, made one-row chunks and
+    // cost ingest its cores).
+    let batching = rerun::log::ChunkBatcherConfig {
+        flush_tick: std::time::Duration::from_millis(500),
+        flush_num_bytes: 32 << 20,
+        flush_num_rows: u64::MAX,
+        ..rerun::log::ChunkBatcherConfig::DEFAULT
+    };
+    RecordingStreamBuilder::new(APPLICATION_ID)
+        .batcher_config(batching)
+        .set_sinks(sinks)
+        .map_err(|e| ViewError::Rerun(e.to_string()))
 }
 
 /// A viewer that is not listening is a warning: the gRPC sink keeps retrying, and
