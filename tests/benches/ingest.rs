@@ -36,22 +36,33 @@ fn main() {
     let args = BenchArgs::from_env();
     let seconds = args.get("--seconds", 40.0, 3.0);
     let max = args.get("--max-switches", 1000.0, 10.0) as usize;
+    let batch = args.get("--batch", 10.0, 10.0) as usize;
+    let min = args.get("--min-switches", 0.0, 0.0) as usize;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .expect("runtime");
     let plan: Vec<(usize, bool)> = if args.full {
-        [(50, true), (500, false), (750, false), (1000, false)]
-            .into_iter()
-            .filter(|(n, _)| *n <= max)
-            .collect()
+        [
+            (50, true),
+            (50, false),
+            (100, false),
+            (200, false),
+            (300, false),
+            (500, false),
+            (750, false),
+            (1000, false),
+        ]
+        .into_iter()
+        .filter(|(n, _)| (min..=max).contains(n))
+        .collect()
     } else {
         vec![(3, true), (10, false)]
     };
     let mut reports = Vec::new();
     for (switches, raw) in plan {
-        let r = rt.block_on(run(switches, seconds, raw));
+        let r = rt.block_on(run(switches, seconds, raw, batch));
         r.print();
         let held = r.held();
         reports.push(r);
@@ -74,6 +85,7 @@ fn main() {
 
 struct Report {
     switches: usize,
+    batch: usize,
     offered: u64,
     persisted: u64,
     dropped: u64,
@@ -112,8 +124,10 @@ impl Report {
     fn print(&self) {
         let wall = self.publish_s + self.drain_s;
         println!(
-            "ingest: {} switches x 3 bearers at 1 kHz, throwing every {THROW_INTERVAL_S:.0} s, {}",
+            "ingest: {} switches x 3 bearers at 1 kHz in batches of {} samples ({:.0} messages/s), throwing every {THROW_INTERVAL_S:.0} s, {}",
             self.switches,
+            self.batch,
+            self.switches as f64 * 3000.0 / self.batch as f64,
             if self.raw {
                 "every row written too (raw ring on: the previous layout)"
             } else {
@@ -162,7 +176,7 @@ impl Report {
     }
 }
 
-async fn run(switches: usize, seconds: f64, raw: bool) -> Report {
+async fn run(switches: usize, seconds: f64, raw: bool, batch: usize) -> Report {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut cfg = config(dir.path(), switches);
     // The service's own defaults, but for the test ports, token and switches.
@@ -183,6 +197,7 @@ async fn run(switches: usize, seconds: f64, raw: bool) -> Report {
         switches,
         throw_interval_s: THROW_INTERVAL_S,
         stagger_s: Some((seconds.min(THROW_INTERVAL_S) - 5.0).max(1.0)),
+        batch_samples: batch,
         ..FleetConfig::default()
     };
     let stop = Arc::new(AtomicBool::new(false));
@@ -241,6 +256,7 @@ async fn run(switches: usize, seconds: f64, raw: bool) -> Report {
     store.close().await;
     Report {
         switches,
+        batch,
         offered: stats.samples,
         persisted,
         dropped,
@@ -259,9 +275,10 @@ async fn run(switches: usize, seconds: f64, raw: bool) -> Report {
     }
 }
 
-/// Size of a file, bytes.
+/// Size of a database with its write-ahead log, bytes.
 fn file_bytes(path: &std::path::Path) -> u64 {
-    std::fs::metadata(path).map_or(0, |m| m.len())
+    let size = |p: &std::path::Path| std::fs::metadata(p).map_or(0, |m| m.len());
+    size(path) + size(&path.with_extension("sqlite-wal"))
 }
 
 /// GET the list, a switch, its health and its margins in turn, every 20 ms.

@@ -117,6 +117,10 @@ impl BusConfig {
         set("mode", format!("\"{}\"", self.mode))?;
         set("scouting/multicast/enabled", "false".into())?;
         set("timestamping/enabled", "true".into())?;
+        // A link may carry a whole site's telemetry (tens of MB/s): the largest
+        // data queue Zenoh allows (16 batches of 64 KiB, 1 MiB a link, allocated
+        // as used) rather than the default two.
+        set("transport/link/tx/queue/size/data", "16".into())?;
         set(
             "listen/endpoints",
             serde_json::to_string(&self.listen).unwrap_or_default(),

@@ -62,14 +62,20 @@ fn read_series(path: &std::path::Path, timeline: &'static str) -> BTreeMap<Strin
     series
 }
 
-#[test]
-fn a_throw_against_its_reference_reads_back_from_the_recording() {
+/// A folder, the database's path in it, and a runtime to fill it.
+fn scratch() -> (tempfile::TempDir, std::path::PathBuf, tokio::runtime::Runtime) {
     let dir = tempfile::tempdir().expect("tempdir");
     let db = dir.path().join("t.sqlite");
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .expect("rt");
+    (dir, db, rt)
+}
+
+#[test]
+fn a_throw_against_its_reference_reads_back_from_the_recording() {
+    let (dir, db, rt) = scratch();
     let store = rt.block_on(database(&db));
     let throws = rt.block_on(store.throws("site-1", "sw-001", 100)).expect("throws");
     let last = throws
@@ -146,12 +152,7 @@ fn a_throw_against_its_reference_reads_back_from_the_recording() {
 
 #[test]
 fn a_throw_that_is_not_stored_is_refused_naming_it() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let db = dir.path().join("t.sqlite");
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .expect("rt");
+    let (dir, db, rt) = scratch();
     rt.block_on(async {
         let store = Store::open(&db, None).await.expect("opens");
         store.switch_key("site-1", "sw-001").await.expect("key");

@@ -187,6 +187,9 @@ pub struct RunStats {
 
 /// Run the fleet in real time, publishing over Zenoh, until `duration` passes (if
 /// given) or `stop` resolves.
+/// Phases of the batch period the fleet's switches publish at.
+const PUBLISH_SLICES: usize = 10;
+
 pub async fn run_online(
     cfg: &FleetConfig,
     scenario: &Scenario,
@@ -237,7 +240,12 @@ pub async fn run_online(
         );
     }
     let period = Duration::from_secs_f64(cfg.batch_samples as f64 / cfg.rate_hz);
-    let mut tick = tokio::time::interval(period);
+    // Real controllers are not in step: each switch publishes at its own phase
+    // of the batch period (one of `slices`), so a large fleet sends a steady
+    // stream rather than one burst a period that overflows a link's queue.
+    let slices = PUBLISH_SLICES.min(fleet.len()).max(1);
+    let mut tick = tokio::time::interval(period / slices as u32);
+    let mut slice = 0usize;
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
     let began = Instant::now();
     let mut stats = RunStats::default();
@@ -260,7 +268,8 @@ pub async fn run_online(
                 handle_command(&mut fleet, &sample, &mut stats);
             }
         }
-        for (i, sw) in fleet.iter_mut().enumerate() {
+        slice = (slice + 1) % slices;
+        for (i, sw) in fleet.iter_mut().enumerate().filter(|(i, _)| i % slices == slice) {
             for _ in 0..cfg.batch_samples {
                 sw.step(&mut out)?;
             }

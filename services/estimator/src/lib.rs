@@ -104,15 +104,7 @@ impl SwitchEstimator {
     /// One step: this step's sample of each bearer (`None`: missing, a gap that
     /// derivatives may not span and that widens the estimates' uncertainty).
     pub fn step(&mut self, samples: &[Option<Sample>]) {
-        let span = 2 * self.params.half_window + 1;
-        for (b, s) in samples.iter().enumerate() {
-            let h = &mut self.cam_history[b];
-            if h.len() == span {
-                h.pop_front();
-            }
-            h.push_back(s.map_or(0.0, |s| f64::from(s.cam_angle_rad)));
-            self.measured_run[b] = if s.is_some() { self.measured_run[b] + 1 } else { 0 };
-        }
+        let span = self.push_windows(samples);
         let rail_known = self.rail_torque_at_centre(span);
         // Currents with each sensor's learnt offset off; a stuck sensor says nothing
         // (so a bearer whose current sensor is stuck cannot show it carries nothing).
@@ -145,12 +137,9 @@ impl SwitchEstimator {
         }
     }
 
-    /// A step with every drive off and no motor moving faster than
-    /// `min_motor_speed_rad_s`: what `step` does then, without the rail's load
-    /// and the parameter equations, which need a powered or moving drive and so
-    /// learn nothing at rest. The windows, the current sensor's offset and the
-    /// stuck-channel watch go on as in `step`.
-    pub fn step_at_rest(&mut self, samples: &[Option<Sample>]) {
+    /// Each bearer's cam-angle window and run of measured samples, moved on by
+    /// one step; the window's span.
+    fn push_windows(&mut self, samples: &[Option<Sample>]) -> usize {
         let span = 2 * self.params.half_window + 1;
         for (b, s) in samples.iter().enumerate() {
             let h = &mut self.cam_history[b];
@@ -160,6 +149,16 @@ impl SwitchEstimator {
             h.push_back(s.map_or(0.0, |s| f64::from(s.cam_angle_rad)));
             self.measured_run[b] = if s.is_some() { self.measured_run[b] + 1 } else { 0 };
         }
+        span
+    }
+
+    /// A step with every drive off and no motor moving faster than
+    /// `min_motor_speed_rad_s`: what `step` does then, without the rail's load
+    /// and the parameter equations, which need a powered or moving drive and so
+    /// learn nothing at rest. The windows, the current sensor's offset and the
+    /// stuck-channel watch go on as in `step`.
+    pub fn step_at_rest(&mut self, samples: &[Option<Sample>]) {
+        self.push_windows(samples);
         for (b, s) in samples.iter().enumerate() {
             match s {
                 Some(s) => self.bearers[b].observe_at_rest(&self.constants[b], &self.params, s, self.dt_s),

@@ -655,15 +655,22 @@ impl Store {
         Ok(done)
     }
 
+    /// Whether `table` holds a row of this bearer before `before_ns` (a cheap
+    /// read on the index, so a pass with nothing due writes nothing).
+    async fn any_before(&self, table: &'static str, id: i64, bearer: i64, before_ns: i64) -> Result<bool, StoreError> {
+        let due: Option<i64> = sqlx::query_scalar(&format!(
+            "SELECT 1 FROM {table} WHERE switch_id = ? AND bearer = ? AND t_ns < ? LIMIT 1"
+        ))
+        .bind(id)
+        .bind(bearer)
+        .bind(before_ns)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(due.is_some())
+    }
+
     async fn trim_ring(&self, id: i64, bearer: i64, before_ns: i64) -> Result<u64, StoreError> {
-        let due: Option<i64> =
-            sqlx::query_scalar("SELECT 1 FROM telemetry WHERE switch_id = ? AND bearer = ? AND t_ns < ? LIMIT 1")
-                .bind(id)
-                .bind(bearer)
-                .bind(before_ns)
-                .fetch_optional(&self.pool)
-                .await?;
-        if due.is_none() {
+        if !self.any_before("telemetry", id, bearer, before_ns).await? {
             return Ok(0);
         }
         Ok(
@@ -680,14 +687,7 @@ impl Store {
     /// Recent summary rows older than `before_ns` into their hours' blocks (a
     /// block already there takes them in too). The rows removed.
     async fn compact(&self, id: i64, bearer: i64, before_ns: i64) -> Result<u64, StoreError> {
-        let due: Option<i64> =
-            sqlx::query_scalar("SELECT 1 FROM summaries WHERE switch_id = ? AND bearer = ? AND t_ns < ? LIMIT 1")
-                .bind(id)
-                .bind(bearer)
-                .bind(before_ns)
-                .fetch_optional(&self.pool)
-                .await?;
-        if due.is_none() {
+        if !self.any_before("summaries", id, bearer, before_ns).await? {
             return Ok(0);
         }
         // A whole hour at a time, so a block is written once its hour is over.
