@@ -5,13 +5,14 @@
 //! measures REST latency. Every sample is counted end to end: offered by the
 //! fleet, then summarised in the database after a graceful stop. Baseline, in
 //! the same run: 50 switches with every row written as well (the raw ring on,
-//! which is what the previous layout did for every sample). Then 500, 750 and
-//! 1,000 switches on the default layout, stopping at the first that loses
-//! samples, falls behind real time or passes 50 ms REST p99: the ceiling.
+//! which is what the previous layout did for every sample). Then 50, 100, 200,
+//! 300, 500, 750 and 1,000 switches on the default layout, stopping at the first
+//! that loses samples, falls behind real time or passes 50 ms REST p99: the
+//! ceiling.
 //!
 //! ```text
-//! cargo build --release -p repoint && cargo bench -p repoint-e2e --bench ingest
-//! cargo bench -p repoint-e2e --bench ingest -- --seconds 30 --max-switches 500
+//! cargo build --release -p repoint -p repoint-e2e --bins --benches
+//! target/release/deps/ingest-* --bench --seconds 30 [--batch 50] [--min-switches N] [--max-switches N]
 //! ```
 //! Under `cargo test` it runs a small version and checks nothing was lost.
 

@@ -342,16 +342,29 @@ fn run(cli: Cli) -> Result<()> {
             }
             let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
             let curves = rt.block_on(async {
-                let store = repoint_twin::store::Store::open(&database, None).await?;
-                anyhow::Ok(repoint_twin::curves::load(&store, site, switch, throw, compare).await?)
+                let store = repoint_twin::store::Store::open_read_only(&database).await?;
+                if store.key_of(site, switch).await?.is_none() {
+                    bail!(
+                        "SWITCH `{site}/{switch}`: nothing of it stored in {}",
+                        database.display()
+                    );
+                }
+                match repoint_twin::curves::load(&store, site, switch, throw, compare).await {
+                    Err(repoint_twin::curves::CurvesError::NotRecorded { field, id, .. }) => {
+                        let arg = if field == "compare" { "--compare" } else { "THROW" };
+                        bail!("{arg} {id}: {site}/{switch} has no throw {id} with its samples kept")
+                    }
+                    r => Ok(r?),
+                }
             })?;
+            // Said first: a viewer that does not take the recording must not lose it.
+            print!("{}", repoint_view::curves::summary(&curves));
             let view = repoint_twin::view::ViewConfig {
                 save: rerun_save.clone(),
                 connect: rerun_connect,
                 ..Default::default()
             };
             repoint_view::curves::show(&view, &curves)?;
-            print!("{}", repoint_view::curves::summary(&curves));
             if let Some(path) = rerun_save {
                 println!("wrote {}", path.display());
             }

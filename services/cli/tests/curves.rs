@@ -108,46 +108,65 @@ fn a_throw_against_its_reference_reads_back_from_the_recording() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(stdout.contains("bins outside the band"), "{stdout}");
 
-    // Against cam angle: this throw, the reference, its band and the compared
-    // throw, bin for bin as the curves have them (degrees on the timeline).
+    // Against cam angle: every quantity's throw, reference, band, deviation and
+    // compared throw, bin for bin as the curves have them (degrees on the timeline).
     let by_angle = read_series(&rrd, repoint_view::curves::ANGLE_TIMELINE);
     for b in &curves.bearers {
-        let q = b
-            .by_cam_angle
-            .iter()
-            .find(|q| q.quantity == "current_a")
-            .expect("current");
-        let root = format!("site-1/sw-001/throw/{id}/bearer/{}/by_cam_angle/current_a", b.bearer);
-        for (leaf, values) in [
-            ("this", Some(&q.value)),
-            ("reference", q.reference.as_ref()),
-            ("band_low", q.reference_lo.as_ref()),
-            ("band_high", q.reference_hi.as_ref()),
-            ("compare", q.compare.as_ref()),
-        ] {
-            let values = values.expect("drawn");
-            let want: Vec<(i64, f64)> = b
-                .cam_angle_rad
-                .iter()
-                .zip(values)
-                .filter_map(|(x, v)| v.map(|v| (x.to_degrees().round() as i64, v)))
-                .collect();
-            assert!(want.len() > 45, "{leaf}: {} bins", want.len());
-            assert_eq!(by_angle.get(&format!("{root}/{leaf}")), Some(&want), "{root}/{leaf}");
+        for q in &b.by_cam_angle {
+            let root = format!(
+                "site-1/sw-001/throw/{id}/bearer/{}/by_cam_angle/{}",
+                b.bearer, q.quantity
+            );
+            for (leaf, values) in [
+                ("this", Some(&q.value)),
+                ("reference", q.reference.as_ref()),
+                ("band_low", q.reference_lo.as_ref()),
+                ("band_high", q.reference_hi.as_ref()),
+                ("deviation", q.deviation.as_ref()),
+                ("compare", q.compare.as_ref()),
+            ] {
+                let values = values.expect("drawn");
+                let want: Vec<(i64, f64)> = b
+                    .cam_angle_rad
+                    .iter()
+                    .zip(values)
+                    .filter_map(|(x, v)| v.map(|v| (x.to_degrees().round() as i64, v)))
+                    .collect();
+                assert!(want.len() > 45, "{root}/{leaf}: {} bins", want.len());
+                assert_eq!(by_angle.get(&format!("{root}/{leaf}")), Some(&want), "{root}/{leaf}");
+            }
         }
     }
-    // Against time: the measured current at full rate.
+    // Against time: every series of every bearer, at full rate, on its own times.
     let by_time = read_series(&rrd, repoint_view::curves::THROW_TIMELINE);
-    let b = &curves.bearers[0];
-    let got = &by_time[&format!("site-1/sw-001/throw/{id}/bearer/{}/by_time/current_a", b.bearer)];
-    let current = &b
-        .by_time
-        .iter()
-        .find(|s| s.quantity == "current_a")
-        .expect("current")
-        .values;
-    assert_eq!(got.len(), current.iter().flatten().count());
-    assert!(got.len() > 2000, "{} samples", got.len());
+    for b in &curves.bearers {
+        for s in &b.by_time {
+            let path = format!("site-1/sw-001/throw/{id}/bearer/{}/by_time/{}", b.bearer, s.quantity);
+            let want: Vec<(i64, f64)> = b
+                .time_s
+                .iter()
+                .zip(&s.values)
+                .filter_map(|(t, v)| v.map(|v| ((t * 1e9).round() as i64, v)))
+                .collect();
+            assert!(want.len() > 2000, "{path}: {} samples", want.len());
+            assert_eq!(by_time.get(&path), Some(&want), "{path}");
+        }
+    }
+    // The reference is the reference throw's own curve (one a direction here).
+    assert_eq!(curves.reference_throws.len(), 1, "{:?}", curves.reference_throws);
+    let store = rt.block_on(Store::open_read_only(&db)).expect("opens");
+    let own = rt
+        .block_on(repoint_twin::curves::load(
+            &store,
+            "site-1",
+            "sw-001",
+            curves.reference_throws[0],
+            None,
+        ))
+        .expect("its curves");
+    for (b, r) in curves.bearers.iter().zip(&own.bearers) {
+        assert_eq!(b.by_cam_angle[0].reference.as_ref(), Some(&r.by_cam_angle[0].value));
+    }
 }
 
 #[test]
@@ -167,5 +186,19 @@ fn a_throw_that_is_not_stored_is_refused_naming_it() {
         .expect("runs");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(stderr.contains("`id`") && stderr.contains("no throw 42"), "{stderr}");
+    assert!(
+        stderr.contains("THROW 42") && stderr.contains("no throw 42"),
+        "{stderr}"
+    );
+
+    let out = Command::new(env!("CARGO_BIN_EXE_repoint"))
+        .args(["curves", "--database"])
+        .arg(&db)
+        .args(["site-1/sw-999", "42", "--rerun-save"])
+        .arg(dir.path().join("x.rrd"))
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("SWITCH `site-1/sw-999`"), "{stderr}");
 }

@@ -70,7 +70,10 @@ pub fn bin(b: &BearerSeries, c: Channel, started_ns: i64, ended_ns: i64) -> Vec<
 }
 
 /// Mean, low and high edge of the band per bin, over the reference throws' bins.
-pub fn reference(throws: &[Vec<Option<f64>>]) -> (Vec<Option<f64>>, Vec<Option<f64>>, Vec<Option<f64>>) {
+/// A value per cam-angle bin (none: no sample there).
+pub type Bins = Vec<Option<f64>>;
+
+pub fn reference(throws: &[Bins]) -> (Bins, Bins, Bins) {
     let stats: Vec<Option<(f64, f64)>> = (0..CAM_BINS)
         .map(|k| {
             let v: Vec<f64> = throws.iter().filter_map(|t| t.get(k).copied().flatten()).collect();

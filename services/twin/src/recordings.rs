@@ -464,7 +464,7 @@ impl Store {
         Ok(out)
     }
 
-    /// Full-rate samples of one bearer's `channel` in `[from_ns, to_ns)`: from the
+    /// Full-rate samples of one bearer's `channel` in `range` (ns): from the
     /// throws recorded there and the raw ring, once per instant.
     pub async fn full_rate(
         &self,
@@ -473,9 +473,12 @@ impl Store {
         key: i64,
         bearer: u8,
         channel: Channel,
-        from_ns: i64,
-        to_ns: i64,
+        range: std::ops::Range<i64>,
     ) -> Result<BTreeMap<i64, f64>, StoreError> {
+        let std::ops::Range {
+            start: from_ns,
+            end: to_ns,
+        } = range;
         let mut out = BTreeMap::new();
         let ids: Vec<i64> = sqlx::query_scalar(
             "SELECT id FROM throws WHERE site = ? AND switch = ? AND recorded_from_ns < ? AND recorded_to_ns >= ?",
@@ -547,7 +550,7 @@ impl Store {
         let finest = summaries.iter().map(|p| p.interval_ns).min().unwrap_or(i64::MAX);
         if bucket < finest {
             let full = self
-                .full_rate(site, switch, key, bearer, channel, from_ns, to_ns)
+                .full_rate(site, switch, key, bearer, channel, from_ns..to_ns)
                 .await?;
             let covered: HashSet<(i64, i64)> = summaries
                 .iter()
@@ -605,7 +608,8 @@ impl Store {
         Ok(total)
     }
 
-    pub(crate) async fn key_of(&self, site: &str, switch: &str) -> Result<Option<i64>, StoreError> {
+    /// The switch's key, if anything of it is stored here.
+    pub async fn key_of(&self, site: &str, switch: &str) -> Result<Option<i64>, StoreError> {
         Ok(
             sqlx::query_scalar("SELECT id FROM switch_ids WHERE site = ? AND switch = ?")
                 .bind(site)
@@ -851,8 +855,10 @@ impl Store {
 /// recorder computes them.
 fn summarise_seconds(rows: &[TelemetryRow]) -> Vec<Summary> {
     let Some(first) = rows.first() else { return vec![] };
-    let mut p = repoint_twin_core::RecordParams::default();
-    p.summary_interval_s = 1.0;
+    let p = repoint_twin_core::RecordParams {
+        summary_interval_s: 1.0,
+        ..Default::default()
+    };
     let bearers = rows.iter().map(|r| usize::from(r.bearer)).max().unwrap_or(1);
     let mut rec = repoint_twin_core::Recorder::new(bearers, first.switch_key, p);
     let mut out = repoint_twin_core::TwinOutput::default();
@@ -863,7 +869,10 @@ fn summarise_seconds(rows: &[TelemetryRow]) -> Vec<Summary> {
     out.summaries
 }
 
-fn encode_rows(rows: &[TelemetryRow]) -> Vec<(u8, Vec<(&'static str, usize, usize, Vec<u8>)>)> {
+/// A channel's column block: its name, width, rows and bytes.
+type ColumnBlock = (&'static str, usize, usize, Vec<u8>);
+
+fn encode_rows(rows: &[TelemetryRow]) -> Vec<(u8, Vec<ColumnBlock>)> {
     let mut by_bearer: BTreeMap<u8, Vec<&TelemetryRow>> = BTreeMap::new();
     for r in rows {
         by_bearer.entry(r.bearer).or_default().push(r);

@@ -205,6 +205,28 @@ impl Store {
         })
     }
 
+    /// Open an existing database to read only (no migration, nothing created):
+    /// a tool beside a running service, or on a copy. Writes through it fail.
+    pub async fn open_read_only(path: &Path) -> Result<Self, StoreError> {
+        let opts = SqliteConnectOptions::new()
+            .filename(path)
+            .read_only(true)
+            .busy_timeout(Duration::from_secs(5));
+        let pool = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(opts)
+            .await
+            .map_err(|e| StoreError::Open {
+                path: path.display().to_string(),
+                detail: e.to_string(),
+            })?;
+        Ok(Self {
+            writes: pool.clone(),
+            pool,
+            max_pages: None,
+        })
+    }
+
     /// Close both pools (every write is committed by then).
     pub async fn close(&self) {
         self.writes.close().await;

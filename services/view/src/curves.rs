@@ -27,6 +27,7 @@ const REFERENCE: [u8; 3] = [40, 40, 40];
 const BAND: [u8; 3] = [170, 170, 170];
 const DEVIATION: [u8; 3] = [214, 39, 40];
 const COMPARE: [u8; 3] = [255, 127, 14];
+const MODEL: [u8; 3] = [44, 160, 44];
 
 /// How long [`show`] waits for its sinks to take everything (a viewer that
 /// is not listening must not hold the command up).
@@ -80,11 +81,7 @@ pub fn log_throw_curves(rec: &RecordingStream, c: &ThrowCurves) -> Result<(), Vi
         let nanos: Vec<i64> = b.time_s.iter().map(|s| (s * 1e9).round() as i64).collect();
         for s in &b.by_time {
             let path = format!("{bearer}/by_time/{}", s.quantity);
-            let colour = if s.quantity.starts_with("model_") {
-                REFERENCE
-            } else {
-                THIS
-            };
+            let colour = if s.quantity.starts_with("model_") { MODEL } else { THIS };
             style(rec, &path, &s.quantity, colour)?;
             send(rec, &path, THROW_TIMELINE, &nanos, &s.values, Axis::Duration)?;
         }
