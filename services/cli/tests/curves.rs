@@ -177,28 +177,23 @@ fn a_throw_that_is_not_stored_is_refused_naming_it() {
         store.switch_key("site-1", "sw-001").await.expect("key");
         store.close().await;
     });
-    let out = Command::new(env!("CARGO_BIN_EXE_repoint"))
-        .args(["curves", "--database"])
-        .arg(&db)
-        .args(["site-1/sw-001", "42", "--rerun-save"])
-        .arg(dir.path().join("x.rrd"))
-        .output()
-        .expect("runs");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
+    // The command's error output, after it failed.
+    let refused = |switch: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_repoint"))
+            .args(["curves", "--database"])
+            .arg(&db)
+            .args([switch, "42", "--rerun-save"])
+            .arg(dir.path().join("x.rrd"))
+            .output()
+            .expect("runs");
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let stderr = refused("site-1/sw-001");
     assert!(
         stderr.contains("THROW 42") && stderr.contains("no throw 42"),
         "{stderr}"
     );
-
-    let out = Command::new(env!("CARGO_BIN_EXE_repoint"))
-        .args(["curves", "--database"])
-        .arg(&db)
-        .args(["site-1/sw-999", "42", "--rerun-save"])
-        .arg(dir.path().join("x.rrd"))
-        .output()
-        .expect("runs");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
+    let stderr = refused("site-1/sw-999");
     assert!(stderr.contains("SWITCH `site-1/sw-999`"), "{stderr}");
 }

@@ -258,12 +258,9 @@ impl Store {
             .bind(switch)
             .execute(&self.writes)
             .await?;
-        let r = sqlx::query("SELECT id FROM switch_ids WHERE site = ? AND switch = ?")
-            .bind(site)
-            .bind(switch)
-            .fetch_one(&self.pool)
-            .await?;
-        Ok(r.get(0))
+        self.key_of(site, switch)
+            .await?
+            .ok_or(StoreError::Sql(sqlx::Error::RowNotFound))
     }
 
     /// Whether the switch was ever registered here (hosted now or decommissioned,
