@@ -9,12 +9,12 @@ use std::time::Duration;
 use repoint_api::{ApiError, Encoding, TelemetryBatch, decode_telemetry};
 use serde::{Deserialize, Serialize};
 use zenoh::Session;
-use zenoh::handlers::FifoChannelHandler;
+use zenoh::handlers::{FifoChannel, FifoChannelHandler};
 pub use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh_ext::{
     AdvancedPublisher, AdvancedPublisherBuilderExt, AdvancedSubscriber, AdvancedSubscriberBuilderExt, CacheConfig,
-    HistoryConfig, MissDetectionConfig, RecoveryConfig,
+    HistoryConfig, MissDetectionConfig, RecoveryConfig, RepliesConfig,
 };
 
 /// Batches each telemetry publisher keeps for late joiners and gap recovery
@@ -23,6 +23,8 @@ pub const CACHE_BATCHES: usize = 100;
 /// How often a publisher announces its last sequence number, so a subscriber
 /// notices a lost tail.
 pub const HEARTBEAT: Duration = Duration::from_millis(500);
+/// Received telemetry samples a subscriber queues for its consumer.
+pub const SUBSCRIBER_QUEUE: usize = 1 << 16;
 
 /// How to join the Zenoh network. Defaults: a peer listening on loopback only,
 /// no multicast scouting (the network here forbids it; peers are found by
@@ -184,15 +186,43 @@ pub async fn telemetry_publisher(
     enc: Encoding,
     congestion: CongestionControl,
 ) -> Result<AdvancedPublisher<'static>, BusError> {
+    // Declared, the key's route is cached here (see `expect_keys`).
+    let key = session.declare_keyexpr(key).await.map_err(zerr)?;
+    // The cache answers queries on Zenoh's receive thread: a reply that waits
+    // for room behind the data stalls that thread, and with it the link
+    // (measured: the whole fleet stalled at 100 switches). Replies of a live
+    // publisher are dropped under congestion like its data; the gap stays a
+    // gap, which the twin handles.
+    let replies = RepliesConfig::default().congestion_control(congestion);
     session
         .declare_publisher(key)
         .encoding(zenoh_encoding(enc))
         .congestion_control(congestion)
-        .cache(CacheConfig::default().max_samples(CACHE_BATCHES))
+        .cache(
+            CacheConfig::default()
+                .max_samples(CACHE_BATCHES)
+                .replies_config(replies),
+        )
         .sample_miss_detection(MissDetectionConfig::default().heartbeat(HEARTBEAT))
         .publisher_detection()
         .await
         .map_err(zerr)
+}
+
+/// Declare keys this node expects to receive on. Zenoh caches a route only for
+/// a key that is a resource where it is routed: a key declared by its
+/// publisher is one there, not here, and a message on a key that is not is
+/// matched against every subscription as it arrives (measured: half the
+/// service's CPU at 100 switches). Dropping a key undeclares it.
+pub async fn expect_keys(
+    session: &Session,
+    keys: impl IntoIterator<Item = String>,
+) -> Result<Vec<zenoh::key_expr::KeyExpr<'static>>, BusError> {
+    let mut declared = Vec::new();
+    for key in keys {
+        declared.push(session.declare_keyexpr(key).await.map_err(zerr)?);
+    }
+    Ok(declared)
 }
 
 /// A subscriber on a telemetry key expression that asks for the publishers'
@@ -203,6 +233,12 @@ pub async fn telemetry_subscriber(
 ) -> Result<AdvancedSubscriber<FifoChannelHandler<Sample>>, BusError> {
     session
         .declare_subscriber(key_expr.to_string())
+        // Zenoh's receive thread blocks when this queue is full, and a blocked
+        // receive thread stalls the whole link (publishers then drop, recovery
+        // queries pile up behind the data): room for 0.2 s of a thousand
+        // switches in 10-sample batches, so a consumer busy for a moment (the
+        // twins share two cores) never blocks it.
+        .with(FifoChannel::new(SUBSCRIBER_QUEUE))
         .history(HistoryConfig::default().detect_late_publishers())
         .recovery(RecoveryConfig::default().heartbeat())
         .subscriber_detection()

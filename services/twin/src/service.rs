@@ -72,6 +72,8 @@ pub struct SwitchHandle {
     pub tx: mpsc::Sender<TwinMsg>,
     pub status: watch::Receiver<TwinStatus>,
     task: JoinHandle<()>,
+    /// This switch's telemetry keys, declared on the bus (undeclared on drop).
+    bus_keys: Vec<zenoh::key_expr::KeyExpr<'static>>,
 }
 
 pub type Registry = RwLock<HashMap<(String, String), SwitchHandle>>;
@@ -86,6 +88,8 @@ pub struct Service {
     /// Where twins show their state (Rerun), if anywhere.
     pub view: Option<Arc<dyn ViewSink>>,
     store_tx: mpsc::Sender<StoreMsg>,
+    /// The Zenoh session telemetry arrives on, once open.
+    bus: std::sync::OnceLock<zenoh::Session>,
 }
 
 impl Service {
@@ -117,6 +121,7 @@ impl Service {
             view,
             store_tx,
             config: config.clone(),
+            bus: std::sync::OnceLock::new(),
         });
         for reg in &config.switches {
             let (sw, preset) = switch_of(reg)
@@ -138,6 +143,17 @@ impl Service {
             }
         }
         Ok((svc, writer))
+    }
+
+    /// Telemetry arrives on `session` from now on: declare every hosted
+    /// switch's keys there (and every later one's as it is hosted).
+    pub async fn attach_bus(&self, session: zenoh::Session) -> Result<(), repoint_bus::BusError> {
+        let session = self.bus.get_or_init(|| session);
+        let mut reg = self.registry.write().await;
+        for h in reg.values_mut() {
+            h.bus_keys = repoint_bus::expect_keys(session, telemetry_keys(&h.registration, &h.switch)).await?;
+        }
+        Ok(())
     }
 
     /// Register (or re-register) a switch and start its twin.
@@ -189,6 +205,10 @@ impl Service {
         if let Some(v) = &self.view {
             twin.set_view(v.clone(), &self.config.rerun);
         }
+        let bus_keys = match self.bus.get() {
+            Some(session) => repoint_bus::expect_keys(session, telemetry_keys(&reg, &sw)).await?,
+            None => Vec::new(),
+        };
         let (tx, rx) = mpsc::channel(self.config.twin_queue_batches);
         let (status_tx, status_rx) = watch::channel(twin.status());
         let task = tokio::spawn(twin_actor(
@@ -207,6 +227,7 @@ impl Service {
                 tx,
                 status: status_rx,
                 task,
+                bus_keys,
             },
         );
         self.metrics.twins.fetch_add(1, Relaxed);
@@ -327,6 +348,12 @@ const SHUTDOWN_DEADLINE: Duration = Duration::from_secs(15);
 
 /// Alarm changes held for slow listeners before the oldest are dropped.
 const ALARM_EVENTS: usize = 1024;
+
+fn telemetry_keys(reg: &SwitchRegistration, sw: &Switch) -> Vec<String> {
+    (1..=sw.bearers.len() as u8)
+        .map(|b| repoint_api::keys::telemetry(&reg.site, &reg.switch, b))
+        .collect()
+}
 
 pub(crate) fn alarm_message(site: &str, switch: &str, t_ns: i64, alarm: Alarm) -> AlarmMessage {
     AlarmMessage {
