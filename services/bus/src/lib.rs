@@ -45,6 +45,14 @@ pub struct BusConfig {
     /// holding Zenoh's own `access_control` section (`deploy/zenoh-router.json5`
     /// has one). Subjects are named by their certificates' common names.
     pub access_control: Option<PathBuf>,
+    /// Ask publishers' caches for telemetry lost on the way (default off). A
+    /// twin takes a gap in its stride and counts it; the queries, though, add
+    /// to the load just when samples are being lost for want of it (zenoh-ext
+    /// answers them on the receive thread): measured, an instance near its
+    /// ceiling with recovery on fell to half of real time while cores were
+    /// still free, and without it held (README, Ingest). Turn it on for a
+    /// lossy link well inside the ceiling.
+    pub recover_gaps: bool,
 }
 
 /// PEM files for TLS links.
@@ -66,6 +74,7 @@ impl Default for BusConfig {
             connect: vec![],
             tls: None,
             access_control: None,
+            recover_gaps: false,
         }
     }
 }
@@ -85,6 +94,14 @@ fn zerr(e: impl std::fmt::Display) -> BusError {
 }
 
 impl BusConfig {
+    pub fn recovery(&self) -> Recovery {
+        if self.recover_gaps {
+            Recovery::FromCache
+        } else {
+            Recovery::Off
+        }
+    }
+
     /// Listen on a loopback port, connect nowhere.
     pub fn listen_on(port: u16) -> Self {
         Self {
@@ -123,14 +140,14 @@ impl BusConfig {
         // data queue Zenoh allows (16 batches of 64 KiB, 1 MiB a link, allocated
         // as used) rather than the default two.
         set("transport/link/tx/queue/size/data", "16".into())?;
-        set(
-            "listen/endpoints",
-            serde_json::to_string(&self.listen).unwrap_or_default(),
-        )?;
-        set(
-            "connect/endpoints",
-            serde_json::to_string(&self.connect).unwrap_or_default(),
-        )?;
+        let endpoints = |key: &'static str, list: &[String]| {
+            serde_json::to_string(list).map_err(|e| BusError::Config {
+                key,
+                detail: e.to_string(),
+            })
+        };
+        set("listen/endpoints", endpoints("listen", &self.listen)?)?;
+        set("connect/endpoints", endpoints("connect", &self.connect)?)?;
         if let Some(t) = &self.tls {
             let path = |key: &'static str, p: &Path| -> Result<String, BusError> {
                 if !p.is_file() {
@@ -225,13 +242,24 @@ pub async fn expect_keys(
     Ok(declared)
 }
 
+/// Whether a telemetry subscriber asks publishers' caches for what it missed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Recovery {
+    /// On each heartbeat that shows a gap, query the publisher's cache for it.
+    FromCache,
+    /// A gap stays a gap (counted by whoever consumes the stream).
+    Off,
+}
+
 /// A subscriber on a telemetry key expression that asks for the publishers'
-/// cached history when it joins and recovers missed samples from their caches.
+/// cached history when it joins and, with `Recovery::FromCache`, recovers
+/// missed samples from their caches.
 pub async fn telemetry_subscriber(
     session: &Session,
     key_expr: &str,
+    recovery: Recovery,
 ) -> Result<AdvancedSubscriber<FifoChannelHandler<Sample>>, BusError> {
-    session
+    let sub = session
         .declare_subscriber(key_expr.to_string())
         // Zenoh's receive thread blocks when this queue is full, and a blocked
         // receive thread stalls the whole link (publishers then drop, recovery
@@ -239,11 +267,16 @@ pub async fn telemetry_subscriber(
         // switches in 10-sample batches, so a consumer busy for a moment (the
         // twins share two cores) never blocks it.
         .with(FifoChannel::new(SUBSCRIBER_QUEUE))
-        .history(HistoryConfig::default().detect_late_publishers())
-        .recovery(RecoveryConfig::default().heartbeat())
-        .subscriber_detection()
-        .await
-        .map_err(zerr)
+        .history(HistoryConfig::default().detect_late_publishers());
+    match recovery {
+        Recovery::FromCache => {
+            sub.recovery(RecoveryConfig::default().heartbeat())
+                .subscriber_detection()
+                .await
+        }
+        Recovery::Off => sub.subscriber_detection().await,
+    }
+    .map_err(zerr)
 }
 
 /// Decode and validate the telemetry batch in a Zenoh sample.

@@ -7,7 +7,7 @@
 use std::time::{Duration, Instant};
 
 use repoint_api::{Encoding, decode_telemetry, encode_telemetry, keys};
-use repoint_bus::{BusConfig, decode, telemetry_publisher, telemetry_subscriber};
+use repoint_bus::{BusConfig, Recovery, decode, telemetry_publisher, telemetry_subscriber};
 use repoint_emulator::fleet::{FleetConfig, OFFLINE_EPOCH_NS};
 use repoint_emulator::{Scenario, run_offline};
 
@@ -62,7 +62,7 @@ async fn pubsub(batches: &[repoint_api::TelemetryBatch], enc: Encoding, contract
     let key = keys::telemetry("site-1", "sw-001", 1);
     let (tx, mut rx) = tokio::sync::mpsc::channel::<usize>(1);
     let consumer: tokio::task::JoinHandle<(usize, Instant)> = if contract {
-        let sub = telemetry_subscriber(&b, &key).await.expect("sub");
+        let sub = telemetry_subscriber(&b, &key, Recovery::FromCache).await.expect("sub");
         tokio::spawn(async move {
             let _ = tx.send(0).await;
             let (mut n, mut last) = (0usize, Instant::now());

@@ -151,7 +151,7 @@ pub async fn record(
     stop: impl std::future::Future<Output = ()>,
 ) -> Result<RecordStats, EmulatorError> {
     let session = repoint_bus::open(bus).await?;
-    let sub = repoint_bus::telemetry_subscriber(&session, key_expr).await?;
+    let sub = repoint_bus::telemetry_subscriber(&session, key_expr, repoint_bus::Recovery::FromCache).await?;
     let mut rec = Recorder::create(path)?;
     let bar = if progress {
         indicatif::ProgressBar::new_spinner()

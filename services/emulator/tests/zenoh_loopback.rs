@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use repoint_api::{DriveStatus, Encoding, Reason, Sample, TelemetryBatch, encode_telemetry, keys};
 use repoint_bus::CongestionControl;
-use repoint_bus::{BusConfig, decode, telemetry_publisher, telemetry_subscriber};
+use repoint_bus::{BusConfig, Recovery, decode, telemetry_publisher, telemetry_subscriber};
 use repoint_emulator::fleet::{EncodingName, FleetConfig};
 use repoint_emulator::{Scenario, record};
 use zenoh::Wait;
@@ -72,7 +72,9 @@ async fn round_trip_in_both_encodings() {
     let b = repoint_bus::open(&BusConfig::connect_to(port))
         .await
         .expect("subscriber session");
-    let sub = telemetry_subscriber(&b, keys::ALL_TELEMETRY).await.expect("sub");
+    let sub = telemetry_subscriber(&b, keys::ALL_TELEMETRY, Recovery::FromCache)
+        .await
+        .expect("sub");
     for (bearer, enc) in [(1u8, Encoding::Json), (2, Encoding::Binary)] {
         let key = keys::telemetry("lab", "sw-001", bearer);
         let p = telemetry_publisher(&a, key, enc, CongestionControl::Drop)
@@ -108,7 +110,9 @@ async fn a_late_joiner_gets_the_publishers_cache() {
     }
     // Joins after all twenty were published.
     let b = repoint_bus::open(&BusConfig::connect_to(port)).await.expect("session");
-    let sub = telemetry_subscriber(&b, keys::ALL_TELEMETRY).await.expect("sub");
+    let sub = telemetry_subscriber(&b, keys::ALL_TELEMETRY, Recovery::FromCache)
+        .await
+        .expect("sub");
     let mut seqs = Vec::new();
     for _ in 0..20 {
         seqs.push(decode(&recv(&sub).await).expect("valid").samples[0].seq);
@@ -143,7 +147,9 @@ async fn a_subscriber_that_misses_samples_recovers_them_from_the_cache() {
     let router = zenoh::open(router_config(port)).await.expect("router");
     let a = repoint_bus::open(&client(port)).await.expect("publisher");
     let b = repoint_bus::open(&client(port)).await.expect("subscriber");
-    let sub = telemetry_subscriber(&b, keys::ALL_TELEMETRY).await.expect("sub");
+    let sub = telemetry_subscriber(&b, keys::ALL_TELEMETRY, Recovery::FromCache)
+        .await
+        .expect("sub");
     let p = telemetry_publisher(
         &a,
         keys::telemetry("lab", "sw-001", 1),
@@ -187,7 +193,9 @@ async fn malformed_payloads_are_rejected_with_the_right_reason() {
     let port = free_port();
     let a = repoint_bus::open(&BusConfig::listen_on(port)).await.expect("session");
     let b = repoint_bus::open(&BusConfig::connect_to(port)).await.expect("session");
-    let sub = telemetry_subscriber(&b, keys::ALL_TELEMETRY).await.expect("sub");
+    let sub = telemetry_subscriber(&b, keys::ALL_TELEMETRY, Recovery::FromCache)
+        .await
+        .expect("sub");
     let key1 = keys::telemetry("lab", "sw-001", 1);
     let p = a.declare_publisher(key1.clone()).await.expect("plain publisher");
     for _ in 0..100 {
