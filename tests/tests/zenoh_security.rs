@@ -52,7 +52,7 @@ fn client(port: u16, ca: &Path, (certificate, private_key): (PathBuf, PathBuf)) 
             private_key,
         }),
         access_control: None,
-        recover_gaps: true,
+        recovery: repoint_bus::Recovery::FromCache,
     }
 }
 

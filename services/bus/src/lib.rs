@@ -1,7 +1,8 @@
 //! Zenoh for repoint-twin: one way to open a session (multicast scouting off,
 //! loopback by default), one way to publish telemetry (advanced publisher with a
 //! cache and sample-miss detection) and one way to receive it (advanced
-//! subscriber with history and recovery), decoding with the api crate.
+//! subscriber with history, and recovery if asked), decoding with the api crate.
+//! Why each setting: the README's Ingest section, measured.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -45,14 +46,10 @@ pub struct BusConfig {
     /// holding Zenoh's own `access_control` section (`deploy/zenoh-router.json5`
     /// has one). Subjects are named by their certificates' common names.
     pub access_control: Option<PathBuf>,
-    /// Ask publishers' caches for telemetry lost on the way (default off). A
-    /// twin takes a gap in its stride and counts it; the queries, though, add
-    /// to the load just when samples are being lost for want of it (zenoh-ext
-    /// answers them on the receive thread): measured, an instance near its
-    /// ceiling with recovery on fell to half of real time while cores were
-    /// still free, and without it held (README, Ingest). Turn it on for a
-    /// lossy link well inside the ceiling.
-    pub recover_gaps: bool,
+    /// Whether telemetry lost on the way is asked again of its publisher's
+    /// cache (`from_cache`) or stays a counted gap (`off`, the default: past
+    /// an instance's ceiling the queries turn a small shortfall into a collapse).
+    pub recovery: Recovery,
 }
 
 /// PEM files for TLS links.
@@ -74,7 +71,7 @@ impl Default for BusConfig {
             connect: vec![],
             tls: None,
             access_control: None,
-            recover_gaps: false,
+            recovery: Recovery::Off,
         }
     }
 }
@@ -94,14 +91,6 @@ fn zerr(e: impl std::fmt::Display) -> BusError {
 }
 
 impl BusConfig {
-    pub fn recovery(&self) -> Recovery {
-        if self.recover_gaps {
-            Recovery::FromCache
-        } else {
-            Recovery::Off
-        }
-    }
-
     /// Listen on a loopback port, connect nowhere.
     pub fn listen_on(port: u16) -> Self {
         Self {
@@ -194,9 +183,10 @@ pub fn zenoh_encoding(enc: Encoding) -> zenoh::bytes::Encoding {
 }
 
 /// A telemetry publisher for one key: cached for late joiners, with sample-miss
-/// detection and heartbeats so subscribers can recover gaps. Live publishers use
-/// `CongestionControl::Drop` (a slow subscriber must not stall a switch; it
-/// recovers from the cache); a bulk transfer may `Block`.
+/// detection and heartbeats for subscribers that recover gaps
+/// (`Recovery::FromCache`: the recorder, and the service if configured). Live
+/// publishers use `CongestionControl::Drop` (a slow subscriber must not stall a
+/// switch); a bulk transfer may `Block`.
 pub async fn telemetry_publisher(
     session: &Session,
     key: String,
@@ -205,11 +195,8 @@ pub async fn telemetry_publisher(
 ) -> Result<AdvancedPublisher<'static>, BusError> {
     // Declared, the key's route is cached here (see `expect_keys`).
     let key = session.declare_keyexpr(key).await.map_err(zerr)?;
-    // The cache answers queries on Zenoh's receive thread: a reply that waits
-    // for room behind the data stalls that thread, and with it the link
-    // (measured: the whole fleet stalled at 100 switches). Replies of a live
-    // publisher are dropped under congestion like its data; the gap stays a
-    // gap, which the twin handles.
+    // The cache answers on Zenoh's receive thread; a reply waiting for room
+    // behind the data stalls the link, so it obeys the data's congestion control.
     let replies = RepliesConfig::default().congestion_control(congestion);
     session
         .declare_publisher(key)
@@ -226,11 +213,10 @@ pub async fn telemetry_publisher(
         .map_err(zerr)
 }
 
-/// Declare keys this node expects to receive on. Zenoh caches a route only for
-/// a key that is a resource where it is routed: a key declared by its
-/// publisher is one there, not here, and a message on a key that is not is
-/// matched against every subscription as it arrives (measured: half the
-/// service's CPU at 100 switches). Dropping a key undeclares it.
+/// Declare keys this node expects to receive on, so that Zenoh caches their
+/// routes here: it caches a route only for a key declared in the node routing
+/// it, and matches any other message against every subscription (a publisher's
+/// declaration counts in its own node only). Dropping a key undeclares it.
 pub async fn expect_keys(
     session: &Session,
     keys: impl IntoIterator<Item = String>,
@@ -243,11 +229,13 @@ pub async fn expect_keys(
 }
 
 /// Whether a telemetry subscriber asks publishers' caches for what it missed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Recovery {
     /// On each heartbeat that shows a gap, query the publisher's cache for it.
     FromCache,
     /// A gap stays a gap (counted by whoever consumes the stream).
+    #[default]
     Off,
 }
 
@@ -261,11 +249,8 @@ pub async fn telemetry_subscriber(
 ) -> Result<AdvancedSubscriber<FifoChannelHandler<Sample>>, BusError> {
     let sub = session
         .declare_subscriber(key_expr.to_string())
-        // Zenoh's receive thread blocks when this queue is full, and a blocked
-        // receive thread stalls the whole link (publishers then drop, recovery
-        // queries pile up behind the data): room for 0.2 s of a thousand
-        // switches in 10-sample batches, so a consumer busy for a moment (the
-        // twins share two cores) never blocks it.
+        // Zenoh's receive thread, and with it the link, waits while this is
+        // full: room for 0.2 s of 1,000 switches in 10-sample batches.
         .with(FifoChannel::new(SUBSCRIBER_QUEUE))
         .history(HistoryConfig::default().detect_late_publishers());
     match recovery {
@@ -284,4 +269,19 @@ pub fn decode(sample: &Sample) -> Result<TelemetryBatch, ApiError> {
     let enc = Encoding::parse(&sample.encoding().to_string())?;
     let bytes = sample.payload().to_bytes();
     decode_telemetry(&bytes, enc, Some(sample.key_expr().as_str()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn recovery_is_off_unless_asked_and_a_bad_value_is_named() {
+        let parse = |json: &str| serde_json::from_str::<BusConfig>(json);
+        assert_eq!(parse("{}").expect("defaults").recovery, Recovery::Off);
+        let asked = parse(r#"{"recovery": "from_cache"}"#).expect("from_cache");
+        assert_eq!(asked.recovery, Recovery::FromCache);
+        let err = parse(r#"{"recovery": "sometimes"}"#).expect_err("refused").to_string();
+        assert!(err.contains("sometimes") && err.contains("from_cache"), "{err}");
+    }
 }

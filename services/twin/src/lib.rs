@@ -90,7 +90,7 @@ pub async fn serve_with(
     });
     let session = repoint_bus::open(&config.bus).await?;
     service.attach_bus(session.clone()).await?;
-    let sub = repoint_bus::telemetry_subscriber(&session, &config.telemetry_key, config.bus.recovery()).await?;
+    let sub = repoint_bus::telemetry_subscriber(&session, &config.telemetry_key, config.bus.recovery).await?;
     let ingest = {
         let svc = service.clone();
         tokio::spawn(async move {

@@ -148,12 +148,35 @@ impl Service {
     /// Telemetry arrives on `session` from now on: declare every hosted
     /// switch's keys there (and every later one's as it is hosted).
     pub async fn attach_bus(&self, session: zenoh::Session) -> Result<(), repoint_bus::BusError> {
-        let session = self.bus.get_or_init(|| session);
+        // Under the registry's lock, so a switch hosted meanwhile is not missed.
         let mut reg = self.registry.write().await;
+        self.bus
+            .set(session)
+            .map_err(|_| repoint_bus::BusError::Zenoh("a bus is already attached".into()))?;
         for h in reg.values_mut() {
-            h.bus_keys = repoint_bus::expect_keys(session, telemetry_keys(&h.registration, &h.switch)).await?;
+            h.bus_keys = self.declare_keys(&h.registration, &h.switch).await;
         }
         Ok(())
+    }
+
+    /// A switch's telemetry keys, declared on the bus if one is attached. Only
+    /// a saving is lost if that fails (as while the session closes): said, and
+    /// the switch hosted all the same.
+    async fn declare_keys(&self, reg: &SwitchRegistration, sw: &Switch) -> Vec<zenoh::key_expr::KeyExpr<'static>> {
+        let Some(session) = self.bus.get() else {
+            return Vec::new();
+        };
+        let keys = (1..=repoint_api::keys::MAX_BEARERS)
+            .take(sw.bearers.len())
+            .map(|b| repoint_api::keys::telemetry(&reg.site, &reg.switch, b));
+        repoint_bus::expect_keys(session, keys).await.unwrap_or_else(|e| {
+            tracing::warn!(
+                "{}/{}: telemetry keys not declared ({e}); routed uncached",
+                reg.site,
+                reg.switch
+            );
+            Vec::new()
+        })
     }
 
     /// Register (or re-register) a switch and start its twin.
@@ -205,10 +228,6 @@ impl Service {
         if let Some(v) = &self.view {
             twin.set_view(v.clone(), &self.config.rerun);
         }
-        let bus_keys = match self.bus.get() {
-            Some(session) => repoint_bus::expect_keys(session, telemetry_keys(&reg, &sw)).await?,
-            None => Vec::new(),
-        };
         let (tx, rx) = mpsc::channel(self.config.twin_queue_batches);
         let (status_tx, status_rx) = watch::channel(twin.status());
         let task = tokio::spawn(twin_actor(
@@ -219,7 +238,9 @@ impl Service {
             self.metrics.clone(),
             self.config.checkpoint_interval_s,
         ));
-        self.registry.write().await.insert(
+        let mut registry = self.registry.write().await;
+        let bus_keys = self.declare_keys(&reg, &sw).await;
+        registry.insert(
             (reg.site.clone(), reg.switch.clone()),
             SwitchHandle {
                 registration: reg,
@@ -348,12 +369,6 @@ const SHUTDOWN_DEADLINE: Duration = Duration::from_secs(15);
 
 /// Alarm changes held for slow listeners before the oldest are dropped.
 const ALARM_EVENTS: usize = 1024;
-
-fn telemetry_keys(reg: &SwitchRegistration, sw: &Switch) -> Vec<String> {
-    (1..=sw.bearers.len() as u8)
-        .map(|b| repoint_api::keys::telemetry(&reg.site, &reg.switch, b))
-        .collect()
-}
 
 pub(crate) fn alarm_message(site: &str, switch: &str, t_ns: i64, alarm: Alarm) -> AlarmMessage {
     AlarmMessage {
