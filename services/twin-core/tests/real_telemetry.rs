@@ -1,7 +1,8 @@
 //! The twin on telemetry as a network delivers it: lost, bursty, late, reordered
 //! and repeated batches, bearers that drop out, publishers that restart, throws
 //! back to back, a one-bearer switch that trips, and twin restarts in every health
-//! state. In each, no cause is named that is not true; a true one is named.
+//! state. In each, no cause is named that is not true; a true one is named; and
+//! a throw's recording holds each sample that arrived, once, and nothing else.
 //!
 //! Emulated switches (the plant under its controller, sensors with noise,
 //! quantisation, jitter and ripple) feed the twin offline, as the service does.
@@ -16,7 +17,7 @@ use repoint_emulator::scenario::{Fault, FaultKind};
 use repoint_emulator::sensors::SensorParams;
 use repoint_emulator::switch::Output;
 use repoint_estimator::{CauseKind, ThrowOutcome};
-use repoint_twin_core::{ThrowRecord, Twin, TwinConfig, TwinOutput};
+use repoint_twin_core::{ThrowRecord, ThrowRecording, Twin, TwinConfig, TwinOutput};
 
 const S: i64 = 1_000_000_000;
 
@@ -29,6 +30,7 @@ struct Bench {
     /// Every cause named at any time: kind, bearer, message, throw count.
     named: Vec<(CauseKind, Option<u8>, String, u64)>,
     throws: Vec<ThrowRecord>,
+    recordings: Vec<ThrowRecording>,
     /// Start of each of the emulator's throws, switch time ns.
     throw_starts: Vec<i64>,
     t_ns: i64,
@@ -89,6 +91,7 @@ impl Bench {
             cfg,
             named: Vec::new(),
             throws: Vec::new(),
+            recordings: Vec::new(),
             throw_starts: Vec::new(),
             t_ns: OFFLINE_EPOCH_NS,
             delayed: VecDeque::new(),
@@ -120,6 +123,7 @@ impl Bench {
         self.rows += out.rows.len() as u64;
         self.rows_late += out.rows.iter().filter(|r| r.model.is_none()).count() as u64;
         self.throws.extend(out.throws);
+        self.recordings.extend(out.recordings);
         let h = self.twin.health();
         for c in &h.causes {
             if !self.named.iter().any(|n| n.0 == c.kind && n.1 == c.bearer) {
@@ -608,4 +612,94 @@ fn a_restarted_subscriber_whose_cache_misses_part_of_the_outage_names_nothing() 
     b.replay_caches();
     b.run(BASELINE + 5, on_time);
     assert!(b.wrong(&[]).is_empty(), "{:?}", b.named);
+}
+
+#[test]
+fn a_throw_recording_holds_each_sample_that_arrived_once_and_nothing_else() {
+    use std::collections::{HashMap, HashSet};
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 41);
+    // One batch in forty delivered twice (a cache recovered twice).
+    b.repeat = Some((40, S / 4));
+    let mut sent: HashMap<(u8, u64), repoint_api::Sample> = HashMap::new();
+    let mut lost: HashSet<(u8, u64)> = HashSet::new();
+    let mut late: HashSet<(u8, u64)> = HashSet::new();
+    let mut lost_t = Vec::new();
+    b.run(6, |b, batch| {
+        let mid_throw = b.em.sim().is_throwing() && b.throw_elapsed_s() > 0.5;
+        let ids: Vec<(u8, u64)> = batch.samples.iter().map(|s| (batch.bearer, s.seq)).collect();
+        // Mid-throw on throw 3: a batch of bearer 2 lost; on throw 5, one of
+        // bearer 3 arriving 0.3 s late (past the reorder window: stored, not stepped).
+        if mid_throw && b.em.throws() == 3 && batch.bearer == 2 && lost.is_empty() {
+            lost.extend(ids);
+            lost_t.extend(batch.samples.iter().map(|s| s.t_ns));
+            return None;
+        }
+        for s in &batch.samples {
+            sent.insert((batch.bearer, s.seq), *s);
+        }
+        if mid_throw && b.em.throws() == 5 && batch.bearer == 3 && late.is_empty() {
+            late.extend(ids);
+            return Some(b.t_ns + 3 * S / 10);
+        }
+        Some(b.t_ns)
+    });
+    b.finish();
+    assert!(
+        !lost.is_empty() && !late.is_empty(),
+        "the network did what the test says"
+    );
+    assert!(b.repeated > 0);
+    assert!(b.recordings.len() >= 5, "{} recordings", b.recordings.len());
+    let mut recorded = HashSet::new();
+    for rec in &b.recordings {
+        // Throws 2.5 s apart: one's margin after is the next's margin before, and
+        // each recording is whole, so only within one is a sample unique.
+        let mut here = HashSet::new();
+        let mut last: HashMap<u8, i64> = HashMap::new();
+        for r in &rec.rows {
+            // Each as it was measured; never one the network lost.
+            assert_eq!(
+                sent.get(&(r.bearer, r.sample.seq)),
+                Some(&r.sample),
+                "bearer {} seq {}",
+                r.bearer,
+                r.sample.seq
+            );
+            assert!(here.insert((r.bearer, r.sample.seq)), "recorded twice: {r:?}");
+            recorded.insert((r.bearer, r.sample.seq));
+            // By bearer, then time.
+            if let Some(t) = last.insert(r.bearer, r.sample.t_ns) {
+                assert!(r.sample.t_ns > t, "bearer {} out of order", r.bearer);
+            }
+            assert!((rec.from_ns..=rec.to_ns).contains(&r.sample.t_ns));
+        }
+    }
+    assert!(lost.iter().all(|id| !recorded.contains(id)), "a lost sample recorded");
+    assert!(
+        late.iter().all(|id| recorded.contains(id)),
+        "a late sample left out of its throw"
+    );
+    // The late ones carry no model values (never stepped), the others do.
+    let late_rows: Vec<_> = b
+        .recordings
+        .iter()
+        .flat_map(|r| &r.rows)
+        .filter(|r| late.contains(&(r.bearer, r.sample.seq)))
+        .collect();
+    assert!(late_rows.iter().all(|r| r.model.is_none()));
+    // Around the hole the other bearers are whole: bearer 1 was recorded at
+    // every instant bearer 2 lost (one clock, jitter under a millisecond).
+    let bearer_1: Vec<i64> = b
+        .recordings
+        .iter()
+        .flat_map(|r| &r.rows)
+        .filter(|r| r.bearer == 1)
+        .map(|r| r.sample.t_ns)
+        .collect();
+    for t in lost_t {
+        assert!(
+            bearer_1.iter().any(|t1| (t1 - t).abs() < S / 1000),
+            "bearer 1 missing at {t}"
+        );
+    }
 }
