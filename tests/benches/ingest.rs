@@ -5,10 +5,10 @@
 //! measures REST latency. Every sample is counted end to end: offered by the
 //! fleet, then summarised in the database after a graceful stop. Baseline, in
 //! the same run: 50 switches with every row written as well (the raw ring on,
-//! which is what the previous layout did for every sample). Then 50, 100, 200,
-//! 300, 500, 750 and 1,000 switches on the default layout, stopping at the first
-//! that loses samples, falls behind real time or passes 50 ms REST p99: the
-//! ceiling.
+//! which is what the previous layout did for every sample). Then 50, 100, 150,
+//! 200, 250, 300, 400, 500, 750 and 1,000 switches on the default layout,
+//! stopping at the first that loses samples, falls behind real time or passes
+//! 50 ms REST p99: the ceiling.
 //!
 //! ```text
 //! cargo build --release -p repoint -p repoint-e2e --bins --benches

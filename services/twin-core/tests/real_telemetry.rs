@@ -679,7 +679,7 @@ fn a_throw_recording_holds_each_sample_that_arrived_once_and_nothing_else() {
         late.iter().all(|id| recorded.contains(id)),
         "a late sample left out of its throw"
     );
-    // The late ones carry no model values (never stepped), the others do.
+    // The late ones carry no model values: they were never stepped.
     let late_rows: Vec<_> = b
         .recordings
         .iter()
