@@ -407,6 +407,22 @@ impl SwitchSim {
         self.trajectory = None;
     }
 
+    /// Hold every drivetrain still where it stands, its bridge open: every speed
+    /// and current zero, every angle (and so the shaft's twist and the rack's
+    /// mesh) kept. For a twin whose measurements show the mechanism standing
+    /// still: the gearhead's loss is regularised below
+    /// [`crate::gearhead::LOSS_REGULARISATION_RAD_S`], so under a static load the model creeps
+    /// where a real gearhead's Coulomb friction holds it.
+    pub fn hold(&mut self) {
+        for b in &mut self.bearers {
+            b.motor.speed_rad_s = 0.0;
+            b.motor.current_a = 0.0;
+            b.gear.input_speed_rad_s = 0.0;
+            b.cam_speed_rad_s = 0.0;
+            b.voltage_v = 0.0;
+        }
+    }
+
     /// Whether nothing moves and no current flows: every bearer's motor, gearhead
     /// and cam speed below `speed_rad_s` and its current below `current_a`.
     pub fn at_rest(&self, speed_rad_s: f64, current_a: f64) -> bool {

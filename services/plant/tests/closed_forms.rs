@@ -253,3 +253,37 @@ fn a_switch_at_rest_cools_as_stepping_it_would_in_one_closed_form_step() {
     let cooled = snap.bearers[0].motor.temperature_c - rested.bearers()[0].motor.temperature_c;
     assert!(cooled > 1.0, "cooled {cooled} K in 10 min");
 }
+
+#[test]
+fn a_drivetrain_held_still_keeps_its_angles_and_is_at_rest() {
+    use repoint_plant::SwitchSim;
+    use repoint_plant::sim::StateCorrection;
+    let sw = presets::case_study();
+    let mut sim = SwitchSim::new(sw.clone(), &sw.all_bearers(), 1e-3).expect("sim");
+    let open = vec![None; sw.bearers.len()];
+    for _ in 0..2000 {
+        sim.step_with_voltages(&open);
+    }
+    assert!(sim.at_rest(1e-3, 1e-3));
+    // A measurement puts the cam 10 mrad off the model's own rest: the rail's
+    // load then drives it, and the regularised friction cannot hold it.
+    let c = StateCorrection {
+        cam_angle_rad: 0.01,
+        ..StateCorrection::default()
+    };
+    sim.correct(0, &c);
+    for _ in 0..20 {
+        sim.step_with_voltages(&open);
+    }
+    assert!(!sim.at_rest(1e-3, 1e-3), "{:?}", sim.bearers()[0]);
+    let before = sim.bearers().to_vec();
+    sim.hold();
+    assert!(sim.at_rest(1e-3, 1e-3));
+    for (a, b) in before.iter().zip(sim.bearers()) {
+        assert_eq!(a.cam_angle_rad, b.cam_angle_rad);
+        assert_eq!(a.motor.angle_rad, b.motor.angle_rad);
+        assert_eq!(a.gear.input_angle_rad, b.gear.input_angle_rad);
+        assert_eq!((b.motor.speed_rad_s, b.gear.input_speed_rad_s, b.cam_speed_rad_s), (0.0, 0.0, 0.0));
+        assert_eq!(b.motor.current_a, 0.0);
+    }
+}

@@ -128,6 +128,8 @@ pub struct Checkpoint {
     #[serde(default)]
     steps: u64,
     #[serde(default)]
+    steps_at_rest: u64,
+    #[serde(default)]
     grid_phase_ns: Option<i64>,
     /// The last instant the model stepped, ns: what comes again is not new.
     #[serde(default)]
@@ -167,6 +169,8 @@ pub struct TwinStatus {
     pub in_throw: bool,
     pub throws: u64,
     pub steps: u64,
+    /// Of `steps`, those at rest: the model held still, not stepped.
+    pub steps_at_rest: u64,
     pub last_sample_t_ns: Option<i64>,
     /// Detection as the switch last reported it (events): position and locked.
     #[schema(value_type = Option<String>)]
@@ -205,6 +209,7 @@ pub struct Twin {
     reported: Reported,
     throws: u64,
     steps: u64,
+    steps_at_rest: u64,
     estimates_since_ns: Option<i64>,
     /// Set when health was judged anew (a throw ended, live evidence changed).
     pub health_changed: bool,
@@ -267,6 +272,7 @@ impl Twin {
             },
             throws: 0,
             steps: 0,
+            steps_at_rest: 0,
             estimates_since_ns: None,
             health_changed: false,
             released: Vec::new(),
@@ -437,7 +443,8 @@ impl Twin {
         let working: Vec<usize> = (0..samples.len()).filter(|&b| !tripped[b]).collect();
         self.sync.set_working(&working);
         // Idle well over 99 % of the day: at rest only what rest needs is done.
-        if self.detector.active().is_none() && self.sync.can_rest(samples) {
+        if self.detector.active().is_none() && self.sync.rest_now(samples) {
+            self.steps_at_rest += 1;
             self.sync.step_at_rest(samples, &mut self.rows);
         } else {
             self.sync.step(samples, &mut self.rows);
@@ -593,6 +600,7 @@ impl Twin {
             in_throw: self.in_throw(),
             throws: self.throws,
             steps: self.steps,
+            steps_at_rest: self.steps_at_rest,
             last_sample_t_ns: self.last_t_ns(),
             reported_position: self.reported.detection.map(|d| d.1),
             reported_locked: self.reported.detection.map(|d| d.2),
@@ -646,6 +654,7 @@ impl Twin {
             monitor: Some(self.tracker.monitor.clone()),
             estimates_since_ns: self.estimates_since_ns,
             steps: self.steps,
+            steps_at_rest: self.steps_at_rest,
             grid_phase_ns: self.seq.phase_ns(),
             stepped_until_ns: self.seq.stepped_until_ns(),
         }
@@ -695,6 +704,7 @@ impl Twin {
         self.recorder.abandon();
         self.estimates_since_ns = c.estimates_since_ns;
         self.steps = c.steps;
+        self.steps_at_rest = c.steps_at_rest;
         Ok(())
     }
 

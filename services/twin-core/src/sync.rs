@@ -24,6 +24,14 @@ const REST_SPEED_RAD_S: f64 = 1e-3;
 const REST_CURRENT_A: f64 = 1e-3;
 /// At rest, the model's temperatures are brought up to date this often, steps.
 const SETTLE_EVERY_STEPS: u64 = 1000;
+/// Measured standstill this long, drives open, and the model is held still
+/// (`SwitchSim::hold`): long enough that a motor coasting after its bridge opened
+/// has shown it moves.
+const HOLD_AFTER_S: f64 = 0.1;
+/// The most a held motor's encoder may have turned over `HOLD_AFTER_S`, rad: a
+/// few counts of a 4096-count encoder dithering on an edge, a thousandth of a
+/// throw's speed.
+const HOLD_MAX_TURN_RAD: f64 = 0.01;
 
 pub struct Synchroniser {
     pub sim: SwitchSim,
@@ -40,6 +48,10 @@ pub struct Synchroniser {
     pub residual_ms: Vec<[f64; 3]>,
     /// Instants passed at rest that the model has not yet been advanced over.
     rest_steps: u64,
+    /// The measured standstill so far: its instants, and each motor's angle when
+    /// it began.
+    still_steps: u64,
+    still_from_rad: Vec<Option<f64>>,
 }
 
 impl Synchroniser {
@@ -56,6 +68,8 @@ impl Synchroniser {
             corrections: Vec::with_capacity(n),
             residual_ms: vec![[0.0; 3]; n],
             rest_steps: 0,
+            still_steps: 0,
+            still_from_rad: vec![None; n],
         })
     }
 
@@ -110,24 +124,53 @@ impl Synchroniser {
         }
     }
 
-    /// Whether this instant may be stepped at rest: the model at rest, every
-    /// drive reporting its bridge off, and no motor turning as fast as the
-    /// estimator's `moving` speed (measured, and by its encoder since the last
-    /// sample), so the model would stand still and the estimator learn nothing.
-    pub fn can_rest(&self, samples: &[Option<Sample>]) -> bool {
+    /// Whether this instant may be stepped at rest: every drive reporting its
+    /// bridge off and no motor turning as fast as the estimator's `moving` speed
+    /// (measured, and by its encoder since the last sample), so the model would
+    /// stand still and the estimator learn nothing; and the model at rest. The
+    /// model is held still (`SwitchSim::hold`) once the motors have measured still
+    /// for `HOLD_AFTER_S`: its regularised friction lets it creep under the rail's
+    /// static load, and the measurements pulling it back would keep it moving.
+    pub fn rest_now(&mut self, samples: &[Option<Sample>]) -> bool {
         let moving = self.estimator.params.min_motor_speed_rad_s;
-        self.sim.at_rest(REST_SPEED_RAD_S, REST_CURRENT_A)
-            && samples.iter().enumerate().all(|(b, s)| {
-                s.is_none_or(|s| {
-                    !matches!(s.drive_status, DriveStatus::Running | DriveStatus::CurrentLimit)
-                        && f64::from(s.motor_speed_rad_s).abs() < moving
-                        && self.last[b]
-                            .is_none_or(|l| (s.motor_angle_rad - l.motor_angle_rad).abs() < moving * self.dt_s)
-                })
+        let still = samples.iter().enumerate().all(|(b, s)| {
+            s.is_none_or(|s| {
+                !matches!(s.drive_status, DriveStatus::Running | DriveStatus::CurrentLimit)
+                    && f64::from(s.motor_speed_rad_s).abs() < moving
+                    && self.last[b].is_none_or(|l| (s.motor_angle_rad - l.motor_angle_rad).abs() < moving * self.dt_s)
             })
+        });
+        if !still {
+            self.still_steps = 0;
+            return false;
+        }
+        if self.sim.at_rest(REST_SPEED_RAD_S, REST_CURRENT_A) {
+            return true;
+        }
+        if self.still_steps == 0 {
+            self.still_from_rad.fill(None);
+        }
+        self.still_steps += 1;
+        let mut turned = false;
+        for (from, s) in self.still_from_rad.iter_mut().zip(samples) {
+            if let Some(s) = s {
+                let from = *from.get_or_insert(s.motor_angle_rad);
+                turned |= (s.motor_angle_rad - from).abs() > HOLD_MAX_TURN_RAD;
+            }
+        }
+        if turned {
+            // Still by each sample, but creeping: begin the standstill again here.
+            self.still_steps = 0;
+            return false;
+        }
+        if self.still_steps as f64 * self.dt_s >= HOLD_AFTER_S {
+            self.sim.hold();
+            return true;
+        }
+        false
     }
 
-    /// One aligned instant at rest (`can_rest`): the model stands still, so it
+    /// One aligned instant at rest (`rest_now`): the model stands still, so it
     /// is not stepped (it is advanced over the rest in one closed-form step
     /// later); the estimator takes the samples at rest; rows as in `step`.
     pub fn step_at_rest(&mut self, samples: &[Option<Sample>], rows: &mut Vec<TelemetryRow>) {
