@@ -1,10 +1,13 @@
 //! A small seeded generator (xoshiro256**, seeded by SplitMix64): the same seed
-//! gives the same telemetry on every machine, with no dependency for it.
+//! gives the same telemetry on every machine. Normals by `rand_distr`'s
+//! ziggurat: a sensor sample draws five, and Box-Muller's logarithm and sine
+//! were a third of the emulator's cost.
+
+use rand_distr::{Distribution, StandardNormal};
 
 #[derive(Debug, Clone)]
 pub struct Rng {
     s: [u64; 4],
-    spare: Option<f64>,
 }
 
 impl Rng {
@@ -19,7 +22,6 @@ impl Rng {
         };
         Self {
             s: [next(), next(), next(), next()],
-            spare: None,
         }
     }
 
@@ -40,17 +42,21 @@ impl Rng {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
-    /// Standard normal (Box-Muller, both values used).
+    /// Standard normal.
     pub fn normal(&mut self) -> f64 {
-        if let Some(z) = self.spare.take() {
-            return z;
-        }
-        let u1 = self.uniform().max(f64::MIN_POSITIVE);
-        let u2 = self.uniform();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        self.spare = Some(r * s);
-        r * c
+        StandardNormal.sample(self)
+    }
+}
+
+impl rand_core::RngCore for Rng {
+    fn next_u32(&mut self) -> u32 {
+        (Rng::next_u64(self) >> 32) as u32
+    }
+    fn next_u64(&mut self) -> u64 {
+        Rng::next_u64(self)
+    }
+    fn fill_bytes(&mut self, dst: &mut [u8]) {
+        rand_core::impls::fill_bytes_via_next(self, dst);
     }
 }
 
@@ -66,6 +72,13 @@ mod tests {
         let mean = xs.iter().sum::<f64>() / n as f64;
         let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
         assert!(mean.abs() < 0.01 && (var - 1.0).abs() < 0.02, "{mean} {var}");
+        // The tails a sensor's rare large errors come from: P(|z| > 2) = 4.55 %,
+        // P(|z| > 3) = 0.27 %; kurtosis 3.
+        let beyond = |k: f64| xs.iter().filter(|x| x.abs() > k).count() as f64 / n as f64;
+        assert!((beyond(2.0) - 0.0455).abs() < 0.002, "{}", beyond(2.0));
+        assert!((beyond(3.0) - 0.0027).abs() < 0.0005, "{}", beyond(3.0));
+        let kurtosis = xs.iter().map(|x| (x - mean).powi(4)).sum::<f64>() / n as f64 / (var * var);
+        assert!((kurtosis - 3.0).abs() < 0.1, "{kurtosis}");
         let mut b = Rng::new(7);
         assert_eq!(b.normal(), xs[0]);
         assert_ne!(Rng::new(8).next_u64(), Rng::new(7).next_u64());

@@ -51,8 +51,16 @@ impl Default for SensorParams {
     }
 }
 
+/// `x` to the nearest multiple of `lsb`, half away from zero as `f64::round`;
+/// by a cast, which compiles to one instruction where `round` is a libm call
+/// (five per sample), for every value a sensor reads (far below 2^63 counts).
 fn quantise(x: f64, lsb: f64) -> f64 {
-    if lsb > 0.0 { (x / lsb).round() * lsb } else { x }
+    if lsb > 0.0 {
+        let q = x / lsb;
+        (q + 0.5f64.copysign(q)) as i64 as f64 * lsb
+    } else {
+        x
+    }
 }
 
 /// A channel a stuck-sensor fault can freeze.
@@ -172,5 +180,30 @@ impl BearerSensors {
 impl Default for BearerSensors {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::quantise;
+
+    #[test]
+    fn quantise_rounds_half_away_from_zero_like_round() {
+        for x in [
+            0.0,
+            0.004,
+            0.005,
+            0.0051,
+            -0.005,
+            -0.0049,
+            1.234_567,
+            -47.995,
+            48.0,
+            1e6 + 0.005,
+        ] {
+            let want = (x / 0.01_f64).round() * 0.01;
+            assert_eq!(quantise(x, 0.01), want, "{x}");
+        }
+        assert_eq!(quantise(1.234, 0.0), 1.234);
     }
 }
