@@ -94,7 +94,12 @@ struct Report {
     persisted: u64,
     dropped: u64,
     rejected: u64,
+    /// Samples the twins found missing (by sequence number): lost on the way.
+    missing: u64,
     publish_s: f64,
+    /// Of `publish_s`, the time the fleet published (its session open and every
+    /// key declared): what real time is measured against.
+    running_s: f64,
     drain_s: f64,
     service_cpu_s: f64,
     bench_cpu_s: f64,
@@ -118,7 +123,7 @@ impl Report {
 
     /// Nothing lost, real time kept, REST fast.
     fn held(&self) -> bool {
-        let nominal = self.switches as f64 * 3000.0 * self.publish_s;
+        let nominal = self.switches as f64 * 3000.0 * self.running_s;
         self.persisted == self.offered
             && self.dropped + self.rejected == 0
             && self.offered as f64 >= 0.98 * nominal
@@ -141,9 +146,9 @@ impl Report {
         println!(
             "  offered   {} bearer-samples in {:.1} s = {:.0} /s ({:.0} % of real time; emulator overran {} ticks)",
             self.offered,
-            self.publish_s,
-            self.offered as f64 / self.publish_s,
-            100.0 * self.offered as f64 / (self.switches as f64 * 3000.0 * self.publish_s),
+            self.running_s,
+            self.offered as f64 / self.running_s,
+            100.0 * self.offered as f64 / (self.switches as f64 * 3000.0 * self.running_s),
             self.overruns
         );
         println!(
@@ -154,9 +159,10 @@ impl Report {
             self.db_bytes as f64 / 1e6
         );
         println!(
-            "  dropped {} batches (overload), rejected {}: {}",
+            "  dropped {} batches (overload), rejected {}, {} samples missing on arrival: {}",
             self.dropped,
             self.rejected,
+            self.missing,
             if self.held() {
                 "HELD: nothing lost, real time, REST p99 under 50 ms"
             } else {
@@ -238,6 +244,7 @@ async fn run(switches: usize, seconds: f64, raw: bool, batch: usize) -> Report {
     latencies_ms.sort_by(f64::total_cmp);
     let dropped = metric(&addr, "repoint_ingest_dropped_total").await;
     let rejected = metric(&addr, "repoint_ingest_rejects_total").await;
+    let missing = metric(&addr, "repoint_twin_samples_missing_total").await;
     // The summaries of the last seconds are written at the graceful stop.
     assert!(svc.terminate(), "graceful shutdown");
 
@@ -265,7 +272,9 @@ async fn run(switches: usize, seconds: f64, raw: bool, batch: usize) -> Report {
         persisted,
         dropped,
         rejected,
+        missing,
         publish_s,
+        running_s: stats.running_s,
         drain_s: drain_s.max(0.0),
         service_cpu_s: cpu1 - cpu0,
         bench_cpu_s: self1 - self0,

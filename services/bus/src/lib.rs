@@ -129,6 +129,14 @@ impl BusConfig {
         // data queue Zenoh allows (16 batches of 64 KiB, 1 MiB a link, allocated
         // as used) rather than the default two.
         set("transport/link/tx/queue/size/data", "16".into())?;
+        // A live publisher (CongestionControl::Drop) waits this long for room in
+        // that queue before it drops, µs. Zenoh's 1 ms is shorter than a busy
+        // machine's scheduling delay of its transmit thread; 50 ms is about as
+        // long as the queue takes to drain at a site's rate, and a bound.
+        set(
+            "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
+            "50000".into(),
+        )?;
         let endpoints = |key: &'static str, list: &[String]| {
             serde_json::to_string(list).map_err(|e| BusError::Config {
                 key,

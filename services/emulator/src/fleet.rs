@@ -183,6 +183,9 @@ pub struct RunStats {
     pub rejected_commands: u64,
     /// Batch periods that started late by more than one period.
     pub overruns: u64,
+    /// Time publishing ran, s (after the session opened and every key was
+    /// declared, before they are undeclared).
+    pub running_s: f64,
 }
 
 /// Run the fleet in real time, publishing over Zenoh, until `duration` passes (if
@@ -293,6 +296,7 @@ pub async fn run_online(
             out.clear();
         }
     }
+    stats.running_s = began.elapsed().as_secs_f64();
     for p in publishers.into_iter().flatten() {
         let _ = p.undeclare().await;
     }
