@@ -283,7 +283,10 @@ fn a_drivetrain_held_still_keeps_its_angles_and_is_at_rest() {
         assert_eq!(a.cam_angle_rad, b.cam_angle_rad);
         assert_eq!(a.motor.angle_rad, b.motor.angle_rad);
         assert_eq!(a.gear.input_angle_rad, b.gear.input_angle_rad);
-        assert_eq!((b.motor.speed_rad_s, b.gear.input_speed_rad_s, b.cam_speed_rad_s), (0.0, 0.0, 0.0));
+        assert_eq!(
+            (b.motor.speed_rad_s, b.gear.input_speed_rad_s, b.cam_speed_rad_s),
+            (0.0, 0.0, 0.0)
+        );
         assert_eq!(b.motor.current_a, 0.0);
     }
 }

@@ -20,7 +20,9 @@ fn arg(name: &str, default: f64) -> f64 {
     args.iter()
         .position(|a| a == name)
         .and_then(|i| args.get(i + 1))
-        .map_or(default, |v| v.parse().unwrap_or_else(|_| panic!("{name}: not a number: {v}")))
+        .map_or(default, |v| {
+            v.parse().unwrap_or_else(|_| panic!("{name}: not a number: {v}"))
+        })
 }
 
 /// Ingest `seconds` of the fleet's telemetry: time in ingest, bearer-samples,

@@ -199,6 +199,13 @@ pub enum CheckpointError {
     Mismatch(#[from] repoint_plant::ParamError),
 }
 
+#[derive(Default)]
+struct Scratch {
+    tripped: Vec<bool>,
+    working: Vec<usize>,
+    cam_ok: Vec<bool>,
+}
+
 pub struct Twin {
     pub site: Arc<str>,
     pub switch: Arc<str>,
@@ -218,6 +225,8 @@ pub struct Twin {
     /// Rows of the instant being stepped, on their way to the recorder.
     rows: Vec<TelemetryRow>,
     view: Option<View>,
+    /// Per-bearer working buffers of a step, kept so a step allocates nothing.
+    scratch: Scratch,
 }
 
 /// What a twin produced from one batch.
@@ -279,6 +288,7 @@ impl Twin {
             recorder: Recorder::new(n, store_key, cfg.record),
             rows: Vec::with_capacity(n),
             view: None,
+            scratch: Scratch::default(),
         })
     }
 
@@ -426,22 +436,28 @@ impl Twin {
         }
     }
 
-    /// Bearers whose drive reports a trip (in its telemetry or an event).
-    fn tripped(&self, samples: &[Option<Sample>]) -> Vec<bool> {
-        (0..samples.len())
-            .map(|b| {
-                self.reported.tripped.get(b).copied().unwrap_or(false)
-                    || samples[b]
-                        .or(self.sync.last[b])
-                        .is_some_and(|s| s.drive_status == DriveStatus::Tripped)
-            })
-            .collect()
+    /// Bearers whose drive reports a trip (in its telemetry or an event), into `out`.
+    fn tripped(&self, samples: &[Option<Sample>], out: &mut Vec<bool>) {
+        out.clear();
+        out.extend((0..samples.len()).map(|b| {
+            self.reported.tripped.get(b).copied().unwrap_or(false)
+                || samples[b]
+                    .or(self.sync.last[b])
+                    .is_some_and(|s| s.drive_status == DriveStatus::Tripped)
+        }));
     }
 
     fn step(&mut self, t_ns: i64, samples: &[Option<Sample>], out: &mut TwinOutput) {
-        let tripped = self.tripped(samples);
-        let working: Vec<usize> = (0..samples.len()).filter(|&b| !tripped[b]).collect();
-        self.sync.set_working(&working);
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let Scratch {
+            tripped,
+            working,
+            cam_ok,
+        } = &mut scratch;
+        self.tripped(samples, tripped);
+        working.clear();
+        working.extend((0..samples.len()).filter(|&b| !tripped[b]));
+        self.sync.set_working(working);
         // Idle well over 99 % of the day: at rest only what rest needs is done.
         if self.detector.active().is_none() && self.sync.rest_now(samples) {
             self.steps_at_rest += 1;
@@ -453,27 +469,27 @@ impl Twin {
             self.recorder.row(r, out);
         }
         self.steps += 1;
-        if self.tracker.watch(&self.sync.estimator, &tripped) {
+        if self.tracker.watch(&self.sync.estimator, tripped) {
             self.health_updated(t_ns);
         }
         let outputs = self.sync.sim.outputs();
         let torque = |b: usize| outputs[b].cam_torque_nm;
         // A failed bearer's cam still shows the rail's motion; a stuck one does not.
-        let cam_ok: Vec<bool> = (0..samples.len())
-            .map(|b| {
-                !self
-                    .sync
-                    .estimator
-                    .bearer(b)
-                    .stuck(repoint_estimator::Channel::CamAngle)
-            })
-            .collect();
+        cam_ok.clear();
+        cam_ok.extend((0..samples.len()).map(|b| {
+            !self
+                .sync
+                .estimator
+                .bearer(b)
+                .stuck(repoint_estimator::Channel::CamAngle)
+        }));
         let model = ModelAt {
-            working: &working,
-            cam_ok: &cam_ok,
+            working,
+            cam_ok,
             cam_torque_nm: &torque,
         };
         let tr = self.detector.step(t_ns, self.sync.dt_s(), samples, &model);
+        self.scratch = scratch;
         self.transitions(tr, out);
         self.recorder.tick(t_ns, out);
         if self
@@ -698,7 +714,8 @@ impl Twin {
             self.tracker.restore(m.clone());
         }
         // Live evidence as it stood: drives reported tripped, channels stuck.
-        let tripped = self.tripped(&vec![None; n]);
+        let mut tripped = Vec::new();
+        self.tripped(&vec![None; n], &mut tripped);
         self.tracker.watch(&self.sync.estimator, &tripped);
         self.detector.abandon();
         self.recorder.abandon();

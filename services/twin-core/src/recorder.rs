@@ -95,14 +95,15 @@ impl Acc {
 
     fn add(&mut self, r: &TelemetryRow) {
         self.samples += 1;
-        for c in Channel::ALL {
-            if let Some(v) = c.of(&r.sample, r.model.as_ref()) {
-                let i = c.index();
-                self.n[i] += 1;
-                self.sum[i] += v;
-                self.min[i] = self.min[i].min(v);
-                self.max[i] = self.max[i].max(v);
-            }
+        // Without a branch per channel, so it vectorises: NaN for a channel the
+        // row lacks (validated samples are finite), which `min`/`max` pass over.
+        let v = Channel::values(&r.sample, r.model.as_ref());
+        for (i, v) in v.into_iter().enumerate() {
+            let has = !v.is_nan();
+            self.n[i] += u32::from(has);
+            self.sum[i] += if has { v } else { 0.0 };
+            self.min[i] = self.min[i].min(v);
+            self.max[i] = self.max[i].max(v);
         }
     }
 
@@ -139,6 +140,10 @@ pub struct Recorder {
     interval_ns: i64,
     /// The last `margin_before_s` of rows, oldest first.
     before: VecDeque<TelemetryRow>,
+    /// Each of those rows' time, apart: trimming the ring then reads only this
+    /// (a twin's ring is ~180 kB, so hundreds of twins' rings are not in cache,
+    /// and reading its oldest row to trim it was a cache miss per row).
+    before_t_ns: VecDeque<i64>,
     /// The throw under way, and those ended whose margin after is still running.
     active: Option<Capture>,
     ending: Vec<Capture>,
@@ -153,6 +158,7 @@ impl Recorder {
             p,
             switch_key,
             before: VecDeque::new(),
+            before_t_ns: VecDeque::new(),
             active: None,
             ending: Vec::new(),
             open: vec![VecDeque::new(); bearers],
@@ -172,7 +178,7 @@ impl Recorder {
             let within = c.ended.as_ref().is_none_or(|e| t <= e.1);
             if within && t >= c.from_ns {
                 if t - c.from_ns <= max_ns {
-                    c.rows.push(r.clone());
+                    c.rows.push(r);
                 } else {
                     c.truncated = true;
                 }
@@ -182,10 +188,12 @@ impl Recorder {
             // Slack for the bearers' own clocks: a throw's window is on the
             // twin's time grid, each row on its bearer's jittered time.
             let keep_from = t - Self::ns(self.p.margin_before_s) - RING_SLACK_NS;
-            while self.before.front().is_some_and(|o| o.sample.t_ns < keep_from) {
+            while self.before_t_ns.front().is_some_and(|&o| o < keep_from) {
+                self.before_t_ns.pop_front();
                 self.before.pop_front();
             }
-            self.before.push_back(r.clone());
+            self.before_t_ns.push_back(t);
+            self.before.push_back(r);
         }
         if self.p.raw_rows {
             out.rows.push(r);
@@ -368,7 +376,7 @@ mod tests {
             .flat_map(|i| [row(1, i * MS, (i % 17) as f32 * 0.1), row(2, i * MS, -(i as f32))])
             .collect();
         for x in &rows {
-            r.row(x.clone(), &mut out);
+            r.row(*x, &mut out);
             r.tick(x.sample.t_ns, &mut out);
         }
         r.flush(&mut out);

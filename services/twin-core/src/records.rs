@@ -8,7 +8,7 @@ use serde::Serialize;
 /// One stored telemetry row: a measured sample and the model's values at it
 /// (`None`: the sample came after its instant was stepped, so the model never
 /// saw it).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TelemetryRow {
     /// The switch's key in the store.
     pub switch_key: i64,
@@ -178,23 +178,31 @@ impl Channel {
     }
 
     /// The channel's value in a row (`None`: a model value the model never gave).
+    /// Every channel's value in `ALL`'s order, NaN where the row has none (a
+    /// late sample has no model values): all at once, without a branch per channel.
+    pub fn values(sample: &Sample, model: Option<&ModelValues>) -> [f64; 13] {
+        let [mi, mw, mc, mt] = model.map_or([f64::NAN; 4], |m| {
+            [m.current_a, m.motor_speed_rad_s, m.cam_angle_rad, m.cam_torque_nm]
+        });
+        [
+            f64::from(sample.terminal_voltage_v),
+            f64::from(sample.current_a),
+            f64::from(sample.motor_speed_rad_s),
+            sample.motor_angle_rad,
+            f64::from(sample.cam_angle_rad),
+            f64::from(sample.motor_temperature_c),
+            f64::from(sample.gearhead_temperature_c),
+            f64::from(sample.supply_voltage_v),
+            f64::from(sample.drive_status as u8),
+            mi,
+            mw,
+            mc,
+            mt,
+        ]
+    }
+
     pub fn of(self, sample: &Sample, model: Option<&ModelValues>) -> Option<f64> {
-        let m = |f: fn(&ModelValues) -> f64| model.map(f);
-        Some(match self {
-            Channel::TerminalVoltage => f64::from(sample.terminal_voltage_v),
-            Channel::Current => f64::from(sample.current_a),
-            Channel::MotorSpeed => f64::from(sample.motor_speed_rad_s),
-            Channel::MotorAngle => sample.motor_angle_rad,
-            Channel::CamAngle => f64::from(sample.cam_angle_rad),
-            Channel::MotorTemperature => f64::from(sample.motor_temperature_c),
-            Channel::GearheadTemperature => f64::from(sample.gearhead_temperature_c),
-            Channel::SupplyVoltage => f64::from(sample.supply_voltage_v),
-            Channel::DriveStatus => f64::from(sample.drive_status as u8),
-            Channel::ModelCurrent => return m(|m| m.current_a),
-            Channel::ModelMotorSpeed => return m(|m| m.motor_speed_rad_s),
-            Channel::ModelCamAngle => return m(|m| m.cam_angle_rad),
-            Channel::ModelCamTorque => return m(|m| m.cam_torque_nm),
-        })
+        Some(Self::values(sample, model)[self.index()]).filter(|v| !v.is_nan())
     }
 }
 

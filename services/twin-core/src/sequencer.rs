@@ -90,10 +90,11 @@ pub enum Released {
     Late { bearer: usize, sample: Sample },
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Sequencer {
-    params: SequencerParams,
     period_ns: f64,
+    /// The windows of `params` in slots, worked out once (not per sample).
+    windows: Windows,
     /// Time of slot 0, ns; set by the first sample.
     origin_ns: Option<i64>,
     /// A time on the grid, kept over restarts so the grid's phase is the switch
@@ -110,16 +111,24 @@ pub struct Sequencer {
     /// Per bearer, the newest slot it has filled.
     newest: Vec<i64>,
     /// Slot vectors handed back after stepping, for reuse (no allocation per instant).
-    #[serde(skip)]
     spare: Vec<Vec<Option<Sample>>>,
     /// Per bearer, samples off the grid by more than `clock_jump_s`, until enough
     /// in a row confirm a jump.
     off_grid: Vec<Vec<Sample>>,
     /// Samples at or before this time were stepped before a restart (a publisher's
     /// cache replays them to the new subscriber): repeats.
-    #[serde(default)]
     seen_until_ns: Option<i64>,
     quality: Vec<BearerQuality>,
+}
+
+/// `SequencerParams`' windows in slots of the grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Windows {
+    reorder: i64,
+    silence: i64,
+    coast: i64,
+    jump: i64,
+    jump_ns: i64,
 }
 
 /// Samples in a row off the grid that confirm the bearer's clock jumped.
@@ -165,9 +174,17 @@ impl Stepped {
 
 impl Sequencer {
     pub fn new(bearers: usize, sample_rate_hz: f64, params: SequencerParams) -> Self {
+        let period_ns = 1e9 / sample_rate_hz;
+        let slots = |s: f64| (s * 1e9 / period_ns).round() as i64;
         Self {
-            params,
-            period_ns: 1e9 / sample_rate_hz,
+            windows: Windows {
+                reorder: slots(params.reorder_window_s),
+                silence: slots(params.silence_window_s),
+                coast: (params.max_coast_s * 1e9 / period_ns) as i64,
+                jump: slots(params.clock_jump_s),
+                jump_ns: (params.clock_jump_s * 1e9) as i64,
+            },
+            period_ns,
             origin_ns: None,
             phase_ns: None,
             next: 0,
@@ -190,10 +207,6 @@ impl Sequencer {
         &self.quality
     }
 
-    fn slots(&self, s: f64) -> i64 {
-        (s * 1e9 / self.period_ns).round() as i64
-    }
-
     fn slot_time(&self, slot: i64) -> i64 {
         self.origin_ns.unwrap_or(0) + (slot as f64 * self.period_ns).round() as i64
     }
@@ -203,14 +216,14 @@ impl Sequencer {
         if b >= self.quality.len() {
             return;
         }
-        let jump_ns = (self.params.clock_jump_s * 1e9) as i64;
+        let jump_ns = self.windows.jump_ns;
         if self.seen_until_ns.is_some_and(|t| s.t_ns <= t && t - s.t_ns < jump_ns) {
             self.quality[b].duplicates += 1;
             return;
         }
         if self.origin_ns.is_some() {
             let slot = self.slot_of(s.t_ns);
-            let jump = self.slots(self.params.clock_jump_s);
+            let jump = self.windows.jump;
             let newest = self.newest.iter().copied().max().filter(|&n| n != i64::MIN);
             let behind = slot < self.next - jump;
             let ahead = newest.is_some_and(|n| slot > n + jump);
@@ -312,7 +325,7 @@ impl Sequencer {
         }
         // Far beyond everything held (a long silence of every bearer): release what
         // is held, then the silence, so the sample lands a window ahead.
-        let window = self.slots(self.params.silence_window_s);
+        let window = self.windows.silence;
         let silence = slot - window - (self.next + self.held.len() as i64);
         if silence > self.coast_slots() {
             self.release(true, out);
@@ -344,8 +357,7 @@ impl Sequencer {
     /// Release every slot that is complete or out of the reorder window; with
     /// `all`, everything held (shutdown, a checkpoint's end).
     fn release(&mut self, all: bool, out: &mut Vec<Released>) {
-        let reorder = self.slots(self.params.reorder_window_s);
-        let silence = self.slots(self.params.silence_window_s);
+        let Windows { reorder, silence, .. } = self.windows;
         loop {
             let Some(front) = self.held.front() else { return };
             let k = self.next;
@@ -391,7 +403,7 @@ impl Sequencer {
     }
 
     fn coast_slots(&self) -> i64 {
-        (self.params.max_coast_s * 1e9 / self.period_ns) as i64
+        self.windows.coast
     }
 
     /// `slots` slots past the last released, with nothing held, in which no bearer

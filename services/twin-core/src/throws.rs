@@ -347,18 +347,19 @@ impl ThrowDetector {
     /// One aligned step at `t_ns` (`dt_s` long) with the model's values after it.
     pub fn step(&mut self, t_ns: i64, dt_s: f64, samples: &[Option<Sample>], model: &ModelAt<'_>) -> Transitions {
         let mut tr = Transitions::default();
-        let present: Vec<&Sample> = samples.iter().flatten().collect();
-        let driving = present
+        let driving = samples
             .iter()
+            .flatten()
             .any(|s| matches!(s.drive_status, DriveStatus::Running | DriveStatus::CurrentLimit));
         // The motion as the trusted cams show it: present, and not stuck.
-        let cams: Vec<(usize, f64)> = samples
-            .iter()
-            .enumerate()
-            .filter(|(b, _)| model.cam_ok.get(*b).copied().unwrap_or(true))
-            .filter_map(|(b, s)| s.map(|s| (b, f64::from(s.cam_angle_rad))))
-            .collect();
-        let cam = (!cams.is_empty()).then(|| cams.iter().map(|c| c.1).sum::<f64>() / cams.len() as f64);
+        let cams = || {
+            samples
+                .iter()
+                .enumerate()
+                .filter(|(b, _)| model.cam_ok.get(*b).copied().unwrap_or(true))
+                .filter_map(|(b, s)| s.map(|s| (b, f64::from(s.cam_angle_rad))))
+        };
+        let cam = mean(cams().map(|c| c.1));
 
         // The telemetry came back after every bearer was silent, with the cams
         // moved: a throw happened unseen.
@@ -383,9 +384,7 @@ impl ThrowDetector {
             if driving || due {
                 let command = self.command.take_if(|c| (t_ns - c.t_ns).abs() < COMMAND_WINDOW_NS);
                 let from = cam.or(self.last_cam_rad).unwrap_or(0.0);
-                let speed = (!present.is_empty()).then(|| {
-                    present.iter().map(|s| f64::from(s.motor_speed_rad_s)).sum::<f64>() / present.len() as f64
-                });
+                let speed = mean(samples.iter().flatten().map(|s| f64::from(s.motor_speed_rad_s)));
                 tr.started = Some(self.start_moving(t_ns, from, speed.unwrap_or(0.0), command, driving));
             }
         }
@@ -424,14 +423,14 @@ impl ThrowDetector {
         // Turned back: every trusted cam seen now is well behind its own furthest
         // (per bearer, so a change in which bearers are seen is not a reversal).
         let mut turned_back = true;
-        for &(b, c) in &cams {
+        for (b, c) in cams() {
             let t = travel(a.direction, a.start_cam_rad, c);
             let furthest = &mut a.furthest_by_bearer_rad[b];
             *furthest = furthest.max(t);
             turned_back &= *furthest - t > REVERSAL_RAD;
         }
         a.idle_steps = if driving { 0 } else { a.idle_steps + 1 };
-        let at_end = cams.iter().all(|&(_, c)| (c - target(a.direction)).abs() < AT_END_RAD);
+        let at_end = cams().all(|(_, c)| (c - target(a.direction)).abs() < AT_END_RAD);
 
         let outcome = if !a.driven && a.furthest_rad < MOTION_RAD {
             // Commanded, not moving yet: give the drives time to start.
@@ -473,6 +472,12 @@ impl ThrowDetector {
         }
         tr
     }
+}
+
+/// The mean of `xs`, `None` when there are none.
+fn mean(xs: impl Iterator<Item = f64>) -> Option<f64> {
+    let (sum, n) = xs.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    (n > 0).then(|| sum / n as f64)
 }
 
 #[cfg(test)]

@@ -85,8 +85,15 @@ fn between_throws_the_twin_rests_and_every_throw_is_still_judged() {
         for seed in [1, 2, 3] {
             let r = run(&truth, seed, 40.0, 0.7, 12.0);
             let stepped_s = (r.steps - r.at_rest) as f64 * dt_s;
-            eprintln!("{name}, seed {seed}: {} throws, the model stepped {stepped_s:.2} s of 40 s", r.throws);
-            assert_eq!(r.throws, u64::from(r.emulated_throws), "{name}, seed {seed}: every throw followed");
+            eprintln!(
+                "{name}, seed {seed}: {} throws, the model stepped {stepped_s:.2} s of 40 s",
+                r.throws
+            );
+            assert_eq!(
+                r.throws,
+                u64::from(r.emulated_throws),
+                "{name}, seed {seed}: every throw followed"
+            );
             assert!(r.throws >= 3, "{name}, seed {seed}: {} throws", r.throws);
             assert!(
                 stepped_s <= MAX_STEPPED_PER_THROW_S * r.throws as f64,

@@ -863,7 +863,7 @@ fn summarise_seconds(rows: &[TelemetryRow]) -> Vec<Summary> {
     let mut rec = repoint_twin_core::Recorder::new(bearers, first.switch_key, p);
     let mut out = repoint_twin_core::TwinOutput::default();
     for r in rows {
-        rec.row(r.clone(), &mut out);
+        rec.row(*r, &mut out);
     }
     rec.flush(&mut out);
     out.summaries

@@ -70,7 +70,7 @@ fn kept(r: &TelemetryRow) -> TelemetryRow {
             cam_angle_rad: f64::from(m.cam_angle_rad as f32),
             cam_torque_nm: f64::from(m.cam_torque_nm as f32),
         }),
-        ..r.clone()
+        ..*r
     }
 }
 

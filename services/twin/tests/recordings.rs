@@ -88,7 +88,7 @@ async fn throws_summaries_and_history_read_back_as_the_twin_made_them() {
                     cam_angle_rad: f64::from(m.cam_angle_rad as f32),
                     cam_torque_nm: f64::from(m.cam_torque_nm as f32),
                 }),
-                ..r.clone()
+                ..*r
             })
             .collect();
         assert!(rows == as_kept, "throw {id} read back differs");

@@ -52,7 +52,7 @@ async fn retention_frees_room_at_the_size_cap() {
     let mut rec = repoint_twin_core::Recorder::new(3, 1, Default::default());
     let mut out = repoint_twin_core::TwinOutput::default();
     for r in &all {
-        rec.row(r.clone(), &mut out);
+        rec.row(*r, &mut out);
     }
     rec.flush(&mut out);
     let last_t = all[all.len() - 1].sample.t_ns;
