@@ -5,7 +5,8 @@
 //!
 //! `cargo bench -p repoint-twin-core --bench fleet -- [--switches N] [--seconds S] [--batch B]`
 //! Telemetry comes from the emulated fleet (throwing every 60 s, throws spread
-//! over the minute); only `Twin::ingest` is timed.
+//! over the minute); only `Twin::ingest` is timed. Under `cargo test` it runs a
+//! small version.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -69,8 +70,9 @@ fn run(switches: usize, seconds: f64, batch: usize) -> (Duration, u64, u64, f64)
 }
 
 fn main() {
-    let switches = arg("--switches", 200.0) as usize;
-    let seconds = arg("--seconds", 60.0);
+    let full = std::env::args().any(|a| a == "--bench");
+    let switches = arg("--switches", if full { 200.0 } else { 3.0 }) as usize;
+    let seconds = arg("--seconds", if full { 60.0 } else { 5.0 });
     let batch = arg("--batch", 50.0) as usize;
     let (one, one_n, _, one_rest) = run(1, seconds, batch);
     let one_ns = one.as_nanos() as f64 / one_n as f64;
