@@ -125,7 +125,10 @@ const RANGES: [Range; 8] = [
 ];
 
 impl Sample {
-    fn values(&self) -> [f64; 8] {
+    /// The measured values, in the order of `RANGES`: terminal voltage,
+    /// current, motor speed and angle, cam angle, winding and gearhead
+    /// temperatures, supply voltage.
+    pub fn values(&self) -> [f64; 8] {
         [
             f64::from(self.terminal_voltage_v),
             f64::from(self.current_a),

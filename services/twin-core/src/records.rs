@@ -184,21 +184,9 @@ impl Channel {
         let [mi, mw, mc, mt] = model.map_or([f64::NAN; 4], |m| {
             [m.current_a, m.motor_speed_rad_s, m.cam_angle_rad, m.cam_torque_nm]
         });
-        [
-            f64::from(sample.terminal_voltage_v),
-            f64::from(sample.current_a),
-            f64::from(sample.motor_speed_rad_s),
-            sample.motor_angle_rad,
-            f64::from(sample.cam_angle_rad),
-            f64::from(sample.motor_temperature_c),
-            f64::from(sample.gearhead_temperature_c),
-            f64::from(sample.supply_voltage_v),
-            f64::from(sample.drive_status as u8),
-            mi,
-            mw,
-            mc,
-            mt,
-        ]
+        let [v, i, w, motor, cam, winding, gear, supply] = sample.values();
+        let status = f64::from(sample.drive_status as u8);
+        [v, i, w, motor, cam, winding, gear, supply, status, mi, mw, mc, mt]
     }
 
     pub fn of(self, sample: &Sample, model: Option<&ModelValues>) -> Option<f64> {
