@@ -51,7 +51,8 @@ impl Default for SensorParams {
     }
 }
 
-/// `x` to the nearest multiple of `lsb`, half away from zero as `f64::round`;
+/// `x` to the nearest multiple of `lsb`, half away from zero as `f64::round`
+/// (but within an ulp of a half, where adding 0.5 rounds up);
 /// by a cast, which compiles to one instruction where `round` is a libm call
 /// (five per sample), for every value a sensor reads (far below 2^63 counts).
 fn quantise(x: f64, lsb: f64) -> f64 {

@@ -57,8 +57,8 @@ fn run(switches: usize, seconds: f64, batch: usize) -> (Duration, u64, u64, f64)
                 twin.ingest(b, &mut tout).expect("bearer");
                 samples += b.samples.len() as u64;
             }
-            tout = TwinOutput::default();
             spent += t0.elapsed();
+            tout = TwinOutput::default();
             out.clear();
         }
     }

@@ -177,7 +177,6 @@ impl Channel {
         }
     }
 
-    /// The channel's value in a row (`None`: a model value the model never gave).
     /// Every channel's value in `ALL`'s order, NaN where the row has none (a
     /// late sample has no model values): all at once, without a branch per channel.
     pub fn values(sample: &Sample, model: Option<&ModelValues>) -> [f64; 13] {
@@ -189,6 +188,7 @@ impl Channel {
         [v, i, w, motor, cam, winding, gear, supply, status, mi, mw, mc, mt]
     }
 
+    /// The channel's value in a row (`None`: a model value the model never gave).
     pub fn of(self, sample: &Sample, model: Option<&ModelValues>) -> Option<f64> {
         Some(Self::values(sample, model)[self.index()]).filter(|v| !v.is_nan())
     }

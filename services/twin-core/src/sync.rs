@@ -8,7 +8,7 @@
 //! model's cam into its stop). The estimator skips it and widens its uncertainty.
 
 use repoint_api::{DriveStatus, Sample};
-use repoint_estimator::{EstimatorParams, SwitchEstimator};
+use repoint_estimator::{Channel, EstimatorParams, SwitchEstimator};
 use repoint_plant::condition::Condition;
 use repoint_plant::sim::StateCorrection;
 use repoint_plant::{ParamError, Switch, SwitchSim};
@@ -32,6 +32,10 @@ const HOLD_AFTER_S: f64 = 0.1;
 /// few counts of a 4096-count encoder dithering on an edge, a thousandth of a
 /// throw's speed.
 const HOLD_MAX_TURN_RAD: f64 = 0.01;
+/// The most the model's cam may differ from the measured one to be held, rad:
+/// 25 counts of a 16384-count cam encoder; the state correction brings a
+/// stepping model well within it.
+const HOLD_MAX_CAM_ERROR_RAD: f64 = 0.01;
 
 pub struct Synchroniser {
     pub sim: SwitchSim,
@@ -52,6 +56,8 @@ pub struct Synchroniser {
     /// it began.
     still_steps: u64,
     still_from_rad: Vec<Option<f64>>,
+    /// The working set changed: the load is shared anew, so the model must step.
+    working_changed: bool,
 }
 
 impl Synchroniser {
@@ -70,6 +76,7 @@ impl Synchroniser {
             rest_steps: 0,
             still_steps: 0,
             still_from_rad: vec![None; n],
+            working_changed: false,
         })
     }
 
@@ -83,6 +90,7 @@ impl Synchroniser {
             // Both accept any non-empty subset of the switch's bearers.
             let _ = self.sim.set_working(working);
             let _ = self.estimator.set_working(working);
+            self.working_changed = true;
         }
     }
 
@@ -127,10 +135,13 @@ impl Synchroniser {
     /// Whether this instant may be stepped at rest: every drive reporting its
     /// bridge off and no motor turning as fast as the estimator's `moving` speed
     /// (measured, and by its encoder since the last sample), so the model would
-    /// stand still and the estimator learn nothing; and the model at rest. The
-    /// model is held still (`SwitchSim::hold`) once the motors have measured still
-    /// for `HOLD_AFTER_S`: its regularised friction lets it creep under the rail's
-    /// static load, and the measurements pulling it back would keep it moving.
+    /// stand still and the estimator learn nothing; no motor turned more than
+    /// `HOLD_MAX_TURN_RAD` since the standstill began; the model's cams where
+    /// the measured ones are, its working set unchanged; and the model at rest.
+    /// The model is held still (`SwitchSim::hold`) once the motors have measured
+    /// still for `HOLD_AFTER_S` (instants with a sample): its regularised friction
+    /// lets it creep under the rail's static load, and the measurements pulling
+    /// it back would keep it moving.
     pub fn rest_now(&mut self, samples: &[Option<Sample>]) -> bool {
         let moving = self.estimator.params.min_motor_speed_rad_s;
         let still = samples.iter().enumerate().all(|(b, s)| {
@@ -140,17 +151,23 @@ impl Synchroniser {
                     && self.last[b].is_none_or(|l| (s.motor_angle_rad - l.motor_angle_rad).abs() < moving * self.dt_s)
             })
         });
-        if !still {
+        // The model must stand where the cams are measured (a twin started with
+        // no checkpoint begins at normal), with the load shared as it now is.
+        let agrees = samples.iter().enumerate().all(|(b, s)| {
+            s.is_none_or(|s| {
+                self.estimator.bearer(b).stuck(Channel::CamAngle)
+                    || (f64::from(s.cam_angle_rad) - self.sim.bearers()[b].cam_angle_rad).abs() < HOLD_MAX_CAM_ERROR_RAD
+            })
+        });
+        if !still || !agrees || std::mem::take(&mut self.working_changed) {
             self.still_steps = 0;
             return false;
-        }
-        if self.sim.at_rest(REST_SPEED_RAD_S, REST_CURRENT_A) {
-            return true;
         }
         if self.still_steps == 0 {
             self.still_from_rad.fill(None);
         }
-        self.still_steps += 1;
+        // Still by each sample but turning all the same (creeping, or pushed
+        // slowly while held): the standstill begins again, and the model steps.
         let mut turned = false;
         for (from, s) in self.still_from_rad.iter_mut().zip(samples) {
             if let Some(s) = s {
@@ -159,15 +176,28 @@ impl Synchroniser {
             }
         }
         if turned {
-            // Still by each sample, but creeping: begin the standstill again here.
             self.still_steps = 0;
             return false;
         }
+        if self.sim.at_rest(REST_SPEED_RAD_S, REST_CURRENT_A) {
+            self.still_steps = self.still_steps.max(1);
+            return true;
+        }
+        // Only a measurement is evidence of standstill.
+        if samples.iter().all(Option::is_none) {
+            return false;
+        }
+        self.still_steps += 1;
         if self.still_steps as f64 * self.dt_s >= HOLD_AFTER_S {
             self.sim.hold();
             return true;
         }
         false
+    }
+
+    /// A throw is being followed: any standstill counted before it is over.
+    pub fn moving(&mut self) {
+        self.still_steps = 0;
     }
 
     /// One aligned instant at rest (`rest_now`): the model stands still, so it

@@ -112,3 +112,47 @@ fn a_switch_that_never_moves_is_at_rest_from_its_first_tenth_of_a_second() {
     let stepped_s = (r.steps - r.at_rest) as f64 / TwinConfig::default().sample_rate_hz;
     assert!(stepped_s <= 0.2, "stepped {stepped_s} s of 20 s at rest");
 }
+
+#[test]
+fn a_twin_started_while_its_switch_lies_reverse_follows_it_there_before_it_rests() {
+    let cfg = TwinConfig::default();
+    let definition = repoint_plant::presets::case_study();
+    let mut em = EmulatedSwitch::new(
+        "site-1".into(),
+        "sw-001".into(),
+        definition.clone(),
+        cfg.sample_rate_hz,
+        50,
+        SensorParams::default(),
+        vec![],
+        5,
+        1e9,
+        0.5,
+        OFFLINE_EPOCH_NS,
+    )
+    .expect("emulator");
+    let mut out = Output::default();
+    // The switch throws to reverse before the twin exists (no checkpoint: it
+    // starts at normal).
+    for _ in 0..(5.0 * cfg.sample_rate_hz) as u64 {
+        em.step(&mut out).expect("steps");
+        out.clear();
+    }
+    let mut twin = Twin::new("site-1", "sw-001", 1, definition, &cfg).expect("twin");
+    let mut tout = TwinOutput::default();
+    for _ in 0..(10.0 * cfg.sample_rate_hz) as u64 {
+        em.step(&mut out).expect("steps");
+        for b in &out.batches {
+            twin.ingest(b, &mut tout).expect("bearer");
+        }
+        out.clear();
+    }
+    let s = twin.status();
+    assert_eq!(format!("{:?}", s.position), "Reverse", "{:?}", s.bearers);
+    assert!(
+        s.steps_at_rest as f64 > 0.8 * s.steps as f64,
+        "{} of {}",
+        s.steps_at_rest,
+        s.steps
+    );
+}
