@@ -459,10 +459,14 @@ impl Twin {
         working.extend((0..samples.len()).filter(|&b| !tripped[b]));
         self.sync.set_working(working);
         // Idle well over 99 % of the day: at rest only what rest needs is done.
-        if self.detector.active().is_some() {
-            self.sync.moving();
-        }
-        if self.detector.active().is_none() && self.sync.rest_now(samples) {
+        let at_rest = match self.detector.active() {
+            Some(_) => {
+                self.sync.moving();
+                false
+            }
+            None => self.sync.rest_now(samples),
+        };
+        if at_rest {
             self.steps_at_rest += 1;
             self.sync.step_at_rest(samples, &mut self.rows);
         } else {

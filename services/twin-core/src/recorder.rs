@@ -95,8 +95,8 @@ impl Acc {
 
     fn add(&mut self, r: &TelemetryRow) {
         self.samples += 1;
-        // Without a branch per channel, so it vectorises: NaN for a channel the
-        // row lacks (validated samples are finite), which `min`/`max` pass over.
+        // Without a branch per channel: NaN for a channel the row lacks
+        // (validated samples are finite), which `min`/`max` pass over.
         let v = Channel::values(&r.sample, r.model.as_ref());
         for (i, v) in v.into_iter().enumerate() {
             let has = !v.is_nan();
