@@ -110,6 +110,14 @@ pub struct Sequencer {
     silent_run: u64,
     /// Per bearer, the newest slot it has filled.
     newest: Vec<i64>,
+    /// Per bearer, where its samples fall on the grid, ns: tracked from each
+    /// sample, so one jittered sample cannot round to a neighbour's slot however
+    /// near half a period the bearer samples. `None` after its publisher restarts
+    /// (a restarted controller samples at a phase of its own): learnt again from
+    /// its next sample. A bearer starts on the grid's own phase (the bearers of a
+    /// switch are sampled together), and one whose clock drifts slips a slot once
+    /// its phase is more than `PHASE_WRAP` of a period off.
+    phase_offset_ns: Vec<Option<i64>>,
     /// Slot vectors handed back after stepping, for reuse (no allocation per instant).
     spare: Vec<Vec<Option<Sample>>>,
     /// Per bearer, samples off the grid by more than `clock_jump_s`, until enough
@@ -133,6 +141,15 @@ struct Windows {
 
 /// Samples in a row off the grid that confirm the bearer's clock jumped.
 const JUMP_SAMPLES: usize = 10;
+
+/// A bearer's phase beyond this fraction of a period slips a slot: past half, so
+/// one that samples near half a period does not slip back and forth.
+const PHASE_WRAP: f64 = 0.625;
+
+/// How much of each sample's offset from its bearer's phase the phase follows:
+/// enough to follow a restarted controller's first samples' jitter out within
+/// tens of samples, little enough that one sample's jitter moves it a sixteenth.
+const PHASE_GAIN: i64 = 16;
 
 /// Slot vectors kept for reuse: more than a batch's worth per bearer.
 const SPARE_SLOTS: usize = 64;
@@ -192,6 +209,7 @@ impl Sequencer {
             stepped: vec![Stepped::default(); bearers],
             silent_run: 0,
             newest: vec![i64::MIN; bearers],
+            phase_offset_ns: vec![Some(0); bearers],
             spare: Vec::new(),
             off_grid: vec![Vec::new(); bearers],
             seen_until_ns: None,
@@ -222,7 +240,7 @@ impl Sequencer {
             return;
         }
         if self.origin_ns.is_some() {
-            let slot = self.slot_of(s.t_ns);
+            let slot = self.slot_of(b, s.t_ns);
             let jump = self.windows.jump;
             let newest = self.newest.iter().copied().max().filter(|&n| n != i64::MIN);
             let behind = slot < self.next - jump;
@@ -242,8 +260,41 @@ impl Sequencer {
         self.place(b, s, out);
     }
 
-    fn slot_of(&self, t_ns: i64) -> i64 {
-        ((t_ns - self.origin_ns.unwrap_or(t_ns)) as f64 / self.period_ns).round() as i64
+    /// The slot of bearer `b`'s sample at `t_ns`, on the bearer's own phase.
+    fn slot_of(&self, b: usize, t_ns: i64) -> i64 {
+        let offset = self.phase_offset_ns[b].unwrap_or(0);
+        ((t_ns - offset - self.origin_ns.unwrap_or(t_ns)) as f64 / self.period_ns).round() as i64
+    }
+
+    /// Bearer `b`'s phase on the grid, learnt from its sample at `t_ns` if not known.
+    fn learn_phase(&mut self, b: usize, t_ns: i64) {
+        if self.phase_offset_ns[b].is_some() {
+            return;
+        }
+        let period = self.period_ns;
+        let since = (t_ns - self.origin_ns.unwrap_or(t_ns)) as f64;
+        let mut phase = since - (since / period).round() * period;
+        // On another bearer's phase (one controller samples them all), choose the
+        // same slot as it: near half a period, jitter must not put them a slot apart.
+        let near = |o: f64| phase + ((o - phase) / period).round() * period;
+        if let Some(o) = (self.phase_offset_ns.iter().flatten())
+            .map(|&o| o as f64)
+            .find(|&o| (near(o) - o).abs() < period / 4.0)
+        {
+            phase = near(o);
+        }
+        self.phase_offset_ns[b] = Some(phase.round() as i64);
+    }
+
+    /// Follow bearer `b`'s phase with its sample at `t_ns`, placed in `slot`.
+    fn track_phase(&mut self, b: usize, slot: i64, t_ns: i64) {
+        let offset = self.phase_offset_ns[b].unwrap_or(0);
+        let mut next = offset + (t_ns - offset - self.slot_time(slot)) / PHASE_GAIN;
+        let wrap = (PHASE_WRAP * self.period_ns) as i64;
+        if next.abs() > wrap {
+            next -= next.signum() * self.period_ns.round() as i64;
+        }
+        self.phase_offset_ns[b] = Some(next);
     }
 
     /// A sample `clock_jump_s` or more off the grid: held until `JUMP_SAMPLES` in a
@@ -301,17 +352,23 @@ impl Sequencer {
             self.origin_ns = Some(o);
             self.phase_ns = Some(o);
         }
-        let slot = self.slot_of(s.t_ns);
         let q = &mut self.quality[b];
-        // A publisher that restarted counts from the beginning again, later in time.
+        // A publisher that restarted counts from the beginning again, later in time,
+        // and at a sampling phase of its own.
         if q.last_seq.is_some_and(|last| s.seq < last) && q.last_t_ns.is_some_and(|t| s.t_ns > t) {
             q.restarts += 1;
             q.last_seq = None;
+            self.phase_offset_ns[b] = None;
         }
+        self.learn_phase(b, s.t_ns);
+        let slot = self.slot_of(b, s.t_ns);
+        let q = &mut self.quality[b];
         let newer_seq = q.last_seq.is_none_or(|last| s.seq > last);
         if slot < self.next {
             let age = self.next - 1 - slot;
-            if age < HISTORY && self.stepped[b].get(slot) {
+            // A sequence number newer than any seen is no copy, whatever its slot
+            // (a fast clock's second sample in one).
+            if !newer_seq && age < HISTORY && self.stepped[b].get(slot) {
                 q.duplicates += 1;
             } else {
                 q.late += 1;
@@ -340,10 +397,22 @@ impl Sequencer {
             self.held.push_back(slot);
         }
         let q = &mut self.quality[b];
-        if self.held[i][b].is_some() {
-            q.duplicates += 1;
-            return;
+        match self.held[i][b] {
+            Some(h) if h.seq == s.seq => {
+                q.duplicates += 1;
+                return;
+            }
+            Some(_) => {
+                // Another sample of this bearer's in the slot (its clock runs fast
+                // of the grid, or a restart's first samples): stored, not stepped.
+                q.late += 1;
+                q.samples += 1;
+                return out.push(Released::Late { bearer: b, sample: s });
+            }
+            None => {}
         }
+        self.track_phase(b, slot, s.t_ns);
+        let q = &mut self.quality[b];
         if newer_seq {
             q.last_seq = Some(s.seq);
         }
@@ -471,6 +540,7 @@ impl Sequencer {
         self.stepped.iter_mut().for_each(Stepped::clear);
         self.silent_run = 0;
         self.newest.iter_mut().for_each(|n| *n = i64::MIN);
+        self.phase_offset_ns.iter_mut().for_each(|p| *p = Some(0));
         self.off_grid.iter_mut().for_each(Vec::clear);
     }
 
@@ -658,5 +728,70 @@ mod tests {
         assert!(!out.iter().any(|r| matches!(r, Released::Skipped { .. })));
         assert_eq!(s.quality()[0].clock_jumps, 0);
         assert_eq!(s.quality()[0].late, 1);
+    }
+
+    /// Samples `n` of both bearers from `seq0` at `t0` a period apart, with
+    /// ±20 µs jitter from a fixed sequence, a batch of 10 of each bearer in turn.
+    fn run(s: &mut Sequencer, seq0: u64, t0: i64, n: u64, out: &mut Vec<Released>) {
+        run_at(s, seq0, t0, MS as f64, n, out)
+    }
+
+    /// `run` with samples `period_ns` apart.
+    fn run_at(s: &mut Sequencer, seq0: u64, t0: i64, period_ns: f64, n: u64, out: &mut Vec<Released>) {
+        let mut x = 0x2545_f491_u64;
+        let mut jitter = || {
+            x = x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+            (x >> 33) as i64 % 40_001 - 20_000
+        };
+        for batch in (0..n).step_by(10) {
+            for b in 0..2 {
+                for k in batch..(batch + 10).min(n) {
+                    let t = t0 + (k as f64 * period_ns) as i64 + jitter();
+                    s.push(b, sample(seq0 + k, t), out);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_publisher_restarted_half_a_period_off_the_grid_loses_and_repeats_nothing() {
+        for restart_phase_ns in [0, 250_000, 490_000, 500_000, 510_000, 990_000] {
+            let mut s = seq2();
+            let mut out = Vec::new();
+            run(&mut s, 1, T0, 1000, &mut out);
+            // 300 ms later the controller starts again: from sequence 1, at a phase of its own.
+            let t1 = T0 + 1300 * MS + restart_phase_ns;
+            run(&mut s, 1, t1, 1000, &mut out);
+            s.flush(&mut out);
+            for q in s.quality() {
+                assert_eq!(q.restarts, 1, "phase {restart_phase_ns}");
+                assert_eq!(q.duplicates, 0, "phase {restart_phase_ns}");
+                assert_eq!(q.late, 0, "phase {restart_phase_ns}");
+                assert_eq!(q.samples, 2000, "phase {restart_phase_ns}");
+            }
+            // After the silence: every instant with both bearers, none with one.
+            let after: Vec<_> = steps(&out).into_iter().filter(|(t, _)| *t > T0 + 1100 * MS).collect();
+            let both = after.iter().filter(|(_, p)| p == &vec![true, true]).count();
+            assert_eq!(both, 1000, "phase {restart_phase_ns}");
+            assert!(after.iter().all(|(_, p)| p[0] == p[1]), "phase {restart_phase_ns}");
+        }
+    }
+
+    #[test]
+    fn a_clock_off_the_nominal_rate_slips_a_slot_once_a_period_of_drift() {
+        // 100 ppm over 25 s: 2.5 ms of drift, two or three slips of a slot.
+        for (ppm, slow) in [(100.0, true), (-100.0, false)] {
+            let mut s = seq2();
+            let mut out = Vec::new();
+            run_at(&mut s, 1, T0, 1e6 * (1.0 + ppm * 1e-6), 25_000, &mut out);
+            s.flush(&mut out);
+            for q in s.quality() {
+                assert_eq!((q.samples, q.duplicates), (25_000, 0), "{ppm} ppm");
+                // A slow clock leaves a slot empty, a fast one puts two samples in one.
+                let slips = if slow { q.missing } else { q.late };
+                assert!((2..=3).contains(&slips), "{ppm} ppm: {q:?}");
+                assert_eq!(if slow { q.late } else { q.missing }, 0, "{ppm} ppm: {q:?}");
+            }
+        }
     }
 }
