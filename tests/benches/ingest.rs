@@ -17,6 +17,10 @@
 //! Under `cargo test` it runs a small version and checks nothing was lost.
 
 use std::sync::Arc;
+
+// The emulated fleet in this process allocates as `repoint emulate` does.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 use std::time::{Duration, Instant};
 

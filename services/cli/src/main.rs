@@ -15,6 +15,12 @@ use repoint_plant::quasi_static::{Direction, profile, stroke_angles};
 use repoint_plant::{Layout, LockState, Switch, SwitchSim, presets};
 use repoint_report::{CaseStudy, Trace};
 
+// The service allocates and frees a batch's buffers thousands of times a second
+// from several threads; mimalloc's per-thread free lists cost less there than
+// glibc's arenas (measured: README "Ingest, end to end").
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(name = "repoint", version, about = "Digital twin of a Repoint track switch")]
 struct Cli {

@@ -138,6 +138,10 @@ pub struct Recorder {
     p: RecordParams,
     switch_key: i64,
     interval_ns: i64,
+    /// `p`'s longest recording and margins, ns (worked out once, not per row).
+    max_ns: i64,
+    before_ns: i64,
+    after_ns: i64,
     /// The last `margin_before_s` of rows, oldest first.
     before: VecDeque<TelemetryRow>,
     /// Each of those rows' time, apart: trimming the ring then reads only this
@@ -154,7 +158,10 @@ pub struct Recorder {
 impl Recorder {
     pub fn new(bearers: usize, switch_key: i64, p: RecordParams) -> Self {
         Self {
-            interval_ns: (p.summary_interval_s * 1e9).round() as i64,
+            interval_ns: Self::ns(p.summary_interval_s),
+            max_ns: Self::ns(p.max_recording_s),
+            before_ns: Self::ns(p.margin_before_s),
+            after_ns: Self::ns(p.margin_after_s),
             p,
             switch_key,
             before: VecDeque::new(),
@@ -173,7 +180,7 @@ impl Recorder {
     pub fn row(&mut self, r: TelemetryRow, out: &mut TwinOutput) {
         self.summarise(&r);
         let t = r.sample.t_ns;
-        let max_ns = Self::ns(self.p.max_recording_s);
+        let max_ns = self.max_ns;
         for c in self.active.iter_mut().chain(self.ending.iter_mut()) {
             let within = c.ended.as_ref().is_none_or(|e| t <= e.1);
             if within && t >= c.from_ns {
@@ -187,7 +194,7 @@ impl Recorder {
         if self.p.margin_before_s > 0.0 {
             // Slack for the bearers' own clocks: a throw's window is on the
             // twin's time grid, each row on its bearer's jittered time.
-            let keep_from = t - Self::ns(self.p.margin_before_s) - RING_SLACK_NS;
+            let keep_from = t - self.before_ns - RING_SLACK_NS;
             while self.before_t_ns.front().is_some_and(|&o| o < keep_from) {
                 self.before_t_ns.pop_front();
                 self.before.pop_front();
@@ -204,10 +211,13 @@ impl Recorder {
         let Some(open) = self.open.get_mut(usize::from(r.bearer).wrapping_sub(1)) else {
             return;
         };
-        let start = r.sample.t_ns.div_euclid(self.interval_ns) * self.interval_ns;
-        match open.iter_mut().find(|a| a.t_ns == start) {
+        let (t, interval) = (r.sample.t_ns, self.interval_ns);
+        // The open interval's bounds, not a division a row (a 64-bit divide
+        // costs tens of cycles, more than the sums).
+        match open.iter_mut().find(|a| a.t_ns <= t && t - a.t_ns < interval) {
             Some(a) => a.add(r),
             None => {
+                let start = t.div_euclid(interval) * interval;
                 let mut a = Acc::new(start);
                 a.add(r);
                 let at = open.iter().position(|o| o.t_ns > start).unwrap_or(open.len());
@@ -218,7 +228,7 @@ impl Recorder {
 
     /// A throw started at `t_ns`: its recording begins with the margin before.
     pub fn throw_started(&mut self, t_ns: i64) {
-        let from_ns = t_ns - Self::ns(self.p.margin_before_s);
+        let from_ns = t_ns - self.before_ns;
         self.active = Some(Capture {
             from_ns,
             ended: None,
@@ -234,10 +244,10 @@ impl Recorder {
 
     /// The throw under way ended; it is handed on when the margin after has passed.
     pub fn throw_ended(&mut self, record: ThrowRecord, reference: bool) {
-        let until = record.ended_ns + Self::ns(self.p.margin_after_s);
+        let until = record.ended_ns + self.after_ns;
         let mut c = self.active.take().unwrap_or(Capture {
             // A throw seen only as it ended (telemetry came back with the cams moved).
-            from_ns: record.started_ns - Self::ns(self.p.margin_before_s),
+            from_ns: record.started_ns - self.before_ns,
             ended: None,
             rows: Vec::new(),
             truncated: false,

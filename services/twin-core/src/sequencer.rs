@@ -139,6 +139,12 @@ struct Windows {
     jump_ns: i64,
 }
 
+/// `x` rounded half away from zero, as `f64::round`, inline: without SSE4.1
+/// (not in the baseline x86-64 target) `round` is a libm call, twice a sample.
+fn round_ns(x: f64) -> i64 {
+    (x + 0.5f64.copysign(x)) as i64
+}
+
 /// Samples in a row off the grid that confirm the bearer's clock jumped.
 const JUMP_SAMPLES: usize = 10;
 
@@ -226,7 +232,7 @@ impl Sequencer {
     }
 
     fn slot_time(&self, slot: i64) -> i64 {
-        self.origin_ns.unwrap_or(0) + (slot as f64 * self.period_ns).round() as i64
+        self.origin_ns.unwrap_or(0) + round_ns(slot as f64 * self.period_ns)
     }
 
     /// Take bearer `b`'s (0-based) validated sample; what it releases goes to `out`.
@@ -263,7 +269,7 @@ impl Sequencer {
     /// The slot of bearer `b`'s sample at `t_ns`, on the bearer's own phase.
     fn slot_of(&self, b: usize, t_ns: i64) -> i64 {
         let offset = self.phase_offset_ns[b].unwrap_or(0);
-        ((t_ns - offset - self.origin_ns.unwrap_or(t_ns)) as f64 / self.period_ns).round() as i64
+        round_ns((t_ns - offset - self.origin_ns.unwrap_or(t_ns)) as f64 / self.period_ns)
     }
 
     /// Bearer `b`'s phase on the grid, learnt from its sample at `t_ns` if not known.
