@@ -129,12 +129,10 @@ fn encode_binary(b: &TelemetryBatch) -> Vec<u8> {
     out.extend_from_slice(&site[..site.len().min(255)]);
     out.extend_from_slice(&switch[..switch.len().min(255)]);
     for s in &b.samples {
-        // One fixed-size array a sample: one capacity check, not eleven.
-        let mut a = [0u8; SAMPLE_BYTES];
-        a[0..8].copy_from_slice(&s.seq.to_le_bytes());
-        a[8..16].copy_from_slice(&s.t_ns.to_le_bytes());
-        a[16..24].copy_from_slice(&s.motor_angle_rad.to_le_bytes());
-        let f32s = [
+        out.extend_from_slice(&s.seq.to_le_bytes());
+        out.extend_from_slice(&s.t_ns.to_le_bytes());
+        out.extend_from_slice(&s.motor_angle_rad.to_le_bytes());
+        for v in [
             s.terminal_voltage_v,
             s.current_a,
             s.motor_speed_rad_s,
@@ -142,17 +140,32 @@ fn encode_binary(b: &TelemetryBatch) -> Vec<u8> {
             s.motor_temperature_c,
             s.gearhead_temperature_c,
             s.supply_voltage_v,
-        ];
-        for (k, v) in f32s.iter().enumerate() {
-            a[24 + 4 * k..28 + 4 * k].copy_from_slice(&v.to_le_bytes());
+        ] {
+            out.extend_from_slice(&v.to_le_bytes());
         }
-        a[52] = s.drive_status as u8;
-        out.extend_from_slice(&a);
+        out.extend_from_slice(&[s.drive_status as u8, 0, 0, 0]);
     }
     out
 }
 
 /// Little-endian reads from a slice already checked to be long enough.
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl Reader<'_> {
+    fn take<const N: usize>(&mut self) -> [u8; N] {
+        let mut a = [0u8; N];
+        a.copy_from_slice(&self.bytes[self.at..self.at + N]);
+        self.at += N;
+        a
+    }
+    fn f32(&mut self) -> f32 {
+        f32::from_le_bytes(self.take())
+    }
+}
+
 fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
     let truncated = |detail: String| ApiError::new(Reason::Truncated, "payload", detail);
     if p.len() < HEADER_BYTES {
@@ -205,25 +218,17 @@ fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
     };
     let site = text(HEADER_BYTES..HEADER_BYTES + site_len, "site")?;
     let switch = text(HEADER_BYTES + site_len..HEADER_BYTES + site_len + switch_len, "switch")?;
-    // Each sample a fixed-size array: its fields read at constant offsets, with
-    // no bounds check per field (the length was checked above).
-    let (chunks, _) = p[HEADER_BYTES + site_len + switch_len..].as_chunks::<SAMPLE_BYTES>();
+    let mut r = Reader {
+        bytes: p,
+        at: HEADER_BYTES + site_len + switch_len,
+    };
     let mut samples = Vec::with_capacity(count);
-    for (i, c) in chunks.iter().enumerate() {
-        let u64_at = |o: usize| {
-            u64::from_le_bytes([
-                c[o],
-                c[o + 1],
-                c[o + 2],
-                c[o + 3],
-                c[o + 4],
-                c[o + 5],
-                c[o + 6],
-                c[o + 7],
-            ])
-        };
-        let f32_at = |o: usize| f32::from_le_bytes([c[o], c[o + 1], c[o + 2], c[o + 3]]);
-        let [status, pad @ ..] = [c[52], c[53], c[54], c[55]];
+    for i in 0..count {
+        let seq = u64::from_le_bytes(r.take());
+        let t_ns = i64::from_le_bytes(r.take());
+        let motor_angle_rad = f64::from_le_bytes(r.take());
+        let (v, c, w, cam, tm, tg, vs) = (r.f32(), r.f32(), r.f32(), r.f32(), r.f32(), r.f32(), r.f32());
+        let [status, pad @ ..] = r.take::<4>();
         if pad != [0; 3] {
             return Err(ApiError::new(
                 Reason::Malformed,
@@ -239,16 +244,16 @@ fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
             )
         })?;
         samples.push(Sample {
-            seq: u64_at(0),
-            t_ns: u64_at(8) as i64,
-            motor_angle_rad: f64::from_bits(u64_at(16)),
-            terminal_voltage_v: f32_at(24),
-            current_a: f32_at(28),
-            motor_speed_rad_s: f32_at(32),
-            cam_angle_rad: f32_at(36),
-            motor_temperature_c: f32_at(40),
-            gearhead_temperature_c: f32_at(44),
-            supply_voltage_v: f32_at(48),
+            seq,
+            t_ns,
+            terminal_voltage_v: v,
+            current_a: c,
+            motor_speed_rad_s: w,
+            motor_angle_rad,
+            cam_angle_rad: cam,
+            motor_temperature_c: tm,
+            gearhead_temperature_c: tg,
+            supply_voltage_v: vs,
             drive_status,
         });
     }
