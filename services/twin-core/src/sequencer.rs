@@ -113,10 +113,13 @@ pub struct Sequencer {
     /// Per bearer, where its samples fall on the grid, ns: tracked from each
     /// sample, so one jittered sample cannot round to a neighbour's slot however
     /// near half a period the bearer samples. `None` after its publisher restarts
-    /// (a restarted controller samples at a phase of its own): learnt again from
-    /// its next sample. A bearer starts on the grid's own phase (the bearers of a
-    /// switch are sampled together), and one whose clock drifts slips a slot once
-    /// its phase is more than `PHASE_WRAP` of a period off.
+    /// (a restarted controller samples at a phase of its own), after a restore
+    /// and after a clock jump: learnt again from the next sample, on another
+    /// bearer's phase where they agree. A bearer starts on the grid's own phase
+    /// (the bearers of a switch are sampled together), and one whose clock
+    /// drifts slips a slot once its phase is more than `PHASE_WRAP` of a period
+    /// off (each bearer at its own moment: a drifting switch has a few instants
+    /// with one bearer a slot from the other).
     phase_offset_ns: Vec<Option<i64>>,
     /// Slot vectors handed back after stepping, for reuse (no allocation per instant).
     spare: Vec<Vec<Option<Sample>>>,
@@ -289,6 +292,9 @@ impl Sequencer {
         {
             phase = near(o);
         }
+        if phase.abs() > PHASE_WRAP * period {
+            phase -= phase.signum() * period;
+        }
         self.phase_offset_ns[b] = Some(phase.round() as i64);
     }
 
@@ -336,6 +342,9 @@ impl Sequencer {
             }
             // Whatever was under way is over, unseen.
             out.push(Released::Skipped { slots: 0 });
+        } else {
+            // A clock gone ahead lands at a phase of its own.
+            self.phase_offset_ns.iter_mut().for_each(|p| *p = None);
         }
         for (o, run) in runs {
             for x in run {
@@ -346,7 +355,8 @@ impl Sequencer {
 
     /// Put a sample on the grid.
     fn place(&mut self, b: usize, s: Sample, out: &mut Vec<Released>) {
-        if self.origin_ns.is_none() {
+        let fresh = self.origin_ns.is_none();
+        if fresh {
             // On the phase of the grid before a restart, if there was one.
             let o = match self.phase_ns {
                 Some(phase) => {
@@ -367,7 +377,13 @@ impl Sequencer {
             self.phase_offset_ns[b] = None;
         }
         self.learn_phase(b, s.t_ns);
-        let slot = self.slot_of(b, s.t_ns);
+        let mut slot = self.slot_of(b, s.t_ns);
+        if fresh && slot != 0 {
+            // A first sample half a period off the grid's phase may round to the
+            // slot before the origin: the grid starts at its slot instead.
+            let o = self.slot_time(slot);
+            (self.origin_ns, self.phase_ns, slot) = (Some(o), Some(o), 0);
+        }
         let q = &mut self.quality[b];
         let newer_seq = q.last_seq.is_none_or(|last| s.seq > last);
         if slot < self.next {
@@ -382,6 +398,11 @@ impl Sequencer {
                 if age < HISTORY {
                     self.stepped[b].set(slot, true); // a second copy is a duplicate
                 }
+                // A later copy of it must not look newer.
+                if newer_seq {
+                    q.last_seq = Some(s.seq);
+                }
+                q.last_t_ns = Some(q.last_t_ns.map_or(s.t_ns, |t| t.max(s.t_ns)));
                 out.push(Released::Late { bearer: b, sample: s });
             }
             return;
@@ -546,7 +567,9 @@ impl Sequencer {
         self.stepped.iter_mut().for_each(Stepped::clear);
         self.silent_run = 0;
         self.newest.iter_mut().for_each(|n| *n = i64::MIN);
-        self.phase_offset_ns.iter_mut().for_each(|p| *p = Some(0));
+        // The bearers' phases are learnt again (and shared) from their next
+        // samples: a restored or new grid does not know them.
+        self.phase_offset_ns.iter_mut().for_each(|p| *p = None);
         self.off_grid.iter_mut().for_each(Vec::clear);
     }
 
@@ -798,6 +821,29 @@ mod tests {
                 assert!((2..=3).contains(&slips), "{ppm} ppm: {q:?}");
                 assert_eq!(if slow { q.late } else { q.missing }, 0, "{ppm} ppm: {q:?}");
             }
+            // Each bearer slips at its own jittered moment: a few instants with
+            // one bearer a slot from the other (a known limit).
+            let one = steps(&out).iter().filter(|(_, p)| p[0] != p[1]).count();
+            assert!(one <= 60, "{ppm} ppm: {one}");
         }
+    }
+
+    #[test]
+    fn a_grid_restored_half_a_period_off_its_bearers_keeps_them_on_one_instant() {
+        let mut s = seq2();
+        let mut out = Vec::new();
+        run(&mut s, 1, T0, 100, &mut out);
+        // The publisher restarted half a period off, then the twin restarted.
+        run(&mut s, 1, T0 + 200 * MS + MS / 2, 100, &mut out);
+        let (phase, until) = (s.phase_ns(), s.stepped_until_ns());
+        let mut r = seq2();
+        r.restore(s.quality(), phase, until);
+        let mut out = Vec::new();
+        run(&mut r, 101, T0 + 300 * MS + MS / 2, 1000, &mut out);
+        r.flush(&mut out);
+        assert_eq!(steps(&out).iter().filter(|(_, p)| p[0] != p[1]).count(), 0);
+        // Counters carry over the restore: nothing more late or repeated after it.
+        let counts = |q: &[BearerQuality]| q.iter().map(|q| (q.duplicates, q.late)).collect::<Vec<_>>();
+        assert_eq!(counts(r.quality()), counts(s.quality()));
     }
 }
