@@ -824,7 +824,7 @@ mod tests {
             // Each bearer slips at its own jittered moment: a few instants with
             // one bearer a slot from the other (a known limit).
             let one = steps(&out).iter().filter(|(_, p)| p[0] != p[1]).count();
-            assert!(one <= 60, "{ppm} ppm: {one}");
+            assert!(one <= 10, "{ppm} ppm: {one}");
         }
     }
 
