@@ -17,10 +17,6 @@
 //! Under `cargo test` it runs a small version and checks nothing was lost.
 
 use std::sync::Arc;
-
-// The emulated fleet in this process allocates as `repoint emulate` does.
-#[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 use std::time::{Duration, Instant};
 
@@ -29,6 +25,10 @@ use repoint_e2e::*;
 use repoint_emulator::Scenario;
 use repoint_emulator::fleet::FleetConfig;
 use repoint_twin::store::Store;
+
+// The emulated fleet in this process allocates as `repoint emulate` does.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// Clock ticks per second in /proc/PID/stat (USER_HZ, 100 on Linux).
 const USER_HZ: f64 = 100.0;

@@ -198,6 +198,16 @@ impl Stepped {
     }
 }
 
+impl BearerQuality {
+    /// `s` taken: its sequence number the newest if it is (`newer`), its time the latest.
+    fn seen(&mut self, s: &Sample, newer: bool) {
+        if newer {
+            self.last_seq = Some(s.seq);
+        }
+        self.last_t_ns = Some(self.last_t_ns.map_or(s.t_ns, |t| t.max(s.t_ns)));
+    }
+}
+
 impl Sequencer {
     pub fn new(bearers: usize, sample_rate_hz: f64, params: SequencerParams) -> Self {
         let period_ns = 1e9 / sample_rate_hz;
@@ -292,21 +302,24 @@ impl Sequencer {
         {
             phase = near(o);
         }
-        if phase.abs() > PHASE_WRAP * period {
-            phase -= phase.signum() * period;
+        self.phase_offset_ns[b] = Some(self.wrapped(phase.round() as i64));
+    }
+
+    /// A phase more than `PHASE_WRAP` of a period off, a period back: a slot slipped.
+    fn wrapped(&self, phase_ns: i64) -> i64 {
+        let period = self.period_ns.round() as i64;
+        if phase_ns.abs() > (PHASE_WRAP * self.period_ns) as i64 {
+            phase_ns - phase_ns.signum() * period
+        } else {
+            phase_ns
         }
-        self.phase_offset_ns[b] = Some(phase.round() as i64);
     }
 
     /// Follow bearer `b`'s phase with its sample at `t_ns`, placed in `slot`.
     fn track_phase(&mut self, b: usize, slot: i64, t_ns: i64) {
         let offset = self.phase_offset_ns[b].unwrap_or(0);
-        let mut next = offset + (t_ns - offset - self.slot_time(slot)) / PHASE_GAIN;
-        let wrap = (PHASE_WRAP * self.period_ns) as i64;
-        if next.abs() > wrap {
-            next -= next.signum() * self.period_ns.round() as i64;
-        }
-        self.phase_offset_ns[b] = Some(next);
+        let next = offset + (t_ns - offset - self.slot_time(slot)) / PHASE_GAIN;
+        self.phase_offset_ns[b] = Some(self.wrapped(next));
     }
 
     /// A sample `clock_jump_s` or more off the grid: held until `JUMP_SAMPLES` in a
@@ -399,10 +412,7 @@ impl Sequencer {
                     self.stepped[b].set(slot, true); // a second copy is a duplicate
                 }
                 // A later copy of it must not look newer.
-                if newer_seq {
-                    q.last_seq = Some(s.seq);
-                }
-                q.last_t_ns = Some(q.last_t_ns.map_or(s.t_ns, |t| t.max(s.t_ns)));
+                q.seen(&s, newer_seq);
                 out.push(Released::Late { bearer: b, sample: s });
             }
             return;
@@ -440,10 +450,7 @@ impl Sequencer {
         }
         self.track_phase(b, slot, s.t_ns);
         let q = &mut self.quality[b];
-        if newer_seq {
-            q.last_seq = Some(s.seq);
-        }
-        q.last_t_ns = Some(q.last_t_ns.map_or(s.t_ns, |t| t.max(s.t_ns)));
+        q.seen(&s, newer_seq);
         q.samples += 1;
         self.held[i][b] = Some(s);
         self.newest[b] = self.newest[b].max(slot);
