@@ -51,26 +51,76 @@ impl Default for SensorParams {
     }
 }
 
-/// `x` to the nearest multiple of `lsb`, half away from zero as `f64::round`
-/// (but within an ulp of a half, where adding 0.5 rounds up);
-/// by a cast, which compiles to one instruction where `round` is a libm call
-/// (five per sample), for every value a sensor reads (far below 2^63 counts).
-fn quantise(x: f64, lsb: f64) -> f64 {
-    if lsb > 0.0 {
-        let q = x / lsb;
-        (q + 0.5f64.copysign(q)) as i64 as f64 * lsb
-    } else {
-        x
+/// A resolution and its reciprocal: `x` to the nearest multiple of `lsb`, half
+/// away from zero, by a multiply and a cast (a divide and libm's `round` cost
+/// tens of cycles each, and a sample quantises seven values). At an exact half
+/// the product may round to either neighbour, which no sensor could tell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Quantiser {
+    lsb: f64,
+    per_lsb: f64,
+}
+
+impl Quantiser {
+    fn new(lsb: f64) -> Self {
+        let lsb = if lsb > 0.0 { lsb } else { 0.0 };
+        Self {
+            lsb,
+            per_lsb: if lsb > 0.0 { 1.0 / lsb } else { 0.0 },
+        }
+    }
+
+    fn of(self, x: f64) -> f64 {
+        if self.lsb > 0.0 {
+            let q = x * self.per_lsb;
+            // Far below 2^63 counts for every value a sensor reads.
+            (q + 0.5f64.copysign(q)) as i64 as f64 * self.lsb
+        } else {
+            x
+        }
     }
 }
 
-/// A channel a stuck-sensor fault can freeze.
+/// `SensorParams` and the sample period as the per-sample path uses them,
+/// worked out once per switch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorScales {
+    current: Quantiser,
+    voltage: Quantiser,
+    temperature: Quantiser,
+    motor_encoder: Quantiser,
+    cam_encoder: Quantiser,
+    current_noise_a: f64,
+    voltage_noise_v: f64,
+    temperature_noise_k: f64,
+    jitter_ns: f64,
+    per_period_s: f64,
+}
+
+impl SensorScales {
+    pub fn new(p: &SensorParams, period_s: f64) -> Self {
+        Self {
+            current: Quantiser::new(p.current_lsb_a),
+            voltage: Quantiser::new(p.voltage_lsb_v),
+            temperature: Quantiser::new(p.temperature_lsb_k),
+            motor_encoder: Quantiser::new(TAU / f64::from(p.motor_encoder_counts.max(1))),
+            cam_encoder: Quantiser::new(TAU / f64::from(p.cam_encoder_counts.max(1))),
+            current_noise_a: p.current_noise_a,
+            voltage_noise_v: p.voltage_noise_v,
+            temperature_noise_k: p.temperature_noise_k,
+            jitter_ns: p.jitter_ns.max(0) as f64,
+            per_period_s: 1.0 / period_s,
+        }
+    }
+}
+
+/// A channel a stuck-sensor fault can freeze (its index in a reading of the three).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Channel {
-    Current,
-    MotorSpeed,
-    CamAngle,
+    Current = 0,
+    MotorSpeed = 1,
+    CamAngle = 2,
 }
 
 /// One bearer's sensors, with the memory they need (last encoder count, stuck value).
@@ -79,10 +129,14 @@ pub struct BearerSensors {
     last_motor_angle_q: Option<f64>,
     speed_filtered: f64,
     pub stuck: Option<(Channel, f64)>,
-    /// The last sample measured (a stuck channel freezes at its value).
-    pub last: Option<Sample>,
+    /// The last values measured of the channels that can stick (a stuck
+    /// channel freezes at its value).
+    last: Option<[f64; 3]>,
     /// This sensor set's own errors (gain, offset, lag).
-    pub errors: BearerSensorErrors,
+    errors: BearerSensorErrors,
+    /// The temperature lag's weight of a new reading, one period over the lag
+    /// (1: no lag).
+    lag_gain: f64,
     /// The temperatures as the lagging sensors read them: winding, gearhead, °C.
     lagged_c: Option<(f64, f64)>,
 }
@@ -95,86 +149,85 @@ impl BearerSensors {
             stuck: None,
             last: None,
             errors: BearerSensorErrors::default(),
+            lag_gain: 1.0,
             lagged_c: None,
         }
     }
 
+    /// Give the sensors their own errors, sampled every `period_s`.
+    pub fn set_errors(&mut self, errors: BearerSensorErrors, period_s: f64) {
+        let lag = errors.temperature_lag_s;
+        self.lag_gain = if lag > 0.0 { (period_s / lag).min(1.0) } else { 1.0 };
+        self.errors = errors;
+    }
+
     /// The temperatures the sensors read: the true ones through a first-order lag.
-    fn temperatures_c(&mut self, b: &BearerState, period_s: f64) -> (f64, f64) {
+    fn temperatures_c(&mut self, b: &BearerState) -> (f64, f64) {
         let truth = (b.motor.temperature_c, b.gear.temperature_c);
-        let lag = self.errors.temperature_lag_s;
+        let a = self.lag_gain;
         let read = match self.lagged_c {
-            Some((m, g)) if lag > 0.0 => {
-                let a = (period_s / lag).min(1.0);
-                (m + a * (truth.0 - m), g + a * (truth.1 - g))
-            }
-            _ => truth,
+            Some((m, g)) => (m + a * (truth.0 - m), g + a * (truth.1 - g)),
+            None => truth,
         };
         self.lagged_c = Some(read);
         read
     }
 
     /// Measure `b` at `t_ns`.
-    #[allow(clippy::too_many_arguments)]
     pub fn measure(
         &mut self,
-        p: &SensorParams,
+        p: &SensorScales,
         rng: &mut Rng,
         b: &BearerState,
         seq: u64,
         t_ns: i64,
-        period_s: f64,
         supply_v: f64,
         drive_status: DriveStatus,
     ) -> Sample {
-        let motor_q = quantise(b.motor.angle_rad, TAU / f64::from(p.motor_encoder_counts.max(1)));
+        let motor_q = p.motor_encoder.of(b.motor.angle_rad);
         // Speed from encoder counts over one period, lightly filtered as a drive does.
-        let raw_speed = self.last_motor_angle_q.map_or(0.0, |last| (motor_q - last) / period_s);
+        let raw_speed = self
+            .last_motor_angle_q
+            .map_or(0.0, |last| (motor_q - last) * p.per_period_s);
         self.last_motor_angle_q = Some(motor_q);
         self.speed_filtered += 0.25 * (raw_speed - self.speed_filtered);
-        let cam_q = quantise(b.cam_angle_rad, TAU / f64::from(p.cam_encoder_counts.max(1)));
         let e = self.errors;
         let measured_a = e.current_gain * b.motor.current_a + e.current_offset_a;
-        let mut current = quantise(measured_a + p.current_noise_a * rng.normal(), p.current_lsb_a);
-        let (winding_c, gear_c) = self.temperatures_c(b, period_s);
-        let mut speed = self.speed_filtered;
-        let mut cam = cam_q;
+        let mut read = [
+            p.current.of(measured_a + p.current_noise_a * rng.normal()),
+            self.speed_filtered,
+            p.cam_encoder.of(b.cam_angle_rad),
+        ];
         if let Some((channel, value)) = self.stuck {
-            match channel {
-                Channel::Current => current = value,
-                Channel::MotorSpeed => speed = value,
-                Channel::CamAngle => cam = value,
-            }
+            read[channel as usize] = value;
         }
-        let jitter = if p.jitter_ns > 0 {
-            ((rng.uniform() * 2.0 - 1.0) * p.jitter_ns as f64) as i64
+        self.last = Some(read);
+        let [current, speed, cam] = read;
+        let (winding_c, gear_c) = self.temperatures_c(b);
+        let jitter = if p.jitter_ns > 0.0 {
+            ((rng.uniform() * 2.0 - 1.0) * p.jitter_ns) as i64
         } else {
             0
         };
-        let sample = Sample {
+        let (v, t) = (p.voltage_noise_v, p.temperature_noise_k);
+        Sample {
             seq,
             t_ns: t_ns + jitter,
-            terminal_voltage_v: quantise(b.voltage_v + p.voltage_noise_v * rng.normal(), p.voltage_lsb_v) as f32,
+            terminal_voltage_v: p.voltage.of(b.voltage_v + v * rng.normal()) as f32,
             current_a: current as f32,
             motor_speed_rad_s: speed as f32,
             motor_angle_rad: motor_q,
             cam_angle_rad: cam as f32,
-            motor_temperature_c: quantise(winding_c + p.temperature_noise_k * rng.normal(), p.temperature_lsb_k) as f32,
-            gearhead_temperature_c: quantise(gear_c + p.temperature_noise_k * rng.normal(), p.temperature_lsb_k) as f32,
-            supply_voltage_v: quantise(supply_v + p.voltage_noise_v * rng.normal(), p.voltage_lsb_v).max(0.0) as f32,
+            motor_temperature_c: p.temperature.of(winding_c + t * rng.normal()) as f32,
+            gearhead_temperature_c: p.temperature.of(gear_c + t * rng.normal()) as f32,
+            supply_voltage_v: p.voltage.of(supply_v + v * rng.normal()).max(0.0) as f32,
             drive_status,
-        };
-        self.last = Some(sample);
-        sample
+        }
     }
 
-    /// The value a stuck channel freezes at: the last measured one.
-    pub fn current_value(sample: &Sample, channel: Channel) -> f64 {
-        match channel {
-            Channel::Current => f64::from(sample.current_a),
-            Channel::MotorSpeed => f64::from(sample.motor_speed_rad_s),
-            Channel::CamAngle => f64::from(sample.cam_angle_rad),
-        }
+    /// The value a channel freezes at when it sticks now: the last one measured.
+    pub fn last_value(&self, channel: Channel) -> f64 {
+        self.last.map_or(0.0, |read| read[channel as usize])
     }
 }
 
@@ -186,25 +239,32 @@ impl Default for BearerSensors {
 
 #[cfg(test)]
 mod tests {
-    use super::quantise;
+    use super::Quantiser;
 
     #[test]
-    fn quantise_rounds_half_away_from_zero_like_round() {
+    fn quantiser_rounds_to_the_nearest_step_like_round() {
+        let q = Quantiser::new(0.01);
         for x in [
             0.0,
             0.004,
-            0.005,
             0.0051,
-            -0.005,
             -0.0049,
             1.234_567,
-            -47.995,
+            -47.9951,
             48.0,
-            1e6 + 0.005,
+            1e6 + 0.0051,
+            -3.3333,
         ] {
             let want = (x / 0.01_f64).round() * 0.01;
-            assert_eq!(quantise(x, 0.01), want, "{x}");
+            assert!((q.of(x) - want).abs() < 1e-9, "{x}: {} against {want}", q.of(x));
         }
-        assert_eq!(quantise(1.234, 0.0), 1.234);
+        // At an exact half either neighbour will do; never anything further.
+        for x in [0.005, -0.005, -47.995] {
+            let (lo, hi) = ((x / 0.01_f64).floor() * 0.01, (x / 0.01_f64).ceil() * 0.01);
+            let got = q.of(x);
+            assert!((got - lo).abs() < 1e-9 || (got - hi).abs() < 1e-9, "{x}: {got}");
+        }
+        assert_eq!(Quantiser::new(0.0).of(1.234), 1.234);
+        assert_eq!(Quantiser::new(-1.0).of(1.234), 1.234);
     }
 }

@@ -9,7 +9,7 @@ use repoint_plant::{LockState, Switch, SwitchSim};
 
 use crate::rng::Rng;
 use crate::scenario::{Fault, FaultKind};
-use crate::sensors::{BearerSensors, SensorParams};
+use crate::sensors::{BearerSensors, SensorParams, SensorScales};
 use crate::truth::{Ambient, BearerSensorErrors};
 
 /// What one step produced.
@@ -35,6 +35,7 @@ pub struct EmulatedSwitch {
     pub id: String,
     sim: SwitchSim,
     sensor_params: SensorParams,
+    scales: SensorScales,
     sensors: Vec<BearerSensors>,
     rng: Rng,
     seq: Vec<u64>,
@@ -97,6 +98,7 @@ impl EmulatedSwitch {
             id,
             sim,
             sensors: vec![BearerSensors::new(); n],
+            scales: SensorScales::new(&sensor_params, 1.0 / rate_hz),
             sensor_params,
             rng: Rng::new(seed),
             seq: vec![0; n],
@@ -121,8 +123,9 @@ impl EmulatedSwitch {
     /// Make the switch a real one: its sensors' own errors (one per bearer) and
     /// the day's ambient cycle.
     pub fn set_truth(&mut self, sensors: &[BearerSensorErrors], ambient: Option<Ambient>) {
+        let period_s = self.sim.dt_s();
         for (s, e) in self.sensors.iter_mut().zip(sensors) {
-            s.errors = *e;
+            s.set_errors(*e, period_s);
         }
         self.ambient = ambient;
         if let Some(a) = ambient {
@@ -321,7 +324,6 @@ impl EmulatedSwitch {
                 locked: pos != Position::Moving,
             }));
         }
-        let period = self.sim.dt_s();
         let supply = self.sim.supply_voltage_v();
         let limit = self.sim.switch().params.drive.current_limit_a;
         for b in 0..self.sensors.len() {
@@ -350,25 +352,10 @@ impl EmulatedSwitch {
             let sensors = &mut self.sensors[b];
             match (stuck, sensors.stuck) {
                 (None, Some(_)) => sensors.stuck = None,
-                (Some(ch), None) => {
-                    let last = sensors
-                        .last
-                        .as_ref()
-                        .map_or(0.0, |s| BearerSensors::current_value(s, ch));
-                    sensors.stuck = Some((ch, last));
-                }
+                (Some(ch), None) => sensors.stuck = Some((ch, sensors.last_value(ch))),
                 _ => {}
             }
-            let sample = sensors.measure(
-                &self.sensor_params,
-                &mut self.rng,
-                state,
-                self.seq[b],
-                t_ns,
-                period,
-                supply,
-                status,
-            );
+            let sample = sensors.measure(&self.scales, &mut self.rng, state, self.seq[b], t_ns, supply, status);
             if dropout {
                 continue; // the drive counts on; the gap shows in `seq`
             }
