@@ -70,12 +70,13 @@ struct Capture {
     truncated: bool,
 }
 
-/// Running sums of one bearer's interval.
+/// Running sums of one bearer's interval, every channel in `Channel::ALL`'s order.
 #[derive(Debug, Clone)]
 struct Acc {
     t_ns: i64,
     samples: u32,
-    n: [u32; 13],
+    /// Rows with the model's values (a late sample has none).
+    modelled: u32,
     sum: [f64; 13],
     min: [f64; 13],
     max: [f64; 13],
@@ -86,7 +87,7 @@ impl Acc {
         Self {
             t_ns,
             samples: 0,
-            n: [0; 13],
+            modelled: 0,
             sum: [0.0; 13],
             min: [f64::INFINITY; 13],
             max: [f64::NEG_INFINITY; 13],
@@ -94,25 +95,43 @@ impl Acc {
     }
 
     fn add(&mut self, r: &TelemetryRow) {
+        const M: usize = Channel::MEASURED;
         self.samples += 1;
-        // Without a branch per channel: NaN for a channel the row lacks
-        // (validated samples are finite), which `min`/`max` pass over.
-        let v = Channel::values(&r.sample, r.model.as_ref());
-        for (i, v) in v.into_iter().enumerate() {
-            let has = !v.is_nan();
-            self.n[i] += u32::from(has);
-            self.sum[i] += if has { v } else { 0.0 };
-            self.min[i] = self.min[i].min(v);
-            self.max[i] = self.max[i].max(v);
+        let (sum, min, max) = (&mut self.sum, &mut self.min, &mut self.max);
+        Self::fold(
+            &mut sum[..M],
+            &mut min[..M],
+            &mut max[..M],
+            &Channel::measured_values(&r.sample),
+        );
+        if let Some(m) = &r.model {
+            self.modelled += 1;
+            Self::fold(&mut sum[M..], &mut min[M..], &mut max[M..], &Channel::model_values(m));
+        }
+    }
+
+    /// Values into sums and extremes. Comparisons, not `f64::min`: validated
+    /// values are finite, and `min`'s NaN handling costs a compare and a blend
+    /// per channel on a path taken for every bearer-sample.
+    fn fold(sum: &mut [f64], min: &mut [f64], max: &mut [f64], values: &[f64]) {
+        for (i, &v) in values.iter().enumerate() {
+            sum[i] += v;
+            min[i] = if v < min[i] { v } else { min[i] };
+            max[i] = if v > max[i] { v } else { max[i] };
         }
     }
 
     fn summary(&self, switch_key: i64, bearer: u8, interval_ns: i64) -> Summary {
         let mut stats = [None; 13];
         for (i, s) in stats.iter_mut().enumerate() {
-            if self.n[i] > 0 {
+            let n = if i < Channel::MEASURED {
+                self.samples
+            } else {
+                self.modelled
+            };
+            if n > 0 {
                 *s = Some(Stat {
-                    mean: self.sum[i] / f64::from(self.n[i]),
+                    mean: self.sum[i] / f64::from(n),
                     min: self.min[i],
                     max: self.max[i],
                 });

@@ -177,20 +177,29 @@ impl Channel {
         }
     }
 
-    /// Every channel's value in `ALL`'s order, NaN where the row has none (a
-    /// late sample has no model values): all at once, without a branch per channel.
-    pub fn values(sample: &Sample, model: Option<&ModelValues>) -> [f64; 13] {
-        let [mi, mw, mc, mt] = model.map_or([f64::NAN; 4], |m| {
-            [m.current_a, m.motor_speed_rad_s, m.cam_angle_rad, m.cam_torque_nm]
-        });
+    /// The channels measured in every sample; the model's follow them in `ALL`.
+    pub const MEASURED: usize = 9;
+
+    /// The measured channels' values in `ALL`'s order (all finite in a validated sample).
+    pub fn measured_values(sample: &Sample) -> [f64; Self::MEASURED] {
         let [v, i, w, motor, cam, winding, gear, supply] = sample.values();
         let status = f64::from(sample.drive_status as u8);
-        [v, i, w, motor, cam, winding, gear, supply, status, mi, mw, mc, mt]
+        [v, i, w, motor, cam, winding, gear, supply, status]
+    }
+
+    /// The model's channels' values in `ALL`'s order.
+    pub fn model_values(m: &ModelValues) -> [f64; 13 - Self::MEASURED] {
+        [m.current_a, m.motor_speed_rad_s, m.cam_angle_rad, m.cam_torque_nm]
     }
 
     /// The channel's value in a row (`None`: a model value the model never gave).
     pub fn of(self, sample: &Sample, model: Option<&ModelValues>) -> Option<f64> {
-        Some(Self::values(sample, model)[self.index()]).filter(|v| !v.is_nan())
+        let i = self.index();
+        if i < Self::MEASURED {
+            Some(Self::measured_values(sample)[i])
+        } else {
+            model.map(|m| Self::model_values(m)[i - Self::MEASURED])
+        }
     }
 }
 
@@ -227,4 +236,41 @@ pub struct ThrowRecording {
     pub rows: Vec<TelemetryRow>,
     /// Samples past the recording's length cap, left to the summaries.
     pub truncated: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use repoint_api::DriveStatus;
+
+    #[test]
+    fn a_channel_reads_its_own_value_and_the_model_follows_the_measured() {
+        let sample = Sample {
+            seq: 1,
+            t_ns: 0,
+            terminal_voltage_v: 1.0,
+            current_a: 2.0,
+            motor_speed_rad_s: 3.0,
+            motor_angle_rad: 4.0,
+            cam_angle_rad: 5.0,
+            motor_temperature_c: 6.0,
+            gearhead_temperature_c: 7.0,
+            supply_voltage_v: 8.0,
+            drive_status: DriveStatus::CurrentLimit,
+        };
+        let model = ModelValues {
+            current_a: 10.0,
+            motor_speed_rad_s: 11.0,
+            cam_angle_rad: 12.0,
+            cam_torque_nm: 13.0,
+        };
+        let status = f64::from(DriveStatus::CurrentLimit as u8);
+        let want = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, status, 10.0, 11.0, 12.0, 13.0];
+        for (i, c) in Channel::ALL.into_iter().enumerate() {
+            assert_eq!(c.index(), i);
+            assert_eq!(c.is_model(), i >= Channel::MEASURED, "{c:?}");
+            assert_eq!(c.of(&sample, Some(&model)), Some(want[i]), "{c:?}");
+            assert_eq!(c.of(&sample, None), (!c.is_model()).then_some(want[i]), "{c:?}");
+        }
+    }
 }

@@ -93,6 +93,8 @@ pub enum Released {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sequencer {
     period_ns: f64,
+    /// Its reciprocal: a sample's slot by a multiply, not a divide.
+    per_period_ns: f64,
     /// The windows of `params` in slots, worked out once (not per sample).
     windows: Windows,
     /// Time of slot 0, ns; set by the first sample.
@@ -221,6 +223,7 @@ impl Sequencer {
                 jump_ns: (params.clock_jump_s * 1e9) as i64,
             },
             period_ns,
+            per_period_ns: 1.0 / period_ns,
             origin_ns: None,
             phase_ns: None,
             next: 0,
@@ -282,7 +285,7 @@ impl Sequencer {
     /// The slot of bearer `b`'s sample at `t_ns`, on the bearer's own phase.
     fn slot_of(&self, b: usize, t_ns: i64) -> i64 {
         let offset = self.phase_offset_ns[b].unwrap_or(0);
-        round_ns((t_ns - offset - self.origin_ns.unwrap_or(t_ns)) as f64 / self.period_ns)
+        round_ns((t_ns - offset - self.origin_ns.unwrap_or(t_ns)) as f64 * self.per_period_ns)
     }
 
     /// Bearer `b`'s phase on the grid, learnt from its sample at `t_ns` if not known.
