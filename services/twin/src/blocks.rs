@@ -41,8 +41,24 @@ pub fn encode(values: &[u64], width: usize) -> Vec<u8> {
             planes[k * values.len() + i] = (z >> (8 * k)) as u8;
         }
     }
+    compress(&planes)
+}
+
+thread_local! {
+    /// One compression context per thread, reused: a fresh one per block
+    /// allocated its tables each time (a few hundred kB, above the C allocator's
+    /// mmap threshold, so mapped, zeroed by the kernel and unmapped again for each
+    /// of a throw's 45 blocks).
+    static COMPRESSOR: std::cell::RefCell<Option<zstd::bulk::Compressor<'static>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+fn compress(data: &[u8]) -> Vec<u8> {
     // Compressing a memory buffer only fails on allocation.
-    zstd::bulk::compress(&planes, LEVEL).expect("zstd compresses in memory")
+    COMPRESSOR.with_borrow_mut(|c| {
+        let c = c.get_or_insert_with(|| zstd::bulk::Compressor::new(LEVEL).expect("zstd context"));
+        c.compress(data).expect("zstd compresses in memory")
+    })
 }
 
 /// Decode `n` values of `width` bytes.
