@@ -6,7 +6,7 @@
 //! fleet, then summarised in the database after a graceful stop. Baseline, in
 //! the same run: 50 switches with every row written as well (the raw ring on,
 //! which is what the previous layout did for every sample). Then 50, 100, 150,
-//! 200, 250, 300, 400, 500, 750 and 1,000 switches on the default layout,
+//! 200, 250, 300, 400, 500, 600, 750 and 1,000 switches on the default layout,
 //! stopping at the first that loses samples, falls behind real time or passes
 //! 50 ms REST p99: the ceiling.
 //!
@@ -59,6 +59,7 @@ fn main() {
             (300, false),
             (400, false),
             (500, false),
+            (600, false),
             (750, false),
             (1000, false),
         ]
