@@ -174,6 +174,7 @@ impl BearerSensors {
     }
 
     /// Measure `b` at `t_ns`.
+    #[allow(clippy::too_many_arguments)]
     pub fn measure(
         &mut self,
         p: &SensorScales,
