@@ -104,6 +104,9 @@ async fn history_and_twins_survive_sigterm_and_sigkill() {
     let rows_mid = rows(&addr).await;
     let throws_mid = throws(&addr).await;
     assert!(child.terminate(), "graceful shutdown exits 0");
+    // Closed cleanly, the store's last connection folded its WAL into the database.
+    let wal = cfg.database.with_extension("sqlite-wal");
+    assert!(!wal.exists(), "{} left after a graceful stop", wal.display());
     let child = ServeProcess::start(&path);
     assert!(eventually(Duration::from_secs(20), || async { twin_throws(&addr).await.is_some() }).await);
     assert_eq!(throws(&addr).await, throws_mid, "throws lost over a graceful restart");

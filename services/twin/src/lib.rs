@@ -188,9 +188,15 @@ pub async fn serve_with(
     let _ = stop_tx.send(());
     let _ = http.await;
     drop(state);
-    if let Ok(svc) = Arc::try_unwrap(service) {
-        drop(svc); // closes the store queue; the writer drains and exits
-        let _ = writer.await;
+    let store = service.store.clone();
+    match Arc::try_unwrap(service) {
+        Ok(svc) => {
+            drop(svc); // closes the store queue; the writer drains and exits
+            let _ = writer.await;
+        }
+        Err(_) => tracing::warn!("shutting down with the service still in use: the store writer is not drained"),
     }
+    // Closed, the last connection folds the WAL into the database file.
+    store.close().await;
     Ok(())
 }

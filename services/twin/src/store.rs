@@ -227,10 +227,12 @@ impl Store {
         })
     }
 
-    /// Close both pools (every write is committed by then).
+    /// Close both pools (every write is committed by then): the read-only one
+    /// first, so that the last connection to close can write, and folds the WAL
+    /// into the database file (a read-only one leaves it for the next opening).
     pub async fn close(&self) {
-        self.writes.close().await;
         self.pool.close().await;
+        self.writes.close().await;
     }
 
     pub async fn upsert_switch(&self, s: &StoredSwitch, now_ns: i64) -> Result<(), StoreError> {
