@@ -104,15 +104,21 @@ impl Acc {
             &mut max[..M],
             &Channel::measured_values(&r.sample),
         );
-        if let Some(m) = &r.model {
+        // The model is not validated as a sample is: a step that gave a NaN is
+        // left out of the summary rather than spoil the interval's mean.
+        if let Some(m) = &r.model
+            && let model = Channel::model_values(m)
+            && model.iter().all(|v| v.is_finite())
+        {
             self.modelled += 1;
-            Self::fold(&mut sum[M..], &mut min[M..], &mut max[M..], &Channel::model_values(m));
+            Self::fold(&mut sum[M..], &mut min[M..], &mut max[M..], &model);
         }
     }
 
-    /// Values into sums and extremes. Comparisons, not `f64::min`: validated
-    /// values are finite, and `min`'s NaN handling costs a compare and a blend
-    /// per channel on a path taken for every bearer-sample.
+    /// Values into sums and extremes. Comparisons, not `f64::min`: the values
+    /// are finite (a validated sample's, a finite model's), and `min`'s NaN
+    /// handling costs a compare and a blend per channel on a path taken for
+    /// every bearer-sample.
     fn fold(sum: &mut [f64], min: &mut [f64], max: &mut [f64], values: &[f64]) {
         for (i, &v) in values.iter().enumerate() {
             sum[i] += v;
@@ -401,9 +407,21 @@ mod tests {
     fn summaries_are_the_mean_min_and_max_of_each_interval_computed_directly() {
         let mut r = Recorder::new(2, 7, RecordParams::default());
         let mut out = TwinOutput::default();
-        let rows: Vec<TelemetryRow> = (0..3000)
+        let mut rows: Vec<TelemetryRow> = (0..3000)
             .flat_map(|i| [row(1, i * MS, (i % 17) as f32 * 0.1), row(2, i * MS, -(i as f32))])
             .collect();
+        // A model step gone NaN (the model is not validated as a sample is) is
+        // left out, not allowed to spoil the interval.
+        for x in rows.iter_mut().step_by(11) {
+            if let Some(m) = &mut x.model {
+                *m = ModelValues {
+                    current_a: f64::NAN,
+                    motor_speed_rad_s: f64::NAN,
+                    cam_angle_rad: f64::NAN,
+                    cam_torque_nm: f64::NAN,
+                };
+            }
+        }
         for x in &rows {
             r.row(*x, &mut out);
             r.tick(x.sample.t_ns, &mut out);
@@ -416,8 +434,9 @@ mod tests {
                 .filter(|x| x.bearer == s.bearer && x.sample.t_ns / 1_000_000_000 == s.t_ns / 1_000_000_000)
                 .collect();
             assert_eq!(s.samples as usize, mine.len());
-            for c in [Channel::Current, Channel::ModelCurrent] {
+            for c in Channel::ALL {
                 let v: Vec<f64> = mine.iter().filter_map(|x| c.of(&x.sample, x.model.as_ref())).collect();
+                assert!(!v.is_empty(), "{c:?}");
                 let st = s.stats[c.index()].expect("present");
                 assert!((st.mean - v.iter().sum::<f64>() / v.len() as f64).abs() < 1e-9);
                 assert_eq!(st.min, v.iter().copied().fold(f64::INFINITY, f64::min));

@@ -192,14 +192,17 @@ impl Channel {
         [m.current_a, m.motor_speed_rad_s, m.cam_angle_rad, m.cam_torque_nm]
     }
 
-    /// The channel's value in a row (`None`: a model value the model never gave).
+    /// The channel's value in a row (`None`: a model value the model never gave,
+    /// or gave as NaN). Only the channel's own group is read (the measured nine
+    /// or the model's four).
     pub fn of(self, sample: &Sample, model: Option<&ModelValues>) -> Option<f64> {
         let i = self.index();
-        if i < Self::MEASURED {
+        let v = if i < Self::MEASURED {
             Some(Self::measured_values(sample)[i])
         } else {
             model.map(|m| Self::model_values(m)[i - Self::MEASURED])
-        }
+        };
+        v.filter(|v| !v.is_nan())
     }
 }
 
