@@ -93,12 +93,13 @@ impl EmulatedSwitch {
             )?;
         }
         let fault_count = faults.len();
+        let scales = SensorScales::new(&sensor_params, sim.dt_s());
         Ok(Self {
             site,
             id,
             sim,
             sensors: vec![BearerSensors::new(); n],
-            scales: SensorScales::new(&sensor_params, 1.0 / rate_hz),
+            scales,
             sensor_params,
             rng: Rng::new(seed),
             seq: vec![0; n],

@@ -228,9 +228,9 @@ impl Store {
     }
 
     /// Close both pools, once the writer has drained (a write after it fails,
-    /// `PoolClosed`): the read-only one
-    /// first, so that the last connection to close can write, and folds the WAL
-    /// into the database file (a read-only one leaves it for the next opening).
+    /// `PoolClosed`): the read-only one first, so that the last connection to
+    /// close can write and folds the WAL into the database file (a read-only
+    /// one leaves it for the next opening).
     pub async fn close(&self) {
         self.pool.close().await;
         self.writes.close().await;
