@@ -316,3 +316,95 @@ impl InProcess {
         self.task.await.expect("service task joined")
     }
 }
+
+/// A Zenoh router in this process, listening on a loopback port: the middle of
+/// a fleet's network (a site's or the centre's `zenohd` in a deployment).
+pub async fn zenoh_router(port: u16) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"router\"".to_string()),
+        ("scouting/multicast/enabled", "false".into()),
+        ("listen/endpoints", format!("[\"tcp/127.0.0.1:{port}\"]")),
+    ] {
+        c.insert_json5(k, &v).unwrap_or_else(|e| panic!("router config {k}: {e}"));
+    }
+    zenoh::open(c).await.expect("router opens")
+}
+
+/// A bus configuration that joins the router on `port` as a client.
+pub fn via_router(port: u16) -> repoint_bus::BusConfig {
+    repoint_bus::BusConfig {
+        mode: "client".into(),
+        ..repoint_bus::BusConfig::connect_to(port)
+    }
+}
+
+/// An instance of a fleet: `config` with fleet settings, joining the router on
+/// `router_port`, hosting the case-study preset as `switches` of `site`.
+pub fn fleet_instance(
+    dir: &std::path::Path,
+    instance: &str,
+    priority: u32,
+    sites: &[&str],
+    switches: &[(&str, &str)],
+    router_port: u16,
+) -> repoint_twin::ServiceConfig {
+    let mut c = config(dir, 0);
+    c.bus = via_router(router_port);
+    c.fleet = repoint_twin::config::FleetConfig {
+        instance: Some(instance.into()),
+        sites: sites.iter().map(|s| s.to_string()).collect(),
+        priority,
+        discovery_s: 1.0,
+        ..Default::default()
+    };
+    c.switches = switches
+        .iter()
+        .map(|(site, switch)| repoint_twin::config::SwitchRegistration {
+            site: site.to_string(),
+            switch: switch.to_string(),
+            preset: Some("case-study-mainline".into()),
+            params: None,
+            layout: None,
+            replace: false,
+        })
+        .collect();
+    c
+}
+
+/// The owners of `site` as the instance at `addr` sees them (`GET /api/v1/fleet`).
+pub async fn owners_of(addr: &str, site: &str) -> Vec<String> {
+    let Ok(r) = reqwest::get(format!("http://{addr}/api/v1/fleet")).await else {
+        return vec![];
+    };
+    let v: serde_json::Value = r.json().await.unwrap_or_default();
+    v["sites"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|s| s["site"] == site)
+        .flat_map(|s| s["owners"].as_array().cloned().unwrap_or_default())
+        .filter_map(|o| o.as_str().map(String::from))
+        .collect()
+}
+
+/// `site/switch` of every switch in `GET /api/v1/switches` at `addr`, and the
+/// instances named as not answering.
+pub async fn fleet_switches(addr: &str) -> (Vec<String>, Option<String>) {
+    let Ok(r) = reqwest::get(format!("http://{addr}/api/v1/switches")).await else {
+        return (vec![], None);
+    };
+    let unanswered = r
+        .headers()
+        .get("repoint-unanswered")
+        .and_then(|v| v.to_str().ok())
+        .map(String::from);
+    let v: serde_json::Value = r.json().await.unwrap_or_default();
+    let names = v
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|s| format!("{}/{}", s["site"].as_str().unwrap_or(""), s["switch"].as_str().unwrap_or("")))
+        .collect();
+    (names, unanswered)
+}

@@ -8,11 +8,13 @@
 pub mod codec;
 pub mod error;
 pub mod events;
+pub mod fleet;
 pub mod keys;
 pub mod telemetry;
 
 pub use codec::{BINARY_ENCODING, Encoding, JSON_ENCODING, decode_telemetry, encode_telemetry};
 pub use error::{ApiError, Reason};
+pub use fleet::{InstanceId, InstanceInfo, Rank};
 pub use events::{Alarm, AlarmMessage, AlarmState, CommandMessage, Event, EventMessage, Position};
 pub use keys::Key;
 pub use telemetry::{DriveStatus, Sample, TelemetryBatch};

@@ -42,7 +42,7 @@ impl ModelValues {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
 pub struct ThrowRecord {
     /// The throw's number in the store (`.../throws/{id}/curves`); none until stored.
     #[serde(skip_serializing_if = "Option::is_none")]

@@ -62,6 +62,51 @@ pub struct ServiceConfig {
     pub rerun: repoint_twin_core::view::ViewConfig,
     /// Switches registered at start-up (in addition to those stored).
     pub switches: Vec<SwitchRegistration>,
+    /// Sharing the railway with other instances over Zenoh (off unless
+    /// `fleet.instance` is set).
+    pub fleet: FleetConfig,
+}
+
+/// One instance of a fleet: which sites it may own, and how it ranks among the
+/// instances that may own them too (`crate::fleet`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FleetConfig {
+    /// This instance's name in the fleet; none: a lone instance that hosts
+    /// every switch it is given.
+    pub instance: Option<String>,
+    /// Key expressions of the sites it may own (`*` any site, `north-$*` any
+    /// site whose id begins `north-`). Its telemetry and events are subscribed
+    /// per owned site, so `telemetry_key` and `events_key` are not used.
+    pub sites: Vec<String>,
+    /// Of two instances that may own a site, the higher takes it when it is
+    /// free and keeps it if both claim it (equal: the smaller instance id).
+    pub priority: u32,
+    /// How long a fleet-wide REST query waits for the instances that answer
+    /// it, ms; one that does not answer is named in the response.
+    pub query_timeout_ms: u64,
+    /// A free site is claimed at once by the best-ranked live instance that may
+    /// own it, by the next after this long if it is still free, and so on, s.
+    pub takeover_step_s: f64,
+    /// On start, how long to listen for the fleet's owners and state before
+    /// claiming a site, s.
+    pub discovery_s: f64,
+    /// Throw summaries a switch's replica carries (the latest).
+    pub replica_throws: usize,
+}
+
+impl Default for FleetConfig {
+    fn default() -> Self {
+        Self {
+            instance: None,
+            sites: vec!["*".into()],
+            priority: 0,
+            query_timeout_ms: 2000,
+            takeover_step_s: 2.0,
+            discovery_s: 1.5,
+            replica_throws: 16,
+        }
+    }
 }
 
 /// A string, one of `values`, or null.
@@ -189,6 +234,7 @@ impl Default for ServiceConfig {
             sequencer: Default::default(),
             rerun: Default::default(),
             switches: vec![],
+            fleet: Default::default(),
         }
     }
 }
@@ -315,6 +361,32 @@ impl ServiceConfig {
         if let Err(reason) = self.sequencer.validate() {
             let (field, reason) = reason.split_once(": ").unwrap_or(("sequencer", &reason));
             return bad(field.trim_matches('`'), reason.to_string());
+        }
+        if let Some(id) = &self.fleet.instance {
+            if let Err(e) = repoint_api::InstanceId::new(id) {
+                return bad("fleet.instance", e.to_string());
+            }
+            if self.fleet.sites.is_empty() {
+                return bad("fleet.sites", "name at least one site (`*` for any)".into());
+            }
+        }
+        for (i, p) in self.fleet.sites.iter().enumerate() {
+            match zenoh::key_expr::OwnedKeyExpr::try_from(p.as_str()) {
+                Ok(k) if !k.contains('/') => {}
+                Ok(_) => return bad(&format!("fleet.sites[{i}]"), format!("`{p}` is one site, without `/`")),
+                Err(e) => return bad(&format!("fleet.sites[{i}]"), format!("`{p}` is not a key expression: {e}")),
+            }
+        }
+        if self.fleet.query_timeout_ms == 0 || self.fleet.query_timeout_ms > 60_000 {
+            return bad("fleet.query_timeout_ms", "must be 1 to 60000".into());
+        }
+        for (field, v) in [
+            ("fleet.takeover_step_s", self.fleet.takeover_step_s),
+            ("fleet.discovery_s", self.fleet.discovery_s),
+        ] {
+            if !(0.0..=60.0).contains(&v) {
+                return bad(field, format!("must be 0 to 60, got {v}"));
+            }
         }
         for (i, t) in self.auth_tokens.iter().enumerate() {
             if t.token().len() < 16 {

@@ -16,6 +16,7 @@
 pub mod blocks;
 pub mod config;
 pub mod curves;
+pub mod fleet;
 pub mod metrics;
 pub mod recordings;
 pub mod rest;
@@ -90,42 +91,21 @@ pub async fn serve_with(
     });
     let session = repoint_bus::open(&config.bus).await?;
     service.attach_bus(session.clone()).await?;
-    let sub = repoint_bus::telemetry_subscriber(&session, &config.telemetry_key, config.bus.recovery).await?;
-    let ingest = {
-        let svc = service.clone();
-        tokio::spawn(async move {
-            while let Ok(sample) = sub.recv_async().await {
-                match repoint_bus::decode(&sample).and_then(|b| b.check_received(service::now_ns()).map(|()| b)) {
-                    Ok(batch) => svc.route(batch).await,
-                    Err(e) => {
-                        svc.metrics.rejects.add(e.reason);
-                        tracing::debug!("refused telemetry on {}: {e}", sample.key_expr());
-                    }
-                }
-            }
-        })
-    };
-    let events = session
-        .declare_subscriber(config.events_key.clone())
-        .with(zenoh::handlers::FifoChannel::new(1024))
-        .await
-        .map_err(|e| ServeError::Bus(repoint_bus::BusError::Zenoh(e.to_string())))?;
-    let event_ingest = {
-        let svc = service.clone();
-        tokio::spawn(async move {
-            while let Ok(sample) = events.recv_async().await {
-                let key = sample.key_expr().as_str();
-                match repoint_api::EventMessage::decode(&sample.payload().to_bytes(), Some(key))
-                    .and_then(|e| e.check_received(service::now_ns()).map(|()| e))
-                {
-                    Ok(ev) => svc.route_event(ev).await,
-                    Err(e) => {
-                        svc.metrics.event_rejects.add(e.reason);
-                        tracing::debug!("refused event on {key}: {e}");
-                    }
-                }
-            }
-        })
+    let state = Arc::new(rest::AppState {
+        service: service.clone(),
+        ready: Default::default(),
+        fleet: Default::default(),
+    });
+    // Alone, one subscription for every switch; in a fleet, one per owned site.
+    let (ingest, fleet) = if config.fleet.instance.is_some() {
+        let fleet = fleet::Fleet::join(service.clone(), session.clone(), rest::router(state.clone(), None)).await?;
+        let _ = state.fleet.set(fleet.clone());
+        (None, Some(fleet))
+    } else {
+        (
+            Some(service.ingest(&session, &config.telemetry_key, &config.events_key).await?),
+            None,
+        )
     };
     let alarms = {
         let mut rx = service.alarm_events.subscribe();
@@ -158,14 +138,10 @@ pub async fn serve_with(
         })
     };
     let maintenance = tokio::spawn(service.clone().maintenance());
-    let state = Arc::new(rest::AppState {
-        service: service.clone(),
-        ready: Default::default(),
-    });
     state.ready.store(true, Relaxed);
     on_ready(addr);
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let app = rest::router(state.clone());
+    let app = rest::router(state.clone(), fleet.clone());
     let http = tokio::spawn(async move {
         axum::serve(listener, app)
             .with_graceful_shutdown(async move {
@@ -176,11 +152,17 @@ pub async fn serve_with(
     shutdown.await;
     tracing::info!("shutting down: stopping ingest, checkpointing twins, flushing the store");
     state.ready.store(false, Relaxed);
-    ingest.abort();
-    event_ingest.abort();
+    drop(ingest);
+    if let Some(f) = &fleet {
+        f.stop_ingest().await;
+    }
     maintenance.abort();
-    let _ = session.close().await;
     service.flush().await;
+    // The standbys get every twin's last state before the owner tokens go.
+    if let Some(f) = fleet {
+        f.leave().await;
+    }
+    let _ = session.close().await;
     alarms.abort();
     if let Some(t) = alarm_log {
         t.abort();

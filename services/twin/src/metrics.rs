@@ -29,6 +29,18 @@ pub struct Metrics {
     pub dropped_unknown_bearer: AtomicU64,
     /// Checkpoints that could not be serialised (the previous one is kept).
     pub checkpoint_errors: AtomicU64,
+    /// Fleet: replica updates dropped before publishing (the replicator's
+    /// queue full), published, and received and kept from other instances.
+    pub replicas_dropped: AtomicU64,
+    pub replicas_published: AtomicU64,
+    pub replicas_kept: AtomicU64,
+    /// Fleet: sites claimed and given up by this instance.
+    pub sites_claimed: AtomicU64,
+    pub sites_released: AtomicU64,
+    /// Fleet: REST requests sent to another instance, and those it did not
+    /// answer in time.
+    pub fleet_requests: AtomicU64,
+    pub fleet_unanswered: AtomicU64,
     /// Raw ring rows committed.
     pub rows_written: AtomicU64,
     /// Samples committed in summaries (every sample a twin took), and at full
@@ -278,6 +290,37 @@ impl Metrics {
             "counter",
             one(self.checkpoint_errors.load(Relaxed)),
         );
+        for (name, help, v) in [
+            (
+                "repoint_fleet_replicas_dropped_total",
+                "Replica updates dropped before publishing (the replicator behind); the next carries the state again.",
+                &self.replicas_dropped,
+            ),
+            (
+                "repoint_fleet_replicas_published_total",
+                "Replica updates published for the fleet's standbys.",
+                &self.replicas_published,
+            ),
+            (
+                "repoint_fleet_replicas_kept_total",
+                "Replica updates received from other instances and kept.",
+                &self.replicas_kept,
+            ),
+            ("repoint_fleet_sites_claimed_total", "Sites this instance took ownership of.", &self.sites_claimed),
+            ("repoint_fleet_sites_released_total", "Sites this instance gave up.", &self.sites_released),
+            (
+                "repoint_fleet_requests_total",
+                "REST requests answered by another instance of the fleet.",
+                &self.fleet_requests,
+            ),
+            (
+                "repoint_fleet_unanswered_total",
+                "Instances that did not answer a REST request in time.",
+                &self.fleet_unanswered,
+            ),
+        ] {
+            c(name, help, "counter", one(v.load(Relaxed)));
+        }
         c(
             "repoint_ingest_lag_seconds",
             "Now minus the newest sample's time.",

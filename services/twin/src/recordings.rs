@@ -271,6 +271,29 @@ impl Store {
         Ok(id)
     }
 
+    /// Store those of `throws` (a switch's, from the instance that owned it)
+    /// that are not stored here, matched on start time, without recordings:
+    /// their curves stay with that instance. How many were new.
+    pub async fn adopt_throws(&self, site: &str, switch: &str, throws: &[ThrowRecord]) -> Result<usize, StoreError> {
+        let mut tx = WriteTx::begin(&self.writes).await?;
+        let mut added = 0;
+        for t in throws.iter().filter(|t| t.site == site && t.switch == switch) {
+            let there: Option<i64> =
+                sqlx::query_scalar("SELECT id FROM throws WHERE site = ? AND switch = ? AND started_ns = ?")
+                    .bind(site)
+                    .bind(switch)
+                    .bind(t.started_ns)
+                    .fetch_optional(&mut *tx)
+                    .await?;
+            if there.is_none() {
+                insert_throw_row(&mut tx, t, None, false).await?;
+                added += 1;
+            }
+        }
+        tx.commit().await?;
+        Ok(added)
+    }
+
     /// Store summaries in one transaction (merged into any of the same interval).
     pub async fn insert_summaries(&self, s: &[Summary]) -> Result<(), StoreError> {
         if s.is_empty() {

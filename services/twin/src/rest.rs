@@ -25,6 +25,8 @@ use repoint_twin_core::TwinStatus;
 pub struct AppState {
     pub service: Arc<Service>,
     pub ready: AtomicBool,
+    /// The fleet this instance is one of, once joined.
+    pub fleet: std::sync::OnceLock<Arc<crate::fleet::Fleet>>,
 }
 
 type St = State<Arc<AppState>>;
@@ -39,7 +41,7 @@ pub struct Problem {
     pub detail: String,
 }
 
-fn problem(status: StatusCode, title: &str, detail: impl Into<String>) -> Response {
+pub(crate) fn problem(status: StatusCode, title: &str, detail: impl Into<String>) -> Response {
     let body = Problem {
         kind: "about:blank".into(),
         title: title.into(),
@@ -56,7 +58,7 @@ fn problem(status: StatusCode, title: &str, detail: impl Into<String>) -> Respon
 
 /// An internal failure: logged here, once; the client is told only that it
 /// happened (internals, SQL among them, are never sent).
-fn internal(title: &str, e: &impl std::fmt::Display) -> Response {
+pub(crate) fn internal(title: &str, e: &impl std::fmt::Display) -> Response {
     tracing::error!("{title}: {e}");
     problem(
         StatusCode::INTERNAL_SERVER_ERROR,
@@ -385,17 +387,40 @@ async fn list_switches(State(st): St) -> Json<Vec<SwitchSummary>> {
 }
 
 #[utoipa::path(post, path = "/api/v1/switches", request_body = SwitchRegistration,
-    responses((status = 201, description = "hosted"), (status = 401, body = Problem, content_type = "application/problem+json"),
+    responses((status = 201, description = "hosted"), (status = 202, description = "in a fleet: stored and announced, hosted by the instance that claims its site"), (status = 401, body = Problem, content_type = "application/problem+json"),
         (status = 409, body = Problem, content_type = "application/problem+json", description = "hosted already; `replace: true` replaces it"), (status = 422, body = Problem, content_type = "application/problem+json")),
     security(("bearer" = [])))]
 async fn register(
     State(st): St,
+    headers: axum::http::HeaderMap,
     body: Result<Json<SwitchRegistration>, axum::extract::rejection::JsonRejection>,
 ) -> Response {
     let Json(reg) = match body {
         Ok(b) => b,
         Err(e) => return problem(e.status(), "invalid registration", e.body_text()),
     };
+    // In a fleet, a site owned elsewhere registers there.
+    if let Some(fleet) = st.fleet.get()
+        && let crate::fleet::Owner::There(owner) = fleet.owner_of(&reg.site)
+    {
+        let body = match serde_json::to_vec(&reg) {
+            Ok(b) => b,
+            Err(e) => return internal("registration not encoded", &e),
+        };
+        let auth = headers
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .map(String::from);
+        return crate::fleet::forward::forward_json(
+            fleet,
+            &owner,
+            axum::http::Method::POST,
+            "/api/v1/switches",
+            auth,
+            body,
+        )
+        .await;
+    }
     let exists = st
         .service
         .registry
@@ -412,8 +437,11 @@ async fn register(
             ),
         );
     }
+    let here = st.service.serves(&reg.site);
     match st.service.register(reg).await {
-        Ok(()) => StatusCode::CREATED.into_response(),
+        Ok(()) if here => StatusCode::CREATED.into_response(),
+        // Stored and announced; hosted by the instance that claims the site.
+        Ok(()) => StatusCode::ACCEPTED.into_response(),
         Err(crate::ServeError::Registration(e)) => {
             problem(StatusCode::UNPROCESSABLE_ENTITY, "invalid registration", e.to_string())
         }
@@ -697,7 +725,9 @@ async fn alarms_of(st: &AppState, switch: Option<(&str, &str)>, q: &AlarmsQuery)
         Ok(l) => l,
         Err(e) => return out_of_range(e.field, e.reason),
     };
-    match st.service.store.alarms(switch, q.open.unwrap_or(false), limit).await {
+    // In a fleet, only the owned sites' alarms are this instance's to tell.
+    let sites = st.service.served_sites();
+    match st.service.store.alarms(switch, sites.as_deref(), q.open.unwrap_or(false), limit).await {
         Ok(rows) => Json(
             rows.into_iter()
                 .map(|(site, switch, alarm)| AlarmView { site, switch, alarm })
@@ -778,6 +808,19 @@ async fn maintenance(
     }
 }
 
+/// The fleet as this instance sees it: instances, their liveliness, the sites each owns.
+#[utoipa::path(get, path = "/api/v1/fleet", responses((status = 200, body = crate::fleet::FleetView), (status = 404, body = Problem, content_type = "application/problem+json", description = "not in a fleet")))]
+async fn fleet_view(State(st): St) -> Response {
+    match st.fleet.get() {
+        Some(f) => Json(f.view()).into_response(),
+        None => problem(
+            StatusCode::NOT_FOUND,
+            "not in a fleet",
+            "this instance runs alone (fleet.instance is not set)",
+        ),
+    }
+}
+
 async fn livez() -> &'static str {
     "ok"
 }
@@ -837,9 +880,10 @@ impl utoipa::Modify for BearerAuth {
 #[openapi(
     info(title = "repoint-twin", description = "Digital twins of Repoint track switches: status, health, torque margins, throws, history."),
     paths(list_switches, register, get_switch, decommission, health, calibration, margins, throws, throw_curves, history, alarms, switch_alarms,
-        acknowledge, maintenance),
+        acknowledge, maintenance, fleet_view),
     components(schemas(Problem, SwitchSummary, SwitchDetail, Health, CalibrationResponse, Margins, Provenance, HistoryPoint, SwitchRegistration,
-        ThrowRecord, crate::curves::ThrowCurves, TwinStatus, AlarmView, MaintenanceRecord)),
+        ThrowRecord, crate::curves::ThrowCurves, TwinStatus, AlarmView, MaintenanceRecord,
+        crate::fleet::FleetView, crate::fleet::InstanceView, crate::fleet::SiteView)),
     modifiers(&BearerAuth)
 )]
 pub struct ApiDoc;
@@ -992,7 +1036,9 @@ async fn timing(State(st): St, req: Request, next: Next) -> Response {
     r
 }
 
-pub fn router(state: Arc<AppState>) -> Router {
+/// The REST router; with `fleet`, requests about switches of sites owned
+/// elsewhere are answered there (`crate::fleet::forward`).
+pub fn router(state: Arc<AppState>, fleet: Option<Arc<crate::fleet::Fleet>>) -> Router {
     let needs = |role: Role| middleware::from_fn_with_state((state.clone(), role), authorise);
     let admin = Router::new()
         .route("/api/v1/switches", axum::routing::post(register))
@@ -1018,12 +1064,13 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/api/v1/switches/{site}/{switch}/throws/{id}/curves", get(throw_curves))
         .route("/api/v1/switches/{site}/{switch}/history", get(history))
         .route("/api/v1/alarms", get(alarms))
+        .route("/api/v1/fleet", get(fleet_view))
         .route("/api/v1/switches/{site}/{switch}/alarms", get(switch_alarms))
         .route("/metrics", get(metrics));
     if state.service.config.read_needs_token {
         reads = reads.route_layer(needs(Role::Read));
     }
-    Router::new()
+    let mut app = Router::new()
         .route("/api/v1/openapi.json", get(openapi))
         .route("/livez", get(livez))
         .route("/readyz", get(readyz))
@@ -1036,7 +1083,11 @@ pub fn router(state: Arc<AppState>) -> Router {
                 "not found",
                 "no such endpoint; see /api/v1/openapi.json",
             )
-        })
+        });
+    if let Some(f) = fleet {
+        app = app.layer(middleware::from_fn_with_state(f, crate::fleet::forward::route));
+    }
+    app
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY_BYTES))
         .layer(tower_http::limit::RequestBodyLimitLayer::new(MAX_BODY_BYTES))
         .layer(middleware::from_fn(uri_limit))

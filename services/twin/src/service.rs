@@ -90,6 +90,38 @@ pub struct Service {
     store_tx: mpsc::Sender<StoreMsg>,
     /// The Zenoh session telemetry arrives on, once open.
     bus: std::sync::OnceLock<zenoh::Session>,
+    /// The sites whose switches are hosted here: every site for a lone
+    /// instance, the owned ones in a fleet (`crate::fleet`).
+    sites: std::sync::RwLock<Hosting>,
+    /// Where each hosted twin's state goes for the fleet's standbys, if in one.
+    replicas: std::sync::OnceLock<mpsc::Sender<crate::fleet::ReplicaEvent>>,
+}
+
+/// Which sites an instance hosts.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Hosting {
+    Every,
+    Only(std::collections::BTreeSet<String>),
+}
+
+/// An ingest subscription: telemetry and events, each decoded, validated and
+/// routed on a task of its own; stopped when dropped.
+pub struct Ingest {
+    tasks: [JoinHandle<()>; 2],
+}
+
+impl Ingest {
+    pub fn stop(&self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+    }
+}
+
+impl Drop for Ingest {
+    fn drop(&mut self) {
+        self.stop();
+    }
 }
 
 impl Service {
@@ -122,13 +154,31 @@ impl Service {
             store_tx,
             config: config.clone(),
             bus: std::sync::OnceLock::new(),
+            sites: std::sync::RwLock::new(if config.fleet.instance.is_some() {
+                Hosting::Only(Default::default())
+            } else {
+                Hosting::Every
+            }),
+            replicas: std::sync::OnceLock::new(),
         });
         for reg in &config.switches {
             let (sw, preset) = switch_of(reg)
                 .map_err(|e| crate::ServeError::Config(format!("switches: {}/{}: {e}", reg.site, reg.switch)))?;
             svc.store.upsert_switch(&stored(reg, &sw, preset)?, now_ns()).await?;
         }
-        for s in svc.store.active_switches().await? {
+        // In a fleet, a site's switches are hosted once it is owned.
+        if svc.config.fleet.instance.is_none() {
+            svc.host_stored(|_| true).await?;
+        }
+        Ok((svc, writer))
+    }
+
+    /// Host every stored active switch `which` picks that is not hosted yet.
+    async fn host_stored(&self, which: impl Fn(&StoredSwitch) -> bool) -> Result<(), crate::ServeError> {
+        for s in self.store.active_switches().await? {
+            if !which(&s) || self.is_hosted(&s.site, &s.switch).await {
+                continue;
+            }
             let reg = SwitchRegistration {
                 site: s.site.clone(),
                 switch: s.switch.clone(),
@@ -138,11 +188,120 @@ impl Service {
                 replace: false,
             };
             match switch_of(&reg) {
-                Ok((sw, _)) => svc.host(reg, sw).await?,
+                Ok((sw, _)) => self.host(reg, sw).await?,
                 Err(e) => tracing::warn!("stored switch {}/{} not hosted: {e}", s.site, s.switch),
             }
         }
-        Ok((svc, writer))
+        Ok(())
+    }
+
+    pub async fn is_hosted(&self, site: &str, switch: &str) -> bool {
+        self.registry
+            .read()
+            .await
+            .contains_key(&(site.to_string(), switch.to_string()))
+    }
+
+    /// Whether `site`'s switches are hosted here.
+    pub fn serves(&self, site: &str) -> bool {
+        match &*self.sites.read().unwrap_or_else(|p| p.into_inner()) {
+            Hosting::Every => true,
+            Hosting::Only(s) => s.contains(site),
+        }
+    }
+
+    /// The sites hosted here; `None`: every site (a lone instance).
+    pub fn served_sites(&self) -> Option<Vec<String>> {
+        match &*self.sites.read().unwrap_or_else(|p| p.into_inner()) {
+            Hosting::Every => None,
+            Hosting::Only(s) => Some(s.iter().cloned().collect()),
+        }
+    }
+
+    /// Host `site` from now on: every stored switch of it.
+    pub async fn host_site(&self, site: &str) -> Result<(), crate::ServeError> {
+        if let Hosting::Only(s) = &mut *self.sites.write().unwrap_or_else(|p| p.into_inner()) {
+            s.insert(site.to_string());
+        }
+        self.host_stored(|s| s.site == site).await
+    }
+
+    /// Stop hosting `site`: each of its twins checkpoints (its replica goes out
+    /// with it) and stops; their history stays.
+    pub async fn retire_site(&self, site: &str) {
+        if let Hosting::Only(s) = &mut *self.sites.write().unwrap_or_else(|p| p.into_inner()) {
+            s.remove(site);
+        }
+        let switches: Vec<String> = self
+            .registry
+            .read()
+            .await
+            .keys()
+            .filter(|(s, _)| s == site)
+            .map(|(_, w)| w.clone())
+            .collect();
+        // One at a time: each waits at most for its own store flush.
+        for w in &switches {
+            self.retire(site, w, false).await;
+        }
+    }
+
+    /// Twins send their state to `tx` from now on (a fleet's replicator).
+    pub fn replicate_to(&self, tx: mpsc::Sender<crate::fleet::ReplicaEvent>) {
+        let _ = self.replicas.set(tx);
+    }
+
+    fn replicate(&self, ev: crate::fleet::ReplicaEvent) {
+        if let Some(tx) = self.replicas.get()
+            && tx.try_send(ev).is_err()
+        {
+            self.metrics.replicas_dropped.fetch_add(1, Relaxed);
+        }
+    }
+
+    /// Subscribe to `telemetry_key` and `events_key` and route what arrives.
+    pub async fn ingest(
+        self: &Arc<Self>,
+        session: &zenoh::Session,
+        telemetry_key: &str,
+        events_key: &str,
+    ) -> Result<Ingest, repoint_bus::BusError> {
+        let sub = repoint_bus::telemetry_subscriber(session, telemetry_key, self.config.bus.recovery).await?;
+        let svc = self.clone();
+        let telemetry = tokio::spawn(async move {
+            while let Ok(sample) = sub.recv_async().await {
+                match repoint_bus::decode(&sample).and_then(|b| b.check_received(now_ns()).map(|()| b)) {
+                    Ok(batch) => svc.route(batch).await,
+                    Err(e) => {
+                        svc.metrics.rejects.add(e.reason);
+                        tracing::debug!("refused telemetry on {}: {e}", sample.key_expr());
+                    }
+                }
+            }
+        });
+        let events = session
+            .declare_subscriber(events_key.to_string())
+            .with(zenoh::handlers::FifoChannel::new(1024))
+            .await
+            .map_err(|e| repoint_bus::BusError::Zenoh(e.to_string()))?;
+        let svc = self.clone();
+        let events = tokio::spawn(async move {
+            while let Ok(sample) = events.recv_async().await {
+                let key = sample.key_expr().as_str();
+                match EventMessage::decode(&sample.payload().to_bytes(), Some(key))
+                    .and_then(|e| e.check_received(now_ns()).map(|()| e))
+                {
+                    Ok(ev) => svc.route_event(ev).await,
+                    Err(e) => {
+                        svc.metrics.event_rejects.add(e.reason);
+                        tracing::debug!("refused event on {key}: {e}");
+                    }
+                }
+            }
+        });
+        Ok(Ingest {
+            tasks: [telemetry, events],
+        })
     }
 
     /// Telemetry arrives on `session` from now on: declare every hosted
@@ -179,27 +338,42 @@ impl Service {
         })
     }
 
-    /// Register (or re-register) a switch and start its twin.
+    /// Register (or re-register) a switch and start its twin. In a fleet, a
+    /// switch of a site not owned here is stored and announced, and hosted by
+    /// whichever instance claims the site.
     pub async fn register(&self, reg: SwitchRegistration) -> Result<(), crate::ServeError> {
         let (sw, preset) = switch_of(&reg).map_err(crate::ServeError::Registration)?;
         self.store.upsert_switch(&stored(&reg, &sw, preset)?, now_ns()).await?;
-        self.retire(&reg.site, &reg.switch).await;
         let params = serde_json::to_value(&sw.params).map_err(|e| StoreError::Encode(format!("switch params: {e}")))?;
         let reg = SwitchRegistration {
             params: Some(params),
             ..reg
         };
+        if !self.serves(&reg.site) {
+            self.replicate(crate::fleet::ReplicaEvent::Registered(Box::new(reg)));
+            return Ok(());
+        }
+        self.retire(&reg.site, &reg.switch, false).await;
         self.host(reg, sw).await
+    }
+
+    /// Store a registration (a replica's) without hosting it.
+    pub async fn store_registration(&self, reg: &SwitchRegistration) -> Result<(), crate::ServeError> {
+        let (sw, preset) = switch_of(reg).map_err(crate::ServeError::Registration)?;
+        self.store.upsert_switch(&stored(reg, &sw, preset)?, now_ns()).await?;
+        Ok(())
     }
 
     /// Decommission: the twin stops (after a last checkpoint); its history stays.
     pub async fn decommission(&self, site: &str, switch: &str) -> Result<bool, StoreError> {
         let found = self.store.decommission(site, switch, now_ns()).await?;
-        self.retire(site, switch).await;
+        self.retire(site, switch, true).await;
         Ok(found)
     }
 
-    async fn retire(&self, site: &str, switch: &str) {
+    /// Stop a twin after a last checkpoint; `decommissioned`: for good, which
+    /// its replica says, so no standby hosts it again.
+    async fn retire(&self, site: &str, switch: &str, decommissioned: bool) {
         let handle = self
             .registry
             .write()
@@ -213,17 +387,33 @@ impl Service {
             h.task.abort();
             self.metrics.twins.fetch_sub(1, Relaxed);
         }
+        self.replicate(crate::fleet::ReplicaEvent::Retired {
+            site: site.into(),
+            switch: switch.into(),
+            decommissioned,
+        });
     }
 
     async fn host(&self, reg: SwitchRegistration, sw: Switch) -> Result<(), crate::ServeError> {
         let key = self.store.switch_key(&reg.site, &reg.switch).await?;
         let mut twin = Twin::new(&reg.site, &reg.switch, key, sw.clone(), &self.config.twin())
             .map_err(|e| crate::ServeError::Config(e.to_string()))?;
-        if let Some(json) = self.store.load_checkpoint(&reg.site, &reg.switch).await? {
-            match twin.restore_json(&json) {
+        let checkpoint = self.store.load_checkpoint(&reg.site, &reg.switch).await?;
+        if let Some(json) = &checkpoint {
+            match twin.restore_json(json) {
                 Ok(()) => tracing::info!("{}/{}: resumed from checkpoint", reg.site, reg.switch),
                 Err(e) => tracing::warn!("{}/{}: {e}; starting fresh", reg.site, reg.switch),
             }
+        }
+        if self.replicas.get().is_some() {
+            let alarms = self.store.alarms(Some((&reg.site, &reg.switch)), None, true, 1000).await?;
+            let throws = self.store.throws(&reg.site, &reg.switch, self.config.fleet.replica_throws as i64).await?;
+            self.replicate(crate::fleet::ReplicaEvent::Hosted {
+                registration: Box::new(reg.clone()),
+                checkpoint: checkpoint.map(|json| (twin.last_t_ns().unwrap_or(0), json)),
+                alarms: alarms.into_iter().map(|(_, _, a)| a).collect(),
+                throws,
+            });
         }
         if let Some(v) = &self.view {
             twin.set_view(v.clone(), &self.config.rerun);
@@ -234,8 +424,11 @@ impl Service {
             twin,
             rx,
             status_tx,
-            self.store_tx.clone(),
-            self.metrics.clone(),
+            Outlets {
+                store: self.store_tx.clone(),
+                replicas: self.replicas.get().cloned(),
+                metrics: self.metrics.clone(),
+            },
             self.config.checkpoint_interval_s,
         ));
         let mut registry = self.registry.write().await;
@@ -390,30 +583,69 @@ fn stored(reg: &SwitchRegistration, sw: &Switch, preset: Option<String>) -> Resu
     })
 }
 
+/// Where a twin's output goes: the store writer, and the fleet's replicator.
+struct Outlets {
+    store: mpsc::Sender<StoreMsg>,
+    replicas: Option<mpsc::Sender<crate::fleet::ReplicaEvent>>,
+    metrics: Arc<Metrics>,
+}
+
+impl Outlets {
+    /// The replicator never holds a twin up: a full queue drops (and counts)
+    /// this copy; the next checkpoint carries the state again.
+    fn replicate(&self, ev: crate::fleet::ReplicaEvent) {
+        if let Some(tx) = &self.replicas
+            && tx.try_send(ev).is_err()
+        {
+            self.metrics.replicas_dropped.fetch_add(1, Relaxed);
+        }
+    }
+}
+
 async fn twin_actor(
     mut twin: Twin,
     mut rx: mpsc::Receiver<TwinMsg>,
     status: watch::Sender<TwinStatus>,
-    store: mpsc::Sender<StoreMsg>,
-    metrics: Arc<Metrics>,
+    outlets: Outlets,
     checkpoint_s: f64,
 ) {
+    let Outlets { store, metrics, .. } = &outlets;
     let mut out = TwinOutput::default();
     let mut last_status = Instant::now();
     let mut checkpoints = tokio::time::interval(Duration::from_secs_f64(checkpoint_s));
     checkpoints.tick().await;
     // A checkpoint that does not serialise is never stored: the last good one stands.
-    let save = |twin: &Twin| match twin.checkpoint_json() {
-        Ok(json) => Some(StoreMsg::Checkpoint {
-            site: twin.site.to_string(),
-            switch: twin.switch.to_string(),
-            t_ns: twin.last_t_ns().unwrap_or(0),
-            json,
-        }),
+    let checkpoint = |twin: &Twin| match twin.checkpoint_json() {
+        Ok(json) => Some((twin.last_t_ns().unwrap_or(0), json)),
         Err(e) => {
             metrics.checkpoint_errors.fetch_add(1, Relaxed);
             tracing::error!("{}/{}: {e}; the previous checkpoint stands", twin.site, twin.switch);
             None
+        }
+    };
+    // To the replicator (if any), and to the store if `stored`.
+    let save = async |twin: &Twin, stored: bool| {
+        if !stored && outlets.replicas.is_none() {
+            return;
+        }
+        let Some((t_ns, json)) = checkpoint(twin) else { return };
+        if outlets.replicas.is_some() {
+            outlets.replicate(crate::fleet::ReplicaEvent::Checkpoint {
+                site: twin.site.to_string(),
+                switch: twin.switch.to_string(),
+                t_ns,
+                json: json.clone(),
+            });
+        }
+        if stored {
+            let _ = store
+                .send(StoreMsg::Checkpoint {
+                    site: twin.site.to_string(),
+                    switch: twin.switch.to_string(),
+                    t_ns,
+                    json,
+                })
+                .await;
         }
     };
     let send_out = async |out: &mut TwinOutput| -> bool {
@@ -431,6 +663,9 @@ async fn twin_actor(
         // Throws are stored with their recordings, once the margin after each is over.
         out.throws.clear();
         for t in out.recordings.drain(..) {
+            if outlets.replicas.is_some() {
+                outlets.replicate(crate::fleet::ReplicaEvent::Throw(Box::new(t.record.clone())));
+            }
             if store.send(StoreMsg::Throw(Box::new(t))).await.is_err() {
                 return false;
             }
@@ -448,6 +683,8 @@ async fn twin_actor(
                 })
                 .await;
             status.send_replace(twin.status());
+            // A standby's copy follows each judgement (a throw's end), not just the clock.
+            save(&twin, false).await;
         }
         tokio::select! {
             msg = rx.recv() => match msg {
@@ -471,9 +708,7 @@ async fn twin_actor(
                     twin.flush(&mut out);
                     send_out(&mut out).await;
                     status.send_replace(twin.status());
-                    if let Some(m) = save(&twin) {
-                        let _ = store.send(m).await;
-                    }
+                    save(&twin, true).await;
                     let (tx, rx) = oneshot::channel();
                     let _ = store.send(StoreMsg::Flush(tx)).await;
                     // A failing store keeps it; shutdown and retirement do not wait forever.
@@ -484,9 +719,7 @@ async fn twin_actor(
             },
             _ = checkpoints.tick() => {
                 status.send_replace(twin.status());
-                if let Some(m) = save(&twin) {
-                    let _ = store.send(m).await;
-                }
+                save(&twin, true).await;
             }
         }
     }

@@ -376,6 +376,77 @@ impl Store {
         Ok(row.map(|r| r.get(0)))
     }
 
+    /// When a switch's checkpoint was taken (its twin's last sample), if it has one.
+    pub async fn checkpoint_t_ns(&self, site: &str, switch: &str) -> Result<Option<i64>, StoreError> {
+        let row = sqlx::query("SELECT t_ns FROM checkpoints WHERE site = ? AND switch = ?")
+            .bind(site)
+            .bind(switch)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(|r| r.get(0)))
+    }
+
+    /// Take over a switch's open alarms from the instance that owned it, in one
+    /// transaction. An alarm is the same one if its cause, bearer and raised
+    /// time are: kept (its acknowledgement carried over); any other open here is
+    /// cleared at `now_ns` (it was, there); each of `open` missing here is
+    /// inserted as it was. Nothing is announced: the owner announced each change.
+    pub async fn adopt_alarms(&self, site: &str, switch: &str, open: &[Alarm], now_ns: i64) -> Result<(), StoreError> {
+        let mut tx = WriteTx::begin(&self.writes).await?;
+        let here: Vec<Alarm> = sqlx::query(&format!(
+            "{ALARM_COLUMNS} WHERE site = ? AND switch = ? AND cleared_ns IS NULL"
+        ))
+        .bind(site)
+        .bind(switch)
+        .fetch_all(&mut *tx)
+        .await?
+        .iter()
+        .map(alarm_of)
+        .collect();
+        let same = |a: &Alarm, b: &Alarm| a.cause == b.cause && a.bearer == b.bearer && a.raised_ns == b.raised_ns;
+        for a in &here {
+            match open.iter().find(|b| same(a, b)) {
+                Some(b) => {
+                    sqlx::query(
+                        "UPDATE alarms SET severity = ?, message = ?, acknowledged_ns = COALESCE(acknowledged_ns, ?) \
+                         WHERE id = ?",
+                    )
+                    .bind(&b.severity)
+                    .bind(&b.message)
+                    .bind(b.acknowledged_ns)
+                    .bind(a.id)
+                    .execute(&mut *tx)
+                    .await?;
+                }
+                None => {
+                    sqlx::query("UPDATE alarms SET cleared_ns = ? WHERE id = ?")
+                        .bind(now_ns)
+                        .bind(a.id)
+                        .execute(&mut *tx)
+                        .await?;
+                }
+            }
+        }
+        for b in open.iter().filter(|b| b.cleared_ns.is_none() && !here.iter().any(|a| same(a, b))) {
+            sqlx::query(
+                "INSERT INTO alarms (site, switch, bearer, severity, cause, raised_ns, acknowledged_ns, message) \
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(site)
+            .bind(switch)
+            .bind(b.bearer.map(i64::from))
+            .bind(&b.severity)
+            .bind(&b.cause)
+            .bind(b.raised_ns)
+            .bind(b.acknowledged_ns)
+            .bind(&b.message)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
     /// Bring the open alarms of a switch in line with its causes now: raise new
     /// ones, update changed severities, clear those gone. Returns the changes.
     /// With it, in the same transaction, the health snapshot `health_json`.
@@ -507,22 +578,30 @@ impl Store {
         }))
     }
 
-    /// Alarms, newest first: of one switch or all, open only or all.
+    /// Alarms, newest first: of one switch or all (of `sites` only, if given),
+    /// open only or all.
     pub async fn alarms(
         &self,
         switch: Option<(&str, &str)>,
+        sites: Option<&[String]>,
         open_only: bool,
         limit: i64,
     ) -> Result<Vec<(String, String, Alarm)>, StoreError> {
         let sql = format!(
             "{ALARM_COLUMNS} WHERE (?1 IS NULL OR (site = ?1 AND switch = ?2)) AND (?3 = 0 OR cleared_ns IS NULL) \
+             AND (?5 IS NULL OR site IN (SELECT value FROM json_each(?5))) \
              ORDER BY raised_ns DESC, id DESC LIMIT ?4"
         );
+        let sites = sites
+            .map(serde_json::to_string)
+            .transpose()
+            .map_err(|e| StoreError::Encode(format!("sites: {e}")))?;
         let rows = sqlx::query(&sql)
             .bind(switch.map(|s| s.0))
             .bind(switch.map(|s| s.1))
             .bind(open_only)
             .bind(limit)
+            .bind(sites)
             .fetch_all(&self.pool)
             .await?;
         Ok(rows

@@ -1,0 +1,220 @@
+//! The fleet protocol: instances of the twin service that share one railway
+//! over Zenoh. Each site is owned by one instance at a time; the others that may
+//! host it keep its latest state, ready to take over.
+//!
+//! ```text
+//! repoint-fleet/alive/{instance}/{priority}   liveliness token: the instance is up
+//! repoint-fleet/owner/{site}/{priority}/{instance}
+//!                                             liveliness token: it owns the site
+//! repoint-fleet/info/{instance}               queryable: InstanceInfo (JSON)
+//! repoint-fleet/state/{site}/{switch}         put + queryable: a switch's replica
+//! repoint-fleet/rest/{instance}               queryable: a REST request answered there
+//! ```
+//!
+//! A prefix of its own, so no site id (`fleet` included) can collide with the
+//! `repoint/{site}/...` keys of the telemetry contract.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ApiError, Reason};
+
+pub const PREFIX: &str = "repoint-fleet";
+
+/// An instance of the twin service, named in its configuration: the same
+/// characters as a site id (`keys::validate_id`).
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct InstanceId(String);
+
+impl InstanceId {
+    pub fn new(id: &str) -> Result<Self, ApiError> {
+        crate::keys::validate_id("instance", id)?;
+        Ok(Self(id.to_string()))
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl TryFrom<String> for InstanceId {
+    type Error = ApiError;
+    fn try_from(s: String) -> Result<Self, ApiError> {
+        Self::new(&s)
+    }
+}
+
+impl From<InstanceId> for String {
+    fn from(i: InstanceId) -> String {
+        i.0
+    }
+}
+
+impl std::fmt::Display for InstanceId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Which of two claimants of a site keeps it: the higher priority, then the
+/// smaller id. A total order, so every instance reaches the same verdict.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Rank {
+    pub priority: u32,
+    pub instance: InstanceId,
+}
+
+impl Ord for Rank {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        // Better first: higher priority, then the smaller id.
+        other
+            .priority
+            .cmp(&self.priority)
+            .then_with(|| self.instance.cmp(&other.instance))
+    }
+}
+
+impl PartialOrd for Rank {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+/// What an instance says of itself (`repoint-fleet/info/{instance}`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InstanceInfo {
+    pub instance: InstanceId,
+    pub priority: u32,
+    /// Key expressions of the sites it may host, e.g. `north-*`.
+    pub sites: Vec<String>,
+    /// Its REST address, as configured.
+    pub http: String,
+    pub version: String,
+}
+
+pub fn alive(instance: &InstanceId, priority: u32) -> String {
+    format!("{PREFIX}/alive/{instance}/{priority}")
+}
+
+pub const ALL_ALIVE: &str = "repoint-fleet/alive/*/*";
+
+pub fn owner(site: &str, rank: &Rank) -> String {
+    format!("{PREFIX}/owner/{site}/{}/{}", rank.priority, rank.instance)
+}
+
+pub const ALL_OWNERS: &str = "repoint-fleet/owner/*/*/*";
+
+pub fn info(instance: &InstanceId) -> String {
+    format!("{PREFIX}/info/{instance}")
+}
+
+pub fn state(site: &str, switch: &str) -> String {
+    format!("{PREFIX}/state/{site}/{switch}")
+}
+
+pub const ALL_STATE: &str = "repoint-fleet/state/*/*";
+
+pub fn rest(instance: &InstanceId) -> String {
+    format!("{PREFIX}/rest/{instance}")
+}
+
+pub const ALL_REST: &str = "repoint-fleet/rest/*";
+
+/// A token or reply key, parsed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum FleetKey {
+    Alive { instance: InstanceId, priority: u32 },
+    Owner { site: String, rank: Rank },
+    State { site: String, switch: String },
+    Rest { instance: InstanceId },
+    Info { instance: InstanceId },
+}
+
+impl FleetKey {
+    pub fn parse(key: &str) -> Result<Self, ApiError> {
+        let bad = |detail: &str| ApiError::new(Reason::MalformedKey, "key", format!("`{key}`: {detail}"));
+        let parts: Vec<&str> = key.split('/').collect();
+        if parts.first() != Some(&PREFIX) {
+            return Err(bad("must start with `repoint-fleet/`"));
+        }
+        let priority = |p: &str| p.parse::<u32>().map_err(|_| bad("priority is not a number"));
+        match parts[1..] {
+            ["alive", i, p] => Ok(Self::Alive {
+                instance: InstanceId::new(i)?,
+                priority: priority(p)?,
+            }),
+            ["owner", site, p, i] => {
+                crate::keys::validate_id("key.site", site)?;
+                Ok(Self::Owner {
+                    site: site.into(),
+                    rank: Rank {
+                        priority: priority(p)?,
+                        instance: InstanceId::new(i)?,
+                    },
+                })
+            }
+            ["state", site, switch] => {
+                crate::keys::validate_id("key.site", site)?;
+                crate::keys::validate_id("key.switch", switch)?;
+                Ok(Self::State {
+                    site: site.into(),
+                    switch: switch.into(),
+                })
+            }
+            ["rest", i] => Ok(Self::Rest {
+                instance: InstanceId::new(i)?,
+            }),
+            ["info", i] => Ok(Self::Info {
+                instance: InstanceId::new(i)?,
+            }),
+            _ => Err(bad("not a fleet key")),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rank(p: u32, i: &str) -> Rank {
+        Rank {
+            priority: p,
+            instance: InstanceId::new(i).expect("valid"),
+        }
+    }
+
+    #[test]
+    fn rank_prefers_priority_then_the_smaller_id() {
+        let mut v = [rank(1, "a"), rank(5, "z"), rank(5, "b"), rank(3, "c")];
+        v.sort();
+        let order: Vec<_> = v.iter().map(|r| r.instance.as_str()).collect();
+        assert_eq!(order, ["b", "z", "c", "a"]);
+    }
+
+    #[test]
+    fn keys_round_trip_and_bad_ones_are_named() {
+        let r = rank(7, "north-1");
+        assert_eq!(
+            FleetKey::parse(&owner("site-2", &r)).expect("valid"),
+            FleetKey::Owner {
+                site: "site-2".into(),
+                rank: r.clone()
+            }
+        );
+        assert_eq!(
+            FleetKey::parse(&alive(&r.instance, 7)).expect("valid"),
+            FleetKey::Alive {
+                instance: r.instance.clone(),
+                priority: 7
+            }
+        );
+        let e = FleetKey::parse("repoint-fleet/owner/site-2/x/north-1").expect_err("refused");
+        assert!(e.to_string().contains("priority"), "{e}");
+        let e = FleetKey::parse("repoint-fleet/alive/North/1").expect_err("refused");
+        assert!(e.to_string().contains("instance"), "{e}");
+        assert!(InstanceId::new("").is_err());
+        let j: Result<InstanceId, _> = serde_json::from_str("\"a/b\"");
+        assert!(j.is_err());
+    }
+}
