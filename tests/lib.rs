@@ -326,7 +326,8 @@ pub async fn zenoh_router(port: u16) -> zenoh::Session {
         ("scouting/multicast/enabled", "false".into()),
         ("listen/endpoints", format!("[\"tcp/127.0.0.1:{port}\"]")),
     ] {
-        c.insert_json5(k, &v).unwrap_or_else(|e| panic!("router config {k}: {e}"));
+        c.insert_json5(k, &v)
+            .unwrap_or_else(|e| panic!("router config {k}: {e}"));
     }
     zenoh::open(c).await.expect("router opens")
 }
@@ -404,7 +405,60 @@ pub async fn fleet_switches(addr: &str) -> (Vec<String>, Option<String>) {
         .as_array()
         .into_iter()
         .flatten()
-        .map(|s| format!("{}/{}", s["site"].as_str().unwrap_or(""), s["switch"].as_str().unwrap_or("")))
+        .map(|s| {
+            format!(
+                "{}/{}",
+                s["site"].as_str().unwrap_or(""),
+                s["switch"].as_str().unwrap_or("")
+            )
+        })
         .collect();
     (names, unanswered)
+}
+
+/// A TCP proxy on a loopback port to `upstream`, to cut a link and heal it:
+/// a network partition, as a node on the far side of it sees one.
+pub struct Proxy {
+    pub port: u16,
+    upstream: u16,
+    task: Option<tokio::task::JoinHandle<()>>,
+}
+
+impl Proxy {
+    pub async fn start(upstream: u16) -> Self {
+        let mut p = Self {
+            port: free_port(),
+            upstream,
+            task: None,
+        };
+        p.heal().await;
+        p
+    }
+
+    /// Accept links again.
+    pub async fn heal(&mut self) {
+        let listener = tokio::net::TcpListener::bind(("127.0.0.1", self.port))
+            .await
+            .expect("proxy port free again");
+        let up = self.upstream;
+        self.task = Some(tokio::spawn(async move {
+            // Dropped with the task: every link through the proxy closes.
+            let mut links = tokio::task::JoinSet::new();
+            while let Ok((mut a, _)) = listener.accept().await {
+                links.spawn(async move {
+                    if let Ok(mut b) = tokio::net::TcpStream::connect(("127.0.0.1", up)).await {
+                        let _ = tokio::io::copy_bidirectional(&mut a, &mut b).await;
+                    }
+                });
+            }
+        }));
+    }
+
+    /// Close every link through it and refuse new ones.
+    pub async fn cut(&mut self) {
+        if let Some(t) = self.task.take() {
+            t.abort();
+            let _ = t.await;
+        }
+    }
 }

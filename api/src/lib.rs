@@ -14,8 +14,8 @@ pub mod telemetry;
 
 pub use codec::{BINARY_ENCODING, Encoding, JSON_ENCODING, decode_telemetry, encode_telemetry};
 pub use error::{ApiError, Reason};
-pub use fleet::{InstanceId, InstanceInfo, Rank};
 pub use events::{Alarm, AlarmMessage, AlarmState, CommandMessage, Event, EventMessage, Position};
+pub use fleet::{InstanceId, InstanceInfo, Rank};
 pub use keys::Key;
 pub use telemetry::{DriveStatus, Sample, TelemetryBatch};
 

@@ -168,7 +168,10 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
         "friction not named before the kill: {}",
         health(&s_addr, "sw-001").await
     );
-    assert_eq!(answered_by(&s_addr, "/api/v1/switches/site-1/sw-001").await, (200, Some("north".into())));
+    assert_eq!(
+        answered_by(&s_addr, "/api/v1/switches/site-1/sw-001").await,
+        (200, Some("north".into()))
+    );
     let baseline = health(&s_addr, "sw-001").await["twin"]["health"]["baseline_throws"].clone();
     let calibration = calibrated(&s_addr).await;
     assert_eq!(calibration.len(), 6, "{calibration:?}");
@@ -180,9 +183,7 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
     );
 
     // Kill north while sw-001 is under way.
-    let in_throw = || async {
-        get_json(&n_addr, "/api/v1/switches/site-1/sw-001").await["status"]["in_throw"] == true
-    };
+    let in_throw = || async { get_json(&n_addr, "/api/v1/switches/site-1/sw-001").await["status"]["in_throw"] == true };
     assert!(eventually(Duration::from_secs(10), in_throw).await, "no throw seen");
     let judged_before = judged(&n_addr).await;
     let killed = Instant::now();
@@ -192,7 +193,11 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
     })
     .await;
     let takeover = killed.elapsed();
-    assert!(taken, "site-1 not taken over: owners {:?}", owners_of(&s_addr, "site-1").await);
+    assert!(
+        taken,
+        "site-1 not taken over: owners {:?}",
+        owners_of(&s_addr, "site-1").await
+    );
     assert!(takeover <= Duration::from_secs(10), "takeover took {takeover:?}");
     eprintln!("takeover in {:.2} s", takeover.as_secs_f64());
 
@@ -201,8 +206,15 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
     assert!(friction_named(&s_addr).await, "fault forgotten: {h}");
     assert_eq!(h["twin"]["health"]["baseline_throws"], baseline, "{h}");
     assert_eq!(calibrated(&s_addr).await, calibration, "calibration lost");
-    assert!(judged(&s_addr).await + 2 >= judged_before, "throws judged went back: {h}");
-    assert_eq!(open_alarms(&s_addr, "sw-001").await, alarms_before, "alarms changed at takeover");
+    assert!(
+        judged(&s_addr).await + 2 >= judged_before,
+        "throws judged went back: {h}"
+    );
+    assert_eq!(
+        open_alarms(&s_addr, "sw-001").await,
+        alarms_before,
+        "alarms changed at takeover"
+    );
     // And on live telemetry, at the standby: two more throws judged, still named.
     let now = judged(&s_addr).await;
     assert!(
@@ -236,6 +248,11 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
         (200, Some("standby".into()))
     );
     assert!(friction_named(&n_addr).await);
+    // What north stored before the kill is still reachable through any door.
+    let (status, by) = answered_by(&s_addr, "/api/v1/switches/site-1/sw-001/throws?instance=north&limit=5").await;
+    assert_eq!((status, by.as_deref()), (200, Some("north")));
+    let throws = get_json(&s_addr, "/api/v1/switches/site-1/sw-001/throws?instance=north&limit=5").await;
+    assert_eq!(throws.as_array().map_or(0, Vec::len), 5, "{throws}");
 
     // The standby stops (drained): north takes the site from its last state.
     let judged_standby = judged(&b_addr).await;
@@ -263,10 +280,77 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
     while let Ok(Some(s)) = alarm_sub.try_recv() {
         let m: serde_json::Value = serde_json::from_slice(&s.payload().to_bytes()).expect("alarm JSON");
         if m["alarm"]["state"] == "raised" {
-            raised.push(format!("{}/{} {}", m["switch"], m["alarm"]["bearer"], m["alarm"]["cause"]));
+            raised.push(format!(
+                "{}/{} {}",
+                m["switch"], m["alarm"]["bearer"], m["alarm"]["cause"]
+            ));
         }
     }
     assert_eq!(raised, [r#""sw-001"/2 "friction_rise""#], "alarms raised: {raised:?}");
     emulator.abort();
     drop((north_p, south_p));
+}
+
+/// Two instances that may own site-1, the lower-ranked behind a link that is
+/// cut and healed: cut off, it claims the site (it cannot tell a partition from
+/// a death); healed, it sees the better-ranked owner and gives the site up, so
+/// the two owners do not last.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_partition_that_heals_leaves_one_owner_by_rank() {
+    let router_port = free_port();
+    let _router = zenoh_router(router_port).await;
+    let mut proxy = Proxy::start(router_port).await;
+    let dirs: Vec<_> = (0..2).map(|_| tempfile::tempdir().expect("tempdir")).collect();
+    let alpha = fleet_instance(
+        dirs[0].path(),
+        "alpha",
+        20,
+        &["site-1"],
+        &[("site-1", "sw-001")],
+        router_port,
+    );
+    let beta = fleet_instance(dirs[1].path(), "beta", 10, &["*"], &[], proxy.port);
+    let (a_addr, b_addr) = (addr_of(&alpha), addr_of(&beta));
+    let mut procs = Vec::new();
+    for (c, d) in [(&alpha, &dirs[0]), (&beta, &dirs[1])] {
+        let p = d.path().join("repoint.toml");
+        std::fs::write(&p, toml_of(c)).expect("config written");
+        procs.push(ServeProcess::start(&p));
+    }
+    for a in [&a_addr, &b_addr] {
+        assert!(ready(a, Duration::from_secs(30)).await, "{a} not ready");
+    }
+    let owners_are = |addr: String, want: &'static [&'static str]| async move {
+        eventually(Duration::from_secs(30), || async {
+            owners_of(&addr, "site-1").await == want
+        })
+        .await
+    };
+    assert!(
+        owners_are(b_addr.clone(), &["alpha"]).await,
+        "{:?}",
+        owners_of(&b_addr, "site-1").await
+    );
+
+    proxy.cut().await;
+    assert!(
+        owners_are(b_addr.clone(), &["beta"]).await,
+        "cut off, beta did not claim: {:?}",
+        owners_of(&b_addr, "site-1").await
+    );
+    assert_eq!(owners_of(&a_addr, "site-1").await, ["alpha"]);
+
+    proxy.heal().await;
+    assert!(
+        owners_are(b_addr.clone(), &["alpha"]).await,
+        "healed, beta still sees {:?}",
+        owners_of(&b_addr, "site-1").await
+    );
+    assert!(owners_are(a_addr.clone(), &["alpha"]).await);
+    assert_eq!(metric(&b_addr, "repoint_fleet_sites_released_total").await, 1);
+    assert_eq!(metric(&a_addr, "repoint_fleet_sites_released_total").await, 0);
+    assert_eq!(
+        answered_by(&b_addr, "/api/v1/switches/site-1/sw-001").await,
+        (200, Some("alpha".into()))
+    );
 }

@@ -53,6 +53,7 @@ fn client(port: u16, ca: &Path, (certificate, private_key): (PathBuf, PathBuf)) 
         }),
         access_control: None,
         recovery: repoint_bus::Recovery::FromCache,
+        lease_ms: None,
     }
 }
 

@@ -50,6 +50,10 @@ pub struct BusConfig {
     /// cache (`from_cache`) or stays a counted gap (`off`, the default: past
     /// an instance's ceiling the queries turn a small shortfall into a collapse).
     pub recovery: Recovery,
+    /// A link silent this long is taken as lost (its liveliness tokens go:
+    /// in a fleet, its sites are free), ms; none: Zenoh's 10 s. Keep-alives
+    /// go every quarter of it.
+    pub lease_ms: Option<u64>,
 }
 
 /// PEM files for TLS links.
@@ -72,6 +76,7 @@ impl Default for BusConfig {
             tls: None,
             access_control: None,
             recovery: Recovery::Off,
+            lease_ms: None,
         }
     }
 }
@@ -143,6 +148,16 @@ impl BusConfig {
                 detail: e.to_string(),
             })
         };
+        if let Some(ms) = self.lease_ms {
+            if !(500..=600_000).contains(&ms) {
+                return Err(BusError::Config {
+                    key: "lease_ms",
+                    detail: format!("must be 500 to 600000, got {ms}"),
+                });
+            }
+            set("transport/link/tx/lease", ms.to_string())?;
+            set("transport/link/tx/keep_alive", "4".into())?;
+        }
         set("listen/endpoints", endpoints("listen", &self.listen)?)?;
         set("connect/endpoints", endpoints("connect", &self.connect)?)?;
         if let Some(t) = &self.tls {

@@ -374,7 +374,12 @@ impl ServiceConfig {
             match zenoh::key_expr::OwnedKeyExpr::try_from(p.as_str()) {
                 Ok(k) if !k.contains('/') => {}
                 Ok(_) => return bad(&format!("fleet.sites[{i}]"), format!("`{p}` is one site, without `/`")),
-                Err(e) => return bad(&format!("fleet.sites[{i}]"), format!("`{p}` is not a key expression: {e}")),
+                Err(e) => {
+                    return bad(
+                        &format!("fleet.sites[{i}]"),
+                        format!("`{p}` is not a key expression: {e}"),
+                    );
+                }
             }
         }
         if self.fleet.query_timeout_ms == 0 || self.fleet.query_timeout_ms > 60_000 {

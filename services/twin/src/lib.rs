@@ -103,7 +103,11 @@ pub async fn serve_with(
         (None, Some(fleet))
     } else {
         (
-            Some(service.ingest(&session, &config.telemetry_key, &config.events_key).await?),
+            Some(
+                service
+                    .ingest(&session, &config.telemetry_key, &config.events_key)
+                    .await?,
+            ),
             None,
         )
     };

@@ -306,8 +306,16 @@ impl Metrics {
                 "Replica updates received from other instances and kept.",
                 &self.replicas_kept,
             ),
-            ("repoint_fleet_sites_claimed_total", "Sites this instance took ownership of.", &self.sites_claimed),
-            ("repoint_fleet_sites_released_total", "Sites this instance gave up.", &self.sites_released),
+            (
+                "repoint_fleet_sites_claimed_total",
+                "Sites this instance took ownership of.",
+                &self.sites_claimed,
+            ),
+            (
+                "repoint_fleet_sites_released_total",
+                "Sites this instance gave up.",
+                &self.sites_released,
+            ),
             (
                 "repoint_fleet_requests_total",
                 "REST requests answered by another instance of the fleet.",

@@ -727,7 +727,12 @@ async fn alarms_of(st: &AppState, switch: Option<(&str, &str)>, q: &AlarmsQuery)
     };
     // In a fleet, only the owned sites' alarms are this instance's to tell.
     let sites = st.service.served_sites();
-    match st.service.store.alarms(switch, sites.as_deref(), q.open.unwrap_or(false), limit).await {
+    match st
+        .service
+        .store
+        .alarms(switch, sites.as_deref(), q.open.unwrap_or(false), limit)
+        .await
+    {
         Ok(rows) => Json(
             rows.into_iter()
                 .map(|(site, switch, alarm)| AlarmView { site, switch, alarm })
@@ -1087,8 +1092,7 @@ pub fn router(state: Arc<AppState>, fleet: Option<Arc<crate::fleet::Fleet>>) -> 
     if let Some(f) = fleet {
         app = app.layer(middleware::from_fn_with_state(f, crate::fleet::forward::route));
     }
-    app
-        .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY_BYTES))
+    app.layer(axum::extract::DefaultBodyLimit::max(MAX_BODY_BYTES))
         .layer(tower_http::limit::RequestBodyLimitLayer::new(MAX_BODY_BYTES))
         .layer(middleware::from_fn(uri_limit))
         // A handler that panics is a bug: answered 500 (a problem, below), logged.

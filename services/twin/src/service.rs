@@ -406,8 +406,14 @@ impl Service {
             }
         }
         if self.replicas.get().is_some() {
-            let alarms = self.store.alarms(Some((&reg.site, &reg.switch)), None, true, 1000).await?;
-            let throws = self.store.throws(&reg.site, &reg.switch, self.config.fleet.replica_throws as i64).await?;
+            let alarms = self
+                .store
+                .alarms(Some((&reg.site, &reg.switch)), None, true, 1000)
+                .await?;
+            let throws = self
+                .store
+                .throws(&reg.site, &reg.switch, self.config.fleet.replica_throws as i64)
+                .await?;
             self.replicate(crate::fleet::ReplicaEvent::Hosted {
                 registration: Box::new(reg.clone()),
                 checkpoint: checkpoint.map(|json| (twin.last_t_ns().unwrap_or(0), json)),

@@ -427,7 +427,10 @@ impl Store {
                 }
             }
         }
-        for b in open.iter().filter(|b| b.cleared_ns.is_none() && !here.iter().any(|a| same(a, b))) {
+        for b in open
+            .iter()
+            .filter(|b| b.cleared_ns.is_none() && !here.iter().any(|a| same(a, b)))
+        {
             sqlx::query(
                 "INSERT INTO alarms (site, switch, bearer, severity, cause, raised_ns, acknowledged_ns, message) \
                  VALUES (?, ?, ?, ?, ?, ?, ?, ?)",

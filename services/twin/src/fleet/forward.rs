@@ -6,7 +6,8 @@
 //! for longer.
 //!
 //! The owner answers with its own router (authorisation included: the token
-//! travels with the request), never forwarding again.
+//! travels with the request), never forwarding again. `?instance=NAME` sends a
+//! request to that instance's own store instead (history kept before a takeover).
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -103,9 +104,7 @@ fn request_of(query: &zenoh::query::Query) -> Result<Request, String> {
         .ok_or("no request in the attachment")
         .and_then(|a| serde_json::from_slice(&a.to_bytes()).map_err(|_| "attachment is not a request"))
         .map_err(String::from)?;
-    let mut b = Request::builder()
-        .method(wire.method.as_str())
-        .uri(wire.uri.as_str());
+    let mut b = Request::builder().method(wire.method.as_str()).uri(wire.uri.as_str());
     if let Some(a) = &wire.authorization {
         b = b.header(header::AUTHORIZATION, a);
     }
@@ -113,11 +112,50 @@ fn request_of(query: &zenoh::query::Query) -> Result<Request, String> {
         b = b.header(header::CONTENT_TYPE, c);
     }
     let body = query.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
-    b.body(axum::body::Body::from(body)).map_err(|e| format!("request: {e}"))
+    b.body(axum::body::Body::from(body))
+        .map_err(|e| format!("request: {e}"))
+}
+
+/// `?instance=NAME` on a request: which instance's own store answers it (a
+/// switch's history and throws from before a takeover are in the database of
+/// the instance that owned it then). The request, without it, and the name.
+fn addressed(req: &mut Request) -> Result<Option<InstanceId>, Response> {
+    let Some(query) = req.uri().query() else {
+        return Ok(None);
+    };
+    let (mut to, mut rest) = (None, Vec::new());
+    for kv in query.split('&') {
+        match kv.strip_prefix("instance=") {
+            Some(name) => to = Some(name.to_string()),
+            None => rest.push(kv),
+        }
+    }
+    let Some(name) = to else { return Ok(None) };
+    let id = InstanceId::new(&name).map_err(|e| {
+        problem(
+            StatusCode::BAD_REQUEST,
+            "invalid query",
+            format!("`instance`: {}", e.detail),
+        )
+    })?;
+    let uri = match rest.is_empty() {
+        true => req.uri().path().to_string(),
+        false => format!("{}?{}", req.uri().path(), rest.join("&")),
+    };
+    *req.uri_mut() = uri
+        .parse()
+        .map_err(|e| problem(StatusCode::BAD_REQUEST, "invalid query", format!("{e}")))?;
+    Ok(Some(id))
 }
 
 /// The fleet layer of the public router.
-pub async fn route(State(fleet): State<Arc<Fleet>>, req: Request, next: Next) -> Response {
+pub async fn route(State(fleet): State<Arc<Fleet>>, mut req: Request, next: Next) -> Response {
+    match addressed(&mut req) {
+        Ok(Some(to)) if to == fleet.me.instance => return next.run(req).await,
+        Ok(Some(to)) => return forward(&fleet, &to, req).await,
+        Ok(None) => {}
+        Err(r) => return r,
+    }
     let path = req.uri().path().to_string();
     let segments: Vec<&str> = path.trim_start_matches('/').split('/').collect();
     match segments.as_slice() {
@@ -130,7 +168,8 @@ pub async fn route(State(fleet): State<Arc<Fleet>>, req: Request, next: Next) ->
                     "site has no owner",
                     format!("no instance owns site {site} now (a takeover may be under way; see /api/v1/fleet)"),
                 );
-                r.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from_static("2"));
+                r.headers_mut()
+                    .insert(header::RETRY_AFTER, HeaderValue::from_static("2"));
                 r
             }
         },
@@ -211,7 +250,10 @@ async fn send(fleet: &Fleet, to: &InstanceId, wire: WireRequest, body: Vec<u8>) 
             Err(e) => problem(
                 StatusCode::BAD_GATEWAY,
                 "instance failed",
-                format!("instance {to} could not answer: {}", String::from_utf8_lossy(&e.payload().to_bytes())),
+                format!(
+                    "instance {to} could not answer: {}",
+                    String::from_utf8_lossy(&e.payload().to_bytes())
+                ),
             ),
         };
     }
@@ -307,7 +349,11 @@ async fn scatter(fleet: &Fleet, req: Request, alarms: bool) -> Response {
     let text = |v: &serde_json::Value, k: &str| v.get(k).and_then(|x| x.as_str()).unwrap_or("").to_string();
     if alarms {
         let raised = |v: &serde_json::Value| v.get("raised_ns").and_then(|x| x.as_i64()).unwrap_or(0);
-        items.sort_by(|a, b| raised(b).cmp(&raised(a)).then_with(|| text(a, "site").cmp(&text(b, "site"))));
+        items.sort_by(|a, b| {
+            raised(b)
+                .cmp(&raised(a))
+                .then_with(|| text(a, "site").cmp(&text(b, "site")))
+        });
         items.truncate(limit);
     } else {
         items.sort_by_key(|v| (text(v, "site"), text(v, "switch")));

@@ -616,7 +616,9 @@ fn patterns_of(sites: &[String]) -> Result<Vec<OwnedKeyExpr>, String> {
 }
 
 fn may_host(patterns: &[OwnedKeyExpr], site: &str) -> bool {
-    let Ok(site) = KeyExpr::try_from(site) else { return false };
+    let Ok(site) = KeyExpr::try_from(site) else {
+        return false;
+    };
     patterns.iter().any(|p| p.intersects(&site))
 }
 

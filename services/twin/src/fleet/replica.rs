@@ -68,7 +68,10 @@ impl Replica {
         let json = zstd::bulk::decompress(bytes, MAX_REPLICA_BYTES).map_err(|e| format!("replica: not zstd: {e}"))?;
         let r: Replica = serde_json::from_slice(&json).map_err(|e| format!("replica: {e}"))?;
         if r.version != REPLICA_VERSION {
-            return Err(format!("replica: version {} (this instance reads {REPLICA_VERSION})", r.version));
+            return Err(format!(
+                "replica: version {} (this instance reads {REPLICA_VERSION})",
+                r.version
+            ));
         }
         Ok(r)
     }
@@ -165,7 +168,12 @@ pub async fn publish(fleet: Arc<Fleet>, mut events: mpsc::Receiver<ReplicaEvent>
         };
         if gone {
             state.remove(&key);
-            fleet.standby.published.lock().unwrap_or_else(|p| p.into_inner()).remove(&key);
+            fleet
+                .standby
+                .published
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .remove(&key);
         } else {
             fleet
                 .standby
@@ -332,7 +340,10 @@ impl Fleet {
             switch: r.registration.switch.clone(),
         }) != FleetKey::parse(key)
         {
-            tracing::warn!("fleet: refused on {key}: the replica is of {site}/{}", r.registration.switch);
+            tracing::warn!(
+                "fleet: refused on {key}: the replica is of {site}/{}",
+                r.registration.switch
+            );
             return;
         }
         if self.standby.keep(r) {
@@ -460,7 +471,11 @@ mod tests {
         assert!(Replica::decode(b"not zstd").expect_err("refused").contains("not zstd"));
         let mut old = r.clone();
         old.version = 99;
-        assert!(Replica::decode(&old.encode().expect("valid")).expect_err("refused").contains("version 99"));
+        assert!(
+            Replica::decode(&old.encode().expect("valid"))
+                .expect_err("refused")
+                .contains("version 99")
+        );
     }
 
     #[test]
