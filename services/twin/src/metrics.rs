@@ -33,6 +33,7 @@ pub struct Metrics {
     /// queue full), published, and received and kept from other instances.
     pub replicas_dropped: AtomicU64,
     pub replicas_published: AtomicU64,
+    pub replica_bytes_published: AtomicU64,
     pub replicas_kept: AtomicU64,
     /// Fleet: sites claimed and given up by this instance.
     pub sites_claimed: AtomicU64,
@@ -300,6 +301,11 @@ impl Metrics {
                 "repoint_fleet_replicas_published_total",
                 "Replica updates published for the fleet's standbys.",
                 &self.replicas_published,
+            ),
+            (
+                "repoint_fleet_replica_bytes_published_total",
+                "Bytes of the replica updates published (zstd-compressed).",
+                &self.replica_bytes_published,
             ),
             (
                 "repoint_fleet_replicas_kept_total",

@@ -182,9 +182,11 @@ pub async fn publish(fleet: Arc<Fleet>, mut events: mpsc::Receiver<ReplicaEvent>
                 .unwrap_or_else(|p| p.into_inner())
                 .insert(key.clone(), bytes.clone());
         }
+        let n = bytes.len() as u64;
         match fleet.session.put(keys::state(&key.0, &key.1), bytes).await {
             Ok(()) => {
                 fleet.service.metrics.replicas_published.fetch_add(1, Relaxed);
+                fleet.service.metrics.replica_bytes_published.fetch_add(n, Relaxed);
             }
             Err(e) => tracing::warn!("fleet: {}/{}: replica not published: {e}", key.0, key.1),
         }
@@ -352,35 +354,50 @@ impl Fleet {
         }
     }
 
+    /// Replicas of the sites this instance may host, as their owners publish
+    /// them: subscribed per site pattern, so Zenoh routes here only those.
     pub(super) async fn keep_replicas(self: Arc<Self>) -> Result<JoinHandle<()>, crate::ServeError> {
-        let sub = self
-            .session
-            .declare_subscriber(keys::ALL_STATE)
-            .with(zenoh::handlers::FifoChannel::new(OUTBOX))
-            .await
-            .map_err(zerr)?;
+        let (tx, mut rx) = mpsc::channel::<zenoh::sample::Sample>(OUTBOX);
+        let mut subs = Vec::new();
+        for p in &self.patterns {
+            let tx = tx.clone();
+            let sub = self
+                .session
+                .declare_subscriber(format!("{}/state/{p}/*", keys::PREFIX))
+                .callback(move |s| {
+                    // Full: the next update of that switch carries its state again.
+                    let _ = tx.try_send(s);
+                })
+                .await
+                .map_err(zerr)?;
+            subs.push(sub);
+        }
         Ok(tokio::spawn(async move {
-            while let Ok(s) = sub.recv_async().await {
+            let _subs = subs;
+            while let Some(s) = rx.recv().await {
                 self.take_in(&s.payload().to_bytes(), s.key_expr().as_str());
             }
         }))
     }
 
-    /// The replicas the fleet holds now, asked of their owners.
+    /// The replicas the fleet holds now of the sites this instance may host,
+    /// asked of their owners.
     pub(super) async fn fetch_replicas(&self) {
         let timeout = std::time::Duration::from_millis(self.cfg.query_timeout_ms);
-        let Ok(replies) = self
-            .session
-            .get(keys::ALL_STATE)
-            .consolidation(zenoh::query::ConsolidationMode::None)
-            .timeout(timeout)
-            .await
-        else {
-            return;
-        };
-        while let Ok(r) = replies.recv_async().await {
-            if let Ok(s) = r.result() {
-                self.take_in(&s.payload().to_bytes(), s.key_expr().as_str());
+        for p in &self.patterns {
+            let Ok(replies) = self
+                .session
+                .get(format!("{}/state/{p}/*", keys::PREFIX))
+                .consolidation(zenoh::query::ConsolidationMode::None)
+                .timeout(timeout)
+                .await
+            else {
+                continue;
+            };
+            while let Ok(r) = replies.recv_async().await {
+                if let Ok(s) = r.result() {
+                    self.take_in(&s.payload().to_bytes(), s.key_expr().as_str());
+                }
             }
         }
     }
