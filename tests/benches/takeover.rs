@@ -9,7 +9,7 @@
 //!   after it, those in neither instance's database (both keep the raw ring for
 //!   this count; the publishers' 1 s caches recover what they can).
 //!
-//! Then, with both up, what the owner's replicas cost over 20 s, and REST latency of one switch's health asked at the owner's
+//! Then, with both up, what the owner's replicas cost over 60 s, and REST latency of one switch's health asked at the owner's
 //! door (local) and at the standby's (forwarded over Zenoh), and of the
 //! fleet-wide switch list (merged from both), interleaved.
 //!
@@ -70,6 +70,8 @@ async fn run(kills: usize, requests: usize, switches: usize, full: bool) {
         .zip(&dirs)
         .map(|(name, d)| {
             let mut c = fleet_instance(d.path(), name, 10, &["site-1"], &hosted, router_port);
+            // As deployed: a checkpoint (and replica) every 10 s, and at each judgement.
+            c.checkpoint_interval_s = repoint_twin::ServiceConfig::default().checkpoint_interval_s;
             if switches <= COUNTED {
                 c.raw_ring_minutes = 30.0;
             }
@@ -227,7 +229,7 @@ async fn run(kills: usize, requests: usize, switches: usize, full: bool) {
          max {ix:.3} s; telemetry lost median {lm:.2} s, max {lx:.2} s of a switch's samples"
     );
 
-    // What replication costs: the owner's published replicas over 20 s.
+    // What replication costs: the owner's published replicas over 60 s.
     if let Some(o) = owner(&nodes).await {
         let addr = &nodes[o].addr;
         let count = || async {
@@ -238,7 +240,7 @@ async fn run(kills: usize, requests: usize, switches: usize, full: bool) {
         };
         let (n0, b0) = count().await;
         let began = Instant::now();
-        tokio::time::sleep(Duration::from_secs(if full { 20 } else { 3 })).await;
+        tokio::time::sleep(Duration::from_secs(if full { 60 } else { 3 })).await;
         let (n1, b1) = count().await;
         let (n, bytes, s) = (n1 - n0, b1 - b0, began.elapsed().as_secs_f64());
         println!(

@@ -93,6 +93,9 @@ pub struct FleetConfig {
     pub discovery_s: f64,
     /// Throw summaries a switch's replica carries (the latest).
     pub replica_throws: usize,
+    /// Each judgement and throw sends its twin's replica at once; between
+    /// them, one goes at the first checkpoint this long after the last, s.
+    pub replica_interval_s: f64,
 }
 
 impl Default for FleetConfig {
@@ -105,6 +108,7 @@ impl Default for FleetConfig {
             takeover_step_s: 2.0,
             discovery_s: 1.5,
             replica_throws: 16,
+            replica_interval_s: 60.0,
         }
     }
 }
@@ -392,6 +396,12 @@ impl ServiceConfig {
             if !(0.0..=60.0).contains(&v) {
                 return bad(field, format!("must be 0 to 60, got {v}"));
             }
+        }
+        if !(0.0..=3600.0).contains(&self.fleet.replica_interval_s) {
+            return bad(
+                "fleet.replica_interval_s",
+                format!("must be 0 to 3600, got {}", self.fleet.replica_interval_s),
+            );
         }
         for (i, t) in self.auth_tokens.iter().enumerate() {
             if t.token().len() < 16 {

@@ -232,17 +232,37 @@ impl Service {
         if let Hosting::Only(s) = &mut *self.sites.write().unwrap_or_else(|p| p.into_inner()) {
             s.remove(site);
         }
-        let switches: Vec<String> = self
-            .registry
-            .read()
-            .await
-            .keys()
-            .filter(|(s, _)| s == site)
-            .map(|(_, w)| w.clone())
-            .collect();
-        // One at a time: each waits at most for its own store flush.
-        for w in &switches {
-            self.retire(site, w, false).await;
+        let handles: Vec<((String, String), SwitchHandle)> = {
+            let mut reg = self.registry.write().await;
+            let keys: Vec<_> = reg.keys().filter(|(s, _)| s == site).cloned().collect();
+            keys.into_iter()
+                .filter_map(|k| reg.remove(&k).map(|h| (k, h)))
+                .collect()
+        };
+        // Every twin asked first, so they checkpoint together, under one deadline.
+        let mut waiting = Vec::new();
+        for (_, h) in &handles {
+            let (done, rx) = oneshot::channel();
+            if h.tx.send(TwinMsg::Checkpoint(done)).await.is_ok() {
+                waiting.push(rx);
+            }
+        }
+        let all = async {
+            for rx in waiting {
+                let _ = rx.await;
+            }
+        };
+        if tokio::time::timeout(SHUTDOWN_DEADLINE, all).await.is_err() {
+            tracing::error!("site {site}: twins not checkpointed within {SHUTDOWN_DEADLINE:?}");
+        }
+        for ((site, switch), h) in handles {
+            h.task.abort();
+            self.metrics.twins.fetch_sub(1, Relaxed);
+            self.replicate(crate::fleet::ReplicaEvent::Retired {
+                site,
+                switch,
+                decommissioned: false,
+            });
         }
     }
 
@@ -433,6 +453,7 @@ impl Service {
             Outlets {
                 store: self.store_tx.clone(),
                 replicas: self.replicas.get().cloned(),
+                replica_every: Duration::from_secs_f64(self.config.fleet.replica_interval_s),
                 metrics: self.metrics.clone(),
             },
             self.config.checkpoint_interval_s,
@@ -593,6 +614,9 @@ fn stored(reg: &SwitchRegistration, sw: &Switch, preset: Option<String>) -> Resu
 struct Outlets {
     store: mpsc::Sender<StoreMsg>,
     replicas: Option<mpsc::Sender<crate::fleet::ReplicaEvent>>,
+    /// Between judgements, a replica at most this often (each judgement and
+    /// throw sends one at once).
+    replica_every: Duration,
     metrics: Arc<Metrics>,
 }
 
@@ -629,13 +653,20 @@ async fn twin_actor(
             None
         }
     };
-    // To the replicator (if any), and to the store if `stored`.
-    let save = async |twin: &Twin, stored: bool| {
-        if !stored && outlets.replicas.is_none() {
+    // To the store if `stored`, and to the replicator (if any) if `replicate`
+    // or its last copy is `replica_every` old.
+    let last_replica = std::sync::Mutex::new(Instant::now());
+    let save = async |twin: &Twin, stored: bool, replicate: bool| {
+        let replicate =
+            outlets.replicas.is_some() && (replicate || last_replica.lock().is_ok_and(|t| t.elapsed() >= outlets.replica_every));
+        if !stored && !replicate {
             return;
         }
         let Some((t_ns, json)) = checkpoint(twin) else { return };
-        if outlets.replicas.is_some() {
+        if replicate {
+            if let Ok(mut t) = last_replica.lock() {
+                *t = Instant::now();
+            }
             outlets.replicate(crate::fleet::ReplicaEvent::Checkpoint {
                 site: twin.site.to_string(),
                 switch: twin.switch.to_string(),
@@ -690,7 +721,7 @@ async fn twin_actor(
                 .await;
             status.send_replace(twin.status());
             // A standby's copy follows each judgement (a throw's end), not just the clock.
-            save(&twin, false).await;
+            save(&twin, false, true).await;
         }
         tokio::select! {
             msg = rx.recv() => match msg {
@@ -714,7 +745,7 @@ async fn twin_actor(
                     twin.flush(&mut out);
                     send_out(&mut out).await;
                     status.send_replace(twin.status());
-                    save(&twin, true).await;
+                    save(&twin, true, true).await;
                     let (tx, rx) = oneshot::channel();
                     let _ = store.send(StoreMsg::Flush(tx)).await;
                     // A failing store keeps it; shutdown and retirement do not wait forever.
@@ -725,7 +756,7 @@ async fn twin_actor(
             },
             _ = checkpoints.tick() => {
                 status.send_replace(twin.status());
-                save(&twin, true).await;
+                save(&twin, true, false).await;
             }
         }
     }

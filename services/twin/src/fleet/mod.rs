@@ -490,12 +490,11 @@ impl Fleet {
     /// caller's flush), the last replicas are published; the tokens go with the
     /// session.
     pub async fn leave(&self) {
-        for t in self.tasks.lock().unwrap_or_else(|p| p.into_inner()).drain(..) {
-            if !t.is_finished() {
-                t.abort();
-            }
-        }
+        // The publisher first: it is one of the tasks.
         self.replicator.flush().await;
+        for t in self.tasks.lock().unwrap_or_else(|p| p.into_inner()).drain(..) {
+            t.abort();
+        }
         self.owned.lock().await.clear();
     }
 
