@@ -115,6 +115,12 @@ pub fn state(site: &str, switch: &str) -> String {
 
 pub const ALL_STATE: &str = "repoint-fleet/state/*/*";
 
+/// The replicas of every switch of the sites `pattern` (a key expression of
+/// one chunk) matches.
+pub fn state_of(pattern: &str) -> String {
+    format!("{PREFIX}/state/{pattern}/*")
+}
+
 pub fn rest(instance: &InstanceId) -> String {
     format!("{PREFIX}/rest/{instance}")
 }

@@ -34,6 +34,16 @@ pub fn telemetry(site: &str, switch: &str, bearer: u8) -> String {
     format!("{PREFIX}/{site}/{switch}/bearer/{bearer}/telemetry")
 }
 
+/// Every telemetry key of one site's switches.
+pub fn site_telemetry(site: &str) -> String {
+    format!("{PREFIX}/{site}/*/bearer/*/telemetry")
+}
+
+/// Every event key of one site's switches.
+pub fn site_events(site: &str) -> String {
+    format!("{PREFIX}/{site}/*/events")
+}
+
 pub fn events(site: &str, switch: &str) -> String {
     format!("{PREFIX}/{site}/{switch}/events")
 }

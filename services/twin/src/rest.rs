@@ -399,8 +399,11 @@ async fn register(
         Ok(b) => b,
         Err(e) => return problem(e.status(), "invalid registration", e.body_text()),
     };
-    // In a fleet, a site owned elsewhere registers there.
+    // In a fleet, a site owned elsewhere registers there (once: a request sent
+    // here by another instance is answered here).
+    let forwarded = headers.contains_key(crate::fleet::forward::FORWARDED);
     if let Some(fleet) = st.fleet.get()
+        && !forwarded
         && let crate::fleet::Owner::There(owner) = fleet.owner_of(&reg.site)
     {
         let body = match serde_json::to_vec(&reg) {
@@ -437,9 +440,16 @@ async fn register(
             ),
         );
     }
-    let here = st.service.serves(&reg.site);
+    let (here, site) = (st.service.serves(&reg.site), reg.site.clone());
     match st.service.register(reg).await {
         Ok(()) if here => StatusCode::CREATED.into_response(),
+        Ok(()) if st.fleet.get().is_some() => {
+            // Its site is in this instance's election now, too.
+            if let Some(f) = st.fleet.get() {
+                f.hear_of(&site);
+            }
+            StatusCode::ACCEPTED.into_response()
+        }
         // Stored and announced; hosted by the instance that claims the site.
         Ok(()) => StatusCode::ACCEPTED.into_response(),
         Err(crate::ServeError::Registration(e)) => {
@@ -725,8 +735,9 @@ async fn alarms_of(st: &AppState, switch: Option<(&str, &str)>, q: &AlarmsQuery)
         Ok(l) => l,
         Err(e) => return out_of_range(e.field, e.reason),
     };
-    // In a fleet, only the owned sites' alarms are this instance's to tell.
-    let sites = st.service.served_sites();
+    // In a fleet, the alarms of a site owned elsewhere are its owner's to tell
+    // (this store may hold an older copy of them).
+    let sites = st.fleet.get().map(|f| f.owned_elsewhere());
     match st
         .service
         .store

@@ -239,20 +239,11 @@ impl Service {
                 .filter_map(|k| reg.remove(&k).map(|h| (k, h)))
                 .collect()
         };
-        // Every twin asked first, so they checkpoint together, under one deadline.
-        let mut waiting = Vec::new();
-        for (_, h) in &handles {
-            let (done, rx) = oneshot::channel();
-            if h.tx.send(TwinMsg::Checkpoint(done)).await.is_ok() {
-                waiting.push(rx);
-            }
-        }
-        let all = async {
-            for rx in waiting {
-                let _ = rx.await;
-            }
-        };
-        if tokio::time::timeout(SHUTDOWN_DEADLINE, all).await.is_err() {
+        let txs: Vec<mpsc::Sender<TwinMsg>> = handles.iter().map(|(_, h)| h.tx.clone()).collect();
+        if tokio::time::timeout(SHUTDOWN_DEADLINE, checkpoint_all(txs))
+            .await
+            .is_err()
+        {
             tracing::error!("site {site}: twins not checkpointed within {SHUTDOWN_DEADLINE:?}");
         }
         for ((site, switch), h) in handles {
@@ -262,7 +253,8 @@ impl Service {
                 site,
                 switch,
                 decommissioned: false,
-            });
+            })
+            .await;
         }
     }
 
@@ -271,9 +263,11 @@ impl Service {
         let _ = self.replicas.set(tx);
     }
 
-    fn replicate(&self, ev: crate::fleet::ReplicaEvent) {
+    /// A twin's coming and going: never dropped (every later update of its
+    /// replica depends on it), so this waits for room.
+    async fn replicate(&self, ev: crate::fleet::ReplicaEvent) {
         if let Some(tx) = self.replicas.get()
-            && tx.try_send(ev).is_err()
+            && tx.send(ev).await.is_err()
         {
             self.metrics.replicas_dropped.fetch_add(1, Relaxed);
         }
@@ -370,7 +364,8 @@ impl Service {
             ..reg
         };
         if !self.serves(&reg.site) {
-            self.replicate(crate::fleet::ReplicaEvent::Registered(Box::new(reg)));
+            self.replicate(crate::fleet::ReplicaEvent::Registered(Box::new(reg)))
+                .await;
             return Ok(());
         }
         self.retire(&reg.site, &reg.switch, false).await;
@@ -411,7 +406,8 @@ impl Service {
             site: site.into(),
             switch: switch.into(),
             decommissioned,
-        });
+        })
+        .await;
     }
 
     async fn host(&self, reg: SwitchRegistration, sw: Switch) -> Result<(), crate::ServeError> {
@@ -439,7 +435,8 @@ impl Service {
                 checkpoint: checkpoint.map(|json| (twin.last_t_ns().unwrap_or(0), json)),
                 alarms: alarms.into_iter().map(|(_, _, a)| a).collect(),
                 throws,
-            });
+            })
+            .await;
         }
         if let Some(v) = &self.view {
             twin.set_view(v.clone(), &self.config.rerun);
@@ -547,17 +544,7 @@ impl Service {
     pub async fn flush(&self) {
         let handles: Vec<mpsc::Sender<TwinMsg>> = self.registry.read().await.values().map(|h| h.tx.clone()).collect();
         let all = async {
-            // Every twin is asked first, so they checkpoint together.
-            let mut waiting = Vec::new();
-            for tx in handles {
-                let (done, rx) = oneshot::channel();
-                if tx.send(TwinMsg::Checkpoint(done)).await.is_ok() {
-                    waiting.push(rx);
-                }
-            }
-            for rx in waiting {
-                let _ = rx.await;
-            }
+            checkpoint_all(handles).await;
             let (done, rx) = oneshot::channel();
             if self.store_tx.send(StoreMsg::Flush(done)).await.is_ok() {
                 let _ = rx.await;
@@ -581,6 +568,20 @@ impl Service {
                 Err(e) => tracing::warn!("retention: {e}"),
             }
         }
+    }
+}
+
+/// Ask every twin to checkpoint first, so they do it together, then wait for all.
+async fn checkpoint_all(twins: Vec<mpsc::Sender<TwinMsg>>) {
+    let mut waiting = Vec::new();
+    for tx in twins {
+        let (done, rx) = oneshot::channel();
+        if tx.send(TwinMsg::Checkpoint(done)).await.is_ok() {
+            waiting.push(rx);
+        }
+    }
+    for rx in waiting {
+        let _ = rx.await;
     }
 }
 
@@ -622,7 +623,7 @@ struct Outlets {
 
 impl Outlets {
     /// The replicator never holds a twin up: a full queue drops (and counts)
-    /// this copy; the next checkpoint carries the state again.
+    /// this copy of its state; the next carries it again.
     fn replicate(&self, ev: crate::fleet::ReplicaEvent) {
         if let Some(tx) = &self.replicas
             && tx.try_send(ev).is_err()
@@ -657,8 +658,8 @@ async fn twin_actor(
     // or its last copy is `replica_every` old.
     let last_replica = std::sync::Mutex::new(Instant::now());
     let save = async |twin: &Twin, stored: bool, replicate: bool| {
-        let replicate =
-            outlets.replicas.is_some() && (replicate || last_replica.lock().is_ok_and(|t| t.elapsed() >= outlets.replica_every));
+        let replicate = outlets.replicas.is_some()
+            && (replicate || last_replica.lock().is_ok_and(|t| t.elapsed() >= outlets.replica_every));
         if !stored && !replicate {
             return;
         }

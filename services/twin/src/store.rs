@@ -581,21 +581,21 @@ impl Store {
         }))
     }
 
-    /// Alarms, newest first: of one switch or all (of `sites` only, if given),
+    /// Alarms, newest first: of one switch or all (but those of `except_sites`),
     /// open only or all.
     pub async fn alarms(
         &self,
         switch: Option<(&str, &str)>,
-        sites: Option<&[String]>,
+        except_sites: Option<&[String]>,
         open_only: bool,
         limit: i64,
     ) -> Result<Vec<(String, String, Alarm)>, StoreError> {
         let sql = format!(
             "{ALARM_COLUMNS} WHERE (?1 IS NULL OR (site = ?1 AND switch = ?2)) AND (?3 = 0 OR cleared_ns IS NULL) \
-             AND (?5 IS NULL OR site IN (SELECT value FROM json_each(?5))) \
+             AND (?5 IS NULL OR site NOT IN (SELECT value FROM json_each(?5))) \
              ORDER BY raised_ns DESC, id DESC LIMIT ?4"
         );
-        let sites = sites
+        let sites = except_sites
             .map(serde_json::to_string)
             .transpose()
             .map_err(|e| StoreError::Encode(format!("sites: {e}")))?;

@@ -30,6 +30,10 @@ use crate::rest::problem;
 /// Header naming the live instances that did not answer a merged list.
 pub const UNANSWERED: &str = "repoint-unanswered";
 
+/// Header on a request that came from another instance: answered here, never
+/// sent on (so two instances with crossed views cannot bounce it).
+pub const FORWARDED: &str = "repoint-forwarded";
+
 /// Largest body forwarded either way (a throw's PNG is ~100 kB).
 const MAX_BODY: usize = 32 << 20;
 

@@ -41,6 +41,14 @@ use crate::service::{Ingest, Service, now_ns};
 /// How often the election runs (and after every owner change).
 const ELECTION_TICK: Duration = Duration::from_millis(200);
 
+/// A claim that failed waits this long before it is tried again, so a broken
+/// instance does not flap its token (each flap would restart the others' wait).
+const CLAIM_BACKOFF: Duration = Duration::from_secs(10);
+
+/// A graceful stop waits this long between its last replicas and withdrawing
+/// its tokens.
+const LEAVE_GRACE: Duration = Duration::from_millis(300);
+
 /// An instance of the fleet as this one sees it.
 #[derive(Debug, Clone)]
 struct Member {
@@ -61,6 +69,8 @@ struct View {
     known: BTreeSet<String>,
     /// Since when each known site has had no owner.
     free_since: HashMap<String, Instant>,
+    /// A claim that failed here is not tried again before this.
+    retry_after: HashMap<String, Instant>,
 }
 
 /// A site owned here: its token and its ingest, both ended when dropped.
@@ -95,6 +105,8 @@ pub struct Fleet {
     replicator: replica::Outbox,
     wake: tokio::sync::Notify,
     tasks: Mutex<Vec<JoinHandle<()>>>,
+    /// Set at a graceful stop: nothing more is claimed.
+    stopping: std::sync::atomic::AtomicBool,
     _alive: LivelinessToken,
 }
 
@@ -150,6 +162,7 @@ impl Fleet {
             replicator: outbox,
             wake: Default::default(),
             tasks: Mutex::default(),
+            stopping: Default::default(),
             _alive: alive,
         });
         // The sites of the switches stored here are known at once.
@@ -186,7 +199,7 @@ impl Fleet {
 
     /// A site this instance may host, heard of (a stored switch, a replica, an
     /// owner token): from now on the election watches it.
-    fn hear_of(&self, site: &str) {
+    pub fn hear_of(&self, site: &str) {
         if self.may_host(site) {
             let mut v = self.view.lock().unwrap_or_else(|p| p.into_inner());
             if v.known.insert(site.to_string()) {
@@ -205,6 +218,12 @@ impl Fleet {
             None if v.known.contains(site) || self.standby.has_site(site) => Owner::Nobody,
             None => Owner::Unknown,
         }
+    }
+
+    /// Sites another instance owns (and this one does not).
+    pub fn owned_elsewhere(&self) -> Vec<String> {
+        let v = self.view.lock().unwrap_or_else(|p| p.into_inner());
+        v.owners.keys().filter(|s| !self.service.serves(s)).cloned().collect()
     }
 
     /// Instances alive now, this one among them.
@@ -372,6 +391,9 @@ impl Fleet {
     }
 
     async fn elect(self: &Arc<Self>) {
+        if self.stopping.load(Relaxed) {
+            return;
+        }
         let now = Instant::now();
         let step = Duration::from_secs_f64(self.cfg.takeover_step_s);
         let (mut claims, mut releases) = (Vec::new(), Vec::new());
@@ -392,6 +414,9 @@ impl Fleet {
                     continue;
                 }
                 let since = *v.free_since.entry(site.clone()).or_insert(now);
+                if v.retry_after.get(&site).is_some_and(|t| now < *t) {
+                    continue;
+                }
                 // Live candidates ranked better than this one go first, a step each.
                 let ahead = v
                     .members
@@ -417,13 +442,20 @@ impl Fleet {
         }
         for site in claims {
             if let Err(e) = self.claim(&site).await {
-                tracing::error!("fleet: claiming site {site}: {e}");
+                tracing::error!("fleet: claiming site {site}: {e}; tried again in {CLAIM_BACKOFF:?}");
+                self.view
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .retry_after
+                    .insert(site, Instant::now() + CLAIM_BACKOFF);
             }
         }
     }
 
     /// Own `site`: announce it, bring its switches' state in from the replicas
-    /// kept here (where newer than this instance's own), host them, ingest.
+    /// kept here (where newer than this instance's own), host them, ingest. On
+    /// a failure, all of it is undone: the site hosted no more, the replicas
+    /// kept again, the token withdrawn.
     async fn claim(self: &Arc<Self>, site: &str) -> Result<(), crate::ServeError> {
         let began = Instant::now();
         let token = self
@@ -433,12 +465,46 @@ impl Fleet {
             .await
             .map_err(zerr)?;
         let replicas = self.standby.take_site(site);
-        let (mut resumed, n) = (0, replicas.len());
+        match self.take(site, &replicas).await {
+            Ok((ingest, resumed)) => {
+                self.owned.lock().await.insert(
+                    site.to_string(),
+                    Owned {
+                        _token: token,
+                        _ingest: ingest,
+                    },
+                );
+                let mut v = self.view.lock().unwrap_or_else(|p| p.into_inner());
+                v.free_since.remove(site);
+                v.retry_after.remove(site);
+                drop(v);
+                self.service.metrics.sites_claimed.fetch_add(1, Relaxed);
+                tracing::info!(
+                    "fleet: site {site} owned here; {resumed} of {} replicas newer than this instance's own \
+                     state, in {:.0} ms",
+                    replicas.len(),
+                    began.elapsed().as_secs_f64() * 1e3
+                );
+                Ok(())
+            }
+            Err(e) => {
+                self.service.retire_site(site).await;
+                for r in replicas {
+                    self.standby.keep(r);
+                }
+                drop(token);
+                Err(e)
+            }
+        }
+    }
+
+    /// A claim's work once announced: adopt, host, ingest. How many replicas
+    /// were newer than this instance's own state.
+    async fn take(&self, site: &str, replicas: &[Replica]) -> Result<(Ingest, usize), crate::ServeError> {
+        let mut resumed = 0;
         for r in replicas {
-            match replica::adopt(&self.service, &r).await {
-                Ok(true) => resumed += 1,
-                Ok(false) => {}
-                Err(e) => tracing::error!("fleet: {site}/{}: replica not adopted: {e}", r.registration.switch),
+            if replica::adopt(&self.service, r).await? {
+                resumed += 1;
             }
         }
         self.service.host_site(site).await?;
@@ -446,29 +512,11 @@ impl Fleet {
             .service
             .ingest(
                 &self.session,
-                &format!("{}/{site}/*/bearer/*/telemetry", repoint_api::keys::PREFIX),
-                &format!("{}/{site}/*/events", repoint_api::keys::PREFIX),
+                &repoint_api::keys::site_telemetry(site),
+                &repoint_api::keys::site_events(site),
             )
             .await?;
-        self.owned.lock().await.insert(
-            site.to_string(),
-            Owned {
-                _token: token,
-                _ingest: ingest,
-            },
-        );
-        self.view
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .free_since
-            .remove(site);
-        self.service.metrics.sites_claimed.fetch_add(1, Relaxed);
-        tracing::info!(
-            "fleet: site {site} owned here; {resumed} of {n} replicas newer than this instance's own state, \
-             in {:.0} ms",
-            began.elapsed().as_secs_f64() * 1e3
-        );
-        Ok(())
+        Ok((ingest, resumed))
     }
 
     /// Give `site` up: stop its ingest, checkpoint its twins (their replicas go
@@ -490,16 +538,22 @@ impl Fleet {
     /// caller's flush), the last replicas are published; the tokens go with the
     /// session.
     pub async fn leave(&self) {
-        // The publisher first: it is one of the tasks.
+        self.stopping.store(true, Relaxed);
+        // The publisher first: it is one of the tasks. Then a moment for the
+        // replicas to reach the standbys before the tokens' withdrawal, which
+        // Zenoh may send ahead of data.
         self.replicator.flush().await;
+        tokio::time::sleep(LEAVE_GRACE).await;
         for t in self.tasks.lock().unwrap_or_else(|p| p.into_inner()).drain(..) {
             t.abort();
         }
         self.owned.lock().await.clear();
     }
 
-    /// Ingest stops for every owned site (tokens kept until `leave`).
+    /// Ingest stops for every owned site, and nothing more is claimed (tokens
+    /// kept until `leave`).
     pub async fn stop_ingest(&self) {
+        self.stopping.store(true, Relaxed);
         let mut owned = self.owned.lock().await;
         for o in owned.values_mut() {
             o._ingest.stop();

@@ -79,6 +79,14 @@ impl Replica {
     fn key(&self) -> (String, String) {
         (self.registration.site.clone(), self.registration.switch.clone())
     }
+
+    /// Which of two copies is the newer: the later telemetry its checkpoint
+    /// has seen (the same clock for every instance: the switch's), then the
+    /// later publication. After a partition, the side that heard the switch
+    /// last wins, whoever published last.
+    fn newness(&self) -> (i64, i64) {
+        (self.checkpoint.as_ref().map_or(i64::MIN, |c| c.t_ns), self.published_ns)
+    }
 }
 
 /// What hosted twins (and the service) tell the publisher.
@@ -148,9 +156,15 @@ pub async fn publish(fleet: Arc<Fleet>, mut events: mpsc::Receiver<ReplicaEvent>
             m = alarms.recv() => match m {
                 Ok(m) => apply_alarm(&mut state, &m),
                 Err(broadcast::error::RecvError::Lagged(n)) => {
-                    // Open alarms are read again from the store at the next hosting;
-                    // until then, the next change of each switch carries what it has.
-                    tracing::warn!("fleet: {n} alarm changes missed by the replica publisher");
+                    // Changes missed: every hosted switch's open alarms read again from
+                    // the store, and carried by its next replica.
+                    tracing::warn!("fleet: {n} alarm changes missed by the replica publisher; reread");
+                    for ((site, switch), r) in state.iter_mut() {
+                        match fleet.service.store.alarms(Some((site, switch)), None, true, 1000).await {
+                            Ok(a) => r.alarms = a.into_iter().map(|(_, _, a)| a).collect(),
+                            Err(e) => tracing::error!("fleet: {site}/{switch}: open alarms not reread: {e}"),
+                        }
+                    }
                     None
                 }
                 Err(broadcast::error::RecvError::Closed) => return,
@@ -167,13 +181,15 @@ pub async fn publish(fleet: Arc<Fleet>, mut events: mpsc::Receiver<ReplicaEvent>
             }
         };
         if gone {
-            state.remove(&key);
-            fleet
-                .standby
-                .published
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .remove(&key);
+            // A decommissioned switch's last word stays answerable, so an
+            // instance that starts later does not host it again.
+            let tombstone = state.remove(&key).is_some_and(|r| r.decommissioned);
+            let mut published = fleet.standby.published.lock().unwrap_or_else(|p| p.into_inner());
+            if tombstone {
+                published.insert(key.clone(), bytes.clone());
+            } else {
+                published.remove(&key);
+            }
         } else {
             fleet
                 .standby
@@ -289,10 +305,10 @@ pub struct Standby {
 
 impl Standby {
     /// Keep `r` if it is newer than the copy held. Whether it was kept.
-    fn keep(&self, r: Replica) -> bool {
+    pub(super) fn keep(&self, r: Replica) -> bool {
         let mut kept = self.kept.lock().unwrap_or_else(|p| p.into_inner());
         let key = r.key();
-        if kept.get(&key).is_some_and(|k| k.published_ns > r.published_ns) {
+        if kept.get(&key).is_some_and(|k| k.newness() > r.newness()) {
             return false;
         }
         kept.insert(key, r);
@@ -363,7 +379,7 @@ impl Fleet {
             let tx = tx.clone();
             let sub = self
                 .session
-                .declare_subscriber(format!("{}/state/{p}/*", keys::PREFIX))
+                .declare_subscriber(keys::state_of(p.as_str()))
                 .callback(move |s| {
                     // Full: the next update of that switch carries its state again.
                     let _ = tx.try_send(s);
@@ -387,7 +403,7 @@ impl Fleet {
         for p in &self.patterns {
             let Ok(replies) = self
                 .session
-                .get(format!("{}/state/{p}/*", keys::PREFIX))
+                .get(keys::state_of(p.as_str()))
                 .consolidation(zenoh::query::ConsolidationMode::None)
                 .timeout(timeout)
                 .await
@@ -501,6 +517,13 @@ mod tests {
         assert!(s.keep(replica("site-1", 10)));
         assert!(!s.keep(replica("site-1", 9)));
         assert!(s.keep(replica("site-1", 11)));
+        // Published later, but of older telemetry (a partition's other side): not kept.
+        let mut stale = replica("site-1", 99);
+        stale.checkpoint = Some(Checkpoint {
+            t_ns: 4,
+            json: "{}".into(),
+        });
+        assert!(!s.keep(stale));
         assert!(s.has_site("site-1") && !s.has_site("site-2"));
         let taken = s.take_site("site-1");
         assert_eq!(taken.len(), 1);
