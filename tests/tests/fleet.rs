@@ -353,4 +353,43 @@ async fn a_partition_that_heals_leaves_one_owner_by_rank() {
         answered_by(&b_addr, "/api/v1/switches/site-1/sw-001").await,
         (200, Some("alpha".into()))
     );
+
+    // A registration at the door that does not own the site is sent to its owner.
+    let reg = serde_json::json!({"site": "site-1", "switch": "sw-009", "preset": "case-study-mainline"});
+    let r = reqwest::Client::new()
+        .post(format!("http://{b_addr}/api/v1/switches"))
+        .bearer_auth(TOKEN)
+        .json(&reg)
+        .send()
+        .await
+        .expect("POST");
+    assert_eq!(r.status(), 201, "{:?}", r.text().await);
+    assert_eq!(
+        answered_by(&a_addr, "/api/v1/switches/site-1/sw-009").await,
+        (200, None),
+        "hosted by its site's owner"
+    );
+
+    // An instance that stops answering (paused: its tokens stay until its lease
+    // runs out) is named, and nobody waits for it past the timeout.
+    let alpha_pid = procs[0].pid().to_string();
+    let signal = |s: &str| {
+        std::process::Command::new("kill")
+            .args([s, &alpha_pid])
+            .status()
+            .expect("kill runs")
+    };
+    assert!(signal("-STOP").success());
+    let began = std::time::Instant::now();
+    let (names, unanswered) = fleet_switches(&b_addr).await;
+    let waited = began.elapsed();
+    let switch = reqwest::get(format!("http://{b_addr}/api/v1/switches/site-1/sw-001"))
+        .await
+        .expect("GET");
+    let (status, body) = (switch.status().as_u16(), switch.text().await.unwrap_or_default());
+    assert!(signal("-CONT").success());
+    assert_eq!(unanswered.as_deref(), Some("alpha"), "{names:?}");
+    assert!(waited < Duration::from_secs(5), "the list waited {waited:?}");
+    assert_eq!(status, 504, "{body}");
+    assert!(body.contains("alpha"), "{body}");
 }

@@ -249,17 +249,21 @@ async fn send(fleet: &Fleet, to: &InstanceId, wire: WireRequest, body: Vec<u8>) 
         Err(e) => return crate::rest::internal("fleet query", &zerr(e)),
     };
     if let Ok(reply) = replies.recv_async().await {
-        return match reply.result() {
-            Ok(sample) => response_of(sample, to),
-            Err(e) => problem(
-                StatusCode::BAD_GATEWAY,
-                "instance failed",
-                format!(
-                    "instance {to} could not answer: {}",
-                    String::from_utf8_lossy(&e.payload().to_bytes())
-                ),
-            ),
-        };
+        match reply.result() {
+            Ok(sample) => return response_of(sample, to),
+            // Zenoh's own word for a query that ran out of time: the 504 below.
+            Err(e) if e.payload().to_bytes().as_ref() == b"Timeout" => {}
+            Err(e) => {
+                return problem(
+                    StatusCode::BAD_GATEWAY,
+                    "instance failed",
+                    format!(
+                        "instance {to} could not answer: {}",
+                        String::from_utf8_lossy(&e.payload().to_bytes())
+                    ),
+                );
+            }
+        }
     }
     fleet.service.metrics.fleet_unanswered.fetch_add(1, Relaxed);
     problem(
