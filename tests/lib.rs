@@ -462,3 +462,49 @@ impl Proxy {
         }
     }
 }
+
+/// sw-001's bearer 2 loses its lubrication from its eighth throw (after its
+/// baseline): the fault the restart and takeover tests follow.
+pub const FRICTION_ON_SW001: &str = r#"
+[[fault]]
+switch = "sw-001"
+bearer = 2
+kind = "friction_rise"
+start_throw = 8
+magnitude = 2.0
+"#;
+
+/// `GET .../site-1/{switch}/health` at `addr`.
+pub async fn site1_health(addr: &str, switch: &str) -> serde_json::Value {
+    get_json(addr, &format!("/api/v1/switches/site-1/{switch}/health")).await
+}
+
+/// Whether sw-001's health names friction on bearer 2.
+pub async fn friction_named(addr: &str) -> bool {
+    site1_health(addr, "sw-001").await["causes"]
+        .as_array()
+        .is_some_and(|c| c.iter().any(|c| c["kind"] == "friction_rise" && c["bearer"] == 2))
+}
+
+/// Throws sw-001's health has judged.
+pub async fn throws_judged(addr: &str) -> u64 {
+    site1_health(addr, "sw-001").await["twin"]["health"]["throws_judged"]
+        .as_u64()
+        .unwrap_or(0)
+}
+
+/// Two more throws of sw-001 judged at `addr` within `limit`, the friction
+/// still named after them; else what was seen.
+pub async fn named_after_two_more_throws(addr: &str, limit: Duration) -> Result<(), String> {
+    let now = throws_judged(addr).await;
+    if !eventually(limit, || async { throws_judged(addr).await >= now + 2 }).await {
+        return Err(format!("no two throws judged: {}", site1_health(addr, "sw-001").await));
+    }
+    if !friction_named(addr).await {
+        return Err(format!(
+            "friction no longer named: {}",
+            site1_health(addr, "sw-001").await
+        ));
+    }
+    Ok(())
+}

@@ -13,31 +13,6 @@ use repoint_e2e::*;
 use repoint_emulator::Scenario;
 use repoint_emulator::fleet::FleetConfig;
 
-const FAULT: &str = r#"
-[[fault]]
-switch = "sw-001"
-bearer = 2
-kind = "friction_rise"
-start_throw = 8
-magnitude = 2.0
-"#;
-
-async fn health(addr: &str, switch: &str) -> serde_json::Value {
-    get_json(addr, &format!("/api/v1/switches/site-1/{switch}/health")).await
-}
-
-async fn friction_named(addr: &str) -> bool {
-    health(addr, "sw-001").await["causes"]
-        .as_array()
-        .is_some_and(|c| c.iter().any(|c| c["kind"] == "friction_rise" && c["bearer"] == 2))
-}
-
-async fn judged(addr: &str) -> u64 {
-    health(addr, "sw-001").await["twin"]["health"]["throws_judged"]
-        .as_u64()
-        .unwrap_or(0)
-}
-
 /// Every alarm of a switch: (id, cause, bearer, open).
 async fn alarms(addr: &str, switch: &str) -> Vec<(i64, String, i64, bool)> {
     get_json(addr, &format!("/api/v1/switches/site-1/{switch}/alarms"))
@@ -72,7 +47,7 @@ async fn a_fault_survives_sigterm_and_sigkill_and_the_neighbours_stay_quiet() {
         throw_interval_s: 2.3,
         ..FleetConfig::default()
     };
-    let scenario = Scenario::from_toml(FAULT).expect("scenario");
+    let scenario = Scenario::from_toml(FRICTION_ON_SW001).expect("scenario");
     let emulator = tokio::spawn(async move {
         repoint_emulator::run_online(
             &fleet,
@@ -92,9 +67,9 @@ async fn a_fault_survives_sigterm_and_sigkill_and_the_neighbours_stay_quiet() {
     assert!(
         eventually(Duration::from_secs(60), || friction_named(&addr)).await,
         "friction not named before the restarts: {}",
-        health(&addr, "sw-001").await
+        site1_health(&addr, "sw-001").await
     );
-    let baseline = health(&addr, "sw-001").await["twin"]["health"]["baseline_throws"].clone();
+    let baseline = site1_health(&addr, "sw-001").await["twin"]["health"]["baseline_throws"].clone();
     // What the baseline calibrated (resistance, motor constants) is in the checkpoint.
     let calibrated = |v: &serde_json::Value| -> Vec<serde_json::Value> {
         v["values"]
@@ -113,7 +88,7 @@ async fn a_fault_survives_sigterm_and_sigkill_and_the_neighbours_stay_quiet() {
     let alarm_id = friction_alarm[0].0;
 
     for kill in [false, true] {
-        let before = judged(&addr).await;
+        let before = throws_judged(&addr).await;
         if kill {
             child.kill();
         } else {
@@ -125,7 +100,7 @@ async fn a_fault_survives_sigterm_and_sigkill_and_the_neighbours_stay_quiet() {
             "did not come back (kill {kill})"
         );
         // At once, from the checkpoint: the cause, the baseline, the throws judged.
-        let h = health(&addr, "sw-001").await;
+        let h = site1_health(&addr, "sw-001").await;
         assert!(friction_named(&addr).await, "kill {kill}: fault forgotten: {h}");
         assert_eq!(h["twin"]["health"]["baseline_throws"], baseline, "kill {kill}: {h}");
         assert_eq!(
@@ -134,21 +109,13 @@ async fn a_fault_survives_sigterm_and_sigkill_and_the_neighbours_stay_quiet() {
             "kill {kill}: the calibration was lost"
         );
         assert!(
-            judged(&addr).await + 2 >= before,
+            throws_judged(&addr).await + 2 >= before,
             "kill {kill}: throws judged went back"
         );
         // Two more throws judged on live telemetry: still named, still one alarm.
-        let now = judged(&addr).await;
-        assert!(
-            eventually(Duration::from_secs(20), || async { judged(&addr).await >= now + 2 }).await,
-            "kill {kill}: no throws judged after the restart: {}",
-            health(&addr, "sw-001").await
-        );
-        assert!(
-            friction_named(&addr).await,
-            "kill {kill}: {}",
-            health(&addr, "sw-001").await
-        );
+        named_after_two_more_throws(&addr, Duration::from_secs(20))
+            .await
+            .unwrap_or_else(|e| panic!("kill {kill}: {e}"));
         let after = alarms(&addr, "sw-001").await;
         let open: Vec<_> = after.iter().filter(|a| a.3).collect();
         assert_eq!(
@@ -161,7 +128,7 @@ async fn a_fault_survives_sigterm_and_sigkill_and_the_neighbours_stay_quiet() {
                 alarms(&addr, switch).await.is_empty(),
                 "kill {kill}: {switch} raised {:?}; health {}",
                 alarms(&addr, switch).await,
-                health(&addr, switch).await
+                site1_health(&addr, switch).await
             );
         }
     }

@@ -13,32 +13,7 @@ use repoint_e2e::*;
 use repoint_emulator::Scenario;
 use repoint_emulator::fleet::FleetConfig;
 
-const FAULT: &str = r#"
-[[fault]]
-switch = "sw-001"
-bearer = 2
-kind = "friction_rise"
-start_throw = 8
-magnitude = 2.0
-"#;
-
 const ALL: [&str; 4] = ["site-1/sw-001", "site-1/sw-003", "site-2/sw-002", "site-2/sw-004"];
-
-async fn health(addr: &str, switch: &str) -> serde_json::Value {
-    get_json(addr, &format!("/api/v1/switches/site-1/{switch}/health")).await
-}
-
-async fn friction_named(addr: &str) -> bool {
-    health(addr, "sw-001").await["causes"]
-        .as_array()
-        .is_some_and(|c| c.iter().any(|c| c["kind"] == "friction_rise" && c["bearer"] == 2))
-}
-
-async fn judged(addr: &str) -> u64 {
-    health(addr, "sw-001").await["twin"]["health"]["throws_judged"]
-        .as_u64()
-        .unwrap_or(0)
-}
 
 /// A switch's open alarms as the fleet knows them: (cause, bearer, raised_ns).
 async fn open_alarms(addr: &str, switch: &str) -> Vec<(String, i64, i64)> {
@@ -139,7 +114,7 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
         throw_interval_s: 2.3,
         ..FleetConfig::default()
     };
-    let scenario = Scenario::from_toml(FAULT).expect("scenario");
+    let scenario = Scenario::from_toml(FRICTION_ON_SW001).expect("scenario");
     let bus = via_router(router_port);
     let emulator = tokio::spawn(async move {
         repoint_emulator::run_online(
@@ -166,13 +141,13 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
     assert!(
         eventually(Duration::from_secs(70), || friction_named(&s_addr)).await,
         "friction not named before the kill: {}",
-        health(&s_addr, "sw-001").await
+        site1_health(&s_addr, "sw-001").await
     );
     assert_eq!(
         answered_by(&s_addr, "/api/v1/switches/site-1/sw-001").await,
         (200, Some("north".into()))
     );
-    let baseline = health(&s_addr, "sw-001").await["twin"]["health"]["baseline_throws"].clone();
+    let baseline = site1_health(&s_addr, "sw-001").await["twin"]["health"]["baseline_throws"].clone();
     let calibration = calibrated(&s_addr).await;
     assert_eq!(calibration.len(), 6, "{calibration:?}");
     let alarms_before = open_alarms(&s_addr, "sw-001").await;
@@ -185,7 +160,7 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
     // Kill north while sw-001 is under way.
     let in_throw = || async { get_json(&n_addr, "/api/v1/switches/site-1/sw-001").await["status"]["in_throw"] == true };
     assert!(eventually(Duration::from_secs(10), in_throw).await, "no throw seen");
-    let judged_before = judged(&n_addr).await;
+    let judged_before = throws_judged(&n_addr).await;
     let killed = Instant::now();
     north_p.kill();
     let taken = eventually(Duration::from_secs(15), || async {
@@ -202,12 +177,12 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
     eprintln!("takeover in {:.2} s", takeover.as_secs_f64());
 
     // At once, from the replica: cause, baseline, calibration, throws judged, alarm.
-    let h = health(&s_addr, "sw-001").await;
+    let h = site1_health(&s_addr, "sw-001").await;
     assert!(friction_named(&s_addr).await, "fault forgotten: {h}");
     assert_eq!(h["twin"]["health"]["baseline_throws"], baseline, "{h}");
     assert_eq!(calibrated(&s_addr).await, calibration, "calibration lost");
     assert!(
-        judged(&s_addr).await + 2 >= judged_before,
+        throws_judged(&s_addr).await + 2 >= judged_before,
         "throws judged went back: {h}"
     );
     assert_eq!(
@@ -216,13 +191,9 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
         "alarms changed at takeover"
     );
     // And on live telemetry, at the standby: two more throws judged, still named.
-    let now = judged(&s_addr).await;
-    assert!(
-        eventually(Duration::from_secs(25), || async { judged(&s_addr).await >= now + 2 }).await,
-        "no throws judged after the takeover: {}",
-        health(&s_addr, "sw-001").await
-    );
-    assert!(friction_named(&s_addr).await, "{}", health(&s_addr, "sw-001").await);
+    named_after_two_more_throws(&s_addr, Duration::from_secs(25))
+        .await
+        .unwrap_or_else(|e| panic!("after the takeover: {e}"));
     assert_eq!(open_alarms(&s_addr, "sw-001").await, alarms_before);
     assert!(open_alarms(&s_addr, "sw-003").await.is_empty());
     for a in [&s_addr, &b_addr] {
@@ -255,7 +226,7 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
     assert_eq!(throws.as_array().map_or(0, Vec::len), 5, "{throws}");
 
     // The standby stops (drained): north takes the site from its last state.
-    let judged_standby = judged(&b_addr).await;
+    let judged_standby = throws_judged(&b_addr).await;
     assert!(standby_p.terminate(), "standby stops cleanly");
     assert!(
         eventually(Duration::from_secs(15), || async {
@@ -265,13 +236,13 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
         "north did not take site-1 back: {:?}",
         owners_of(&s_addr, "site-1").await
     );
-    let h = health(&n_addr, "sw-001").await;
+    let h = site1_health(&n_addr, "sw-001").await;
     assert!(friction_named(&n_addr).await, "{h}");
     assert_eq!(h["twin"]["health"]["baseline_throws"], baseline, "{h}");
     assert!(
-        judged(&n_addr).await + 1 >= judged_standby,
+        throws_judged(&n_addr).await + 1 >= judged_standby,
         "north resumed from its own older state: {} < {judged_standby}",
-        judged(&n_addr).await
+        throws_judged(&n_addr).await
     );
     assert_eq!(open_alarms(&n_addr, "sw-001").await, alarms_before);
 

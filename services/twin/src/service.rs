@@ -415,7 +415,7 @@ impl Service {
         let mut twin = Twin::new(&reg.site, &reg.switch, key, sw.clone(), &self.config.twin())
             .map_err(|e| crate::ServeError::Config(e.to_string()))?;
         let checkpoint = self.store.load_checkpoint(&reg.site, &reg.switch).await?;
-        if let Some(json) = &checkpoint {
+        if let Some((_, json)) = &checkpoint {
             match twin.restore_json(json) {
                 Ok(()) => tracing::info!("{}/{}: resumed from checkpoint", reg.site, reg.switch),
                 Err(e) => tracing::warn!("{}/{}: {e}; starting fresh", reg.site, reg.switch),
@@ -432,7 +432,7 @@ impl Service {
                 .await?;
             self.replicate(crate::fleet::ReplicaEvent::Hosted {
                 registration: Box::new(reg.clone()),
-                checkpoint: checkpoint.map(|json| (twin.last_t_ns().unwrap_or(0), json)),
+                checkpoint: checkpoint.map(|(_, json)| (twin.last_t_ns().unwrap_or(0), json)),
                 alarms: alarms.into_iter().map(|(_, _, a)| a).collect(),
                 throws,
             })

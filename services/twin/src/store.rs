@@ -367,23 +367,14 @@ impl Store {
         Ok(())
     }
 
-    pub async fn load_checkpoint(&self, site: &str, switch: &str) -> Result<Option<String>, StoreError> {
-        let row = sqlx::query("SELECT json FROM checkpoints WHERE site = ? AND switch = ?")
+    /// A switch's checkpoint, and when it was taken (its twin's last sample), if it has one.
+    pub async fn load_checkpoint(&self, site: &str, switch: &str) -> Result<Option<(i64, String)>, StoreError> {
+        let row = sqlx::query("SELECT t_ns, json FROM checkpoints WHERE site = ? AND switch = ?")
             .bind(site)
             .bind(switch)
             .fetch_optional(&self.pool)
             .await?;
-        Ok(row.map(|r| r.get(0)))
-    }
-
-    /// When a switch's checkpoint was taken (its twin's last sample), if it has one.
-    pub async fn checkpoint_t_ns(&self, site: &str, switch: &str) -> Result<Option<i64>, StoreError> {
-        let row = sqlx::query("SELECT t_ns FROM checkpoints WHERE site = ? AND switch = ?")
-            .bind(site)
-            .bind(switch)
-            .fetch_optional(&self.pool)
-            .await?;
-        Ok(row.map(|r| r.get(0)))
+        Ok(row.map(|r| (r.get(0), r.get(1))))
     }
 
     /// Take over a switch's open alarms from the instance that owned it, in one
@@ -393,16 +384,7 @@ impl Store {
     /// inserted as it was. Nothing is announced: the owner announced each change.
     pub async fn adopt_alarms(&self, site: &str, switch: &str, open: &[Alarm], now_ns: i64) -> Result<(), StoreError> {
         let mut tx = WriteTx::begin(&self.writes).await?;
-        let here: Vec<Alarm> = sqlx::query(&format!(
-            "{ALARM_COLUMNS} WHERE site = ? AND switch = ? AND cleared_ns IS NULL"
-        ))
-        .bind(site)
-        .bind(switch)
-        .fetch_all(&mut *tx)
-        .await?
-        .iter()
-        .map(alarm_of)
-        .collect();
+        let here = open_alarms(&mut tx, site, switch).await?;
         let same = |a: &Alarm, b: &Alarm| a.cause == b.cause && a.bearer == b.bearer && a.raised_ns == b.raised_ns;
         for a in &here {
             match open.iter().find(|b| same(a, b)) {
@@ -469,16 +451,7 @@ impl Store {
             .bind(health_json)
             .execute(&mut *tx)
             .await?;
-        let open: Vec<Alarm> = sqlx::query(&format!(
-            "{ALARM_COLUMNS} WHERE site = ? AND switch = ? AND cleared_ns IS NULL"
-        ))
-        .bind(site)
-        .bind(switch)
-        .fetch_all(&mut *tx)
-        .await?
-        .iter()
-        .map(alarm_of)
-        .collect();
+        let open = open_alarms(&mut tx, site, switch).await?;
         let mut changes = Vec::new();
         for a in &open {
             let still = causes
@@ -680,6 +653,20 @@ pub(crate) fn row_of(switch_key: i64, r: &sqlx::sqlite::SqliteRow, at: usize) ->
         },
         model,
     }
+}
+
+/// A switch's open alarms, read in the transaction that changes them.
+async fn open_alarms(tx: &mut WriteTx, site: &str, switch: &str) -> Result<Vec<Alarm>, StoreError> {
+    Ok(sqlx::query(&format!(
+        "{ALARM_COLUMNS} WHERE site = ? AND switch = ? AND cleared_ns IS NULL"
+    ))
+    .bind(site)
+    .bind(switch)
+    .fetch_all(&mut **tx)
+    .await?
+    .iter()
+    .map(alarm_of)
+    .collect())
 }
 
 const ALARM_COLUMNS: &str = "SELECT id, site, switch, bearer, severity, cause, message, raised_ns, acknowledged_ns, \

@@ -76,6 +76,20 @@ impl Replica {
         Ok(r)
     }
 
+    /// A switch's replica as this instance starts it: its registration only.
+    fn of(fleet: &Fleet, registration: SwitchRegistration) -> Self {
+        Self {
+            version: REPLICA_VERSION,
+            from: fleet.me.clone(),
+            published_ns: 0,
+            registration,
+            decommissioned: false,
+            checkpoint: None,
+            alarms: vec![],
+            throws: vec![],
+        }
+    }
+
     fn key(&self) -> (String, String) {
         (self.registration.site.clone(), self.registration.switch.clone())
     }
@@ -222,31 +236,16 @@ fn apply_event(
             alarms,
             throws,
         } => {
-            let r = Replica {
-                version: REPLICA_VERSION,
-                from: fleet.me.clone(),
-                published_ns: 0,
-                registration: *registration,
-                decommissioned: false,
-                checkpoint: checkpoint.map(|(t_ns, json)| Checkpoint { t_ns, json }),
-                alarms,
-                throws: throws.into_iter().rev().collect(), // stored newest first
-            };
+            let mut r = Replica::of(fleet, *registration);
+            r.checkpoint = checkpoint.map(|(t_ns, json)| Checkpoint { t_ns, json });
+            r.alarms = alarms;
+            r.throws = throws.into_iter().rev().collect(); // stored newest first
             let key = r.key();
             state.insert(key.clone(), r);
             Some((key, false))
         }
         ReplicaEvent::Registered(registration) => {
-            let r = Replica {
-                version: REPLICA_VERSION,
-                from: fleet.me.clone(),
-                published_ns: 0,
-                registration: *registration,
-                decommissioned: false,
-                checkpoint: None,
-                alarms: vec![],
-                throws: vec![],
-            };
+            let r = Replica::of(fleet, *registration);
             let key = r.key();
             state.insert(key.clone(), r);
             Some((key, true))
@@ -457,8 +456,8 @@ pub async fn adopt(service: &Service, r: &Replica) -> Result<bool, crate::ServeE
     }
     service.store_registration(&r.registration).await?;
     let Some(c) = &r.checkpoint else { return Ok(false) };
-    let own = service.store.checkpoint_t_ns(site, switch).await?;
-    if own.is_some_and(|t| t > c.t_ns) {
+    let own = service.store.load_checkpoint(site, switch).await?;
+    if own.is_some_and(|(t, _)| t > c.t_ns) {
         return Ok(false);
     }
     service.store.save_checkpoint(site, switch, c.t_ns, &c.json).await?;
