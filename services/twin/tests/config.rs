@@ -11,7 +11,39 @@ fn the_deploy_example_parses_and_documents_the_defaults() {
     assert_eq!(cfg.health, defaults.health);
     assert_eq!(cfg.sequencer, defaults.sequencer);
     assert_eq!(cfg.rerun, defaults.rerun);
+    assert_eq!(cfg.fleet, defaults.fleet);
     assert_eq!(cfg.switches.len(), 1);
+}
+
+#[test]
+fn the_fleet_examples_parse_and_rank_the_standby_below_the_regions() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/fleet");
+    let read = |name: &str| {
+        let text = std::fs::read_to_string(format!("{dir}/{name}.toml")).expect("example present");
+        repoint_twin::ServiceConfig::from_toml(&text).expect("valid")
+    };
+    let (north, south, standby) = (read("north"), read("south"), read("standby"));
+    for (c, name) in [(&north, "north"), (&south, "south"), (&standby, "standby")] {
+        assert_eq!(c.fleet.instance.as_deref(), Some(name));
+        assert_eq!(c.bus.lease_ms, Some(3000));
+    }
+    assert!(standby.fleet.priority < north.fleet.priority && north.fleet.priority == south.fleet.priority);
+    assert_eq!(standby.fleet.sites, ["*"]);
+}
+
+#[test]
+fn a_bad_fleet_setting_is_named() {
+    for (text, field) in [
+        ("[fleet]\ninstance = \"North\"\n", "fleet.instance"),
+        ("[fleet]\nsites = [\"a/b\"]\n", "fleet.sites[0]"),
+        ("[fleet]\nsites = [\"\"]\n", "fleet.sites[0]"),
+        ("[fleet]\nquery_timeout_ms = 0\n", "fleet.query_timeout_ms"),
+        ("[fleet]\ntakeover_step_s = -1.0\n", "fleet.takeover_step_s"),
+        ("[fleet]\nreplica_interval_s = nan\n", "fleet.replica_interval_s"),
+    ] {
+        let e = repoint_twin::ServiceConfig::from_toml(text).expect_err(text);
+        assert!(e.to_string().contains(field), "{text}: {e}");
+    }
 }
 
 #[test]
