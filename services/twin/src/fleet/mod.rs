@@ -71,6 +71,8 @@ struct View {
     free_since: HashMap<String, Instant>,
     /// A claim that failed here is not tried again before this.
     retry_after: HashMap<String, Instant>,
+    /// Sites being claimed here now: announced, their switches not all hosted yet.
+    claiming: BTreeSet<String>,
 }
 
 /// A site owned here: its token and its ingest, both ended when dropped.
@@ -209,10 +211,14 @@ impl Fleet {
     }
 
     pub fn owner_of(&self, site: &str) -> Owner {
+        let v = self.view.lock().unwrap_or_else(|p| p.into_inner());
+        // Mid-claim the site's switches are still being hosted: not yet an answer.
+        if v.claiming.contains(site) {
+            return Owner::Nobody;
+        }
         if self.service.serves(site) {
             return Owner::Here;
         }
-        let v = self.view.lock().unwrap_or_else(|p| p.into_inner());
         match v.owners.get(site).and_then(|o| o.first()) {
             Some(r) => Owner::There(r.instance.clone()),
             None if v.known.contains(site) || self.standby.has_site(site) => Owner::Nobody,
@@ -465,7 +471,18 @@ impl Fleet {
             .await
             .map_err(zerr)?;
         let replicas = self.standby.take_site(site);
-        match self.take(site, &replicas).await {
+        let claiming = |on: bool| {
+            let mut v = self.view.lock().unwrap_or_else(|p| p.into_inner());
+            if on {
+                v.claiming.insert(site.to_string());
+            } else {
+                v.claiming.remove(site);
+            }
+        };
+        claiming(true);
+        let taken = self.take(site, &replicas).await;
+        claiming(false);
+        match taken {
             Ok((ingest, resumed)) => {
                 self.owned.lock().await.insert(
                     site.to_string(),
