@@ -508,3 +508,24 @@ pub async fn named_after_two_more_throws(addr: &str, limit: Duration) -> Result<
     }
     Ok(())
 }
+
+/// The alarms of a site-1 switch at `addr` (`query`: e.g. `?open=true`), as JSON.
+pub async fn site1_alarms(addr: &str, switch: &str, query: &str) -> Vec<serde_json::Value> {
+    get_json(addr, &format!("/api/v1/switches/site-1/{switch}/alarms{query}"))
+        .await
+        .as_array()
+        .cloned()
+        .unwrap_or_default()
+}
+
+/// What sw-001's baseline calibrated (resistance, motor constants), which a
+/// checkpoint and a replica carry.
+pub async fn sw001_calibration(addr: &str) -> Vec<serde_json::Value> {
+    get_json(addr, "/api/v1/switches/site-1/sw-001/calibration").await["values"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|v| v["quantity"] == "resistance_20c" || v["quantity"] == "back_emf_constant")
+        .cloned()
+        .collect()
+}

@@ -15,11 +15,8 @@ use repoint_emulator::fleet::FleetConfig;
 
 /// Every alarm of a switch: (id, cause, bearer, open).
 async fn alarms(addr: &str, switch: &str) -> Vec<(i64, String, i64, bool)> {
-    get_json(addr, &format!("/api/v1/switches/site-1/{switch}/alarms"))
+    site1_alarms(addr, switch, "")
         .await
-        .as_array()
-        .cloned()
-        .unwrap_or_default()
         .iter()
         .map(|a| {
             (
@@ -71,16 +68,7 @@ async fn a_fault_survives_sigterm_and_sigkill_and_the_neighbours_stay_quiet() {
     );
     let baseline = site1_health(&addr, "sw-001").await["twin"]["health"]["baseline_throws"].clone();
     // What the baseline calibrated (resistance, motor constants) is in the checkpoint.
-    let calibrated = |v: &serde_json::Value| -> Vec<serde_json::Value> {
-        v["values"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .filter(|v| v["quantity"] == "resistance_20c" || v["quantity"] == "back_emf_constant")
-            .cloned()
-            .collect()
-    };
-    let calibration = calibrated(&get_json(&addr, "/api/v1/switches/site-1/sw-001/calibration").await);
+    let calibration = sw001_calibration(&addr).await;
     assert_eq!(calibration.len(), 6, "{calibration:?}");
     let open_before = alarms(&addr, "sw-001").await;
     let friction_alarm: Vec<_> = open_before.iter().filter(|a| a.1 == "friction_rise" && a.3).collect();
@@ -104,7 +92,7 @@ async fn a_fault_survives_sigterm_and_sigkill_and_the_neighbours_stay_quiet() {
         assert!(friction_named(&addr).await, "kill {kill}: fault forgotten: {h}");
         assert_eq!(h["twin"]["health"]["baseline_throws"], baseline, "kill {kill}: {h}");
         assert_eq!(
-            calibrated(&get_json(&addr, "/api/v1/switches/site-1/sw-001/calibration").await),
+            sw001_calibration(&addr).await,
             calibration,
             "kill {kill}: the calibration was lost"
         );

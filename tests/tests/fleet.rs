@@ -17,11 +17,8 @@ const ALL: [&str; 4] = ["site-1/sw-001", "site-1/sw-003", "site-2/sw-002", "site
 
 /// A switch's open alarms as the fleet knows them: (cause, bearer, raised_ns).
 async fn open_alarms(addr: &str, switch: &str) -> Vec<(String, i64, i64)> {
-    get_json(addr, &format!("/api/v1/switches/site-1/{switch}/alarms?open=true"))
+    site1_alarms(addr, switch, "?open=true")
         .await
-        .as_array()
-        .cloned()
-        .unwrap_or_default()
         .iter()
         .map(|a| {
             (
@@ -30,16 +27,6 @@ async fn open_alarms(addr: &str, switch: &str) -> Vec<(String, i64, i64)> {
                 a["raised_ns"].as_i64().unwrap_or(-1),
             )
         })
-        .collect()
-}
-
-async fn calibrated(addr: &str) -> Vec<serde_json::Value> {
-    get_json(addr, "/api/v1/switches/site-1/sw-001/calibration").await["values"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter(|v| v["quantity"] == "resistance_20c" || v["quantity"] == "back_emf_constant")
-        .cloned()
         .collect()
 }
 
@@ -148,7 +135,7 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
         (200, Some("north".into()))
     );
     let baseline = site1_health(&s_addr, "sw-001").await["twin"]["health"]["baseline_throws"].clone();
-    let calibration = calibrated(&s_addr).await;
+    let calibration = sw001_calibration(&s_addr).await;
     assert_eq!(calibration.len(), 6, "{calibration:?}");
     let alarms_before = open_alarms(&s_addr, "sw-001").await;
     assert_eq!(
@@ -180,7 +167,7 @@ async fn a_killed_owner_is_taken_over_with_its_baselines_faults_and_alarms() {
     let h = site1_health(&s_addr, "sw-001").await;
     assert!(friction_named(&s_addr).await, "fault forgotten: {h}");
     assert_eq!(h["twin"]["health"]["baseline_throws"], baseline, "{h}");
-    assert_eq!(calibrated(&s_addr).await, calibration, "calibration lost");
+    assert_eq!(sw001_calibration(&s_addr).await, calibration, "calibration lost");
     assert!(
         throws_judged(&s_addr).await + 2 >= judged_before,
         "throws judged went back: {h}"

@@ -400,13 +400,7 @@ impl Store {
                     .execute(&mut *tx)
                     .await?;
                 }
-                None => {
-                    sqlx::query("UPDATE alarms SET cleared_ns = ? WHERE id = ?")
-                        .bind(now_ns)
-                        .bind(a.id)
-                        .execute(&mut *tx)
-                        .await?;
-                }
+                None => clear_alarm(&mut tx, a.id, now_ns).await?,
             }
         }
         for b in open
@@ -459,11 +453,7 @@ impl Store {
                 .find(|c| c.kind.as_str() == a.cause && c.bearer == a.bearer);
             match still {
                 None => {
-                    sqlx::query("UPDATE alarms SET cleared_ns = ? WHERE id = ?")
-                        .bind(now_ns)
-                        .bind(a.id)
-                        .execute(&mut *tx)
-                        .await?;
+                    clear_alarm(&mut tx, a.id, now_ns).await?;
                     changes.push(Alarm {
                         state: AlarmState::Cleared,
                         cleared_ns: Some(now_ns),
@@ -653,6 +643,15 @@ pub(crate) fn row_of(switch_key: i64, r: &sqlx::sqlite::SqliteRow, at: usize) ->
         },
         model,
     }
+}
+
+async fn clear_alarm(tx: &mut WriteTx, id: i64, now_ns: i64) -> Result<(), StoreError> {
+    sqlx::query("UPDATE alarms SET cleared_ns = ? WHERE id = ?")
+        .bind(now_ns)
+        .bind(id)
+        .execute(&mut **tx)
+        .await?;
+    Ok(())
 }
 
 /// A switch's open alarms, read in the transaction that changes them.
