@@ -92,18 +92,34 @@ async fn a_full_disk_is_said_counted_and_recovered_from_when_room_returns() {
 
     let accepted = metric(&addr, "repoint_ingest_samples_total").await;
     let lost = metric(&addr, "repoint_store_rows_lost_total").await;
+    // What became of the samples, for a failure's message: this check has failed
+    // about one run in five by exactly one instant (3 rows); the cause is open.
+    let mut fates = String::new();
+    for name in [
+        "repoint_twin_samples_total{outcome=\"stepped\"}",
+        "repoint_twin_samples_total{outcome=\"late\"}",
+        "repoint_twin_samples_total{outcome=\"duplicate\"}",
+        "repoint_twin_samples_missing_total",
+        "repoint_store_rows_lost_total{cause=\"disk_full\"}",
+        "repoint_store_rows_lost_total{cause=\"overload\"}",
+        "repoint_store_retries_total",
+    ] {
+        fates += &format!(" {name}={}", metric(&addr, name).await);
+    }
     assert_eq!(
         metric(&addr, "repoint_store_rows_lost_total{cause=\"overload\"}").await,
         0
     );
     svc.stop().await.expect("clean stop");
     let stored = stored_rows(&path, i64::MIN).await as u64;
-    println!("disk full: {accepted} accepted = {stored} stored + {deleted} deleted to make room + {lost} counted lost");
+    println!(
+        "disk full: {accepted} accepted = {stored} stored + {deleted} deleted to make room + {lost} counted lost;{fates}"
+    );
     assert!(stored > 0, "nothing written after recovery");
     assert_eq!(
         stored + deleted + lost,
         accepted,
-        "every accepted sample stored or counted lost ({stored} stored, {deleted} deleted, {lost} lost)"
+        "every accepted sample stored or counted lost ({stored} stored, {deleted} deleted, {lost} lost;{fates})"
     );
 }
 
