@@ -9,7 +9,7 @@
 //! travels with the request), never forwarding again. `?instance=NAME` sends a
 //! request to that instance's own store instead (history kept before a takeover).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
@@ -329,30 +329,28 @@ async fn scatter(fleet: &Fleet, req: Request, alarms: bool) -> Response {
         Ok(r) => r,
         Err(e) => return crate::rest::internal("fleet query", &zerr(e)),
     };
-    let mut answers: BTreeMap<InstanceId, Response> = BTreeMap::new();
+    // Who answered; the first error by instance order is the answer (an
+    // instance's own error: a bad query value).
+    let mut answered: BTreeSet<InstanceId> = BTreeSet::new();
+    let mut errors: BTreeMap<InstanceId, Response> = BTreeMap::new();
     let mut items: Vec<serde_json::Value> = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
         let Ok(sample) = reply.result() else { continue };
         let Ok(FleetKey::Rest { instance }) = FleetKey::parse(sample.key_expr().as_str()) else {
             continue;
         };
-        let ok = wire_response(sample).is_some_and(|w| w.status == 200);
-        if !ok {
-            answers.insert(instance.clone(), response_of(sample, &instance));
+        answered.insert(instance.clone());
+        if wire_response(sample).is_none_or(|w| w.status != 200) {
+            errors.insert(instance.clone(), response_of(sample, &instance));
             continue;
         }
         match serde_json::from_slice::<Vec<serde_json::Value>>(&sample.payload().to_bytes()) {
             Ok(v) => items.extend(v),
-            Err(e) => {
-                tracing::warn!("fleet: {instance} answered a list that is not one: {e}");
-                continue;
-            }
+            Err(e) => tracing::warn!("fleet: {instance} answered a list that is not one: {e}"),
         }
-        answers.insert(instance, StatusCode::OK.into_response());
     }
-    // An instance's own error (a bad query value) is the answer.
-    if let Some((_, r)) = answers.iter_mut().find(|(_, r)| r.status() != StatusCode::OK) {
-        return std::mem::replace(r, StatusCode::OK.into_response());
+    if let Some((_, r)) = errors.pop_first() {
+        return r;
     }
     let text = |v: &serde_json::Value, k: &str| v.get(k).and_then(|x| x.as_str()).unwrap_or("").to_string();
     if alarms {
@@ -369,7 +367,7 @@ async fn scatter(fleet: &Fleet, req: Request, alarms: bool) -> Response {
     let unanswered: Vec<String> = fleet
         .alive()
         .into_iter()
-        .filter(|i| !answers.contains_key(i))
+        .filter(|i| !answered.contains(i))
         .map(|i| i.to_string())
         .collect();
     let mut r = axum::Json(items).into_response();

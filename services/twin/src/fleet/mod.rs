@@ -36,7 +36,7 @@ use zenoh::sample::SampleKind;
 
 pub use replica::{Replica, ReplicaEvent};
 
-use crate::service::{Ingest, Service, now_ns};
+use crate::service::{Ingest, Service};
 
 /// How often the election runs (and after every owner change).
 const ELECTION_TICK: Duration = Duration::from_millis(200);
@@ -78,7 +78,7 @@ struct View {
 /// A site owned here: its token and its ingest, both ended when dropped.
 struct Owned {
     _token: LivelinessToken,
-    _ingest: Ingest,
+    ingest: Ingest,
 }
 
 /// Who owns a site, as this instance sees it.
@@ -185,14 +185,6 @@ impl Fleet {
         tasks.push(tokio::spawn(fleet.clone().elections()));
         *fleet.tasks.lock().unwrap_or_else(|p| p.into_inner()) = tasks;
         Ok(fleet)
-    }
-
-    pub fn session(&self) -> &Session {
-        &self.session
-    }
-
-    pub fn config(&self) -> &crate::config::FleetConfig {
-        &self.cfg
     }
 
     pub fn may_host(&self, site: &str) -> bool {
@@ -484,13 +476,10 @@ impl Fleet {
         claiming(false);
         match taken {
             Ok((ingest, resumed)) => {
-                self.owned.lock().await.insert(
-                    site.to_string(),
-                    Owned {
-                        _token: token,
-                        _ingest: ingest,
-                    },
-                );
+                self.owned
+                    .lock()
+                    .await
+                    .insert(site.to_string(), Owned { _token: token, ingest });
                 let mut v = self.view.lock().unwrap_or_else(|p| p.into_inner());
                 v.free_since.remove(site);
                 v.retry_after.remove(site);
@@ -542,8 +531,8 @@ impl Fleet {
         let Some(owned) = self.owned.lock().await.remove(site) else {
             return;
         };
-        let Owned { _token, _ingest } = owned;
-        drop(_ingest);
+        let Owned { _token, ingest } = owned;
+        drop(ingest);
         self.service.retire_site(site).await;
         self.replicator.flush().await;
         drop(_token);
@@ -573,7 +562,7 @@ impl Fleet {
         self.stopping.store(true, Relaxed);
         let mut owned = self.owned.lock().await;
         for o in owned.values_mut() {
-            o._ingest.stop();
+            o.ingest.stop();
         }
     }
 
@@ -690,11 +679,6 @@ fn may_host(patterns: &[OwnedKeyExpr], site: &str) -> bool {
         return false;
     };
     patterns.iter().any(|p| p.intersects(&site))
-}
-
-/// Time a replica is stamped with.
-fn stamp() -> i64 {
-    now_ns()
 }
 
 #[cfg(test)]

@@ -186,7 +186,7 @@ pub async fn publish(fleet: Arc<Fleet>, mut events: mpsc::Receiver<ReplicaEvent>
         };
         let Some((key, gone)) = changed else { continue };
         let Some(r) = state.get_mut(&key) else { continue };
-        r.published_ns = super::stamp();
+        r.published_ns = crate::service::now_ns();
         let bytes = match r.encode() {
             Ok(b) => b,
             Err(e) => {
@@ -327,14 +327,6 @@ impl Standby {
         let mut kept = self.kept.lock().unwrap_or_else(|p| p.into_inner());
         let keys: Vec<_> = kept.keys().filter(|(s, _)| s == site).cloned().collect();
         keys.into_iter().filter_map(|k| kept.remove(&k)).collect()
-    }
-
-    pub fn len(&self) -> usize {
-        self.kept.lock().unwrap_or_else(|p| p.into_inner()).len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
     }
 }
 
@@ -527,6 +519,6 @@ mod tests {
         let taken = s.take_site("site-1");
         assert_eq!(taken.len(), 1);
         assert_eq!(taken[0].published_ns, 11);
-        assert!(s.is_empty());
+        assert!(!s.has_site("site-1"));
     }
 }
