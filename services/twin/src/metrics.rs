@@ -35,6 +35,9 @@ pub struct Metrics {
     pub replicas_published: AtomicU64,
     pub replica_bytes_published: AtomicU64,
     pub replicas_kept: AtomicU64,
+    /// Fleet: replicas refused (not zstd JSON, another version, or a key that
+    /// is not the switch's own).
+    pub replicas_refused: AtomicU64,
     /// Fleet: sites claimed and given up by this instance.
     pub sites_claimed: AtomicU64,
     pub sites_released: AtomicU64,
@@ -311,6 +314,11 @@ impl Metrics {
                 "repoint_fleet_replicas_kept_total",
                 "Replica updates received from other instances and kept.",
                 &self.replicas_kept,
+            ),
+            (
+                "repoint_fleet_replicas_refused_total",
+                "Replicas refused: not zstd JSON, another version, or on a key not the switch's own.",
+                &self.replicas_refused,
             ),
             (
                 "repoint_fleet_sites_claimed_total",

@@ -335,6 +335,7 @@ impl Fleet {
         let r = match Replica::decode(bytes) {
             Ok(r) => r,
             Err(e) => {
+                self.service.metrics.replicas_refused.fetch_add(1, Relaxed);
                 tracing::warn!("fleet: refused on {key}: {e}");
                 return;
             }
@@ -349,6 +350,7 @@ impl Fleet {
             switch: r.registration.switch.clone(),
         }) != FleetKey::parse(key)
         {
+            self.service.metrics.replicas_refused.fetch_add(1, Relaxed);
             tracing::warn!(
                 "fleet: refused on {key}: the replica is of {site}/{}",
                 r.registration.switch
