@@ -603,7 +603,11 @@ impl Twin {
                         .iter()
                         .map(|s| {
                             let min = s.bearers.iter().map(|b| b.min_margin_nm).fold(f64::INFINITY, f64::min);
-                            (s.scenario.name.clone(), min)
+                            view::ScenarioMargin {
+                                name: s.scenario.name.clone(),
+                                bearers_working: s.scenario.working.len(),
+                                min_margin_nm: min,
+                            }
                         })
                         .collect(),
                 });

@@ -16,7 +16,8 @@ pub struct ViewConfig {
     pub save: Option<std::path::PathBuf>,
     /// Stream to a viewer, e.g. `rerun+http://127.0.0.1:9876/proxy`.
     pub connect: Option<String>,
-    /// Frames per second per twin, whatever the telemetry rate.
+    /// Frames per second per twin, whatever the telemetry rate (at most its
+    /// share of `max_total_hz`).
     pub rate_hz: f64,
     /// Frames per second over all twins: with many twins each gets
     /// `max_total_hz / twins`. Logging a frame (some 30 entities) costs the sink
@@ -27,6 +28,9 @@ pub struct ViewConfig {
     pub queue: usize,
     /// Points along each rail's deflected shape.
     pub rail_points: usize,
+    /// The 3D scene draws the rails' and hoppers' displacements this many times
+    /// their size (a 0.16 m throw on a 1.435 m gauge is hard to see at 1).
+    pub exaggeration: f64,
 }
 
 impl Default for ViewConfig {
@@ -38,6 +42,7 @@ impl Default for ViewConfig {
             max_total_hz: 100.0,
             queue: 4096,
             rail_points: 41,
+            exaggeration: 3.0,
         }
     }
 }
@@ -101,8 +106,17 @@ pub enum ViewEvent {
         site: Arc<str>,
         switch: Arc<str>,
         t_ns: i64,
-        scenarios: Vec<(String, f64)>,
+        scenarios: Vec<ScenarioMargin>,
     },
+}
+
+/// The least margin of any working bearer over the stroke, in one failure scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioMargin {
+    /// `all`, `without bearer N`, `only bearer N`.
+    pub name: String,
+    pub bearers_working: usize,
+    pub min_margin_nm: f64,
 }
 
 /// Takes frames and events without ever blocking: a full sink drops and counts.

@@ -29,16 +29,12 @@ const DEVIATION: [u8; 3] = [214, 39, 40];
 const COMPARE: [u8; 3] = [255, 127, 14];
 const MODEL: [u8; 3] = [44, 160, 44];
 
-/// How long [`show`] waits for its sinks to take everything (a viewer that
-/// is not listening must not hold the command up).
-pub const FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
-
 /// Open a recording on `cfg`'s sinks, log `c` into it, and close it (the
-/// file complete, the viewer sent everything, or an error within [`FLUSH_TIMEOUT`]).
+/// file complete, the viewer sent everything, or an error within [`crate::FLUSH_TIMEOUT`]).
 pub fn show(cfg: &ViewConfig, c: &ThrowCurves) -> Result<(), ViewError> {
     let rec = crate::open(cfg)?;
     log_throw_curves(&rec, c)?;
-    rec.flush_with_timeout(FLUSH_TIMEOUT)
+    rec.flush_with_timeout(crate::FLUSH_TIMEOUT)
         .map_err(|e| ViewError::Rerun(format!("not everything reached the recording's sinks: {e}")))
 }
 

@@ -22,10 +22,12 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
-use repoint_twin_core::view::{Frame, ViewConfig, ViewEvent, ViewSink};
+use repoint_twin_core::view::{BearerFrame, Frame, ViewConfig, ViewEvent, ViewSink};
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
+pub mod blueprint;
 pub mod curves;
+mod link;
 pub mod replay;
 
 /// The application every recording is logged under (the viewer keeps a layout per id).
@@ -33,6 +35,15 @@ pub const APPLICATION_ID: &str = "repoint-twin";
 
 /// The timeline everything is logged on.
 pub const TIMELINE: &str = "telemetry";
+
+/// The longest a flush or a shutdown waits for a viewer to take what was sent
+/// (a file is written at once; a viewer that is slow or gone loses the rest).
+pub const FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// How long the recording gathers rows before sending a chunk: each chunk then
+/// holds some 50 frames of an entity, so the file is mostly data, at the cost of
+/// a viewer seeing frames up to this late.
+pub const BATCH_TICK: std::time::Duration = std::time::Duration::from_secs(2);
 
 #[derive(Debug, thiserror::Error)]
 pub enum ViewError {
@@ -78,7 +89,10 @@ impl RerunSink {
             let (logged, queued) = (logged.clone(), queued.clone());
             std::thread::Builder::new()
                 .name("rerun-sink".into())
-                .spawn(move || run(rec, rx, &logged, &queued))
+                .spawn({
+                    let exaggeration = cfg.exaggeration;
+                    move || run(rec, rx, &logged, &queued, exaggeration)
+                })
                 .map_err(|e| ViewError::Rerun(e.to_string()))?
         };
         Ok(Arc::new(Self {
@@ -118,16 +132,18 @@ impl RerunSink {
         self.capacity
     }
 
-    /// Log everything queued and flush the sinks.
+    /// Log everything queued and flush the sinks (waiting at most [`FLUSH_TIMEOUT`] on a viewer).
     pub fn flush(&self) {
         let (tx, rx) = sync_channel(1);
         if self.tx.send(Msg::Flush(tx)).is_ok() {
-            let _ = rx.recv_timeout(std::time::Duration::from_secs(10));
+            let _ = rx.recv_timeout(FLUSH_TIMEOUT + std::time::Duration::from_secs(1));
         }
     }
 
     /// Log what is queued, stop the thread and close the recording (an `.rrd`
     /// file gets its footer). Frames offered afterwards are dropped and counted.
+    /// Bounded: a viewer that is slow or gone gets [`FLUSH_TIMEOUT`] to take what
+    /// was sent, and the rest of shutdown never waits on it.
     pub fn close(&self) {
         if self.tx.send(Msg::Stop).is_ok()
             && let Some(t) = self.thread.lock().ok().and_then(|mut t| t.take())
@@ -196,13 +212,13 @@ pub fn open(cfg: &ViewConfig) -> Result<RecordingStream, ViewError> {
             });
         };
         warn_if_no_viewer(url, &proxy);
-        sinks.push(Box::new(rerun::sink::GrpcSink::new(proxy)));
+        sinks.push(Box::new(link::ViewerLink::new(proxy)));
     }
-    // Many entities with a row each per frame: batch them for half a second, so
-    // each chunk holds many rows (the default, a few ms, made one-row chunks and
-    // cost ingest its cores).
+    // Many entities with a row each per frame: batch them, so each chunk holds
+    // many rows (the default, a few ms, made one-row chunks and cost ingest its
+    // cores; 500 ms made chunks of 12 rows, half of the file schema).
     let batching = rerun::log::ChunkBatcherConfig {
-        flush_tick: std::time::Duration::from_millis(500),
+        flush_tick: BATCH_TICK,
         flush_num_bytes: 32 << 20,
         flush_num_rows: u64::MAX,
         ..rerun::log::ChunkBatcherConfig::DEFAULT
@@ -227,19 +243,20 @@ fn warn_if_no_viewer(url: &str, proxy: &rerun::external::re_uri::ProxyUri) {
     }
 }
 
-fn run(rec: RecordingStream, rx: Receiver<Msg>, logged: &AtomicU64, queued: &AtomicU64) {
+fn run(rec: RecordingStream, rx: Receiver<Msg>, logged: &AtomicU64, queued: &AtomicU64, exaggeration: f64) {
+    let mut scene = Scene::new(rec, exaggeration);
     while let Ok(m) = rx.recv() {
         match m {
             Msg::Frame(f) => {
                 queued.fetch_sub(1, Relaxed);
-                log_frame(&rec, &f);
+                scene.frame(&f);
             }
             Msg::Event(e) => {
                 queued.fetch_sub(1, Relaxed);
-                log_event(&rec, &e);
+                scene.event(&e);
             }
             Msg::Flush(done) => {
-                let _ = rec.flush_blocking();
+                let _ = scene.rec.flush_with_timeout(FLUSH_TIMEOUT);
                 let _ = done.send(());
                 continue;
             }
@@ -247,8 +264,10 @@ fn run(rec: RecordingStream, rx: Receiver<Msg>, logged: &AtomicU64, queued: &Ato
         }
         logged.fetch_add(1, Relaxed);
     }
-    let _ = rec.flush_blocking();
-    drop(rec); // closes the sinks: the file's footer is written
+    if let Err(e) = scene.rec.flush_with_timeout(FLUSH_TIMEOUT) {
+        tracing::warn!("rerun: not everything reached the viewer within {FLUSH_TIMEOUT:?}: {e}");
+    }
+    drop(scene); // closes the sinks: the file's footer is written, a viewer link let go
 }
 
 const OK: [u8; 3] = [40, 170, 60];
@@ -256,6 +275,27 @@ const DEGRADED: [u8; 3] = [235, 160, 0];
 const FAULT: [u8; 3] = [220, 40, 40];
 const IDLE: [u8; 3] = [120, 120, 120];
 const RAIL: [u8; 3] = [170, 170, 180];
+
+/// Fixed colours of the series (a maintainer learns them once).
+mod colours {
+    pub const MEASURED: [u8; 4] = [31, 119, 180, 255];
+    pub const MODEL: [u8; 4] = [255, 127, 14, 255];
+    pub const MOTOR: [u8; 4] = [214, 39, 40, 255];
+    pub const GEARHEAD: [u8; 4] = [148, 103, 189, 255];
+    pub const ESTIMATE: [u8; 4] = [44, 160, 44, 255];
+    pub const SIGMA: [u8; 4] = [44, 160, 44, 90];
+    /// Margins and switches, in order.
+    pub const PALETTE: [[u8; 4]; 8] = [
+        [40, 40, 40, 255],
+        [31, 119, 180, 255],
+        [255, 127, 14, 255],
+        [44, 160, 44, 255],
+        [214, 39, 40, 255],
+        [148, 103, 189, 255],
+        [140, 86, 75, 255],
+        [227, 119, 194, 255],
+    ];
+}
 
 fn colour(status: repoint_estimator::Status, working: bool) -> [u8; 3] {
     match (working, status) {
@@ -266,128 +306,272 @@ fn colour(status: repoint_estimator::Status, working: bool) -> [u8; 3] {
     }
 }
 
-fn scalar(rec: &RecordingStream, path: String, v: f64) {
-    if v.is_finite() {
-        let _ = rec.log(path, &rerun::Scalars::single(v));
-    }
+/// An estimate whose σ is this large (as a factor) has no support: not drawn.
+const UNSUPPORTED_SIGMA: f64 = 1.0;
+
+/// Across the track between switches in the fleet view, m.
+const FLEET_SPACING_M: f32 = 4.0;
+
+/// What the logging thread knows of the recording: the switches laid out so
+/// far and the series already named and coloured (static data, logged once).
+struct Scene {
+    rec: RecordingStream,
+    exaggeration: f64,
+    switches: Vec<blueprint::SwitchLayout>,
+    styled: std::collections::HashSet<String>,
 }
 
-/// The scene is x along the track from the heel, y across it (towards the reverse
-/// side), z up; rails at half the gauge either side of the centre line.
-fn log_frame(rec: &RecordingStream, f: &Frame) {
-    rec.set_timestamp_nanos_since_epoch(TIMELINE, f.t_ns);
-    let root = format!("{}/{}", f.site, f.switch);
-    let g = f.gauge_m / 2.0;
-    let point = |x: f64, y: f64, z: f64| [x as f32, y as f32, z as f32];
-    let n = f.rail_x_m.len();
-    // In normal the left switch rail lies against its stock rail and the right one
-    // stands open by the full throw; the rails move together by the lateral shape.
-    let left: Vec<[f32; 3]> = (0..n)
-        .map(|i| point(f.rail_x_m[i], -g + f.rail_lateral_m[i], f.rail_vertical_m[i]))
-        .collect();
-    let right: Vec<[f32; 3]> = (0..n)
-        .map(|i| {
-            point(
-                f.rail_x_m[i],
-                g - f.reverse_lateral_m[i] + f.rail_lateral_m[i],
-                f.rail_vertical_m[i],
-            )
-        })
-        .collect();
-    let _ = rec.log(
-        format!("{root}/scene/rails/switch"),
-        &rerun::LineStrips3D::new([left, right])
-            .with_colors([colour(f.status, true), colour(f.status, true)])
+impl Scene {
+    fn new(rec: RecordingStream, exaggeration: f64) -> Self {
+        // The fleet view before any switch is heard, so a viewer never guesses.
+        if let Err(e) = blueprint::send(&rec, &[]) {
+            tracing::warn!("rerun: blueprint not sent: {e}");
+        }
+        Self {
+            rec,
+            exaggeration,
+            switches: Vec::new(),
+            styled: Default::default(),
+        }
+    }
+
+    /// Name and colour a series once (static: it holds for the whole recording).
+    fn style(&mut self, path: &str, names: &[&str], colours: &[[u8; 4]], widths: &[f32]) {
+        if self.styled.contains(path) {
+            return;
+        }
+        self.styled.insert(path.to_string());
+        let colours: Vec<rerun::Color> = colours
+            .iter()
+            .map(|c| rerun::Color::from_unmultiplied_rgba(c[0], c[1], c[2], c[3]))
+            .collect();
+        let _ = self.rec.log_static(
+            path,
+            &rerun::SeriesLines::new()
+                .with_names(names.iter().copied())
+                .with_colors(colours)
+                .with_widths(widths.iter().copied()),
+        );
+    }
+
+    fn scalars(&self, path: &str, values: &[f64]) {
+        // NaN leaves a gap (a sample not measured), never a made-up value.
+        let v: Vec<f64> = values
+            .iter()
+            .map(|v| if v.is_finite() { *v } else { f64::NAN })
+            .collect();
+        let _ = self.rec.log(path, &rerun::Scalars::new(v));
+    }
+
+    /// A switch heard for the first time: its place in the fleet view, what
+    /// does not move, and a layout that includes it.
+    fn add_switch(&mut self, f: &Frame) {
+        let xs = f.bearers.iter().map(|b| b.x_m);
+        let span = (
+            xs.clone().fold(f64::INFINITY, f64::min),
+            xs.fold(f64::NEG_INFINITY, f64::max),
+        );
+        let layout = blueprint::SwitchLayout {
+            site: f.site.to_string(),
+            switch: f.switch.to_string(),
+            bearers: f.bearers.iter().map(|b| b.bearer).collect(),
+            bearer_span_m: if span.0.is_finite() { span } else { (0.0, 0.0) },
+            gauge_m: f.gauge_m,
+            exaggeration: self.exaggeration,
+        };
+        let root = layout.root();
+        let index = self.switches.len();
+        let _ = self.rec.log_static(
+            root.as_str(),
+            &rerun::Transform3D::from_translation([0.0, index as f32 * FLEET_SPACING_M, 0.0]),
+        );
+        let _ = self
+            .rec
+            .log_static(format!("{root}/scene"), &rerun::ViewCoordinates::RIGHT_HAND_Z_UP());
+        let g = (f.gauge_m / 2.0) as f32;
+        let length = f.rail_x_m.last().copied().unwrap_or(0.0) as f32;
+        let _ = self.rec.log_static(
+            format!("{root}/scene/rails/stock"),
+            &rerun::LineStrips3D::new([
+                [[-2.0, -g - 0.07, 0.0], [length + 2.0, -g - 0.07, 0.0]],
+                [[-2.0, g + 0.07, 0.0], [length + 2.0, g + 0.07, 0.0]],
+            ])
+            .with_colors([RAIL, RAIL])
             .with_radii([0.02f32, 0.02]),
-    );
-    let length = f.rail_x_m.last().copied().unwrap_or(0.0);
-    let _ = rec.log(
-        format!("{root}/scene/rails/stock"),
-        &rerun::LineStrips3D::new([
-            [point(-2.0, -g - 0.07, 0.0), point(length + 2.0, -g - 0.07, 0.0)],
-            [point(-2.0, g + 0.07, 0.0), point(length + 2.0, g + 0.07, 0.0)],
-        ])
-        .with_colors([RAIL, RAIL])
-        .with_radii([0.02f32, 0.02]),
-    );
-    for b in &f.bearers {
-        let p = format!("{root}/scene/bearer/{}", b.bearer);
-        let c = colour(b.status, b.working);
-        // The hopper under the left switch rail, lifted and carried across by the cam.
-        let centre = point(b.x_m, -g + b.hopper_lateral_m, -0.2 + b.hopper_vertical_m);
-        let _ = rec.log(
-            format!("{p}/hopper"),
-            &rerun::Boxes3D::from_centers_and_half_sizes([centre], [[0.12f32, 0.25, 0.04]])
-                .with_colors([c])
-                .with_labels([format!("bearer {}", b.bearer)]),
         );
-        let _ = rec.log(
-            format!("{p}/cam"),
-            &rerun::Points3D::new([point(b.x_m, -g, -0.2)])
-                .with_colors([c])
-                .with_radii([0.03f32]),
+        let _ = self.rec.log_static(
+            format!("{root}/scene/name"),
+            &rerun::Points3D::new([[-2.5f32, 0.0, 0.3]])
+                .with_radii([0.05f32])
+                .with_labels([root.clone()])
+                .with_show_labels(true),
         );
+        self.switches.push(layout);
+        if let Err(e) = blueprint::send(&self.rec, &self.switches) {
+            tracing::warn!("rerun: blueprint not sent: {e}");
+        }
+    }
+
+    /// The scene is x along the track from the heel, y across it (towards the
+    /// reverse side), z up; rails at half the gauge either side of the centre
+    /// line. Displacements are drawn `exaggeration` times their size.
+    fn frame(&mut self, f: &Frame) {
+        let root = format!("{}/{}", f.site, f.switch);
+        if !self.switches.iter().any(|s| s.site == *f.site && s.switch == *f.switch) {
+            self.add_switch(f);
+        }
+        self.rec.set_timestamp_nanos_since_epoch(TIMELINE, f.t_ns);
+        let k = self.exaggeration;
+        let g = f.gauge_m / 2.0;
+        let point = |x: f64, y: f64, z: f64| [x as f32, y as f32, z as f32];
+        let n = f.rail_x_m.len();
+        // In normal the left switch rail lies against its stock rail and the right one
+        // stands open by the full throw; the rails move together by the lateral shape.
+        let left: Vec<[f32; 3]> = (0..n)
+            .map(|i| point(f.rail_x_m[i], -g + k * f.rail_lateral_m[i], k * f.rail_vertical_m[i]))
+            .collect();
+        let right: Vec<[f32; 3]> = (0..n)
+            .map(|i| {
+                point(
+                    f.rail_x_m[i],
+                    g - k * (f.reverse_lateral_m[i] - f.rail_lateral_m[i]),
+                    k * f.rail_vertical_m[i],
+                )
+            })
+            .collect();
+        let _ = self.rec.log(
+            format!("{root}/scene/rails/switch"),
+            &rerun::LineStrips3D::new([left, right])
+                .with_colors([colour(f.status, true), colour(f.status, true)])
+                .with_radii([0.02f32, 0.02]),
+        );
+        let (mut centres, mut cams, mut colours) = (Vec::new(), Vec::new(), Vec::new());
+        for b in &f.bearers {
+            // The hopper under the left switch rail, lifted and carried across by the cam.
+            centres.push(point(
+                b.x_m,
+                -g + k * b.hopper_lateral_m,
+                -0.2 + k * b.hopper_vertical_m,
+            ));
+            cams.push(point(b.x_m, -g, -0.2));
+            colours.push(colour(b.status, b.working));
+        }
+        let _ = self.rec.log(
+            format!("{root}/scene/hoppers"),
+            &rerun::Boxes3D::from_centers_and_half_sizes(centres, [[0.12f32, 0.25, 0.04]])
+                .with_colors(colours.clone())
+                .with_labels(f.bearers.iter().map(|b| format!("bearer {}", b.bearer))),
+        );
+        let _ = self.rec.log(
+            format!("{root}/scene/cams"),
+            &rerun::Points3D::new(cams).with_colors(colours).with_radii([0.03f32]),
+        );
+        for b in &f.bearers {
+            self.bearer(&root, b);
+        }
+    }
+
+    fn bearer(&mut self, root: &str, b: &BearerFrame) {
+        use colours::*;
         let s = format!("{root}/bearer/{}", b.bearer);
-        if let Some(m) = &b.measured {
-            scalar(rec, format!("{s}/current_a/measured"), f64::from(m.current_a));
-            scalar(
-                rec,
-                format!("{s}/motor_speed_rad_s/measured"),
-                f64::from(m.motor_speed_rad_s),
-            );
-            scalar(rec, format!("{s}/cam_angle_rad/measured"), f64::from(m.cam_angle_rad));
-            scalar(
-                rec,
-                format!("{s}/temperature_c/motor"),
-                f64::from(m.motor_temperature_c),
-            );
-            scalar(
-                rec,
-                format!("{s}/temperature_c/gearhead"),
-                f64::from(m.gearhead_temperature_c),
+        let m = b.measured.as_ref();
+        let measured = |v: fn(&repoint_api::Sample) -> f32| m.map_or(f64::NAN, |m| f64::from(v(m)));
+        let pair = [MEASURED, MODEL];
+        let series: [(&str, [f64; 2]); 3] = [
+            ("current_a", [measured(|m| m.current_a), b.model_current_a]),
+            (
+                "motor_speed_rad_s",
+                [measured(|m| m.motor_speed_rad_s), b.model_motor_speed_rad_s],
+            ),
+            ("cam_angle_rad", [measured(|m| m.cam_angle_rad), b.model_cam_angle_rad]),
+        ];
+        for (leaf, values) in series {
+            let path = format!("{s}/{leaf}");
+            self.style(&path, &["measured", "model"], &pair, &[1.5, 1.5]);
+            self.scalars(&path, &values);
+        }
+        let path = format!("{s}/cam_torque_nm");
+        self.style(&path, &["model"], &[MODEL], &[1.5]);
+        self.scalars(&path, &[b.model_cam_torque_nm]);
+        if m.is_some() {
+            let path = format!("{s}/temperature_c");
+            self.style(&path, &["motor", "gearhead"], &[MOTOR, GEARHEAD], &[1.5, 1.5]);
+            self.scalars(
+                &path,
+                &[
+                    measured(|m| m.motor_temperature_c),
+                    measured(|m| m.gearhead_temperature_c),
+                ],
             );
         }
-        scalar(rec, format!("{s}/current_a/model"), b.model_current_a);
-        scalar(rec, format!("{s}/motor_speed_rad_s/model"), b.model_motor_speed_rad_s);
-        scalar(rec, format!("{s}/cam_angle_rad/model"), b.model_cam_angle_rad);
-        scalar(rec, format!("{s}/cam_torque_nm/model"), b.model_cam_torque_nm);
         let e = &b.estimates;
         for (name, v, sigma) in [
             ("friction", e.friction_factor, e.friction_factor_sigma),
             ("resistance", e.resistance_factor, e.resistance_factor_sigma),
             ("rail_load", e.load_factor, e.load_factor_sigma),
         ] {
-            scalar(rec, format!("{s}/estimate/{name}/value"), v);
-            scalar(rec, format!("{s}/estimate/{name}/low"), v - sigma);
-            scalar(rec, format!("{s}/estimate/{name}/high"), v + sigma);
+            // An estimate with no support is not drawn as if it were one.
+            if !(v.is_finite() && sigma.is_finite() && sigma < UNSUPPORTED_SIGMA) {
+                continue;
+            }
+            let path = format!("{s}/estimate/{name}");
+            self.style(
+                &path,
+                &["estimate", "-1 σ", "+1 σ"],
+                &[ESTIMATE, SIGMA, SIGMA],
+                &[2.0, 4.0, 4.0],
+            );
+            self.scalars(&path, &[v, v - sigma, v + sigma]);
         }
     }
-}
 
-fn log_event(rec: &RecordingStream, e: &ViewEvent) {
-    match e {
-        ViewEvent::Log {
-            site,
-            switch,
-            t_ns,
-            level,
-            text,
-        } => {
-            rec.set_timestamp_nanos_since_epoch(TIMELINE, *t_ns);
-            let _ = rec.log(
-                format!("{site}/{switch}/log"),
-                &rerun::TextLog::new(text.as_str()).with_level(*level),
-            );
-        }
-        ViewEvent::Margins {
-            site,
-            switch,
-            t_ns,
-            scenarios,
-        } => {
-            rec.set_timestamp_nanos_since_epoch(TIMELINE, *t_ns);
-            for (name, v) in scenarios {
-                scalar(rec, format!("{site}/{switch}/margin_nm/{}", name.replace(' ', "_")), *v);
+    fn event(&mut self, e: &ViewEvent) {
+        match e {
+            ViewEvent::Log {
+                site,
+                switch,
+                t_ns,
+                level,
+                text,
+            } => {
+                self.rec.set_timestamp_nanos_since_epoch(TIMELINE, *t_ns);
+                let _ = self.rec.log(
+                    format!("{site}/{switch}/log"),
+                    &rerun::TextLog::new(text.as_str()).with_level(*level),
+                );
+            }
+            ViewEvent::Margins {
+                site,
+                switch,
+                t_ns,
+                scenarios,
+            } => {
+                let root = format!("{site}/{switch}");
+                self.rec.set_timestamp_nanos_since_epoch(TIMELINE, *t_ns);
+                let path = format!("{root}/margin_nm");
+                let names: Vec<&str> = scenarios.iter().map(|s| s.name.as_str()).collect();
+                let palette: Vec<[u8; 4]> = (0..names.len())
+                    .map(|i| colours::PALETTE[i % colours::PALETTE.len()])
+                    .collect();
+                self.style(&path, &names, &palette, &vec![1.5; names.len()]);
+                self.scalars(&path, &scenarios.iter().map(|s| s.min_margin_nm).collect::<Vec<_>>());
+                let all = scenarios.iter().map(|s| s.bearers_working).max().unwrap_or(0);
+                let n_minus_1 = scenarios
+                    .iter()
+                    .filter(|s| s.bearers_working + 1 == all)
+                    .map(|s| s.min_margin_nm)
+                    .fold(f64::INFINITY, f64::min);
+                if n_minus_1.is_finite() {
+                    let path = format!("{root}/n_minus_1_margin_nm");
+                    let index = self
+                        .switches
+                        .iter()
+                        .position(|s| s.site == **site && s.switch == **switch)
+                        .unwrap_or(0);
+                    let c = colours::PALETTE[index % colours::PALETTE.len()];
+                    self.style(&path, &[root.as_str()], &[c], &[2.0]);
+                    self.scalars(&path, &[n_minus_1]);
+                }
             }
         }
     }

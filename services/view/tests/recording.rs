@@ -13,38 +13,88 @@ use repoint_twin_core::{Twin, TwinConfig, TwinOutput};
 use repoint_view::{RerunSink, TIMELINE};
 use rerun::log::{Chunk, LogMsg};
 
-/// Scalar series by entity path: (time ns, value), in time order.
+/// Scalar series by entity path and series name (`path:name`, the names the
+/// recording gives its series as static data): (time ns, value), in time order.
 type Series = BTreeMap<String, Vec<(i64, f64)>>;
 
-/// Every scalar series in a recording, and every entity path in it.
-fn read_series(path: &std::path::Path) -> (Series, Vec<String>) {
+/// What a recording holds: its series, its entity paths, its blueprint's view
+/// names, and whether that blueprint was made active.
+#[derive(Default)]
+struct Read {
+    series: Series,
+    entities: Vec<String>,
+    views: Vec<String>,
+    activated: bool,
+    chunks: usize,
+    rows: usize,
+}
+
+fn read_recording(path: &std::path::Path) -> Read {
     let file = std::io::BufReader::new(std::fs::File::open(path).expect("recording exists"));
-    let mut series = Series::new();
-    let mut entities = Vec::new();
+    read_messages(re_log_encoding::DecoderApp::decode_lazy(file), true)
+}
+
+fn read_messages(msgs: impl Iterator<Item = Result<LogMsg, impl std::fmt::Debug>>, strict: bool) -> Read {
+    let mut r = Read::default();
+    let mut names: BTreeMap<String, Vec<String>> = BTreeMap::new();
     let scalars = rerun::Scalars::descriptor_scalars().component;
-    for msg in re_log_encoding::DecoderApp::decode_lazy(file) {
-        let LogMsg::ArrowMsg(_, arrow) = msg.expect("decodes") else {
+    let series_names = rerun::SeriesLines::descriptor_names().component;
+    let view_names =
+        rerun::external::re_sdk_types::blueprint::archetypes::ViewBlueprint::descriptor_display_name().component;
+    for msg in msgs {
+        let msg = match msg {
+            Ok(m) => m,
+            Err(e) if strict => panic!("does not decode: {e:?}"),
+            Err(_) => break,
+        };
+        let (store, arrow) = match msg {
+            LogMsg::ArrowMsg(store, arrow) => (store, arrow),
+            LogMsg::BlueprintActivationCommand(c) => {
+                r.activated |= c.make_active;
+                continue;
+            }
+            LogMsg::SetStoreInfo(_) => continue,
+        };
+        let Ok(chunk) = Chunk::from_arrow_msg(&arrow) else {
+            assert!(!strict, "a chunk");
             continue;
         };
-        let chunk = Chunk::from_arrow_msg(&arrow).expect("a chunk");
         let path = chunk.entity_path().to_string().trim_start_matches('/').to_string();
-        entities.push(path.clone());
+        if store.kind() == rerun::StoreKind::Blueprint {
+            for n in chunk.iter_slices::<String>(view_names) {
+                r.views.extend(n.iter().map(|s| s.to_string()));
+            }
+            continue;
+        }
+        r.entities.push(path.clone());
+        for n in chunk.iter_slices::<String>(series_names) {
+            names.insert(path.clone(), n.iter().map(|s| s.to_string()).collect());
+        }
         let Some(times) = chunk.timelines().get(&TIMELINE.into()) else {
             continue;
         };
+        r.chunks += 1;
+        r.rows += chunk.num_rows();
         let times: Vec<i64> = times.times_raw().to_vec();
         for (t, values) in times.iter().zip(chunk.iter_slices::<f64>(scalars)) {
-            if let Some(v) = values.first() {
-                series.entry(path.clone()).or_default().push((*t, *v));
+            for (i, v) in values.iter().enumerate() {
+                let name = names
+                    .get(&path)
+                    .and_then(|n| n.get(i))
+                    .cloned()
+                    .unwrap_or(i.to_string());
+                if !v.is_nan() {
+                    r.series.entry(format!("{path}:{name}")).or_default().push((*t, *v));
+                }
             }
         }
     }
-    for s in series.values_mut() {
+    for s in r.series.values_mut() {
         s.sort_by_key(|p| p.0);
     }
-    entities.sort();
-    entities.dedup();
-    (series, entities)
+    r.entities.sort();
+    r.entities.dedup();
+    r
 }
 
 #[test]
@@ -88,16 +138,17 @@ fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
     sink.close();
     assert_eq!(sink.dropped(), 0);
 
-    let (series, entities) = read_series(&rrd);
+    let r = read_recording(&rrd);
+    let (series, entities) = (&r.series, &r.entities);
     for e in [
         "site-1/sw-001/scene/rails/switch",
         "site-1/sw-001/scene/rails/stock",
-        "site-1/sw-001/scene/bearer/2/hopper",
+        "site-1/sw-001/scene/hoppers",
         "site-1/sw-001/log",
     ] {
         assert!(entities.iter().any(|x| x == e), "{e} missing from {entities:?}");
     }
-    let cam = &series["site-1/sw-001/bearer/1/cam_angle_rad/model"];
+    let cam = &series["site-1/sw-001/bearer/1/cam_angle_rad:model"];
     // Decimated to 50 Hz whatever the 1 kHz telemetry: one point per 20 samples.
     assert_eq!(cam.len(), steps / 20, "points");
     // On the telemetry timeline, ending at the last instant (the grid's time of the
@@ -107,15 +158,30 @@ fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
     let last = cam.last().map_or(f64::NAN, |p| p.1);
     assert!((last - status.bearers[0].model_cam_angle_rad).abs() < 1e-12, "{last}");
     assert!(last > 3.0, "the throw reached reverse: {last}");
-    let measured = &series["site-1/sw-001/bearer/1/cam_angle_rad/measured"];
+    let measured = &series["site-1/sw-001/bearer/1/cam_angle_rad:measured"];
     assert!((measured.last().map_or(0.0, |p| p.1) - last).abs() < 0.01);
     for s in [
-        "current_a/model",
-        "current_a/measured",
-        "estimate/friction/value",
-        "temperature_c/motor",
+        "current_a:model",
+        "current_a:measured",
+        "estimate/friction:estimate",
+        "estimate/friction:+1 σ",
+        "temperature_c:motor",
     ] {
-        assert!(series.contains_key(&format!("site-1/sw-001/bearer/3/{s}")), "{s}");
+        assert!(
+            series.contains_key(&format!("site-1/sw-001/bearer/3/{s}")),
+            "{s} in {:?}",
+            series.keys()
+        );
+    }
+    // The layout came with it, made active, every view named for its switch.
+    assert!(r.activated, "the blueprint was not made active");
+    for v in [
+        "site-1/sw-001: rails and hoppers, displacements ×3",
+        "sw-001 bearer 2: current, A (measured, model)",
+        "sw-001 bearer 3: friction / baseline (estimate ±1 σ)",
+        "Fleet: log of every switch",
+    ] {
+        assert!(r.views.iter().any(|x| x == v), "no view `{v}` in {:?}", r.views);
     }
 }
 
@@ -197,9 +263,9 @@ fn a_recorded_throw_replays_through_a_twin_into_a_recording() {
     .expect("replays");
     assert_eq!(stats.batches, batches);
     assert_eq!((stats.refused, stats.switches, stats.dropped), (0, 1, 0));
-    let (series, entities) = read_series(&rrd);
-    assert!(entities.iter().any(|e| e == "site-1/sw-001/scene/rails/switch"));
-    assert_eq!(series["site-1/sw-001/bearer/2/current_a/model"].len(), 3000 / 20);
+    let r = read_recording(&rrd);
+    assert!(r.entities.iter().any(|e| e == "site-1/sw-001/scene/rails/switch"));
+    assert_eq!(r.series["site-1/sw-001/bearer/2/current_a:model"].len(), 3000 / 20);
 }
 
 /// Against the real Rerun server from `pip install rerun-sdk==0.36.3`, run headless
@@ -275,9 +341,10 @@ fn a_headless_rerun_receives_the_stream() {
     for _ in 0..50 {
         std::thread::sleep(std::time::Duration::from_millis(100));
         if saved.exists() {
-            let (series, _) = read_series_tolerant(&saved);
-            frames = series
-                .get("site-1/sw-001/bearer/1/cam_angle_rad/model")
+            let r = read_recording_tolerant(&saved);
+            frames = r
+                .series
+                .get("site-1/sw-001/bearer/1/cam_angle_rad:model")
                 .map_or(0, Vec::len);
             if frames == 100 {
                 break;
@@ -299,25 +366,51 @@ impl Drop for Group {
     }
 }
 
-/// `read_series` for a file still being written: stops at the first undecodable message.
-fn read_series_tolerant(path: &std::path::Path) -> (Series, Vec<String>) {
+/// `read_recording` for a file still being written: stops at the first undecodable message.
+fn read_recording_tolerant(path: &std::path::Path) -> Read {
     let bytes = std::fs::read(path).unwrap_or_default();
-    let mut series = Series::new();
-    let scalars = rerun::Scalars::descriptor_scalars().component;
-    for msg in re_log_encoding::DecoderApp::decode_lazy(bytes.as_slice()) {
-        let Ok(LogMsg::ArrowMsg(_, arrow)) = msg else { continue };
-        let Ok(chunk) = Chunk::from_arrow_msg(&arrow) else {
-            continue;
+    read_messages(re_log_encoding::DecoderApp::decode_lazy(bytes.as_slice()), false)
+}
+
+/// A viewer that is gone (nothing listens) or stuck (a socket that takes the
+/// connection and never answers) must not hold a shutdown: the file still gets
+/// its footer, and closing takes the link's flush timeout, not forever.
+#[test]
+fn a_viewer_gone_or_stuck_never_holds_up_closing() {
+    let stuck = std::net::TcpListener::bind("127.0.0.1:0").expect("binds");
+    let gone = std::net::TcpListener::bind("127.0.0.1:0").expect("binds");
+    let gone_port = gone.local_addr().expect("addr").port();
+    drop(gone);
+    for port in [stuck.local_addr().expect("addr").port(), gone_port] {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let rrd = dir.path().join("both.rrd");
+        let cfg = ViewConfig {
+            save: Some(rrd.clone()),
+            connect: Some(format!("rerun+http://127.0.0.1:{port}/proxy")),
+            ..ViewConfig::default()
         };
-        let path = chunk.entity_path().to_string().trim_start_matches('/').to_string();
-        let Some(times) = chunk.timelines().get(&TIMELINE.into()) else {
-            continue;
-        };
-        for (t, values) in times.times_raw().iter().zip(chunk.iter_slices::<f64>(scalars)) {
-            if let Some(v) = values.first() {
-                series.entry(path.clone()).or_default().push((*t, *v));
-            }
+        let sink = RerunSink::start(&cfg).expect("sink");
+        for i in 0..20_000u64 {
+            sink.event(repoint_twin_core::view::ViewEvent::Log {
+                site: "site-1".into(),
+                switch: "sw-001".into(),
+                t_ns: OFFLINE_EPOCH_NS + i as i64,
+                level: "INFO",
+                text: format!("event {i} with some text to fill the viewer's queue"),
+            });
         }
+        let began = std::time::Instant::now();
+        sink.close();
+        let took = began.elapsed();
+        // The bound is the documented flush timeout plus slack for a loaded machine.
+        assert!(
+            took < repoint_view::FLUSH_TIMEOUT * 2 + std::time::Duration::from_secs(5),
+            "closing with a viewer at port {port} took {took:?}"
+        );
+        let r = read_recording(&rrd);
+        assert!(
+            r.entities.iter().any(|e| e == "site-1/sw-001/log"),
+            "the file lost its log"
+        );
     }
-    (series, Vec::new())
 }

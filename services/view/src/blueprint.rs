@@ -1,0 +1,408 @@
+//! The viewer's layout, sent with every recording and stream so a maintainer sees
+//! a designed view rather than the viewer's guess (and never a layout left over
+//! from an older recording: each blueprint is made active).
+//!
+//! ```text
+//! tabs: Fleet | site-1/sw-001 | site-1/sw-002 | ...
+//!   Fleet:   3D of every switch side by side (coloured by health) | lowest N-1 margin per switch | every switch's log
+//!   switch:  3D of its rails and hoppers, margins per scenario, its log | a tab per bearer:
+//!            current, motor speed, cam angle, cam torque, temperatures (measured against model),
+//!            friction, winding resistance, rail load (estimate with ±1 σ)
+//! ```
+//!
+//! The SDK's own builder cannot set a 3D view's camera, so views and containers
+//! are logged here as the blueprint archetypes they are; ids are derived from
+//! names, so a blueprint sent again (a switch added) keeps the same views.
+
+use rerun::RecordingStream;
+use rerun::blueprint::components::{
+    ActiveTab, AutoLayout, AutoViews, ColumnShare, ContainerKind, Corner2D, Eye3DKind, IncludedContent,
+    QueryExpression, RootContainer, RowShare, ViewClass,
+};
+use rerun::components::{Name, Position3D, Vector3D};
+use rerun::external::re_log_types::BlueprintActivationCommand;
+use rerun::external::re_sdk_types::blueprint::archetypes::{
+    ContainerBlueprint, EyeControls3D, PlotLegend, TimeAxis, ViewBlueprint, ViewContents, ViewportBlueprint,
+};
+use rerun::external::re_sdk_types::datatypes::{TimeInt, TimeRange, TimeRangeBoundary};
+
+use crate::ViewError;
+
+/// A switch as the layout needs it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SwitchLayout {
+    pub site: String,
+    pub switch: String,
+    pub bearers: Vec<u8>,
+    /// Where its bearers sit from the heel, m (the camera looks at them).
+    pub bearer_span_m: (f64, f64),
+    pub gauge_m: f64,
+    /// Displacements drawn this many times their size.
+    pub exaggeration: f64,
+}
+
+impl SwitchLayout {
+    pub fn root(&self) -> String {
+        format!("{}/{}", self.site, self.switch)
+    }
+}
+
+/// How much telemetry a live series shows: the last 30 s (a few throws).
+const LIVE_WINDOW_NS: i64 = 30_000_000_000;
+
+/// A node of the layout.
+enum Node {
+    Container {
+        name: String,
+        kind: ContainerKind,
+        children: Vec<Node>,
+        shares: Vec<f32>,
+    },
+    View {
+        name: String,
+        class: &'static str,
+        origin: String,
+        contents: Vec<String>,
+        property: Property,
+    },
+}
+
+enum Property {
+    None,
+    /// A time series showing the last `LIVE_WINDOW_NS` before the cursor.
+    LiveWindow,
+    /// A 3D camera at `eye` looking at `target`, z up.
+    Eye {
+        eye: [f32; 3],
+        target: [f32; 3],
+    },
+}
+
+fn container(name: &str, kind: ContainerKind, children: Vec<Node>, shares: &[f32]) -> Node {
+    Node::Container {
+        name: name.to_string(),
+        kind,
+        children,
+        shares: shares.to_vec(),
+    }
+}
+
+fn view(name: String, class: &'static str, origin: &str, contents: &[&str], property: Property) -> Node {
+    Node::View {
+        name,
+        class,
+        origin: origin.to_string(),
+        contents: contents.iter().map(|s| s.to_string()).collect(),
+        property,
+    }
+}
+
+fn series(name: String, contents: &[&str], property: Property) -> Node {
+    view(name, "TimeSeries", "/", contents, property)
+}
+
+/// The whole layout for `switches` (in the order given: the fleet view's order).
+fn layout(switches: &[SwitchLayout]) -> Node {
+    // Query expressions take `/**` only at the end: each switch is named.
+    let each = |leaf: &str| -> Vec<String> { switches.iter().map(|s| format!("/{}/{leaf}", s.root())).collect() };
+    let (margins, logs) = (each("n_minus_1_margin_nm"), each("log"));
+    let fleet = container(
+        "Fleet",
+        ContainerKind::Horizontal,
+        vec![
+            view(
+                "Fleet: every switch, coloured by health (green ok, amber degraded, red fault, grey idle)".into(),
+                "3D",
+                "/",
+                &["/**"],
+                Property::None,
+            ),
+            container(
+                "Fleet margins and log",
+                ContainerKind::Vertical,
+                vec![
+                    series(
+                        "Fleet: lowest torque margin with one bearer failed (N-1), per switch, N·m".into(),
+                        &margins.iter().map(String::as_str).collect::<Vec<_>>(),
+                        Property::None,
+                    ),
+                    view(
+                        "Fleet: log of every switch".into(),
+                        "TextLog",
+                        "/",
+                        &logs.iter().map(String::as_str).collect::<Vec<_>>(),
+                        Property::None,
+                    ),
+                ],
+                &[1.0, 1.0],
+            ),
+        ],
+        &[1.4, 1.0],
+    );
+    let mut tabs = vec![fleet];
+    tabs.extend(switches.iter().map(switch_layout));
+    container("repoint-twin", ContainerKind::Tabs, tabs, &[])
+}
+
+fn switch_layout(s: &SwitchLayout) -> Node {
+    let root = s.root();
+    let name = &s.switch;
+    let (first, last) = s.bearer_span_m;
+    let mid = ((first + last) / 2.0) as f32;
+    let span = ((last - first).max(2.0) + 4.0) as f32;
+    // From above and beside the bearers, looking down across the track: the
+    // rails' lateral bend and the hoppers' lift both show.
+    let eye = Property::Eye {
+        eye: [mid - 0.35 * span, -(s.gauge_m as f32) - 0.9 * span, 0.7 * span],
+        target: [mid, 0.0, -0.1],
+    };
+    let overview = container(
+        &format!("{root}: scene"),
+        ContainerKind::Vertical,
+        vec![
+            view(
+                format!("{root}: rails and hoppers, displacements ×{:.0}", s.exaggeration),
+                "3D",
+                &root,
+                &["$origin/scene/**"],
+                eye,
+            ),
+            series(
+                format!("{root}: minimum torque margin per failure scenario, N·m"),
+                &[&format!("/{root}/margin_nm")],
+                Property::None,
+            ),
+            view(
+                format!("{root}: log"),
+                "TextLog",
+                &root,
+                &["$origin/log"],
+                Property::None,
+            ),
+        ],
+        &[2.2, 1.0, 0.8],
+    );
+    let bearers = container(
+        &format!("{root}: bearers"),
+        ContainerKind::Tabs,
+        s.bearers.iter().map(|&b| bearer_layout(&root, name, b)).collect(),
+        &[],
+    );
+    container(&root, ContainerKind::Horizontal, vec![overview, bearers], &[1.0, 1.3])
+}
+
+fn bearer_layout(root: &str, name: &str, b: u8) -> Node {
+    let path = format!("/{root}/bearer/{b}");
+    let one = |quantity: &str, title: &str, live: bool| {
+        series(
+            format!("{name} bearer {b}: {title}"),
+            &[&format!("{path}/{quantity}")],
+            if live { Property::LiveWindow } else { Property::None },
+        )
+    };
+    container(
+        &format!("{root} bearer {b}"),
+        ContainerKind::Grid,
+        vec![
+            one("current_a", "current, A (measured, model)", true),
+            one("motor_speed_rad_s", "motor speed, rad/s (measured, model)", true),
+            one("cam_angle_rad", "cam angle, rad (measured, model)", true),
+            one("cam_torque_nm", "cam torque, N·m (model)", true),
+            one("temperature_c", "temperatures, °C (motor, gearhead)", false),
+            one("estimate/friction", "friction / baseline (estimate ±1 σ)", false),
+            one(
+                "estimate/resistance",
+                "winding resistance / definition (estimate ±1 σ)",
+                false,
+            ),
+            one("estimate/rail_load", "rail load / model (estimate ±1 σ)", false),
+        ],
+        &[],
+    )
+}
+
+/// A stable id for a node: from its kind and name.
+fn id(kind: &str, name: &str) -> uuid::Uuid {
+    // FNV-1a, 128 bit: deterministic across processes and releases.
+    let mut h: u128 = 0x6c62272e07bb014262b821756295c58d;
+    for b in kind.bytes().chain([0]).chain(name.bytes()) {
+        h ^= u128::from(b);
+        h = h.wrapping_mul(0x0000000001000000000000000000013B);
+    }
+    uuid::Uuid::from_u128(h)
+}
+
+fn path_of(node: &Node) -> String {
+    match node {
+        Node::Container { name, .. } => format!("container/{}", id("container", name)),
+        Node::View { name, .. } => format!("view/{}", id("view", name)),
+    }
+}
+
+fn log_node(bp: &RecordingStream, node: &Node) -> Result<(), ViewError> {
+    match node {
+        Node::Container {
+            kind,
+            children,
+            shares,
+            name,
+        } => {
+            for c in children {
+                log_node(bp, c)?;
+            }
+            let mut arch = ContainerBlueprint::new(*kind)
+                .with_display_name(Name(name.clone().into()))
+                .with_contents(children.iter().map(|c| IncludedContent(path_of(c).into())));
+            if !shares.is_empty() {
+                arch = match kind {
+                    ContainerKind::Vertical => arch.with_row_shares(shares.iter().map(|&s| RowShare(s.into()))),
+                    _ => arch.with_col_shares(shares.iter().map(|&s| ColumnShare(s.into()))),
+                };
+            }
+            if *kind == ContainerKind::Tabs
+                && let Some(first) = children.first()
+            {
+                arch = arch.with_active_tab(ActiveTab(path_of(first).as_str().into()));
+            }
+            bp.log(path_of(node), &arch).map_err(rerun_error)
+        }
+        Node::View {
+            name,
+            class,
+            origin,
+            contents,
+            property,
+        } => {
+            let path = path_of(node);
+            bp.log(
+                format!("{path}/ViewContents"),
+                &ViewContents::new(contents.iter().map(|q| QueryExpression(q.clone().into()))),
+            )
+            .map_err(rerun_error)?;
+            bp.log(
+                path.clone(),
+                &ViewBlueprint::new(ViewClass((*class).into()))
+                    .with_display_name(Name(name.clone().into()))
+                    .with_space_origin(origin.as_str()),
+            )
+            .map_err(rerun_error)?;
+            match property {
+                Property::None => {}
+                Property::LiveWindow => {
+                    let range = TimeRange {
+                        start: TimeRangeBoundary::CursorRelative(TimeInt(-LIVE_WINDOW_NS)),
+                        end: TimeRangeBoundary::CursorRelative(TimeInt(0)),
+                    };
+                    bp.log(format!("{path}/TimeAxis"), &TimeAxis::new().with_view_range(range))
+                        .map_err(rerun_error)?;
+                }
+                Property::Eye { eye, target } => {
+                    bp.log(
+                        format!("{path}/EyeControls3D"),
+                        &EyeControls3D::new()
+                            .with_kind(Eye3DKind::Orbital)
+                            .with_position(Position3D::from(*eye))
+                            .with_look_target(Position3D::from(*target))
+                            .with_eye_up(Vector3D::from([0.0, 0.0, 1.0])),
+                    )
+                    .map_err(rerun_error)?;
+                }
+            }
+            if *class == "TimeSeries" {
+                bp.log(
+                    format!("{path}/PlotLegend"),
+                    &PlotLegend::new().with_corner(Corner2D::LeftTop),
+                )
+                .map_err(rerun_error)?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn rerun_error(e: impl std::fmt::Display) -> ViewError {
+    ViewError::Rerun(e.to_string())
+}
+
+/// Send the layout for `switches` on `rec` and make it the active one.
+pub fn send(rec: &RecordingStream, switches: &[SwitchLayout]) -> Result<(), ViewError> {
+    let (bp, storage) = rerun::RecordingStreamBuilder::new(crate::APPLICATION_ID)
+        .recording_id(rerun::external::re_log_types::RecordingId::random())
+        .blueprint()
+        .memory()
+        .map_err(rerun_error)?;
+    bp.set_time_sequence("blueprint", 0);
+    let root = layout(switches);
+    log_node(&bp, &root)?;
+    bp.log(
+        "viewport",
+        &ViewportBlueprint::new()
+            .with_root_container(RootContainer(id("container", root_name(&root)).into()))
+            .with_auto_layout(AutoLayout(false.into()))
+            .with_auto_views(AutoViews(false.into())),
+    )
+    .map_err(rerun_error)?;
+    bp.flush_blocking().map_err(rerun_error)?;
+    let msgs = storage.take();
+    let Some(blueprint_id) = msgs.first().map(|m| m.store_id().clone()) else {
+        return Err(ViewError::Rerun("the blueprint came out empty".into()));
+    };
+    rec.send_blueprint(
+        msgs,
+        BlueprintActivationCommand {
+            blueprint_id,
+            make_active: true,
+            make_default: true,
+        },
+    );
+    Ok(())
+}
+
+fn root_name(node: &Node) -> &str {
+    match node {
+        Node::Container { name, .. } | Node::View { name, .. } => name,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sw(name: &str) -> SwitchLayout {
+        SwitchLayout {
+            site: "site-1".into(),
+            switch: name.into(),
+            bearers: vec![1, 2, 3],
+            bearer_span_m: (6.0, 14.0),
+            gauge_m: 1.435,
+            exaggeration: 3.0,
+        }
+    }
+
+    fn names(node: &Node, out: &mut Vec<String>) {
+        match node {
+            Node::Container { children, .. } => children.iter().for_each(|c| names(c, out)),
+            Node::View { name, .. } => out.push(name.clone()),
+        }
+    }
+
+    #[test]
+    fn every_view_says_its_switch_and_bearer_and_ids_are_unique() {
+        let l = layout(&[sw("sw-001"), sw("sw-002")]);
+        let mut v = Vec::new();
+        names(&l, &mut v);
+        // Fleet: 3, per switch: 3 + 8 per bearer.
+        assert_eq!(v.len(), 3 + 2 * (3 + 8 * 3));
+        let unique: std::collections::HashSet<_> = v.iter().map(|n| id("view", n)).collect();
+        assert_eq!(unique.len(), v.len(), "two views share an id");
+        for n in v.iter().filter(|n| !n.starts_with("Fleet")) {
+            assert!(n.contains("sw-00"), "`{n}` does not say its switch");
+        }
+        for n in v
+            .iter()
+            .filter(|n| !n.contains("log") && !n.contains("coloured") && !n.contains("rails"))
+        {
+            assert!(n.contains(", ") || n.contains('/'), "`{n}` has no unit or ratio");
+        }
+    }
+}
