@@ -21,6 +21,9 @@ pub const MAX_BEARERS: u8 = 16;
 /// Every telemetry key of every switch.
 pub const ALL_TELEMETRY: &str = "repoint/*/*/bearer/*/telemetry";
 
+/// Every event key of every switch.
+pub const ALL_EVENTS: &str = "repoint/*/*/events";
+
 /// A parsed key expression.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub enum Key {

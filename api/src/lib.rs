@@ -9,6 +9,7 @@ pub mod codec;
 pub mod error;
 pub mod events;
 pub mod fleet;
+pub mod health;
 pub mod keys;
 pub mod telemetry;
 
@@ -16,6 +17,7 @@ pub use codec::{BINARY_ENCODING, Encoding, JSON_ENCODING, decode_telemetry, enco
 pub use error::{ApiError, Reason};
 pub use events::{Alarm, AlarmMessage, AlarmState, CommandMessage, Event, EventMessage, Position};
 pub use fleet::{InstanceId, InstanceInfo, Rank};
+pub use health::HealthStatus;
 pub use keys::Key;
 pub use telemetry::{DriveStatus, Sample, TelemetryBatch};
 

@@ -85,14 +85,55 @@ impl Default for BusConfig {
 pub enum BusError {
     #[error("zenoh configuration `{key}`: {detail}")]
     Config { key: &'static str, detail: String },
-    #[error("cannot open the Zenoh session ({detail}); is another process listening on {listen:?}?")]
-    Open { listen: Vec<String>, detail: String },
+    #[error("cannot open the Zenoh session: {detail}{}", hint(listen, connect))]
+    Open {
+        listen: Vec<String>,
+        connect: Vec<String>,
+        detail: String,
+    },
     #[error("zenoh: {0}")]
     Zenoh(String),
 }
 
+/// What to check when a session does not open, from what it was asked to do.
+fn hint(listen: &[String], connect: &[String]) -> String {
+    match (listen.is_empty(), connect.is_empty()) {
+        (false, _) => format!(" (is another process listening on {}?)", listen.join(", ")),
+        (true, false) => format!(" (is anything listening at {}?)", connect.join(", ")),
+        (true, true) => String::new(),
+    }
+}
+
 fn zerr(e: impl std::fmt::Display) -> BusError {
-    BusError::Zenoh(e.to_string())
+    BusError::Zenoh(describe(e))
+}
+
+/// A Zenoh error as a user should read it: without the source location Zenoh
+/// appends (` at /home/.cargo/registry/src/.../file.rs:123.`), which names
+/// nothing the user can act on.
+pub fn describe(e: impl std::fmt::Display) -> String {
+    let text = e.to_string();
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text.as_str();
+    while let Some(at) = rest.find(" at /") {
+        out.push_str(&rest[..at]);
+        let tail = &rest[at + 4..];
+        // The location runs to `.rs:LINE`, then an optional `.`.
+        let end = tail.find(".rs:").map(|i| {
+            let digits = tail[i + 4..].bytes().take_while(u8::is_ascii_digit).count();
+            let j = i + 4 + digits;
+            if tail[j..].starts_with('.') { j + 1 } else { j }
+        });
+        match end {
+            Some(j) => rest = &tail[j..],
+            None => {
+                out.push_str(&rest[at..at + 4]);
+                rest = tail;
+            }
+        }
+    }
+    out.push_str(rest);
+    out
 }
 
 impl BusConfig {
@@ -197,7 +238,8 @@ impl BusConfig {
 pub async fn open(cfg: &BusConfig) -> Result<Session, BusError> {
     zenoh::open(cfg.to_zenoh()?).await.map_err(|e| BusError::Open {
         listen: cfg.listen.clone(),
-        detail: e.to_string(),
+        connect: cfg.connect.clone(),
+        detail: describe(e),
     })
 }
 
@@ -297,6 +339,30 @@ pub fn decode(sample: &Sample) -> Result<TelemetryBatch, ApiError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn zenoh_errors_lose_their_source_locations() {
+        let raw = "Can not create a new TCP listener bound to tcp/127.0.0.1:7447: Address in use at /root/.cargo/registry/src/index.crates.io-1949cf8c6b5b557f/zenoh-link-tcp-1.10.2/src/unicast.rs:359. at /root/.cargo/registry/src/x/zenoh-1.10.2/src/net/runtime/orchestrator.rs:1160.";
+        assert_eq!(
+            describe(raw),
+            "Can not create a new TCP listener bound to tcp/127.0.0.1:7447: Address in use"
+        );
+        assert_eq!(describe("plain, looked at /tmp"), "plain, looked at /tmp");
+    }
+
+    #[test]
+    fn a_failed_open_says_what_to_check() {
+        let e = BusError::Open {
+            listen: vec![],
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            detail: "timeout".into(),
+        };
+        assert!(
+            e.to_string().contains("is anything listening at tcp/127.0.0.1:7447"),
+            "{e}"
+        );
+        assert!(!e.to_string().contains("[]"), "{e}");
+    }
 
     #[test]
     fn recovery_is_off_unless_asked_and_a_bad_value_is_named() {

@@ -15,6 +15,9 @@ use repoint_plant::quasi_static::{Direction, profile, stroke_angles};
 use repoint_plant::{Layout, LockState, Switch, SwitchSim, presets};
 use repoint_report::{CaseStudy, Trace};
 
+mod demo;
+mod quiet;
+
 // The service allocates and frees a batch's buffers thousands of times a second
 // from several threads; mimalloc's per-thread free lists cost less there than
 // glibc's arenas (measured: README "Ingest, end to end").
@@ -34,15 +37,16 @@ enum Command {
     Profile {
         /// Switch file (TOML) or preset name (see `repoint presets`).
         switch: String,
-        /// Working bearers, numbered from 1 (default: all).
+        /// Working bearers, numbered from 1, comma-separated, e.g. 1,3 (default: all).
         #[arg(long, value_delimiter = ',')]
         working: Option<Vec<usize>>,
         /// Override the file's layout.
         #[arg(long)]
         layout: Option<LayoutArg>,
+        /// Output format.
         #[arg(long, value_enum, default_value = "csv")]
         format: Format,
-        /// Number of cam angles over the stroke.
+        /// Number of cam angles over the stroke, 2 to 100000.
         #[arg(long, default_value_t = 181)]
         points: usize,
         /// Throw direction (sets which way the gearhead loses).
@@ -51,12 +55,15 @@ enum Command {
     },
     /// Simulate one throw and print its summary (and optionally every step as CSV).
     Throw {
+        /// Switch file (TOML) or preset name (see `repoint presets`).
         switch: String,
+        /// Working bearers, numbered from 1, comma-separated, e.g. 1,3 (default: all).
         #[arg(long, value_delimiter = ',')]
         working: Option<Vec<usize>>,
+        /// The position to throw to (it starts from the other).
         #[arg(long, value_enum, default_value = "reverse")]
         to: Target,
-        /// Time step, s.
+        /// Integration time step, s.
         #[arg(long, default_value_t = 1e-3)]
         dt: f64,
         /// Write every step to this CSV file.
@@ -65,34 +72,40 @@ enum Command {
     },
     /// Reproduce the paper's case study: plots, CSV and REPORT.md.
     CaseStudy {
+        /// Directory to write into (created if missing).
         #[arg(long, default_value = "case-study")]
         out: PathBuf,
     },
-    /// List the shipped switch presets.
+    /// List the shipped switch presets, a line each.
     Presets,
     /// Emulate a fleet of switches publishing telemetry over Zenoh in real time
     /// (or, with --offline, as fast as possible without a network).
     Emulate {
+        /// Number of switches, 1 to 10000 (ids sw-001, sw-002, ...).
         #[arg(long, default_value_t = 3)]
         switches: usize,
+        /// Number of sites the switches are spread over (site-1, site-2, ...).
         #[arg(long, default_value_t = 1)]
         sites: usize,
         /// Sample rate, Hz.
         #[arg(long, default_value_t = 1000.0)]
         rate: f64,
-        /// Samples per batch.
+        /// Samples per published batch.
         #[arg(long, default_value_t = 10)]
         batch: usize,
+        /// Seed of the sensor noise and the switches' spread.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Switch preset every emulated switch uses (see `repoint presets`).
         #[arg(long, default_value = "case-study-mainline")]
         preset: String,
-        /// Fault scenario (TOML).
+        /// Fault scenario (TOML), e.g. services/emulator/scenarios/every-fault.toml.
         #[arg(long)]
         scenario: Option<PathBuf>,
         /// Seconds between scheduled throws of each switch.
         #[arg(long, default_value_t = 10.0)]
         throw_interval: f64,
+        /// Telemetry encoding on the wire.
         #[arg(long, value_enum, default_value = "binary")]
         encoding: EncodingArg,
         /// Stop after this many seconds (default: run until Ctrl-C; offline: 60).
@@ -101,18 +114,27 @@ enum Command {
         /// Run in-process, faster than real time, and print a summary.
         #[arg(long)]
         offline: bool,
+        /// Seconds between progress lines on standard error (0: none).
+        #[arg(long, default_value_t = 10.0)]
+        progress: f64,
         #[command(flatten)]
         bus: BusArgs,
     },
-    /// Record telemetry from Zenoh into an MCAP file.
+    /// Record telemetry and events from Zenoh into an MCAP file.
     Record {
-        #[arg(long, default_value = repoint_api::keys::ALL_TELEMETRY)]
-        key: String,
+        /// Key expressions to record (repeatable; default: every switch's
+        /// telemetry and events).
+        #[arg(long = "key", default_values_t = [repoint_api::keys::ALL_TELEMETRY.to_string(), repoint_api::keys::ALL_EVENTS.to_string()])]
+        keys: Vec<String>,
+        /// The MCAP file to write.
         #[arg(long)]
         out: PathBuf,
         /// Stop after this many seconds (default: until Ctrl-C).
         #[arg(long)]
         duration: Option<f64>,
+        /// Fail (exit 1, no file) if nothing is heard within this many seconds.
+        #[arg(long, default_value_t = 10.0)]
+        heard_within: f64,
         #[command(flatten)]
         bus: BusArgs,
     },
@@ -132,27 +154,38 @@ enum Command {
         config: Option<PathBuf>,
     },
     /// The main job on embedded defaults: the service and an emulated fleet in one
-    /// process, one switch developing a fault.
+    /// process, one switch developing a fault. Starts fresh each time unless
+    /// --resume is given.
     Demo {
+        /// Number of emulated switches, 1 to 100; sw-002 develops the fault.
         #[arg(long, default_value_t = 3)]
         switches: usize,
         /// Stop after this many seconds (default: until Ctrl-C).
         #[arg(long)]
         duration: Option<f64>,
+        /// REST address to listen on, host:port.
         #[arg(long, default_value = "127.0.0.1:8080")]
         http: String,
+        /// The SQLite database (removed and made anew at start unless --resume).
         #[arg(long, default_value = "repoint-demo.sqlite")]
         database: PathBuf,
+        /// Continue from the database of an earlier run (its twins' learnt
+        /// baselines and alarms) instead of starting fresh.
+        #[arg(long)]
+        resume: bool,
         /// Zenoh port on 127.0.0.1 the service listens on and the fleet connects to.
         #[arg(long, default_value_t = 7447)]
         zenoh_port: u16,
-        /// The Rerun recording of every twin.
+        /// The Rerun recording of every twin (made anew each run).
         #[arg(long, default_value = "repoint-demo.rrd")]
         rerun_save: PathBuf,
         /// Also stream to this Rerun viewer (default: the local viewer's address,
         /// if one is listening there).
         #[arg(long)]
         rerun_connect: Option<String>,
+        /// The switch (site/switch) the viewer shows first (default: the fleet).
+        #[arg(long)]
+        rerun_focus: Option<String>,
     },
     /// Show a stored throw against its reference (and, with --compare, another
     /// throw) in the Rerun viewer: every bearer's current, speed and cam torque
@@ -178,6 +211,7 @@ enum Command {
     /// Publish a recording again with its original timing; or, with
     /// `--rerun-save`, run it through twins offline into a Rerun recording.
     Replay {
+        /// The MCAP recording (from `repoint record`).
         file: PathBuf,
         /// Run the telemetry through twins offline, as fast as possible, and write
         /// their Rerun recording here (nothing is published).
@@ -206,6 +240,27 @@ struct BusArgs {
     /// Endpoints to connect to (default for record and replay: tcp/127.0.0.1:7447).
     #[arg(long)]
     connect: Vec<String>,
+}
+
+/// The link as a person reads it: `listening on tcp/...`, `connecting to tcp/...`.
+trait Describe {
+    fn describe(&self) -> String;
+}
+
+impl Describe for repoint_bus::BusConfig {
+    fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if !self.listen.is_empty() {
+            parts.push(format!("listening on {}", self.listen.join(", ")));
+        }
+        if !self.connect.is_empty() {
+            parts.push(format!("connecting to {}", self.connect.join(", ")));
+        }
+        if parts.is_empty() {
+            parts.push("on no link".into());
+        }
+        parts.join(", ")
+    }
 }
 
 impl BusArgs {
@@ -260,14 +315,40 @@ enum Target {
     Reverse,
 }
 
+/// A line on standard output. A reader that went away (`| head`) ends the
+/// command quietly (see `main`), rather than a panic on the broken pipe.
+macro_rules! out {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($t)*)?
+    }};
+}
+
+/// Text on standard output, as it is (no newline added).
+macro_rules! out_raw {
+    ($text:expr) => {{
+        use std::io::Write as _;
+        std::io::stdout().lock().write_all($text.as_bytes())?
+    }};
+}
+
 fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
     }
+}
+
+/// Whether `e` is standard output closed by its reader.
+fn broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -299,8 +380,8 @@ fn run(cli: Cli) -> Result<()> {
             }
             let prof = profile(&sw, &working, &stroke_angles(points), dir)?;
             match format {
-                Format::Csv => print!("{}", prof.to_csv()),
-                Format::Json => println!("{}", serde_json::to_string_pretty(&prof)?),
+                Format::Csv => out_raw!(prof.to_csv()),
+                Format::Json => out!("{}", serde_json::to_string_pretty(&prof)?),
             }
         }
         Command::Throw {
@@ -311,6 +392,7 @@ fn run(cli: Cli) -> Result<()> {
             csv,
         } => {
             let sw = load_switch(&switch)?;
+            let bearers = sw.bearers.len();
             let working = working_set(&sw, working)?;
             let mut sim = SwitchSim::new(sw, &working, dt)?;
             let to = match to {
@@ -320,16 +402,20 @@ fn run(cli: Cli) -> Result<()> {
             if to == LockState::Normal {
                 sim.rest_at(repoint_plant::cam::REVERSE_RAD);
             }
-            let trace = Trace::record(&mut sim, to, 10.0);
+            let trace = Trace::record(&mut sim, to, THROW_TIMEOUT_S);
             if let Some(path) = csv {
                 repoint_report::write_text(&path, &trace.to_csv())?;
             }
-            println!("{}", serde_json::to_string_pretty(&trace.summary)?);
+            let report = ThrowReport::new(&trace.summary, bearers, &working);
+            if report.duration_s.is_none() {
+                eprintln!("did not lock within {THROW_TIMEOUT_S} s");
+            }
+            out!("{}", serde_json::to_string_pretty(&report)?);
         }
         Command::CaseStudy { out } => {
             let cs = CaseStudy::run(&presets::case_study())?;
             for f in cs.write(&out)? {
-                println!("wrote {}", f.display());
+                out!("wrote {}", f.display());
             }
         }
         Command::Curves {
@@ -364,7 +450,7 @@ fn run(cli: Cli) -> Result<()> {
                 }
             })?;
             // Said first: a viewer that does not take the recording must not lose it.
-            print!("{}", repoint_view::curves::summary(&curves));
+            out_raw!(repoint_view::curves::summary(&curves));
             let view = repoint_twin::view::ViewConfig {
                 save: rerun_save.clone(),
                 connect: rerun_connect,
@@ -372,12 +458,22 @@ fn run(cli: Cli) -> Result<()> {
             };
             repoint_view::curves::show(&view, &curves)?;
             if let Some(path) = rerun_save {
-                println!("wrote {}", path.display());
+                out!("wrote {}", path.display());
             }
         }
         Command::Presets => {
-            for (name, _) in presets::PRESETS {
-                println!("{name}");
+            for p in presets::PRESETS {
+                let sw = Switch::from_toml(p.text)?;
+                out!(
+                    "{:<22} {}: {} bearer{}, {:.1} m of movable rail, {} layout, {:.1} s throw",
+                    p.name,
+                    p.about,
+                    sw.bearers.len(),
+                    if sw.bearers.len() == 1 { "" } else { "s" },
+                    sw.params.rail.movable_length_m,
+                    format!("{:?}", sw.params.layout).to_lowercase(),
+                    sw.params.control.throw_time_s
+                );
             }
         }
         Command::Emulate {
@@ -392,8 +488,12 @@ fn run(cli: Cli) -> Result<()> {
             encoding,
             duration,
             offline,
+            progress,
             bus,
         } => {
+            if !(progress.is_finite() && progress >= 0.0) {
+                bail!("--progress: seconds between lines, 0 for none; got {progress}");
+            }
             let cfg = FleetConfig {
                 switches,
                 sites,
@@ -406,8 +506,10 @@ fn run(cli: Cli) -> Result<()> {
                     EncodingArg::Json => EncodingName::Json,
                     EncodingArg::Binary => EncodingName::Binary,
                 },
+                progress_s: (progress > 0.0).then_some(progress),
                 ..FleetConfig::default()
             };
+            cfg.validate().map_err(|e| flag_error(e, EMULATE_FLAGS))?;
             let scenario = match scenario {
                 Some(path) => {
                     let text =
@@ -432,22 +534,23 @@ fn run(cli: Cli) -> Result<()> {
                     |_| events += 1,
                 )?;
                 let wall = began.elapsed().as_secs_f64();
-                println!(
+                out!(
                     "{switches} switches, {seconds} s emulated in {wall:.2} s ({:.0}x real time): {batches} batches, {samples} samples, {events} events",
                     seconds / wall
                 );
                 for sw in &fleet {
-                    println!(
-                        "{}/{}: {} throws, {:?}",
+                    out!(
+                        "{}/{}: {} throws, {}",
                         sw.site,
                         sw.id,
                         sw.throws(),
-                        sw.sim().lock_state()
+                        format!("{:?}", sw.sim().lock_state()).to_lowercase()
                     );
                 }
             } else {
+                init_logging();
                 let bus = bus.config(true);
-                eprintln!("emulating {switches} switches on {:?}; Ctrl-C to stop", bus.listen);
+                eprintln!("emulating {switches} switches, {}; Ctrl-C to stop", bus.describe());
                 let stats = block_on(repoint_emulator::run_online(
                     &cfg,
                     &scenario,
@@ -455,27 +558,37 @@ fn run(cli: Cli) -> Result<()> {
                     duration.map(Duration::from_secs_f64),
                     ctrl_c(),
                 ))??;
-                println!("{}", serde_json::to_string(&stats)?);
+                out!("{}", serde_json::to_string(&stats)?);
             }
         }
         Command::Record {
-            key,
+            keys,
             out,
             duration,
+            heard_within,
             bus,
         } => {
+            if !(heard_within.is_finite() && heard_within > 0.0) {
+                bail!("--heard-within: seconds, > 0; got {heard_within}");
+            }
             let bus = bus.config(false);
-            eprintln!("recording `{key}` to {}; Ctrl-C to stop", out.display());
-            let stats = block_on(record::record(
-                &bus,
-                &key,
-                &out,
-                duration.map(Duration::from_secs_f64),
-                None,
-                true,
-                ctrl_c(),
-            ))??;
-            println!("{}", serde_json::to_string(&stats)?);
+            eprintln!(
+                "recording {} to {} ({}); Ctrl-C to stop",
+                keys.join(", "),
+                out.display(),
+                bus.describe()
+            );
+            let opts = record::RecordOptions {
+                keys,
+                duration: duration.map(Duration::from_secs_f64),
+                max_messages: None,
+                heard_within: Some(Duration::from_secs_f64(heard_within)),
+                progress: true,
+            };
+            let stats = block_on(record::record(&bus, &out, &opts, ctrl_c()))?
+                .map_err(|e| flag_error(e, &[("keys", "--key")]))?;
+            eprintln!("wrote {} ({})", out.display(), size_of(&out));
+            out!("{}", serde_json::to_string(&stats)?);
         }
         Command::Serve { config } => {
             init_logging();
@@ -503,111 +616,29 @@ fn run(cli: Cli) -> Result<()> {
             duration,
             http,
             database,
+            resume,
             zenoh_port,
             rerun_save,
             rerun_connect,
-        } => {
-            init_logging();
-            let rerun = repoint_twin::view::ViewConfig {
-                save: Some(rerun_save.clone()),
-                connect: rerun_connect.or_else(|| {
-                    std::net::TcpStream::connect_timeout(&([127, 0, 0, 1], 9876).into(), Duration::from_millis(200))
-                        .is_ok()
-                        .then(|| "rerun+http://127.0.0.1:9876/proxy".to_string())
-                }),
-                ..Default::default()
-            };
-            let token = "demo-token-0123456789abcdef".to_string();
-            let fleet = FleetConfig {
-                switches,
-                throw_interval_s: 5.0,
-                ..FleetConfig::default()
-            };
-            let scenario = Scenario::from_toml(DEMO_SCENARIO)?;
-            let cfg = repoint_twin::ServiceConfig {
-                http_listen: http,
-                database,
-                auth_tokens: vec![repoint_twin::config::TokenEntry::Admin(token.clone())],
-                bus: repoint_bus::BusConfig::listen_on(zenoh_port),
-                rerun: rerun.clone(),
-                switches: (0..switches)
-                    .map(|i| repoint_twin::config::SwitchRegistration {
-                        site: fleet.site_id(i),
-                        switch: FleetConfig::switch_id(i),
-                        preset: Some(fleet.preset.clone()),
-                        params: None,
-                        layout: None,
-                        replace: false,
-                    })
-                    .collect(),
-                ..repoint_twin::ServiceConfig::default()
-            };
-            let view = start_view(&rerun)?;
-            let demo_sink = view.clone().map(|v| v as Arc<dyn repoint_twin::view::ViewSink>);
-            block_on(async move {
-                // Stop the fleet first, then the service, so nothing publishes into a
-                // closing session.
-                let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-                let (fleet_stop_tx, fleet_stop_rx) = tokio::sync::watch::channel(false);
-                let (fleet_done_tx, mut fleet_done_rx) = tokio::sync::watch::channel(false);
-                let stopper = async move {
-                    match duration {
-                        Some(d) => {
-                            tokio::select! { _ = tokio::time::sleep(Duration::from_secs_f64(d)) => {}, _ = shutdown_signal() => {} }
-                        }
-                        None => shutdown_signal().await,
-                    }
-                    let _ = fleet_stop_tx.send(true);
-                    let _ = tokio::time::timeout(Duration::from_secs(5), fleet_done_rx.wait_for(|d| *d)).await;
-                    let _ = stop_tx.send(true);
-                };
-                let wait = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
-                    let _ = rx.wait_for(|s| *s).await;
-                };
-                let service = repoint_twin::serve_with(cfg, demo_sink, wait(stop_rx.clone()), |addr| {
-                    eprintln!(
-                        "repoint demo: service on http://{addr}, fleet of {switches} switches on Zenoh tcp/127.0.0.1:{zenoh_port}"
-                    );
-                    eprintln!(
-                        "  sw-002 bearer 2 loses lubrication from its 9th throw (friction x2.5 over 4 throws); named in about a minute"
-                    );
-                    eprintln!("  try: curl -s http://{addr}/api/v1/switches");
-                    eprintln!("  changes need: -H 'Authorization: Bearer {token}'");
-                });
-                let emulator = async {
-                    tokio::time::sleep(Duration::from_millis(500)).await;
-                    let r = repoint_emulator::run_online(
-                        &fleet,
-                        &scenario,
-                        &repoint_bus::BusConfig::connect_to(zenoh_port),
-                        None,
-                        wait(fleet_stop_rx),
-                    )
-                    .await;
-                    let _ = fleet_done_tx.send(true);
-                    r
-                };
-                let (s, e, ()) = tokio::join!(service, emulator, stopper);
-                s?;
-                e?;
-                anyhow::Ok(())
-            })??;
-            if let Some(v) = view {
-                v.close();
-                eprintln!(
-                    "wrote {} (open it with `rerun {}`)",
-                    rerun_save.display(),
-                    rerun_save.display()
-                );
-            }
-        }
+            rerun_focus,
+        } => demo::run(demo::Args {
+            switches,
+            duration,
+            http,
+            database,
+            resume,
+            zenoh_port,
+            rerun_save,
+            rerun_connect,
+            rerun_focus,
+        })?,
         Command::Evaluate { plan, format } => {
             let plan = evaluate::load(&plan)?;
             let report = evaluate::evaluate(&plan)?;
             if format == "json" {
-                println!("{}", serde_json::to_string_pretty(&report)?);
+                out!("{}", serde_json::to_string_pretty(&report)?);
             } else {
-                print!("{}", report.table());
+                out_raw!(report.table());
             }
             // On standard error: standard output is the report (JSON parses as is).
             if report.meets_targets() {
@@ -637,8 +668,8 @@ fn run(cli: Cli) -> Result<()> {
                 &sw,
                 &cfg,
             )?;
-            eprintln!("wrote {}", out.display());
-            println!("{}", serde_json::to_string(&stats)?);
+            eprintln!("wrote {} ({})", out.display(), size_of(&out));
+            out!("{}", serde_json::to_string(&stats)?);
         }
         Command::Replay {
             file, speed, fast, bus, ..
@@ -646,10 +677,87 @@ fn run(cli: Cli) -> Result<()> {
             let bus = bus.config(false);
             let speed = if fast { None } else { Some(speed) };
             let stats = block_on(record::replay(&bus, &file, speed, true, Duration::from_millis(500)))??;
-            println!("{}", serde_json::to_string(&stats)?);
+            out!("{}", serde_json::to_string(&stats)?);
         }
     }
     Ok(())
+}
+
+/// How long `repoint throw` simulates before it calls a throw not locked, s.
+const THROW_TIMEOUT_S: f64 = 10.0;
+
+/// `repoint throw`'s summary, rounded to what the model resolves: ms of time,
+/// 0.1 J, 0.1 N·m, 0.01 A; a bearer that is not working has no peaks (null),
+/// not zeros.
+#[derive(serde::Serialize)]
+struct ThrowReport {
+    to: LockState,
+    /// From command to every working bearer locked, s; null if it did not lock.
+    duration_s: Option<f64>,
+    electrical_energy_j: f64,
+    bearers: Vec<BearerReport>,
+}
+
+#[derive(serde::Serialize)]
+struct BearerReport {
+    bearer: usize,
+    working: bool,
+    peak_cam_torque_nm: Option<f64>,
+    peak_current_a: Option<f64>,
+}
+
+impl ThrowReport {
+    fn new(s: &repoint_plant::sim::ThrowSummary, bearers: usize, working: &[usize]) -> Self {
+        let round = |v: f64, decimals: i32| {
+            let k = 10f64.powi(decimals);
+            (v * k).round() / k
+        };
+        Self {
+            to: s.to,
+            duration_s: s.duration_s.map(|d| round(d, 3)),
+            electrical_energy_j: round(s.electrical_energy_j, 1),
+            bearers: (0..bearers)
+                .map(|b| {
+                    let w = working.contains(&b);
+                    BearerReport {
+                        bearer: b + 1,
+                        working: w,
+                        peak_cam_torque_nm: w.then(|| s.peak_cam_torque_nm.get(b).map(|v| round(*v, 1))).flatten(),
+                        peak_current_a: w.then(|| s.peak_current_a.get(b).map(|v| round(*v, 2))).flatten(),
+                    }
+                })
+                .collect(),
+        }
+    }
+}
+
+/// The flags of `emulate` by the configuration field they set, so an error
+/// names what the user typed.
+const EMULATE_FLAGS: &[(&str, &str)] = &[
+    ("switches", "--switches"),
+    ("sites", "--sites"),
+    ("rate_hz", "--rate"),
+    ("batch_samples", "--batch"),
+    ("throw_interval_s", "--throw-interval"),
+    ("preset", "--preset"),
+];
+
+/// An emulator configuration error, named by the flag that set the field.
+fn flag_error(e: repoint_emulator::EmulatorError, flags: &[(&str, &str)]) -> anyhow::Error {
+    if let repoint_emulator::EmulatorError::Config { field, reason } = &e
+        && let Some((_, flag)) = flags.iter().find(|(f, _)| f == field)
+    {
+        return anyhow::anyhow!("{flag}: {reason}");
+    }
+    e.into()
+}
+
+/// A file's size for a person: `12.3 MB`, or why there is none.
+fn size_of(path: &Path) -> String {
+    match std::fs::metadata(path) {
+        Ok(m) => format!("{:.1} MB", m.len() as f64 / 1e6),
+        Err(e) => format!("no file: {e}"),
+    }
 }
 
 /// The Rerun sink a configuration asks for, if any.
@@ -693,25 +801,21 @@ async fn shutdown_signal() {
 }
 
 fn init_logging() {
+    use tracing_subscriber::Layer as _;
+    use tracing_subscriber::layer::SubscriberExt as _;
+    use tracing_subscriber::util::SubscriberInitExt as _;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn,zenoh_ext=warn,sqlx=warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+    let _ = tracing_subscriber::registry()
+        .with(
+            tracing_subscriber::fmt::layer()
+                .event_format(quiet::Quiet(tracing_subscriber::fmt::format()))
+                .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+                .with_writer(std::io::stderr)
+                .with_filter(filter),
+        )
         .try_init();
 }
-
-/// The demo's fault: sw-002 bearer 2 loses its lubrication once its twin has
-/// learnt its baseline (throw 1 skipped, 2-7 learnt).
-const DEMO_SCENARIO: &str = r#"
-[[fault]]
-switch = "sw-002"
-bearer = 2
-kind = "friction_rise"
-start_throw = 8
-ramp_throws = 4
-magnitude = 2.5
-"#;
 
 /// A switch from a file path, or from a preset name if no such file exists.
 fn load_switch(arg: &str) -> Result<Switch> {
@@ -723,11 +827,7 @@ fn load_switch(arg: &str) -> Result<Switch> {
     if let Some(text) = presets::preset_text(arg) {
         return Ok(Switch::from_toml(text)?);
     }
-    bail!("no switch file or preset named `{arg}` (presets: {})", preset_names())
-}
-
-fn preset_names() -> String {
-    presets::PRESETS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+    bail!("no switch file or preset named `{arg}` (presets: {})", presets::names())
 }
 
 /// Bearer numbers from 1 on the command line, 0-based inside.
@@ -744,4 +844,25 @@ fn working_set(sw: &Switch, working: Option<Vec<usize>>) -> Result<Vec<usize>> {
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory as _;
+
+    /// Every argument of every command says what it is (its unit where it has one;
+    /// clap adds the default).
+    #[test]
+    fn every_argument_has_help() {
+        let cli = super::Cli::command();
+        let mut missing = Vec::new();
+        for cmd in cli.get_subcommands() {
+            for arg in cmd.get_arguments() {
+                if arg.get_help().is_none() && !matches!(arg.get_id().as_str(), "help" | "version") {
+                    missing.push(format!("{} {}", cmd.get_name(), arg.get_id()));
+                }
+            }
+        }
+        assert!(missing.is_empty(), "no help text: {missing:?}");
+    }
 }

@@ -35,6 +35,8 @@ pub struct FleetConfig {
     /// Switch `i` throws first at 0.5 s + (0.37 i s mod this), so the fleet
     /// does not move in lockstep (default: the throw interval, at most 5 s).
     pub stagger_s: Option<f64>,
+    /// Online, an INFO line of what has been published every this many seconds.
+    pub progress_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -66,6 +68,7 @@ impl Default for FleetConfig {
             encoding: EncodingName::Binary,
             sensors: SensorParams::default(),
             stagger_s: None,
+            progress_s: None,
         }
     }
 }
@@ -188,11 +191,11 @@ pub struct RunStats {
     pub running_s: f64,
 }
 
-/// Run the fleet in real time, publishing over Zenoh, until `duration` passes (if
-/// given) or `stop` resolves.
 /// Phases of the batch period the fleet's switches publish at.
 const PUBLISH_SLICES: usize = 10;
 
+/// Run the fleet in real time, publishing over Zenoh, until `duration` passes (if
+/// given) or `stop` resolves; an INFO line every `cfg.progress_s`, if set.
 pub async fn run_online(
     cfg: &FleetConfig,
     scenario: &Scenario,
@@ -227,7 +230,7 @@ pub async fn run_online(
                 .declare_publisher(keys::events(&sw.site, &sw.id))
                 .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
                 .await
-                .map_err(|e| EmulatorError::Bus(e.to_string()))?,
+                .map_err(|e| EmulatorError::Bus(repoint_bus::describe(e)))?,
         );
     }
     // Each switch hears its own command key, as a controller does (and as the
@@ -239,7 +242,7 @@ pub async fn run_online(
                 .declare_subscriber(keys::command(&sw.site, &sw.id))
                 .with(zenoh::handlers::FifoChannel::new(64))
                 .await
-                .map_err(|e| EmulatorError::Bus(e.to_string()))?,
+                .map_err(|e| EmulatorError::Bus(repoint_bus::describe(e)))?,
         );
     }
     let period = Duration::from_secs_f64(cfg.batch_samples as f64 / cfg.rate_hz);
@@ -251,10 +254,25 @@ pub async fn run_online(
     let mut slice = 0usize;
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
     let began = Instant::now();
+    let mut said = began;
     let mut stats = RunStats::default();
     let mut out = Output::default();
     tokio::pin!(stop);
     loop {
+        if let Some(every) = cfg.progress_s
+            && said.elapsed().as_secs_f64() >= every
+        {
+            said = Instant::now();
+            tracing::info!(
+                "emulated {:.0} s: {} switches, {} throws, {} samples in {} batches, {} late periods",
+                began.elapsed().as_secs_f64(),
+                fleet.len(),
+                fleet.iter().map(|s| u64::from(s.throws())).sum::<u64>(),
+                stats.samples,
+                stats.batches,
+                stats.overruns
+            );
+        }
         tokio::select! {
             _ = &mut stop => break,
             t = tick.tick() => {
@@ -283,7 +301,7 @@ pub async fn run_online(
                 publishers[i][usize::from(batch.bearer) - 1]
                     .put(payload)
                     .await
-                    .map_err(|e| EmulatorError::Bus(e.to_string()))?;
+                    .map_err(|e| EmulatorError::Bus(repoint_bus::describe(e)))?;
             }
             for ev in &out.events {
                 stats.events += 1;
@@ -291,7 +309,7 @@ pub async fn run_online(
                 event_pubs[i]
                     .put(payload)
                     .await
-                    .map_err(|e| EmulatorError::Bus(e.to_string()))?;
+                    .map_err(|e| EmulatorError::Bus(repoint_bus::describe(e)))?;
             }
             out.clear();
         }

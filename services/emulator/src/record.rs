@@ -12,6 +12,7 @@ use std::io::BufWriter;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use repoint_api::keys;
 use repoint_bus::BusConfig;
 use serde::Serialize;
 use zenoh::bytes::Encoding as ZEncoding;
@@ -139,40 +140,94 @@ pub struct RecordStats {
     pub bytes: u64,
 }
 
-/// Subscribe to `key_expr` (with history and gap recovery) and write what arrives
-/// to `path` until `duration` passes, `max_messages` arrive, or `stop` resolves.
+/// What to record, and when to stop.
+#[derive(Debug, Clone)]
+pub struct RecordOptions {
+    /// Key expressions to subscribe to (telemetry and events, by default).
+    pub keys: Vec<String>,
+    /// Stop after this long.
+    pub duration: Option<Duration>,
+    /// Stop after this many messages.
+    pub max_messages: Option<u64>,
+    /// Fail if nothing at all arrives within this long: a recording of nothing
+    /// is a mistake (a wrong `--connect` or key), not a result.
+    pub heard_within: Option<Duration>,
+    /// A spinner on stderr with the count so far.
+    pub progress: bool,
+}
+
+impl RecordOptions {
+    /// Every switch's telemetry and events, until stopped; an error if nothing
+    /// is heard in 10 s.
+    pub fn everything() -> Self {
+        Self {
+            keys: vec![keys::ALL_TELEMETRY.into(), keys::ALL_EVENTS.into()],
+            duration: None,
+            max_messages: None,
+            heard_within: Some(Duration::from_secs(10)),
+            progress: false,
+        }
+    }
+}
+
+/// Subscribe to the keys (with history and gap recovery) and write what arrives
+/// to `path` until the duration passes, the message count is reached, or `stop`
+/// resolves. Nothing heard within `heard_within` is an error, and leaves no file.
 pub async fn record(
     bus: &BusConfig,
-    key_expr: &str,
     path: &Path,
-    duration: Option<Duration>,
-    max_messages: Option<u64>,
-    progress: bool,
+    opts: &RecordOptions,
     stop: impl std::future::Future<Output = ()>,
 ) -> Result<RecordStats, EmulatorError> {
     let session = repoint_bus::open(bus).await?;
-    let sub = repoint_bus::telemetry_subscriber(&session, key_expr, repoint_bus::Recovery::FromCache).await?;
+    // One subscriber per key, merged into one queue in arrival order.
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<zenoh::sample::Sample>(4096);
+    let mut forwarders = Vec::new();
+    for k in &opts.keys {
+        let sub = repoint_bus::telemetry_subscriber(&session, k, repoint_bus::Recovery::FromCache).await?;
+        let tx = tx.clone();
+        forwarders.push(tokio::spawn(async move {
+            while let Ok(s) = sub.recv_async().await {
+                if tx.send(s).await.is_err() {
+                    break;
+                }
+            }
+        }));
+    }
+    drop(tx);
     let mut rec = Recorder::create(path)?;
+    let progress = opts.progress;
     let bar = if progress {
         indicatif::ProgressBar::new_spinner()
     } else {
         indicatif::ProgressBar::hidden()
     };
+    let (duration, max_messages) = (opts.duration, opts.max_messages);
+    let started = Instant::now();
     let mut keys = std::collections::HashSet::new();
     let mut stats = RecordStats::default();
     let deadline = duration.map(|d| Instant::now() + d);
     tokio::pin!(stop);
+    let silence = opts.heard_within.map(|d| started + d);
     loop {
-        let wait = deadline.map_or(Duration::from_secs(3600), |d| {
+        let mut wait = deadline.map_or(Duration::from_secs(3600), |d| {
             d.saturating_duration_since(Instant::now())
         });
+        if stats.messages == 0
+            && let Some(s) = silence
+        {
+            wait = wait.min(s.saturating_duration_since(Instant::now()));
+            if wait.is_zero() {
+                break;
+            }
+        }
         if wait.is_zero() || max_messages.is_some_and(|m| stats.messages >= m) {
             break;
         }
         let sample = tokio::select! {
             _ = &mut stop => break,
-            _ = tokio::time::sleep(wait) => break,
-            s = sub.recv_async() => match s { Ok(s) => s, Err(_) => break },
+            _ = tokio::time::sleep(wait) => continue,
+            s = rx.recv() => match s { Some(s) => s, None => break },
         };
         let key = sample.key_expr().as_str().to_string();
         let encoding = sample.encoding().to_string();
@@ -198,9 +253,26 @@ pub async fn record(
             publish_time_ns: publish,
         })?;
     }
-    bar.finish();
-    rec.finish()?;
+    bar.finish_and_clear();
+    for f in forwarders {
+        f.abort();
+    }
     let _ = session.close().await;
+    if stats.messages == 0
+        && let Some(d) = opts.heard_within
+    {
+        drop(rec);
+        let _ = std::fs::remove_file(path);
+        return Err(EmulatorError::Config {
+            field: "keys".into(),
+            reason: format!(
+                "nothing heard on {} within {:.0} s: is a publisher running, and does --connect reach it?",
+                opts.keys.join(", "),
+                d.as_secs_f64()
+            ),
+        });
+    }
+    rec.finish()?;
     Ok(stats)
 }
 
@@ -242,7 +314,7 @@ pub async fn replay(
             let p = session
                 .declare_publisher(m.key.clone())
                 .await
-                .map_err(|e| EmulatorError::Bus(e.to_string()))?;
+                .map_err(|e| EmulatorError::Bus(repoint_bus::describe(e)))?;
             pubs.insert(m.key.clone(), p);
         }
     }
@@ -262,7 +334,7 @@ pub async fn replay(
         p.put(m.payload.clone())
             .encoding(ZEncoding::from(m.encoding.as_str()))
             .await
-            .map_err(|e| EmulatorError::Bus(e.to_string()))?;
+            .map_err(|e| EmulatorError::Bus(repoint_bus::describe(e)))?;
         bar.inc(1);
     }
     bar.finish();

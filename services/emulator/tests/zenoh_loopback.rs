@@ -267,11 +267,12 @@ async fn record_then_replay_reproduces_the_samples() {
         tokio::time::sleep(Duration::from_millis(300)).await; // the emulator's listener first
         record::record(
             &rec_bus,
-            keys::ALL_TELEMETRY,
             &path,
-            Some(Duration::from_millis(2500)),
-            None,
-            false,
+            &record::RecordOptions {
+                keys: vec![keys::ALL_TELEMETRY.into()],
+                duration: Some(Duration::from_millis(2500)),
+                ..record::RecordOptions::everything()
+            },
             std::future::pending(),
         )
         .await
@@ -393,4 +394,28 @@ async fn a_command_message_throws_the_switch() {
     let stats = stats.expect("ran");
     assert_eq!(got, Some((repoint_api::Position::Normal, "r-1".to_string())));
     assert_eq!((stats.commands, stats.rejected_commands), (1, 1), "{stats:?}");
+}
+
+/// Recording a bus where nobody publishes is an error naming the keys, and
+/// leaves no file behind (an empty recording looked like a result).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn recording_nothing_fails_loudly_and_leaves_no_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("nothing.mcap");
+    let port = free_port();
+    // Somebody to connect to, who publishes nothing.
+    let _quiet = repoint_bus::open(&BusConfig::listen_on(port)).await.expect("session");
+    let r = record::record(
+        &BusConfig::connect_to(port),
+        &path,
+        &record::RecordOptions {
+            heard_within: Some(Duration::from_millis(800)),
+            ..record::RecordOptions::everything()
+        },
+        std::future::pending(),
+    )
+    .await;
+    let e = r.expect_err("nothing heard must fail").to_string();
+    assert!(e.contains("nothing heard") && e.contains(keys::ALL_EVENTS), "{e}");
+    assert!(!path.exists(), "an empty recording was left behind");
 }

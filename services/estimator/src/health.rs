@@ -266,6 +266,57 @@ impl Default for HealthParams {
     }
 }
 
+impl HealthParams {
+    /// Each threshold pair is (degraded, fault): both positive, and fault past
+    /// degraded (reversed, the fault level would be reached before the warning).
+    /// Ratios to baseline are above 1. The error names the key, e.g.
+    /// `friction_ratio`, and says why.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let pairs = [
+            ("friction_ratio", self.friction_ratio, 1.0),
+            ("load_ratio", self.load_ratio, 1.0),
+            ("resistance_rise", self.resistance_rise, 0.0),
+            ("backlash_rise_m", self.backlash_rise_m, 0.0),
+            ("obstruction_nm", self.obstruction_nm, 0.0),
+            ("supply_fall", self.supply_fall, 0.0),
+            ("idle_fraction", self.idle_fraction, 0.0),
+            ("missing_fraction", self.missing_fraction, 0.0),
+        ];
+        for (key, [degraded, fault], above) in pairs {
+            if !(degraded.is_finite() && fault.is_finite() && degraded > above) {
+                return Err((
+                    key.into(),
+                    format!("[degraded, fault] must both be above {above}, got [{degraded}, {fault}]"),
+                ));
+            }
+            if fault <= degraded {
+                return Err((
+                    key.into(),
+                    format!(
+                        "[degraded, fault] = [{degraded}, {fault}] is reversed: the fault level must be past the degraded one"
+                    ),
+                ));
+            }
+        }
+        for (key, [_, fault]) in [
+            ("supply_fall", self.supply_fall),
+            ("idle_fraction", self.idle_fraction),
+            ("missing_fraction", self.missing_fraction),
+        ] {
+            if fault > 1.0 {
+                return Err((key.into(), format!("is a fraction: at most 1, got {fault}")));
+            }
+        }
+        if self.baseline_throws == 0 || self.confirm_throws == 0 {
+            return Err((
+                "baseline_throws".into(),
+                "baseline_throws and confirm_throws must be at least 1".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// What healthy throws of this switch looked like.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 struct Baseline {

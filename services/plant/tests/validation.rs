@@ -13,7 +13,7 @@ fn error_for(edit: impl Fn(String) -> String) -> repoint_plant::ParamError {
 
 #[test]
 fn presets_are_valid() {
-    for (name, _) in repoint_plant::presets::PRESETS {
+    for name in repoint_plant::presets::PRESETS.iter().map(|p| p.name) {
         presets::preset(name).unwrap_or_else(|e| panic!("{name}: {e}"));
     }
 }

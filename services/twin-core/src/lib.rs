@@ -536,26 +536,19 @@ impl Twin {
     fn health_updated(&mut self, t_ns: i64) {
         let health = self.tracker.health();
         if self.view.is_some() {
-            let text = if health.causes.is_empty() {
-                "health ok".to_string()
+            let causes: Vec<&str> = health.causes.iter().map(|c| c.message.as_str()).collect();
+            let status = format!("{:?}", health.status).to_lowercase();
+            let text = if causes.is_empty() {
+                format!("health {status}")
             } else {
-                health
-                    .causes
-                    .iter()
-                    .map(|c| c.message.as_str())
-                    .collect::<Vec<_>>()
-                    .join("; ")
+                format!("health {status}: {}", causes.join("; "))
             };
             let level = match health.status {
                 repoint_estimator::Status::Ok => "INFO",
                 repoint_estimator::Status::Degraded => "WARN",
                 repoint_estimator::Status::Fault => "ERROR",
             };
-            self.log(
-                t_ns,
-                level,
-                format!("health {:?}: {text}", health.status).to_lowercase(),
-            );
+            self.log(t_ns, level, text);
         }
         self.health_changed = true;
     }

@@ -31,6 +31,8 @@ pub struct ViewConfig {
     /// The 3D scene draws the rails' and hoppers' displacements this many times
     /// their size (a 0.16 m throw on a 1.435 m gauge is hard to see at 1).
     pub exaggeration: f64,
+    /// The switch (`site/switch`) whose tab the viewer shows first; the fleet's if none.
+    pub focus: Option<String>,
 }
 
 impl Default for ViewConfig {
@@ -43,6 +45,7 @@ impl Default for ViewConfig {
             queue: 4096,
             rail_points: 41,
             exaggeration: 3.0,
+            focus: None,
         }
     }
 }

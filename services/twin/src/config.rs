@@ -125,7 +125,7 @@ fn nullable_one_of(values: impl IntoIterator<Item = &'static str>) -> utoipa::op
 }
 
 fn preset_schema() -> utoipa::openapi::schema::Object {
-    nullable_one_of(repoint_plant::presets::PRESETS.iter().map(|(n, _)| *n))
+    nullable_one_of(repoint_plant::presets::PRESETS.iter().map(|p| p.name))
 }
 
 fn layout_schema() -> utoipa::openapi::schema::Object {
@@ -322,8 +322,14 @@ impl ServiceConfig {
                 format!("must be 100 to 10000, got {}", self.sample_rate_hz),
             );
         }
-        if self.twin_queue_batches == 0 || self.store_queue == 0 || self.store_batch_rows == 0 {
-            return bad("twin_queue_batches", "queues and batches must be > 0".into());
+        for (field, v) in [
+            ("twin_queue_batches", self.twin_queue_batches),
+            ("store_queue", self.store_queue),
+            ("store_batch_rows", self.store_batch_rows),
+        ] {
+            if v == 0 {
+                return bad(field, "must be > 0".into());
+            }
         }
         if self.store_batch_rows > 100_000 {
             return bad("store_batch_rows", "at most 100000".into());
@@ -359,8 +365,23 @@ impl ServiceConfig {
                 format!("must be 0.1 to 1000, got {}", self.rerun.rate_hz),
             );
         }
-        if self.rerun.queue == 0 || self.rerun.rail_points < 2 {
-            return bad("rerun.queue", "queue must be > 0 and rail_points >= 2".into());
+        if self.rerun.queue == 0 {
+            return bad("rerun.queue", "must be > 0".into());
+        }
+        if !(2..=1000).contains(&self.rerun.rail_points) {
+            return bad(
+                "rerun.rail_points",
+                format!("must be 2 to 1000, got {}", self.rerun.rail_points),
+            );
+        }
+        if !(1.0..=50.0).contains(&self.rerun.exaggeration) {
+            return bad(
+                "rerun.exaggeration",
+                format!("must be 1 (true size) to 50, got {}", self.rerun.exaggeration),
+            );
+        }
+        if let Err((key, reason)) = self.health.validate() {
+            return bad(&format!("health.{key}"), reason);
         }
         if let Err(reason) = self.sequencer.validate() {
             let (field, reason) = reason.split_once(": ").unwrap_or(("sequencer", &reason));

@@ -75,10 +75,25 @@ pub async fn serve_with(
         detail: e.to_string(),
     })?;
     let (service, writer) = Service::start(config.clone(), view.clone()).await?;
-    let alarm_log = view.map(|sink| {
+    let alarm_log = {
         let mut rx = service.alarm_events.subscribe();
         tokio::spawn(async move {
             while let Ok(m) = rx.recv().await {
+                let a = &m.alarm;
+                match a.state {
+                    repoint_api::AlarmState::Raised => {
+                        tracing::warn!("{}/{}: alarm {} raised: {}", m.site, m.switch, a.id, a.message)
+                    }
+                    state => tracing::info!(
+                        "{}/{}: alarm {} {}: {}",
+                        m.site,
+                        m.switch,
+                        a.id,
+                        format!("{state:?}").to_lowercase(),
+                        a.message
+                    ),
+                }
+                let Some(sink) = &view else { continue };
                 sink.event(view::ViewEvent::Log {
                     site: m.site.as_str().into(),
                     switch: m.switch.as_str().into(),
@@ -88,7 +103,7 @@ pub async fn serve_with(
                 });
             }
         })
-    });
+    };
     let session = repoint_bus::open(&config.bus).await?;
     service.attach_bus(session.clone()).await?;
     let state = Arc::new(rest::AppState {
@@ -168,9 +183,7 @@ pub async fn serve_with(
     }
     let _ = session.close().await;
     alarms.abort();
-    if let Some(t) = alarm_log {
-        t.abort();
-    }
+    alarm_log.abort();
     let _ = stop_tx.send(());
     let _ = http.await;
     drop(state);

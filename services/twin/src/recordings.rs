@@ -606,6 +606,22 @@ impl Store {
             .collect())
     }
 
+    /// The earliest time anything of this bearer is stored, ns (summaries cover
+    /// every sample the twin took), or `None` if nothing is.
+    pub async fn first_stored_ns(&self, site: &str, switch: &str, bearer: u8) -> Result<Option<i64>, StoreError> {
+        let Some(key) = self.key_of(site, switch).await? else {
+            return Ok(None);
+        };
+        Ok(sqlx::query_scalar(
+            "SELECT MIN(t) FROM (SELECT MIN(t_ns) AS t FROM summaries WHERE switch_id = ?1 AND bearer = ?2 \
+             UNION ALL SELECT MIN(first_ns) FROM summary_blocks WHERE switch_id = ?1 AND bearer = ?2)",
+        )
+        .bind(key)
+        .bind(i64::from(bearer))
+        .fetch_one(&self.pool)
+        .await?)
+    }
+
     /// Samples this switch's summaries account for (every sample the twin took).
     pub async fn summarised_samples(&self, site: &str, switch: &str) -> Result<i64, StoreError> {
         let Some(key) = self.key_of(site, switch).await? else {

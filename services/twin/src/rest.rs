@@ -12,6 +12,7 @@ use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
+use repoint_api::HealthStatus;
 use serde::{Deserialize, Serialize};
 use subtle::ConstantTimeEq;
 use utoipa::{OpenApi, ToSchema};
@@ -109,8 +110,10 @@ pub struct SwitchSummary {
     pub switch: String,
     pub preset: Option<String>,
     pub bearers: usize,
-    /// `ok`, `degraded`, `fault` or `unknown` (no telemetry yet).
-    pub health: String,
+    /// `ok`, `degraded`, `fault`, `learning` (baseline incomplete) or `unknown`
+    /// (no telemetry yet), as `.../health` says.
+    #[schema(value_type = String)]
+    pub health: HealthStatus,
     #[schema(value_type = String)]
     pub position: repoint_plant::LockState,
     pub in_throw: bool,
@@ -129,9 +132,11 @@ pub struct SwitchDetail {
 pub struct Health {
     pub site: String,
     pub switch: String,
-    /// `ok`, `degraded`, `fault`, or `unknown` before any telemetry: the worst of
-    /// the condition causes and the data-quality findings.
-    pub status: String,
+    /// `ok`, `degraded`, `fault`; `learning` while nothing is wrong but the
+    /// baseline is incomplete; `unknown` before any telemetry. The worst of the
+    /// condition causes and the data-quality findings.
+    #[schema(value_type = String)]
+    pub status: HealthStatus,
     /// Condition causes from the estimator, each with its severity, bearer, evidence
     /// (estimate, baseline, threshold, trend) and confidence.
     #[schema(value_type = Vec<Object>)]
@@ -230,7 +235,8 @@ pub struct HistoryQuery {
     /// Bearer number, 1 to the switch's bearers (a bearer it does not have: 404).
     #[param(minimum = 1, maximum = 16)]
     pub bearer: u8,
-    /// Range, UTC ns since the epoch, >= 0, from before to (default: the last hour).
+    /// Range, UTC ns since the epoch, >= 0, from before to (default: the last
+    /// hour, starting no earlier than the first data stored).
     #[param(minimum = 0)]
     pub from_ns: Option<i64>,
     #[param(minimum = 0)]
@@ -332,11 +338,11 @@ pub struct HistoryPoint {
 
 /// Status and data-quality findings of a twin: the worst of its condition health
 /// and the quality of its telemetry.
-fn health_of(s: &TwinStatus, now: i64) -> (String, Vec<String>) {
+fn health_of(s: &TwinStatus, now: i64) -> (HealthStatus, Vec<String>) {
     let mut causes = Vec::new();
     let mut worst = s.health.status as usize;
     let Some(last) = s.last_sample_t_ns else {
-        return ("unknown".into(), vec!["no telemetry yet".into()]);
+        return (HealthStatus::Unknown, vec!["no telemetry yet".into()]);
     };
     let stale = (now - last) as f64 * 1e-9;
     if stale > 10.0 {
@@ -358,7 +364,14 @@ fn health_of(s: &TwinStatus, now: i64) -> (String, Vec<String>) {
             worst = worst.max(1);
         }
     }
-    (["ok", "degraded", "fault"][worst].into(), causes)
+    let learnt = s.health.baseline_throws >= s.health.baseline_needed;
+    if !learnt {
+        causes.push(format!(
+            "baseline {} of {} throws: wear cannot be named yet",
+            s.health.baseline_throws, s.health.baseline_needed
+        ));
+    }
+    (HealthStatus::judged(worst, learnt), causes)
 }
 
 #[utoipa::path(get, path = "/api/v1/switches", responses((status = 200, body = [SwitchSummary])))]
@@ -493,9 +506,7 @@ async fn health(State(st): St, Path((site, switch)): Path<(String, String)>) -> 
     let (mut status, mut data_quality) = health_of(&twin, now_ns());
     if let Some(why) = store_quality(&st.service.metrics.store, now_ns()) {
         data_quality.push(why);
-        if status == "ok" {
-            status = "degraded".into();
-        }
+        status = status.max(HealthStatus::Degraded);
     }
     Json(Health {
         site,
@@ -684,7 +695,17 @@ async fn history(
             format!("`bearer`: {site}/{switch} has bearers 1 to {n}, not {}", r.bearer),
         );
     }
-    let (from, to, points, column) = (r.from_ns, r.to_ns, r.points, r.channel);
+    let (mut from, to, points, column) = (r.from_ns, r.to_ns, r.points, r.channel);
+    // Without `from_ns`, the hour before `to_ns`, but no earlier than the first
+    // data: a switch heard for two minutes shows its two minutes in `points`
+    // buckets, not one bucket of an hour mostly empty.
+    if q.from_ns.is_none() {
+        match st.service.store.first_stored_ns(&site, &switch, r.bearer).await {
+            Ok(Some(first)) if first > from && first < to => from = first,
+            Ok(_) => {}
+            Err(e) => return store_failed(&e),
+        }
+    }
     let rows = match st
         .service
         .store

@@ -297,7 +297,7 @@ impl Service {
             .declare_subscriber(events_key.to_string())
             .with(zenoh::handlers::FifoChannel::new(1024))
             .await
-            .map_err(|e| repoint_bus::BusError::Zenoh(e.to_string()))?;
+            .map_err(|e| repoint_bus::BusError::Zenoh(repoint_bus::describe(e)))?;
         let svc = self.clone();
         let events = tokio::spawn(async move {
             while let Ok(sample) = events.recv_async().await {
@@ -441,6 +441,16 @@ impl Service {
         if let Some(v) = &self.view {
             twin.set_view(v.clone(), &self.config.rerun);
         }
+        let h = twin.health();
+        tracing::info!(
+            "{}/{}: hosted, {} bearers ({}), baseline {} of {} throws",
+            reg.site,
+            reg.switch,
+            sw.bearers.len(),
+            reg.preset.as_deref().unwrap_or("own parameters"),
+            h.baseline_throws,
+            h.baseline_needed
+        );
         let (tx, rx) = mpsc::channel(self.config.twin_queue_batches);
         let (status_tx, status_rx) = watch::channel(twin.status());
         let task = tokio::spawn(twin_actor(
@@ -699,7 +709,9 @@ async fn twin_actor(
             return false;
         }
         // Throws are stored with their recordings, once the margin after each is over.
-        out.throws.clear();
+        for t in out.throws.drain(..) {
+            log_throw(&t);
+        }
         for t in out.recordings.drain(..) {
             if outlets.replicas.is_some() {
                 outlets.replicate(crate::fleet::ReplicaEvent::Throw(Box::new(t.record.clone())));
@@ -710,8 +722,10 @@ async fn twin_actor(
         }
         true
     };
+    let mut said = HealthSaid::default();
     loop {
         if std::mem::take(&mut twin.health_changed) {
+            said.say(&twin.site, &twin.switch, &twin.health());
             let _ = store
                 .send(StoreMsg::Health {
                     site: twin.site.to_string(),
@@ -760,5 +774,51 @@ async fn twin_actor(
                 save(&twin, true, false).await;
             }
         }
+    }
+}
+
+/// One line per throw, as the twin judged it.
+fn log_throw(t: &repoint_twin_core::records::ThrowRecord) {
+    tracing::info!(
+        "{}/{}: throw {} in {:.2} s, {}, peak {:.1} A, {:.0} J",
+        t.site,
+        t.switch,
+        t.direction.replace('_', " "),
+        t.duration_s,
+        t.outcome.as_str().replace('_', " "),
+        t.peak_current_a,
+        t.electrical_energy_j
+    );
+}
+
+/// What the log last said of a twin's health: a line only when it changes.
+#[derive(Default)]
+struct HealthSaid(Option<(repoint_estimator::Status, Option<u32>, Vec<String>)>);
+
+impl HealthSaid {
+    fn say(&mut self, site: &str, switch: &str, h: &repoint_estimator::Health) {
+        let learnt = h.baseline_throws >= h.baseline_needed;
+        let causes: Vec<String> = h.causes.iter().map(|c| c.message.clone()).collect();
+        // While learning, each throw learnt is news; afterwards only a change.
+        let now = (h.status, (!learnt).then_some(h.baseline_throws), causes);
+        if self.0.as_ref() == Some(&now) {
+            return;
+        }
+        let (status, _, causes) = &now;
+        let what = if !learnt && causes.is_empty() {
+            format!(
+                "learning (baseline {} of {} throws)",
+                h.baseline_throws, h.baseline_needed
+            )
+        } else if causes.is_empty() {
+            format!("ok (baseline of {} throws learnt)", h.baseline_throws)
+        } else {
+            format!("{}: {}", format!("{status:?}").to_lowercase(), causes.join("; "))
+        };
+        match status {
+            repoint_estimator::Status::Ok => tracing::info!("{site}/{switch}: health {what}"),
+            _ => tracing::warn!("{site}/{switch}: health {what}"),
+        }
+        self.0 = Some(now);
     }
 }

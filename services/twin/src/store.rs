@@ -227,6 +227,23 @@ impl Store {
         })
     }
 
+    /// Whether the database at `path` is one this service made (its migrations
+    /// and its switch table are there): what a tool checks before it removes one.
+    pub async fn is_ours(path: &Path) -> Result<bool, StoreError> {
+        let store = Self::open_read_only(path).await?;
+        let tables: Vec<String> = sqlx::query_scalar(
+            "SELECT name FROM sqlite_master WHERE type = 'table' AND name IN ('_sqlx_migrations', 'switches')",
+        )
+        .fetch_all(&store.pool)
+        .await
+        .map_err(|e| StoreError::Open {
+            path: path.display().to_string(),
+            detail: e.to_string(),
+        })?;
+        store.close().await;
+        Ok(tables.len() == 2)
+    }
+
     /// Close both pools, once the writer has drained (a write after it fails,
     /// `PoolClosed`): the read-only one first, so that the last connection to
     /// close can write and folds the WAL into the database file (a read-only

@@ -81,3 +81,31 @@ read_needs_token = true
             .expect_err("refused");
     assert!(e.to_string().contains("auth_tokens"), "{e}");
 }
+
+/// Each bad value is reported under the key the user wrote, with why: reversed
+/// thresholds, a zero queue, too few rail points.
+#[test]
+fn a_bad_value_is_reported_under_its_own_key() {
+    for (text, field, why) in [
+        (
+            "[health]\nfriction_ratio = [1.7, 1.3]\n",
+            "health.friction_ratio",
+            "reversed",
+        ),
+        ("[health]\nload_ratio = [0.9, 1.6]\n", "health.load_ratio", "above 1"),
+        (
+            "[health]\nmissing_fraction = [0.1, 2.0]\n",
+            "health.missing_fraction",
+            "at most 1",
+        ),
+        ("store_queue = 0\n", "store_queue", "> 0"),
+        ("store_batch_rows = 0\n", "store_batch_rows", "> 0"),
+        ("[rerun]\nrail_points = 1\n", "rerun.rail_points", "2 to 1000"),
+        ("[rerun]\nexaggeration = 0.5\n", "rerun.exaggeration", "1 (true size)"),
+    ] {
+        let e = repoint_twin::ServiceConfig::from_toml(text)
+            .expect_err(text)
+            .to_string();
+        assert!(e.contains(&format!("`{field}`")) && e.contains(why), "{text}: {e}");
+    }
+}

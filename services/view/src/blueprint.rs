@@ -19,10 +19,12 @@ use rerun::blueprint::components::{
     ActiveTab, AutoLayout, AutoViews, ColumnShare, ContainerKind, Corner2D, Eye3DKind, IncludedContent,
     QueryExpression, RootContainer, RowShare, ViewClass,
 };
+use rerun::blueprint::components::{PanelState, TimelineName};
 use rerun::components::{Name, Position3D, Vector3D};
 use rerun::external::re_log_types::BlueprintActivationCommand;
 use rerun::external::re_sdk_types::blueprint::archetypes::{
-    ContainerBlueprint, EyeControls3D, PlotLegend, TimeAxis, ViewBlueprint, ViewContents, ViewportBlueprint,
+    ContainerBlueprint, EyeControls3D, PanelBlueprint, PlotLegend, TimeAxis, TimePanelBlueprint, ViewBlueprint,
+    ViewContents, ViewportBlueprint,
 };
 use rerun::external::re_sdk_types::datatypes::{TimeInt, TimeRange, TimeRangeBoundary};
 
@@ -57,6 +59,8 @@ enum Node {
         kind: ContainerKind,
         children: Vec<Node>,
         shares: Vec<f32>,
+        /// The tab shown first (tabs only).
+        active: usize,
     },
     View {
         name: String,
@@ -84,6 +88,7 @@ fn container(name: &str, kind: ContainerKind, children: Vec<Node>, shares: &[f32
         kind,
         children,
         shares: shares.to_vec(),
+        active: 0,
     }
 }
 
@@ -101,8 +106,11 @@ fn series(name: String, contents: &[&str], property: Property) -> Node {
     view(name, "TimeSeries", "/", contents, property)
 }
 
-/// The whole layout for `switches` (in the order given: the fleet view's order).
-fn layout(switches: &[SwitchLayout]) -> Node {
+/// The whole layout for `switches` (tabs in name order), with `focus` (a
+/// `site/switch`) the tab shown first if it is one of them.
+fn layout(switches: &[SwitchLayout], focus: Option<&str>) -> Node {
+    let mut sorted: Vec<&SwitchLayout> = switches.iter().collect();
+    sorted.sort_by(|a, b| (&a.site, &a.switch).cmp(&(&b.site, &b.switch)));
     // Query expressions take `/**` only at the end: each switch is named.
     let each = |leaf: &str| -> Vec<String> { switches.iter().map(|s| format!("/{}/{leaf}", s.root())).collect() };
     let (margins, logs) = (each("n_minus_1_margin_nm"), each("log"));
@@ -115,7 +123,7 @@ fn layout(switches: &[SwitchLayout]) -> Node {
                 "3D",
                 "/",
                 &["/**"],
-                Property::None,
+                fleet_eye(switches),
             ),
             container(
                 "Fleet margins and log",
@@ -140,8 +148,34 @@ fn layout(switches: &[SwitchLayout]) -> Node {
         &[1.4, 1.0],
     );
     let mut tabs = vec![fleet];
-    tabs.extend(switches.iter().map(switch_layout));
-    container("repoint-twin", ContainerKind::Tabs, tabs, &[])
+    tabs.extend(sorted.iter().map(|s| switch_layout(s)));
+    let active = sorted
+        .iter()
+        .position(|s| Some(s.root().as_str()) == focus)
+        .map_or(0, |i| i + 1);
+    container("repoint-twin", ContainerKind::Tabs, tabs, &[]).with_active(active)
+}
+
+impl Node {
+    /// A tabs container showing its `i`th child first.
+    fn with_active(mut self, i: usize) -> Self {
+        if let Node::Container { active, .. } = &mut self {
+            *active = i;
+        }
+        self
+    }
+}
+
+/// The fleet from above its heel end, looking along the switches laid side by
+/// side (`FLEET_SPACING_M` apart across the track, in the order first heard).
+fn fleet_eye(switches: &[SwitchLayout]) -> Property {
+    let width = (switches.len().max(1) as f32 - 1.0) * crate::FLEET_SPACING_M;
+    let length = switches.iter().map(|s| s.bearer_span_m.1).fold(10.0, f64::max) as f32;
+    let reach = width.max(length);
+    Property::Eye {
+        eye: [-0.4 * reach, width / 2.0 - 0.9 * reach, 0.6 * reach],
+        target: [length / 2.0, width / 2.0, 0.0],
+    }
 }
 
 fn switch_layout(s: &SwitchLayout) -> Node {
@@ -246,6 +280,7 @@ fn log_node(bp: &RecordingStream, node: &Node) -> Result<(), ViewError> {
             children,
             shares,
             name,
+            active,
         } => {
             for c in children {
                 log_node(bp, c)?;
@@ -260,9 +295,9 @@ fn log_node(bp: &RecordingStream, node: &Node) -> Result<(), ViewError> {
                 };
             }
             if *kind == ContainerKind::Tabs
-                && let Some(first) = children.first()
+                && let Some(shown) = children.get(*active).or(children.first())
             {
-                arch = arch.with_active_tab(ActiveTab(path_of(first).as_str().into()));
+                arch = arch.with_active_tab(ActiveTab(path_of(shown).as_str().into()));
             }
             bp.log(path_of(node), &arch).map_err(rerun_error)
         }
@@ -324,16 +359,28 @@ fn rerun_error(e: impl std::fmt::Display) -> ViewError {
     ViewError::Rerun(e.to_string())
 }
 
-/// Send the layout for `switches` on `rec` and make it the active one.
-pub fn send(rec: &RecordingStream, switches: &[SwitchLayout]) -> Result<(), ViewError> {
+/// Send the layout for `switches` on `rec` and make it the active one, showing
+/// `focus` (a `site/switch`) first if given.
+pub fn send(rec: &RecordingStream, switches: &[SwitchLayout], focus: Option<&str>) -> Result<(), ViewError> {
     let (bp, storage) = rerun::RecordingStreamBuilder::new(crate::APPLICATION_ID)
         .recording_id(rerun::external::re_log_types::RecordingId::random())
         .blueprint()
         .memory()
         .map_err(rerun_error)?;
     bp.set_time_sequence("blueprint", 0);
-    let root = layout(switches);
+    let root = layout(switches, focus);
     log_node(&bp, &root)?;
+    // The data, not the viewer's own panels, gets the screen: the blueprint tree
+    // and the selection panel start folded away (a click opens them).
+    for panel in ["blueprint_panel", "selection_panel"] {
+        bp.log(panel, &PanelBlueprint::new().with_state(PanelState::Collapsed))
+            .map_err(rerun_error)?;
+    }
+    bp.log(
+        "time_panel",
+        &TimePanelBlueprint::new().with_timeline(TimelineName(crate::TIMELINE.into())),
+    )
+    .map_err(rerun_error)?;
     bp.log(
         "viewport",
         &ViewportBlueprint::new()
@@ -388,11 +435,12 @@ mod tests {
 
     #[test]
     fn every_view_says_its_switch_and_bearer_and_ids_are_unique() {
-        let l = layout(&[sw("sw-001"), sw("sw-002")]);
+        let l = layout(&[sw("sw-002"), sw("sw-001")], None);
         let mut v = Vec::new();
         names(&l, &mut v);
         // Fleet: 3, per switch: 3 + 8 per bearer.
         assert_eq!(v.len(), 3 + 2 * (3 + 8 * 3));
+        assert!(v[3].starts_with("site-1/sw-001"), "tabs in name order: {}", v[3]);
         let unique: std::collections::HashSet<_> = v.iter().map(|n| id("view", n)).collect();
         assert_eq!(unique.len(), v.len(), "two views share an id");
         for n in v.iter().filter(|n| !n.starts_with("Fleet")) {

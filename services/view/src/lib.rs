@@ -90,8 +90,8 @@ impl RerunSink {
             std::thread::Builder::new()
                 .name("rerun-sink".into())
                 .spawn({
-                    let exaggeration = cfg.exaggeration;
-                    move || run(rec, rx, &logged, &queued, exaggeration)
+                    let cfg = cfg.clone();
+                    move || run(rec, rx, &logged, &queued, cfg)
                 })
                 .map_err(|e| ViewError::Rerun(e.to_string()))?
         };
@@ -243,8 +243,8 @@ fn warn_if_no_viewer(url: &str, proxy: &rerun::external::re_uri::ProxyUri) {
     }
 }
 
-fn run(rec: RecordingStream, rx: Receiver<Msg>, logged: &AtomicU64, queued: &AtomicU64, exaggeration: f64) {
-    let mut scene = Scene::new(rec, exaggeration);
+fn run(rec: RecordingStream, rx: Receiver<Msg>, logged: &AtomicU64, queued: &AtomicU64, cfg: ViewConfig) {
+    let mut scene = Scene::new(rec, cfg.exaggeration, cfg.focus);
     while let Ok(m) = rx.recv() {
         match m {
             Msg::Frame(f) => {
@@ -286,7 +286,7 @@ mod colours {
     pub const SIGMA: [u8; 4] = [44, 160, 44, 90];
     /// Margins and switches, in order.
     pub const PALETTE: [[u8; 4]; 8] = [
-        [40, 40, 40, 255],
+        [200, 200, 200, 255],
         [31, 119, 180, 255],
         [255, 127, 14, 255],
         [44, 160, 44, 255],
@@ -310,26 +310,28 @@ fn colour(status: repoint_estimator::Status, working: bool) -> [u8; 3] {
 const UNSUPPORTED_SIGMA: f64 = 1.0;
 
 /// Across the track between switches in the fleet view, m.
-const FLEET_SPACING_M: f32 = 4.0;
+pub(crate) const FLEET_SPACING_M: f32 = 4.0;
 
 /// What the logging thread knows of the recording: the switches laid out so
 /// far and the series already named and coloured (static data, logged once).
 struct Scene {
     rec: RecordingStream,
     exaggeration: f64,
+    focus: Option<String>,
     switches: Vec<blueprint::SwitchLayout>,
     styled: std::collections::HashSet<String>,
 }
 
 impl Scene {
-    fn new(rec: RecordingStream, exaggeration: f64) -> Self {
+    fn new(rec: RecordingStream, exaggeration: f64, focus: Option<String>) -> Self {
         // The fleet view before any switch is heard, so a viewer never guesses.
-        if let Err(e) = blueprint::send(&rec, &[]) {
+        if let Err(e) = blueprint::send(&rec, &[], None) {
             tracing::warn!("rerun: blueprint not sent: {e}");
         }
         Self {
             rec,
             exaggeration,
+            focus,
             switches: Vec::new(),
             styled: Default::default(),
         }
@@ -407,7 +409,7 @@ impl Scene {
                 .with_show_labels(true),
         );
         self.switches.push(layout);
-        if let Err(e) = blueprint::send(&self.rec, &self.switches) {
+        if let Err(e) = blueprint::send(&self.rec, &self.switches, self.focus.as_deref()) {
             tracing::warn!("rerun: blueprint not sent: {e}");
         }
     }
@@ -535,9 +537,10 @@ impl Scene {
                 text,
             } => {
                 self.rec.set_timestamp_nanos_since_epoch(TIMELINE, *t_ns);
+                // Named in the text too: the fleet's log shows every switch's lines.
                 let _ = self.rec.log(
                     format!("{site}/{switch}/log"),
-                    &rerun::TextLog::new(text.as_str()).with_level(*level),
+                    &rerun::TextLog::new(format!("{switch}: {text}")).with_level(*level),
                 );
             }
             ViewEvent::Margins {

@@ -76,6 +76,9 @@ impl LogSink for ViewerLink {
 
     fn flush_blocking(&self, timeout: Duration) -> Result<(), SinkFlushError> {
         let Some(tx) = &self.tx else { return Ok(()) };
+        // The recording's drop asks with no limit (`Duration::MAX`): never more
+        // than the documented bound here.
+        let timeout = timeout.min(crate::FLUSH_TIMEOUT);
         let (done_tx, done_rx) = sync_channel(1);
         // A full queue is a viewer not keeping up: no wait at all.
         if tx.try_send(Cmd::Flush(timeout, done_tx)).is_err() {

@@ -113,7 +113,7 @@ pub struct Fleet {
 }
 
 fn zerr(e: impl std::fmt::Display) -> crate::ServeError {
-    crate::ServeError::Bus(repoint_bus::BusError::Zenoh(e.to_string()))
+    crate::ServeError::Bus(repoint_bus::BusError::Zenoh(repoint_bus::describe(e)))
 }
 
 impl Fleet {
