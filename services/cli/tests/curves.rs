@@ -107,6 +107,11 @@ fn a_throw_against_its_reference_reads_back_from_the_recording() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(stdout.contains("bins outside the band"), "{stdout}");
+    // The recording brings its layout, made active.
+    let file = std::io::BufReader::new(std::fs::File::open(&rrd).expect("recording exists"));
+    let activated = re_log_encoding::DecoderApp::decode_lazy(file)
+        .any(|m| matches!(m, Ok(LogMsg::BlueprintActivationCommand(c)) if c.make_active));
+    assert!(activated, "no active blueprint in the curves recording");
 
     // Against cam angle: every quantity's throw, reference, band, deviation and
     // compared throw, bin for bin as the curves have them (degrees on the timeline).

@@ -355,6 +355,82 @@ fn log_node(bp: &RecordingStream, node: &Node) -> Result<(), ViewError> {
     }
 }
 
+/// The layout of `repoint curves`: per bearer a tab, in it each quantity
+/// against cam angle (this throw, the reference and its band, the deviation,
+/// a compared throw) and the throw against time, and the summary in words.
+pub fn send_curves(rec: &RecordingStream, c: &repoint_twin_core::curves::ThrowCurves) -> Result<(), ViewError> {
+    let t = &c.throw;
+    let root = format!("{}/{}/throw/{}", t.site, t.switch, t.id.unwrap_or(0));
+    let unit = |q: &str| match q.rsplit('_').next() {
+        Some("a") => "A",
+        Some("s") => "rad/s",
+        Some("nm") => "N·m",
+        Some("v") => "V",
+        Some("rad") => "rad",
+        Some("c") => "°C",
+        _ => "",
+    };
+    let bearers = c
+        .bearers
+        .iter()
+        .map(|b| {
+            let path = format!("/{root}/bearer/{}", b.bearer);
+            let mut views: Vec<Node> = b
+                .by_cam_angle
+                .iter()
+                .map(|q| {
+                    series(
+                        format!(
+                            "{} bearer {} {}: {}, {} against cam angle, degrees",
+                            t.switch,
+                            b.bearer,
+                            root_tail(&root),
+                            q.quantity,
+                            unit(&q.quantity)
+                        ),
+                        &[&format!("{path}/by_cam_angle/{}/**", q.quantity)],
+                        Property::None,
+                    )
+                })
+                .collect();
+            views.push(series(
+                format!(
+                    "{} bearer {} {}: against time since its start, s",
+                    t.switch,
+                    b.bearer,
+                    root_tail(&root)
+                ),
+                &[&format!("{path}/by_time/**")],
+                Property::None,
+            ));
+            container(&format!("{root} bearer {}", b.bearer), ContainerKind::Grid, views, &[])
+        })
+        .collect();
+    let layout = container(
+        &format!("{root}: curves"),
+        ContainerKind::Horizontal,
+        vec![
+            container(&format!("{root}: bearers"), ContainerKind::Tabs, bearers, &[]),
+            view(
+                format!("{}/{} {}: summary", t.site, t.switch, root_tail(&root)),
+                "TextDocument",
+                "/",
+                &[&format!("/{root}/summary")],
+                Property::None,
+            ),
+        ],
+        &[3.0, 1.0],
+    );
+    send_layout(rec, &layout)
+}
+
+/// `throw 12` from `site/switch/throw/12`.
+fn root_tail(root: &str) -> String {
+    root.rsplit('/')
+        .next()
+        .map_or_else(String::new, |id| format!("throw {id}"))
+}
+
 fn rerun_error(e: impl std::fmt::Display) -> ViewError {
     ViewError::Rerun(e.to_string())
 }
@@ -362,14 +438,19 @@ fn rerun_error(e: impl std::fmt::Display) -> ViewError {
 /// Send the layout for `switches` on `rec` and make it the active one, showing
 /// `focus` (a `site/switch`) first if given.
 pub fn send(rec: &RecordingStream, switches: &[SwitchLayout], focus: Option<&str>) -> Result<(), ViewError> {
+    let root = layout(switches, focus);
+    send_layout(rec, &root)
+}
+
+/// Log `root` as the viewport of a new blueprint, panels folded, and make it active.
+fn send_layout(rec: &RecordingStream, root: &Node) -> Result<(), ViewError> {
     let (bp, storage) = rerun::RecordingStreamBuilder::new(crate::APPLICATION_ID)
         .recording_id(rerun::external::re_log_types::RecordingId::random())
         .blueprint()
         .memory()
         .map_err(rerun_error)?;
     bp.set_time_sequence("blueprint", 0);
-    let root = layout(switches, focus);
-    log_node(&bp, &root)?;
+    log_node(&bp, root)?;
     // The data, not the viewer's own panels, gets the screen: the blueprint tree
     // and the selection panel start folded away (a click opens them).
     for panel in ["blueprint_panel", "selection_panel"] {
@@ -384,7 +465,7 @@ pub fn send(rec: &RecordingStream, switches: &[SwitchLayout], focus: Option<&str
     bp.log(
         "viewport",
         &ViewportBlueprint::new()
-            .with_root_container(RootContainer(id("container", root_name(&root)).into()))
+            .with_root_container(RootContainer(id("container", root_name(root)).into()))
             .with_auto_layout(AutoLayout(false.into()))
             .with_auto_views(AutoViews(false.into())),
     )

@@ -33,6 +33,7 @@ const MODEL: [u8; 3] = [44, 160, 44];
 /// file complete, the viewer sent everything, or an error within [`crate::FLUSH_TIMEOUT`]).
 pub fn show(cfg: &ViewConfig, c: &ThrowCurves) -> Result<(), ViewError> {
     let rec = crate::open(cfg)?;
+    crate::blueprint::send_curves(&rec, c)?;
     log_throw_curves(&rec, c)?;
     rec.flush_with_timeout(crate::FLUSH_TIMEOUT)
         .map_err(|e| ViewError::Rerun(format!("not everything reached the recording's sinks: {e}")))
