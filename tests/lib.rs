@@ -85,7 +85,7 @@ pub fn repoint_bin() -> std::path::PathBuf {
     let bin = dir.join("repoint");
     assert!(
         bin.exists(),
-        "{} not built: run `cargo build` (or `cargo build --release` for benches) first",
+        "{} not built: run `cargo build --release` (or `cargo build` for a debug test run) first",
         bin.display()
     );
     bin

@@ -12,15 +12,37 @@ use repoint_emulator::fleet::FleetConfig;
 
 use crate::{block_on, shutdown_signal, size_of, start_view};
 
+#[derive(clap::Args)]
 pub struct Args {
+    /// Number of emulated switches, 1 to 100; sw-002 develops the fault.
+    #[arg(long, default_value_t = 3)]
     pub switches: usize,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long)]
     pub duration: Option<f64>,
+    /// REST address to listen on, host:port.
+    #[arg(long, default_value = "127.0.0.1:8080")]
     pub http: String,
+    /// The SQLite database (removed and made anew at start unless --resume).
+    #[arg(long, default_value = "repoint-demo.sqlite")]
     pub database: PathBuf,
+    /// Continue from the database of an earlier run (its twins' learnt
+    /// baselines and alarms) instead of starting fresh.
+    #[arg(long)]
     pub resume: bool,
+    /// Zenoh port on 127.0.0.1 the service listens on and the fleet connects to.
+    #[arg(long, default_value_t = 7447)]
     pub zenoh_port: u16,
+    /// The Rerun recording of every twin (made anew each run).
+    #[arg(long, default_value = "repoint-demo.rrd")]
     pub rerun_save: PathBuf,
+    /// Also stream to this Rerun viewer (default: the local viewer's address,
+    /// if one is listening there).
+    #[arg(long)]
     pub rerun_connect: Option<String>,
+    /// The switch the viewer shows first, site/switch, or site/switch/bearer for
+    /// that bearer's tab too (default: the fleet).
+    #[arg(long)]
     pub rerun_focus: Option<String>,
 }
 
@@ -60,7 +82,7 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(f) = &a.rerun_focus
         && f.split_once('/').is_none()
     {
-        bail!("--rerun-focus `{f}`: give it as site/switch, e.g. site-1/sw-002");
+        bail!("--rerun-focus `{f}`: give it as site/switch or site/switch/bearer, e.g. site-1/sw-002/2");
     }
     std::net::TcpListener::bind(http).with_context(|| format!("--http {http}: cannot listen there"))?;
     std::net::TcpListener::bind(("127.0.0.1", a.zenoh_port))

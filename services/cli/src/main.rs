@@ -156,37 +156,7 @@ enum Command {
     /// The main job on embedded defaults: the service and an emulated fleet in one
     /// process, one switch developing a fault. Starts fresh each time unless
     /// --resume is given.
-    Demo {
-        /// Number of emulated switches, 1 to 100; sw-002 develops the fault.
-        #[arg(long, default_value_t = 3)]
-        switches: usize,
-        /// Stop after this many seconds (default: until Ctrl-C).
-        #[arg(long)]
-        duration: Option<f64>,
-        /// REST address to listen on, host:port.
-        #[arg(long, default_value = "127.0.0.1:8080")]
-        http: String,
-        /// The SQLite database (removed and made anew at start unless --resume).
-        #[arg(long, default_value = "repoint-demo.sqlite")]
-        database: PathBuf,
-        /// Continue from the database of an earlier run (its twins' learnt
-        /// baselines and alarms) instead of starting fresh.
-        #[arg(long)]
-        resume: bool,
-        /// Zenoh port on 127.0.0.1 the service listens on and the fleet connects to.
-        #[arg(long, default_value_t = 7447)]
-        zenoh_port: u16,
-        /// The Rerun recording of every twin (made anew each run).
-        #[arg(long, default_value = "repoint-demo.rrd")]
-        rerun_save: PathBuf,
-        /// Also stream to this Rerun viewer (default: the local viewer's address,
-        /// if one is listening there).
-        #[arg(long)]
-        rerun_connect: Option<String>,
-        /// The switch (site/switch) the viewer shows first (default: the fleet).
-        #[arg(long)]
-        rerun_focus: Option<String>,
-    },
+    Demo(demo::Args),
     /// Show a stored throw against its reference (and, with --compare, another
     /// throw) in the Rerun viewer: every bearer's current, speed and cam torque
     /// against cam angle and time, as the REST `.../throws/{id}/curves` draws them.
@@ -611,27 +581,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             served??;
         }
-        Command::Demo {
-            switches,
-            duration,
-            http,
-            database,
-            resume,
-            zenoh_port,
-            rerun_save,
-            rerun_connect,
-            rerun_focus,
-        } => demo::run(demo::Args {
-            switches,
-            duration,
-            http,
-            database,
-            resume,
-            zenoh_port,
-            rerun_save,
-            rerun_connect,
-            rerun_focus,
-        })?,
+        Command::Demo(args) => demo::run(args)?,
         Command::Evaluate { plan, format } => {
             let plan = evaluate::load(&plan)?;
             let report = evaluate::evaluate(&plan)?;

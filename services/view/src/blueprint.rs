@@ -107,7 +107,7 @@ fn series(name: String, contents: &[&str], property: Property) -> Node {
 }
 
 /// The whole layout for `switches` (tabs in name order), with `focus` (a
-/// `site/switch`) the tab shown first if it is one of them.
+/// `site/switch`, or `site/switch/bearer`) the tab shown first if it is one of them.
 fn layout(switches: &[SwitchLayout], focus: Option<&str>) -> Node {
     let mut sorted: Vec<&SwitchLayout> = switches.iter().collect();
     sorted.sort_by(|a, b| (&a.site, &a.switch).cmp(&(&b.site, &b.switch)));
@@ -148,10 +148,12 @@ fn layout(switches: &[SwitchLayout], focus: Option<&str>) -> Node {
         &[1.4, 1.0],
     );
     let mut tabs = vec![fleet];
-    tabs.extend(sorted.iter().map(|s| switch_layout(s)));
+    tabs.extend(sorted.iter().map(|s| switch_layout(s, focus)));
+    // `site/switch`, or `site/switch/bearer` to open that bearer's tab too.
+    let switch_of = |f: &str| f.splitn(3, '/').take(2).collect::<Vec<_>>().join("/");
     let active = sorted
         .iter()
-        .position(|s| Some(s.root().as_str()) == focus)
+        .position(|s| focus.map(switch_of).as_deref() == Some(s.root().as_str()))
         .map_or(0, |i| i + 1);
     container("repoint-twin", ContainerKind::Tabs, tabs, &[]).with_active(active)
 }
@@ -178,7 +180,7 @@ fn fleet_eye(switches: &[SwitchLayout]) -> Property {
     }
 }
 
-fn switch_layout(s: &SwitchLayout) -> Node {
+fn switch_layout(s: &SwitchLayout, focus: Option<&str>) -> Node {
     let root = s.root();
     let name = &s.switch;
     let (first, last) = s.bearer_span_m;
@@ -187,7 +189,7 @@ fn switch_layout(s: &SwitchLayout) -> Node {
     // From above and beside the bearers, looking down across the track: the
     // rails' lateral bend and the hoppers' lift both show.
     let eye = Property::Eye {
-        eye: [mid - 0.35 * span, -(s.gauge_m as f32) - 0.9 * span, 0.7 * span],
+        eye: [mid - 0.25 * span, -(s.gauge_m as f32) - 0.6 * span, 0.45 * span],
         target: [mid, 0.0, -0.1],
     };
     let overview = container(
@@ -216,12 +218,18 @@ fn switch_layout(s: &SwitchLayout) -> Node {
         ],
         &[2.2, 1.0, 0.8],
     );
+    let shown = focus
+        .and_then(|f| f.strip_prefix(&format!("{root}/")))
+        .and_then(|b| b.parse::<u8>().ok())
+        .and_then(|b| s.bearers.iter().position(|&x| x == b))
+        .unwrap_or(0);
     let bearers = container(
         &format!("{root}: bearers"),
         ContainerKind::Tabs,
         s.bearers.iter().map(|&b| bearer_layout(&root, name, b)).collect(),
         &[],
-    );
+    )
+    .with_active(shown);
     container(&root, ContainerKind::Horizontal, vec![overview, bearers], &[1.0, 1.3])
 }
 
@@ -238,18 +246,14 @@ fn bearer_layout(root: &str, name: &str, b: u8) -> Node {
         &format!("{root} bearer {b}"),
         ContainerKind::Grid,
         vec![
-            one("current_a", "current, A (measured, model)", true),
-            one("motor_speed_rad_s", "motor speed, rad/s (measured, model)", true),
-            one("cam_angle_rad", "cam angle, rad (measured, model)", true),
-            one("cam_torque_nm", "cam torque, N·m (model)", true),
-            one("temperature_c", "temperatures, °C (motor, gearhead)", false),
-            one("estimate/friction", "friction / baseline (estimate ±1 σ)", false),
-            one(
-                "estimate/resistance",
-                "winding resistance / definition (estimate ±1 σ)",
-                false,
-            ),
-            one("estimate/rail_load", "rail load / model (estimate ±1 σ)", false),
+            one("current_a", "current, A", true),
+            one("motor_speed_rad_s", "motor speed, rad/s", true),
+            one("cam_angle_rad", "cam angle, rad", true),
+            one("cam_torque_nm", "cam torque, N·m", true),
+            one("temperature_c", "temperatures, °C", false),
+            one("estimate/friction", "friction / definition, ±1 σ", false),
+            one("estimate/resistance", "winding resistance / definition, ±1 σ", false),
+            one("estimate/rail_load", "rail load / model, ±1 σ", false),
         ],
         &[],
     )

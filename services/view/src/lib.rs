@@ -3,19 +3,24 @@
 //! recording and logs them; a full queue drops and counts. Sinks: an `.rrd` file,
 //! a viewer over gRPC, or both.
 //!
-//! Entity tree, one recording per service:
+//! Entity tree, one recording per service (series with several lines are one
+//! entity of several instances, named and coloured once as static data):
 //!
 //! ```text
-//! {site}/{switch}/scene/rails/{switch_left,switch_right,stock_left,stock_right}   line strips, m
-//! {site}/{switch}/scene/bearer/{n}/{hopper,cam}                                   boxes and points, coloured by health
-//! {site}/{switch}/bearer/{n}/{current_a,motor_speed_rad_s,cam_angle_rad}/{measured,model}
-//! {site}/{switch}/bearer/{n}/cam_torque_nm/model, temperature_c/{motor,gearhead}
-//! {site}/{switch}/bearer/{n}/estimate/{friction,resistance,rail_load}/{value,low,high}   ±1 σ
-//! {site}/{switch}/margin_nm/{scenario}                                            after each judged throw
-//! {site}/{switch}/log                                                             throws, health, alarms
+//! {site}/{switch}                                        placement in the fleet view (static)
+//! {site}/{switch}/scene/rails/{switch,stock}             line strips, m (displacements exaggerated)
+//! {site}/{switch}/scene/{hoppers,cams,name}              boxes and points, coloured by health
+//! {site}/{switch}/bearer/{n}/{current_a,motor_speed_rad_s,cam_angle_rad}   [measured, model]
+//! {site}/{switch}/bearer/{n}/cam_torque_nm               [model]
+//! {site}/{switch}/bearer/{n}/temperature_c               [motor, gearhead]
+//! {site}/{switch}/bearer/{n}/estimate/{friction,resistance,rail_load}      [estimate, -1 σ, +1 σ]
+//! {site}/{switch}/margin_nm                              [one per failure scenario], after each judged throw
+//! {site}/{switch}/n_minus_1_margin_nm                    the least of the N-1 scenarios
+//! {site}/{switch}/log                                    throws, health, alarms
 //! ```
 //!
-//! Everything is on the `telemetry` timeline (the samples' UTC time).
+//! The layout (`blueprint`) is sent at start and again when a switch is first
+//! heard. Everything is on the `telemetry` timeline (the samples' UTC time).
 
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
@@ -283,7 +288,7 @@ mod colours {
     pub const MOTOR: [u8; 4] = [214, 39, 40, 255];
     pub const GEARHEAD: [u8; 4] = [148, 103, 189, 255];
     pub const ESTIMATE: [u8; 4] = [44, 160, 44, 255];
-    pub const SIGMA: [u8; 4] = [44, 160, 44, 90];
+    pub const SIGMA: [u8; 4] = [150, 220, 150, 140];
     /// Margins and switches, in order.
     pub const PALETTE: [[u8; 4]; 8] = [
         [200, 200, 200, 255],
@@ -478,18 +483,19 @@ impl Scene {
         let s = format!("{root}/bearer/{}", b.bearer);
         let m = b.measured.as_ref();
         let measured = |v: fn(&repoint_api::Sample) -> f32| m.map_or(f64::NAN, |m| f64::from(v(m)));
-        let pair = [MEASURED, MODEL];
+        // The model under, wide; the measurement over it, thin (it is the noisier).
+        let pair = [MODEL, MEASURED];
         let series: [(&str, [f64; 2]); 3] = [
-            ("current_a", [measured(|m| m.current_a), b.model_current_a]),
+            ("current_a", [b.model_current_a, measured(|m| m.current_a)]),
             (
                 "motor_speed_rad_s",
-                [measured(|m| m.motor_speed_rad_s), b.model_motor_speed_rad_s],
+                [b.model_motor_speed_rad_s, measured(|m| m.motor_speed_rad_s)],
             ),
-            ("cam_angle_rad", [measured(|m| m.cam_angle_rad), b.model_cam_angle_rad]),
+            ("cam_angle_rad", [b.model_cam_angle_rad, measured(|m| m.cam_angle_rad)]),
         ];
         for (leaf, values) in series {
             let path = format!("{s}/{leaf}");
-            self.style(&path, &["measured", "model"], &pair, &[1.5, 1.5]);
+            self.style(&path, &["model", "measured"], &pair, &[3.0, 1.0]);
             self.scalars(&path, &values);
         }
         let path = format!("{s}/cam_torque_nm");
@@ -521,7 +527,7 @@ impl Scene {
                 &path,
                 &["estimate", "-1 σ", "+1 σ"],
                 &[ESTIMATE, SIGMA, SIGMA],
-                &[2.0, 4.0, 4.0],
+                &[2.0, 1.0, 1.0],
             );
             self.scalars(&path, &[v, v - sigma, v + sigma]);
         }

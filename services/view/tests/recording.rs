@@ -37,6 +37,8 @@ fn read_recording(path: &std::path::Path) -> Read {
 fn read_messages(msgs: impl Iterator<Item = Result<LogMsg, impl std::fmt::Debug>>, strict: bool) -> Read {
     let mut r = Read::default();
     let mut names: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    // Static data (the series' names) may come after the first rows: read it all first.
+    let mut chunks = Vec::new();
     let scalars = rerun::Scalars::descriptor_scalars().component;
     let series_names = rerun::SeriesLines::descriptor_names().component;
     let view_names =
@@ -70,6 +72,9 @@ fn read_messages(msgs: impl Iterator<Item = Result<LogMsg, impl std::fmt::Debug>
         for n in chunk.iter_slices::<String>(series_names) {
             names.insert(path.clone(), n.iter().map(|s| s.to_string()).collect());
         }
+        chunks.push((path, chunk));
+    }
+    for (path, chunk) in chunks {
         let Some(times) = chunk.timelines().get(&TIMELINE.into()) else {
             continue;
         };
@@ -177,8 +182,8 @@ fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
     assert!(r.activated, "the blueprint was not made active");
     for v in [
         "site-1/sw-001: rails and hoppers, displacements ×3",
-        "sw-001 bearer 2: current, A (measured, model)",
-        "sw-001 bearer 3: friction / baseline (estimate ±1 σ)",
+        "sw-001 bearer 2: current, A",
+        "sw-001 bearer 3: friction / definition, ±1 σ",
         "Fleet: log of every switch",
     ] {
         assert!(r.views.iter().any(|x| x == v), "no view `{v}` in {:?}", r.views);
@@ -195,15 +200,7 @@ fn a_full_queue_drops_and_counts_without_blocking() {
     };
     let sink = RerunSink::start(&cfg).expect("sink");
     let offered = 20_000u64;
-    for i in 0..offered {
-        sink.event(repoint_twin_core::view::ViewEvent::Log {
-            site: "site-1".into(),
-            switch: "sw-001".into(),
-            t_ns: OFFLINE_EPOCH_NS + i as i64,
-            level: "INFO",
-            text: format!("event {i}"),
-        });
-    }
+    offer_log_lines(&sink, offered);
     sink.close();
     assert!(
         sink.dropped() > 0,
@@ -265,7 +262,12 @@ fn a_recorded_throw_replays_through_a_twin_into_a_recording() {
     assert_eq!((stats.refused, stats.switches, stats.dropped), (0, 1, 0));
     let r = read_recording(&rrd);
     assert!(r.entities.iter().any(|e| e == "site-1/sw-001/scene/rails/switch"));
-    assert_eq!(r.series["site-1/sw-001/bearer/2/current_a:model"].len(), 3000 / 20);
+    let keys: Vec<_> = r.series.keys().filter(|k| k.contains("bearer/2/c")).collect();
+    assert_eq!(
+        r.series.get("site-1/sw-001/bearer/2/current_a:model").map(Vec::len),
+        Some(3000 / 20),
+        "{keys:?}"
+    );
 }
 
 /// Against the real Rerun server from `pip install rerun-sdk==0.36.3`, run headless
@@ -390,15 +392,7 @@ fn a_viewer_gone_or_stuck_never_holds_up_closing() {
             ..ViewConfig::default()
         };
         let sink = RerunSink::start(&cfg).expect("sink");
-        for i in 0..20_000u64 {
-            sink.event(repoint_twin_core::view::ViewEvent::Log {
-                site: "site-1".into(),
-                switch: "sw-001".into(),
-                t_ns: OFFLINE_EPOCH_NS + i as i64,
-                level: "INFO",
-                text: format!("event {i} with some text to fill the viewer's queue"),
-            });
-        }
+        offer_log_lines(&sink, 100_000);
         let began = std::time::Instant::now();
         sink.close();
         let took = began.elapsed();
@@ -412,5 +406,18 @@ fn a_viewer_gone_or_stuck_never_holds_up_closing() {
             r.entities.iter().any(|e| e == "site-1/sw-001/log"),
             "the file lost its log"
         );
+    }
+}
+
+/// Offer `n` log lines of sw-001 to `sink`.
+fn offer_log_lines(sink: &RerunSink, n: u64) {
+    for i in 0..n {
+        sink.event(repoint_twin_core::view::ViewEvent::Log {
+            site: "site-1".into(),
+            switch: "sw-001".into(),
+            t_ns: OFFLINE_EPOCH_NS + i as i64,
+            level: "INFO",
+            text: format!("event {i}: a line long enough to fill a viewer's queue before long"),
+        });
     }
 }
