@@ -18,12 +18,13 @@ trap 'kill $xvfb 2>/dev/null || true' EXIT
 repoint=$PWD/target/release/repoint
 shoot() { # recording, png
   local port=19876
-  "$(dirname "$py")/rerun" --headless --port $port --bind 127.0.0.1 --window-size 1600x900 "$1" >/dev/null 2>&1 &
+  # Its own process group: pip's `rerun` is a wrapper around the real viewer.
+  setsid "$(dirname "$py")/rerun" --headless --port $port --bind 127.0.0.1 --window-size 1600x900 "$1" >/dev/null 2>&1 &
   local viewer=$!
   sleep 25 # loading and laying out a 100 MB recording on a software rasterizer
   "$py" -c "from rerun.experimental import ViewerClient as V; V.connect('rerun+http://127.0.0.1:$port/proxy').save_screenshot('$2')"
   sleep 3
-  kill $viewer 2>/dev/null || true
+  kill -- -$viewer 2>/dev/null || true
 }
 (cd "$work" && "$repoint" demo --duration "$seconds" 2> run1.log)
 shoot "$work/repoint-demo.rrd" "$PWD/docs/viewer-fleet.png"

@@ -170,32 +170,58 @@ pub async fn serve_with(
     });
     shutdown.await;
     tracing::info!("shutting down: stopping ingest, checkpointing twins, flushing the store");
+    // Each step is bounded (`STOP_STEP`, the store's `STOP_STORE`): a store, a
+    // Zenoh link or a client that is slow or gone never holds the process up
+    // past the sum. What a step did not finish stands as SQLite left it (the
+    // last committed checkpoint and rows; the WAL is recovered at the next open).
     state.ready.store(false, Relaxed);
     drop(ingest);
     if let Some(f) = &fleet {
-        f.stop_ingest().await;
+        within("stopping the fleet's ingest", STOP_STEP, f.stop_ingest()).await;
     }
     maintenance.abort();
-    service.flush().await;
+    within("checkpointing the twins", STOP_STORE, service.flush()).await;
     // The standbys get every twin's last state before the owner tokens go.
     if let Some(f) = fleet {
-        f.leave().await;
+        within("handing the fleet's sites over", STOP_STEP, f.leave()).await;
     }
-    let _ = session.close().await;
+    within("closing the Zenoh session", STOP_STEP, session.close()).await;
     alarms.abort();
     alarm_log.abort();
     let _ = stop_tx.send(());
-    let _ = http.await;
+    let http_abort = http.abort_handle();
+    if within("finishing the HTTP requests under way", STOP_STEP, http)
+        .await
+        .is_none()
+    {
+        http_abort.abort();
+    }
     drop(state);
     let store = service.store.clone();
     match Arc::try_unwrap(service) {
         Ok(svc) => {
             drop(svc); // closes the store queue; the writer drains and exits
-            let _ = writer.await;
+            within("draining the store writer", STOP_STORE, writer).await;
         }
         Err(_) => tracing::warn!("shutting down with the service still in use: the store writer is not drained"),
     }
     // Closed, the last connection folds the WAL into the database file.
-    store.close().await;
+    within("closing the database", STOP_STEP, store.close()).await;
     Ok(())
+}
+
+/// The longest a step of a shutdown may take (Zenoh, HTTP, the fleet).
+pub const STOP_STEP: std::time::Duration = std::time::Duration::from_secs(3);
+/// The longest the store's steps may take (checkpoints; the writer's backlog).
+pub const STOP_STORE: std::time::Duration = std::time::Duration::from_secs(15);
+
+/// `f`, or `None` (said in the log) if it takes longer than `limit`.
+async fn within<T>(what: &str, limit: std::time::Duration, f: impl std::future::Future<Output = T>) -> Option<T> {
+    match tokio::time::timeout(limit, f).await {
+        Ok(v) => Some(v),
+        Err(_) => {
+            tracing::warn!("shutdown: {what} took over {limit:?}; going on without it");
+            None
+        }
+    }
 }
