@@ -216,8 +216,8 @@ pub const STOP_STEP: std::time::Duration = std::time::Duration::from_secs(3);
 pub const STOP_STORE: std::time::Duration = std::time::Duration::from_secs(15);
 
 /// `f`, or `None` (said in the log) if it takes longer than `limit`.
-async fn within<T>(what: &str, limit: std::time::Duration, f: impl std::future::Future<Output = T>) -> Option<T> {
-    match tokio::time::timeout(limit, f).await {
+async fn within<T>(what: &str, limit: std::time::Duration, f: impl std::future::IntoFuture<Output = T>) -> Option<T> {
+    match tokio::time::timeout(limit, f.into_future()).await {
         Ok(v) => Some(v),
         Err(_) => {
             tracing::warn!("shutdown: {what} took over {limit:?}; going on without it");
