@@ -176,7 +176,9 @@ fn the_shipped_scenario_is_valid_and_runs() {
         throw_interval_s: 3.0,
         ..FleetConfig::default()
     };
-    let (batches, events, _) = run(&cfg, &scenario, 25.0);
+    // Its faults start after the baseline and are spaced: the drive trip is at
+    // sw-003's throw 22, at 3 s a throw some 70 s in.
+    let (batches, events, _) = run(&cfg, &scenario, 80.0);
     assert!(events.iter().any(|e| e.switch == "sw-003"
         && e.event
             == Event::DriveFault {
