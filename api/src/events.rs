@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::codec::{check_version, from_json};
 use crate::error::{ApiError, Reason};
+use crate::health::CauseKind;
 use crate::keys::{self, Key};
 
 /// Where the switch rails are.
@@ -181,8 +182,7 @@ impl std::fmt::Display for AlarmSeverity {
 #[serde(deny_unknown_fields)]
 pub struct Alarm {
     pub id: i64,
-    /// The cause's code, e.g. `friction_rise`, `not_contributing`.
-    pub cause: String,
+    pub cause: CauseKind,
     /// Bearer from 1, or none for the whole switch.
     pub bearer: Option<u8>,
     pub severity: AlarmSeverity,
@@ -233,6 +233,14 @@ mod tests {
         assert_eq!(
             AlarmMessage::decode(good.as_bytes()).map(|m| m.alarm.severity).ok(),
             Some(AlarmSeverity::Fault)
+        );
+        // And one with a cause this contract does not name, naming the field.
+        let unknown = good.replace("friction_rise", "wear");
+        let e = AlarmMessage::decode(unknown.as_bytes()).err().map(|e| e.to_string());
+        assert!(e.as_deref().is_some_and(|e| e.contains("alarm.cause")), "{e:?}");
+        assert_eq!(
+            AlarmMessage::decode(good.as_bytes()).map(|m| m.alarm.cause).ok(),
+            Some(CauseKind::FrictionRise)
         );
     }
 }

@@ -17,7 +17,7 @@ pub use codec::{BINARY_ENCODING, Encoding, JSON_ENCODING, decode_telemetry, enco
 pub use error::{ApiError, Reason};
 pub use events::{Alarm, AlarmMessage, AlarmSeverity, AlarmState, CommandMessage, Event, EventMessage, Position};
 pub use fleet::{InstanceId, InstanceInfo, Rank};
-pub use health::HealthStatus;
+pub use health::{CauseKind, HealthStatus};
 pub use keys::Key;
 pub use telemetry::{DriveStatus, Sample, TelemetryBatch};
 

@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use repoint_api::AlarmMessage;
+use repoint_api::{AlarmMessage, CauseKind};
 use repoint_bus::BusConfig;
 use repoint_e2e::*;
 use repoint_emulator::Scenario;
@@ -182,17 +182,25 @@ async fn faults_are_named_margins_follow_failures_and_alarms_have_a_lifecycle() 
     while let Ok(Some(s)) = alarms_sub.try_recv() {
         published.push(AlarmMessage::decode(&s.payload().to_bytes()).expect("valid alarm message"));
     }
-    let seen = |switch: &str, cause: &str, state: repoint_api::AlarmState| {
+    let seen = |switch: &str, cause: CauseKind, state: repoint_api::AlarmState| {
         published
             .iter()
             .any(|m| m.switch == switch && m.alarm.cause == cause && m.alarm.state == state)
     };
     assert!(
-        seen("sw-001", "friction_rise", repoint_api::AlarmState::Raised),
+        seen("sw-001", CauseKind::FrictionRise, repoint_api::AlarmState::Raised),
         "{published:?}"
     );
-    assert!(seen("sw-001", "friction_rise", repoint_api::AlarmState::Acknowledged));
-    assert!(seen("sw-002", "not_contributing", repoint_api::AlarmState::Cleared));
+    assert!(seen(
+        "sw-001",
+        CauseKind::FrictionRise,
+        repoint_api::AlarmState::Acknowledged
+    ));
+    assert!(seen(
+        "sw-002",
+        CauseKind::NotContributing,
+        repoint_api::AlarmState::Cleared
+    ));
 
     // The switch as the twin found it: every bearer's winding resistance and motor
     // constant calibrated, with σ, the definition beside it, from the baseline.

@@ -25,62 +25,28 @@ pub enum Status {
 
 pub type Severity = Status;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CauseKind {
-    FrictionRise,
-    RailLoadRise,
-    BacklashGrowth,
-    ResistanceRise,
-    Obstruction,
-    NotContributing,
-    SupplySag,
-    TelemetryMissing,
-    CurrentSensorStuck,
-    SpeedSensorStuck,
-    PositionSensorStuck,
-    /// A commanded throw that did not move, with nothing else to explain it.
-    ThrowFailed,
+pub use repoint_api::CauseKind;
+
+/// Seen directly in one throw (or live), not a drift of an estimate: raised
+/// without confirmation, and never carried over a throw that did not show it.
+pub fn seen_directly(kind: CauseKind) -> bool {
+    matches!(
+        kind,
+        CauseKind::NotContributing
+            | CauseKind::TelemetryMissing
+            | CauseKind::ThrowFailed
+            | CauseKind::CurrentSensorStuck
+            | CauseKind::SpeedSensorStuck
+            | CauseKind::PositionSensorStuck
+    )
 }
 
-impl CauseKind {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::FrictionRise => "friction_rise",
-            Self::RailLoadRise => "rail_load_rise",
-            Self::BacklashGrowth => "backlash_growth",
-            Self::ResistanceRise => "resistance_rise",
-            Self::Obstruction => "obstruction",
-            Self::NotContributing => "not_contributing",
-            Self::SupplySag => "supply_sag",
-            Self::TelemetryMissing => "telemetry_missing",
-            Self::CurrentSensorStuck => "current_sensor_stuck",
-            Self::SpeedSensorStuck => "speed_sensor_stuck",
-            Self::PositionSensorStuck => "position_sensor_stuck",
-            Self::ThrowFailed => "throw_failed",
-        }
-    }
-
-    /// Seen directly in one throw (or live), not a drift of an estimate: raised
-    /// without confirmation, and never carried over a throw that did not show it.
-    pub fn seen_directly(self) -> bool {
-        matches!(
-            self,
-            Self::NotContributing
-                | Self::TelemetryMissing
-                | Self::ThrowFailed
-                | Self::CurrentSensorStuck
-                | Self::SpeedSensorStuck
-                | Self::PositionSensorStuck
-        )
-    }
-
-    fn stuck(c: Channel) -> Self {
-        match c {
-            Channel::Current => Self::CurrentSensorStuck,
-            Channel::MotorSpeed => Self::SpeedSensorStuck,
-            Channel::CamAngle => Self::PositionSensorStuck,
-        }
+/// The cause a sensor stuck on `c` is named as.
+fn stuck_cause(c: Channel) -> CauseKind {
+    match c {
+        Channel::Current => CauseKind::CurrentSensorStuck,
+        Channel::MotorSpeed => CauseKind::SpeedSensorStuck,
+        Channel::CamAngle => CauseKind::PositionSensorStuck,
     }
 }
 
@@ -569,7 +535,7 @@ impl Monitor {
                         Channel::CamAngle => "position",
                     };
                     self.live_causes.push(Cause {
-                        kind: CauseKind::stuck(c),
+                        kind: stuck_cause(c),
                         bearer: Some(b as u8 + 1),
                         severity: Status::Fault,
                         message: format!("{name} sensor stuck on bearer {}", b + 1),
@@ -816,7 +782,7 @@ impl Monitor {
         }
 
         // Causes of what this throw could not judge stand as they were.
-        let carried = |kind: CauseKind, bearer: u8| !kind.seen_directly() && unjudged.contains(&bearer);
+        let carried = |kind: CauseKind, bearer: u8| !seen_directly(kind) && unjudged.contains(&bearer);
         let mut causes: Vec<Cause> = self
             .throw_causes
             .iter()
@@ -846,7 +812,7 @@ impl Monitor {
                 throws: run,
             });
             // Failures seen directly need no confirmation.
-            if run < p.confirm_throws && !kind.seen_directly() {
+            if run < p.confirm_throws && !seen_directly(kind) {
                 continue;
             }
             ev.throws_beyond = run;

@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use repoint_api::{Alarm, AlarmSeverity, AlarmState};
+use repoint_api::{Alarm, AlarmSeverity, AlarmState, CauseKind};
 use sqlx::pool::PoolConnection;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Row, Sqlite, SqliteConnection, SqlitePool};
@@ -432,7 +432,7 @@ impl Store {
             .bind(switch)
             .bind(b.bearer.map(i64::from))
             .bind(b.severity.as_str())
-            .bind(&b.cause)
+            .bind(b.cause.as_str())
             .bind(b.raised_ns)
             .bind(b.acknowledged_ns)
             .bind(&b.message)
@@ -465,9 +465,7 @@ impl Store {
         let open = open_alarms(&mut tx, site, switch).await?;
         let mut changes = Vec::new();
         for a in &open {
-            let still = causes
-                .iter()
-                .find(|c| c.kind.as_str() == a.cause && c.bearer == a.bearer);
+            let still = causes.iter().find(|c| c.kind == a.cause && c.bearer == a.bearer);
             match still {
                 None => {
                     clear_alarm(&mut tx, a.id, now_ns).await?;
@@ -498,7 +496,7 @@ impl Store {
             }
         }
         for c in causes {
-            if open.iter().any(|a| c.kind.as_str() == a.cause && c.bearer == a.bearer) {
+            if open.iter().any(|a| c.kind == a.cause && c.bearer == a.bearer) {
                 continue;
             }
             let severity = severity_of(c.severity);
@@ -518,7 +516,7 @@ impl Store {
             .await?;
             changes.push(Alarm {
                 id: r.last_insert_rowid(),
-                cause: c.kind.as_str().into(),
+                cause: c.kind,
                 bearer: c.bearer,
                 severity,
                 message: c.message.clone(),
@@ -555,9 +553,9 @@ impl Store {
             .bind(switch)
             .fetch_optional(&self.pool)
             .await?;
-        Ok(row.as_ref().map(|r| Alarm {
+        Ok(row.as_ref().and_then(alarm_of).map(|a| Alarm {
             state: AlarmState::Acknowledged,
-            ..alarm_of(r)
+            ..a
         }))
     }
 
@@ -589,7 +587,7 @@ impl Store {
             .await?;
         Ok(rows
             .iter()
-            .map(|r| (r.get("site"), r.get("switch"), alarm_of(r)))
+            .filter_map(|r| Some((r.get("site"), r.get("switch"), alarm_of(r)?)))
             .collect())
     }
 
@@ -681,19 +679,31 @@ async fn open_alarms(tx: &mut WriteTx, site: &str, switch: &str) -> Result<Vec<A
     .fetch_all(&mut **tx)
     .await?
     .iter()
-    .map(alarm_of)
+    .filter_map(alarm_of)
     .collect())
 }
 
 const ALARM_COLUMNS: &str = "SELECT id, site, switch, bearer, severity, cause, message, raised_ns, acknowledged_ns, \
                              cleared_ns FROM alarms";
 
-fn alarm_of(r: &sqlx::sqlite::SqliteRow) -> Alarm {
+/// An alarm row, or none (with a warning) for a cause this version does not
+/// name: a row a newer version wrote, left as it is in the store.
+fn alarm_of(r: &sqlx::sqlite::SqliteRow) -> Option<Alarm> {
     let cleared: Option<i64> = r.get("cleared_ns");
     let acknowledged: Option<i64> = r.get("acknowledged_ns");
-    Alarm {
-        id: r.get("id"),
-        cause: r.get("cause"),
+    let id: i64 = r.get("id");
+    let cause_name: &str = r.get("cause");
+    let Some(cause) = CauseKind::from_name(cause_name) else {
+        tracing::warn!(
+            alarm = id,
+            cause = cause_name,
+            "alarms.cause: not a cause this version names; alarm left as stored, not shown"
+        );
+        return None;
+    };
+    Some(Alarm {
+        id,
+        cause,
         bearer: r.get::<Option<i64>, _>("bearer").and_then(|b| u8::try_from(b).ok()),
         // Only these two are ever written (migration 0001); anything else is shown
         // as a fault, the side that gets looked at.
@@ -707,7 +717,7 @@ fn alarm_of(r: &sqlx::sqlite::SqliteRow) -> Alarm {
         raised_ns: r.get("raised_ns"),
         acknowledged_ns: acknowledged,
         cleared_ns: cleared,
-    }
+    })
 }
 
 fn severity_of(s: repoint_estimator::Severity) -> AlarmSeverity {

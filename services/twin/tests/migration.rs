@@ -213,3 +213,57 @@ async fn a_database_of_the_previous_layout_moves_to_recordings_and_summaries_los
         .expect("history");
     assert_eq!(torque, vec![(T0 - hour, 80.0, 1000)]);
 }
+
+/// An alarm row another version wrote, with a cause this one does not name, is
+/// left as it is: not shown, not cleared, not an error for the rows beside it;
+/// a severity it does not name shows as a fault.
+#[tokio::test(flavor = "multi_thread")]
+async fn alarm_rows_this_version_does_not_name_are_left_as_stored() {
+    use repoint_api::{Alarm, AlarmSeverity, AlarmState, CauseKind};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("twin.db");
+    let store = Store::open(&path, None).await.expect("open");
+    let alarm = |cause, bearer| Alarm {
+        id: 0,
+        cause,
+        bearer: Some(bearer),
+        severity: AlarmSeverity::Degraded,
+        message: format!("{cause} on bearer {bearer}"),
+        state: AlarmState::Raised,
+        raised_ns: T0,
+        acknowledged_ns: None,
+        cleared_ns: None,
+    };
+    let open = [alarm(CauseKind::FrictionRise, 2), alarm(CauseKind::NotContributing, 1)];
+    store.adopt_alarms("s", "w", &open, T0).await.expect("adopt");
+    let listed = store.alarms(Some(("s", "w")), None, false, 10).await.expect("alarms");
+    assert_eq!(listed.len(), 2, "{listed:?}");
+
+    // What a newer version could have written.
+    let pool = sqlx::SqlitePool::connect_with(SqliteConnectOptions::new().filename(&path))
+        .await
+        .expect("raw connection");
+    for q in [
+        "UPDATE alarms SET cause = 'gearbox_wear' WHERE cause = 'not_contributing'",
+        "UPDATE alarms SET severity = 'critical' WHERE cause = 'friction_rise'",
+    ] {
+        sqlx::query(q).execute(&pool).await.expect(q);
+    }
+    let listed = store.alarms(Some(("s", "w")), None, false, 10).await.expect("alarms");
+    let causes: Vec<_> = listed.iter().map(|(_, _, a)| (a.cause, a.severity)).collect();
+    assert_eq!(causes, [(CauseKind::FrictionRise, AlarmSeverity::Fault)]);
+
+    // Judged healthy: the alarm it names is cleared, the other left open as stored.
+    let changes = store.record_health("s", "w", "{}", &[], T0 + MS).await.expect("health");
+    assert_eq!(changes.len(), 1, "{changes:?}");
+    assert_eq!(
+        (changes[0].cause, changes[0].state),
+        (CauseKind::FrictionRise, AlarmState::Cleared)
+    );
+    let still_open: Vec<String> = sqlx::query_scalar("SELECT cause FROM alarms WHERE cleared_ns IS NULL")
+        .fetch_all(&pool)
+        .await
+        .expect("raw read");
+    assert_eq!(still_open, ["gearbox_wear"]);
+    store.close().await;
+}
