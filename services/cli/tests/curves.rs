@@ -9,7 +9,7 @@ use repoint_emulator::Scenario;
 use repoint_emulator::fleet::{FleetConfig, OFFLINE_EPOCH_NS, run_offline};
 use repoint_twin::store::Store;
 use repoint_twin_core::{Twin, TwinConfig, TwinOutput};
-use rerun::log::{Chunk, LogMsg};
+use re_sdk::log::{Chunk, LogMsg};
 
 /// A database with one switch's throws, the first two learnt as its baseline.
 async fn database(path: &std::path::Path) -> Store {
@@ -42,7 +42,7 @@ async fn database(path: &std::path::Path) -> Store {
 /// Every scalar series in a recording on `timeline`, by entity path.
 fn read_series(path: &std::path::Path, timeline: &'static str) -> BTreeMap<String, Vec<(i64, f64)>> {
     let file = std::io::BufReader::new(std::fs::File::open(path).expect("recording exists"));
-    let scalars = rerun::Scalars::descriptor_scalars().component;
+    let scalars = re_sdk_types::archetypes::Scalars::descriptor_scalars().component;
     let mut series = BTreeMap::<String, Vec<(i64, f64)>>::new();
     for msg in re_log_encoding::DecoderApp::decode_lazy(file) {
         let LogMsg::ArrowMsg(_, arrow) = msg.expect("decodes") else {

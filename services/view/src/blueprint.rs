@@ -14,19 +14,19 @@
 //! are logged here as the blueprint archetypes they are; ids are derived from
 //! names, so a blueprint sent again (a switch added) keeps the same views.
 
-use rerun::RecordingStream;
-use rerun::blueprint::components::{
+use re_sdk::RecordingStream;
+use re_sdk::blueprint::components::{
     ActiveTab, AutoLayout, AutoViews, ColumnShare, ContainerKind, Corner2D, Eye3DKind, IncludedContent,
     QueryExpression, RootContainer, RowShare, ViewClass,
 };
-use rerun::blueprint::components::{PanelState, TimelineName};
-use rerun::components::{Name, Position3D, Vector3D};
-use rerun::external::re_log_types::BlueprintActivationCommand;
-use rerun::external::re_sdk_types::blueprint::archetypes::{
+use re_sdk::blueprint::components::{PanelState, TimelineName};
+use re_sdk_types::components::{Name, Position3D, Vector3D};
+use re_sdk::external::re_log_types::BlueprintActivationCommand;
+use re_sdk_types::blueprint::archetypes::{
     ContainerBlueprint, EyeControls3D, PanelBlueprint, PlotLegend, TimeAxis, TimePanelBlueprint, ViewBlueprint,
     ViewContents, ViewportBlueprint,
 };
-use rerun::external::re_sdk_types::datatypes::{TimeInt, TimeRange, TimeRangeBoundary};
+use re_sdk_types::datatypes::{TimeInt, TimeRange, TimeRangeBoundary};
 
 use crate::ViewError;
 
@@ -448,8 +448,8 @@ pub fn send(rec: &RecordingStream, switches: &[SwitchLayout], focus: Option<&str
 
 /// Log `root` as the viewport of a new blueprint, panels folded, and make it active.
 fn send_layout(rec: &RecordingStream, root: &Node) -> Result<(), ViewError> {
-    let (bp, storage) = rerun::RecordingStreamBuilder::new(crate::APPLICATION_ID)
-        .recording_id(rerun::external::re_log_types::RecordingId::random())
+    let (bp, storage) = re_sdk::RecordingStreamBuilder::new(crate::APPLICATION_ID)
+        .recording_id(re_sdk::external::re_log_types::RecordingId::random())
         .blueprint()
         .memory()
         .map_err(rerun_error)?;

@@ -28,7 +28,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use repoint_twin_core::view::{BearerFrame, Frame, ViewConfig, ViewEvent, ViewSink};
-use rerun::{RecordingStream, RecordingStreamBuilder};
+use re_sdk::{RecordingStream, RecordingStreamBuilder};
 
 pub mod blueprint;
 pub mod curves;
@@ -195,9 +195,9 @@ impl ViewSink for RerunSink {
 
 /// A recording on the configured sinks (file, viewer, or both).
 pub fn open(cfg: &ViewConfig) -> Result<RecordingStream, ViewError> {
-    let mut sinks: Vec<Box<dyn rerun::sink::LogSink>> = Vec::new();
+    let mut sinks: Vec<Box<dyn re_sdk::sink::LogSink>> = Vec::new();
     if let Some(path) = &cfg.save {
-        let file = rerun::sink::FileSink::new(path).map_err(|e| ViewError::Save {
+        let file = re_sdk::sink::FileSink::new(path).map_err(|e| ViewError::Save {
             path: path.display().to_string(),
             detail: e.to_string(),
         })?;
@@ -206,11 +206,11 @@ pub fn open(cfg: &ViewConfig) -> Result<RecordingStream, ViewError> {
     if let Some(url) = &cfg.connect {
         let uri = url
             .parse()
-            .map_err(|e: rerun::external::re_uri::Error| ViewError::Connect {
+            .map_err(|e: re_sdk::external::re_uri::Error| ViewError::Connect {
                 url: url.clone(),
                 detail: e.to_string(),
             })?;
-        let rerun::external::re_uri::RedapUri::Proxy(proxy) = uri else {
+        let re_sdk::external::re_uri::RedapUri::Proxy(proxy) = uri else {
             return Err(ViewError::Connect {
                 url: url.clone(),
                 detail: "not a viewer proxy address like rerun+http://127.0.0.1:9876/proxy".into(),
@@ -222,11 +222,11 @@ pub fn open(cfg: &ViewConfig) -> Result<RecordingStream, ViewError> {
     // Many entities with a row each per frame: batch them, so each chunk holds
     // many rows (the default, a few ms, made one-row chunks and cost ingest its
     // cores; 500 ms made chunks of 12 rows, half of the file schema).
-    let batching = rerun::log::ChunkBatcherConfig {
+    let batching = re_sdk::log::ChunkBatcherConfig {
         flush_tick: BATCH_TICK,
         flush_num_bytes: 32 << 20,
         flush_num_rows: u64::MAX,
-        ..rerun::log::ChunkBatcherConfig::DEFAULT
+        ..re_sdk::log::ChunkBatcherConfig::DEFAULT
     };
     RecordingStreamBuilder::new(APPLICATION_ID)
         .batcher_config(batching)
@@ -236,7 +236,7 @@ pub fn open(cfg: &ViewConfig) -> Result<RecordingStream, ViewError> {
 
 /// A viewer that is not listening is a warning: the gRPC sink keeps retrying, and
 /// frames queue and then drop (counted) until one listens.
-fn warn_if_no_viewer(url: &str, proxy: &rerun::external::re_uri::ProxyUri) {
+fn warn_if_no_viewer(url: &str, proxy: &re_sdk::external::re_uri::ProxyUri) {
     let origin = &proxy.origin;
     let addr = format!("{}:{}", origin.host, origin.port);
     let reachable = std::net::ToSocketAddrs::to_socket_addrs(&addr)
@@ -348,13 +348,13 @@ impl Scene {
             return;
         }
         self.styled.insert(path.to_string());
-        let colours: Vec<rerun::Color> = colours
+        let colours: Vec<re_sdk_types::components::Color> = colours
             .iter()
-            .map(|c| rerun::Color::from_unmultiplied_rgba(c[0], c[1], c[2], c[3]))
+            .map(|c| re_sdk_types::components::Color::from_unmultiplied_rgba(c[0], c[1], c[2], c[3]))
             .collect();
         let _ = self.rec.log_static(
             path,
-            &rerun::SeriesLines::new()
+            &re_sdk_types::archetypes::SeriesLines::new()
                 .with_names(names.iter().copied())
                 .with_colors(colours)
                 .with_widths(widths.iter().copied()),
@@ -367,7 +367,7 @@ impl Scene {
             .iter()
             .map(|v| if v.is_finite() { *v } else { f64::NAN })
             .collect();
-        let _ = self.rec.log(path, &rerun::Scalars::new(v));
+        let _ = self.rec.log(path, &re_sdk_types::archetypes::Scalars::new(v));
     }
 
     /// A switch heard for the first time: its place in the fleet view, what
@@ -390,16 +390,16 @@ impl Scene {
         let index = self.switches.len();
         let _ = self.rec.log_static(
             root.as_str(),
-            &rerun::Transform3D::from_translation([0.0, index as f32 * FLEET_SPACING_M, 0.0]),
+            &re_sdk_types::archetypes::Transform3D::from_translation([0.0, index as f32 * FLEET_SPACING_M, 0.0]),
         );
         let _ = self
             .rec
-            .log_static(format!("{root}/scene"), &rerun::ViewCoordinates::RIGHT_HAND_Z_UP());
+            .log_static(format!("{root}/scene"), &re_sdk_types::archetypes::ViewCoordinates::RIGHT_HAND_Z_UP());
         let g = (f.gauge_m / 2.0) as f32;
         let length = f.rail_x_m.last().copied().unwrap_or(0.0) as f32;
         let _ = self.rec.log_static(
             format!("{root}/scene/rails/stock"),
-            &rerun::LineStrips3D::new([
+            &re_sdk_types::archetypes::LineStrips3D::new([
                 [[-2.0, -g - 0.07, 0.0], [length + 2.0, -g - 0.07, 0.0]],
                 [[-2.0, g + 0.07, 0.0], [length + 2.0, g + 0.07, 0.0]],
             ])
@@ -408,7 +408,7 @@ impl Scene {
         );
         let _ = self.rec.log_static(
             format!("{root}/scene/name"),
-            &rerun::Points3D::new([[-2.5f32, 0.0, 0.3]])
+            &re_sdk_types::archetypes::Points3D::new([[-2.5f32, 0.0, 0.3]])
                 .with_radii([0.05f32])
                 .with_labels([root.clone()])
                 .with_show_labels(true),
@@ -448,7 +448,7 @@ impl Scene {
             .collect();
         let _ = self.rec.log(
             format!("{root}/scene/rails/switch"),
-            &rerun::LineStrips3D::new([left, right])
+            &re_sdk_types::archetypes::LineStrips3D::new([left, right])
                 .with_colors([colour(f.status, true), colour(f.status, true)])
                 .with_radii([0.02f32, 0.02]),
         );
@@ -465,13 +465,13 @@ impl Scene {
         }
         let _ = self.rec.log(
             format!("{root}/scene/hoppers"),
-            &rerun::Boxes3D::from_centers_and_half_sizes(centres, [[0.12f32, 0.25, 0.04]])
+            &re_sdk_types::archetypes::Boxes3D::from_centers_and_half_sizes(centres, [[0.12f32, 0.25, 0.04]])
                 .with_colors(colours.clone())
                 .with_labels(f.bearers.iter().map(|b| format!("bearer {}", b.bearer))),
         );
         let _ = self.rec.log(
             format!("{root}/scene/cams"),
-            &rerun::Points3D::new(cams).with_colors(colours).with_radii([0.03f32]),
+            &re_sdk_types::archetypes::Points3D::new(cams).with_colors(colours).with_radii([0.03f32]),
         );
         for b in &f.bearers {
             self.bearer(&root, b);
@@ -546,7 +546,7 @@ impl Scene {
                 // Named in the text too: the fleet's log shows every switch's lines.
                 let _ = self.rec.log(
                     format!("{site}/{switch}/log"),
-                    &rerun::TextLog::new(format!("{switch}: {text}")).with_level(*level),
+                    &re_sdk_types::archetypes::TextLog::new(format!("{switch}: {text}")).with_level(*level),
                 );
             }
             ViewEvent::Margins {

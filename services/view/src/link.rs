@@ -12,8 +12,8 @@ use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::time::Duration;
 
-use rerun::log::LogMsg;
-use rerun::sink::{GrpcSink, LogSink, SinkFlushError};
+use re_sdk::log::LogMsg;
+use re_sdk::sink::{GrpcSink, LogSink, SinkFlushError};
 
 /// Messages the link holds for a viewer before it drops.
 const QUEUE: usize = 4096;
@@ -29,7 +29,7 @@ pub struct ViewerLink {
 }
 
 impl ViewerLink {
-    pub fn new(uri: rerun::external::re_uri::ProxyUri) -> Self {
+    pub fn new(uri: re_sdk::external::re_uri::ProxyUri) -> Self {
         let (tx, rx) = sync_channel(QUEUE);
         let spawned = std::thread::Builder::new()
             .name("rerun-viewer-link".into())

@@ -11,7 +11,7 @@ use repoint_emulator::switch::Output;
 use repoint_twin_core::view::{ViewConfig, ViewSink};
 use repoint_twin_core::{Twin, TwinConfig, TwinOutput};
 use repoint_view::{RerunSink, TIMELINE};
-use rerun::log::{Chunk, LogMsg};
+use re_sdk::log::{Chunk, LogMsg};
 
 /// Scalar series by entity path and series name (`path:name`, the names the
 /// recording gives its series as static data): (time ns, value), in time order.
@@ -39,10 +39,10 @@ fn read_messages(msgs: impl Iterator<Item = Result<LogMsg, impl std::fmt::Debug>
     let mut names: BTreeMap<String, Vec<String>> = BTreeMap::new();
     // Static data (the series' names) may come after the first rows: read it all first.
     let mut chunks = Vec::new();
-    let scalars = rerun::Scalars::descriptor_scalars().component;
-    let series_names = rerun::SeriesLines::descriptor_names().component;
+    let scalars = re_sdk_types::archetypes::Scalars::descriptor_scalars().component;
+    let series_names = re_sdk_types::archetypes::SeriesLines::descriptor_names().component;
     let view_names =
-        rerun::external::re_sdk_types::blueprint::archetypes::ViewBlueprint::descriptor_display_name().component;
+        re_sdk_types::blueprint::archetypes::ViewBlueprint::descriptor_display_name().component;
     for msg in msgs {
         let msg = match msg {
             Ok(m) => m,
@@ -62,7 +62,7 @@ fn read_messages(msgs: impl Iterator<Item = Result<LogMsg, impl std::fmt::Debug>
             continue;
         };
         let path = chunk.entity_path().to_string().trim_start_matches('/').to_string();
-        if store.kind() == rerun::StoreKind::Blueprint {
+        if store.kind() == re_sdk::StoreKind::Blueprint {
             for n in chunk.iter_slices::<String>(view_names) {
                 r.views.extend(n.iter().map(|s| s.to_string()));
             }
