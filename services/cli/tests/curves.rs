@@ -5,11 +5,11 @@
 use std::collections::BTreeMap;
 use std::process::Command;
 
+use re_sdk::log::{Chunk, LogMsg};
 use repoint_emulator::Scenario;
 use repoint_emulator::fleet::{FleetConfig, OFFLINE_EPOCH_NS, run_offline};
 use repoint_twin::store::Store;
 use repoint_twin_core::{Twin, TwinConfig, TwinOutput};
-use re_sdk::log::{Chunk, LogMsg};
 
 /// A database with one switch's throws, the first two learnt as its baseline.
 async fn database(path: &std::path::Path) -> Store {

@@ -20,12 +20,12 @@ use re_sdk::blueprint::components::{
     QueryExpression, RootContainer, RowShare, ViewClass,
 };
 use re_sdk::blueprint::components::{PanelState, TimelineName};
-use re_sdk_types::components::{Name, Position3D, Vector3D};
 use re_sdk::external::re_log_types::BlueprintActivationCommand;
 use re_sdk_types::blueprint::archetypes::{
     ContainerBlueprint, EyeControls3D, PanelBlueprint, PlotLegend, TimeAxis, TimePanelBlueprint, ViewBlueprint,
     ViewContents, ViewportBlueprint,
 };
+use re_sdk_types::components::{Name, Position3D, Vector3D};
 use re_sdk_types::datatypes::{TimeInt, TimeRange, TimeRangeBoundary};
 
 use crate::ViewError;

@@ -11,10 +11,10 @@
 //! centres in whole degrees), against time on `throw_time` (since the throw's
 //! start). Series names and colours are static, logged once per series.
 
-use repoint_twin_core::curves::ThrowCurves;
-use repoint_twin_core::view::ViewConfig;
 use re_sdk::RecordingStream;
 use re_sdk::log::TimeColumn;
+use repoint_twin_core::curves::ThrowCurves;
+use repoint_twin_core::view::ViewConfig;
 
 use crate::ViewError;
 
@@ -84,8 +84,11 @@ pub fn log_throw_curves(rec: &RecordingStream, c: &ThrowCurves) -> Result<(), Vi
             send(rec, &path, THROW_TIMELINE, &nanos, &s.values, Axis::Duration)?;
         }
     }
-    rec.log_static(format!("{root}/summary"), &re_sdk_types::archetypes::TextDocument::new(summary(c)))
-        .map_err(rerun_error)?;
+    rec.log_static(
+        format!("{root}/summary"),
+        &re_sdk_types::archetypes::TextDocument::new(summary(c)),
+    )
+    .map_err(rerun_error)?;
     Ok(())
 }
 
@@ -131,7 +134,9 @@ fn rerun_error(e: impl std::fmt::Display) -> ViewError {
 fn style(rec: &RecordingStream, path: &str, name: &str, colour: [u8; 3]) -> Result<(), ViewError> {
     rec.log_static(
         path,
-        &re_sdk_types::archetypes::SeriesLines::new().with_names([name]).with_colors([colour]),
+        &re_sdk_types::archetypes::SeriesLines::new()
+            .with_names([name])
+            .with_colors([colour]),
     )
     .map_err(rerun_error)
 }
@@ -162,6 +167,8 @@ fn send(
         Axis::Sequence => TimeColumn::new_sequence(timeline, x),
         Axis::Duration => TimeColumn::new_duration_nanos(timeline, x),
     };
-    let columns = re_sdk_types::archetypes::Scalars::new(v).columns_of_unit_batches().map_err(rerun_error)?;
+    let columns = re_sdk_types::archetypes::Scalars::new(v)
+        .columns_of_unit_batches()
+        .map_err(rerun_error)?;
     rec.send_columns(path, [index], columns).map_err(rerun_error)
 }

@@ -27,8 +27,8 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
-use repoint_twin_core::view::{BearerFrame, Frame, ViewConfig, ViewEvent, ViewSink};
 use re_sdk::{RecordingStream, RecordingStreamBuilder};
+use repoint_twin_core::view::{BearerFrame, Frame, ViewConfig, ViewEvent, ViewSink};
 
 pub mod blueprint;
 pub mod curves;
@@ -392,9 +392,10 @@ impl Scene {
             root.as_str(),
             &re_sdk_types::archetypes::Transform3D::from_translation([0.0, index as f32 * FLEET_SPACING_M, 0.0]),
         );
-        let _ = self
-            .rec
-            .log_static(format!("{root}/scene"), &re_sdk_types::archetypes::ViewCoordinates::RIGHT_HAND_Z_UP());
+        let _ = self.rec.log_static(
+            format!("{root}/scene"),
+            &re_sdk_types::archetypes::ViewCoordinates::RIGHT_HAND_Z_UP(),
+        );
         let g = (f.gauge_m / 2.0) as f32;
         let length = f.rail_x_m.last().copied().unwrap_or(0.0) as f32;
         let _ = self.rec.log_static(
@@ -471,7 +472,9 @@ impl Scene {
         );
         let _ = self.rec.log(
             format!("{root}/scene/cams"),
-            &re_sdk_types::archetypes::Points3D::new(cams).with_colors(colours).with_radii([0.03f32]),
+            &re_sdk_types::archetypes::Points3D::new(cams)
+                .with_colors(colours)
+                .with_radii([0.03f32]),
         );
         for b in &f.bearers {
             self.bearer(&root, b);

@@ -5,13 +5,13 @@ use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt;
 use std::sync::Arc;
 
+use re_sdk::log::{Chunk, LogMsg};
 use repoint_emulator::Scenario;
 use repoint_emulator::fleet::{FleetConfig, OFFLINE_EPOCH_NS};
 use repoint_emulator::switch::Output;
 use repoint_twin_core::view::{ViewConfig, ViewSink};
 use repoint_twin_core::{Twin, TwinConfig, TwinOutput};
 use repoint_view::{RerunSink, TIMELINE};
-use re_sdk::log::{Chunk, LogMsg};
 
 /// Scalar series by entity path and series name (`path:name`, the names the
 /// recording gives its series as static data): (time ns, value), in time order.
@@ -41,8 +41,7 @@ fn read_messages(msgs: impl Iterator<Item = Result<LogMsg, impl std::fmt::Debug>
     let mut chunks = Vec::new();
     let scalars = re_sdk_types::archetypes::Scalars::descriptor_scalars().component;
     let series_names = re_sdk_types::archetypes::SeriesLines::descriptor_names().component;
-    let view_names =
-        re_sdk_types::blueprint::archetypes::ViewBlueprint::descriptor_display_name().component;
+    let view_names = re_sdk_types::blueprint::archetypes::ViewBlueprint::descriptor_display_name().component;
     for msg in msgs {
         let msg = match msg {
             Ok(m) => m,
