@@ -113,6 +113,10 @@ pub struct EnergyLedger {
     /// circuit holds the current at zero): spent in the bridge's freewheel path, J.
     #[serde(default)]
     pub bridge_open_j: f64,
+    /// The back-drive tie's damping (a back-driven failed bearer's cam held to
+    /// the working ones'), J.
+    #[serde(default)]
+    pub tie_damping_j: f64,
     /// Work done on the drivetrains by disturbances (ripple, obstructions), J.
     pub disturbance_work_j: f64,
 }
@@ -130,6 +134,7 @@ impl EnergyLedger {
             + self.rail_damping_j
             + self.motor_conversion_j
             + self.bridge_open_j
+            + self.tie_damping_j
     }
 }
 
@@ -247,9 +252,7 @@ const LEDGER_FLOOR_J: f64 = 0.01;
 const CURRENT_BOUND_X: f64 = 1.5;
 const SPEED_BOUND_X: f64 = 1.5;
 
-/// What a twin checkpoints: the state, not the switch's parameters. (Not the
-/// rail's modal state, with `rail.dynamics`: a restored rail starts still in its
-/// modes, the hoppers moving as the snapshot has them.)
+/// What a twin checkpoints: the state, not the switch's parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SimSnapshot {
     pub t_s: f64,
@@ -260,6 +263,11 @@ pub struct SimSnapshot {
     /// The gearhead temperature each bearer's grease friction was last taken at, °C.
     #[serde(default)]
     pub grease_c: Vec<f64>,
+    /// The rail's modal state, vertical and lateral, with `rail.dynamics`. Without
+    /// it (an older snapshot), or for modes other than the switch has now, the
+    /// rail restores still in its modes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rail_modes: Option<(PlaneState, PlaneState)>,
 }
 
 /// A switch and its state, advanced in fixed steps.
@@ -493,6 +501,10 @@ impl SwitchSim {
             conditions: self.conditions.clone(),
             ledger: self.ledger,
             grease_c: self.grease_c.clone(),
+            rail_modes: self
+                .rail_modes
+                .as_ref()
+                .map(|_| (self.rail_v.clone(), self.rail_h.clone())),
         }
     }
 
@@ -515,6 +527,14 @@ impl SwitchSim {
         self.t_s = s.t_s;
         self.ledger = s.ledger;
         self.follow_hopper_rates();
+        if let Some((v, h)) = &s.rail_modes {
+            let fits = |now: &PlaneState, then: &PlaneState| {
+                now.eta.len() == then.eta.len() && now.u_rate.len() == then.u_rate.len()
+            };
+            if fits(&self.rail_v, v) && fits(&self.rail_h, h) {
+                (self.rail_v, self.rail_h) = (v.clone(), h.clone());
+            }
+        }
         Ok(())
     }
 
@@ -818,6 +838,7 @@ impl SwitchSim {
     pub fn stored_energy_j(&self) -> f64 {
         let mut e = 0.0;
         let free = self.switch.params.failed_bearer == FailedBearer::Free;
+        let ref_angle = self.mean_working_angle();
         for (i, b) in self.bearers.iter().enumerate() {
             if free && !self.powered[i] {
                 continue; // decoupled: its hopper only rides with the rail
@@ -835,7 +856,8 @@ impl SwitchSim {
             if !self.powered[i] {
                 // Back-driven: its hopper rides on its own cam (a working one's is
                 // in the rail's potential below).
-                e += p.cam.hopper_weight_n() * p.cam.vertical_m(b.cam_angle_rad);
+                e += p.cam.hopper_weight_n() * p.cam.vertical_m(b.cam_angle_rad)
+                    + 0.5 * BACK_DRIVE_TIE_NM_PER_RAD * (ref_angle - b.cam_angle_rad).powi(2);
             }
         }
         let angles: Vec<f64> = self
@@ -1037,6 +1059,11 @@ impl SwitchSim {
                 m.vertical.advance(&mut self.rail_v, zeta, h) + m.lateral.advance(&mut self.rail_h, zeta, h);
         }
 
+        // The working cams' mean speed at the step's end, for the tie's damping.
+        let ref_speed_end = (self.supports.working.iter())
+            .map(|&w| self.bearers[w].cam_speed_rad_s)
+            .sum::<f64>()
+            * inv_n_work;
         for &i in &self.failed {
             let b = &mut self.bearers[i];
             if back_driven {
@@ -1056,6 +1083,7 @@ impl SwitchSim {
                     ..DrivetrainInputs::default()
                 };
                 self.outputs[i] = step_drivetrain(&self.switch.bearers[i], b, &inputs, h, amb, &mut self.ledger);
+                self.ledger.tie_damping_j += h * c * (ref_speed_end - b.cam_speed_rad_s).powi(2);
                 let e = &mut self.extremes[i];
                 e.speed_rad_s = e.speed_rad_s.max(b.motor.speed_rad_s.abs());
             } else {

@@ -7,8 +7,9 @@ fn sim(working: &[usize], dt: f64) -> SwitchSim {
     SwitchSim::new(presets::case_study(), working, dt).expect("valid sim")
 }
 
-/// Electrical energy in = losses + change in stored energy, over a throw each way.
-fn assert_energy_balance(mut s: SwitchSim) {
+/// Electrical energy in = losses + change in stored energy, over a throw each way;
+/// the books, for more checks.
+fn assert_energy_balance(mut s: SwitchSim) -> repoint_plant::EnergyLedger {
     let e0 = s.stored_energy_j();
     for to in [LockState::Reverse, LockState::Normal] {
         let summary = s.run_throw(to, 4.0, |_| {});
@@ -23,6 +24,7 @@ fn assert_energy_balance(mut s: SwitchSim) {
         "residual {residual} J of {} J in ({l:?}, stored change {stored})",
         l.electrical_in_j
     );
+    l
 }
 
 #[test]
@@ -40,7 +42,10 @@ fn energy_balances_with_a_back_driven_failed_bearer() {
     let mut p = presets::case_study().params;
     p.failed_bearer = FailedBearer::BackDriven;
     let s = SwitchSim::new(Switch::new(p).expect("valid"), &[1, 2], 1e-3).expect("sim");
-    assert_energy_balance(s);
+    // The tie holding the failed cam to the working ones dissipates, and its
+    // damping is booked (0.17 J of the 1.0 J the books missed before it was).
+    let l = assert_energy_balance(s);
+    assert!(l.tie_damping_j > 0.05, "{l:?}");
 }
 
 /// State at a fixed time, for convergence checks.
@@ -315,6 +320,46 @@ fn a_snapshot_restores_the_same_trajectory() {
         b.step_with_voltages(&[Some(30.0), Some(30.0), Some(30.0)]);
     }
     assert_eq!(a.bearers(), b.bearers());
+}
+
+#[test]
+fn a_snapshot_restores_the_rails_ringing_too() {
+    let mut params = presets::case_study().params;
+    params.rail.dynamics = Some(repoint_plant::rail_modes::RailDynamicsParams {
+        modes: 3,
+        damping_ratio: 0.02,
+    });
+    let sw = Switch::new(params).expect("valid");
+    let drive = [Some(30.0), Some(30.0), Some(30.0)];
+    let mut a = SwitchSim::new(sw.clone(), &[0, 1, 2], 1e-3).expect("valid");
+    for _ in 0..700 {
+        a.step_with_voltages(&drive);
+    }
+    // A fraction of a micrometre at 30 V: small, but state all the same.
+    assert!(
+        a.rail_ringing_m().1 > 1e-8,
+        "the rail rings mid-throw: {:?}",
+        a.rail_ringing_m()
+    );
+    // Through JSON, as a twin's checkpoint goes.
+    let json = serde_json::to_string(&a.snapshot()).expect("serialises");
+    let snap: repoint_plant::sim::SimSnapshot = serde_json::from_str(&json).expect("reads back");
+    let mut b = SwitchSim::new(sw, &[0, 1, 2], 1e-3).expect("valid");
+    b.restore(&snap).expect("restores");
+    assert_eq!(a.rail_ringing_m(), b.rail_ringing_m());
+    // An older snapshot, without the modes: the rail restores still in them.
+    let mut c = b.clone();
+    let mut old = snap.clone();
+    old.rail_modes = None;
+    c.restore(&old).expect("restores");
+    assert_eq!(c.rail_ringing_m(), (0.0, 0.0));
+    for _ in 0..300 {
+        a.step_with_voltages(&drive);
+        b.step_with_voltages(&drive);
+        c.step_with_voltages(&drive);
+    }
+    assert_eq!(a.bearers(), b.bearers());
+    assert_ne!(a.bearers(), c.bearers(), "the modes' state made no difference");
 }
 
 #[test]
