@@ -264,8 +264,10 @@ pub struct SimSnapshot {
     #[serde(default)]
     pub grease_c: Vec<f64>,
     /// The rail's modal state, vertical and lateral, with `rail.dynamics`. Without
-    /// it (an older snapshot), or for modes other than the switch has now, the
-    /// rail restores still in its modes.
+    /// it (an older snapshot), or with another number of modes or hoppers than
+    /// the switch has now, the rail restores still in its modes. (The modes'
+    /// shapes are not kept: a rail whose parameters changed between snapshot and
+    /// restore takes the coordinates as they were.)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rail_modes: Option<(PlaneState, PlaneState)>,
 }
@@ -529,7 +531,12 @@ impl SwitchSim {
         self.follow_hopper_rates();
         if let Some((v, h)) = &s.rail_modes {
             let fits = |now: &PlaneState, then: &PlaneState| {
-                now.eta.len() == then.eta.len() && now.u_rate.len() == then.u_rate.len()
+                let modes = now.eta.len();
+                let hoppers = now.u_rate.len();
+                [&then.eta, &then.eta_rate, &then.eta_acc]
+                    .iter()
+                    .all(|v| v.len() == modes)
+                    && [&then.u_rate, &then.u_acc].iter().all(|v| v.len() == hoppers)
             };
             if fits(&self.rail_v, v) && fits(&self.rail_h, h) {
                 (self.rail_v, self.rail_h) = (v.clone(), h.clone());

@@ -538,13 +538,16 @@ impl Store {
         id: i64,
         now_ns: i64,
     ) -> Result<Option<Alarm>, StoreError> {
-        sqlx::query(
-            "UPDATE alarms SET acknowledged_ns = COALESCE(acknowledged_ns, ?) WHERE id = ? AND site = ? AND switch = ?",
-        )
+        // Not a row this version cannot name (left as stored, see `alarm_of`).
+        sqlx::query(&format!(
+            "UPDATE alarms SET acknowledged_ns = COALESCE(acknowledged_ns, ?) WHERE id = ? AND site = ? AND switch = ? \
+             AND {KNOWN_CAUSE}"
+        ))
         .bind(now_ns)
         .bind(id)
         .bind(site)
         .bind(switch)
+        .bind(known_causes())
         .execute(&self.writes)
         .await?;
         let row = sqlx::query(&format!("{ALARM_COLUMNS} WHERE id = ? AND site = ? AND switch = ?"))
@@ -571,7 +574,7 @@ impl Store {
         let sql = format!(
             "{ALARM_COLUMNS} WHERE (?1 IS NULL OR (site = ?1 AND switch = ?2)) AND (?3 = 0 OR cleared_ns IS NULL) \
              AND (?5 IS NULL OR site NOT IN (SELECT value FROM json_each(?5))) \
-             ORDER BY raised_ns DESC, id DESC LIMIT ?4"
+             AND cause IN (SELECT value FROM json_each(?6)) ORDER BY raised_ns DESC, id DESC LIMIT ?4"
         );
         let sites = except_sites
             .map(serde_json::to_string)
@@ -583,6 +586,7 @@ impl Store {
             .bind(open_only)
             .bind(limit)
             .bind(sites)
+            .bind(known_causes())
             .fetch_all(&self.pool)
             .await?;
         Ok(rows
@@ -685,6 +689,16 @@ async fn open_alarms(tx: &mut WriteTx, site: &str, switch: &str) -> Result<Vec<A
 
 const ALARM_COLUMNS: &str = "SELECT id, site, switch, bearer, severity, cause, message, raised_ns, acknowledged_ns, \
                              cleared_ns FROM alarms";
+
+/// The causes this version names, as a JSON array for `json_each`: listing and
+/// acknowledging pass over the rows of others (see `alarm_of`).
+fn known_causes() -> String {
+    let names: Vec<&str> = CauseKind::ALL.iter().map(|c| c.as_str()).collect();
+    format!("[\"{}\"]", names.join("\",\""))
+}
+
+/// `known_causes()` bound as the next parameter.
+const KNOWN_CAUSE: &str = "cause IN (SELECT value FROM json_each(?))";
 
 /// An alarm row, or none (with a warning) for a cause this version does not
 /// name: a row a newer version wrote, left as it is in the store.

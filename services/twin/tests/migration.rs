@@ -238,6 +238,9 @@ async fn alarm_rows_this_version_does_not_name_are_left_as_stored() {
     store.adopt_alarms("s", "w", &open, T0).await.expect("adopt");
     let listed = store.alarms(Some(("s", "w")), None, false, 10).await.expect("alarms");
     assert_eq!(listed.len(), 2, "{listed:?}");
+    let other_id = (listed.iter().find(|(_, _, a)| a.cause == CauseKind::NotContributing))
+        .map(|(_, _, a)| a.id)
+        .expect("listed");
 
     // What a newer version could have written.
     let pool = sqlx::SqlitePool::connect_with(SqliteConnectOptions::new().filename(&path))
@@ -252,6 +255,21 @@ async fn alarm_rows_this_version_does_not_name_are_left_as_stored() {
     let listed = store.alarms(Some(("s", "w")), None, false, 10).await.expect("alarms");
     let causes: Vec<_> = listed.iter().map(|(_, _, a)| (a.cause, a.severity)).collect();
     assert_eq!(causes, [(CauseKind::FrictionRise, AlarmSeverity::Fault)]);
+    // The newest row is the other version's: a limit of one still finds ours.
+    let first = store.alarms(Some(("s", "w")), None, false, 1).await.expect("alarms");
+    assert_eq!(first.first().map(|(_, _, a)| a.cause), Some(CauseKind::FrictionRise));
+    // It cannot be acknowledged from here, and is not written to by trying.
+    let acked = store
+        .acknowledge_alarm("s", "w", other_id, T0 + MS)
+        .await
+        .expect("acknowledge");
+    assert_eq!(acked, None);
+    let untouched: Option<i64> = sqlx::query_scalar("SELECT acknowledged_ns FROM alarms WHERE id = ?")
+        .bind(other_id)
+        .fetch_one(&pool)
+        .await
+        .expect("raw read");
+    assert_eq!(untouched, None);
 
     // Judged healthy: the alarm it names is cleared, the other left open as stored.
     let changes = store.record_health("s", "w", "{}", &[], T0 + MS).await.expect("health");
