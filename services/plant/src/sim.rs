@@ -811,7 +811,7 @@ impl SwitchSim {
             LockState::Reverse => REVERSE_RAD,
             _ => NORMAL_RAD,
         };
-        let from = self.mean_working_angle();
+        let from = self.mean_working(|b| b.cam_angle_rad);
         self.follow_temperatures();
         for b in &mut self.bearers {
             b.controller = ControllerState::default();
@@ -825,9 +825,10 @@ impl SwitchSim {
         self.control_next_s = self.t_s;
     }
 
-    fn mean_working_angle(&self) -> f64 {
+    /// The mean of `of` over the working bearers.
+    fn mean_working(&self, of: impl Fn(&BearerState) -> f64) -> f64 {
         let w = &self.supports.working;
-        w.iter().map(|&i| self.bearers[i].cam_angle_rad).sum::<f64>() / w.len() as f64
+        w.iter().map(|&i| of(&self.bearers[i])).sum::<f64>() / w.len() as f64
     }
 
     /// Whether a throw is under way (drives on: the move and its settling time).
@@ -845,7 +846,7 @@ impl SwitchSim {
     pub fn stored_energy_j(&self) -> f64 {
         let mut e = 0.0;
         let free = self.switch.params.failed_bearer == FailedBearer::Free;
-        let ref_angle = self.mean_working_angle();
+        let ref_angle = self.mean_working(|b| b.cam_angle_rad);
         for (i, b) in self.bearers.iter().enumerate() {
             if free && !self.powered[i] {
                 continue; // decoupled: its hopper only rides with the rail
@@ -1067,10 +1068,11 @@ impl SwitchSim {
         }
 
         // The working cams' mean speed at the step's end, for the tie's damping.
-        let ref_speed_end = (self.supports.working.iter())
-            .map(|&w| self.bearers[w].cam_speed_rad_s)
-            .sum::<f64>()
-            * inv_n_work;
+        let ref_speed_end = if back_driven {
+            self.mean_working(|b| b.cam_speed_rad_s)
+        } else {
+            0.0
+        };
         for &i in &self.failed {
             let b = &mut self.bearers[i];
             if back_driven {

@@ -3,6 +3,7 @@
 //! writer task, off the ingest path.
 
 use std::path::Path;
+use std::sync::LazyLock;
 use std::time::Duration;
 
 use repoint_api::{Alarm, AlarmSeverity, AlarmState, CauseKind};
@@ -192,6 +193,15 @@ impl Store {
             .await
             .map_err(failed)?;
         sqlx::migrate!("../../migrations").run(&writes).await?;
+        let others: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) FROM alarms WHERE NOT {}", *KNOWN_CAUSE))
+            .fetch_one(&writes)
+            .await?;
+        if others > 0 {
+            tracing::warn!(
+                alarms = others,
+                "alarms.cause: {others} alarms name causes this version does not; left as stored, not shown"
+            );
+        }
         // 8 MiB each: a history query scans one switch's rows in key order.
         let pool = SqlitePoolOptions::new()
             .max_connections(3)
@@ -538,25 +548,27 @@ impl Store {
         id: i64,
         now_ns: i64,
     ) -> Result<Option<Alarm>, StoreError> {
-        // Not a row this version cannot name (left as stored, see `alarm_of`).
         sqlx::query(&format!(
             "UPDATE alarms SET acknowledged_ns = COALESCE(acknowledged_ns, ?) WHERE id = ? AND site = ? AND switch = ? \
-             AND {KNOWN_CAUSE}"
+             AND {}",
+            *KNOWN_CAUSE
         ))
         .bind(now_ns)
         .bind(id)
         .bind(site)
         .bind(switch)
-        .bind(known_causes())
         .execute(&self.writes)
         .await?;
-        let row = sqlx::query(&format!("{ALARM_COLUMNS} WHERE id = ? AND site = ? AND switch = ?"))
-            .bind(id)
-            .bind(site)
-            .bind(switch)
-            .fetch_optional(&self.pool)
-            .await?;
-        Ok(row.as_ref().and_then(alarm_of).map(|a| Alarm {
+        let row = sqlx::query(&format!(
+            "{ALARM_COLUMNS} WHERE id = ? AND site = ? AND switch = ? AND {}",
+            *KNOWN_CAUSE
+        ))
+        .bind(id)
+        .bind(site)
+        .bind(switch)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row.as_ref().map(alarm_of).transpose()?.map(|a| Alarm {
             state: AlarmState::Acknowledged,
             ..a
         }))
@@ -574,7 +586,8 @@ impl Store {
         let sql = format!(
             "{ALARM_COLUMNS} WHERE (?1 IS NULL OR (site = ?1 AND switch = ?2)) AND (?3 = 0 OR cleared_ns IS NULL) \
              AND (?5 IS NULL OR site NOT IN (SELECT value FROM json_each(?5))) \
-             AND cause IN (SELECT value FROM json_each(?6)) ORDER BY raised_ns DESC, id DESC LIMIT ?4"
+             AND {} ORDER BY raised_ns DESC, id DESC LIMIT ?4",
+            *KNOWN_CAUSE
         );
         let sites = except_sites
             .map(serde_json::to_string)
@@ -586,13 +599,11 @@ impl Store {
             .bind(open_only)
             .bind(limit)
             .bind(sites)
-            .bind(known_causes())
             .fetch_all(&self.pool)
             .await?;
-        Ok(rows
-            .iter()
-            .filter_map(|r| Some((r.get("site"), r.get("switch"), alarm_of(r)?)))
-            .collect())
+        rows.iter()
+            .map(|r| Ok((r.get("site"), r.get("switch"), alarm_of(r)?)))
+            .collect()
     }
 
     pub async fn record_maintenance(&self, site: &str, switch: &str, t_ns: i64, note: &str) -> Result<(), StoreError> {
@@ -675,47 +686,39 @@ async fn clear_alarm(tx: &mut WriteTx, id: i64, now_ns: i64) -> Result<(), Store
 
 /// A switch's open alarms, read in the transaction that changes them.
 async fn open_alarms(tx: &mut WriteTx, site: &str, switch: &str) -> Result<Vec<Alarm>, StoreError> {
-    Ok(sqlx::query(&format!(
-        "{ALARM_COLUMNS} WHERE site = ? AND switch = ? AND cleared_ns IS NULL"
+    sqlx::query(&format!(
+        "{ALARM_COLUMNS} WHERE site = ? AND switch = ? AND cleared_ns IS NULL AND {}",
+        *KNOWN_CAUSE
     ))
     .bind(site)
     .bind(switch)
     .fetch_all(&mut **tx)
     .await?
     .iter()
-    .filter_map(alarm_of)
-    .collect())
+    .map(alarm_of)
+    .collect()
 }
 
 const ALARM_COLUMNS: &str = "SELECT id, site, switch, bearer, severity, cause, message, raised_ns, acknowledged_ns, \
                              cleared_ns FROM alarms";
 
-/// The causes this version names, as a JSON array for `json_each`: listing and
-/// acknowledging pass over the rows of others (see `alarm_of`).
-fn known_causes() -> String {
-    let names: Vec<&str> = CauseKind::ALL.iter().map(|c| c.as_str()).collect();
-    format!("[\"{}\"]", names.join("\",\""))
-}
+/// `cause IN (...)` the causes this version names: every read and acknowledgement
+/// of alarms passes over rows another version wrote, left as stored (`Store::open`
+/// says how many there are).
+static KNOWN_CAUSE: LazyLock<String> = LazyLock::new(|| {
+    let names: Vec<String> = CauseKind::ALL.iter().map(|c| format!("'{}'", c.as_str())).collect();
+    format!("cause IN ({})", names.join(", "))
+});
 
-/// `known_causes()` bound as the next parameter.
-const KNOWN_CAUSE: &str = "cause IN (SELECT value FROM json_each(?))";
-
-/// An alarm row, or none (with a warning) for a cause this version does not
-/// name: a row a newer version wrote, left as it is in the store.
-fn alarm_of(r: &sqlx::sqlite::SqliteRow) -> Option<Alarm> {
+/// An alarm row (of a cause this version names, by `KNOWN_CAUSE`).
+fn alarm_of(r: &sqlx::sqlite::SqliteRow) -> Result<Alarm, StoreError> {
     let cleared: Option<i64> = r.get("cleared_ns");
     let acknowledged: Option<i64> = r.get("acknowledged_ns");
     let id: i64 = r.get("id");
-    let cause_name: &str = r.get("cause");
-    let Some(cause) = CauseKind::from_name(cause_name) else {
-        tracing::warn!(
-            alarm = id,
-            cause = cause_name,
-            "alarms.cause: not a cause this version names; alarm left as stored, not shown"
-        );
-        return None;
-    };
-    Some(Alarm {
+    let name: &str = r.get("cause");
+    let cause = CauseKind::from_name(name)
+        .ok_or_else(|| StoreError::Decode(format!("alarms.cause of alarm {id}: {name:?} is not a cause")))?;
+    Ok(Alarm {
         id,
         cause,
         bearer: r.get::<Option<i64>, _>("bearer").and_then(|b| u8::try_from(b).ok()),
