@@ -485,7 +485,13 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
                 twin.checkpoint_json()?
             };
             twin = new_twin()?;
-            twin.restore_json(&json).context("restoring the twin's checkpoint")?;
+            let left_fresh = twin.restore_json(&json).context("restoring the twin's checkpoint")?;
+            // The same build and switch wrote it: every part must come back.
+            anyhow::ensure!(
+                left_fresh.is_empty(),
+                "the twin's own checkpoint did not restore whole: {}",
+                left_fresh.iter().map(|p| p.to_string()).collect::<Vec<_>>().join("; ")
+            );
             down_until = Some(steps + (restarts.down_s.max(0.0) * rate_hz) as u64);
         }
         em.step(&mut out)?;

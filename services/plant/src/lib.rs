@@ -40,5 +40,7 @@ pub use cam::LockState;
 pub use error::ParamError;
 pub use quasi_static::{Direction, Profile, profile};
 pub use rail::Layout;
-pub use sim::{BearerState, DrivetrainInputs, EnergyLedger, SimFailure, SwitchSim, ThrowSummary, step_drivetrain};
+pub use sim::{
+    BearerState, DrivetrainInputs, EnergyLedger, LeftFresh, SimFailure, SwitchSim, ThrowSummary, step_drivetrain,
+};
 pub use switch::{Switch, SwitchParams};

@@ -265,11 +265,36 @@ pub struct SimSnapshot {
     pub grease_c: Vec<f64>,
     /// The rail's modal state, vertical and lateral, with `rail.dynamics`. Without
     /// it (an older snapshot), or with another number of modes or hoppers than
-    /// the switch has now, the rail restores still in its modes. (The modes'
+    /// the switch has now, the rail restores still in its modes, and `restore`
+    /// says so. (The modes'
     /// shapes are not kept: a rail whose parameters changed between snapshot and
     /// restore takes the coordinates as they were.)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rail_modes: Option<(PlaneState, PlaneState)>,
+}
+
+/// A part of a snapshot that `SwitchSim::restore` did not carry over, because
+/// it does not fit the switch or the snapshot predates it: it is left as a fresh
+/// simulation has it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LeftFresh {
+    pub field: &'static str,
+    pub reason: String,
+}
+
+impl LeftFresh {
+    fn new(field: &'static str, reason: impl Into<String>) -> Self {
+        Self {
+            field,
+            reason: reason.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for LeftFresh {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "`{}` not restored: {}", self.field, self.reason)
+    }
 }
 
 /// A switch and its state, advanced in fixed steps.
@@ -510,39 +535,81 @@ impl SwitchSim {
         }
     }
 
-    /// Continue from a snapshot of a simulation of the same switch.
-    pub fn restore(&mut self, s: &SimSnapshot) -> Result<(), ParamError> {
-        if s.bearers.len() != self.bearers.len() {
+    /// Continue from a snapshot of a simulation of the same switch. A snapshot
+    /// that does not fit the switch (another bearer count or working set) is
+    /// refused and leaves this simulation as it was. Parts that an older version
+    /// or another configuration of the switch left out or shaped otherwise are
+    /// not guessed at: they stay as a fresh simulation has them, and each is
+    /// named in the list returned.
+    pub fn restore(&mut self, s: &SimSnapshot) -> Result<Vec<LeftFresh>, ParamError> {
+        let n = self.bearers.len();
+        if s.bearers.len() != n {
             return Err(ParamError::new(
                 "snapshot.bearers",
-                format!("{} bearers, the switch has {}", s.bearers.len(), self.bearers.len()),
+                format!("{} bearers, the switch has {n}", s.bearers.len()),
             ));
         }
-        self.set_working(&s.working)?;
-        if s.grease_c.len() == self.grease_c.len() {
-            self.grease_c = s.grease_c.clone();
+        // Into a copy, so that a snapshot refused half-way changes nothing.
+        let mut next = self.clone();
+        next.set_working(&s.working)?;
+        let mut left = Vec::new();
+        if s.grease_c.len() == n {
+            next.grease_c = s.grease_c.clone();
+        } else {
+            left.push(LeftFresh::new(
+                "snapshot.grease_c",
+                format!("{} values for {n} bearers", s.grease_c.len()),
+            ));
         }
-        for (b, c) in s.conditions.iter().enumerate() {
-            self.set_condition(b, *c)?;
-        }
-        self.bearers = s.bearers.clone();
-        self.t_s = s.t_s;
-        self.ledger = s.ledger;
-        self.follow_hopper_rates();
-        if let Some((v, h)) = &s.rail_modes {
-            let fits = |now: &PlaneState, then: &PlaneState| {
-                let modes = now.eta.len();
-                let hoppers = now.u_rate.len();
-                [&then.eta, &then.eta_rate, &then.eta_acc]
-                    .iter()
-                    .all(|v| v.len() == modes)
-                    && [&then.u_rate, &then.u_acc].iter().all(|v| v.len() == hoppers)
-            };
-            if fits(&self.rail_v, v) && fits(&self.rail_h, h) {
-                (self.rail_v, self.rail_h) = (v.clone(), h.clone());
+        if s.conditions.len() != n {
+            left.push(LeftFresh::new(
+                "snapshot.conditions",
+                format!("{} values for {n} bearers", s.conditions.len()),
+            ));
+        } else {
+            for (b, c) in s.conditions.iter().enumerate() {
+                next.set_condition(b, *c)?;
             }
         }
-        Ok(())
+        next.bearers = s.bearers.clone();
+        next.t_s = s.t_s;
+        next.ledger = s.ledger;
+        next.follow_hopper_rates();
+        match (&next.rail_modes, &s.rail_modes) {
+            (Some(_), Some((v, h))) => {
+                let shape = |p: &PlaneState| (p.eta.len(), p.u_rate.len());
+                let fits = |now: &PlaneState, then: &PlaneState| {
+                    let (modes, hoppers) = shape(now);
+                    [&then.eta, &then.eta_rate, &then.eta_acc]
+                        .iter()
+                        .all(|v| v.len() == modes)
+                        && [&then.u_rate, &then.u_acc].iter().all(|v| v.len() == hoppers)
+                };
+                if fits(&next.rail_v, v) && fits(&next.rail_h, h) {
+                    (next.rail_v, next.rail_h) = (v.clone(), h.clone());
+                } else {
+                    let ((m, w), (m_then, w_then)) = (shape(&next.rail_v), shape(v));
+                    left.push(LeftFresh::new(
+                        "snapshot.rail_modes",
+                        format!(
+                            "{m_then} modes over {w_then} hoppers (or vectors of other lengths), the rail has \
+                             {m} over {w}: the rail starts at rest in its modes"
+                        ),
+                    ));
+                }
+            }
+            (Some(_), None) => left.push(LeftFresh::new(
+                "snapshot.rail_modes",
+                "none in the snapshot (taken without rail.dynamics): the rail starts at rest in its modes",
+            )),
+            (None, Some(_)) => left.push(LeftFresh::new(
+                "snapshot.rail_modes",
+                "the switch has no rail.dynamics now: the modal state is dropped",
+            )),
+            (None, None) => {}
+        }
+        *self = next;
+        Ok(left)
     }
 
     /// Change which bearers are powered (a bearer fails, or is repaired). The rail's

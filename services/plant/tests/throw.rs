@@ -314,7 +314,7 @@ fn a_snapshot_restores_the_same_trajectory() {
     }
     let snap = a.snapshot();
     let mut b = sim(&[0, 1, 2], 1e-3);
-    b.restore(&snap).expect("restores");
+    assert_eq!(b.restore(&snap).expect("restores"), vec![], "every part restored");
     for _ in 0..300 {
         a.step_with_voltages(&[Some(30.0), Some(30.0), Some(30.0)]);
         b.step_with_voltages(&[Some(30.0), Some(30.0), Some(30.0)]);
@@ -345,13 +345,19 @@ fn a_snapshot_restores_the_rails_ringing_too() {
     let json = serde_json::to_string(&a.snapshot()).expect("serialises");
     let snap: repoint_plant::sim::SimSnapshot = serde_json::from_str(&json).expect("reads back");
     let mut b = SwitchSim::new(sw, &[0, 1, 2], 1e-3).expect("valid");
-    b.restore(&snap).expect("restores");
+    assert_eq!(b.restore(&snap).expect("restores"), vec![]);
     assert_eq!(a.rail_ringing_m(), b.rail_ringing_m());
-    // An older snapshot, without the modes: the rail restores still in them.
+    // An older snapshot, without the modes: the rail restores still in them, and
+    // the restore says so.
     let mut c = b.clone();
     let mut old = snap.clone();
     old.rail_modes = None;
-    c.restore(&old).expect("restores");
+    let left = c.restore(&old).expect("restores");
+    assert_eq!(
+        left.iter().map(|p| p.field).collect::<Vec<_>>(),
+        ["snapshot.rail_modes"],
+        "{left:?}"
+    );
     assert_eq!(c.rail_ringing_m(), (0.0, 0.0));
     for _ in 0..300 {
         a.step_with_voltages(&drive);
@@ -360,6 +366,62 @@ fn a_snapshot_restores_the_rails_ringing_too() {
     }
     assert_eq!(a.bearers(), b.bearers());
     assert_ne!(a.bearers(), c.bearers(), "the modes' state made no difference");
+}
+
+#[test]
+fn a_snapshot_that_does_not_fit_is_refused_whole_or_its_misfits_named() {
+    let dynamic = |modes| {
+        let mut params = presets::case_study().params;
+        params.rail.dynamics = Some(repoint_plant::rail_modes::RailDynamicsParams {
+            modes,
+            damping_ratio: 0.02,
+        });
+        Switch::new(params).expect("valid")
+    };
+    let drive = [Some(30.0), Some(30.0), Some(30.0)];
+    let mut three = SwitchSim::new(dynamic(3), &[0, 1, 2], 1e-3).expect("valid");
+    for _ in 0..700 {
+        three.step_with_voltages(&drive);
+    }
+    let snap = three.snapshot();
+
+    // Another number of modes: the rail starts still, named; the rest restores.
+    let mut two = SwitchSim::new(dynamic(2), &[0, 1, 2], 1e-3).expect("valid");
+    let left = two.restore(&snap).expect("restores");
+    assert_eq!(left.len(), 1, "{left:?}");
+    assert_eq!(left[0].field, "snapshot.rail_modes");
+    assert!(left[0].to_string().contains("3 modes"), "{}", left[0]);
+    assert_eq!(two.rail_ringing_m(), (0.0, 0.0));
+    assert_eq!(two.bearers(), three.bearers());
+
+    // A switch without rail.dynamics drops the modal state, and says so; a
+    // snapshot of another age without grease temperatures is named too.
+    let mut still = sim(&[0, 1, 2], 1e-3);
+    let mut older = snap.clone();
+    older.grease_c.clear();
+    let left = still.restore(&older).expect("restores");
+    let fields: Vec<_> = left.iter().map(|p| p.field).collect();
+    assert_eq!(fields, ["snapshot.grease_c", "snapshot.rail_modes"], "{left:?}");
+
+    // Refused part-way (a working set the switch cannot have): nothing changes.
+    let mut bad = snap.clone();
+    bad.working = vec![0, 7];
+    let mut untouched = SwitchSim::new(dynamic(3), &[0, 1, 2], 1e-3).expect("valid");
+    let before = (
+        untouched.bearers().to_vec(),
+        untouched.time_s(),
+        untouched.supports().working.clone(),
+    );
+    let e = untouched.restore(&bad).expect_err("refused");
+    assert!(!e.field.is_empty(), "{e}");
+    assert_eq!(
+        (
+            untouched.bearers().to_vec(),
+            untouched.time_s(),
+            untouched.supports().working.clone()
+        ),
+        before
+    );
 }
 
 #[test]

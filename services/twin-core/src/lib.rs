@@ -25,7 +25,7 @@ use repoint_api::{DriveStatus, Event, EventMessage, Position, Sample, TelemetryB
 use repoint_estimator::health::HealthParams;
 use repoint_estimator::{Estimates, EstimatorParams, EstimatorSnapshot, Health, Monitor};
 use repoint_plant::sim::SimSnapshot;
-use repoint_plant::{LockState, Switch};
+use repoint_plant::{LeftFresh, LockState, Switch};
 use serde::{Deserialize, Serialize};
 
 pub use recorder::{RecordParams, Recorder};
@@ -681,17 +681,21 @@ impl Twin {
         serde_json::to_string(&self.checkpoint()).map_err(CheckpointError::Serialise)
     }
 
-    pub fn restore_json(&mut self, json: &str) -> Result<(), CheckpointError> {
+    /// Resume from a stored checkpoint (see `restore`).
+    pub fn restore_json(&mut self, json: &str) -> Result<Vec<LeftFresh>, CheckpointError> {
         let c: Checkpoint = serde_json::from_str(json).map_err(CheckpointError::Parse)?;
-        self.restore(&c)?;
-        Ok(())
+        Ok(self.restore(&c)?)
     }
 
     /// Resume from a checkpoint. The twin was down, not the switch: the time grid
     /// starts again at the next sample newer than what was stepped, and a throw it
     /// was following is taken up afresh where the telemetry resumes, so a restart
     /// is never taken for missing telemetry.
-    pub fn restore(&mut self, c: &Checkpoint) -> Result<(), repoint_plant::ParamError> {
+    ///
+    /// Returns the parts of the model's state the checkpoint could not give (see
+    /// `SwitchSim::restore`). On an error the twin may be partly restored: start
+    /// a fresh one.
+    pub fn restore(&mut self, c: &Checkpoint) -> Result<Vec<LeftFresh>, repoint_plant::ParamError> {
         let n = self.bearers();
         if c.quality.len() != n || c.residual_ms.len() != n || c.last.len() != n {
             return Err(repoint_plant::ParamError::new(
@@ -699,7 +703,7 @@ impl Twin {
                 "bearer count differs from the switch's",
             ));
         }
-        self.sync.sim.restore(&c.sim)?;
+        let left_fresh = self.sync.sim.restore(&c.sim)?;
         self.sync.estimator.set_working(&c.sim.working)?;
         if let Some(e) = &c.estimator {
             self.sync.estimator.restore(e)?;
@@ -722,7 +726,7 @@ impl Twin {
         self.estimates_since_ns = c.estimates_since_ns;
         self.steps = c.steps;
         self.steps_at_rest = c.steps_at_rest;
-        Ok(())
+        Ok(left_fresh)
     }
 
     /// Time of the newest sample the twin has, ns.

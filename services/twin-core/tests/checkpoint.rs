@@ -10,6 +10,22 @@ use repoint_twin_core::{Twin, TwinConfig, TwinOutput};
 
 #[test]
 fn a_restored_twin_continues_with_the_same_estimates() {
+    restored_twin_continues(repoint_plant::presets::case_study());
+}
+
+/// The same with the rail's bending modes (`rail.dynamics`) in the twin's model:
+/// the checkpoint carries their state too.
+#[test]
+fn a_restored_twin_with_a_ringing_rail_continues_the_same() {
+    let mut params = repoint_plant::presets::case_study().params;
+    params.rail.dynamics = Some(repoint_plant::rail_modes::RailDynamicsParams {
+        modes: 2,
+        damping_ratio: 0.02,
+    });
+    restored_twin_continues(repoint_plant::Switch::new(params).expect("valid"));
+}
+
+fn restored_twin_continues(sw: repoint_plant::Switch) {
     let fleet = FleetConfig {
         switches: 1,
         throw_interval_s: 2.5,
@@ -20,7 +36,6 @@ fn a_restored_twin_continues_with_the_same_estimates() {
     )
     .expect("scenario");
     let mut em = fleet.build(&faults, OFFLINE_EPOCH_NS).expect("fleet").remove(0);
-    let sw = repoint_plant::presets::case_study();
     let cfg = TwinConfig::default();
     let mut a = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
     let mut b: Option<Twin> = None;
@@ -45,7 +60,8 @@ fn a_restored_twin_continues_with_the_same_estimates() {
         if b.is_none() && step >= 19_000 && whole_step && !a.in_throw() {
             let json = a.checkpoint_json().expect("serialises");
             let mut fresh = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
-            fresh.restore_json(&json).expect("restores");
+            let left_fresh = fresh.restore_json(&json).expect("restores");
+            assert!(left_fresh.is_empty(), "parts not restored: {left_fresh:?}");
             b = Some(fresh);
             ta = TwinOutput::default();
         }

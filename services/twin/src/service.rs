@@ -412,13 +412,25 @@ impl Service {
 
     async fn host(&self, reg: SwitchRegistration, sw: Switch) -> Result<(), crate::ServeError> {
         let key = self.store.switch_key(&reg.site, &reg.switch).await?;
-        let mut twin = Twin::new(&reg.site, &reg.switch, key, sw.clone(), &self.config.twin())
-            .map_err(|e| crate::ServeError::Config(e.to_string()))?;
+        let fresh = || {
+            Twin::new(&reg.site, &reg.switch, key, sw.clone(), &self.config.twin())
+                .map_err(|e| crate::ServeError::Config(e.to_string()))
+        };
+        let mut twin = fresh()?;
         let checkpoint = self.store.load_checkpoint(&reg.site, &reg.switch).await?;
         if let Some((_, json)) = &checkpoint {
             match twin.restore_json(json) {
-                Ok(()) => tracing::info!("{}/{}: resumed from checkpoint", reg.site, reg.switch),
-                Err(e) => tracing::warn!("{}/{}: {e}; starting fresh", reg.site, reg.switch),
+                Ok(left_fresh) => {
+                    tracing::info!("{}/{}: resumed from checkpoint", reg.site, reg.switch);
+                    for part in left_fresh {
+                        tracing::warn!("{}/{}: {part}", reg.site, reg.switch);
+                    }
+                }
+                Err(e) => {
+                    tracing::warn!("{}/{}: {e}; starting fresh", reg.site, reg.switch);
+                    // A refused checkpoint may have been taken in part.
+                    twin = fresh()?;
+                }
             }
         }
         if self.replicas.get().is_some() {
