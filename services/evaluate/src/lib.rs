@@ -248,8 +248,8 @@ pub struct Outcome {
     pub name: String,
     /// The switch definition the twin was told (preset or file).
     pub switch: String,
-    /// The fault kind, `none` for a case of network and restarts alone.
-    pub kind: String,
+    /// The fault kind; none (null) for a case of network and restarts alone.
+    pub kind: Option<FaultKind>,
     pub bearer: Option<u8>,
     pub magnitude: f64,
     /// Throws at the full magnitude (finished or under way) when the right cause
@@ -633,7 +633,7 @@ fn run_case(
     let mut outcome = Outcome {
         name: case.name.clone().unwrap_or_else(|| kind_name(case.kind)),
         switch: case.twin.clone().unwrap_or_else(|| plan.twin.clone()),
-        kind: kind_name(case.kind),
+        kind: case.kind,
         bearer,
         magnitude,
         throws_to_name: None,
@@ -951,8 +951,8 @@ impl Report {
             "| case | switch | bearer | magnitude | throws to name it (at full magnitude) | estimated | right | wrong causes named |\n|---|---|---|---|---|---|---|---|\n",
         );
         for o in &self.cases {
-            let after = match (o.kind.as_str(), o.throws_to_name) {
-                ("none", _) => "-".to_string(),
+            let after = match (o.kind, o.throws_to_name) {
+                (None, _) => "-".to_string(),
                 (_, Some(n)) if n <= 0 => "during the ramp".to_string(),
                 (_, Some(n)) => n.to_string(),
                 (_, None) => "not named".into(),
@@ -1003,19 +1003,18 @@ impl Report {
         let mut t = String::from(
             "\n| fault kind | switch | magnitudes tried | smallest named within 5 throws on every bearer | largest missed | estimated / injected (mean, at that magnitude) |\n|---|---|---|---|---|---|\n",
         );
-        let mut keys: Vec<(&str, &str)> = self
+        let mut keys: Vec<(&str, FaultKind, &str)> = self
             .cases
             .iter()
-            .filter(|o| o.kind != "none")
-            .map(|o| (o.kind.as_str(), o.switch.as_str()))
+            .filter_map(|o| o.kind.map(|k| (k.as_str(), k, o.switch.as_str())))
             .collect();
-        keys.sort();
+        keys.sort_by_key(|&(name, _, switch)| (name, switch));
         keys.dedup();
-        for (kind, switch) in keys {
+        for (name, kind, switch) in keys {
             let of: Vec<&Outcome> = self
                 .cases
                 .iter()
-                .filter(|o| o.kind == kind && o.switch == switch)
+                .filter(|o| o.kind == Some(kind) && o.switch == switch)
                 .collect();
             let mut mags: Vec<f64> = of.iter().map(|o| o.magnitude).collect();
             mags.sort_by(f64::total_cmp);
@@ -1033,7 +1032,7 @@ impl Report {
                 (!ratios.is_empty()).then(|| ratios.iter().sum::<f64>() / ratios.len() as f64)
             });
             t.push_str(&format!(
-                "| {kind} | {switch} | {} | {} | {} | {} |\n",
+                "| {name} | {switch} | {} | {} | {} | {} |\n",
                 mags.iter().map(|m| m.to_string()).collect::<Vec<_>>().join(", "),
                 smallest.map_or("none".into(), |m| m.to_string()),
                 missed.map_or("-".into(), |m| m.to_string()),
@@ -1101,7 +1100,7 @@ impl Report {
                 .iter()
                 .filter(|o| o.name == k && o.switch == sw && o.bearer == b)
                 .max_by(|a, b| a.magnitude.total_cmp(&b.magnitude))
-                .is_some_and(|o| o.right && (o.kind == "none" || o.throws_to_name.is_some_and(|n| n <= 5)))
+                .is_some_and(|o| o.right && (o.kind.is_none() || o.throws_to_name.is_some_and(|n| n <= 5)))
         });
         let none_wrong = self.cases.iter().all(|o| o.wrong_causes.is_empty());
         largest_ok && none_wrong && self.healthy.false_alarms == 0 && self.healthy.causes.is_empty()
@@ -1120,12 +1119,12 @@ fn significant(v: f64) -> String {
 
 /// What the named cause's evidence value should read for a fault kind injected
 /// at `m` (none: the cause does not measure the magnitude).
-fn injected(kind: &str, m: f64) -> Option<f64> {
+fn injected(kind: FaultKind, m: f64) -> Option<f64> {
     match kind {
-        "friction_rise" | "rail_load_rise" => Some(m),
-        "backlash_growth" | "obstruction" => Some(m),
-        "resistance_rise" => Some(m - 1.0),
-        _ => None,
+        FaultKind::FrictionRise | FaultKind::RailLoadRise => Some(m),
+        FaultKind::BacklashGrowth | FaultKind::Obstruction => Some(m),
+        FaultKind::ResistanceRise => Some(m - 1.0),
+        FaultKind::BearerFailure | FaultKind::SupplySag | FaultKind::SensorDropout | FaultKind::SensorStuck => None,
     }
 }
 

@@ -33,6 +33,8 @@ throws = 12
     ));
     let case = &r.cases[0];
     assert!(case.right, "{case:?}");
+    assert_eq!(case.kind, Some(repoint_emulator::scenario::FaultKind::FrictionRise));
+    assert!(r.thresholds().contains("| friction_rise | "), "{}", r.thresholds());
     assert!(
         case.named
             .as_deref()
