@@ -115,3 +115,63 @@ async fn history_and_twins_survive_sigterm_and_sigkill() {
     child.kill();
     assert_eq!(resumed, Some(throws_mid as u64), "twin did not resume its throw count");
 }
+
+/// A stored checkpoint this version cannot resume from (here one a newer version
+/// might write) is moved aside, never overwritten: the twin starts fresh, the
+/// refusal is counted, and the old state stays in the file with why.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_checkpoint_the_twin_cannot_resume_from_is_kept_aside_not_overwritten() {
+    use sqlx::{Connection, Row};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = config(dir.path(), 1);
+    let (addr, path) = (addr_of(&cfg), cfg.database.clone());
+    let unreadable = r#"{"format":"from a newer version","baseline_throws":40}"#;
+    let store = repoint_twin::store::Store::open(&path, None).await.expect("store");
+    store
+        .save_checkpoint("site-1", "sw-001", 42, unreadable)
+        .await
+        .expect("seeded");
+    store.close().await;
+
+    let svc = spawn_service(cfg);
+    assert!(ready(&addr, Duration::from_secs(20)).await, "service not ready");
+    assert!(
+        eventually(Duration::from_secs(10), || async { twin_throws(&addr).await.is_some() }).await,
+        "the switch was not hosted"
+    );
+    assert_eq!(metric(&addr, "repoint_checkpoints_refused_total").await, 1);
+    assert_eq!(twin_throws(&addr).await, Some(0), "the twin did not start fresh");
+    // Past a checkpoint interval (1 s) and through a graceful stop, which checkpoints.
+    let url = format!("sqlite://{}", path.display());
+    assert!(
+        eventually(Duration::from_secs(10), || async {
+            let mut c = sqlx::SqliteConnection::connect(&url).await.expect("opens");
+            sqlx::query("SELECT json FROM checkpoints WHERE switch = 'sw-001'")
+                .fetch_optional(&mut c)
+                .await
+                .expect("reads")
+                .is_some()
+        })
+        .await,
+        "the fresh twin never checkpointed"
+    );
+    svc.stop().await.expect("clean stop");
+
+    let mut c = sqlx::SqliteConnection::connect(&url).await.expect("opens");
+    let aside =
+        sqlx::query("SELECT t_ns, reason, json FROM checkpoints_refused WHERE site = 'site-1' AND switch = 'sw-001'")
+            .fetch_all(&mut c)
+            .await
+            .expect("reads");
+    assert_eq!(aside.len(), 1, "set aside once");
+    assert_eq!(aside[0].get::<i64, _>(0), 42);
+    assert_eq!(aside[0].get::<String, _>(2), unreadable, "kept as it was");
+    let reason: String = aside[0].get(1);
+    assert!(!reason.is_empty(), "no reason kept");
+    let now: String = sqlx::query("SELECT json FROM checkpoints WHERE site = 'site-1' AND switch = 'sw-001'")
+        .fetch_one(&mut c)
+        .await
+        .expect("the fresh twin's checkpoint")
+        .get(0);
+    assert_ne!(now, unreadable);
+}

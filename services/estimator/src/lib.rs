@@ -22,7 +22,7 @@ use repoint_api::Sample;
 use repoint_plant::rail::Supports;
 use repoint_plant::sim::{BearerState, StateCorrection};
 use repoint_plant::switch::LoadState;
-use repoint_plant::{ParamError, Switch};
+use repoint_plant::{LeftFresh, ParamError, Switch};
 use serde::{Deserialize, Serialize};
 
 pub use bearer::{BearerEstimator, Channel, Estimates, ThrowDirection, ThrowStats};
@@ -35,6 +35,7 @@ pub use params::EstimatorParams;
 const LOADED_CURRENT_A: f64 = 5.0;
 const IDLE_CURRENT_A: f64 = 0.5;
 
+#[derive(Clone)]
 pub struct SwitchEstimator {
     pub params: EstimatorParams,
     constants: Vec<bearer::Constants>,
@@ -247,19 +248,33 @@ impl SwitchEstimator {
         }
     }
 
-    pub fn restore(&mut self, s: &EstimatorSnapshot) -> Result<(), ParamError> {
+    /// Continue from a snapshot; returns what it could not give (the cam-speed
+    /// window, from a snapshot older than it: it fills again in a few samples).
+    pub fn restore(&mut self, s: &EstimatorSnapshot) -> Result<Vec<LeftFresh>, ParamError> {
         if s.bearers.len() != self.bearers.len() {
             return Err(ParamError::new("estimator", "bearer count differs from the switch's"));
         }
         self.bearers = s.bearers.clone();
+        let mut left = Vec::new();
         if s.cam_history.len() == self.cam_history.len() && s.measured_run.len() == self.measured_run.len() {
             self.cam_history = s.cam_history.clone();
             self.measured_run = s.measured_run.clone();
+        } else {
+            self.cam_history.iter_mut().for_each(VecDeque::clear);
+            self.measured_run.fill(0);
+            left.push(LeftFresh::new(
+                "estimator.cam_history",
+                format!(
+                    "windows for {} bearers, the switch has {}: they fill again from the next samples",
+                    s.cam_history.len(),
+                    self.cam_history.len()
+                ),
+            ));
         }
         for b in &mut self.bearers {
             b.apply_params(&self.params);
         }
-        Ok(())
+        Ok(left)
     }
 }
 

@@ -34,7 +34,19 @@ throws = 12
     let case = &r.cases[0];
     assert!(case.right, "{case:?}");
     assert_eq!(case.kind, Some(repoint_emulator::scenario::FaultKind::FrictionRise));
-    assert!(r.thresholds().contains("| friction_rise | "), "{}", r.thresholds());
+    // Its row in the thresholds: named at 2.0, the estimate near the truth's 2.
+    let t = r.thresholds();
+    let row = t
+        .lines()
+        .find(|l| l.starts_with("| friction_rise | "))
+        .unwrap_or_else(|| panic!("{t}"));
+    let bias: f64 = row
+        .trim_end_matches(" |")
+        .rsplit("| ")
+        .next()
+        .and_then(|b| b.parse().ok())
+        .unwrap_or_else(|| panic!("{row}"));
+    assert!((0.8..1.25).contains(&bias), "estimated / injected {bias}: {row}");
     assert!(
         case.named
             .as_deref()

@@ -283,7 +283,7 @@ pub struct LeftFresh {
 }
 
 impl LeftFresh {
-    fn new(field: &'static str, reason: impl Into<String>) -> Self {
+    pub fn new(field: &'static str, reason: impl Into<String>) -> Self {
         Self {
             field,
             reason: reason.into(),
@@ -536,11 +536,11 @@ impl SwitchSim {
     }
 
     /// Continue from a snapshot of a simulation of the same switch. A snapshot
-    /// that does not fit the switch (another bearer count or working set) is
-    /// refused and leaves this simulation as it was. Parts that an older version
-    /// or another configuration of the switch left out or shaped otherwise are
-    /// not guessed at: they stay as a fresh simulation has them, and each is
-    /// named in the list returned.
+    /// that does not fit the switch (another bearer count or working set, a
+    /// condition out of range) is refused and leaves this simulation as it was.
+    /// Parts that an older version or another configuration of the switch left
+    /// out or shaped otherwise are not guessed at: they are set as a fresh
+    /// simulation has them, and each is named in the list returned.
     pub fn restore(&mut self, s: &SimSnapshot) -> Result<Vec<LeftFresh>, ParamError> {
         let n = self.bearers.len();
         if s.bearers.len() != n {
@@ -551,25 +551,29 @@ impl SwitchSim {
         }
         // Into a copy, so that a snapshot refused half-way changes nothing.
         let mut next = self.clone();
-        next.set_working(&s.working)?;
+        next.set_working(&s.working).map_err(|e| e.within("snapshot"))?;
         let mut left = Vec::new();
-        if s.grease_c.len() == n {
-            next.grease_c = s.grease_c.clone();
+        next.grease_c = if s.grease_c.len() == n {
+            s.grease_c.clone()
         } else {
             left.push(LeftFresh::new(
                 "snapshot.grease_c",
                 format!("{} values for {n} bearers", s.grease_c.len()),
             ));
-        }
-        if s.conditions.len() != n {
+            vec![next.switch.params.ambient_temperature_c; n]
+        };
+        let conditions = if s.conditions.len() == n {
+            s.conditions.clone()
+        } else {
             left.push(LeftFresh::new(
                 "snapshot.conditions",
                 format!("{} values for {n} bearers", s.conditions.len()),
             ));
-        } else {
-            for (b, c) in s.conditions.iter().enumerate() {
-                next.set_condition(b, *c)?;
-            }
+            vec![Condition::default(); n]
+        };
+        // After the grease temperatures: a condition applies at them.
+        for (b, c) in conditions.into_iter().enumerate() {
+            next.set_condition(b, c).map_err(|e| e.within("snapshot"))?;
         }
         next.bearers = s.bearers.clone();
         next.t_s = s.t_s;

@@ -339,9 +339,9 @@ fn a_switch_at_rest_cools_as_stepping_it_would_in_one_closed_form_step() {
         b.motor.temperature_c += 30.0;
         b.gear.temperature_c += 10.0;
     }
-    stepped.restore(&snap).expect("restore");
+    assert_eq!(stepped.restore(&snap).expect("restore"), vec![]);
     let mut rested = SwitchSim::new(sw.clone(), &sw.all_bearers(), 1e-3).expect("sim");
-    rested.restore(&snap).expect("restore");
+    assert_eq!(rested.restore(&snap).expect("restore"), vec![]);
     let seconds = 600.0;
     for _ in 0..(seconds * 1e3) as usize {
         stepped.step_with_voltages(&open);

@@ -403,25 +403,31 @@ fn a_snapshot_that_does_not_fit_is_refused_whole_or_its_misfits_named() {
     let fields: Vec<_> = left.iter().map(|p| p.field).collect();
     assert_eq!(fields, ["snapshot.grease_c", "snapshot.rail_modes"], "{left:?}");
 
-    // Refused part-way (a working set the switch cannot have): nothing changes.
+    // Refused part-way: a working set the switch can have (taken first), then a
+    // condition out of range. Nothing changes, the rail's ringing included.
     let mut bad = snap.clone();
-    bad.working = vec![0, 7];
-    let mut untouched = SwitchSim::new(dynamic(3), &[0, 1, 2], 1e-3).expect("valid");
-    let before = (
-        untouched.bearers().to_vec(),
-        untouched.time_s(),
-        untouched.supports().working.clone(),
-    );
-    let e = untouched.restore(&bad).expect_err("refused");
-    assert!(!e.field.is_empty(), "{e}");
+    bad.working = vec![0, 2];
+    bad.conditions[1].friction_factor = -1.0;
+    let before = three.snapshot();
+    let e = three.restore(&bad).expect_err("refused");
+    assert!(e.field.starts_with("snapshot.bearers[1]"), "{e}");
+    assert_eq!(three.snapshot(), before, "a refused snapshot changed the simulation");
+    assert_eq!(three.supports().working, [0, 1, 2]);
+
+    // Conditions of another count are named and set as a fresh simulation has
+    // them, even over a simulation that had others.
+    let mut worn = SwitchSim::new(dynamic(3), &[0, 1, 2], 1e-3).expect("valid");
+    let mut c = *worn.condition(1);
+    c.friction_factor = 2.0;
+    worn.set_condition(1, c).expect("valid");
+    let mut fewer = snap.clone();
+    fewer.conditions.truncate(2);
+    let left = worn.restore(&fewer).expect("restores");
     assert_eq!(
-        (
-            untouched.bearers().to_vec(),
-            untouched.time_s(),
-            untouched.supports().working.clone()
-        ),
-        before
+        left.iter().map(|p| p.field).collect::<Vec<_>>(),
+        ["snapshot.conditions"]
     );
+    assert_eq!(worn.condition(1).friction_factor, 1.0, "{:?}", worn.condition(1));
 }
 
 #[test]

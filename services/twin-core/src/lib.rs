@@ -692,9 +692,10 @@ impl Twin {
     /// was following is taken up afresh where the telemetry resumes, so a restart
     /// is never taken for missing telemetry.
     ///
-    /// Returns the parts of the model's state the checkpoint could not give (see
-    /// `SwitchSim::restore`). On an error the twin may be partly restored: start
-    /// a fresh one.
+    /// Meant for a fresh twin: returns the parts of its state the checkpoint
+    /// could not give (see `SwitchSim::restore`), which stay as the fresh twin
+    /// has them. A checkpoint refused (another bearer count or working set)
+    /// changes nothing.
     pub fn restore(&mut self, c: &Checkpoint) -> Result<Vec<LeftFresh>, repoint_plant::ParamError> {
         let n = self.bearers();
         if c.quality.len() != n || c.residual_ms.len() != n || c.last.len() != n {
@@ -703,19 +704,31 @@ impl Twin {
                 "bearer count differs from the switch's",
             ));
         }
-        let left_fresh = self.sync.sim.restore(&c.sim)?;
-        self.sync.estimator.set_working(&c.sim.working)?;
-        if let Some(e) = &c.estimator {
-            self.sync.estimator.restore(e)?;
-        }
+        // What may refuse it first, the estimator into a copy: a refused
+        // checkpoint changes nothing.
+        let mut estimator = self.sync.estimator.clone();
+        estimator.set_working(&c.sim.working)?;
+        let mut left_fresh = match &c.estimator {
+            Some(e) => estimator.restore(e)?,
+            None => vec![LeftFresh::new(
+                "checkpoint.estimator",
+                "none in the checkpoint (an older version): the estimates start again",
+            )],
+        };
+        left_fresh.extend(self.sync.sim.restore(&c.sim)?);
+        self.sync.estimator = estimator;
         self.seq.restore(&c.quality, c.grid_phase_ns, c.stepped_until_ns);
         self.sync.residual_ms = c.residual_ms.clone();
         self.sync.last = c.last.clone();
         self.throws = c.throws;
         self.reported = c.reported.clone();
         self.reported.tripped.resize(n, false);
-        if let Some(m) = &c.monitor {
-            self.tracker.restore(m.clone());
+        match &c.monitor {
+            Some(m) => self.tracker.restore(m.clone()),
+            None => left_fresh.push(LeftFresh::new(
+                "checkpoint.monitor",
+                "none in the checkpoint (an older version): the baseline is learnt again",
+            )),
         }
         // Live evidence as it stood: drives reported tripped, channels stuck.
         let mut tripped = Vec::new();

@@ -59,6 +59,15 @@ fn restored_twin_continues(sw: repoint_plant::Switch) {
         out.clear();
         if b.is_none() && step >= 19_000 && whole_step && !a.in_throw() {
             let json = a.checkpoint_json().expect("serialises");
+            if sw.params.rail.dynamics.is_some() {
+                let v: serde_json::Value = serde_json::from_str(&json).expect("JSON");
+                let eta = &v["sim"]["rail_modes"][0]["eta"];
+                assert!(
+                    eta.as_array()
+                        .is_some_and(|e| e.iter().any(|x| x.as_f64() != Some(0.0))),
+                    "the checkpoint carries no ringing: {eta}"
+                );
+            }
             let mut fresh = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
             let left_fresh = fresh.restore_json(&json).expect("restores");
             assert!(left_fresh.is_empty(), "parts not restored: {left_fresh:?}");
@@ -73,4 +82,33 @@ fn restored_twin_continues(sw: repoint_plant::Switch) {
     assert_eq!(sa, sb, "the restored twin diverged");
     assert_eq!(ta.rows.len(), tb.rows.len());
     assert_eq!(ta.throws, tb.throws);
+}
+
+/// A checkpoint of an older version, without the parts added since (the
+/// estimator's and the monitor's state, the rail's modes): it restores, and each
+/// missing part is named.
+#[test]
+fn an_older_checkpoint_restores_naming_what_it_lacks() {
+    let mut params = repoint_plant::presets::case_study().params;
+    params.rail.dynamics = Some(repoint_plant::rail_modes::RailDynamicsParams {
+        modes: 2,
+        damping_ratio: 0.02,
+    });
+    let sw = repoint_plant::Switch::new(params).expect("valid");
+    let cfg = TwinConfig::default();
+    let a = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
+    let mut v: serde_json::Value = serde_json::from_str(&a.checkpoint_json().expect("serialises")).expect("JSON");
+    for key in ["estimator", "monitor"] {
+        v.as_object_mut().expect("an object").remove(key);
+    }
+    v["sim"].as_object_mut().expect("an object").remove("rail_modes");
+    let mut b = Twin::new("site-1", "sw-001", 1, sw, &cfg).expect("twin");
+    let left = b.restore_json(&v.to_string()).expect("restores");
+    let mut fields: Vec<&str> = left.iter().map(|p| p.field).collect();
+    fields.sort_unstable();
+    assert_eq!(
+        fields,
+        ["checkpoint.estimator", "checkpoint.monitor", "snapshot.rail_modes"],
+        "{left:?}"
+    );
 }

@@ -221,7 +221,7 @@ impl Bench {
             .expect("every piece of twin state serialises");
         let sw = repoint_plant::presets::preset(self.preset).expect("preset");
         let mut twin = Twin::new("site-1", "sw-001", 0, sw, &self.cfg).expect("twin");
-        twin.restore_json(&json).expect("restores");
+        assert_eq!(twin.restore_json(&json).expect("restores"), vec![]);
         self.twin = twin;
     }
 
@@ -536,7 +536,7 @@ fn the_configuration_s_settings_win_over_a_restored_checkpoint() {
     cfg.health.friction_ratio = [1.2, 1.5];
     let sw = repoint_plant::presets::case_study();
     let mut twin = Twin::new("site-1", "sw-001", 0, sw, &cfg).expect("twin");
-    twin.restore_json(&json).expect("restores");
+    assert_eq!(twin.restore_json(&json).expect("restores"), vec![]);
     assert_eq!(twin.health().baseline_needed, 3);
     let restored: serde_json::Value = serde_json::from_str(&twin.checkpoint_json().expect("serialises")).expect("json");
     assert_eq!(

@@ -29,6 +29,8 @@ pub struct Metrics {
     pub dropped_unknown_bearer: AtomicU64,
     /// Checkpoints that could not be serialised (the previous one is kept).
     pub checkpoint_errors: AtomicU64,
+    /// Stored checkpoints a twin could not resume from (set aside; it started fresh).
+    pub checkpoints_refused: AtomicU64,
     /// Fleet: replica updates dropped before publishing (the replicator's
     /// queue full), published, and received and kept from other instances.
     pub replicas_dropped: AtomicU64,
@@ -293,6 +295,12 @@ impl Metrics {
             "Twin checkpoints not taken (could not be serialised); the previous one stands.",
             "counter",
             one(self.checkpoint_errors.load(Relaxed)),
+        );
+        c(
+            "repoint_checkpoints_refused_total",
+            "Stored checkpoints a twin could not resume from: kept in checkpoints_refused, the twin started fresh.",
+            "counter",
+            one(self.checkpoints_refused.load(Relaxed)),
         );
         for (name, help, v) in [
             (

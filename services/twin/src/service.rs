@@ -417,7 +417,7 @@ impl Service {
                 .map_err(|e| crate::ServeError::Config(e.to_string()))
         };
         let mut twin = fresh()?;
-        let checkpoint = self.store.load_checkpoint(&reg.site, &reg.switch).await?;
+        let mut checkpoint = self.store.load_checkpoint(&reg.site, &reg.switch).await?;
         if let Some((_, json)) = &checkpoint {
             match twin.restore_json(json) {
                 Ok(left_fresh) => {
@@ -427,9 +427,20 @@ impl Service {
                     }
                 }
                 Err(e) => {
-                    tracing::warn!("{}/{}: {e}; starting fresh", reg.site, reg.switch);
+                    // Kept, not overwritten by the fresh twin's first checkpoint:
+                    // what it learnt may still be recovered.
+                    self.store
+                        .set_checkpoint_aside(&reg.site, &reg.switch, &e.to_string(), now_ns())
+                        .await?;
+                    self.metrics.checkpoints_refused.fetch_add(1, Relaxed);
+                    tracing::warn!(
+                        "{}/{}: {e}; starting fresh (the checkpoint is kept in checkpoints_refused)",
+                        reg.site,
+                        reg.switch
+                    );
                     // A refused checkpoint may have been taken in part.
                     twin = fresh()?;
+                    checkpoint = None;
                 }
             }
         }

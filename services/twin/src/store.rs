@@ -394,6 +394,37 @@ impl Store {
         Ok(())
     }
 
+    /// Move a switch's checkpoint, which its twin could not resume from, to
+    /// `checkpoints_refused` with why (one transaction), so that the fresh
+    /// twin's checkpoints never overwrite it. False if it had none.
+    pub async fn set_checkpoint_aside(
+        &self,
+        site: &str,
+        switch: &str,
+        reason: &str,
+        now_ns: i64,
+    ) -> Result<bool, StoreError> {
+        let mut tx = WriteTx::begin(&self.writes).await?;
+        let moved = sqlx::query(
+            "INSERT OR REPLACE INTO checkpoints_refused (site, switch, refused_ns, t_ns, reason, json) \
+             SELECT site, switch, ?, t_ns, ?, json FROM checkpoints WHERE site = ? AND switch = ?",
+        )
+        .bind(now_ns)
+        .bind(reason)
+        .bind(site)
+        .bind(switch)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        sqlx::query("DELETE FROM checkpoints WHERE site = ? AND switch = ?")
+            .bind(site)
+            .bind(switch)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(moved > 0)
+    }
+
     /// A switch's checkpoint, and when it was taken (its twin's last sample), if it has one.
     pub async fn load_checkpoint(&self, site: &str, switch: &str) -> Result<Option<(i64, String)>, StoreError> {
         let row = sqlx::query("SELECT t_ns, json FROM checkpoints WHERE site = ? AND switch = ?")
