@@ -5,13 +5,16 @@
 //! inertia and friction, and the motor torque from the gearhead and linkage ratio
 //! and efficiency (`1/η` when the motor drives the load, `η` when the rail drives
 //! the motor). This is how the paper sized the actuator, and what torque margins
-//! are computed from.
+//! are computed from. Back-driven failed bearers (`FailedBearer::BackDriven`)
+//! turn in phase too, their hoppers on their own cams: the working cams share
+//! the torque that takes (eq. 10 with no rail load; their drivetrains' drag is
+//! viscous and vanishes quasi-statically), as the simulation's tie shares it.
 
 use serde::Serialize;
 
 use crate::cam::{NORMAL_RAD, REVERSE_RAD};
 use crate::error::ParamError;
-use crate::switch::{LoadState, Switch};
+use crate::switch::{FailedBearer, LoadState, Switch};
 
 /// Direction of a throw.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -97,14 +100,24 @@ pub fn profile(
             peaks: Peaks::default(),
         })
         .collect();
+    let back_driven: Vec<usize> = match switch.params.failed_bearer {
+        FailedBearer::BackDriven => (0..switch.bearers.len()).filter(|i| !working.contains(i)).collect(),
+        FailedBearer::Free => Vec::new(),
+    };
     let mut state = LoadState::default();
     let mut cams = vec![0.0; n];
     for &theta in angles {
         cams.fill(theta);
         switch.load_state_into(&sup, &cams, &mut state);
+        let sc = theta.sin_cos();
+        let share_nm = back_driven
+            .iter()
+            .map(|&f| switch.bearers[f].cam.static_torque_nm_sc(sc, 0.0, 0.0))
+            .sum::<f64>()
+            / n as f64;
         for (j, bp) in bearers.iter_mut().enumerate() {
             let b = &switch.bearers[sup.working[j]];
-            let t = state.cam_torque_nm[j];
+            let t = state.cam_torque_nm[j] + share_nm;
             let driving = t * direction.sign();
             let e = b.gearhead.steady_efficiency_factor(driving);
             bp.p_v_n.push(state.loads.vertical_n[j]);

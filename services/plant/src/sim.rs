@@ -1021,6 +1021,8 @@ impl SwitchSim {
             }
         }
 
+        let tie_share_nm = tie_reaction_nm * inv_n_work;
+
         // The throw controller's reference this step, if the drives are on.
         let control = &self.switch.params.control;
         let reference = match (voltages, self.trajectory) {
@@ -1097,7 +1099,7 @@ impl SwitchSim {
             let wc0 = b.cam_speed_rad_s;
             let inputs = DrivetrainInputs {
                 voltage_v,
-                load_nm: f * rail_nm + tie_reaction_nm * inv_n_work + dyn_nm,
+                load_nm: f * rail_nm + tie_share_nm + dyn_nm,
                 load_damping: f * rail_damping,
                 load_inertia_kg_m2: dyn_inertia,
                 energy_tolerance_w,
@@ -1109,7 +1111,9 @@ impl SwitchSim {
             let wc = b.cam_speed_rad_s;
             self.ledger.disturbance_work_j -= h * (f - 1.0) * (rail_nm + rail_damping * wc) * wc;
             out.static_cam_torque_nm = f * self.load.cam_torque_nm[j];
-            out.cam_torque_nm += out.static_cam_torque_nm + dyn_nm + dyn_inertia * (wc - wc0) / h;
+            // What this cam delivers: the rail's, the rail's inertia and its share
+            // of dragging the back-driven failed cams along.
+            out.cam_torque_nm += out.static_cam_torque_nm + dyn_nm + dyn_inertia * (wc - wc0) / h + tie_share_nm;
             out.p_v_n = self.load.loads.vertical_n[j];
             out.p_h_n = self.load.loads.lateral_n[j];
             let e = &mut self.extremes[i];

@@ -125,6 +125,43 @@ fn the_locked_rail_rests_on_a_failed_bearers_groove_as_a_two_span_beam() {
 }
 
 #[test]
+fn a_back_driven_failed_bearers_hopper_is_lifted_by_the_working_cams() {
+    // Bearer 3 alone, 1 and 2 failed and back-driven, their hoppers on their own
+    // cams. The working cam's quasi-static work from normal to any angle is the
+    // rail's and its own hopper's potential gained plus the failed hoppers' lift
+    // `W r sin θ` (energy balance, trapezoids over 4,001 angles).
+    let mut p = presets::case_study().params;
+    p.failed_bearer = repoint_plant::switch::FailedBearer::BackDriven;
+    let sw = repoint_plant::Switch::new(p).expect("valid");
+    let sup = sw.supports(&[2]).expect("supports");
+    let angles = repoint_plant::quasi_static::stroke_angles(4_001);
+    let prof = repoint_plant::profile(&sw, &[2], &angles, repoint_plant::Direction::NormalToReverse).expect("profile");
+    let t = &prof.bearers[0].cam_torque_nm;
+    let energy = |th: f64| {
+        let lift: f64 = [0usize, 1]
+            .iter()
+            .map(|&f| {
+                let cam = &sw.bearers[f].cam;
+                cam.hopper_weight_n() * cam.hopper_position_m(th.sin_cos()).0
+            })
+            .sum();
+        sw.potential_energy_j(&sup, &sw.load_state(&sup, &[th])) + lift
+    };
+    let mut work = 0.0;
+    for k in 1..angles.len() {
+        work += 0.5 * (t[k] + t[k - 1]) * (angles[k] - angles[k - 1]);
+        if k % 1_000 == 0 {
+            let gained = energy(angles[k]) - energy(angles[0]);
+            assert!(
+                (work - gained).abs() < 1e-5 * gained.abs().max(10.0),
+                "at {:.3} rad: work {work} J, energy gained {gained} J",
+                angles[k]
+            );
+        }
+    }
+}
+
+#[test]
 fn the_rail_potential_is_continuous_and_its_gradient_the_torque_across_a_touch_down() {
     // One of three working: the rail comes down on the failed bearers' floors near
     // the ends. Its potential and cam torque are continuous through it, and the

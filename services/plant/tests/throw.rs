@@ -48,6 +48,44 @@ fn energy_balances_with_a_back_driven_failed_bearer() {
     assert!(l.tie_damping_j > 0.05, "{l:?}");
 }
 
+#[test]
+fn a_back_driven_failed_bearers_drag_is_in_the_working_bearers_torque() {
+    // Bearer 3 alone drags 1 and 2 along: its reported cam torque carries their
+    // hoppers (at least the quasi-static profile's peak, which does) and their
+    // drivetrains' drag, so it is above the free case's, as its current is.
+    let run = |mode| {
+        let mut p = presets::case_study().params;
+        p.failed_bearer = mode;
+        let sw = Switch::new(p).expect("valid");
+        let qs = repoint_plant::profile(
+            &sw,
+            &[2],
+            &repoint_plant::quasi_static::stroke_angles(181),
+            repoint_plant::Direction::NormalToReverse,
+        )
+        .expect("profile")
+        .bearers[0]
+            .peaks
+            .max_cam_torque_nm;
+        let r = SwitchSim::new(sw, &[2], 1e-3)
+            .expect("sim")
+            .run_throw(LockState::Reverse, 8.0, |_| {})
+            .checked()
+            .expect("a throw");
+        (qs, r.peak_cam_torque_nm[2], r.peak_current_a[2])
+    };
+    let (qs_free, free_nm, free_a) = run(FailedBearer::Free);
+    let (qs_back, back_nm, back_a) = run(FailedBearer::BackDriven);
+    assert!(
+        free_nm >= qs_free && back_nm >= qs_back,
+        "{free_nm} {qs_free} {back_nm} {qs_back}"
+    );
+    assert!(
+        back_a > free_a && back_nm > free_nm,
+        "{back_nm} N·m {back_a} A against {free_nm} N·m {free_a} A"
+    );
+}
+
 /// State at a fixed time, for convergence checks.
 fn state_at(dt: f64, t: f64) -> [f64; 3] {
     let mut s = sim(&[0, 1, 2], dt);
