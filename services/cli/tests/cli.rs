@@ -120,7 +120,7 @@ fn a_step_too_long_is_refused_naming_the_flag() {
     let out = repoint(&["throw", "case-study-mainline", "--dt", "0.5"]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("--dt: must be in (0, 0.1] s, got 0.5"), "{err}");
+    assert!(err.contains("--dt: must be in [0.00001, 0.1] s, got 0.5"), "{err}");
 }
 
 #[test]

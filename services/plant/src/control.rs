@@ -49,7 +49,7 @@ impl DriveParams {
     pub fn validate(&self) -> Result<(), ParamError> {
         in_range("supply_voltage_v", self.supply_voltage_v, 1.0, 1000.0)?;
         plausible("current_limit_a", self.current_limit_a, 0.01, 2000.0, Unit::Other)?;
-        plausible("control_period_s", self.control_period_s, 1e-5, 0.01, Unit::Other)?;
+        plausible("control_period_s", self.control_period_s, 1e-5, 0.01, Unit::Second)?;
         in_range(
             "current_sensor_gain_tolerance",
             self.current_sensor_gain_tolerance,
@@ -85,7 +85,7 @@ pub struct ControlParams {
 
 impl ControlParams {
     pub fn validate(&self) -> Result<(), ParamError> {
-        in_range("throw_time_s", self.throw_time_s, 0.1, 60.0)?;
+        plausible("throw_time_s", self.throw_time_s, 0.1, 60.0, Unit::Second)?;
         plausible(
             "position_gain_per_s",
             self.position_gain_per_s,
@@ -108,7 +108,7 @@ impl ControlParams {
             1e5,
             Unit::Other,
         )?;
-        plausible("settle_time_s", self.settle_time_s, 0.0, 10.0, Unit::Other)?;
+        plausible("settle_time_s", self.settle_time_s, 0.0, 10.0, Unit::Second)?;
         non_negative("takeup_time_s", self.takeup_time_s)?;
         if self.takeup_time_s > 0.5 * self.throw_time_s {
             return Err(ParamError::new("takeup_time_s", "must be at most half of throw_time_s"));

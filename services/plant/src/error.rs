@@ -63,7 +63,8 @@ pub fn in_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<(), ParamEr
 
 /// The unit a parameter is given in, for the hint when a value is implausible: a
 /// value outside its range that lands inside it after the usual slip of units
-/// (mm typed as m, g as kg, degrees as radians) is most likely that slip.
+/// (mm typed as m, g as kg, degrees as radians, % as a fraction) is most likely
+/// that slip.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Unit {
     Metre,
@@ -71,19 +72,44 @@ pub enum Unit {
     Ohm,
     Henry,
     Radian,
+    Second,
+    /// A dimensionless fraction (an efficiency).
+    Fraction,
+    Celsius,
+    Pascal,
     /// No usual slip to suggest.
     Other,
 }
 
-impl Unit {
-    /// `(factor, what the value would then have been typed in)`.
-    fn slips(self) -> &'static [(f64, &'static str)] {
+/// How a value typed in another unit maps to this one.
+#[derive(Debug, Clone, Copy)]
+enum Slip {
+    Scale(f64),
+    Offset(f64),
+}
+
+impl Slip {
+    fn apply(self, v: f64) -> f64 {
         match self {
-            Unit::Metre => &[(1e-3, "millimetres"), (1e-2, "centimetres")],
-            Unit::Kilogram => &[(1e-3, "grams"), (1e3, "tonnes")],
-            Unit::Ohm => &[(1e-3, "milliohms")],
-            Unit::Henry => &[(1e-3, "millihenries"), (1e-6, "microhenries")],
-            Unit::Radian => &[(std::f64::consts::PI / 180.0, "degrees")],
+            Slip::Scale(f) => v * f,
+            Slip::Offset(o) => v + o,
+        }
+    }
+}
+
+impl Unit {
+    /// `(slip, what the value would then have been typed in)`, likeliest first.
+    fn slips(self) -> &'static [(Slip, &'static str)] {
+        match self {
+            Unit::Metre => &[(Slip::Scale(1e-3), "millimetres"), (Slip::Scale(1e-2), "centimetres")],
+            Unit::Kilogram => &[(Slip::Scale(1e-3), "grams"), (Slip::Scale(1e3), "tonnes")],
+            Unit::Ohm => &[(Slip::Scale(1e-3), "milliohms")],
+            Unit::Henry => &[(Slip::Scale(1e-3), "millihenries"), (Slip::Scale(1e-6), "microhenries")],
+            Unit::Radian => &[(Slip::Scale(std::f64::consts::PI / 180.0), "degrees")],
+            Unit::Second => &[(Slip::Scale(1e-3), "milliseconds")],
+            Unit::Fraction => &[(Slip::Scale(1e-2), "percent")],
+            Unit::Celsius => &[(Slip::Offset(-273.15), "kelvin")],
+            Unit::Pascal => &[(Slip::Scale(1e9), "gigapascals"), (Slip::Scale(1e6), "megapascals")],
             Unit::Other => &[],
         }
     }
@@ -95,34 +121,56 @@ impl Unit {
             Unit::Ohm => "Ω",
             Unit::Henry => "H",
             Unit::Radian => "rad",
-            Unit::Other => "",
+            Unit::Second => "s",
+            Unit::Celsius => "°C",
+            Unit::Pascal => "Pa",
+            Unit::Fraction | Unit::Other => "",
         }
     }
 }
 
 /// Finite and inside the plausible range `[lo, hi]` for a Repoint switch; a value
-/// outside it is refused with the range and, where a slip of units explains it,
-/// the value meant ("did you mean 0.16 m? 160 looks like millimetres").
+/// outside it is refused with the range and, where slips of units explain it,
+/// each value it may have meant ("did you mean 0.16 m? 160 looks like
+/// millimetres"; "did you mean 0.016 m or 0.16 m? 16 looks like millimetres or
+/// centimetres").
 pub fn plausible(field: &str, value: f64, lo: f64, hi: f64, unit: Unit) -> Result<(), ParamError> {
     if value.is_finite() && (lo..=hi).contains(&value) {
         return Ok(());
     }
     let sym = unit.symbol();
-    let range = if sym.is_empty() {
-        format!("[{lo}, {hi}]")
-    } else {
-        format!("[{lo}, {hi}] {sym}")
+    let with_unit = |v: f64| {
+        if sym.is_empty() {
+            format!("{v}")
+        } else {
+            format!("{v} {sym}")
+        }
     };
-    let mut reason = format!("must be in {range}, got {value}");
-    if value.is_finite()
-        && let Some((f, typed)) = unit.slips().iter().find(|(f, _)| (lo..=hi).contains(&(value * f)))
-    {
+    let mut reason = format!("must be in {}, got {value}", with_unit_range(lo, hi, sym));
+    let meant: Vec<(f64, &str)> = unit
+        .slips()
+        .iter()
+        .map(|&(slip, typed)| (slip.apply(value), typed))
+        .filter(|(v, _)| value.is_finite() && (lo..=hi).contains(v))
+        .collect();
+    if !meant.is_empty() {
+        let values: Vec<String> = meant.iter().map(|&(v, _)| with_unit(v)).collect();
+        let typed: Vec<&str> = meant.iter().map(|&(_, t)| t).collect();
         reason.push_str(&format!(
-            "; did you mean {} {sym}? {value} looks like {typed}",
-            value * f
+            "; did you mean {}? {value} looks like {}",
+            values.join(" or "),
+            typed.join(" or ")
         ));
     }
     Err(ParamError::new(field, reason))
+}
+
+fn with_unit_range(lo: f64, hi: f64, sym: &str) -> String {
+    if sym.is_empty() {
+        format!("[{lo}, {hi}]")
+    } else {
+        format!("[{lo}, {hi}] {sym}")
+    }
 }
 
 #[cfg(test)]
@@ -142,6 +190,40 @@ mod tests {
         assert!(e.reason.contains("looks like degrees"), "{e}");
         let e = plausible("resistance_ohm_20c", 1e300, 1e-3, 100.0, Unit::Ohm).expect_err("1e300");
         assert!(!e.reason.contains("did you mean"), "{e}");
+        // Every slip that lands in the range, likeliest first.
+        let e = plausible("tip_throw_m", 16.0, 0.005, 0.5, Unit::Metre).expect_err("16 m");
+        assert!(
+            e.reason
+                .contains("did you mean 0.016 m or 0.16 m? 16 looks like millimetres or centimetres"),
+            "{e}"
+        );
+        for (value, lo, hi, unit, says) in [
+            (
+                90.0,
+                0.05,
+                1.0,
+                Unit::Fraction,
+                "did you mean 0.9? 90 looks like percent",
+            ),
+            (
+                2000.0,
+                0.1,
+                60.0,
+                Unit::Second,
+                "did you mean 2 s? 2000 looks like milliseconds",
+            ),
+            (293.15, -50.0, 80.0, Unit::Celsius, "looks like kelvin"),
+            (
+                210.0,
+                1e9,
+                1e12,
+                Unit::Pascal,
+                "did you mean 210000000000 Pa? 210 looks like gigapascals",
+            ),
+        ] {
+            let e = plausible("x", value, lo, hi, unit).expect_err("implausible");
+            assert!(e.reason.contains(says), "{value}: {e}");
+        }
         assert!(plausible("x", f64::NAN, 0.0, 1.0, Unit::Other).is_err());
         assert!(plausible("x", 0.5, 0.0, 1.0, Unit::Other).is_ok());
     }

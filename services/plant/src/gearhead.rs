@@ -78,7 +78,7 @@ pub struct GearheadParams {
 impl GearheadParams {
     pub fn validate(&self) -> Result<(), ParamError> {
         in_range("ratio", self.ratio, 1.0, 10_000.0)?;
-        in_range("efficiency", self.efficiency, 0.05, 1.0)?;
+        plausible("efficiency", self.efficiency, 0.05, 1.0, Unit::Fraction)?;
         in_range(
             "friction_temperature_coeff_per_k",
             self.friction_temperature_coeff_per_k,

@@ -20,7 +20,7 @@
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{ParamError, Unit, in_range, plausible};
+use crate::error::{ParamError, Unit, plausible};
 use crate::rail_modes::{RailDynamicsParams, RailModes, plane_modes};
 use crate::units::GRAVITY_M_S2;
 
@@ -154,7 +154,7 @@ impl RailPairParams {
         if self.rails == 0 || self.rails > 4 {
             return Err(ParamError::new("rails", format!("must be 1 to 4, got {}", self.rails)));
         }
-        in_range("youngs_modulus_pa", self.youngs_modulus_pa, 1e9, 1e12)?;
+        plausible("youngs_modulus_pa", self.youngs_modulus_pa, 1e9, 1e12, Unit::Pascal)?;
         // From a lab rig to the longest switch rails (high-speed turnouts, ~60 m).
         plausible("movable_length_m", self.movable_length_m, 0.5, 60.0, Unit::Metre)?;
         plausible("tip_throw_m", self.tip_throw_m, 0.005, 0.5, Unit::Metre)?;

@@ -46,6 +46,11 @@ const STEP_LOSS_FRACTION: f64 = 1e-3;
 /// `SwitchSim::stable_step_s` are cut into sub-steps.
 pub const MAX_STEP_S: f64 = 0.1;
 
+/// The shortest, s: the drivetrain's step is implicit and needs nothing finer, so
+/// a shorter one only costs time (a 2 s throw at 10 µs is 200,000 steps, a
+/// second's work; at 1 ns it would be hours).
+pub const MIN_STEP_S: f64 = 1e-5;
+
 /// Stiffness and damping tying a back-driven failed bearer's cam to the working
 /// bearers' through the rail, N·m/rad and N·m·s/rad. The rail is locally much
 /// stiffer than the failed drivetrain's drag, so the exact value matters little.
@@ -397,10 +402,10 @@ impl FeedforwardTable {
 impl SwitchSim {
     /// A switch at rest, locked normal, with the `working` bearers powered.
     pub fn new(switch: Switch, working: &[usize], dt_s: f64) -> Result<Self, ParamError> {
-        if !(dt_s > 0.0 && dt_s <= MAX_STEP_S) {
+        if !(MIN_STEP_S..=MAX_STEP_S).contains(&dt_s) {
             return Err(ParamError::new(
                 "dt_s",
-                format!("must be in (0, {MAX_STEP_S}] s, got {dt_s}"),
+                format!("must be in [{MIN_STEP_S}, {MAX_STEP_S}] s, got {dt_s}"),
             ));
         }
         let supports = switch.supports(working)?;

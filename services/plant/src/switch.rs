@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::cam::CamHopperParams;
 use crate::control::{ControlParams, DriveParams};
-use crate::error::{ParamError, in_range};
+use crate::error::ParamError;
 use crate::gearhead::GearheadParams;
 use crate::linkage::LinkageParams;
 use crate::motor::MotorParams;
@@ -273,7 +273,13 @@ impl Switch {
         a.cam.validate().map_err(|e| e.within("actuator.cam"))?;
         params.drive.validate().map_err(|e| e.within("drive"))?;
         params.control.validate().map_err(|e| e.within("control"))?;
-        in_range("ambient_temperature_c", params.ambient_temperature_c, -50.0, 80.0)?;
+        crate::error::plausible(
+            "ambient_temperature_c",
+            params.ambient_temperature_c,
+            -50.0,
+            80.0,
+            crate::error::Unit::Celsius,
+        )?;
         discrete_loops_stable(&params)?;
         if params.bearers.is_empty() || params.bearers.len() > 16 {
             return Err(ParamError::new(
@@ -300,11 +306,24 @@ impl Switch {
         let mut bearers = Vec::with_capacity(params.bearers.len());
         for (i, spec) in params.bearers.iter().enumerate() {
             let route_r = 0.5 * rail.reverse_offset_m(spec.position_m);
+            let (lo, hi) = crate::cam::CAM_RADIUS_M;
             let r = match spec.cam_radius_m {
+                // The route's radius is checked as a given one is: a bearer at the
+                // heel would otherwise carry the rail on a cam of micrometres.
+                None if !(lo..=hi).contains(&route_r) => {
+                    return Err(ParamError::new(
+                        format!("bearers[{i}].position_m"),
+                        format!(
+                            "at x = {} m the reverse route is offset {:.3e} m, which needs a cam radius of {route_r:.3e} m \
+                             (a cam radius must be {lo} to {hi} m): too near the heel, or too far, to throw the rail",
+                            spec.position_m,
+                            2.0 * route_r
+                        ),
+                    ));
+                }
                 None => route_r,
                 Some(r) => {
                     let field = format!("bearers[{i}].cam_radius_m");
-                    let (lo, hi) = crate::cam::CAM_RADIUS_M;
                     crate::error::plausible(&field, r, lo, hi, crate::error::Unit::Metre)?;
                     if (r - route_r).abs() > 0.1 * route_r {
                         return Err(ParamError::new(

@@ -52,6 +52,15 @@ fn bearer_beyond_the_movable_length_is_refused() {
 }
 
 #[test]
+fn a_bearer_at_the_heel_is_refused_for_the_cam_it_would_need() {
+    // The route's offset there needs a cam of micrometres, which no given radius
+    // may be: the same range holds for a radius taken from the route.
+    let e = error_for(|t| t.replace("position_m = 4.0", "position_m = 0.01"));
+    assert_eq!(e.field, "bearers[0].position_m");
+    assert!(e.reason.contains("cam radius must be 0.001 to 0.25 m"), "{e}");
+}
+
+#[test]
 fn cam_that_would_miss_the_route_is_refused() {
     let e = error_for(|t| t.replace("position_m = 4.0", "position_m = 4.0\ncam_radius_m = 0.08"));
     assert_eq!(e.field, "bearers[0].cam_radius_m");
@@ -98,7 +107,7 @@ fn implausible_values_are_refused_with_the_unit_slip_named() {
             "backlash_m = 5.0e-4",
             "backlash_m = 0.5",
             "actuator.linkage.backlash_m",
-            "0.0005 m? 0.5 looks like millimetres",
+            "did you mean 0.0005 m or 0.005 m? 0.5 looks like millimetres or centimetres",
         ),
         (
             "hopper_mass_kg = 60.0",
@@ -140,13 +149,43 @@ fn implausible_values_are_refused_with_the_unit_slip_named() {
             "pinion_radius_m = 0.05",
             "pinion_radius_m = 50",
             "actuator.linkage.pinion_radius_m",
-            "did you mean 0.05 m?",
+            "did you mean 0.05 m or 0.5 m?",
         ),
         (
             "current_limit_a = 40.0",
             "current_limit_a = 1e9",
             "drive.current_limit_a",
             "[0.01, 2000]",
+        ),
+        (
+            "tip_throw_m = 0.16",
+            "tip_throw_m = 16",
+            "rail.tip_throw_m",
+            "did you mean 0.016 m or 0.16 m? 16 looks like millimetres or centimetres",
+        ),
+        (
+            "throw_time_s = 2.0",
+            "throw_time_s = 2000",
+            "control.throw_time_s",
+            "did you mean 2 s? 2000 looks like milliseconds",
+        ),
+        (
+            "efficiency = 0.90",
+            "efficiency = 90",
+            "actuator.gearhead.efficiency",
+            "did you mean 0.9? 90 looks like percent",
+        ),
+        (
+            "ambient_temperature_c = 20.0",
+            "ambient_temperature_c = 293.15",
+            "ambient_temperature_c",
+            "looks like kelvin",
+        ),
+        (
+            "youngs_modulus_pa = 210e9",
+            "youngs_modulus_pa = 210",
+            "rail.youngs_modulus_pa",
+            "looks like gigapascals",
         ),
     ];
     for (from, to, field, says) in cases {
@@ -183,5 +222,9 @@ fn loops_too_fast_for_the_drive_period_are_refused_with_the_bound() {
 fn a_step_beyond_the_longest_is_refused_with_the_bound() {
     let e = SwitchSim::new(presets::case_study(), &[0, 1, 2], 0.5).expect_err("0.5 s");
     assert_eq!(e.field, "dt_s");
-    assert!(e.reason.contains("(0, 0.1] s"), "{e}");
+    assert!(e.reason.contains("[0.00001, 0.1] s"), "{e}");
+    // And one too short to be worth its time.
+    let e = SwitchSim::new(presets::case_study(), &[0, 1, 2], 1e-9).expect_err("1 ns");
+    assert_eq!(e.field, "dt_s");
+    assert!(e.reason.contains("[0.00001, 0.1] s"), "{e}");
 }
