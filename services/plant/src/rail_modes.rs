@@ -35,7 +35,10 @@ pub struct RailDynamicsParams {
     /// Fixed-interface bending modes kept in each plane.
     pub modes: usize,
     /// Damping ratio of every mode. Assumed 2 %: a steel rail on slide chairs and
-    /// bearers rings for a few tens of cycles.
+    /// bearers rings for a few tens of cycles. At least 1 %: below it, with many
+    /// modes and bearers, the cams' drives and the modes ring up together in this
+    /// model at any step tried (0.5 % with 8 modes of 8 bearers), which is not
+    /// shown to be the rail's physics rather than the scheme's.
     pub damping_ratio: f64,
 }
 
@@ -44,7 +47,7 @@ impl RailDynamicsParams {
         if !(1..=8).contains(&self.modes) {
             return Err(ParamError::new("modes", format!("must be 1 to 8, got {}", self.modes)));
         }
-        plausible("damping_ratio", self.damping_ratio, 0.0, 0.5, Unit::Other)
+        plausible("damping_ratio", self.damping_ratio, 0.01, 0.5, Unit::Fraction)
     }
 }
 

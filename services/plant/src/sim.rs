@@ -57,6 +57,12 @@ pub const MIN_STEP_S: f64 = 1e-5;
 const BACK_DRIVE_TIE_NM_PER_RAD: f64 = 2.0e4;
 const BACK_DRIVE_TIE_DAMPING_NM_S_PER_RAD: f64 = 50.0;
 
+/// Passes of the cams and the rail's modes over one sub-step, at most, and the
+/// change in the modal load between passes that ends them early (relative to the
+/// largest load, or 1 N). Three passes converge the case study to 1e-9.
+const RAIL_COUPLING_PASSES: usize = 8;
+const RAIL_COUPLING_TOLERANCE: f64 = 1e-9;
+
 /// The state of one actuator-bearer.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct BearerState {
@@ -244,6 +250,12 @@ pub enum SimFailure {
     /// (`rail::Supports::settle`; a defect, never expected).
     #[error("the rail's contact with the failed bearers' groove floors did not settle at t = {t_s:.3} s")]
     FloorsUnsettled { t_s: f64 },
+    /// The cams and the rail's bending modes (`rail.dynamics`) did not agree
+    /// within a sub-step's passes: the step is too long for their coupling.
+    #[error(
+        "the cams and the rail's bending modes did not converge within a sub-step at t = {t_s:.3} s: a shorter step (--dt) would"
+    )]
+    RailCouplingUnsettled { t_s: f64 },
 }
 
 /// How far a run's energy ledger may be from closing, relative (and an absolute
@@ -302,6 +314,75 @@ impl std::fmt::Display for LeftFresh {
     }
 }
 
+/// The state a pass over the working bearers starts from (`SwitchSim::substep`),
+/// kept in place so that a pass allocates nothing, and the modal loads at the
+/// sub-step's start and end, N.
+#[derive(Debug, Clone)]
+struct CouplingPass {
+    bearers: Vec<BearerState>,
+    ledger: EnergyLedger,
+    extremes: Vec<StepExtremes>,
+    rail_v: PlaneState,
+    rail_h: PlaneState,
+    start_v: Vec<f64>,
+    start_h: Vec<f64>,
+    end_v: Vec<f64>,
+    end_h: Vec<f64>,
+    /// The residual of this pass and the last, and the relaxation applied.
+    residual: Vec<f64>,
+    residual_before: Vec<f64>,
+    relaxation: f64,
+    /// Whether every sub-step's passes of the last step converged.
+    settled: bool,
+}
+
+impl Default for CouplingPass {
+    fn default() -> Self {
+        Self {
+            bearers: Vec::new(),
+            ledger: EnergyLedger::default(),
+            extremes: Vec::new(),
+            rail_v: PlaneState::default(),
+            rail_h: PlaneState::default(),
+            start_v: Vec::new(),
+            start_h: Vec::new(),
+            end_v: Vec::new(),
+            end_h: Vec::new(),
+            residual: Vec::new(),
+            residual_before: Vec::new(),
+            relaxation: 1.0,
+            settled: true,
+        }
+    }
+}
+
+impl CouplingPass {
+    fn save(&mut self, b: &[BearerState], l: &EnergyLedger, e: &[StepExtremes], v: &PlaneState, h: &PlaneState) {
+        self.bearers.clear();
+        self.bearers.extend_from_slice(b);
+        self.ledger = *l;
+        self.extremes.clear();
+        self.extremes.extend_from_slice(e);
+        self.rail_v.clone_from(v);
+        self.rail_h.clone_from(h);
+    }
+
+    fn restore(
+        &self,
+        b: &mut [BearerState],
+        l: &mut EnergyLedger,
+        e: &mut [StepExtremes],
+        v: &mut PlaneState,
+        h: &mut PlaneState,
+    ) {
+        b.copy_from_slice(&self.bearers);
+        *l = self.ledger;
+        e.copy_from_slice(&self.extremes);
+        v.clone_from(&self.rail_v);
+        h.clone_from(&self.rail_h);
+    }
+}
+
 /// A switch and its state, advanced in fixed steps.
 #[derive(Debug, Clone)]
 pub struct SwitchSim {
@@ -337,6 +418,9 @@ pub struct SwitchSim {
     rail_h: PlaneState,
     dyn_v: Vec<f64>,
     dyn_h: Vec<f64>,
+    /// What a pass over the working bearers starts from, when the rail's modes
+    /// couple them (see `substep`).
+    coupling: CouplingPass,
     /// When the drives' cascade samples next, s (it runs every
     /// `drive.control_period_s`, holding its voltage between samples).
     control_next_s: f64,
@@ -448,6 +532,7 @@ impl SwitchSim {
             rail_h: PlaneState::default(),
             dyn_v: Vec::new(),
             dyn_h: Vec::new(),
+            coupling: CouplingPass::default(),
             control_next_s: 0.0,
             extremes: vec![StepExtremes::default(); n],
         };
@@ -465,7 +550,7 @@ impl SwitchSim {
     /// fastest mode `ω² ≤ max_j Σ_k |K_jk| / J_c,j` (Gershgorin, on the cam side's
     /// own inertia: the bound for a bearer whose backlash is open, and the
     /// back-drive tie's reaction counted with the rail). Held to `h ω ≤ 1`; and
-    /// `h Ω ≤ 0.5` for the fastest of the rail's bending modes if it has them.
+    /// `h Ω ≤ 0.25` for the fastest of the rail's bending modes if it has them.
     pub fn stable_step_s(&self) -> f64 {
         let n = self.supports.len();
         // The tie's reaction on a working cam: its share of every tie's stiffness,
@@ -488,13 +573,14 @@ impl SwitchSim {
                 omega2 = omega2.max((row + tie) / self.switch.bearers[w].cam_side_inertia_kg_m2());
             }
         }
-        // The rail's modes (with `rail.dynamics`) and the cams exchange work a step
-        // apart (the modes advance on the cams' accelerations after them): held to
-        // `h Ω ≤ 0.5`, where the case study's ledger closes to 0.1 % (at `h Ω`
-        // about 0.9 it does not close, and the three-bearer, three-mode run rings).
+        // The rail's modes (with `rail.dynamics`) and the cams, solved in turn to
+        // agreement (`substep`), are held to `h Ω ≤ 0.25` for the fastest mode:
+        // where every layout of 3 and 8 bearers with 1 to 8 modes at damping
+        // ratios from 1 % throws and closes its ledger at steps of 0.1 ms to
+        // 0.1 s (at `h Ω` 0.5 the 8-mode ones at 1 % and 0.5 % ring up).
         if let Some(m) = &self.rail_modes {
             for w in m.vertical.omega_rad_s.iter().chain(&m.lateral.omega_rad_s) {
-                omega2 = omega2.max(4.0 * w * w);
+                omega2 = omega2.max(16.0 * w * w);
             }
         }
         let rail_s = if omega2 > 0.0 {
@@ -992,6 +1078,7 @@ impl SwitchSim {
 
     fn step_inner(&mut self, voltages: Voltages<'_>) {
         self.extremes.fill(StepExtremes::default());
+        self.coupling.settled = true;
         for _ in 0..self.substeps {
             self.substep(voltages);
         }
@@ -1055,96 +1142,170 @@ impl SwitchSim {
             m.lateral
                 .explicit_load_n(&self.rail_h, m.damping_ratio, &mut self.dyn_h);
         }
-        for (j, &i) in self.supports.working.iter().enumerate() {
-            let p = &self.switch.bearers[i];
-            let design = &self.design[i];
-            let condition = &self.conditions[i];
-            let b = &mut self.bearers[i];
-            let voltage_v = match voltages {
-                Voltages::Given(v) => v[i],
-                Voltages::Controller if !sample => reference.map(|_| b.voltage_v),
-                Voltages::Controller => reference.map(|(r, takeup)| {
-                    let u = ControlInputs {
-                        reference: r,
-                        cam_angle_rad: b.cam_angle_rad,
-                        motor_speed_rad_s: b.motor.speed_rad_s,
-                        current_a: b.motor.current_a,
-                        feedforward_nm: takeup * feedforward_nm(design, self.feedforward.at(j, r.0), r),
-                        motor_per_cam: design.motor_per_cam(),
-                        resistance_ohm: design.motor.resistance_ohm(b.motor.temperature_c),
-                        inductance_h: design.motor.inductance_h,
-                        torque_constant_nm_per_a: design.motor.torque_constant_nm_per_a,
-                        back_emf_v_s_per_rad: design.motor.back_emf_v_s_per_rad,
-                    };
-                    cascade(control, &self.switch.params.drive, &mut b.controller, &u, period)
-                        .clamp(-self.supply_voltage_v, self.supply_voltage_v)
-                }),
-            };
-            // Rail load at the start of the step plus half its change over the step:
-            // the other cams' part from their last speeds, this cam's implicitly.
-            // A rail-load factor scales the rail's part, implicitly like the rest;
-            // beyond the rail's potential, its extra is work done on the cam.
-            let f = condition.rail_load_factor;
-            let rail_nm = self.load.cam_torque_nm[j] + 0.5 * h * self.cross_rate[j];
-            let rail_damping = 0.5 * h * self.load.own_stiffness_nm_per_rad[j];
-            // The rail's inertia (with `rail.dynamics`): its explicit loads as a cam
-            // torque, the residual inertia of this hopper's own motion implicitly.
-            let (dyn_nm, dyn_inertia) = match &self.rail_modes {
-                Some(m) => {
-                    let (s, c) = self.load.sin_cos[j];
-                    let (r, w) = (self.load.radius_m[j], self.speeds[j]);
-                    let (mv, mh) = (m.vertical.m_lumped[j], m.lateral.m_lumped[j]);
-                    // v'' = r (cos θ α − sin θ ω²), h'' = r (sin θ α + cos θ ω²).
-                    let pv = self.dyn_v[j] - mv * r * s * w * w;
-                    let ph = self.dyn_h[j] + mh * r * c * w * w;
-                    (r * (pv * c + ph * s), r * r * (mv * c * c + mh * s * s))
-                }
-                None => (0.0, 0.0),
-            };
-            let wc0 = b.cam_speed_rad_s;
-            let inputs = DrivetrainInputs {
-                voltage_v,
-                load_nm: f * rail_nm + tie_share_nm + dyn_nm,
-                load_damping: f * rail_damping,
-                load_inertia_kg_m2: dyn_inertia,
-                energy_tolerance_w,
-                motor_disturbance_nm: condition.ripple_nm(p.motor.torque_nm(b.motor.current_a), b.motor.angle_rad),
-                cam_disturbance_nm: condition.obstruction_torque_nm(b.cam_angle_rad, b.cam_speed_rad_s),
-                ..DrivetrainInputs::default()
-            };
-            let mut out = step_drivetrain(p, b, &inputs, h, amb, &mut self.ledger);
-            let wc = b.cam_speed_rad_s;
-            self.ledger.disturbance_work_j -= h * (f - 1.0) * (rail_nm + rail_damping * wc) * wc;
-            out.static_cam_torque_nm = f * self.load.cam_torque_nm[j];
-            // What this cam delivers: the rail's, the rail's inertia and its share
-            // of dragging the back-driven failed cams along.
-            out.cam_torque_nm += out.static_cam_torque_nm + dyn_nm + dyn_inertia * (wc - wc0) / h + tie_share_nm;
-            out.p_v_n = self.load.loads.vertical_n[j];
-            out.p_h_n = self.load.loads.lateral_n[j];
-            let e = &mut self.extremes[i];
-            e.current_a = e.current_a.max(b.motor.current_a.abs());
-            e.speed_rad_s = e.speed_rad_s.max(b.motor.speed_rad_s.abs());
-            if p.cam.lock_state(b.cam_angle_rad) == LockState::Moving {
-                e.torque_max_nm = e.torque_max_nm.max(out.cam_torque_nm);
-                e.torque_min_nm = e.torque_min_nm.min(out.cam_torque_nm);
-            }
-            self.outputs[i] = out;
+        // With the rail's modes, the cams and the modes are solved in turn until
+        // the modal load the cams took over the step is the mean of its values at
+        // the step's ends (at most `RAIL_COUPLING_PASSES`): the coupling is then
+        // implicit, where taken from the step's start alone it pumps energy into
+        // lightly damped modes (with no damping, at any step the drive allows).
+        let passes = if self.rail_modes.is_some() {
+            RAIL_COUPLING_PASSES
+        } else {
+            1
+        };
+        if passes > 1 {
+            self.coupling
+                .save(&self.bearers, &self.ledger, &self.extremes, &self.rail_v, &self.rail_h);
+            self.coupling.start_v.clone_from(&self.dyn_v);
+            self.coupling.start_h.clone_from(&self.dyn_h);
         }
-        if let Some(m) = &self.rail_modes {
-            // The hoppers' velocities now, their accelerations over the step, and
-            // the modes driven by them.
-            for (j, &i) in self.supports.working.iter().enumerate() {
-                let b = &self.bearers[i];
-                let cam = &self.switch.bearers[i].cam;
-                let (uv, uh) = cam.hopper_velocity_m_s(b.cam_angle_rad.sin_cos(), b.cam_speed_rad_s);
-                self.rail_v.u_acc[j] = (uv - self.rail_v.u_rate[j]) / h;
-                self.rail_h.u_acc[j] = (uh - self.rail_h.u_rate[j]) / h;
-                self.rail_v.u_rate[j] = uv;
-                self.rail_h.u_rate[j] = uh;
+        for pass in 0..passes {
+            if pass > 0 {
+                self.coupling.restore(
+                    &mut self.bearers,
+                    &mut self.ledger,
+                    &mut self.extremes,
+                    &mut self.rail_v,
+                    &mut self.rail_h,
+                );
             }
-            let zeta = m.damping_ratio;
-            self.ledger.rail_damping_j +=
-                m.vertical.advance(&mut self.rail_v, zeta, h) + m.lateral.advance(&mut self.rail_h, zeta, h);
+            for (j, &i) in self.supports.working.iter().enumerate() {
+                let p = &self.switch.bearers[i];
+                let design = &self.design[i];
+                let condition = &self.conditions[i];
+                let b = &mut self.bearers[i];
+                let voltage_v = match voltages {
+                    Voltages::Given(v) => v[i],
+                    Voltages::Controller if !sample => reference.map(|_| b.voltage_v),
+                    Voltages::Controller => reference.map(|(r, takeup)| {
+                        let u = ControlInputs {
+                            reference: r,
+                            cam_angle_rad: b.cam_angle_rad,
+                            motor_speed_rad_s: b.motor.speed_rad_s,
+                            current_a: b.motor.current_a,
+                            feedforward_nm: takeup * feedforward_nm(design, self.feedforward.at(j, r.0), r),
+                            motor_per_cam: design.motor_per_cam(),
+                            resistance_ohm: design.motor.resistance_ohm(b.motor.temperature_c),
+                            inductance_h: design.motor.inductance_h,
+                            torque_constant_nm_per_a: design.motor.torque_constant_nm_per_a,
+                            back_emf_v_s_per_rad: design.motor.back_emf_v_s_per_rad,
+                        };
+                        cascade(control, &self.switch.params.drive, &mut b.controller, &u, period)
+                            .clamp(-self.supply_voltage_v, self.supply_voltage_v)
+                    }),
+                };
+                // Rail load at the start of the step plus half its change over the step:
+                // the other cams' part from their last speeds, this cam's implicitly.
+                // A rail-load factor scales the rail's part, implicitly like the rest;
+                // beyond the rail's potential, its extra is work done on the cam.
+                let f = condition.rail_load_factor;
+                let rail_nm = self.load.cam_torque_nm[j] + 0.5 * h * self.cross_rate[j];
+                let rail_damping = 0.5 * h * self.load.own_stiffness_nm_per_rad[j];
+                // The rail's inertia (with `rail.dynamics`): its explicit loads as a cam
+                // torque, the residual inertia of this hopper's own motion implicitly.
+                let (dyn_nm, dyn_inertia) = match &self.rail_modes {
+                    Some(m) => {
+                        let (s, c) = self.load.sin_cos[j];
+                        let (r, w) = (self.load.radius_m[j], self.speeds[j]);
+                        let (mv, mh) = (m.vertical.m_lumped[j], m.lateral.m_lumped[j]);
+                        // v'' = r (cos θ α − sin θ ω²), h'' = r (sin θ α + cos θ ω²).
+                        let pv = self.dyn_v[j] - mv * r * s * w * w;
+                        let ph = self.dyn_h[j] + mh * r * c * w * w;
+                        (r * (pv * c + ph * s), r * r * (mv * c * c + mh * s * s))
+                    }
+                    None => (0.0, 0.0),
+                };
+                let wc0 = b.cam_speed_rad_s;
+                let inputs = DrivetrainInputs {
+                    voltage_v,
+                    load_nm: f * rail_nm + tie_share_nm + dyn_nm,
+                    load_damping: f * rail_damping,
+                    load_inertia_kg_m2: dyn_inertia,
+                    energy_tolerance_w,
+                    motor_disturbance_nm: condition.ripple_nm(p.motor.torque_nm(b.motor.current_a), b.motor.angle_rad),
+                    cam_disturbance_nm: condition.obstruction_torque_nm(b.cam_angle_rad, b.cam_speed_rad_s),
+                    ..DrivetrainInputs::default()
+                };
+                let mut out = step_drivetrain(p, b, &inputs, h, amb, &mut self.ledger);
+                let wc = b.cam_speed_rad_s;
+                self.ledger.disturbance_work_j -= h * (f - 1.0) * (rail_nm + rail_damping * wc) * wc;
+                out.static_cam_torque_nm = f * self.load.cam_torque_nm[j];
+                // What this cam delivers: the rail's, the rail's inertia and its share
+                // of dragging the back-driven failed cams along.
+                out.cam_torque_nm += out.static_cam_torque_nm + dyn_nm + dyn_inertia * (wc - wc0) / h + tie_share_nm;
+                out.p_v_n = self.load.loads.vertical_n[j];
+                out.p_h_n = self.load.loads.lateral_n[j];
+                let e = &mut self.extremes[i];
+                e.current_a = e.current_a.max(b.motor.current_a.abs());
+                e.speed_rad_s = e.speed_rad_s.max(b.motor.speed_rad_s.abs());
+                if p.cam.lock_state(b.cam_angle_rad) == LockState::Moving {
+                    e.torque_max_nm = e.torque_max_nm.max(out.cam_torque_nm);
+                    e.torque_min_nm = e.torque_min_nm.min(out.cam_torque_nm);
+                }
+                self.outputs[i] = out;
+            }
+            if let Some(m) = &self.rail_modes {
+                // The hoppers' velocities now, their accelerations over the step, and
+                // the modes driven by them.
+                for (j, &i) in self.supports.working.iter().enumerate() {
+                    let b = &self.bearers[i];
+                    let cam = &self.switch.bearers[i].cam;
+                    let (uv, uh) = cam.hopper_velocity_m_s(b.cam_angle_rad.sin_cos(), b.cam_speed_rad_s);
+                    self.rail_v.u_acc[j] = (uv - self.rail_v.u_rate[j]) / h;
+                    self.rail_h.u_acc[j] = (uh - self.rail_h.u_rate[j]) / h;
+                    self.rail_v.u_rate[j] = uv;
+                    self.rail_h.u_rate[j] = uh;
+                }
+                let zeta = m.damping_ratio;
+                self.ledger.rail_damping_j +=
+                    m.vertical.advance(&mut self.rail_v, zeta, h) + m.lateral.advance(&mut self.rail_h, zeta, h);
+            }
+            let Some(m) = &self.rail_modes else { break };
+            if pass + 1 == passes {
+                self.coupling.settled = false;
+                break;
+            }
+            let c = &mut self.coupling;
+            c.end_v.resize(self.dyn_v.len(), 0.0);
+            c.end_h.resize(self.dyn_h.len(), 0.0);
+            m.vertical.explicit_load_n(&self.rail_v, m.damping_ratio, &mut c.end_v);
+            m.lateral.explicit_load_n(&self.rail_h, m.damping_ratio, &mut c.end_h);
+            // The residual: the step's mean modal load less the one the cams took.
+            let (mut change, mut scale) = (0.0f64, 1.0f64);
+            c.residual.clear();
+            for (used, (start, end)) in (self.dyn_v.iter().zip(c.start_v.iter().zip(&c.end_v)))
+                .chain(self.dyn_h.iter().zip(c.start_h.iter().zip(&c.end_h)))
+            {
+                let mean = 0.5 * (start + end);
+                change = change.max((mean - used).abs());
+                scale = scale.max(mean.abs());
+                c.residual.push(mean - used);
+            }
+            if change <= RAIL_COUPLING_TOLERANCE * scale {
+                break;
+            }
+            // Aitken's relaxation (as partitioned fluid-structure solvers use it):
+            // the cams' added inertia makes plain passes overshoot, by more the
+            // longer the step.
+            c.relaxation = if pass == 0 {
+                1.0
+            } else {
+                let (mut num, mut den) = (0.0, 0.0);
+                for (r, r0) in c.residual.iter().zip(&c.residual_before) {
+                    num += r0 * (r - r0);
+                    den += (r - r0) * (r - r0);
+                }
+                if den > 0.0 {
+                    -c.relaxation * num / den
+                } else {
+                    c.relaxation
+                }
+            };
+            let (nv, w) = (self.dyn_v.len(), c.relaxation);
+            for (k, used) in self.dyn_v.iter_mut().chain(self.dyn_h.iter_mut()).enumerate() {
+                *used += w * c.residual[k];
+            }
+            debug_assert_eq!(c.residual.len(), nv + self.dyn_h.len());
+            std::mem::swap(&mut c.residual, &mut c.residual_before);
         }
 
         // The working cams' mean speed at the step's end, for the tie's damping.
@@ -1246,6 +1407,9 @@ impl SwitchSim {
             }
             if !self.load.floors_settled {
                 failure = failure.or(Some(SimFailure::FloorsUnsettled { t_s: self.t_s - start }));
+            }
+            if !self.coupling.settled {
+                failure = failure.or(Some(SimFailure::RailCouplingUnsettled { t_s: self.t_s - start }));
             }
             if failure.is_some() {
                 break;

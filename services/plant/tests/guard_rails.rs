@@ -277,6 +277,69 @@ fn the_dynamic_rail_balances_energy_and_agrees_with_the_static_one_when_slow() {
 }
 
 #[test]
+fn a_lightly_damped_rail_throws_alike_at_any_step() {
+    // The rail's modes at the least damping allowed, from one mode to eight, on
+    // three bearers and on eight: every step from 0.1 ms to 0.1 s throws, closes
+    // its ledger, and agrees with the finest (the cams and the modes solved to
+    // agreement; taken from the step's start alone, these rang up past the
+    // drive's current limit). Less damping than that is refused, named.
+    let eight = |mut p: SwitchParams| {
+        p.bearers = (1..=8)
+            .map(|k| repoint_plant::switch::BearerSpec {
+                position_m: f64::from(k),
+                cam_radius_m: None,
+            })
+            .collect();
+        p
+    };
+    let layouts = [presets::case_study().params, eight(presets::case_study().params)];
+    for base in layouts {
+        for modes in [1, 3, 8] {
+            let mut p = base.clone();
+            p.rail.dynamics = Some(repoint_plant::rail_modes::RailDynamicsParams {
+                modes,
+                damping_ratio: 0.01,
+            });
+            let working: Vec<usize> = (0..p.bearers.len()).collect();
+            let (fine, _) = throw(&p, &working, 1e-4, LockState::Reverse);
+            let fine = fine
+                .checked()
+                .unwrap_or_else(|f| panic!("{modes} modes at 0.1 ms: {f}"));
+            for dt in [1e-3, 4e-3, 0.1] {
+                let (s, _) = throw(&p, &working, dt, LockState::Reverse);
+                let s = s
+                    .checked()
+                    .unwrap_or_else(|f| panic!("{} bearers, {modes} modes at {dt} s: {f}", working.len()));
+                let e = (s.electrical_energy_j - fine.electrical_energy_j).abs() / fine.electrical_energy_j;
+                assert!(
+                    e < 0.01,
+                    "{modes} modes at {dt} s: {} J against {} J",
+                    s.electrical_energy_j,
+                    fine.electrical_energy_j
+                );
+                let last = working.len() - 1;
+                let t =
+                    (s.peak_cam_torque_nm[last] - fine.peak_cam_torque_nm[last]).abs() / fine.peak_cam_torque_nm[last];
+                assert!(
+                    t < 0.02,
+                    "{modes} modes at {dt} s: peak {} against {}",
+                    s.peak_cam_torque_nm[last],
+                    fine.peak_cam_torque_nm[last]
+                );
+            }
+        }
+    }
+    let mut p = presets::case_study().params;
+    p.rail.dynamics = Some(repoint_plant::rail_modes::RailDynamicsParams {
+        modes: 3,
+        damping_ratio: 0.005,
+    });
+    let e = Switch::new(p).expect_err("0.5 % damping");
+    assert_eq!(e.field, "rail.dynamics.damping_ratio", "{e}");
+    assert!(e.reason.contains("[0.01, 0.5]"), "{e}");
+}
+
+#[test]
 fn the_drive_samples_at_its_own_period_whatever_the_step() {
     // At a 0.25 ms step the cascade still samples every 1 ms: the voltage holds
     // over four steps, then changes.
