@@ -362,6 +362,14 @@ fn run(cli: Cli) -> Result<()> {
             dt,
             csv,
         } => {
+            // Opened first, so that a path it cannot write fails before the run.
+            let csv = csv
+                .map(|path| {
+                    std::fs::File::create(&path)
+                        .map(|file| (path.clone(), file))
+                        .with_context(|| format!("--csv: cannot write {}", path.display()))
+                })
+                .transpose()?;
             let sw = load_switch(&switch)?;
             let bearers = sw.bearers.len();
             let working = working_set(&sw, working)?;
@@ -378,8 +386,10 @@ fn run(cli: Cli) -> Result<()> {
             }
             let timeout_s = sim.throw_timeout_s();
             let trace = Trace::record(&mut sim, to, timeout_s);
-            if let Some(path) = csv {
-                repoint_report::write_text(&path, &trace.to_csv())?;
+            if let Some((path, mut file)) = csv {
+                use std::io::Write;
+                file.write_all(trace.to_csv().as_bytes())
+                    .with_context(|| format!("--csv: cannot write {}", path.display()))?;
             }
             if let Some(f) = &trace.summary.failure {
                 bail!("the simulation failed, so this is not a throw: {f}");
@@ -662,6 +672,10 @@ struct BearerReport {
     /// Against it: where the rail drove the cam and the drive held it back.
     peak_braking_torque_nm: Option<f64>,
     peak_current_a: Option<f64>,
+    /// The cam's speed coming into its lock zone, and the trajectory's there: far
+    /// above it, the drive did not hold the cam back.
+    lock_speed_rad_s: Option<f64>,
+    planned_lock_speed_rad_s: Option<f64>,
 }
 
 impl ThrowReport {
@@ -685,6 +699,10 @@ impl ThrowReport {
                             .then(|| s.peak_braking_torque_nm.get(b).map(|v| round(*v, 1)))
                             .flatten(),
                         peak_current_a: w.then(|| s.peak_current_a.get(b).map(|v| round(*v, 2))).flatten(),
+                        lock_speed_rad_s: s.lock_speed_rad_s.get(b).copied().flatten().map(|v| round(v, 3)),
+                        planned_lock_speed_rad_s: w
+                            .then(|| s.planned_lock_speed_rad_s.get(b).map(|v| round(*v, 3)))
+                            .flatten(),
                     }
                 })
                 .collect(),

@@ -124,6 +124,22 @@ fn a_step_too_long_is_refused_naming_the_flag() {
 }
 
 #[test]
+fn a_csv_path_it_cannot_write_fails_before_the_run_saying_why_once() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("no-such-dir").join("x.csv");
+    let out = repoint(&["throw", "case-study-mainline", "--csv", path.to_str().expect("utf-8")]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--csv: cannot write"), "{err}");
+    assert_eq!(err.matches("os error").count(), 1, "{err}");
+    assert!(
+        out.stdout.is_empty(),
+        "ran anyway: {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+}
+
+#[test]
 fn a_length_in_millimetres_is_refused_with_the_slip_named() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mm = edited(dir.path(), &[("tip_throw_m = 0.16", "tip_throw_m = 160")]);

@@ -164,6 +164,26 @@ impl Trajectory {
     pub fn end_s(&self) -> f64 {
         self.start_s + self.duration_s
     }
+
+    /// The speed the trajectory has where it passes `angle_rad` (on its way, else
+    /// 0), rad/s: found by bisection on its time, along which its angle is monotone.
+    pub fn speed_at_angle_rad_s(&self, angle_rad: f64) -> f64 {
+        let d = self.to_rad - self.from_rad;
+        let along = (angle_rad - self.from_rad) / d;
+        if !(0.0..1.0).contains(&along) {
+            return 0.0;
+        }
+        let (mut lo, mut hi) = (self.start_s, self.end_s());
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if (self.at(mid).0 - self.from_rad) / d < along {
+                lo = mid
+            } else {
+                hi = mid
+            }
+        }
+        self.at(0.5 * (lo + hi)).1
+    }
 }
 
 /// What one bearer's controller measures and is told, each sample.

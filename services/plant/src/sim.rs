@@ -203,6 +203,14 @@ pub struct ThrowSummary {
     pub peak_braking_torque_nm: Vec<f64>,
     /// Per bearer: the largest motor current magnitude, A.
     pub peak_current_a: Vec<f64>,
+    /// Per bearer (None for failed ones and any that did not get there): the
+    /// cam's speed as it came into its lock zone, rad/s, beside the speed the
+    /// trajectory brings it in at (`planned_lock_speed_rad_s`). Far above it, the
+    /// drive did not hold the cam back (the rail ran it into its groove).
+    #[serde(default)]
+    pub lock_speed_rad_s: Vec<Option<f64>>,
+    #[serde(default)]
+    pub planned_lock_speed_rad_s: Vec<f64>,
     /// Why this run is not a throw, if it is not: the simulation left its
     /// validity (see `SimFailure`). Its other fields are then not results.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -1368,6 +1376,16 @@ impl SwitchSim {
             .map(|p| SPEED_BOUND_X * self.supply_voltage_v / p.motor.back_emf_v_s_per_rad)
             .collect();
         let max_steps = (timeout_s / self.dt_s).ceil() as usize;
+        let mut lock_speed: Vec<Option<f64>> = vec![None; n];
+        let planned_lock_speed: Vec<f64> = match self.trajectory {
+            Some(tr) => (self.switch.bearers.iter())
+                .map(|p| {
+                    let tol = p.cam.lock_tolerance_rad * (tr.to_rad - tr.from_rad).signum();
+                    tr.speed_at_angle_rad_s(tr.to_rad - tol).abs()
+                })
+                .collect(),
+            None => vec![0.0; n],
+        };
         for _ in 0..max_steps {
             self.step();
             on_step(self);
@@ -1414,6 +1432,12 @@ impl SwitchSim {
             if failure.is_some() {
                 break;
             }
+            for &w in &self.supports.working {
+                let b = &self.bearers[w];
+                if lock_speed[w].is_none() && self.switch.bearers[w].cam.lock_state(b.cam_angle_rad) == to {
+                    lock_speed[w] = Some(b.cam_speed_rad_s.abs());
+                }
+            }
             if locked_at.is_none() && self.lock_state() == to {
                 locked_at = Some(self.t_s - start);
             }
@@ -1432,6 +1456,8 @@ impl SwitchSim {
             peak_cam_torque_nm: peak_torque,
             peak_braking_torque_nm: peak_braking,
             peak_current_a: peak_current,
+            lock_speed_rad_s: lock_speed,
+            planned_lock_speed_rad_s: planned_lock_speed,
             failure,
         }
     }

@@ -340,6 +340,31 @@ fn a_lightly_damped_rail_throws_alike_at_any_step() {
 }
 
 #[test]
+fn a_cam_the_drive_could_not_hold_back_shows_in_its_lock_speed() {
+    // The case study comes into its grooves at the trajectory's speed there. With
+    // a gearhead of twice the ratio, the drive at its current limit cannot hold
+    // back the rail in the stroke's second half: it locks early, the cams run into
+    // their grooves several times faster, and the summary says so.
+    let lock = |ratio: f64| {
+        let mut p = presets::case_study().params;
+        p.actuator.gearhead.ratio = ratio;
+        let (s, _) = throw(&p, &[0, 1, 2], 1e-3, LockState::Reverse);
+        let s = s.checked().expect("a throw");
+        (s.lock_speed_rad_s, s.planned_lock_speed_rad_s)
+    };
+    let (speeds, planned) = lock(50.0);
+    for (v, p) in speeds.iter().zip(&planned) {
+        let v = v.expect("locked");
+        assert!((v - p).abs() < 0.1 * p, "{v} rad/s against the trajectory's {p}");
+    }
+    let (speeds, planned) = lock(100.0);
+    for (v, p) in speeds.iter().zip(&planned) {
+        let v = v.expect("locked");
+        assert!(v > 4.0 * p, "{v} rad/s against the trajectory's {p}");
+    }
+}
+
+#[test]
 fn the_drive_samples_at_its_own_period_whatever_the_step() {
     // At a 0.25 ms step the cascade still samples every 1 ms: the voltage holds
     // over four steps, then changes.

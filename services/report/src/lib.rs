@@ -19,7 +19,8 @@ pub enum ReportError {
     /// A simulated throw left the model's validity: not a result to report.
     #[error("a simulated throw failed: {0}")]
     Throw(#[from] repoint_plant::SimFailure),
-    #[error("cannot write {path}: {source}")]
+    /// The reason is the source (shown after the path in a chain of errors).
+    #[error("cannot write {path}")]
     Io { path: String, source: std::io::Error },
     #[error("plotting failed: {0}")]
     Plot(String),
