@@ -682,7 +682,8 @@ impl ThrowReport {
     fn new(s: &repoint_plant::sim::ThrowSummary, bearers: usize, working: &[usize]) -> Self {
         let round = |v: f64, decimals: i32| {
             let k = 10f64.powi(decimals);
-            (v * k).round() / k
+            // `+ 0.0` turns a rounded -0 into 0.
+            (v * k).round() / k + 0.0
         };
         Self {
             to: s.to,
