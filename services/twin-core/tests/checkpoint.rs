@@ -17,12 +17,17 @@ fn a_restored_twin_continues_with_the_same_estimates() {
 /// the checkpoint carries their state too.
 #[test]
 fn a_restored_twin_with_a_ringing_rail_continues_the_same() {
+    restored_twin_continues(ringing_rail());
+}
+
+/// The case study with two bending modes a plane in its rail.
+fn ringing_rail() -> repoint_plant::Switch {
     let mut params = repoint_plant::presets::case_study().params;
     params.rail.dynamics = Some(repoint_plant::rail_modes::RailDynamicsParams {
         modes: 2,
         damping_ratio: 0.02,
     });
-    restored_twin_continues(repoint_plant::Switch::new(params).expect("valid"));
+    repoint_plant::Switch::new(params).expect("valid")
 }
 
 fn restored_twin_continues(sw: repoint_plant::Switch) {
@@ -89,12 +94,7 @@ fn restored_twin_continues(sw: repoint_plant::Switch) {
 /// missing part is named.
 #[test]
 fn an_older_checkpoint_restores_naming_what_it_lacks() {
-    let mut params = repoint_plant::presets::case_study().params;
-    params.rail.dynamics = Some(repoint_plant::rail_modes::RailDynamicsParams {
-        modes: 2,
-        damping_ratio: 0.02,
-    });
-    let sw = repoint_plant::Switch::new(params).expect("valid");
+    let sw = ringing_rail();
     let cfg = TwinConfig::default();
     let a = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
     let mut v: serde_json::Value = serde_json::from_str(&a.checkpoint_json().expect("serialises")).expect("JSON");
