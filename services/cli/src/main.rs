@@ -362,14 +362,6 @@ fn run(cli: Cli) -> Result<()> {
             dt,
             csv,
         } => {
-            // Opened first, so that a path it cannot write fails before the run.
-            let csv = csv
-                .map(|path| {
-                    std::fs::File::create(&path)
-                        .map(|file| (path.clone(), file))
-                        .with_context(|| format!("--csv: cannot write {}", path.display()))
-                })
-                .transpose()?;
             let sw = load_switch(&switch)?;
             let bearers = sw.bearers.len();
             let working = working_set(&sw, working)?;
@@ -377,6 +369,15 @@ fn run(cli: Cli) -> Result<()> {
                 "dt_s" => anyhow::anyhow!("--dt: {}", e.reason),
                 _ => e.into(),
             })?;
+            // Opened once the inputs are good (a refused run leaves a file as it
+            // was) and before the run, so that a path it cannot write fails at once.
+            let csv = csv
+                .map(|path| {
+                    std::fs::File::create(&path)
+                        .map(|file| (path.clone(), file))
+                        .with_context(|| format!("--csv: cannot write {}", path.display()))
+                })
+                .transpose()?;
             let to = match to {
                 Target::Normal => LockState::Normal,
                 Target::Reverse => LockState::Reverse,

@@ -137,6 +137,19 @@ fn a_csv_path_it_cannot_write_fails_before_the_run_saying_why_once() {
         "ran anyway: {}",
         String::from_utf8_lossy(&out.stdout)
     );
+    // A run refused for its inputs leaves an existing file as it was.
+    let kept = dir.path().join("kept.csv");
+    std::fs::write(&kept, "keep\n").expect("written");
+    let out = repoint(&[
+        "throw",
+        "case-study-mainline",
+        "--working",
+        "7",
+        "--csv",
+        kept.to_str().expect("utf-8"),
+    ]);
+    assert!(!out.status.success());
+    assert_eq!(std::fs::read_to_string(&kept).expect("read"), "keep\n");
 }
 
 #[test]

@@ -50,11 +50,12 @@ impl DriveParams {
         in_range("supply_voltage_v", self.supply_voltage_v, 1.0, 1000.0)?;
         plausible("current_limit_a", self.current_limit_a, 0.01, 2000.0, Unit::Other)?;
         plausible("control_period_s", self.control_period_s, 1e-5, 0.01, Unit::Second)?;
-        in_range(
+        plausible(
             "current_sensor_gain_tolerance",
             self.current_sensor_gain_tolerance,
             0.0,
             0.5,
+            Unit::Fraction,
         )?;
         Ok(())
     }

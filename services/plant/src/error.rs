@@ -150,7 +150,7 @@ pub fn plausible(field: &str, value: f64, lo: f64, hi: f64, unit: Unit) -> Resul
     let meant: Vec<(f64, &str)> = unit
         .slips()
         .iter()
-        .map(|&(slip, typed)| (slip.apply(value), typed))
+        .map(|&(slip, typed)| (tidy(slip.apply(value)), typed))
         .filter(|(v, _)| value.is_finite() && (lo..=hi).contains(v))
         .collect();
     if !meant.is_empty() {
@@ -163,6 +163,16 @@ pub fn plausible(field: &str, value: f64, lo: f64, hi: f64, unit: Unit) -> Resul
         ));
     }
     Err(ParamError::new(field, reason))
+}
+
+/// Twelve significant figures: a value meant, without the float noise of the
+/// conversion (293 K is 19.85 °C, not 19.850000000000023).
+fn tidy(v: f64) -> f64 {
+    if v == 0.0 || !v.is_finite() {
+        return v;
+    }
+    let scale = 10f64.powi(11 - v.abs().log10().floor() as i32);
+    (v * scale).round() / scale
 }
 
 fn with_unit_range(lo: f64, hi: f64, sym: &str) -> String {
@@ -212,7 +222,13 @@ mod tests {
                 Unit::Second,
                 "did you mean 2 s? 2000 looks like milliseconds",
             ),
-            (293.15, -50.0, 80.0, Unit::Celsius, "looks like kelvin"),
+            (
+                293.0,
+                -50.0,
+                80.0,
+                Unit::Celsius,
+                "did you mean 19.85 °C? 293 looks like kelvin",
+            ),
             (
                 210.0,
                 1e9,

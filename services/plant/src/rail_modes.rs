@@ -194,7 +194,7 @@ pub fn plane_modes(
 }
 
 /// The modal state of one plane: coordinates, their rates and accelerations.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, PartialEq, Default, Serialize, Deserialize)]
 pub struct PlaneState {
     pub eta: Vec<f64>,
     pub eta_rate: Vec<f64>,
@@ -203,6 +203,24 @@ pub struct PlaneState {
     /// their accelerations over it, m/s².
     pub u_rate: Vec<f64>,
     pub u_acc: Vec<f64>,
+}
+
+impl Clone for PlaneState {
+    fn clone(&self) -> Self {
+        let mut c = Self::default();
+        c.clone_from(self);
+        c
+    }
+
+    /// Into the vectors it has: the sub-step's passes save and restore the modes
+    /// without allocating.
+    fn clone_from(&mut self, s: &Self) {
+        self.eta.clone_from(&s.eta);
+        self.eta_rate.clone_from(&s.eta_rate);
+        self.eta_acc.clone_from(&s.eta_acc);
+        self.u_rate.clone_from(&s.u_rate);
+        self.u_acc.clone_from(&s.u_acc);
+    }
 }
 
 impl PlaneState {

@@ -204,7 +204,8 @@ pub struct ThrowSummary {
     /// Per bearer: the largest motor current magnitude, A.
     pub peak_current_a: Vec<f64>,
     /// Per bearer (None for failed ones and any that did not get there): the
-    /// cam's speed as it came into its lock zone, rad/s, beside the speed the
+    /// cam's speed as it came into its lock zone (at the end of the sub-step it
+    /// did, whatever the caller's step), rad/s, beside the speed the
     /// trajectory brings it in at (`planned_lock_speed_rad_s`). Far above it, the
     /// drive did not hold the cam back (the rail ran it into its groove).
     #[serde(default)]
@@ -261,7 +262,7 @@ pub enum SimFailure {
     /// The cams and the rail's bending modes (`rail.dynamics`) did not agree
     /// within a sub-step's passes: the step is too long for their coupling.
     #[error(
-        "the cams and the rail's bending modes did not converge within a sub-step at t = {t_s:.3} s: a shorter step (--dt) would"
+        "the cams and the rail's bending modes did not agree within a sub-step at t = {t_s:.3} s: the sub-step is too long for their coupling (try a shorter --dt)"
     )]
     RailCouplingUnsettled { t_s: f64 },
 }
@@ -446,6 +447,9 @@ struct StepExtremes {
     /// (NaN when it never was).
     torque_max_nm: f64,
     torque_min_nm: f64,
+    /// The lock zone the cam came into in this step, and its speed at the end of
+    /// the sub-step it did, rad/s: the first time only.
+    lock_entry: Option<(LockState, f64)>,
 }
 
 impl Default for StepExtremes {
@@ -455,6 +459,7 @@ impl Default for StepExtremes {
             speed_rad_s: 0.0,
             torque_max_nm: f64::NAN,
             torque_min_nm: f64::NAN,
+            lock_entry: None,
         }
     }
 }
@@ -497,7 +502,7 @@ impl SwitchSim {
         if !(MIN_STEP_S..=MAX_STEP_S).contains(&dt_s) {
             return Err(ParamError::new(
                 "dt_s",
-                format!("must be in [{MIN_STEP_S}, {MAX_STEP_S}] s, got {dt_s}"),
+                format!("must be in [{MIN_STEP_S}, {MAX_STEP_S}] s, got {dt_s:?}"),
             ));
         }
         let supports = switch.supports(working)?;
@@ -604,6 +609,13 @@ impl SwitchSim {
         // The tolerance keeps a step equal to the bound (1 ms at 1 ms) one sub-step.
         self.substeps = ((self.dt_s / self.stable_step_s()) * (1.0 - 1e-9)).ceil().max(1.0) as usize;
         self.h_s = self.dt_s / self.substeps as f64;
+    }
+
+    /// Whether the last step's every sub-step solved the cams and the rail's modes
+    /// to agreement (always, without `rail.dynamics`): a step that did not is
+    /// outside the model's validity (`SimFailure::RailCouplingUnsettled`).
+    pub fn last_step_settled(&self) -> bool {
+        self.coupling.settled
     }
 
     /// Sub-steps per step (1 where the step is within `stable_step_s`).
@@ -1223,6 +1235,7 @@ impl SwitchSim {
                     None => (0.0, 0.0),
                 };
                 let wc0 = b.cam_speed_rad_s;
+                let lock_before = p.cam.lock_state(b.cam_angle_rad);
                 let inputs = DrivetrainInputs {
                     voltage_v,
                     load_nm: f * rail_nm + tie_share_nm + dyn_nm,
@@ -1245,9 +1258,15 @@ impl SwitchSim {
                 let e = &mut self.extremes[i];
                 e.current_a = e.current_a.max(b.motor.current_a.abs());
                 e.speed_rad_s = e.speed_rad_s.max(b.motor.speed_rad_s.abs());
-                if p.cam.lock_state(b.cam_angle_rad) == LockState::Moving {
+                let lock = p.cam.lock_state(b.cam_angle_rad);
+                // While the drives throw: once they are idle the stroke is over,
+                // however long the caller's last step runs on.
+                if lock == LockState::Moving && (reference.is_some() || matches!(voltages, Voltages::Given(_))) {
                     e.torque_max_nm = e.torque_max_nm.max(out.cam_torque_nm);
                     e.torque_min_nm = e.torque_min_nm.min(out.cam_torque_nm);
+                }
+                if lock != LockState::Moving && lock != lock_before && e.lock_entry.is_none() {
+                    e.lock_entry = Some((lock, wc.abs()));
                 }
                 self.outputs[i] = out;
             }
@@ -1268,10 +1287,6 @@ impl SwitchSim {
                     m.vertical.advance(&mut self.rail_v, zeta, h) + m.lateral.advance(&mut self.rail_h, zeta, h);
             }
             let Some(m) = &self.rail_modes else { break };
-            if pass + 1 == passes {
-                self.coupling.settled = false;
-                break;
-            }
             let c = &mut self.coupling;
             c.end_v.resize(self.dyn_v.len(), 0.0);
             c.end_h.resize(self.dyn_h.len(), 0.0);
@@ -1289,6 +1304,10 @@ impl SwitchSim {
                 c.residual.push(mean - used);
             }
             if change <= RAIL_COUPLING_TOLERANCE * scale {
+                break;
+            }
+            if pass + 1 == passes {
+                self.coupling.settled = false;
                 break;
             }
             // Aitken's relaxation (as partitioned fluid-structure solvers use it):
@@ -1426,16 +1445,17 @@ impl SwitchSim {
             if !self.load.floors_settled {
                 failure = failure.or(Some(SimFailure::FloorsUnsettled { t_s: self.t_s - start }));
             }
-            if !self.coupling.settled {
+            if !self.last_step_settled() {
                 failure = failure.or(Some(SimFailure::RailCouplingUnsettled { t_s: self.t_s - start }));
             }
             if failure.is_some() {
                 break;
             }
-            for &w in &self.supports.working {
-                let b = &self.bearers[w];
-                if lock_speed[w].is_none() && self.switch.bearers[w].cam.lock_state(b.cam_angle_rad) == to {
-                    lock_speed[w] = Some(b.cam_speed_rad_s.abs());
+            for (w, e) in self.extremes.iter().enumerate() {
+                if let (None, Some((zone, speed))) = (lock_speed[w], e.lock_entry)
+                    && zone == to
+                {
+                    lock_speed[w] = Some(speed);
                 }
             }
             if locked_at.is_none() && self.lock_state() == to {

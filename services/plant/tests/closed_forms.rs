@@ -126,37 +126,40 @@ fn the_locked_rail_rests_on_a_failed_bearers_groove_as_a_two_span_beam() {
 
 #[test]
 fn a_back_driven_failed_bearers_hopper_is_lifted_by_the_working_cams() {
-    // Bearer 3 alone, 1 and 2 failed and back-driven, their hoppers on their own
-    // cams. The working cam's quasi-static work from normal to any angle is the
-    // rail's and its own hopper's potential gained plus the failed hoppers' lift
-    // `W r sin θ` (energy balance, trapezoids over 4,001 angles).
+    // Bearer 3 alone (1 and 2 failed and back-driven, their hoppers on their own
+    // cams), and 2 and 3 (1 failed). The working cams' quasi-static work from
+    // normal to any angle is the rail's and their own hoppers' potential gained
+    // plus the failed hoppers' lift `W r sin θ` (energy balance, trapezoids over
+    // 4,001 angles), however many share it.
     let mut p = presets::case_study().params;
     p.failed_bearer = repoint_plant::switch::FailedBearer::BackDriven;
     let sw = repoint_plant::Switch::new(p).expect("valid");
-    let sup = sw.supports(&[2]).expect("supports");
     let angles = repoint_plant::quasi_static::stroke_angles(4_001);
-    let prof = repoint_plant::profile(&sw, &[2], &angles, repoint_plant::Direction::NormalToReverse).expect("profile");
-    let t = &prof.bearers[0].cam_torque_nm;
-    let energy = |th: f64| {
-        let lift: f64 = [0usize, 1]
-            .iter()
-            .map(|&f| {
-                let cam = &sw.bearers[f].cam;
-                cam.hopper_weight_n() * cam.hopper_position_m(th.sin_cos()).0
-            })
-            .sum();
-        sw.potential_energy_j(&sup, &sw.load_state(&sup, &[th])) + lift
-    };
-    let mut work = 0.0;
-    for k in 1..angles.len() {
-        work += 0.5 * (t[k] + t[k - 1]) * (angles[k] - angles[k - 1]);
-        if k % 1_000 == 0 {
-            let gained = energy(angles[k]) - energy(angles[0]);
-            assert!(
-                (work - gained).abs() < 1e-5 * gained.abs().max(10.0),
-                "at {:.3} rad: work {work} J, energy gained {gained} J",
-                angles[k]
-            );
+    for (working, failed) in [(vec![2usize], vec![0usize, 1]), (vec![1, 2], vec![0])] {
+        let sup = sw.supports(&working).expect("supports");
+        let prof =
+            repoint_plant::profile(&sw, &working, &angles, repoint_plant::Direction::NormalToReverse).expect("profile");
+        let energy = |th: f64| {
+            let lift: f64 = (failed.iter())
+                .map(|&f| {
+                    let cam = &sw.bearers[f].cam;
+                    cam.hopper_weight_n() * cam.hopper_position_m(th.sin_cos()).0
+                })
+                .sum();
+            sw.potential_energy_j(&sup, &sw.load_state(&sup, &vec![th; working.len()])) + lift
+        };
+        let mut work = 0.0;
+        for k in 1..angles.len() {
+            let t = |k: usize| prof.bearers.iter().map(|b| b.cam_torque_nm[k]).sum::<f64>();
+            work += 0.5 * (t(k) + t(k - 1)) * (angles[k] - angles[k - 1]);
+            if k % 1_000 == 0 {
+                let gained = energy(angles[k]) - energy(angles[0]);
+                assert!(
+                    (work - gained).abs() < 1e-5 * gained.abs().max(10.0),
+                    "{working:?} at {:.3} rad: work {work} J, energy gained {gained} J",
+                    angles[k]
+                );
+            }
         }
     }
 }

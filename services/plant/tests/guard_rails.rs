@@ -194,7 +194,7 @@ fn fuzz_a_throw_never_reports_an_unbalanced_ledger() {
         if rng.next() < 0.3 {
             p.rail.dynamics = Some(repoint_plant::rail_modes::RailDynamicsParams {
                 modes: 1 + (rng.next() * 4.0) as usize,
-                damping_ratio: rng.scale(0.02, 0.2, 5.0),
+                damping_ratio: rng.scale(0.02, 0.5, 5.0),
             });
         }
         let n = 1 + (rng.next() * 5.0) as usize;
@@ -357,11 +357,45 @@ fn a_cam_the_drive_could_not_hold_back_shows_in_its_lock_speed() {
         let v = v.expect("locked");
         assert!((v - p).abs() < 0.1 * p, "{v} rad/s against the trajectory's {p}");
     }
+    // Thrown back, the same.
+    let (back, _) = throw(&presets::case_study().params, &[0, 1, 2], 1e-3, LockState::Normal);
+    let back = back.checked().expect("a throw");
+    for (v, p) in back.lock_speed_rad_s.iter().zip(&back.planned_lock_speed_rad_s) {
+        let v = v.expect("locked");
+        assert!(
+            (v - p).abs() < 0.1 * p,
+            "to normal: {v} rad/s against the trajectory's {p}"
+        );
+    }
     let (speeds, planned) = lock(100.0);
     for (v, p) in speeds.iter().zip(&planned) {
         let v = v.expect("locked");
         assert!(v > 4.0 * p, "{v} rad/s against the trajectory's {p}");
     }
+}
+
+#[test]
+fn a_sub_step_too_long_for_the_rails_coupling_is_a_failure() {
+    // Two bearers 0.1 m apart at the tip with eight lightly damped modes: the
+    // rail between them is so stiff that at 1 ms the cams and the modes do not
+    // agree within a sub-step's passes. The run says so rather than going on.
+    let mut p = presets::case_study().params;
+    p.bearers = [7.9, 8.0]
+        .map(|x| repoint_plant::switch::BearerSpec {
+            position_m: x,
+            cam_radius_m: None,
+        })
+        .to_vec();
+    p.rail.dynamics = Some(repoint_plant::rail_modes::RailDynamicsParams {
+        modes: 8,
+        damping_ratio: 0.01,
+    });
+    let (r, _) = throw(&p, &[0, 1], 1e-3, LockState::Reverse);
+    assert!(
+        matches!(r.failure, Some(SimFailure::RailCouplingUnsettled { .. })),
+        "{:?}",
+        r.failure
+    );
 }
 
 #[test]
