@@ -139,14 +139,12 @@ pub fn plausible(field: &str, value: f64, lo: f64, hi: f64, unit: Unit) -> Resul
         return Ok(());
     }
     let sym = unit.symbol();
-    let with_unit = |v: f64| {
-        if sym.is_empty() {
-            format!("{v}")
-        } else {
-            format!("{v} {sym}")
-        }
+    let unit_suffix = if sym.is_empty() {
+        String::new()
+    } else {
+        format!(" {sym}")
     };
-    let mut reason = format!("must be in {}, got {value}", with_unit_range(lo, hi, sym));
+    let mut reason = format!("must be in [{lo}, {hi}]{unit_suffix}, got {value}");
     let meant: Vec<(f64, &str)> = unit
         .slips()
         .iter()
@@ -154,7 +152,7 @@ pub fn plausible(field: &str, value: f64, lo: f64, hi: f64, unit: Unit) -> Resul
         .filter(|(v, _)| value.is_finite() && (lo..=hi).contains(v))
         .collect();
     if !meant.is_empty() {
-        let values: Vec<String> = meant.iter().map(|&(v, _)| with_unit(v)).collect();
+        let values: Vec<String> = meant.iter().map(|&(v, _)| format!("{v}{unit_suffix}")).collect();
         let typed: Vec<&str> = meant.iter().map(|&(_, t)| t).collect();
         reason.push_str(&format!(
             "; did you mean {}? {value} looks like {}",
@@ -173,14 +171,6 @@ fn tidy(v: f64) -> f64 {
     }
     let scale = 10f64.powi(11 - v.abs().log10().floor() as i32);
     (v * scale).round() / scale
-}
-
-fn with_unit_range(lo: f64, hi: f64, sym: &str) -> String {
-    if sym.is_empty() {
-        format!("[{lo}, {hi}]")
-    } else {
-        format!("[{lo}, {hi}] {sym}")
-    }
 }
 
 #[cfg(test)]

@@ -100,10 +100,7 @@ pub fn profile(
             peaks: Peaks::default(),
         })
         .collect();
-    let back_driven: Vec<usize> = match switch.params.failed_bearer {
-        FailedBearer::BackDriven => (0..switch.bearers.len()).filter(|i| !working.contains(i)).collect(),
-        FailedBearer::Free => Vec::new(),
-    };
+    let back_driven = switch.failed_as(working, FailedBearer::BackDriven);
     let mut state = LoadState::default();
     let mut cams = vec![0.0; n];
     for &theta in angles {

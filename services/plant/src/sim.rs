@@ -326,7 +326,7 @@ impl std::fmt::Display for LeftFresh {
 /// The state a pass over the working bearers starts from (`SwitchSim::substep`),
 /// kept in place so that a pass allocates nothing, and the modal loads at the
 /// sub-step's start and end, N.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 struct CouplingPass {
     bearers: Vec<BearerState>,
     ledger: EnergyLedger,
@@ -337,32 +337,11 @@ struct CouplingPass {
     start_h: Vec<f64>,
     end_v: Vec<f64>,
     end_h: Vec<f64>,
-    /// The residual of this pass and the last, and the relaxation applied.
+    /// The residual of this pass and the last.
     residual: Vec<f64>,
     residual_before: Vec<f64>,
-    relaxation: f64,
-    /// Whether every sub-step's passes of the last step converged.
-    settled: bool,
-}
-
-impl Default for CouplingPass {
-    fn default() -> Self {
-        Self {
-            bearers: Vec::new(),
-            ledger: EnergyLedger::default(),
-            extremes: Vec::new(),
-            rail_v: PlaneState::default(),
-            rail_h: PlaneState::default(),
-            start_v: Vec::new(),
-            start_h: Vec::new(),
-            end_v: Vec::new(),
-            end_h: Vec::new(),
-            residual: Vec::new(),
-            residual_before: Vec::new(),
-            relaxation: 1.0,
-            settled: true,
-        }
-    }
+    /// Whether a sub-step of the last step ran out of passes.
+    unsettled: bool,
 }
 
 impl CouplingPass {
@@ -513,6 +492,7 @@ impl SwitchSim {
             powered[w] = true;
         }
         let amb = switch.params.ambient_temperature_c;
+        let failed = switch.failed(working);
         let mut bearers = vec![BearerState::default(); n];
         for b in &mut bearers {
             b.motor.temperature_c = amb;
@@ -536,7 +516,7 @@ impl SwitchSim {
             trajectory: None,
             load: LoadState::default(),
             feedforward,
-            failed: (0..n).filter(|i| !working.contains(i)).collect(),
+            failed,
             angles: Vec::new(),
             speeds: Vec::new(),
             cross_rate: Vec::new(),
@@ -615,7 +595,7 @@ impl SwitchSim {
     /// to agreement (always, without `rail.dynamics`): a step that did not is
     /// outside the model's validity (`SimFailure::RailCouplingUnsettled`).
     pub fn last_step_settled(&self) -> bool {
-        self.coupling.settled
+        !self.coupling.unsettled
     }
 
     /// Sub-steps per step (1 where the step is within `stable_step_s`).
@@ -749,7 +729,7 @@ impl SwitchSim {
         }
         let n = self.bearers.len();
         self.powered = (0..n).map(|i| working.contains(&i)).collect();
-        self.failed = (0..n).filter(|i| !working.contains(i)).collect();
+        self.failed = self.switch.failed(working);
         self.follow_rail_modes(working)?;
         self.choose_substeps();
         Ok(())
@@ -1098,7 +1078,7 @@ impl SwitchSim {
 
     fn step_inner(&mut self, voltages: Voltages<'_>) {
         self.extremes.fill(StepExtremes::default());
-        self.coupling.settled = true;
+        self.coupling.unsettled = false;
         for _ in 0..self.substeps {
             self.substep(voltages);
         }
@@ -1178,6 +1158,7 @@ impl SwitchSim {
             self.coupling.start_v.clone_from(&self.dyn_v);
             self.coupling.start_h.clone_from(&self.dyn_h);
         }
+        let mut relaxation = 1.0;
         for pass in 0..passes {
             if pass > 0 {
                 self.coupling.restore(
@@ -1307,13 +1288,13 @@ impl SwitchSim {
                 break;
             }
             if pass + 1 == passes {
-                self.coupling.settled = false;
+                c.unsettled = true;
                 break;
             }
             // Aitken's relaxation (as partitioned fluid-structure solvers use it):
             // the cams' added inertia makes plain passes overshoot, by more the
             // longer the step.
-            c.relaxation = if pass == 0 {
+            relaxation = if pass == 0 {
                 1.0
             } else {
                 let (mut num, mut den) = (0.0, 0.0);
@@ -1321,17 +1302,11 @@ impl SwitchSim {
                     num += r0 * (r - r0);
                     den += (r - r0) * (r - r0);
                 }
-                if den > 0.0 {
-                    -c.relaxation * num / den
-                } else {
-                    c.relaxation
-                }
+                if den > 0.0 { -relaxation * num / den } else { relaxation }
             };
-            let (nv, w) = (self.dyn_v.len(), c.relaxation);
-            for (k, used) in self.dyn_v.iter_mut().chain(self.dyn_h.iter_mut()).enumerate() {
-                *used += w * c.residual[k];
+            for (used, r) in self.dyn_v.iter_mut().chain(self.dyn_h.iter_mut()).zip(&c.residual) {
+                *used += relaxation * r;
             }
-            debug_assert_eq!(c.residual.len(), nv + self.dyn_h.len());
             std::mem::swap(&mut c.residual, &mut c.residual_before);
         }
 

@@ -379,9 +379,20 @@ impl Switch {
 
     /// The failed bearers whose hoppers ride with the rail (`FailedBearer::Free`).
     fn riding_with_rail(&self, working: &[usize]) -> Vec<usize> {
-        match self.params.failed_bearer {
-            FailedBearer::Free => (0..self.bearers.len()).filter(|i| !working.contains(i)).collect(),
-            FailedBearer::BackDriven => Vec::new(),
+        self.failed_as(working, FailedBearer::Free)
+    }
+
+    /// The bearers not in `working`.
+    pub fn failed(&self, working: &[usize]) -> Vec<usize> {
+        (0..self.bearers.len()).filter(|i| !working.contains(i)).collect()
+    }
+
+    /// The failed bearers, if they fail as `mode` (`failed_bearer`), else none.
+    pub fn failed_as(&self, working: &[usize], mode: FailedBearer) -> Vec<usize> {
+        if self.params.failed_bearer == mode {
+            self.failed(working)
+        } else {
+            Vec::new()
         }
     }
 

@@ -412,11 +412,8 @@ impl Service {
 
     async fn host(&self, reg: SwitchRegistration, sw: Switch) -> Result<(), crate::ServeError> {
         let key = self.store.switch_key(&reg.site, &reg.switch).await?;
-        let fresh = || {
-            Twin::new(&reg.site, &reg.switch, key, sw.clone(), &self.config.twin())
-                .map_err(|e| crate::ServeError::Config(e.to_string()))
-        };
-        let mut twin = fresh()?;
+        let mut twin = Twin::new(&reg.site, &reg.switch, key, sw.clone(), &self.config.twin())
+            .map_err(|e| crate::ServeError::Config(e.to_string()))?;
         let mut checkpoint = self.store.load_checkpoint(&reg.site, &reg.switch).await?;
         if let Some((_, json)) = &checkpoint {
             match twin.restore_json(json) {
@@ -427,8 +424,9 @@ impl Service {
                     }
                 }
                 Err(e) => {
-                    // Kept, not overwritten by the fresh twin's first checkpoint:
-                    // what it learnt may still be recovered.
+                    // A refused checkpoint leaves the twin fresh. It is kept, not
+                    // overwritten by the twin's first checkpoint: what it learnt
+                    // may still be recovered.
                     self.store
                         .set_checkpoint_aside(&reg.site, &reg.switch, &e.to_string(), now_ns())
                         .await?;
@@ -438,8 +436,6 @@ impl Service {
                         reg.site,
                         reg.switch
                     );
-                    // A refused checkpoint may have been taken in part.
-                    twin = fresh()?;
                     checkpoint = None;
                 }
             }
