@@ -17,6 +17,14 @@ use crate::motor::MotorParams;
 use crate::rail::{Layout, RailLoads, RailPair, RailPairParams, Supports, VerticalSupport};
 use crate::units::GRAVITY_M_S2;
 
+/// The least distance between two bearers' centres, m. Assumption (the paper gives
+/// no layout rule): an actuator-bearer sits inside a switch bearer, and switch
+/// bearers are about 0.25 to 0.3 m wide, laid at 0.6 to 0.7 m centres; two centres
+/// closer than a bearer's width would overlap. The model breaks down before that
+/// too: two hoppers 0.1 m apart pin each other's drives through the short rail
+/// between them (they fought at the current limit after lock).
+pub const MIN_BEARER_SPACING_M: f64 = 0.25;
+
 /// The parts every actuator-bearer of a switch has in common.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -289,10 +297,16 @@ impl Switch {
         }
         let xs: Vec<f64> = params.bearers.iter().map(|b| b.position_m).collect();
         for (i, x) in xs.iter().enumerate() {
-            if xs[..i].iter().any(|y| (x - y).abs() < 0.05) {
+            if let Some(j) = xs[..i].iter().position(|y| (x - y).abs() < MIN_BEARER_SPACING_M) {
                 return Err(ParamError::new(
                     format!("bearers[{i}].position_m"),
-                    "closer than 0.05 m to another bearer",
+                    format!(
+                        "{x} m is {:.3} m from bearer {} at {} m: bearers are at least {MIN_BEARER_SPACING_M} m apart \
+                         (a bearer's width; closer, the two would overlap and the rail between them would pin their drives against each other)",
+                        (x - xs[j]).abs(),
+                        j + 1,
+                        xs[j]
+                    ),
                 ));
             }
         }

@@ -52,6 +52,17 @@ fn bearer_beyond_the_movable_length_is_refused() {
 }
 
 #[test]
+fn bearers_closer_than_a_bearers_width_are_refused() {
+    let e = error_for(|t| t.replace("position_m = 6.0", "position_m = 7.9"));
+    assert_eq!(e.field, "bearers[2].position_m");
+    assert!(e.reason.contains("0.100 m from bearer 2 at 7.9 m"), "{e}");
+    assert!(e.reason.contains("at least 0.25 m apart"), "{e}");
+    // A bearer's width apart is a layout.
+    let text = case_study_text().replace("position_m = 6.0", "position_m = 7.75");
+    assert!(Switch::from_toml(&text).is_ok());
+}
+
+#[test]
 fn a_bearer_at_the_heel_is_refused_for_the_cam_it_would_need() {
     // The route's offset there needs a cam of micrometres, which no given radius
     // may be: the same range holds for a radius taken from the route.
