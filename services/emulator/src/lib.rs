@@ -21,6 +21,14 @@ pub enum EmulatorError {
     Config { field: String, reason: String },
     #[error("switch model: {0}")]
     Model(#[from] repoint_plant::ParamError),
+    /// The emulated switch's plant left the model's validity: its telemetry
+    /// would be no switch's, so the emulator stops rather than publish it.
+    #[error("{site}/{switch}: the plant model left its validity: {failure}")]
+    Plant {
+        site: String,
+        switch: String,
+        failure: repoint_plant::SimFailure,
+    },
     #[error(transparent)]
     Scenario(#[from] scenario::ScenarioError),
     #[error(transparent)]

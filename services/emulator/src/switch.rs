@@ -7,6 +7,7 @@ use repoint_api::{DriveStatus, Event, EventMessage, Position, Sample, TelemetryB
 use repoint_plant::condition::{Condition, Obstruction};
 use repoint_plant::{LockState, Switch, SwitchSim};
 
+use crate::EmulatorError;
 use crate::rng::Rng;
 use crate::scenario::{Fault, FaultKind};
 use crate::sensors::{BearerSensors, SensorParams, SensorScales};
@@ -300,7 +301,7 @@ impl EmulatedSwitch {
     }
 
     /// Advance one sample period; completed batches and events go to `out`.
-    pub fn step(&mut self, out: &mut Output) -> Result<(), repoint_plant::ParamError> {
+    pub fn step(&mut self, out: &mut Output) -> Result<(), EmulatorError> {
         self.start_throw_if_due(out)?;
         // A switch is idle well over 99 % of the day: at rest, with the drives
         // off, only its temperatures change, and those in closed form.
@@ -308,6 +309,13 @@ impl EmulatedSwitch {
             self.sim.rest(self.sim.dt_s());
         } else {
             self.sim.step();
+            if let Some(failure) = self.sim.last_step_failure(0.0) {
+                return Err(EmulatorError::Plant {
+                    site: self.site.clone(),
+                    switch: self.id.clone(),
+                    failure,
+                });
+            }
         }
         self.step += 1;
         // The air changes over hours: once a second is plenty.
@@ -373,5 +381,57 @@ impl EmulatedSwitch {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use repoint_api::Position;
+    use repoint_plant::rail_modes::RailDynamicsParams;
+    use repoint_plant::{SimFailure, Switch, presets};
+
+    use super::{EmulatedSwitch, Output};
+    use crate::EmulatorError;
+    use crate::sensors::SensorParams;
+
+    #[test]
+    fn a_plant_step_outside_the_models_validity_stops_the_switch() {
+        // Eight lightly damped rail modes stepped at 1 ms whole (the bound would
+        // cut the step in 18): the cams and the modes stop agreeing mid-stroke, and the
+        // switch says so instead of publishing what no switch would send.
+        let mut p = presets::case_study().params;
+        p.rail.dynamics = Some(RailDynamicsParams {
+            modes: 8,
+            damping_ratio: 0.01,
+        });
+        let sw = Switch::new(p).expect("valid");
+        let mut em = EmulatedSwitch::new(
+            "site".into(),
+            "sw".into(),
+            sw,
+            1000.0,
+            10,
+            SensorParams::default(),
+            Vec::new(),
+            1,
+            1e9,
+            1e9,
+            0,
+        )
+        .expect("switch");
+        em.sim.force_substeps(1);
+        em.request_throw(Position::Reverse, None);
+        let mut out = Output::default();
+        let err = (0..3000).find_map(|_| em.step(&mut out).err());
+        match err {
+            Some(EmulatorError::Plant { switch, failure, .. }) => {
+                assert_eq!(switch, "sw");
+                assert!(
+                    matches!(failure, SimFailure::RailCouplingUnsettled { .. }),
+                    "{failure:?}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
     }
 }

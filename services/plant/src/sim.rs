@@ -591,10 +591,28 @@ impl SwitchSim {
         self.h_s = self.dt_s / self.substeps as f64;
     }
 
+    /// Whether the last step left the model's validity, whatever drove it: its
+    /// state stopped being finite, the groove floors did not settle, or the cams
+    /// and the rail's modes did not agree. The failure's time counts from `since_s`.
+    /// (A run's currents, speeds and energy ledger are judged by `run_throw`: a
+    /// twin driven by measured voltages sees those in its measurements.)
+    pub fn last_step_failure(&self, since_s: f64) -> Option<SimFailure> {
+        let t_s = self.t_s - since_s;
+        if !self.is_finite() {
+            Some(SimFailure::NotFinite { t_s })
+        } else if !self.load.floors_settled {
+            Some(SimFailure::FloorsUnsettled { t_s })
+        } else if !self.last_step_settled() {
+            Some(SimFailure::RailCouplingUnsettled { t_s })
+        } else {
+            None
+        }
+    }
+
     /// Whether the last step's every sub-step solved the cams and the rail's modes
     /// to agreement (always, without `rail.dynamics`): a step that did not is
     /// outside the model's validity (`SimFailure::RailCouplingUnsettled`).
-    pub fn last_step_settled(&self) -> bool {
+    fn last_step_settled(&self) -> bool {
         !self.coupling.unsettled
     }
 
@@ -1414,15 +1432,7 @@ impl SwitchSim {
                     None
                 });
             }
-            if !self.is_finite() {
-                failure = failure.or(Some(SimFailure::NotFinite { t_s: self.t_s - start }));
-            }
-            if !self.load.floors_settled {
-                failure = failure.or(Some(SimFailure::FloorsUnsettled { t_s: self.t_s - start }));
-            }
-            if !self.last_step_settled() {
-                failure = failure.or(Some(SimFailure::RailCouplingUnsettled { t_s: self.t_s - start }));
-            }
+            failure = failure.or_else(|| self.last_step_failure(start));
             if failure.is_some() {
                 break;
             }

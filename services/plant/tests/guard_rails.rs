@@ -376,26 +376,46 @@ fn a_cam_the_drive_could_not_hold_back_shows_in_its_lock_speed() {
 
 #[test]
 fn a_sub_step_too_long_for_the_rails_coupling_is_a_failure() {
-    // Two bearers 0.1 m apart at the tip with eight lightly damped modes: the
-    // rail between them is so stiff that at 1 ms the cams and the modes do not
-    // agree within a sub-step's passes. The run says so rather than going on.
+    // Eight lightly damped modes stepped at 1 ms whole (the bound cuts the step
+    // into 18 sub-steps): the cams and the modes do not agree within a
+    // sub-step's passes. The run says so rather than going on, and so does the
+    // step to a caller stepping on its own.
     let mut p = presets::case_study().params;
-    p.bearers = [7.9, 8.0]
-        .map(|x| repoint_plant::switch::BearerSpec {
-            position_m: x,
-            cam_radius_m: None,
-        })
-        .to_vec();
     p.rail.dynamics = Some(repoint_plant::rail_modes::RailDynamicsParams {
         modes: 8,
         damping_ratio: 0.01,
     });
-    let (r, _) = throw(&p, &[0, 1], 1e-3, LockState::Reverse);
+    let sw = Switch::new(p).expect("valid");
+    let mut s = SwitchSim::new(sw.clone(), &[0, 1, 2], 1e-3).expect("sim");
+    assert!(s.substeps() > 1, "{}", s.substeps());
+    s.force_substeps(1);
+    let timeout = s.throw_timeout_s();
+    let r = s.run_throw(LockState::Reverse, timeout, |_| {});
+    let Some(SimFailure::RailCouplingUnsettled { t_s }) = r.failure else {
+        panic!("{:?}", r.failure)
+    };
+    assert!(r.duration_s.is_none() && r.checked().is_err());
+    // A caller stepping on its own is told at the same step.
+    let mut s = SwitchSim::new(sw, &[0, 1, 2], 1e-3).expect("sim");
+    s.force_substeps(1);
+    s.command_throw(LockState::Reverse);
+    let steps = (timeout / 1e-3) as usize;
+    let first = (0..steps).find(|_| {
+        s.step();
+        matches!(s.last_step_failure(0.0), Some(SimFailure::RailCouplingUnsettled { .. }))
+    });
     assert!(
-        matches!(r.failure, Some(SimFailure::RailCouplingUnsettled { .. })),
-        "{:?}",
-        r.failure
+        first.is_some_and(|_| (s.time_s() - t_s).abs() < 1.5e-3),
+        "{first:?}: {} s against {t_s} s",
+        s.time_s()
     );
+    // Within the bound the same switch agrees at every step.
+    let mut s = SwitchSim::new(s.switch().clone(), &[0, 1, 2], 1e-3).expect("sim");
+    s.command_throw(LockState::Reverse);
+    for k in 0..steps {
+        s.step();
+        assert_eq!(s.last_step_failure(0.0), None, "step {k}");
+    }
 }
 
 #[test]

@@ -102,10 +102,8 @@ fn throw(switch: Switch, working: &[usize]) -> Result<Outcome, ReportError> {
         let t_end = locked_at.unwrap_or(sim.time_s()) + RINGING_WINDOW_S;
         while sim.time_s() < t_end {
             sim.step();
-            if !sim.last_step_settled() {
-                return Err(ReportError::Throw(repoint_plant::SimFailure::RailCouplingUnsettled {
-                    t_s: sim.time_s(),
-                }));
+            if let Some(f) = sim.last_step_failure(0.0) {
+                return Err(ReportError::Throw(f));
             }
             watch(&sim, &mut locked_at);
         }

@@ -171,6 +171,10 @@ pub struct TwinStatus {
     pub steps: u64,
     /// Of `steps`, those at rest: the model held still, not stepped.
     pub steps_at_rest: u64,
+    /// Of `steps`, those where the model's step left its validity (a state that
+    /// stopped being finite, the rail's coupling not agreeing): the estimator
+    /// learnt nothing from them and their rows carry no model.
+    pub steps_outside_validity: u64,
     pub last_sample_t_ns: Option<i64>,
     /// Detection as the switch last reported it (events): position and locked.
     #[schema(value_type = Option<String>)]
@@ -617,6 +621,7 @@ impl Twin {
             throws: self.throws,
             steps: self.steps,
             steps_at_rest: self.steps_at_rest,
+            steps_outside_validity: self.sync.steps_outside_validity(),
             last_sample_t_ns: self.last_t_ns(),
             reported_position: self.reported.detection.map(|d| d.1),
             reported_locked: self.reported.detection.map(|d| d.2),

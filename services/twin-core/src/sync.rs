@@ -9,9 +9,10 @@
 
 use repoint_api::{DriveStatus, Sample};
 use repoint_estimator::{Channel, EstimatorParams, SwitchEstimator};
+use repoint_plant::cam::{NORMAL_RAD, REVERSE_RAD};
 use repoint_plant::condition::Condition;
 use repoint_plant::sim::StateCorrection;
-use repoint_plant::{ParamError, Switch, SwitchSim};
+use repoint_plant::{ParamError, SimFailure, Switch, SwitchSim};
 
 use crate::records::{ModelValues, TelemetryRow};
 
@@ -58,6 +59,7 @@ pub struct Synchroniser {
     still_from_rad: Vec<Option<f64>>,
     /// The working set changed: the load is shared anew, so the model must step.
     working_changed: bool,
+    steps_outside_validity: u64,
 }
 
 impl Synchroniser {
@@ -77,6 +79,7 @@ impl Synchroniser {
             still_steps: 0,
             still_from_rad: vec![None; n],
             working_changed: false,
+            steps_outside_validity: 0,
         })
     }
 
@@ -117,6 +120,10 @@ impl Synchroniser {
                 .map(|s| f64::from(s.terminal_voltage_v));
         }
         self.sim.step_with_voltages(&self.voltages);
+        if self.sim.last_step_failure(0.0).is_some() {
+            self.outside_validity(samples, rows);
+            return;
+        }
         for (b, s) in samples.iter().enumerate() {
             if let Some(s) = s {
                 self.take(b, s, rows);
@@ -220,6 +227,46 @@ impl Synchroniser {
         }
     }
 
+    /// The model's step left its validity (`SwitchSim::last_step_failure`): its
+    /// prediction is no evidence, so the estimator learns nothing from the
+    /// instant (as from one without samples) and the rows carry no model. A state
+    /// that stopped being finite starts again at rest at the end the cams are
+    /// measured nearer, its conditions kept, for the next corrections to pull on.
+    fn outside_validity(&mut self, samples: &[Option<Sample>], rows: &mut Vec<TelemetryRow>) {
+        self.steps_outside_validity += 1;
+        for (b, s) in samples.iter().enumerate() {
+            if let Some(s) = s {
+                rows.push(self.late_row(b, *s));
+            }
+        }
+        self.estimator.step(&vec![None; samples.len()]);
+        if let Some(SimFailure::NotFinite { .. }) = self.sim.last_step_failure(0.0) {
+            let measured: Vec<f64> = self.last.iter().flatten().map(|s| f64::from(s.cam_angle_rad)).collect();
+            let mean = measured.iter().sum::<f64>() / measured.len().max(1) as f64;
+            let end = if mean > 0.5 * REVERSE_RAD {
+                REVERSE_RAD
+            } else {
+                NORMAL_RAD
+            };
+            // The switch and working set it ran with, so it cannot be refused.
+            let Ok(mut sim) = SwitchSim::new(self.sim.switch().clone(), &self.sim.supports().working, self.dt_s) else {
+                self.sim.rest_at(end);
+                return;
+            };
+            for b in 0..self.sim.bearers().len() {
+                // Conditions the model ran with are valid.
+                let _ = sim.set_condition(b, *self.sim.condition(b));
+            }
+            sim.rest_at(end);
+            self.sim = sim;
+        }
+    }
+
+    /// Steps the model took outside its validity (`outside_validity`).
+    pub fn steps_outside_validity(&self) -> u64 {
+        self.steps_outside_validity
+    }
+
     /// A measured sample against the model's state now: its residuals, its row.
     fn take(&mut self, b: usize, s: &Sample, rows: &mut Vec<TelemetryRow>) {
         let alpha = self.dt_s / RESIDUAL_TAU_S;
@@ -280,5 +327,113 @@ impl Synchroniser {
             sample,
             model: None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use repoint_api::{DriveStatus, Sample};
+    use repoint_estimator::EstimatorParams;
+    use repoint_plant::rail_modes::RailDynamicsParams;
+    use repoint_plant::sim::StateCorrection;
+    use repoint_plant::{LockState, Switch, SwitchSim, presets};
+
+    use super::Synchroniser;
+
+    /// A throw of `truth` at its own step, as a drive reports it.
+    fn telemetry(truth: &mut SwitchSim, steps: usize) -> Vec<Vec<Option<Sample>>> {
+        truth.command_throw(LockState::Reverse);
+        (0..steps as u64)
+            .map(|k| {
+                truth.step();
+                (truth.bearers().iter())
+                    .map(|b| {
+                        Some(Sample {
+                            seq: k,
+                            t_ns: (k as i64 + 1) * 1_000_000,
+                            terminal_voltage_v: b.voltage_v as f32,
+                            current_a: b.motor.current_a as f32,
+                            motor_speed_rad_s: b.motor.speed_rad_s as f32,
+                            motor_angle_rad: b.motor.angle_rad,
+                            cam_angle_rad: b.cam_angle_rad as f32,
+                            motor_temperature_c: b.motor.temperature_c as f32,
+                            gearhead_temperature_c: b.gear.temperature_c as f32,
+                            supply_voltage_v: 48.0,
+                            drive_status: DriveStatus::Running,
+                        })
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    fn estimates_finite(s: &Synchroniser) -> bool {
+        s.estimator
+            .estimates()
+            .iter()
+            .all(|e| e.friction_factor.is_finite() && e.resistance_factor.is_finite() && e.load_factor.is_finite())
+    }
+
+    #[test]
+    fn a_step_outside_the_models_validity_is_counted_and_not_learnt_from() {
+        // The rail's eight lightly damped modes stepped at 1 ms whole (the bound
+        // would cut the step in 18): the cams and the modes stop agreeing
+        // in the stroke. Those instants are counted, their rows carry no model and
+        // the estimator's estimates stay finite.
+        let mut p = presets::case_study().params;
+        p.rail.dynamics = Some(RailDynamicsParams {
+            modes: 8,
+            damping_ratio: 0.01,
+        });
+        let sw = Switch::new(p).expect("valid");
+        let mut truth = SwitchSim::new(presets::case_study(), &[0, 1, 2], 1e-3).expect("sim");
+        let mut sync = Synchroniser::new(sw, &EstimatorParams::default(), 1e-3, 1).expect("sync");
+        sync.sim.force_substeps(1);
+        let (mut rows, mut without_model) = (Vec::new(), 0);
+        for samples in telemetry(&mut truth, 2000) {
+            let before = sync.steps_outside_validity();
+            sync.step(&samples, &mut rows);
+            let outside = sync.steps_outside_validity() > before;
+            for r in rows.drain(..) {
+                assert_eq!(r.model.is_none(), outside);
+                without_model += usize::from(r.model.is_none());
+            }
+        }
+        let n = sync.steps_outside_validity();
+        assert!(
+            n > 0 && without_model == 3 * n as usize,
+            "{n} steps, {without_model} rows"
+        );
+        assert!(estimates_finite(&sync));
+    }
+
+    #[test]
+    fn a_model_that_stopped_being_finite_starts_again_at_rest() {
+        let mut truth = SwitchSim::new(presets::case_study(), &[0, 1, 2], 1e-3).expect("sim");
+        let samples = telemetry(&mut truth, 3000);
+        let mut sync = Synchroniser::new(presets::case_study(), &EstimatorParams::default(), 1e-3, 1).expect("sync");
+        let mut rows = Vec::new();
+        for (k, s) in samples.iter().enumerate() {
+            if k == 1700 {
+                // Late in the stroke, nearer reverse.
+                let nan = StateCorrection {
+                    current_a: f64::NAN,
+                    ..StateCorrection::default()
+                };
+                sync.sim.correct(1, &nan);
+            }
+            sync.step(s, &mut rows);
+            if k == 1700 {
+                assert_eq!(sync.steps_outside_validity(), 1);
+                assert!(
+                    sync.sim.bearers().iter().all(|b| b.motor.current_a == 0.0
+                        && (b.cam_angle_rad - repoint_plant::cam::REVERSE_RAD).abs() < 0.01)
+                );
+            }
+        }
+        assert_eq!(sync.steps_outside_validity(), 1);
+        assert!(sync.sim.last_step_failure(0.0).is_none());
+        assert!(sync.residual_ms.iter().flatten().all(|r| r.is_finite()));
+        assert!(estimates_finite(&sync));
     }
 }

@@ -100,6 +100,7 @@ pub struct TwinTotals {
     pub missing: u64,
     pub restarts: u64,
     pub clock_jumps: u64,
+    pub steps_outside_validity: u64,
 }
 
 impl TwinTotals {
@@ -277,6 +278,13 @@ impl Metrics {
             "Instants the hosted twins stepped without a bearer's sample (lost on the way).",
             "counter",
             one(twins.missing),
+        );
+        c(
+            "repoint_twin_model_steps_invalid_total",
+            "Steps the hosted twins' models took outside their validity (a state that stopped \
+             being finite, the rail's coupling not agreeing): not learnt from.",
+            "counter",
+            one(twins.steps_outside_validity),
         );
         c(
             "repoint_twin_publisher_restarts_total",

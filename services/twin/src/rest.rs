@@ -888,9 +888,11 @@ fn store_quality(h: &crate::metrics::StoreHealth, now: i64) -> Option<String> {
 async fn metrics(State(st): St) -> Response {
     let mut twins = crate::metrics::TwinTotals::default();
     for h in st.service.registry.read().await.values() {
-        for b in &h.status.borrow().bearers {
+        let status = h.status.borrow();
+        for b in &status.bearers {
             twins.add(&b.quality);
         }
+        twins.steps_outside_validity += status.steps_outside_validity;
     }
     let view_dropped = st.service.view.as_ref().map(|v| v.dropped());
     (
