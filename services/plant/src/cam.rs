@@ -61,7 +61,12 @@ impl CamHopperParams {
             CAM_RADIUS_M.1,
             Unit::Metre,
         )?;
-        plausible("hopper_mass_kg", self.hopper_mass_kg, 0.0, 2000.0, Unit::Kilogram)?;
+        // A hopper is a steel rail seat of tens of kilograms (the case study's 60 kg
+        // is an assumption); below a kilogram is a slip (0.06: tonnes typed as kg).
+        // Exactly 0 is the massless idealisation closed-form checks use.
+        if self.hopper_mass_kg != 0.0 {
+            plausible("hopper_mass_kg", self.hopper_mass_kg, 1.0, 2000.0, Unit::Kilogram)?;
+        }
         plausible("inertia_kg_m2", self.inertia_kg_m2, 1e-5, 1000.0, Unit::Other)?;
         plausible(
             "friction_nm_s_per_rad",

@@ -124,7 +124,13 @@ fn implausible_values_are_refused_with_the_unit_slip_named() {
             "hopper_mass_kg = 60.0",
             "hopper_mass_kg = 1e12",
             "actuator.cam.hopper_mass_kg",
-            "[0, 2000] kg",
+            "[1, 2000] kg",
+        ),
+        (
+            "hopper_mass_kg = 60.0",
+            "hopper_mass_kg = 0.06",
+            "actuator.cam.hopper_mass_kg",
+            "did you mean 60 kg? 0.06 looks like tonnes",
         ),
         (
             "hopper_mass_kg = 60.0",
