@@ -409,6 +409,8 @@ pub struct SwitchSim {
     /// What a pass over the working bearers starts from, when the rail's modes
     /// couple them (see `substep`).
     coupling: CouplingPass,
+    /// A sub-step of the last step whose groove floors did not settle.
+    floors_unsettled: bool,
     /// When the drives' cascade samples next, s (it runs every
     /// `drive.control_period_s`, holding its voltage between samples).
     control_next_s: f64,
@@ -526,6 +528,7 @@ impl SwitchSim {
             dyn_v: Vec::new(),
             dyn_h: Vec::new(),
             coupling: CouplingPass::default(),
+            floors_unsettled: false,
             control_next_s: 0.0,
             extremes: vec![StepExtremes::default(); n],
         };
@@ -600,7 +603,7 @@ impl SwitchSim {
         let t_s = self.t_s - since_s;
         if !self.is_finite() {
             Some(SimFailure::NotFinite { t_s })
-        } else if !self.load.floors_settled {
+        } else if self.floors_unsettled {
             Some(SimFailure::FloorsUnsettled { t_s })
         } else if !self.last_step_settled() {
             Some(SimFailure::RailCouplingUnsettled { t_s })
@@ -870,6 +873,39 @@ impl SwitchSim {
         self.rail_at_rest();
     }
 
+    /// Start again at rest at `end` after a step that left the model's validity
+    /// (`last_step_failure`), its parameters and conditions kept: `rest_at`, with
+    /// every temperature that stopped being finite taken as ambient, the outputs
+    /// and the last step's flags cleared, and a ledger that stopped being finite
+    /// begun again.
+    pub fn restart_at_rest(&mut self, end_rad: f64) {
+        let amb = self.switch.params.ambient_temperature_c;
+        let finite_or_ambient = |t: &mut f64| {
+            if !t.is_finite() {
+                *t = amb;
+            }
+        };
+        for b in &mut self.bearers {
+            finite_or_ambient(&mut b.motor.temperature_c);
+            finite_or_ambient(&mut b.gear.temperature_c);
+            b.contact_force_n = 0.0;
+            b.voltage_v = 0.0;
+        }
+        if self.grease_c.iter().any(|t| !t.is_finite()) {
+            self.grease_c.iter_mut().for_each(finite_or_ambient);
+            for b in 0..self.bearers.len() {
+                self.switch.bearers[b] = self.conditions[b].apply(&self.design[b], self.grease_c[b]);
+            }
+        }
+        self.rest_at(end_rad);
+        self.outputs.fill(BearerOutputs::default());
+        self.coupling.unsettled = false;
+        self.floors_unsettled = false;
+        if !(self.ledger.electrical_in_j + self.ledger.disturbance_work_j + self.ledger.losses_j()).is_finite() {
+            self.ledger = EnergyLedger::default();
+        }
+    }
+
     /// The rail's modes at rest (its static shape), as every hopper is.
     fn rail_at_rest(&mut self) {
         self.rail_v.stop();
@@ -1097,6 +1133,7 @@ impl SwitchSim {
     fn step_inner(&mut self, voltages: Voltages<'_>) {
         self.extremes.fill(StepExtremes::default());
         self.coupling.unsettled = false;
+        self.floors_unsettled = false;
         for _ in 0..self.substeps {
             self.substep(voltages);
         }
@@ -1113,6 +1150,7 @@ impl SwitchSim {
         }
         self.switch
             .load_state_into(&self.supports, &self.angles, &mut self.load);
+        self.floors_unsettled |= !self.load.floors_settled;
         self.switch
             .cross_torque_rate_into(&self.supports, &mut self.load, &self.speeds, &mut self.cross_rate);
         let inv_n_work = 1.0 / n_work as f64;

@@ -130,6 +130,8 @@ pub struct Checkpoint {
     #[serde(default)]
     steps_at_rest: u64,
     #[serde(default)]
+    steps_outside_validity: u64,
+    #[serde(default)]
     grid_phase_ns: Option<i64>,
     /// The last instant the model stepped, ns: what comes again is not new.
     #[serde(default)]
@@ -172,8 +174,9 @@ pub struct TwinStatus {
     /// Of `steps`, those at rest: the model held still, not stepped.
     pub steps_at_rest: u64,
     /// Of `steps`, those where the model's step left its validity (a state that
-    /// stopped being finite, the rail's coupling not agreeing): the estimator
-    /// learnt nothing from them and their rows carry no model.
+    /// stopped being finite, the groove floors not settling, the rail's coupling
+    /// not agreeing): the estimator learnt nothing from them and their rows carry
+    /// no model.
     pub steps_outside_validity: u64,
     pub last_sample_t_ns: Option<i64>,
     /// Detection as the switch last reported it (events): position and locked.
@@ -480,7 +483,10 @@ impl Twin {
             self.health_updated(t_ns);
         }
         let outputs = self.sync.sim.outputs();
-        let torque = |b: usize| outputs[b].cam_torque_nm;
+        // A step outside the model's validity has no torque to peak on (NaN: the
+        // detector's maxima pass over it).
+        let valid = self.sync.last_step_valid();
+        let torque = |b: usize| if valid { outputs[b].cam_torque_nm } else { f64::NAN };
         // A failed bearer's cam still shows the rail's motion; a stuck one does not.
         cam_ok.clear();
         cam_ok.extend((0..samples.len()).map(|b| {
@@ -676,6 +682,7 @@ impl Twin {
             estimates_since_ns: self.estimates_since_ns,
             steps: self.steps,
             steps_at_rest: self.steps_at_rest,
+            steps_outside_validity: self.sync.steps_outside_validity(),
             grid_phase_ns: self.seq.phase_ns(),
             stepped_until_ns: self.seq.stepped_until_ns(),
         }
@@ -744,6 +751,7 @@ impl Twin {
         self.estimates_since_ns = c.estimates_since_ns;
         self.steps = c.steps;
         self.steps_at_rest = c.steps_at_rest;
+        self.sync.set_steps_outside_validity(c.steps_outside_validity);
         Ok(left_fresh)
     }
 

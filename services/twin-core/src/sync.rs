@@ -60,6 +60,7 @@ pub struct Synchroniser {
     /// The working set changed: the load is shared anew, so the model must step.
     working_changed: bool,
     steps_outside_validity: u64,
+    last_step_valid: bool,
 }
 
 impl Synchroniser {
@@ -80,6 +81,7 @@ impl Synchroniser {
             still_from_rad: vec![None; n],
             working_changed: false,
             steps_outside_validity: 0,
+            last_step_valid: true,
         })
     }
 
@@ -101,6 +103,7 @@ impl Synchroniser {
     /// the rows to store go to `rows`.
     pub fn step(&mut self, samples: &[Option<Sample>], rows: &mut Vec<TelemetryRow>) {
         self.settle();
+        self.last_step_valid = true;
         let hold_steps = (HOLD_INPUT_S / self.dt_s) as u64;
         for (b, s) in samples.iter().enumerate() {
             let input = match s {
@@ -211,6 +214,7 @@ impl Synchroniser {
     /// is not stepped (it is advanced over the rest in one closed-form step
     /// later); the estimator takes the samples at rest; rows as in `step`.
     pub fn step_at_rest(&mut self, samples: &[Option<Sample>], rows: &mut Vec<TelemetryRow>) {
+        self.last_step_valid = true;
         for (b, s) in samples.iter().enumerate() {
             let Some(s) = s else {
                 self.since_last[b] += 1;
@@ -229,11 +233,13 @@ impl Synchroniser {
 
     /// The model's step left its validity (`SwitchSim::last_step_failure`): its
     /// prediction is no evidence, so the estimator learns nothing from the
-    /// instant (as from one without samples) and the rows carry no model. A state
-    /// that stopped being finite starts again at rest at the end the cams are
-    /// measured nearer, its conditions kept, for the next corrections to pull on.
+    /// instant (as from one without samples), the rows carry no model and the
+    /// step's outputs are not read (`last_step_valid`). A state that stopped being
+    /// finite starts again at rest at the end the cams are measured nearer
+    /// (`SwitchSim::restart_at_rest`), for the next corrections to pull on.
     fn outside_validity(&mut self, samples: &[Option<Sample>], rows: &mut Vec<TelemetryRow>) {
         self.steps_outside_validity += 1;
+        self.last_step_valid = false;
         for (b, s) in samples.iter().enumerate() {
             if let Some(s) = s {
                 rows.push(self.late_row(b, *s));
@@ -241,30 +247,37 @@ impl Synchroniser {
         }
         self.estimator.step(&vec![None; samples.len()]);
         if let Some(SimFailure::NotFinite { .. }) = self.sim.last_step_failure(0.0) {
-            let measured: Vec<f64> = self.last.iter().flatten().map(|s| f64::from(s.cam_angle_rad)).collect();
-            let mean = measured.iter().sum::<f64>() / measured.len().max(1) as f64;
-            let end = if mean > 0.5 * REVERSE_RAD {
+            // The working bearers' cams as last measured, a stuck sensor's left out.
+            let (mut sum, mut n) = (0.0, 0usize);
+            for &b in &self.sim.supports().working {
+                if let Some(s) = self.last[b].filter(|_| !self.estimator.bearer(b).stuck(Channel::CamAngle)) {
+                    sum += f64::from(s.cam_angle_rad);
+                    n += 1;
+                }
+            }
+            let end = if n > 0 && sum / n as f64 > 0.5 * REVERSE_RAD {
                 REVERSE_RAD
             } else {
                 NORMAL_RAD
             };
-            // The switch and working set it ran with, so it cannot be refused.
-            let Ok(mut sim) = SwitchSim::new(self.sim.switch().clone(), &self.sim.supports().working, self.dt_s) else {
-                self.sim.rest_at(end);
-                return;
-            };
-            for b in 0..self.sim.bearers().len() {
-                // Conditions the model ran with are valid.
-                let _ = sim.set_condition(b, *self.sim.condition(b));
-            }
-            sim.rest_at(end);
-            self.sim = sim;
+            self.sim.restart_at_rest(end);
         }
+    }
+
+    /// Whether the model's last step was within its validity, so its outputs
+    /// (the cams' torques) mean something.
+    pub fn last_step_valid(&self) -> bool {
+        self.last_step_valid
     }
 
     /// Steps the model took outside its validity (`outside_validity`).
     pub fn steps_outside_validity(&self) -> u64 {
         self.steps_outside_validity
+    }
+
+    /// The count as a checkpoint had it.
+    pub fn set_steps_outside_validity(&mut self, n: u64) {
+        self.steps_outside_validity = n;
     }
 
     /// A measured sample against the model's state now: its residuals, its row.
@@ -392,8 +405,15 @@ mod tests {
         let (mut rows, mut without_model) = (Vec::new(), 0);
         for samples in telemetry(&mut truth, 2000) {
             let before = sync.steps_outside_validity();
+            // What the estimator would be after an instant with no samples.
+            let mut skipped = sync.estimator.clone();
+            skipped.step(&vec![None; samples.len()]);
             sync.step(&samples, &mut rows);
             let outside = sync.steps_outside_validity() > before;
+            assert_eq!(!outside, sync.last_step_valid());
+            if outside {
+                assert_eq!(sync.estimator.estimates(), skipped.estimates());
+            }
             for r in rows.drain(..) {
                 assert_eq!(r.model.is_none(), outside);
                 without_model += usize::from(r.model.is_none());
@@ -412,6 +432,13 @@ mod tests {
         let mut truth = SwitchSim::new(presets::case_study(), &[0, 1, 2], 1e-3).expect("sim");
         let samples = telemetry(&mut truth, 3000);
         let mut sync = Synchroniser::new(presets::case_study(), &EstimatorParams::default(), 1e-3, 1).expect("sync");
+        // A condition learnt before: the restart keeps it, applied once.
+        let worn = repoint_plant::condition::Condition {
+            friction_factor: 1.5,
+            ..Default::default()
+        };
+        sync.sim.set_condition(0, worn).expect("valid");
+        let bearers_before = sync.sim.switch().bearers.clone();
         let mut rows = Vec::new();
         for (k, s) in samples.iter().enumerate() {
             if k == 1700 {
@@ -433,6 +460,8 @@ mod tests {
         }
         assert_eq!(sync.steps_outside_validity(), 1);
         assert!(sync.sim.last_step_failure(0.0).is_none());
+        assert_eq!(*sync.sim.condition(0), worn);
+        assert_eq!(sync.sim.switch().bearers, bearers_before);
         assert!(sync.residual_ms.iter().flatten().all(|r| r.is_finite()));
         assert!(estimates_finite(&sync));
     }

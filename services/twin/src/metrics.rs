@@ -282,7 +282,7 @@ impl Metrics {
         c(
             "repoint_twin_model_steps_invalid_total",
             "Steps the hosted twins' models took outside their validity (a state that stopped \
-             being finite, the rail's coupling not agreeing): not learnt from.",
+             being finite, groove floors or the rail's coupling not settling): not learnt from.",
             "counter",
             one(twins.steps_outside_validity),
         );
