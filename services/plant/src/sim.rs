@@ -262,7 +262,7 @@ pub enum SimFailure {
     /// The cams and the rail's bending modes (`rail.dynamics`) did not agree
     /// within a sub-step's passes: the step is too long for their coupling.
     #[error(
-        "the cams and the rail's bending modes did not agree within a sub-step at t = {t_s:.3} s: the sub-step is too long for their coupling (try a shorter --dt)"
+        "the cams and the rail's bending modes did not agree within a sub-step at t = {t_s:.3} s: the sub-step is too long for their coupling (a shorter step resolves it: `--dt` for a throw)"
     )]
     RailCouplingUnsettled { t_s: f64 },
 }
