@@ -19,7 +19,9 @@ pub use switch::EmulatedSwitch;
 pub enum EmulatorError {
     #[error("`{field}`: {reason}")]
     Config { field: String, reason: String },
-    #[error("switch model: {0}")]
+    /// Names its field (`invalid `preset`: ...`); transparent, as its source
+    /// would otherwise be printed twice in a chain.
+    #[error(transparent)]
     Model(#[from] repoint_plant::ParamError),
     /// The emulated switch's plant left the model's validity: its telemetry
     /// would be no switch's, so the emulator stops rather than publish it.

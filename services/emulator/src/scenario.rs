@@ -130,26 +130,36 @@ impl Scenario {
             };
             let needs_bearer = f.kind != FaultKind::SupplySag;
             match f.bearer {
-                None if needs_bearer => return Err(err("bearer", format!("{:?} needs a bearer", f.kind))),
+                None if needs_bearer => return Err(err("bearer", format!("{} needs a bearer", f.kind.as_str()))),
                 Some(b) if b == 0 || usize::from(b) > *bearers => {
                     return Err(err("bearer", format!("must be 1 to {bearers}, got {b}")));
                 }
                 _ => {}
             }
             let m = f.magnitude;
-            let ok = match f.kind {
-                FaultKind::FrictionRise => (1.0..=50.0).contains(&m),
-                FaultKind::RailLoadRise => (1.0..=10.0).contains(&m),
-                FaultKind::ResistanceRise => (1.0..=5.0).contains(&m),
-                FaultKind::BacklashGrowth => (0.0..=0.02).contains(&m),
-                FaultKind::Obstruction => (0.0..=5000.0).contains(&m),
-                FaultKind::SupplySag => (0.0..=500.0).contains(&m),
-                FaultKind::BearerFailure | FaultKind::SensorDropout | FaultKind::SensorStuck => true,
+            // What each kind's magnitude means, and its sensible range.
+            let range = match f.kind {
+                FaultKind::FrictionRise => Some((1.0, 50.0, "x its friction")),
+                FaultKind::RailLoadRise => Some((1.0, 10.0, "x the rail's load")),
+                FaultKind::ResistanceRise => Some((1.0, 5.0, "x its winding's resistance")),
+                FaultKind::BacklashGrowth => Some((0.0, 0.02, "m of added backlash")),
+                FaultKind::Obstruction => Some((0.0, 5000.0, "N·m at the cam")),
+                // Beyond the supply it is lost (the drives get 0 V).
+                FaultKind::SupplySag => Some((0.0, 500.0, "V off the supply")),
+                FaultKind::BearerFailure | FaultKind::SensorDropout | FaultKind::SensorStuck => None,
             };
-            if !ok || !m.is_finite() {
+            if !m.is_finite() {
+                return Err(err("magnitude", format!("must be finite, got {m}")));
+            }
+            if let Some((lo, hi, unit)) = range
+                && !(lo..=hi).contains(&m)
+            {
                 return Err(err(
                     "magnitude",
-                    format!("{m} is not a sensible magnitude for {:?}", f.kind),
+                    format!(
+                        "{m} is not a sensible magnitude for {}: {lo} to {hi} {unit}",
+                        f.kind.as_str()
+                    ),
                 ));
             }
             if f.kind == FaultKind::Obstruction && !f.at_deg.is_some_and(|a| (0.0..=180.0).contains(&a)) {

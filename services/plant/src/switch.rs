@@ -18,12 +18,18 @@ use crate::rail::{Layout, RailLoads, RailPair, RailPairParams, Supports, Vertica
 use crate::units::GRAVITY_M_S2;
 
 /// The least distance between two bearers' centres, m. Assumption (the paper gives
-/// no layout rule): an actuator-bearer sits inside a switch bearer, and switch
-/// bearers are about 0.25 to 0.3 m wide, laid at 0.6 to 0.7 m centres; two centres
-/// closer than a bearer's width would overlap. The model breaks down before that
-/// too: two hoppers 0.1 m apart pin each other's drives through the short rail
-/// between them (they fought at the current limit after lock).
-pub const MIN_BEARER_SPACING_M: f64 = 0.25;
+/// no layout rule), from practice and from the model:
+/// - an actuator-bearer sits inside a switch bearer, about 0.25 to 0.3 m wide,
+///   and bearers are laid at about 0.6 to 0.7 m centres, a crib of ballast
+///   between them for tamping;
+/// - closer, the short rail between two hoppers pins their drives against each
+///   other. Measured on the case study's rail with a bearer at the tip: 0.25 m
+///   apart the drives fought past their current limit and the cams slammed into
+///   their grooves at 16 times the planned speed, and three bearers 0.25 m apart
+///   closed their energy ledger at a 1 ms step but not at 0.1 ms; 0.5 m and
+///   0.6 m apart gave the same throw at every step from 20 µs to 10 ms (energy
+///   within 0.03 %), the lock at its planned speed (within 9 % at 0.5 m).
+pub const MIN_BEARER_SPACING_M: f64 = 0.5;
 
 /// The parts every actuator-bearer of a switch has in common.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -301,11 +307,10 @@ impl Switch {
                 return Err(ParamError::new(
                     format!("bearers[{i}].position_m"),
                     format!(
-                        "{x} m is {:.3} m from bearer {} at {} m: bearers are at least {MIN_BEARER_SPACING_M} m apart \
-                         (a bearer's width; closer, the two would overlap and the rail between them would pin their drives against each other)",
-                        (x - xs[j]).abs(),
-                        j + 1,
-                        xs[j]
+                        "{x} m is closer than {MIN_BEARER_SPACING_M} m to bearers[{j}] at {} m ({:.4} m apart): \
+                         bearers are laid at least that far apart, and closer the rail between them would pin their drives against each other",
+                        xs[j],
+                        (x - xs[j]).abs()
                     ),
                 ));
             }

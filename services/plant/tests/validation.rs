@@ -52,13 +52,16 @@ fn bearer_beyond_the_movable_length_is_refused() {
 }
 
 #[test]
-fn bearers_closer_than_a_bearers_width_are_refused() {
-    let e = error_for(|t| t.replace("position_m = 6.0", "position_m = 7.9"));
+fn bearers_closer_than_a_bearer_pitch_are_refused() {
+    let e = error_for(|t| t.replace("position_m = 6.0", "position_m = 7.75"));
     assert_eq!(e.field, "bearers[2].position_m");
-    assert!(e.reason.contains("0.100 m from bearer 2 at 7.9 m"), "{e}");
-    assert!(e.reason.contains("at least 0.25 m apart"), "{e}");
-    // A bearer's width apart is a layout.
-    let text = case_study_text().replace("position_m = 6.0", "position_m = 7.75");
+    assert!(
+        e.reason
+            .contains("closer than 0.5 m to bearers[1] at 7.75 m (0.2500 m apart)"),
+        "{e}"
+    );
+    // Half a metre apart is a layout.
+    let text = case_study_text().replace("position_m = 6.0", "position_m = 7.5");
     assert!(Switch::from_toml(&text).is_ok());
 }
 
@@ -244,4 +247,12 @@ fn a_step_beyond_the_longest_is_refused_with_the_bound() {
     let e = SwitchSim::new(presets::case_study(), &[0, 1, 2], 1e-9).expect_err("1 ns");
     assert_eq!(e.field, "dt_s");
     assert!(e.reason.contains("[0.00001, 0.1] s"), "{e}");
+}
+
+#[test]
+fn a_dynamic_rail_without_a_damping_ratio_takes_the_assumed_two_percent() {
+    let text = case_study_text() + "\n[rail.dynamics]\nmodes = 3\n";
+    let sw = Switch::from_toml(&text).expect("valid");
+    let d = sw.params.rail.dynamics.expect("dynamics");
+    assert_eq!((d.modes, d.damping_ratio), (3, 0.02));
 }
