@@ -39,10 +39,15 @@ pub struct RailDynamicsParams {
     /// modes and bearers, the cams' drives and the modes ring up together in this
     /// model at any step tried (0.5 % with 8 modes of 8 bearers), which is not
     /// shown to be the rail's physics rather than the scheme's.
+    #[serde(default = "RailDynamicsParams::default_damping_ratio")]
     pub damping_ratio: f64,
 }
 
 impl RailDynamicsParams {
+    fn default_damping_ratio() -> f64 {
+        0.02
+    }
+
     pub fn validate(&self) -> Result<(), ParamError> {
         if !(1..=8).contains(&self.modes) {
             return Err(ParamError::new("modes", format!("must be 1 to 8, got {}", self.modes)));

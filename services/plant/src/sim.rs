@@ -62,6 +62,9 @@ const BACK_DRIVE_TIE_DAMPING_NM_S_PER_RAD: f64 = 50.0;
 /// largest load, or 1 N). Three passes converge the case study to 1e-9.
 const RAIL_COUPLING_PASSES: usize = 8;
 const RAIL_COUPLING_TOLERANCE: f64 = 1e-9;
+/// A sub-step whose cams and rail modes do not agree is taken again in halves, at
+/// most this many times (down to a sixteenth).
+const RAIL_COUPLING_HALVINGS: usize = 4;
 
 /// The state of one actuator-bearer.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -245,7 +248,7 @@ pub enum SimFailure {
         bound_a: f64,
     },
     #[error(
-        "bearer {bearer}'s motor reached {speed_rad_s:.0} rad/s at t = {t_s:.3} s, beyond {bound_rad_s:.0} rad/s (1.5 x its no-load speed on the supply: past that speed an open bridge's freewheel diodes, which the model does not have, conduct and brake it, so well past it the run is outside the model)"
+        "bearer {bearer}'s motor reached {speed_rad_s:.1} rad/s at t = {t_s:.3} s, beyond {bound_rad_s:.1} rad/s (1.5 x its no-load speed on the supply: past that speed an open bridge's freewheel diodes, which the model does not have, conduct and brake it, so well past it the run is outside the model)"
     )]
     Overspeed {
         bearer: usize,
@@ -411,6 +414,9 @@ pub struct SwitchSim {
     coupling: CouplingPass,
     /// A sub-step of the last step whose groove floors did not settle.
     floors_unsettled: bool,
+    /// Take a sub-step whose rail coupling does not agree again in halves
+    /// (`substep_halving`; off after `force_substeps`).
+    halve_unsettled: bool,
     /// When the drives' cascade samples next, s (it runs every
     /// `drive.control_period_s`, holding its voltage between samples).
     control_next_s: f64,
@@ -529,6 +535,7 @@ impl SwitchSim {
             dyn_h: Vec::new(),
             coupling: CouplingPass::default(),
             floors_unsettled: false,
+            halve_unsettled: true,
             control_next_s: 0.0,
             extremes: vec![StepExtremes::default(); n],
         };
@@ -630,6 +637,7 @@ impl SwitchSim {
     pub fn force_substeps(&mut self, n: usize) {
         self.substeps = n.max(1);
         self.h_s = self.dt_s / self.substeps as f64;
+        self.halve_unsettled = false;
     }
 
     pub fn snapshot(&self) -> SimSnapshot {
@@ -1135,12 +1143,39 @@ impl SwitchSim {
         self.coupling.unsettled = false;
         self.floors_unsettled = false;
         for _ in 0..self.substeps {
-            self.substep(voltages);
+            self.substep_halving(voltages, self.h_s, 0);
         }
     }
 
-    fn substep(&mut self, voltages: Voltages<'_>) {
-        let h = self.h_s;
+    /// A sub-step of length `h`; one whose cams and rail modes do not agree is
+    /// taken again from its start in two halves (their coupling converges in
+    /// fewer passes), down to `RAIL_COUPLING_HALVINGS`; only one that still does
+    /// not is unsettled. `force_substeps` turns the halving off.
+    fn substep_halving(&mut self, voltages: Voltages<'_>, h: f64, depth: usize) {
+        let (t0_s, control_next0_s) = (self.t_s, self.control_next_s);
+        if self.substep(voltages, h) {
+            return;
+        }
+        if depth == RAIL_COUPLING_HALVINGS || !self.halve_unsettled {
+            self.coupling.unsettled = true;
+            return;
+        }
+        // The pass state holds the sub-step's start.
+        self.coupling.restore(
+            &mut self.bearers,
+            &mut self.ledger,
+            &mut self.extremes,
+            &mut self.rail_v,
+            &mut self.rail_h,
+        );
+        (self.t_s, self.control_next_s) = (t0_s, control_next0_s);
+        self.substep_halving(voltages, 0.5 * h, depth + 1);
+        self.substep_halving(voltages, 0.5 * h, depth + 1);
+    }
+
+    /// Whether the cams and the rail's modes agreed (always, without modes).
+    fn substep(&mut self, voltages: Voltages<'_>, h: f64) -> bool {
+        let mut settled = true;
         let n_work = self.supports.len();
         self.angles.clear();
         self.speeds.clear();
@@ -1344,7 +1379,7 @@ impl SwitchSim {
                 break;
             }
             if pass + 1 == passes {
-                c.unsettled = true;
+                settled = false;
                 break;
             }
             // Aitken's relaxation (as partitioned fluid-structure solvers use it):
@@ -1403,6 +1438,7 @@ impl SwitchSim {
             }
         }
         self.t_s += h;
+        settled
     }
 
     /// Command a throw and step until every working bearer is locked at the target

@@ -419,6 +419,41 @@ fn a_sub_step_too_long_for_the_rails_coupling_is_a_failure() {
 }
 
 #[test]
+fn a_sub_step_whose_coupling_does_not_agree_is_taken_again_in_halves() {
+    // Two bearers half a metre apart at the tip, one heavily damped mode: at the
+    // sub-step the bound gives, the cams and the mode did not agree in 5 ms (a
+    // failure); taken again in halves they do, and the throw is the 0.1 ms one.
+    let mut p = presets::case_study().params;
+    p.bearers = [7.5, 8.0]
+        .map(|x| repoint_plant::switch::BearerSpec {
+            position_m: x,
+            cam_radius_m: None,
+        })
+        .to_vec();
+    p.rail.dynamics = Some(repoint_plant::rail_modes::RailDynamicsParams {
+        modes: 1,
+        damping_ratio: 0.3,
+    });
+    let (fine, _) = throw(&p, &[0, 1], 1e-4, LockState::Reverse);
+    let (r, _) = throw(&p, &[0, 1], 1e-3, LockState::Reverse);
+    assert!(
+        fine.failure.is_none() && r.failure.is_none(),
+        "{:?} {:?}",
+        fine.failure,
+        r.failure
+    );
+    let (t, t_fine) = (r.duration_s.expect("locks"), fine.duration_s.expect("locks"));
+    assert!((t - t_fine).abs() < 5e-3, "{t} s against {t_fine} s");
+    let e = (r.electrical_energy_j / fine.electrical_energy_j - 1.0).abs();
+    assert!(
+        e < 2e-3,
+        "energy {} J against {} J",
+        r.electrical_energy_j,
+        fine.electrical_energy_j
+    );
+}
+
+#[test]
 fn the_drive_samples_at_its_own_period_whatever_the_step() {
     // At a 0.25 ms step the cascade still samples every 1 ms: the voltage holds
     // over four steps, then changes.
