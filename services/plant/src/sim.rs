@@ -343,7 +343,8 @@ struct CouplingPass {
     /// The residual of this pass and the last.
     residual: Vec<f64>,
     residual_before: Vec<f64>,
-    /// Whether a sub-step of the last step ran out of passes.
+    /// Whether a sub-step of the last step ran out of passes at its smallest
+    /// half (`SwitchSim::substep_halving`).
     unsettled: bool,
 }
 
@@ -599,6 +600,8 @@ impl SwitchSim {
         // The tolerance keeps a step equal to the bound (1 ms at 1 ms) one sub-step.
         self.substeps = ((self.dt_s / self.stable_step_s()) * (1.0 - 1e-9)).ceil().max(1.0) as usize;
         self.h_s = self.dt_s / self.substeps as f64;
+        // Chosen, not forced: an unsettled sub-step is taken again in halves.
+        self.halve_unsettled = true;
     }
 
     /// Whether the last step left the model's validity, whatever drove it: its
