@@ -123,8 +123,8 @@ impl Synchroniser {
                 .map(|s| f64::from(s.terminal_voltage_v));
         }
         self.sim.step_with_voltages(&self.voltages);
-        if self.sim.last_step_failure(0.0).is_some() {
-            self.outside_validity(samples, rows);
+        if let Some(failure) = self.sim.last_step_failure(0.0) {
+            self.outside_validity(&failure, samples, rows);
             return;
         }
         for (b, s) in samples.iter().enumerate() {
@@ -237,7 +237,7 @@ impl Synchroniser {
     /// step's outputs are not read (`last_step_valid`). A state that stopped being
     /// finite starts again at rest at the end the cams are measured nearer
     /// (`SwitchSim::restart_at_rest`), for the next corrections to pull on.
-    fn outside_validity(&mut self, samples: &[Option<Sample>], rows: &mut Vec<TelemetryRow>) {
+    fn outside_validity(&mut self, failure: &SimFailure, samples: &[Option<Sample>], rows: &mut Vec<TelemetryRow>) {
         self.steps_outside_validity += 1;
         self.last_step_valid = false;
         for (b, s) in samples.iter().enumerate() {
@@ -246,7 +246,7 @@ impl Synchroniser {
             }
         }
         self.estimator.step(&vec![None; samples.len()]);
-        if let Some(SimFailure::NotFinite { .. }) = self.sim.last_step_failure(0.0) {
+        if let SimFailure::NotFinite { .. } = failure {
             // The working bearers' cams as last measured, a stuck sensor's left out.
             let (mut sum, mut n) = (0.0, 0usize);
             for &b in &self.sim.supports().working {
