@@ -107,11 +107,11 @@ impl CamHopperParams {
     }
 
     pub fn lateral_m(&self, cam_angle_rad: f64) -> f64 {
-        self.hopper_position_m(cam_angle_rad.sin_cos()).1
+        self.hopper_position_m(crate::trig::sin_cos(cam_angle_rad)).1
     }
 
     pub fn vertical_m(&self, cam_angle_rad: f64) -> f64 {
-        self.hopper_position_m(cam_angle_rad.sin_cos()).0
+        self.hopper_position_m(crate::trig::sin_cos(cam_angle_rad)).0
     }
 
     /// Static part of eq. (10) from the cam angle's `(sin, cos)`: the cam torque
@@ -122,7 +122,7 @@ impl CamHopperParams {
     }
 
     pub fn static_torque_nm(&self, cam_angle_rad: f64, p_v_n: f64, p_h_n: f64) -> f64 {
-        self.static_torque_nm_sc(cam_angle_rad.sin_cos(), p_v_n, p_h_n)
+        self.static_torque_nm_sc(crate::trig::sin_cos(cam_angle_rad), p_v_n, p_h_n)
     }
 
     pub fn hopper_weight_n(&self) -> f64 {

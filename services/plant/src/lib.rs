@@ -34,6 +34,7 @@ pub mod rail_modes;
 pub mod sim;
 pub mod switch;
 pub mod thermal;
+pub mod trig;
 pub mod units;
 
 pub use cam::LockState;

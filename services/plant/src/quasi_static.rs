@@ -106,7 +106,7 @@ pub fn profile(
     for &theta in angles {
         cams.fill(theta);
         switch.load_state_into(&sup, &cams, &mut state);
-        let sc = theta.sin_cos();
+        let sc = crate::trig::sin_cos(theta);
         let share_nm = back_driven
             .iter()
             .map(|&f| switch.bearers[f].cam.static_torque_nm_sc(sc, 0.0, 0.0))

@@ -793,7 +793,7 @@ impl SwitchSim {
             let b = &self.bearers[w];
             let cam = &self.switch.bearers[w].cam;
             (self.rail_v.u_rate[j], self.rail_h.u_rate[j]) =
-                cam.hopper_velocity_m_s(b.cam_angle_rad.sin_cos(), b.cam_speed_rad_s);
+                cam.hopper_velocity_m_s(crate::trig::sin_cos(b.cam_angle_rad), b.cam_speed_rad_s);
             self.rail_v.u_acc[j] = 0.0;
             self.rail_h.u_acc[j] = 0.0;
         }
@@ -1351,7 +1351,7 @@ impl SwitchSim {
                 for (j, &i) in self.supports.working.iter().enumerate() {
                     let b = &self.bearers[i];
                     let cam = &self.switch.bearers[i].cam;
-                    let (uv, uh) = cam.hopper_velocity_m_s(b.cam_angle_rad.sin_cos(), b.cam_speed_rad_s);
+                    let (uv, uh) = cam.hopper_velocity_m_s(crate::trig::sin_cos(b.cam_angle_rad), b.cam_speed_rad_s);
                     self.rail_v.u_acc[j] = (uv - self.rail_v.u_rate[j]) / h;
                     self.rail_h.u_acc[j] = (uh - self.rail_h.u_rate[j]) / h;
                     self.rail_v.u_rate[j] = uv;
@@ -1417,7 +1417,7 @@ impl SwitchSim {
                 // Its hopper's weight on its cam (eq. 10 with no rail load), with
                 // half its change over the step, as the rail's on a working cam.
                 let cam = &self.switch.bearers[i].cam;
-                let (sin, cos) = b.cam_angle_rad.sin_cos();
+                let (sin, cos) = crate::trig::sin_cos(b.cam_angle_rad);
                 let hopper_nm = cam.static_torque_nm_sc((sin, cos), 0.0, 0.0);
                 let inputs = DrivetrainInputs {
                     voltage_v: None,

@@ -431,7 +431,7 @@ impl Switch {
         out.size(n);
         for (j, &b) in sup.working.iter().enumerate() {
             let cam = &self.bearers[b].cam;
-            out.sin_cos[j] = cam_angle_rad[j].sin_cos();
+            out.sin_cos[j] = crate::trig::sin_cos(cam_angle_rad[j]);
             out.radius_m[j] = cam.cam_radius_m;
             (out.vertical_m[j], out.lateral_m[j]) = cam.hopper_position_m(out.sin_cos[j]);
         }
