@@ -1019,17 +1019,16 @@ impl SwitchSim {
 
     /// Where the switch is: locked normal or reverse when every working bearer is.
     pub fn lock_state(&self) -> LockState {
-        let mut it = self
-            .supports
-            .working
-            .iter()
-            .map(|&w| self.switch.bearers[w].cam.lock_state(self.bearers[w].cam_angle_rad));
-        let first = it.next().unwrap_or(LockState::Moving);
-        if it.all(|s| s == first) {
-            first
-        } else {
-            LockState::Moving
+        // Asked every step of a throw: the first cam still moving decides it.
+        let mut state = LockState::Moving;
+        for (k, &w) in self.supports.working.iter().enumerate() {
+            let s = self.switch.bearers[w].cam.lock_state(self.bearers[w].cam_angle_rad);
+            if s == LockState::Moving || (k > 0 && s != state) {
+                return LockState::Moving;
+            }
+            state = s;
         }
+        state
     }
 
     /// Start a throw to `to` now, over the configured throw time.
@@ -1180,11 +1179,10 @@ impl SwitchSim {
     fn substep(&mut self, voltages: Voltages<'_>, h: f64) -> bool {
         let mut settled = true;
         let n_work = self.supports.len();
-        self.angles.clear();
-        self.speeds.clear();
-        for &w in &self.supports.working {
-            self.angles.push(self.bearers[w].cam_angle_rad);
-            self.speeds.push(self.bearers[w].cam_speed_rad_s);
+        self.angles.resize(n_work, 0.0);
+        self.speeds.resize(n_work, 0.0);
+        for ((angle, speed), &w) in self.angles.iter_mut().zip(&mut self.speeds).zip(&self.supports.working) {
+            (*angle, *speed) = (self.bearers[w].cam_angle_rad, self.bearers[w].cam_speed_rad_s);
         }
         self.switch
             .load_state_into(&self.supports, &self.angles, &mut self.load);
@@ -1552,12 +1550,20 @@ impl SwitchSim {
     }
 
     fn is_finite(&self) -> bool {
+        // `x · 0` is zero for a finite `x` and NaN otherwise: one test a bearer,
+        // as this runs every step.
         self.bearers.iter().all(|b| {
-            b.motor.current_a.is_finite()
-                && b.motor.speed_rad_s.is_finite()
-                && b.motor.temperature_c.is_finite()
-                && b.cam_angle_rad.is_finite()
-                && b.cam_speed_rad_s.is_finite()
+            [
+                b.motor.current_a,
+                b.motor.speed_rad_s,
+                b.motor.temperature_c,
+                b.cam_angle_rad,
+                b.cam_speed_rad_s,
+            ]
+            .iter()
+            .map(|x| x * 0.0)
+            .sum::<f64>()
+                == 0.0
         })
     }
 
