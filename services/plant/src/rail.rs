@@ -494,6 +494,11 @@ impl VerticalSupport {
         self.k[i * self.n + j]
     }
 
+    /// `K_WW`, row-major, N/m.
+    pub fn k_matrix(&self) -> &[f64] {
+        &self.k
+    }
+
     fn groove_value(&self, g: usize, vertical_m: &[f64]) -> f64 {
         let row = &self.groove_row[g * self.n..(g + 1) * self.n];
         self.groove_const[g] + row.iter().zip(vertical_m).map(|(a, y)| a * y).sum::<f64>()
@@ -516,6 +521,11 @@ impl Supports {
 
     pub fn k_lateral(&self, i: usize, j: usize) -> f64 {
         self.k_lateral[i * self.len() + j]
+    }
+
+    /// Lateral stiffness between working hoppers, row-major, N/m.
+    pub fn k_lateral_matrix(&self) -> &[f64] {
+        &self.k_lateral
     }
 
     /// The vertical support with the floors `engaged` (bits of `grooves`) touching.
@@ -644,14 +654,19 @@ impl Supports {
             out.lateral_n.resize(n, 0.0);
             out.groove_n.resize(self.grooves.len(), 0.0);
         }
-        for (i, (kv, kh)) in vs.k.chunks_exact(n).zip(self.k_lateral.chunks_exact(n)).enumerate() {
+        // Every slice cut to `n` first: the time step's loop without bounds checks.
+        let (v, v0) = (&vertical_m[..n], &vs.free_m[..n]);
+        let (h, h0) = (&lateral_m[..n], &self.neutral_lateral_m[..n]);
+        let (kv, kh) = (&vs.k[..n * n], &self.k_lateral[..n * n]);
+        let (pv_out, ph_out) = (&mut out.vertical_n[..n], &mut out.lateral_n[..n]);
+        for i in 0..n {
+            let (kv, kh) = (&kv[i * n..][..n], &kh[i * n..][..n]);
             let (mut pv, mut ph) = (0.0, 0.0);
             for j in 0..n {
-                pv += kv[j] * (vertical_m[j] - vs.free_m[j]);
-                ph += kh[j] * (lateral_m[j] - self.neutral_lateral_m[j]);
+                pv += kv[j] * (v[j] - v0[j]);
+                ph += kh[j] * (h[j] - h0[j]);
             }
-            out.vertical_n[i] = pv;
-            out.lateral_n[i] = ph;
+            (pv_out[i], ph_out[i]) = (pv, ph);
         }
         for (g, p) in out.groove_n.iter_mut().enumerate() {
             *p = if vs.engaged & (1 << g) != 0 {

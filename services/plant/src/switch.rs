@@ -429,22 +429,31 @@ impl Switch {
     pub fn load_state_into(&self, sup: &Supports, cam_angle_rad: &[f64], out: &mut LoadState) {
         let n = sup.len();
         out.size(n);
-        for (j, &b) in sup.working.iter().enumerate() {
-            let cam = &self.bearers[b].cam;
-            out.sin_cos[j] = crate::trig::sin_cos(cam_angle_rad[j]);
-            out.radius_m[j] = cam.cam_radius_m;
-            (out.vertical_m[j], out.lateral_m[j]) = cam.hopper_position_m(out.sin_cos[j]);
+        // Every slice cut to `n` first: the time step's loops without bounds checks.
+        let (working, angle) = (&sup.working[..n], &cam_angle_rad[..n]);
+        {
+            let (sin_cos, radius) = (&mut out.sin_cos[..n], &mut out.radius_m[..n]);
+            let (vertical, lateral) = (&mut out.vertical_m[..n], &mut out.lateral_m[..n]);
+            for j in 0..n {
+                let cam = &self.bearers[working[j]].cam;
+                sin_cos[j] = crate::trig::sin_cos(angle[j]);
+                radius[j] = cam.cam_radius_m;
+                (vertical[j], lateral[j]) = cam.hopper_position_m(sin_cos[j]);
+            }
         }
         out.floors_settled = sup.settle(&out.vertical_m, &mut out.vertical);
         sup.loads_into(&out.vertical, &out.vertical_m, &out.lateral_m, &mut out.loads);
-        for (j, &b) in sup.working.iter().enumerate() {
-            let cam = &self.bearers[b].cam;
-            let (s, c) = out.sin_cos[j];
-            let (pv, ph) = (out.loads.vertical_n[j], out.loads.lateral_n[j]);
-            out.cam_torque_nm[j] = cam.static_torque_nm_sc((s, c), pv, ph);
-            let r = out.radius_m[j];
-            out.own_stiffness_nm_per_rad[j] = r * r * (out.vertical.k(j, j) * c * c + sup.k_lateral(j, j) * s * s)
-                + self.load_change_at_fixed_loads(r, (s, c), pv + cam.hopper_weight_n(), ph);
+        let (kv, kh) = (&out.vertical.k_matrix()[..n * n], &sup.k_lateral_matrix()[..n * n]);
+        let (pv, ph) = (&out.loads.vertical_n[..n], &out.loads.lateral_n[..n]);
+        let (sin_cos, radius) = (&out.sin_cos[..n], &out.radius_m[..n]);
+        let (torque, stiffness) = (&mut out.cam_torque_nm[..n], &mut out.own_stiffness_nm_per_rad[..n]);
+        for j in 0..n {
+            let cam = &self.bearers[working[j]].cam;
+            let (s, c) = sin_cos[j];
+            torque[j] = cam.static_torque_nm_sc((s, c), pv[j], ph[j]);
+            let r = radius[j];
+            stiffness[j] = r * r * (kv[j * n + j] * c * c + kh[j * n + j] * s * s)
+                + self.load_change_at_fixed_loads(r, (s, c), pv[j] + cam.hopper_weight_n(), ph[j]);
         }
     }
 
@@ -466,21 +475,31 @@ impl Switch {
     ) {
         let n = sup.len();
         out.resize(n, 0.0);
+        // Every slice cut to `n` first: the time step's loop without bounds checks.
+        let (out, speed, radius, sin_cos) = (
+            &mut out[..n],
+            &cam_speed_rad_s[..n],
+            &state.radius_m[..n],
+            &state.sin_cos[..n],
+        );
+        let rw = &mut state.scratch[..n];
         for j in 0..n {
             // r ω: the hopper velocities are dv = r ω cos θ and dh = r ω sin θ.
-            state.scratch[j] = cam_speed_rad_s[j] * state.radius_m[j];
+            rw[j] = speed[j] * radius[j];
         }
+        let (kv, kh) = (&state.vertical.k_matrix()[..n * n], &sup.k_lateral_matrix()[..n * n]);
         for j in 0..n {
+            let (kv, kh) = (&kv[j * n..][..n], &kh[j * n..][..n]);
             let (mut sv, mut sh) = (0.0, 0.0);
             for k in 0..n {
                 if k != j {
-                    let (s, c) = state.sin_cos[k];
-                    sv += state.vertical.k(j, k) * state.scratch[k] * c;
-                    sh += sup.k_lateral(j, k) * state.scratch[k] * s;
+                    let (s, c) = sin_cos[k];
+                    sv += kv[k] * rw[k] * c;
+                    sh += kh[k] * rw[k] * s;
                 }
             }
-            let (s, c) = state.sin_cos[j];
-            out[j] = state.radius_m[j] * (c * sv + s * sh);
+            let (s, c) = sin_cos[j];
+            out[j] = radius[j] * (c * sv + s * sh);
         }
     }
 
