@@ -1,11 +1,14 @@
 //! `sin_cos` for the time step's cam angles, without a call into libm.
 //!
 //! The step takes the sine and cosine of every working cam's angle; glibc's
-//! `sincos` is a call that handles any argument and rounding mode, some 125
+//! `sincos` is a call that handles any argument and rounding mode, some 115
 //! instructions each, 6 % of a step. The angles lie within a few radians of the
 //! stroke, where a reduction by `π/2` in two parts and fdlibm's minimax kernels
 //! (the ones most libms descend from) give the same result to within an ulp or
-//! two at a third of the cost. Outside `|x| ≤ REDUCED_MAX_RAD` it is std's.
+//! two for 65. Outside `|x| ≤ REDUCED_MAX_RAD` it is std's.
+
+// fdlibm's constants as it prints them (21 digits); each is the f64 it uses.
+#![allow(clippy::excessive_precision)]
 
 use std::f64::consts::FRAC_2_PI;
 
@@ -17,24 +20,29 @@ const REDUCED_MAX_RAD: f64 = 64.0;
 const PIO2_HI: f64 = 1.570_796_326_734_125_614_17;
 const PIO2_LO: f64 = 6.077_100_506_506_192_249_32e-11;
 
-// fdlibm's `__kernel_sin` and `__kernel_cos` coefficients, |x| ≤ π/4.
-const S1: f64 = -1.666_666_666_666_663_243_48e-01;
-const S2: f64 = 8.333_333_333_322_489_461_24e-03;
-const S3: f64 = -1.984_126_982_985_794_931_34e-04;
-const S4: f64 = 2.755_731_370_707_006_767_89e-06;
-const S5: f64 = -2.505_076_025_340_686_341_95e-08;
-const S6: f64 = 1.589_690_995_211_550_102_21e-10;
-const C1: f64 = 4.166_666_666_666_660_190_37e-02;
-const C2: f64 = -1.388_888_888_887_410_957_49e-03;
-const C3: f64 = 2.480_158_728_947_672_941_78e-05;
-const C4: f64 = -2.755_731_435_139_066_330_35e-07;
-const C5: f64 = 2.087_572_321_298_174_827_90e-09;
-const C6: f64 = -1.135_964_755_778_819_482_65e-11;
+// fdlibm's `__kernel_sin` and `__kernel_cos` coefficients, |x| ≤ π/4, lowest
+// order first.
+const SIN: [f64; 6] = [
+    -1.666_666_666_666_663_243_48e-01,
+    8.333_333_333_322_489_461_24e-03,
+    -1.984_126_982_985_794_931_34e-04,
+    2.755_731_370_707_006_767_89e-06,
+    -2.505_076_025_340_686_341_95e-08,
+    1.589_690_995_211_550_102_21e-10,
+];
+const COS: [f64; 6] = [
+    4.166_666_666_666_660_190_37e-02,
+    -1.388_888_888_887_410_957_49e-03,
+    2.480_158_728_947_672_941_78e-05,
+    -2.755_731_435_139_066_330_35e-07,
+    2.087_572_321_298_174_827_90e-09,
+    -1.135_964_755_778_819_482_65e-11,
+];
 
 /// `(sin x, cos x)`, within 2 ulp of std's.
 #[inline]
 pub fn sin_cos(x: f64) -> (f64, f64) {
-    if !(x.abs() <= REDUCED_MAX_RAD) {
+    if x.abs() > REDUCED_MAX_RAD || x.is_nan() {
         return x.sin_cos(); // large, infinite or NaN
     }
     // The nearest multiple of π/2, rounded half away from zero by truncation
@@ -55,12 +63,19 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
 #[inline]
 fn kernel(r: f64) -> (f64, f64) {
     let z = r * r;
-    let sin = r + z * r * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))));
-    let q = z * z * (C1 + z * (C2 + z * (C3 + z * (C4 + z * (C5 + z * C6)))));
+    let sin = r + z * r * horner(&SIN, z);
+    let q = z * z * horner(&COS, z);
     let hz = 0.5 * z;
     let w = 1.0 - hz;
     let cos = w + (((1.0 - w) - hz) + q);
     (sin, cos)
+}
+
+/// `c[0] + z (c[1] + z (c[2] + ...))`, written out (a fold costs a few
+/// instructions more).
+#[inline]
+fn horner(c: &[f64; 6], z: f64) -> f64 {
+    c[0] + z * (c[1] + z * (c[2] + z * (c[3] + z * (c[4] + z * c[5]))))
 }
 
 #[cfg(test)]
@@ -96,7 +111,10 @@ mod tests {
             // The quadrant's edges: the multiple of π/2 closest to a float.
             let x = f64::from(k) * std::f64::consts::FRAC_PI_2;
             let ((s, c), (s0, c0)) = (sin_cos(x), x.sin_cos());
-            assert!((s - s0).abs() <= 2e-16 && (c - c0).abs() <= 2e-16, "{x}: {s} {c} against {s0} {c0}");
+            assert!(
+                (s - s0).abs() <= 2e-16 && (c - c0).abs() <= 2e-16,
+                "{x}: {s} {c} against {s0} {c0}"
+            );
         }
         for x in [1e3, -1e6, f64::INFINITY, f64::NAN] {
             let ((s, c), (s0, c0)) = (sin_cos(x), x.sin_cos());
