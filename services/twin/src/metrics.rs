@@ -7,7 +7,7 @@ use std::sync::Mutex;
 
 use repoint_api::Reason;
 
-use crate::store::{StoreError, WriteFault};
+use crate::store::{StoreError, Table, WriteFault};
 
 /// Upper bounds of the REST latency histogram, s.
 const LATENCY_BUCKETS_S: [f64; 10] = [0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0];
@@ -122,8 +122,8 @@ pub struct StoreHealth {
     /// Telemetry rows waiting in the writer's backlog.
     pub backlog_rows: AtomicU64,
     pub retries: AtomicU64,
-    /// Lost for good, by table and cause: `LOST_TABLES` × `WriteFault::ALL`.
-    lost: [[AtomicU64; WriteFault::ALL.len()]; LOST_TABLES.len()],
+    /// Lost for good, by table and cause: `Table::ALL` × `WriteFault::ALL`.
+    lost: [[AtomicU64; WriteFault::ALL.len()]; Table::ALL.len()],
 }
 
 #[derive(Debug, Clone)]
@@ -132,8 +132,6 @@ pub struct StoreFailure {
     pub since_ns: i64,
     pub detail: String,
 }
-
-const LOST_TABLES: [&str; 4] = ["telemetry", "throws", "checkpoints", "health"];
 
 impl StoreHealth {
     fn state(&self) -> std::sync::MutexGuard<'_, Option<StoreFailure>> {
@@ -167,21 +165,20 @@ impl StoreHealth {
         self.state().take().is_some()
     }
 
-    pub fn lose(&self, table: &str, fault: WriteFault, n: usize) {
-        let t = LOST_TABLES.iter().position(|x| *x == table).unwrap_or(0);
-        let f = WriteFault::ALL.iter().position(|x| *x == fault).unwrap_or(0);
-        self.lost[t][f].fetch_add(n as u64, Relaxed);
+    pub fn lose(&self, table: Table, fault: WriteFault, n: usize) {
+        self.lost[table as usize][fault as usize].fetch_add(n as u64, Relaxed);
     }
 
     /// Telemetry rows lost for good, all causes.
     pub fn rows_lost(&self) -> u64 {
-        self.lost[0].iter().map(|c| c.load(Relaxed)).sum()
+        self.lost[Table::Telemetry as usize]
+            .iter()
+            .map(|c| c.load(Relaxed))
+            .sum()
     }
 
-    pub fn lost(&self, table: &str, fault: WriteFault) -> u64 {
-        let t = LOST_TABLES.iter().position(|x| *x == table).unwrap_or(0);
-        let f = WriteFault::ALL.iter().position(|x| *x == fault).unwrap_or(0);
-        self.lost[t][f].load(Relaxed)
+    pub fn lost(&self, table: Table, fault: WriteFault) -> u64 {
+        self.lost[table as usize][fault as usize].load(Relaxed)
     }
 }
 
@@ -407,22 +404,21 @@ impl Metrics {
                 .map(|f| {
                     (
                         format!("{{cause=\"{}\"}}", f.as_str()),
-                        self.store.lost("telemetry", *f).to_string(),
+                        self.store.lost(Table::Telemetry, *f).to_string(),
                     )
                 })
                 .collect(),
         );
         c(
             "repoint_store_records_lost_total",
-            "Throws, checkpoints and health snapshots given up on, by table and cause.",
+            "Summary rows, throws, checkpoints and health snapshots given up on, by table and cause.",
             "counter",
-            LOST_TABLES[1..]
-                .iter()
+            (Table::ALL.iter().filter(|t| **t != Table::Telemetry))
                 .flat_map(|t| {
                     WriteFault::ALL.iter().map(move |f| {
                         (
-                            format!("{{table=\"{t}\",cause=\"{}\"}}", f.as_str()),
-                            self.store.lost(t, *f).to_string(),
+                            format!("{{table=\"{}\",cause=\"{}\"}}", t.as_str(), f.as_str()),
+                            self.store.lost(*t, *f).to_string(),
                         )
                     })
                 })
@@ -480,5 +476,45 @@ impl Metrics {
             lines,
         );
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_tables_and_faults_are_their_counters_indices() {
+        for (i, t) in Table::ALL.iter().enumerate() {
+            assert_eq!(*t as usize, i, "{}", t.as_str());
+        }
+        for (i, f) in WriteFault::ALL.iter().enumerate() {
+            assert_eq!(*f as usize, i, "{}", f.as_str());
+        }
+    }
+
+    /// Summary rows the backlog gave up were once counted as telemetry rows (a
+    /// table missing from the counters' list fell to index 0): the disk-full
+    /// test's ledger then came out an instant's summaries (3 rows) over.
+    #[test]
+    fn lost_summaries_are_not_lost_telemetry_rows() {
+        let m = Metrics::default();
+        m.store.lose(Table::Summaries, WriteFault::DiskFull, 3);
+        m.store.lose(Table::Telemetry, WriteFault::DiskFull, 5);
+        m.store.lose(Table::Throws, WriteFault::Io, 1);
+        assert_eq!(m.store.rows_lost(), 5);
+        let text = m.render(0, None, &TwinTotals::default());
+        for line in [
+            "repoint_store_rows_lost_total{cause=\"disk_full\"} 5",
+            "repoint_store_records_lost_total{table=\"summaries\",cause=\"disk_full\"} 3",
+            "repoint_store_records_lost_total{table=\"throws\",cause=\"io_error\"} 1",
+            "repoint_store_records_lost_total{table=\"health\",cause=\"disk_full\"} 0",
+        ] {
+            assert!(text.lines().any(|l| l == line), "no `{line}` in\n{text}");
+        }
+        assert!(
+            !text.contains("table=\"telemetry\""),
+            "telemetry rows are counted apart"
+        );
     }
 }

@@ -41,6 +41,7 @@ pub enum WriteFault {
 }
 
 impl WriteFault {
+    /// In declaration order: `ALL[f as usize] == f`.
     pub const ALL: [Self; 5] = [Self::DiskFull, Self::Locked, Self::Io, Self::Overload, Self::Rejected];
 
     pub fn as_str(self) -> &'static str {
@@ -56,6 +57,39 @@ impl WriteFault {
     /// Whether the same write may succeed later unchanged.
     pub fn passes(self) -> bool {
         matches!(self, Self::DiskFull | Self::Locked | Self::Io)
+    }
+}
+
+/// What a write stores, as the lost counters tell it apart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Table {
+    /// Raw ring rows.
+    Telemetry,
+    /// Summary rows.
+    Summaries,
+    Throws,
+    Checkpoints,
+    Health,
+}
+
+impl Table {
+    /// In declaration order: `ALL[t as usize] == t`.
+    pub const ALL: [Self; 5] = [
+        Self::Telemetry,
+        Self::Summaries,
+        Self::Throws,
+        Self::Checkpoints,
+        Self::Health,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Telemetry => "telemetry",
+            Self::Summaries => "summaries",
+            Self::Throws => "throws",
+            Self::Checkpoints => "checkpoints",
+            Self::Health => "health",
+        }
     }
 }
 

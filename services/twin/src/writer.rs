@@ -16,7 +16,7 @@ use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
 use crate::metrics::Metrics;
-use crate::store::{Store, StoreError, TelemetryRow, WriteFault};
+use crate::store::{Store, StoreError, Table, TelemetryRow, WriteFault};
 use repoint_twin_core::{Summary, ThrowRecording};
 
 pub enum StoreMsg {
@@ -63,15 +63,15 @@ impl StoreMsg {
         true
     }
 
-    /// Table name for the lost-records counter.
-    fn table(&self) -> &'static str {
+    /// What it stores, for the lost counters; a flush stores nothing.
+    fn table(&self) -> Option<Table> {
         match self {
-            Self::Rows(_) => "telemetry",
-            Self::Summaries(_) => "summaries",
-            Self::Throw(_) => "throws",
-            Self::Checkpoint { .. } => "checkpoints",
-            Self::Health { .. } => "health",
-            Self::Flush(_) => "none",
+            Self::Rows(_) => Some(Table::Telemetry),
+            Self::Summaries(_) => Some(Table::Summaries),
+            Self::Throw(_) => Some(Table::Throws),
+            Self::Checkpoint { .. } => Some(Table::Checkpoints),
+            Self::Health { .. } => Some(Table::Health),
+            Self::Flush(_) => None,
         }
     }
 }
@@ -261,22 +261,28 @@ pub async fn run(
     let health = &metrics.store;
     let mut backlog = Backlog::new(cfg);
     // The write in flight, with what it carries (counted lost if its task dies).
-    let mut attempt: Option<(Attempt, &'static str, usize)> = None;
+    let mut attempt: Option<(Attempt, Table, usize)> = None;
     let mut backoff = BACKOFF_FIRST;
     let mut retry_at = Instant::now();
     let mut last_commit = Instant::now();
     let mut closed_at: Option<Instant> = None;
-    let lost = |m: &StoreMsg, n: usize| health.lose(m.table(), health.fault().unwrap_or(WriteFault::Overload), n);
+    let lost = |m: &StoreMsg, n: usize| {
+        if let Some(table) = m.table() {
+            health.lose(table, health.fault().unwrap_or(WriteFault::Overload), n);
+        }
+    };
     loop {
         let now = Instant::now();
         if attempt.is_none() && now >= retry_at {
             let due = closed_at.is_some() || now >= last_commit + cfg.flush_every;
             while let Some(m) = backlog.pop(due) {
-                if let StoreMsg::Flush(done) = m {
-                    let _ = done.send(());
+                let Some(table) = m.table() else {
+                    if let StoreMsg::Flush(done) = m {
+                        let _ = done.send(()); // everything before it is written
+                    }
                     continue;
-                }
-                let (table, n) = (m.table(), m.rows().max(1));
+                };
+                let n = m.rows().max(1);
                 attempt = Some((tokio::spawn(write(store.clone(), m)), table, n));
                 break;
             }
@@ -322,7 +328,7 @@ pub async fn run(
                 let (msg, result) = match done {
                     Ok(r) => r,
                     Err(e) => {
-                        tracing::error!("store: a write task failed ({e}); its {n} {table} rows counted lost");
+                        tracing::error!("store: a write task failed ({e}); its {n} {} rows counted lost", table.as_str());
                         health.lose(table, WriteFault::Rejected, n);
                         continue;
                     }
@@ -369,8 +375,8 @@ pub async fn run(
                             retry_at = Instant::now() + backoff;
                             backoff = (backoff * 2).min(BACKOFF_MAX);
                         } else {
-                            tracing::error!("store: {} refused for good: {e}", msg.table());
-                            health.lose(msg.table(), fault, msg.rows().max(1));
+                            tracing::error!("store: {} refused for good: {e}", table.as_str());
+                            health.lose(table, fault, n);
                         }
                     }
                 }
@@ -459,6 +465,30 @@ mod tests {
             })
             .collect();
         assert_eq!(order, ["rows10", "cp2"]);
+    }
+
+    #[test]
+    fn what_the_backlog_gives_up_is_told_by_its_table() {
+        let summaries = (1..=3)
+            .map(|bearer| Summary {
+                switch_key: 1,
+                bearer,
+                t_ns: 0,
+                interval_ns: 1_000_000_000,
+                samples: 1000,
+                stats: [None; 13],
+            })
+            .collect();
+        let mut b = Backlog::new(cfg(100, 10));
+        let mut gone = Vec::new();
+        b.push(StoreMsg::Summaries(summaries), |m, n| gone.push((m.table(), n)));
+        b.push(StoreMsg::Rows(rows(10, 0)), |m, n| gone.push((m.table(), n)));
+        assert_eq!(
+            gone,
+            [(Some(Table::Summaries), 3)],
+            "the oldest rows were the summaries"
+        );
+        assert_eq!(StoreMsg::Flush(oneshot::channel().0).table(), None);
     }
 
     #[test]
