@@ -93,7 +93,7 @@ async fn a_full_disk_is_said_counted_and_recovered_from_when_room_returns() {
     let accepted = metric(&addr, "repoint_ingest_samples_total").await;
     let lost = metric(&addr, "repoint_store_rows_lost_total").await;
     // What became of the samples, for a failure's message. (This check once failed
-    // about one run in ten by one instant, 3 rows: summary rows the backlog gave
+    // one run in five to twelve by one instant, 3 rows: summary rows the backlog gave
     // up were counted as lost telemetry rows.)
     let mut fates = String::new();
     for name in [
