@@ -495,7 +495,7 @@ impl VerticalSupport {
     }
 
     /// `K_WW`, row-major, N/m.
-    pub fn k_matrix(&self) -> &[f64] {
+    pub(crate) fn k_matrix(&self) -> &[f64] {
         &self.k
     }
 
@@ -524,7 +524,7 @@ impl Supports {
     }
 
     /// Lateral stiffness between working hoppers, row-major, N/m.
-    pub fn k_lateral_matrix(&self) -> &[f64] {
+    pub(crate) fn k_lateral_matrix(&self) -> &[f64] {
         &self.k_lateral
     }
 

@@ -307,7 +307,9 @@ pub async fn run(
                         }
                     }
                 }
-                tracing::error!("store: shut down with the database refusing writes; {gone} rows counted lost");
+                tracing::error!(
+                    "store: shut down with the database refusing writes; {gone} rows (telemetry and summaries) counted lost"
+                );
                 return;
             }
         }
