@@ -6,7 +6,7 @@
 //! stroke, where fdlibm's reduction by `π/2` (`π/2` in three parts, the rounding
 //! of the reduced angle carried as a tail) and its minimax kernels (the ones most
 //! libms descend from) give the same result to within an ulp, relative, also at
-//! the multiples of `π/2` the stroke ends on, for about 75. Outside
+//! the multiples of `π/2` the stroke ends on, for about 85. Outside
 //! `|x| ≤ REDUCED_MAX_RAD` it is std's.
 
 // fdlibm's constants as it prints them (21 digits); each is the f64 it uses.
