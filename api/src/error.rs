@@ -3,7 +3,8 @@
 use std::fmt;
 
 /// Reason codes, stable strings for metrics (`rejects_total{reason="..."}`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+/// `strum::EnumCount` and `EnumIter`: a counter per variant, every variant listed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, strum::EnumCount, strum::EnumIter)]
 pub enum Reason {
     /// Bytes that do not parse: bad JSON, wrong types, missing fields, bad magic.
     Malformed,
@@ -25,19 +26,6 @@ pub enum Reason {
 }
 
 impl Reason {
-    pub const ALL: [Reason; 10] = [
-        Reason::Malformed,
-        Reason::Truncated,
-        Reason::UnknownVersion,
-        Reason::MalformedKey,
-        Reason::NotFinite,
-        Reason::OutOfRange,
-        Reason::TimeBackwards,
-        Reason::Oversize,
-        Reason::UnknownEncoding,
-        Reason::FutureTime,
-    ];
-
     pub fn as_str(self) -> &'static str {
         match self {
             Reason::Malformed => "malformed",

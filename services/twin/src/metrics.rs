@@ -7,6 +7,8 @@ use std::sync::Mutex;
 
 use repoint_api::Reason;
 
+use strum::{EnumCount, IntoEnumIterator};
+
 use crate::store::{StoreError, Table, WriteFault};
 
 /// Upper bounds of the REST latency histogram, s.
@@ -67,26 +69,21 @@ pub struct Metrics {
 
 /// A counter per refusal reason.
 #[derive(Default)]
-pub struct ByReason([AtomicU64; Reason::ALL.len()]);
+pub struct ByReason([AtomicU64; Reason::COUNT]);
 
 impl ByReason {
-    fn index(reason: Reason) -> usize {
-        Reason::ALL.iter().position(|r| *r == reason).unwrap_or(0)
-    }
-
     pub fn add(&self, reason: Reason) {
-        self.0[Self::index(reason)].fetch_add(1, Relaxed);
+        self.0[reason as usize].fetch_add(1, Relaxed);
     }
 
     pub fn get(&self, reason: Reason) -> u64 {
-        self.0[Self::index(reason)].load(Relaxed)
+        self.0[reason as usize].load(Relaxed)
     }
 
     /// Prometheus label sets and values, one per reason.
     fn lines(&self) -> Vec<(String, String)> {
-        Reason::ALL
-            .iter()
-            .map(|r| (format!("{{reason=\"{}\"}}", r.as_str()), self.get(*r).to_string()))
+        Reason::iter()
+            .map(|r| (format!("{{reason=\"{}\"}}", r.as_str()), self.get(r).to_string()))
             .collect()
     }
 }
@@ -122,8 +119,9 @@ pub struct StoreHealth {
     /// Telemetry rows waiting in the writer's backlog.
     pub backlog_rows: AtomicU64,
     pub retries: AtomicU64,
-    /// Lost for good, by table and cause: `Table::ALL` × `WriteFault::ALL`.
-    lost: [[AtomicU64; WriteFault::ALL.len()]; Table::ALL.len()],
+    /// Lost for good, by table and cause. Indexed by the variants, whose counts
+    /// strum derives, so every variant has its counter.
+    lost: [[AtomicU64; WriteFault::COUNT]; Table::COUNT],
 }
 
 #[derive(Debug, Clone)]
@@ -399,12 +397,11 @@ impl Metrics {
             "repoint_store_rows_lost_total",
             "Telemetry rows given up on, by cause (the store could not take them in time).",
             "counter",
-            WriteFault::ALL
-                .iter()
+            WriteFault::iter()
                 .map(|f| {
                     (
                         format!("{{cause=\"{}\"}}", f.as_str()),
-                        self.store.lost(Table::Telemetry, *f).to_string(),
+                        self.store.lost(Table::Telemetry, f).to_string(),
                     )
                 })
                 .collect(),
@@ -413,12 +410,12 @@ impl Metrics {
             "repoint_store_records_lost_total",
             "Summary rows, throws, checkpoints and health snapshots given up on, by table and cause.",
             "counter",
-            (Table::ALL.iter().filter(|t| **t != Table::Telemetry))
+            (Table::iter().filter(|t| *t != Table::Telemetry))
                 .flat_map(|t| {
-                    WriteFault::ALL.iter().map(move |f| {
+                    WriteFault::iter().map(move |f| {
                         (
                             format!("{{table=\"{}\",cause=\"{}\"}}", t.as_str(), f.as_str()),
-                            self.store.lost(*t, *f).to_string(),
+                            self.store.lost(t, f).to_string(),
                         )
                     })
                 })
@@ -483,13 +480,34 @@ impl Metrics {
 mod tests {
     use super::*;
 
+    /// Every counter is its own: a variant counted lands in its own cell and is
+    /// rendered (the counters were once looked up in hand-kept lists, and a
+    /// missing entry fell to index 0).
     #[test]
-    fn the_tables_and_faults_are_their_counters_indices() {
-        for (i, t) in Table::ALL.iter().enumerate() {
-            assert_eq!(*t as usize, i, "{}", t.as_str());
+    fn every_table_fault_and_reason_has_its_own_counter() {
+        let m = Metrics::default();
+        for (n, (t, f)) in Table::iter()
+            .flat_map(|t| WriteFault::iter().map(move |f| (t, f)))
+            .enumerate()
+        {
+            m.store.lose(t, f, n + 1);
         }
-        for (i, f) in WriteFault::ALL.iter().enumerate() {
-            assert_eq!(*f as usize, i, "{}", f.as_str());
+        for (n, (t, f)) in Table::iter()
+            .flat_map(|t| WriteFault::iter().map(move |f| (t, f)))
+            .enumerate()
+        {
+            assert_eq!(m.store.lost(t, f), n as u64 + 1, "{} {}", t.as_str(), f.as_str());
+        }
+        for (n, r) in Reason::iter().enumerate() {
+            for _ in 0..=n {
+                m.rejects.add(r);
+            }
+        }
+        let text = m.render(0, None, &TwinTotals::default());
+        for (n, r) in Reason::iter().enumerate() {
+            assert_eq!(m.rejects.get(r), n as u64 + 1, "{}", r.as_str());
+            let label = format!("{{reason=\"{}\"}} {}", r.as_str(), n + 1);
+            assert!(text.lines().any(|l| l.ends_with(&label)), "no `{label}` in\n{text}");
         }
     }
 

@@ -26,7 +26,7 @@ pub enum StoreError {
 }
 
 /// Why a write did not happen, as counted and reported.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, strum::EnumCount, strum::EnumIter)]
 pub enum WriteFault {
     /// The disk, or the database's size cap, has no room (SQLITE_FULL).
     DiskFull,
@@ -41,9 +41,6 @@ pub enum WriteFault {
 }
 
 impl WriteFault {
-    /// In declaration order: `ALL[f as usize] == f`.
-    pub const ALL: [Self; 5] = [Self::DiskFull, Self::Locked, Self::Io, Self::Overload, Self::Rejected];
-
     pub fn as_str(self) -> &'static str {
         match self {
             Self::DiskFull => "disk_full",
@@ -61,7 +58,7 @@ impl WriteFault {
 }
 
 /// What a write stores, as the lost counters tell it apart.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, strum::EnumCount, strum::EnumIter)]
 pub enum Table {
     /// Raw ring rows.
     Telemetry,
@@ -73,15 +70,6 @@ pub enum Table {
 }
 
 impl Table {
-    /// In declaration order: `ALL[t as usize] == t`.
-    pub const ALL: [Self; 5] = [
-        Self::Telemetry,
-        Self::Summaries,
-        Self::Throws,
-        Self::Checkpoints,
-        Self::Health,
-    ];
-
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Telemetry => "telemetry",
