@@ -82,37 +82,27 @@ pub struct SwitchParams {
 
 impl SwitchParams {
     pub fn from_toml(text: &str) -> Result<Self, ParamError> {
-        toml::from_str(text).map_err(|e| {
-            let path = e.span().map(|s| locate(text, s.start)).unwrap_or_default();
-            ParamError::new(
-                if path.is_empty() { "file".to_string() } else { path },
-                e.message().to_string(),
-            )
+        let de = toml::Deserializer::parse(text).map_err(|e| ParamError::new("file", e.message().to_string()))?;
+        serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            let message = e.inner().message().to_string();
+            ParamError::new(field_path(&path, &message), message)
         })
     }
 }
 
-/// Best-effort "table.key" of the TOML key at byte `at`, for error messages.
-fn locate(text: &str, at: usize) -> String {
-    let before = &text[..at.min(text.len())];
-    let table = before
-        .lines()
-        .rev()
-        .find_map(|l| {
-            let l = l.trim();
-            l.starts_with('[')
-                .then(|| l.trim_matches(|c| c == '[' || c == ']').to_string())
-        })
-        .unwrap_or_default();
-    let line = text[before.rfind('\n').map_or(0, |i| i + 1)..]
-        .lines()
-        .next()
-        .unwrap_or("");
-    let key = line.split('=').next().unwrap_or("").trim();
-    match (table.is_empty(), key.is_empty() || key.starts_with('[')) {
-        (true, _) => key.to_string(),
-        (false, true) => table,
-        (false, false) => format!("{table}.{key}"),
+/// The dotted path of the field an error is about: the path serde was at, with a
+/// missing field's own name appended (serde reports it at its table).
+fn field_path(path: &str, message: &str) -> String {
+    let at = if path == "." { "" } else { path };
+    let missing = message
+        .strip_prefix("missing field `")
+        .and_then(|m| m.split('`').next());
+    match (at, missing) {
+        ("", None) => "file".to_string(),
+        ("", Some(m)) => m.to_string(),
+        (at, Some(m)) => format!("{at}.{m}"),
+        (at, None) => at.to_string(),
     }
 }
 

@@ -32,6 +32,29 @@ fn unknown_key_is_refused_with_its_table() {
     assert!(e.reason.contains("ratoi"), "{e}");
 }
 
+/// A missing field is named by its own path, not by the table before it (the
+/// span serde gives points at the table holding it).
+#[test]
+fn missing_field_is_named_by_its_path() {
+    let drop = |t: String, line: &str| {
+        let kept: Vec<&str> = t.lines().filter(|l| !l.trim_start().starts_with(line)).collect();
+        kept.join("\n")
+    };
+    for (line, field) in [
+        ("supply_voltage_v", "drive.supply_voltage_v"),
+        ("ratio = 50.0", "actuator.gearhead.ratio"),
+        ("inductance_h", "actuator.motor.inductance_h"),
+        ("layout", "layout"),
+        ("name =", "name"),
+    ] {
+        let e = error_for(|t| drop(t, line));
+        assert_eq!(e.field, field, "{e}");
+        assert!(e.reason.contains("missing field"), "{e}");
+    }
+    let e = error_for(|t| t.replace("[drive]", "[drive_]"));
+    assert!(e.field == "drive" || e.field == "drive_", "{e}");
+}
+
 #[test]
 fn wrong_type_is_refused() {
     let e = error_for(|t| t.replace("ratio = 50.0", "ratio = \"fifty\""));
