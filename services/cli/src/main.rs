@@ -386,17 +386,37 @@ fn run(cli: Cli) -> Result<()> {
                 sim.rest_at(repoint_plant::cam::REVERSE_RAD);
             }
             let timeout_s = sim.throw_timeout_s();
-            let trace = Trace::record(&mut sim, to, timeout_s);
-            if let Some((path, mut file)) = csv {
-                use std::io::Write;
-                file.write_all(trace.to_csv().as_bytes())
-                    .with_context(|| format!("--csv: cannot write {}", path.display()))?;
-            }
-            if let Some(f) = &trace.summary.failure {
+            let start = sim.clone();
+            // Every step is kept only for the CSV.
+            let summary = match csv {
+                Some((path, mut file)) => {
+                    use std::io::Write;
+                    let trace = Trace::record(&mut sim, to, timeout_s);
+                    file.write_all(trace.to_csv().as_bytes())
+                        .with_context(|| format!("--csv: cannot write {}", path.display()))?;
+                    trace.summary
+                }
+                None => sim.run_throw(to, timeout_s, |_| {}),
+            };
+            if let Some(f) = &summary.failure {
                 bail!("the simulation failed, so this is not a throw: {f}");
             }
-            let report = ThrowReport::new(&trace.summary, bearers, &working);
+            let check = start.check_peaks(&summary, timeout_s);
+            let report = ThrowReport::new(&summary, bearers, &working, check.as_ref());
             out!("{}", serde_json::to_string_pretty(&report)?);
+            match &check {
+                Some(c) if !c.converged => eprintln!(
+                    "warning: the peak torques are not resolved by this step: bearer {}'s is off by about {:.0} % (estimated against the same throw at {:.3} ms sub-steps), as at an impact where the backlash flanks meet; take a smaller --dt (peaks_converged is false)",
+                    c.worst_bearer,
+                    100.0 * c.worst_relative_error,
+                    c.check_step_s * 1e3
+                ),
+                None => eprintln!(
+                    "warning: the peak torques could not be checked: the same throw at a {}x shorter step left the model's validity",
+                    repoint_plant::sim::STEP_CHECK_FACTOR
+                ),
+                _ => {}
+            }
             if report.duration_s.is_none() {
                 bail!("did not lock within {timeout_s:.1} s (1.5 x control.throw_time_s, its settling time and 1 s)");
             }
@@ -661,6 +681,11 @@ struct ThrowReport {
     /// From command to every working bearer locked, s; null if it did not lock.
     duration_s: Option<f64>,
     electrical_energy_j: f64,
+    /// Whether every peak torque agrees within 2 % (estimated error) with the
+    /// same throw at a 4x shorter step; null if that run could not be made.
+    peaks_converged: Option<bool>,
+    /// That run's sub-step, s.
+    peak_check_step_s: Option<f64>,
     bearers: Vec<BearerReport>,
 }
 
@@ -680,7 +705,12 @@ struct BearerReport {
 }
 
 impl ThrowReport {
-    fn new(s: &repoint_plant::sim::ThrowSummary, bearers: usize, working: &[usize]) -> Self {
+    fn new(
+        s: &repoint_plant::sim::ThrowSummary,
+        bearers: usize,
+        working: &[usize],
+        check: Option<&repoint_plant::PeakCheck>,
+    ) -> Self {
         let round = |v: f64, decimals: i32| {
             let k = 10f64.powi(decimals);
             // `+ 0.0` turns a rounded -0 into 0.
@@ -690,6 +720,8 @@ impl ThrowReport {
             to: s.to,
             duration_s: s.duration_s.map(|d| round(d, 3)),
             electrical_energy_j: round(s.electrical_energy_j, 1),
+            peaks_converged: check.map(|c| c.converged),
+            peak_check_step_s: check.map(|c| c.check_step_s),
             bearers: (0..bearers)
                 .map(|b| {
                     let w = working.contains(&b);

@@ -184,3 +184,25 @@ fn throw_prints_a_summary_that_locked() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert!(v["duration_s"].as_f64().is_some_and(|t| t > 0.5 && t <= 2.0), "{v}");
 }
+
+/// Peaks the step does not resolve are labelled, not reported as normal values:
+/// with one rail instead of the pair, the flanks meet harder and bearer 1's
+/// braking peak read 75 N·m at 1 ms against 103 at 10 µs, ledger closed.
+#[test]
+fn peaks_the_step_does_not_resolve_are_labelled() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let one_rail = edited(dir.path(), &[("rails = 2 ", "rails = 1 ")]);
+    let out = repoint(&["throw", &one_rail]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["peaks_converged"], serde_json::json!(false), "{v}");
+    assert_eq!(v["peak_check_step_s"].as_f64(), Some(0.25e-3), "{v}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("not resolved by this step") && err.contains("smaller --dt"),
+        "{err}"
+    );
+    // A step short enough resolves them.
+    let fine = throw_json(&["throw", &one_rail, "--dt", "1e-5"]);
+    assert_eq!(fine["peaks_converged"], serde_json::json!(true), "{fine}");
+}

@@ -231,6 +231,67 @@ impl ThrowSummary {
     }
 }
 
+/// How much shorter a step `SwitchSim::check_peaks` takes the throw again at.
+pub const STEP_CHECK_FACTOR: usize = 4;
+
+/// Peaks whose estimated step error is within this fraction of the peak (or of
+/// `STEP_CHECK_FLOOR` of the throw's largest peak, for small ones) are converged.
+pub const STEP_CHECK_TOLERANCE: f64 = 0.02;
+const STEP_CHECK_FLOOR: f64 = 0.01;
+
+/// A throw's peaks checked against the same throw at a step `STEP_CHECK_FACTOR`
+/// times shorter. The ledger closes at any step, but a peak taken where the
+/// backlash flanks meet rings at the contact's frequency (about 170 Hz in the case
+/// study), which backward Euler damps unless the step resolves it: at 1 ms such
+/// peaks came out up to half their value. The integrator is first order, so the
+/// coarse step's error is about `k/(k−1)` times the difference (Richardson).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PeakCheck {
+    /// The check's sub-step, s.
+    pub check_step_s: f64,
+    /// Per bearer, the check's peaks (driving, braking), N·m.
+    pub peak_cam_torque_nm: Vec<f64>,
+    pub peak_braking_torque_nm: Vec<f64>,
+    /// The largest estimated error of a reported peak, relative to that peak
+    /// (floored as `STEP_CHECK_FLOOR`), and the bearer it is on (from 1).
+    pub worst_relative_error: f64,
+    pub worst_bearer: usize,
+    /// Whether every peak is within `STEP_CHECK_TOLERANCE`.
+    pub converged: bool,
+}
+
+impl PeakCheck {
+    /// `coarse` against `fine`, the same throw at a step `factor` times shorter.
+    pub fn of(coarse: &ThrowSummary, fine: &ThrowSummary, factor: usize, check_step_s: f64) -> Self {
+        let richardson = factor as f64 / (factor as f64 - 1.0);
+        let largest = (coarse.peak_cam_torque_nm.iter())
+            .chain(&coarse.peak_braking_torque_nm)
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        let floor = STEP_CHECK_FLOOR * largest;
+        let (mut worst, mut worst_bearer) = (0.0f64, 0);
+        for (a, b) in [
+            (&coarse.peak_cam_torque_nm, &fine.peak_cam_torque_nm),
+            (&coarse.peak_braking_torque_nm, &fine.peak_braking_torque_nm),
+        ] {
+            for (w, (c, f)) in a.iter().zip(b).enumerate() {
+                let e = richardson * (c - f).abs() / c.abs().max(f.abs()).max(floor).max(f64::MIN_POSITIVE);
+                // A NaN (a peak that is not a number) is never converged.
+                if e.is_nan() || e > worst {
+                    (worst, worst_bearer) = (if e.is_nan() { f64::INFINITY } else { e }, w + 1);
+                }
+            }
+        }
+        PeakCheck {
+            check_step_s,
+            peak_cam_torque_nm: fine.peak_cam_torque_nm.clone(),
+            peak_braking_torque_nm: fine.peak_braking_torque_nm.clone(),
+            worst_relative_error: worst,
+            worst_bearer,
+            converged: worst <= STEP_CHECK_TOLERANCE,
+        }
+    }
+}
+
 /// A simulated throw outside the model's validity: never reported as a throw.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, thiserror::Error)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -256,7 +317,11 @@ pub enum SimFailure {
         speed_rad_s: f64,
         bound_rad_s: f64,
     },
-    #[error("the energy ledger does not close: {residual_j:.2} J of {scale_j:.1} J unaccounted for (more than 1 %)")]
+    /// Backward Euler's numerical damping is not in the ledger: at a step too
+    /// long for an impact's ringing it is what goes missing.
+    #[error(
+        "the energy ledger does not close: {residual_j:.2} J of {scale_j:.1} J unaccounted for (more than 1 %), most likely the step's numerical damping at impacts it does not resolve (a shorter step resolves that: `--dt` for a throw)"
+    )]
     EnergyLedger { residual_j: f64, scale_j: f64 },
     /// Which failed bearers' groove floors hold the rail was not found
     /// (`rail::Supports::settle`; a defect, never expected).
@@ -1540,6 +1605,22 @@ impl SwitchSim {
             planned_lock_speed_rad_s: planned_lock_speed,
             failure,
         }
+    }
+
+    /// The throw `run_throw` would make from this state, again at sub-steps
+    /// `STEP_CHECK_FACTOR` times shorter, checked against `coarse` (that throw's
+    /// summary): whether its peaks are resolved by the step (`PeakCheck`). `None`
+    /// if the finer run itself left the model's validity.
+    pub fn check_peaks(&self, coarse: &ThrowSummary, timeout_s: f64) -> Option<PeakCheck> {
+        let mut fine = self.clone();
+        // As chosen sub-steps: an unsettled one is still taken again in halves.
+        fine.substeps = self.substeps * STEP_CHECK_FACTOR;
+        fine.h_s = self.dt_s / fine.substeps as f64;
+        let summary = fine.run_throw(coarse.to, timeout_s, |_| {});
+        summary
+            .failure
+            .is_none()
+            .then(|| PeakCheck::of(coarse, &summary, STEP_CHECK_FACTOR, fine.h_s))
     }
 
     /// Long enough for any throw the controller can make: its trajectory, half as

@@ -470,3 +470,51 @@ fn the_drive_samples_at_its_own_period_whatever_the_step() {
         assert!(block.iter().all(|v| *v == block[0]), "{block:?}");
     }
 }
+
+/// A peak the step does not resolve is labelled so (`check_peaks`), and one it
+/// says is resolved agrees with a step a hundred times shorter. One rail instead
+/// of the pair makes the flanks meet harder mid-stroke: at 1 ms bearer 1's braking
+/// peak read 75 N·m, against 103 at 10 µs.
+#[test]
+fn the_peak_check_labels_peaks_the_step_does_not_resolve() {
+    let mut one_rail = presets::case_study().params;
+    one_rail.rail.rails = 1;
+    let all = [0, 1, 2];
+    let check = |p: &SwitchParams, dt: f64| {
+        let mut s = SwitchSim::new(Switch::new(p.clone()).expect("valid"), &all, dt).expect("sim");
+        let start = s.clone();
+        let timeout = s.throw_timeout_s();
+        let summary = s.run_throw(LockState::Reverse, timeout, |_| {});
+        assert!(summary.failure.is_none(), "{:?}", summary.failure);
+        let c = start.check_peaks(&summary, timeout).expect("the finer run is valid");
+        (summary, c)
+    };
+    let (reference, _) = throw(&one_rail, &all, 1e-5, LockState::Reverse);
+    let (coarse, c) = check(&one_rail, 1e-3);
+    assert!(!c.converged, "{c:?}");
+    assert_eq!(c.worst_bearer, 1, "{c:?}");
+    let true_error = (coarse.peak_braking_torque_nm[0] - reference.peak_braking_torque_nm[0]).abs()
+        / reference.peak_braking_torque_nm[0];
+    assert!(true_error > 0.15, "the case this test is about: {true_error}");
+    // The estimate is of the right size (first order: within a factor of 2).
+    assert!(
+        c.worst_relative_error > 0.5 * true_error && c.worst_relative_error < 2.0 * true_error,
+        "estimated {} against {true_error}",
+        c.worst_relative_error
+    );
+    // Where it says converged, every peak is within its tolerance of the reference
+    // (with the reference's own error, a few tenths of a percent, beside it).
+    for (p, dt) in [(presets::case_study().params, 1e-3), (one_rail.clone(), 1e-5)] {
+        let (s, c) = check(&p, dt);
+        let mut fine = SwitchSim::new(Switch::new(p.clone()).expect("valid"), &all, dt).expect("sim");
+        fine.force_substeps(10 * fine.substeps());
+        let timeout = fine.throw_timeout_s();
+        let r = fine.run_throw(LockState::Reverse, timeout, |_| {});
+        assert!(c.converged, "{c:?} at {dt}");
+        for (a, b) in (s.peak_cam_torque_nm.iter().zip(&r.peak_cam_torque_nm))
+            .chain(s.peak_braking_torque_nm.iter().zip(&r.peak_braking_torque_nm))
+        {
+            assert!((a - b).abs() <= 0.03 * b.abs().max(1.0), "{a} against {b} at {dt}");
+        }
+    }
+}
