@@ -417,6 +417,11 @@ fn run(cli: Cli) -> Result<()> {
                 ),
                 _ => {}
             }
+            for (bearer, got, planned) in summary.overrun_bearers() {
+                eprintln!(
+                    "warning: bearer {bearer}'s cam came into its lock zone at {got:.2} rad/s against the trajectory's {planned:.2}: the drive did not hold it to its trajectory (the rail, or its momentum after the drive went idle, ran it in)"
+                );
+            }
             if report.duration_s.is_none() {
                 bail!("did not lock within {timeout_s:.1} s (1.5 x control.throw_time_s, its settling time and 1 s)");
             }
@@ -686,6 +691,9 @@ struct ThrowReport {
     peaks_converged: Option<bool>,
     /// That run's sub-step, s.
     peak_check_step_s: Option<f64>,
+    /// Whether every cam came into its lock zone within twice the trajectory's
+    /// speed there (`lock_speed_rad_s` against `planned_lock_speed_rad_s`).
+    held_to_trajectory: bool,
     bearers: Vec<BearerReport>,
 }
 
@@ -722,6 +730,7 @@ impl ThrowReport {
             electrical_energy_j: round(s.electrical_energy_j, 1),
             peaks_converged: check.map(|c| c.converged),
             peak_check_step_s: check.map(|c| c.check_step_s),
+            held_to_trajectory: s.overrun_bearers().is_empty(),
             bearers: (0..bearers)
                 .map(|b| {
                     let w = working.contains(&b);

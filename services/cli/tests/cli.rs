@@ -206,3 +206,20 @@ fn peaks_the_step_does_not_resolve_are_labelled() {
     let fine = throw_json(&["throw", &one_rail, "--dt", "1e-5"]);
     assert_eq!(fine["peaks_converged"], serde_json::json!(true), "{fine}");
 }
+
+/// A cam the drive did not hold to its trajectory is told apart from a throw: with
+/// twice the gear ratio the rail runs the cams into their grooves at several times
+/// the planned speed. The case study arrives as planned.
+#[test]
+fn a_cam_the_drive_did_not_hold_back_is_named() {
+    let v = throw_json(&["throw", "case-study-mainline"]);
+    assert_eq!(v["held_to_trajectory"], serde_json::json!(true), "{v}");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let geared = edited(dir.path(), &[("ratio = 50.0", "ratio = 100.0")]);
+    let out = repoint(&["throw", &geared]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["held_to_trajectory"], serde_json::json!(false), "{v}");
+    assert!(err.contains("did not hold it to its trajectory"), "{err}");
+}

@@ -221,7 +221,26 @@ pub struct ThrowSummary {
     pub failure: Option<SimFailure>,
 }
 
+/// A cam that comes into its lock zone faster than this multiple of the speed its
+/// trajectory brings it in at was not held to the trajectory: the rail (or a drive
+/// gone idle short of the zone) ran it in. Assumed: a tracking drive arrives
+/// within tens of percent of the plan (the case study: 0.29 against 0.29 rad/s),
+/// and its cam's impact energy grows with the square, 4x at twice the speed.
+pub const LOCK_SPEED_OVERRUN_X: f64 = 2.0;
+
 impl ThrowSummary {
+    /// The bearers (from 1) whose cams came into the lock zone faster than
+    /// `LOCK_SPEED_OVERRUN_X` times the planned speed, with the two speeds.
+    pub fn overrun_bearers(&self) -> Vec<(usize, f64, f64)> {
+        (self.lock_speed_rad_s.iter().zip(&self.planned_lock_speed_rad_s))
+            .enumerate()
+            .filter_map(|(w, (got, planned))| {
+                got.filter(|g| *g > LOCK_SPEED_OVERRUN_X * planned)
+                    .map(|g| (w + 1, g, *planned))
+            })
+            .collect()
+    }
+
     /// The summary as a result: an error if the run left its validity.
     pub fn checked(self) -> Result<ThrowSummary, SimFailure> {
         match self.failure {
