@@ -18,7 +18,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{ParamError, Unit, in_range, non_negative, plausible};
+use crate::error::{ParamError, Unit, non_negative, plausible};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -47,8 +47,8 @@ fn default_control_period_s() -> f64 {
 
 impl DriveParams {
     pub fn validate(&self) -> Result<(), ParamError> {
-        in_range("supply_voltage_v", self.supply_voltage_v, 1.0, 1000.0)?;
-        plausible("current_limit_a", self.current_limit_a, 0.01, 2000.0, Unit::Other)?;
+        plausible("supply_voltage_v", self.supply_voltage_v, 1.0, 1000.0, Unit::Volt)?;
+        plausible("current_limit_a", self.current_limit_a, 0.01, 2000.0, Unit::Ampere)?;
         plausible("control_period_s", self.control_period_s, 1e-5, 0.01, Unit::Second)?;
         plausible(
             "current_sensor_gain_tolerance",
@@ -112,7 +112,23 @@ impl ControlParams {
         plausible("settle_time_s", self.settle_time_s, 0.0, 10.0, Unit::Second)?;
         non_negative("takeup_time_s", self.takeup_time_s)?;
         if self.takeup_time_s > 0.5 * self.throw_time_s {
-            return Err(ParamError::new("takeup_time_s", "must be at most half of throw_time_s"));
+            return Err(ParamError::new(
+                "takeup_time_s",
+                format!(
+                    "must be at most half of throw_time_s ({} s), got {} s{}",
+                    0.5 * self.throw_time_s,
+                    self.takeup_time_s,
+                    if self.takeup_time_s > 10.0 && self.takeup_time_s * 1e-3 <= 0.5 * self.throw_time_s {
+                        format!(
+                            "; did you mean {} s? {} looks like milliseconds",
+                            self.takeup_time_s * 1e-3,
+                            self.takeup_time_s
+                        )
+                    } else {
+                        String::new()
+                    }
+                ),
+            ));
         }
         Ok(())
     }

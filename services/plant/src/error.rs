@@ -56,7 +56,10 @@ pub fn non_negative(field: &str, value: f64) -> Result<(), ParamError> {
 /// Finite and inside `[lo, hi]`.
 pub fn in_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<(), ParamError> {
     if !value.is_finite() || value < lo || value > hi {
-        return Err(ParamError::new(field, format!("must be in [{lo}, {hi}], got {value}")));
+        return Err(ParamError::new(
+            field,
+            format!("must be in [{lo}, {hi}], got {}", shown(value)),
+        ));
     }
     Ok(())
 }
@@ -77,6 +80,8 @@ pub enum Unit {
     Fraction,
     Celsius,
     Pascal,
+    Volt,
+    Ampere,
     /// No usual slip to suggest.
     Other,
 }
@@ -110,6 +115,8 @@ impl Unit {
             Unit::Fraction => &[(Slip::Scale(1e-2), "percent")],
             Unit::Celsius => &[(Slip::Offset(-273.15), "kelvin")],
             Unit::Pascal => &[(Slip::Scale(1e9), "gigapascals"), (Slip::Scale(1e6), "megapascals")],
+            Unit::Volt => &[(Slip::Scale(1e-3), "millivolts"), (Slip::Scale(1e3), "kilovolts")],
+            Unit::Ampere => &[(Slip::Scale(1e-3), "milliamperes")],
             Unit::Other => &[],
         }
     }
@@ -124,6 +131,8 @@ impl Unit {
             Unit::Second => "s",
             Unit::Celsius => "°C",
             Unit::Pascal => "Pa",
+            Unit::Volt => "V",
+            Unit::Ampere => "A",
             Unit::Fraction | Unit::Other => "",
         }
     }
@@ -144,7 +153,7 @@ pub fn plausible(field: &str, value: f64, lo: f64, hi: f64, unit: Unit) -> Resul
     } else {
         format!(" {sym}")
     };
-    let mut reason = format!("must be in [{lo}, {hi}]{unit_suffix}, got {value}");
+    let mut reason = format!("must be in [{lo}, {hi}]{unit_suffix}, got {}", shown(value));
     let meant: Vec<(f64, &str)> = unit
         .slips()
         .iter()
@@ -155,12 +164,24 @@ pub fn plausible(field: &str, value: f64, lo: f64, hi: f64, unit: Unit) -> Resul
         let values: Vec<String> = meant.iter().map(|&(v, _)| format!("{v}{unit_suffix}")).collect();
         let typed: Vec<&str> = meant.iter().map(|&(_, t)| t).collect();
         reason.push_str(&format!(
-            "; did you mean {}? {value} looks like {}",
+            "; did you mean {}? {} looks like {}",
             values.join(" or "),
+            shown(value),
             typed.join(" or ")
         ));
     }
     Err(ParamError::new(field, reason))
+}
+
+/// A value as typed, but in exponent form where plain digits would run long (1e308
+/// is not 309 digits).
+fn shown(v: f64) -> String {
+    let a = v.abs();
+    if a != 0.0 && a.is_finite() && !(1e-6..1e9).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
 }
 
 /// Twelve significant figures: a value meant, without the float noise of the

@@ -230,6 +230,24 @@ fn implausible_values_are_refused_with_the_unit_slip_named() {
             "rail.youngs_modulus_pa",
             "looks like gigapascals",
         ),
+        (
+            "supply_voltage_v = 110.0",
+            "supply_voltage_v = 110000.0",
+            "drive.supply_voltage_v",
+            "must be in [1, 1000] V, got 110000; did you mean 110 V? 110000 looks like millivolts",
+        ),
+        (
+            "current_limit_a = 40.0",
+            "current_limit_a = 1e308",
+            "drive.current_limit_a",
+            "must be in [0.01, 2000] A, got 1e308",
+        ),
+        (
+            "takeup_time_s = 0.15",
+            "takeup_time_s = 150",
+            "control.takeup_time_s",
+            "must be at most half of throw_time_s (1 s), got 150 s; did you mean 0.15 s? 150 looks like milliseconds",
+        ),
     ];
     for (from, to, field, says) in cases {
         let e = error_for(|t| {
