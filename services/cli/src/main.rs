@@ -689,8 +689,6 @@ struct ThrowReport {
     /// Whether every peak torque agrees within 2 % (estimated error) with the
     /// same throw at a 4x shorter step; null if that run could not be made.
     peaks_converged: Option<bool>,
-    /// That run's sub-step, s.
-    peak_check_step_s: Option<f64>,
     /// Whether every cam came into its lock zone within twice the trajectory's
     /// speed there (`lock_speed_rad_s` against `planned_lock_speed_rad_s`).
     held_to_trajectory: bool,
@@ -729,7 +727,6 @@ impl ThrowReport {
             duration_s: s.duration_s.map(|d| round(d, 3)),
             electrical_energy_j: round(s.electrical_energy_j, 1),
             peaks_converged: check.map(|c| c.converged),
-            peak_check_step_s: check.map(|c| c.check_step_s),
             held_to_trajectory: s.overrun_bearers().is_empty(),
             bearers: (0..bearers)
                 .map(|b| {

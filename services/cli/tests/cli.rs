@@ -196,7 +196,6 @@ fn peaks_the_step_does_not_resolve_are_labelled() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert_eq!(v["peaks_converged"], serde_json::json!(false), "{v}");
-    assert_eq!(v["peak_check_step_s"].as_f64(), Some(0.25e-3), "{v}");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("not resolved by this step") && err.contains("smaller --dt"),
