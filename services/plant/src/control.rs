@@ -115,7 +115,8 @@ impl ControlParams {
             return Err(ParamError::new(
                 "takeup_time_s",
                 format!(
-                    "must be at most half of throw_time_s ({} s), got {} s{}",
+                    "must be at most half of throw_time_s ({} s), {} s, got {} s{}",
+                    self.throw_time_s,
                     0.5 * self.throw_time_s,
                     self.takeup_time_s,
                     if self.takeup_time_s > 10.0 && self.takeup_time_s * 1e-3 <= 0.5 * self.throw_time_s {

@@ -271,8 +271,9 @@ pub struct PeakCheck {
     /// Per bearer, the check's peaks (driving, braking), N·m.
     pub peak_cam_torque_nm: Vec<f64>,
     pub peak_braking_torque_nm: Vec<f64>,
-    /// The largest estimated error of a reported peak, relative to that peak
-    /// (floored as `STEP_CHECK_FLOOR`), and the bearer it is on (from 1).
+    /// The largest estimated error of a reported peak, relative to the larger of
+    /// it and the check's (floored as `STEP_CHECK_FLOOR`), and the bearer it is on
+    /// (from 1).
     pub worst_relative_error: f64,
     pub worst_bearer: usize,
     /// Whether every peak is within `STEP_CHECK_TOLERANCE`.

@@ -82,7 +82,8 @@ pub struct SwitchParams {
 
 impl SwitchParams {
     pub fn from_toml(text: &str) -> Result<Self, ParamError> {
-        let de = toml::Deserializer::parse(text).map_err(|e| ParamError::new("file", e.message().to_string()))?;
+        // A syntax error: its display names the line and column, with the line.
+        let de = toml::Deserializer::parse(text).map_err(|e| ParamError::new("file", e.to_string().trim_end()))?;
         serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
             let message = e.inner().message().to_string();

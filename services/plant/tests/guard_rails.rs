@@ -472,7 +472,7 @@ fn the_drive_samples_at_its_own_period_whatever_the_step() {
 }
 
 /// A peak the step does not resolve is labelled so (`check_peaks`), and one it
-/// says is resolved agrees with a step a hundred times shorter. One rail instead
+/// says is resolved agrees with a step ten times shorter. One rail instead
 /// of the pair makes the flanks meet harder mid-stroke: at 1 ms bearer 1's braking
 /// peak read 75 N·m, against 103 at 10 µs.
 #[test]

@@ -51,6 +51,10 @@ fn missing_field_is_named_by_its_path() {
         assert_eq!(e.field, field, "{e}");
         assert!(e.reason.contains("missing field"), "{e}");
     }
+    // A syntax error names its line and column.
+    let e = error_for(|t| t.replace("ratio = 50.0", "ratio = 50,0"));
+    assert_eq!(e.field, "file", "{e}");
+    assert!(e.reason.contains("line 43"), "{e}");
     let e = error_for(|t| t.replace("[drive]", "[drive_]"));
     assert!(e.field == "drive" || e.field == "drive_", "{e}");
 }
@@ -246,7 +250,7 @@ fn implausible_values_are_refused_with_the_unit_slip_named() {
             "takeup_time_s = 0.15",
             "takeup_time_s = 150",
             "control.takeup_time_s",
-            "must be at most half of throw_time_s (1 s), got 150 s; did you mean 0.15 s? 150 looks like milliseconds",
+            "must be at most half of throw_time_s (2 s), 1 s, got 150 s; did you mean 0.15 s? 150 looks like milliseconds",
         ),
     ];
     for (from, to, field, says) in cases {
