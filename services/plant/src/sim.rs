@@ -268,9 +268,6 @@ const STEP_CHECK_FLOOR: f64 = 0.01;
 pub struct PeakCheck {
     /// The check's sub-step, s.
     pub check_step_s: f64,
-    /// Per bearer, the check's peaks (driving, braking), N·m.
-    pub peak_cam_torque_nm: Vec<f64>,
-    pub peak_braking_torque_nm: Vec<f64>,
     /// The largest estimated error of a reported peak, relative to the larger of
     /// it and the check's (floored as `STEP_CHECK_FLOOR`), and the bearer it is on
     /// (from 1).
@@ -303,8 +300,6 @@ impl PeakCheck {
         }
         PeakCheck {
             check_step_s,
-            peak_cam_torque_nm: fine.peak_cam_torque_nm.clone(),
-            peak_braking_torque_nm: fine.peak_braking_torque_nm.clone(),
             worst_relative_error: worst,
             worst_bearer,
             converged: worst <= STEP_CHECK_TOLERANCE,
@@ -1627,20 +1622,20 @@ impl SwitchSim {
         }
     }
 
-    /// The throw `run_throw` would make from this state, again at sub-steps
+    /// The throw `run_throw` would make from this state (taken by value: the
+    /// check runs on it), again at sub-steps
     /// `STEP_CHECK_FACTOR` times shorter, checked against `coarse` (that throw's
     /// summary): whether its peaks are resolved by the step (`PeakCheck`). `None`
     /// if the finer run itself left the model's validity.
-    pub fn check_peaks(&self, coarse: &ThrowSummary, timeout_s: f64) -> Option<PeakCheck> {
-        let mut fine = self.clone();
+    pub fn check_peaks(mut self, coarse: &ThrowSummary, timeout_s: f64) -> Option<PeakCheck> {
         // As chosen sub-steps: an unsettled one is still taken again in halves.
-        fine.substeps = self.substeps * STEP_CHECK_FACTOR;
-        fine.h_s = self.dt_s / fine.substeps as f64;
-        let summary = fine.run_throw(coarse.to, timeout_s, |_| {});
+        self.substeps *= STEP_CHECK_FACTOR;
+        self.h_s = self.dt_s / self.substeps as f64;
+        let summary = self.run_throw(coarse.to, timeout_s, |_| {});
         summary
             .failure
             .is_none()
-            .then(|| PeakCheck::of(coarse, &summary, STEP_CHECK_FACTOR, fine.h_s))
+            .then(|| PeakCheck::of(coarse, &summary, STEP_CHECK_FACTOR, self.h_s))
     }
 
     /// Long enough for any throw the controller can make: its trajectory, half as
