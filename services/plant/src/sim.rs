@@ -191,7 +191,8 @@ pub struct DrivetrainInputs {
 pub struct ThrowSummary {
     pub to: LockState,
     pub commanded_at_s: f64,
-    /// Time from command until every working bearer was locked at the target, s.
+    /// Time from command until every working bearer was locked at the target (at
+    /// the end of the sub-step they were, whatever the caller's step), s.
     pub duration_s: Option<f64>,
     pub electrical_energy_j: f64,
     /// Per bearer (0 for failed ones): the largest eq. (10) cam torque in the
@@ -503,6 +504,10 @@ pub struct SwitchSim {
     control_next_s: f64,
     /// Per bearer, the extremes its sub-steps reached over the last step.
     extremes: Vec<StepExtremes>,
+    /// The lock zone every working cam has been in at each sub-step's end since
+    /// the last command, and the end of the first such sub-step, s: a throw's
+    /// duration to the sub-step, whatever the caller's step.
+    locked_since: Option<(LockState, f64)>,
 }
 
 /// What one bearer reached over the sub-steps of a step, so that peaks and the
@@ -619,6 +624,7 @@ impl SwitchSim {
             halve_unsettled: true,
             control_next_s: 0.0,
             extremes: vec![StepExtremes::default(); n],
+            locked_since: None,
         };
         sim.follow_rail_modes(working)?;
         sim.rest_at(NORMAL_RAD);
@@ -1129,6 +1135,7 @@ impl SwitchSim {
             duration_s: self.switch.params.control.throw_time_s,
         });
         self.control_next_s = self.t_s;
+        self.locked_since = None;
     }
 
     /// The mean of `of` over the working bearers.
@@ -1226,6 +1233,11 @@ impl SwitchSim {
         self.floors_unsettled = false;
         for _ in 0..self.substeps {
             self.substep_halving(voltages, self.h_s, 0);
+            self.locked_since = match (self.lock_state(), self.locked_since) {
+                (LockState::Moving, _) => None,
+                (now, Some((zone, t_s))) if zone == now => Some((zone, t_s)),
+                (now, _) => Some((now, self.t_s)),
+            };
         }
     }
 
@@ -1598,8 +1610,10 @@ impl SwitchSim {
                     lock_speed[w] = Some(speed);
                 }
             }
-            if locked_at.is_none() && self.lock_state() == to {
-                locked_at = Some(self.t_s - start);
+            if let (None, Some((zone, t_s))) = (locked_at, self.locked_since)
+                && zone == to
+            {
+                locked_at = Some(t_s - start);
             }
             if locked_at.is_some() && !self.drives_enabled() {
                 break;

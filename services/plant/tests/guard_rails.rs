@@ -28,9 +28,10 @@ fn any_step_gives_the_throw_of_the_drives_period() {
             let t = s
                 .duration_s
                 .unwrap_or_else(|| panic!("{working:?} at {dt} s did not lock"));
-            // Lock is seen at the first step after it happens.
+            // Lock is timed to the sub-step it happens in (at most the drive's
+            // 1 ms period), not to the caller's step.
             assert!(
-                (t - t_ref).abs() <= dt + 2e-3,
+                (t - t_ref).abs() <= 2e-3,
                 "{working:?} at {dt} s: {t} s against {t_ref} s"
             );
             assert!(
