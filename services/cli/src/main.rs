@@ -38,7 +38,7 @@ enum Command {
         /// Switch file (TOML) or preset name (see `repoint presets`).
         switch: String,
         /// Working bearers, numbered from 1, comma-separated, e.g. 1,3 (default: all).
-        #[arg(long, value_delimiter = ',')]
+        #[arg(long, value_delimiter = ',', value_parser = bearer_number)]
         working: Option<Vec<usize>>,
         /// Override the file's layout.
         #[arg(long)]
@@ -58,7 +58,7 @@ enum Command {
         /// Switch file (TOML) or preset name (see `repoint presets`).
         switch: String,
         /// Working bearers, numbered from 1, comma-separated, e.g. 1,3 (default: all).
-        #[arg(long, value_delimiter = ',')]
+        #[arg(long, value_delimiter = ',', value_parser = bearer_number)]
         working: Option<Vec<usize>>,
         /// The position to throw to (it starts from the other).
         #[arg(long, value_enum, default_value = "reverse")]
@@ -399,7 +399,24 @@ fn run(cli: Cli) -> Result<()> {
                 None => sim.run_throw(to, timeout_s, |_| {}),
             };
             if let Some(f) = &summary.failure {
-                bail!("the simulation failed, so this is not a throw: {f}");
+                // A cam that crashed into its groove is the likelier cause than the step.
+                let overrun = summary.overrun_bearers();
+                let ran_in = if overrun.is_empty() {
+                    String::new()
+                } else {
+                    let x = |(_, got, planned): &(usize, f64, f64)| got / planned;
+                    let (lo, hi) =
+                        (overrun.iter().map(x)).fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+                    let which: Vec<String> = overrun.iter().map(|(b, ..)| b.to_string()).collect();
+                    let who = match which.as_slice() {
+                        [one] => format!("bearer {one}'s cam"),
+                        many => format!("the cams of bearers {}", many.join(", ")),
+                    };
+                    format!(
+                        "; and {who} came into the lock zone at {lo:.1} to {hi:.1}x the trajectory's speed there: the throw is too fast for the drive (control.throw_time_s)"
+                    )
+                };
+                bail!("the simulation failed, so this is not a throw: {f}{ran_in}");
             }
             let check = start.check_peaks(&summary, timeout_s);
             let report = ThrowReport::new(&summary, bearers, &working, check.as_ref());
@@ -420,6 +437,13 @@ fn run(cli: Cli) -> Result<()> {
             for (bearer, got, planned) in summary.overrun_bearers() {
                 eprintln!(
                     "warning: bearer {bearer}'s cam came into its lock zone at {got:.2} rad/s against the trajectory's {planned:.2}: the drive did not hold it to its trajectory (the rail, or its momentum after the drive went idle, ran it in)"
+                );
+            }
+            if let (false, Some(gap)) = (summary.sets_route(), summary.toe_gap_m) {
+                eprintln!(
+                    "warning: the cams locked, but the rail's toe stands {:.1} mm from its route, beyond the {:.1} mm at which the route counts as set (sets_route is false): the working bearers cannot hold the rail beyond the last of them",
+                    1e3 * gap,
+                    1e3 * repoint_plant::switch::TOE_GAP_TOLERANCE_M
                 );
             }
             if report.duration_s.is_none() {
@@ -692,6 +716,11 @@ struct ThrowReport {
     /// Whether every cam came into its lock zone within twice the trajectory's
     /// speed there (`lock_speed_rad_s` against `planned_lock_speed_rad_s`).
     held_to_trajectory: bool,
+    /// Once locked, how far the rail's toe stands from its route, mm, and whether
+    /// that is within the 3.5 mm of `TOE_GAP_TOLERANCE_M` (failed bearers near
+    /// the toe can leave it open); null if it did not lock.
+    toe_gap_mm: Option<f64>,
+    sets_route: Option<bool>,
     bearers: Vec<BearerReport>,
 }
 
@@ -728,6 +757,8 @@ impl ThrowReport {
             electrical_energy_j: round(s.electrical_energy_j, 1),
             peaks_converged: check.map(|c| c.converged),
             held_to_trajectory: s.overrun_bearers().is_empty(),
+            toe_gap_mm: s.toe_gap_m.map(|g| round(1e3 * g, 1)),
+            sets_route: s.toe_gap_m.map(|_| s.sets_route()),
             bearers: (0..bearers)
                 .map(|b| {
                     let w = working.contains(&b);
@@ -847,6 +878,16 @@ fn load_switch(arg: &str) -> Result<Switch> {
         return Ok(Switch::from_toml(text)?);
     }
     bail!("no switch file or preset named `{arg}` (presets: {})", presets::names())
+}
+
+/// One bearer number of `--working`, spaces around it allowed (`1, 3`).
+fn bearer_number(s: &str) -> Result<usize, String> {
+    s.trim().parse().map_err(|_| {
+        format!(
+            "`{}` is not a bearer number (bearers are numbered from 1, e.g. 1,3)",
+            s.trim()
+        )
+    })
 }
 
 /// Bearer numbers from 1 on the command line, 0-based inside.

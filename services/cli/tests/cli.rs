@@ -222,3 +222,40 @@ fn a_cam_the_drive_did_not_hold_back_is_named() {
     assert_eq!(v["held_to_trajectory"], serde_json::json!(false), "{v}");
     assert!(err.contains("did not hold it to its trajectory"), "{err}");
 }
+
+/// With the bearer at the toe failed, the others lock but cannot put the toe on
+/// its route: the summary says so (the case study's bearer 1 alone leaves it
+/// 35 mm open), and `--working` takes spaces.
+#[test]
+fn a_toe_left_open_is_named() {
+    let all = throw_json(&["throw", "case-study-mainline"]);
+    assert_eq!(all["sets_route"], serde_json::json!(true), "{all}");
+    let out = repoint(&["throw", "case-study-mainline", "--working", "1, 2"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["sets_route"], serde_json::json!(false), "{v}");
+    let gap = v["toe_gap_mm"].as_f64().expect("a gap");
+    assert!((gap - 4.75).abs() < 0.2, "{v}");
+    assert!(
+        err.contains("toe stands") && err.contains("sets_route is false"),
+        "{err}"
+    );
+}
+
+/// A throw too fast for its drive: the cams coast into their grooves after the
+/// drive goes idle. At 1 ms the impact leaves the ledger open; the failure says
+/// the cams ran in, not only that a shorter step would help.
+#[test]
+fn a_throw_too_fast_for_the_drive_says_so() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let fast = edited(dir.path(), &[("throw_time_s = 2.0", "throw_time_s = 0.5")]);
+    let out = repoint(&["throw", &fast]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    if out.status.success() {
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        assert_eq!(v["held_to_trajectory"], serde_json::json!(false), "{v}");
+    } else {
+        assert!(err.contains("too fast for the drive"), "{err}");
+    }
+}

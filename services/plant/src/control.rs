@@ -179,6 +179,12 @@ impl Trajectory {
         smooth((t_s - self.start_s) / takeup_s) * smooth((self.end_s() - t_s) / takeup_s)
     }
 
+    /// The largest speed on the way, at mid-throw: `15/8` of the mean (minimum
+    /// jerk), rad/s.
+    pub fn peak_speed_rad_s(&self) -> f64 {
+        1.875 * (self.to_rad - self.from_rad).abs() / self.duration_s
+    }
+
     pub fn end_s(&self) -> f64 {
         self.start_s + self.duration_s
     }

@@ -45,6 +45,12 @@ pub struct ScenarioMargin {
     pub bearers: Vec<BearerMargin>,
     /// Every working bearer keeps a positive margin along the whole stroke.
     pub throw_in_target_time: bool,
+    /// With the working cams locked reverse, how far the rail's toe stands from
+    /// its route, m (`Switch::toe_gap_m`).
+    pub toe_gap_m: f64,
+    /// The toe within `TOE_GAP_TOLERANCE_M`: a throw in this scenario sets the
+    /// route (else the cams lock but the toe stands open, whatever the torques).
+    pub sets_route: bool,
 }
 
 /// Operating conditions the margins are computed at.
@@ -161,10 +167,13 @@ pub fn margins_as_found(switch: &Switch, at: Conditions, found: &[AsFound]) -> R
             bearers.push(best);
         }
         let ok = bearers.iter().all(|b| b.min_margin_nm > 0.0);
+        let toe_gap_m = switch.locked_toe_gap_m(&working, crate::cam::LockState::Reverse)?;
         out.push(ScenarioMargin {
             scenario: sc,
             bearers,
             throw_in_target_time: ok,
+            toe_gap_m,
+            sets_route: toe_gap_m <= crate::switch::TOE_GAP_TOLERANCE_M,
         });
     }
     Ok(out)

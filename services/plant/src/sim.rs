@@ -194,6 +194,11 @@ pub struct ThrowSummary {
     /// Time from command until every working bearer was locked at the target (at
     /// the end of the sub-step they were, whatever the caller's step), s.
     pub duration_s: Option<f64>,
+    /// Where the run ended locked: how far the rail's toe stands from its route
+    /// (`Switch::toe_gap_m`), m. Beyond `TOE_GAP_TOLERANCE_M` the cams locked but
+    /// the route is not set (failed bearers left the toe short).
+    #[serde(default)]
+    pub toe_gap_m: Option<f64>,
     pub electrical_energy_j: f64,
     /// Per bearer (0 for failed ones): the largest eq. (10) cam torque in the
     /// direction of travel while the cam was on its stroke, N·m: what the drive had
@@ -229,6 +234,14 @@ pub struct ThrowSummary {
 /// and its cam's impact energy grows with the square, 4x at twice the speed.
 pub const LOCK_SPEED_OVERRUN_X: f64 = 2.0;
 
+/// A throw is over when the drives are idle and every working cam (and its motor,
+/// referred to the cam) is slower than this fraction of the trajectory's peak
+/// speed in the target's lock zone. Assumed: 1 %, a hopper creeping at well under
+/// a millimetre a second at the case study's 2.9 rad/s peak (80 mm cam), and what
+/// the drive's settling leaves of a tracked throw, so that only a cam still moving
+/// when the drive went idle runs on.
+const REST_SPEED_FRACTION: f64 = 0.01;
+
 impl ThrowSummary {
     /// The bearers (from 1) whose cams came into the lock zone faster than
     /// `LOCK_SPEED_OVERRUN_X` times the planned speed, with the two speeds.
@@ -240,6 +253,12 @@ impl ThrowSummary {
                     .map(|g| (w + 1, g, *planned))
             })
             .collect()
+    }
+
+    /// Whether the run ended with the route set: locked, the toe within
+    /// `TOE_GAP_TOLERANCE_M` of its route.
+    pub fn sets_route(&self) -> bool {
+        self.toe_gap_m.is_some_and(|g| g <= crate::switch::TOE_GAP_TOLERANCE_M)
     }
 
     /// The summary as a result: an error if the run left its validity.
@@ -1144,6 +1163,16 @@ impl SwitchSim {
         w.iter().map(|&i| of(&self.bearers[i])).sum::<f64>() / w.len() as f64
     }
 
+    /// Whether every working bearer's cam, and its motor referred to the cam, is
+    /// slower than `cam_speed_rad_s`.
+    fn cams_at_rest(&self, cam_speed_rad_s: f64) -> bool {
+        self.supports.working.iter().all(|&w| {
+            let b = &self.bearers[w];
+            let per_motor = self.switch.bearers[w].cam_per_motor();
+            b.cam_speed_rad_s.abs() < cam_speed_rad_s && (b.motor.speed_rad_s * per_motor).abs() < cam_speed_rad_s
+        })
+    }
+
     /// Whether a throw is under way (drives on: the move and its settling time).
     pub fn is_throwing(&self) -> bool {
         self.drives_enabled()
@@ -1546,7 +1575,6 @@ impl SwitchSim {
         let stored0 = self.stored_energy_j();
         self.command_throw(to);
         let travel = if to == LockState::Reverse { 1.0 } else { -1.0 };
-        let mut locked_at = None;
         let mut failure = None;
         let n = self.bearers.len();
         let (mut peak_torque, mut peak_braking, mut peak_current) = (vec![0.0f64; n], vec![0.0f64; n], vec![0.0f64; n]);
@@ -1555,6 +1583,9 @@ impl SwitchSim {
             .map(|p| SPEED_BOUND_X * self.supply_voltage_v / p.motor.back_emf_v_s_per_rad)
             .collect();
         let max_steps = (timeout_s / self.dt_s).ceil() as usize;
+        let rest_cam_speed_rad_s = self
+            .trajectory
+            .map_or(0.0, |tr| REST_SPEED_FRACTION * tr.peak_speed_rad_s());
         let mut lock_speed: Vec<Option<f64>> = vec![None; n];
         let planned_lock_speed: Vec<f64> = match self.trajectory {
             Some(tr) => (self.switch.bearers.iter())
@@ -1610,15 +1641,26 @@ impl SwitchSim {
                     lock_speed[w] = Some(speed);
                 }
             }
-            if let (None, Some((zone, t_s))) = (locked_at, self.locked_since)
-                && zone == to
-            {
-                locked_at = Some(t_s - start);
-            }
-            if locked_at.is_some() && !self.drives_enabled() {
+            // Over once the drives are idle and every working cam has come to rest
+            // in the target's zone: a cam that coasts in after its drive went idle
+            // (a throw too fast for the drive) is followed through its impact and
+            // any bounce, which a run that stopped as it entered the zone hid.
+            let locked = self.locked_since.is_some_and(|(zone, _)| zone == to);
+            if locked && !self.drives_enabled() && self.cams_at_rest(rest_cam_speed_rad_s) {
                 break;
             }
         }
+        // From the last entry into the zone the cams then stayed in.
+        let locked_at = self
+            .locked_since
+            .filter(|&(zone, _)| zone == to)
+            .map(|(_, t_s)| t_s - start);
+        let toe_gap_m = locked_at.map(|_| {
+            let angles: Vec<f64> = (self.supports.working.iter())
+                .map(|&w| self.bearers[w].cam_angle_rad)
+                .collect();
+            self.switch.toe_gap_m(&self.supports, &angles, to)
+        });
         if failure.is_none() {
             failure = self.ledger_failure(&ledger0, stored0);
         }
@@ -1626,6 +1668,7 @@ impl SwitchSim {
             to,
             commanded_at_s: start,
             duration_s: locked_at,
+            toe_gap_m,
             electrical_energy_j: self.ledger.electrical_in_j - ledger0.electrical_in_j,
             peak_cam_torque_nm: peak_torque,
             peak_braking_torque_nm: peak_braking,

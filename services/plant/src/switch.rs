@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::cam::CamHopperParams;
+use crate::cam::{CamHopperParams, LockState, NORMAL_RAD, REVERSE_RAD};
 use crate::control::{ControlParams, DriveParams};
 use crate::error::ParamError;
 use crate::gearhead::GearheadParams;
@@ -30,6 +30,12 @@ use crate::units::GRAVITY_M_S2;
 ///   0.6 m apart gave the same throw at every step from 20 µs to 10 ms (energy
 ///   within 0.03 %), the lock at its planned speed (within 9 % at 0.5 m).
 pub const MIN_BEARER_SPACING_M: f64 = 0.5;
+
+/// The largest gap between the switch rail's toe (its free end) and its route
+/// there at which the route still counts as set, m. Assumed: 3.5 mm, the UK
+/// obstruction test of point detection (detection must not be obtained with a
+/// 3.5 mm gauge at the toe), so a toe standing further open would not be detected.
+pub const TOE_GAP_TOLERANCE_M: f64 = 3.5e-3;
 
 /// The parts every actuator-bearer of a switch has in common.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -513,6 +519,32 @@ impl Switch {
             }
         }
         k
+    }
+
+    /// How far the rail's toe (its free end, `movable_length_m`) stands from its
+    /// route at `to` with the working cams of `sup` at `cam_angle_rad`, m: the
+    /// route is set within `TOE_GAP_TOLERANCE_M`. With every bearer working the
+    /// cams put the rail on its route; with some failed, the working ones may
+    /// lock while the rail beyond them falls short (or runs past) at the toe.
+    pub fn toe_gap_m(&self, sup: &Supports, cam_angle_rad: &[f64], to: LockState) -> f64 {
+        let x = self.rail.lateral.length_m;
+        let route_m = match to {
+            LockState::Reverse => self.rail.reverse_offset_m(x),
+            _ => 0.0,
+        };
+        let state = self.load_state(sup, cam_angle_rad);
+        (self.rail.shape_at(sup, &state.loads, x).1 - route_m).abs()
+    }
+
+    /// `toe_gap_m` with every working cam locked at `to`.
+    pub fn locked_toe_gap_m(&self, working: &[usize], to: LockState) -> Result<f64, ParamError> {
+        let sup = self.supports(working)?;
+        let angle = if to == LockState::Reverse {
+            REVERSE_RAD
+        } else {
+            NORMAL_RAD
+        };
+        Ok(self.toe_gap_m(&sup, &vec![angle; working.len()], to))
     }
 
     pub fn load_state(&self, sup: &Supports, cam_angle_rad: &[f64]) -> LoadState {

@@ -376,6 +376,41 @@ fn a_cam_the_drive_could_not_hold_back_shows_in_its_lock_speed() {
 }
 
 #[test]
+fn a_throw_too_fast_for_the_drive_is_followed_to_rest_at_any_step() {
+    // At 0.5 s the drive cannot keep up: it goes idle with the cams still short of
+    // their grooves, and they coast in at several times the planned speed. The run
+    // follows the impact and any bounce until the cams rest, so every step that
+    // gives a throw gives the same one (a coarse step may instead fail the
+    // ledger: backward Euler's damping of the impact), and it says the cams ran in.
+    let mut p = presets::case_study().params;
+    p.control.throw_time_s = 0.5;
+    let (fine, sim) = throw(&p, &[0, 1, 2], 1e-4, LockState::Reverse);
+    let fine = fine.checked().expect("a throw at 0.1 ms");
+    let t_fine = fine.duration_s.expect("locks");
+    assert!(!fine.overrun_bearers().is_empty(), "{:?}", fine.lock_speed_rad_s);
+    assert!(
+        t_fine > p.control.throw_time_s + p.control.settle_time_s,
+        "locked at {t_fine} s, before the drive went idle"
+    );
+    // At rest in the grooves at the end, the drives idle.
+    let peak = 1.875 * std::f64::consts::PI / p.control.throw_time_s;
+    for b in sim.bearers() {
+        assert!(b.cam_speed_rad_s.abs() < 0.01 * peak, "{} rad/s", b.cam_speed_rad_s);
+    }
+    let mut valid = 0;
+    for dt in [2.5e-4, 5e-4, 1e-3, 1e-2, 0.1] {
+        let (s, _) = throw(&p, &[0, 1, 2], dt, LockState::Reverse);
+        let Ok(s) = s.checked() else { continue };
+        valid += 1;
+        let t = s.duration_s.expect("locks");
+        assert!((t - t_fine).abs() <= 2e-3, "at {dt} s: {t} s against {t_fine} s");
+        let e = s.electrical_energy_j / fine.electrical_energy_j - 1.0;
+        assert!(e.abs() < 0.01, "at {dt} s: energy off by {e}");
+    }
+    assert!(valid >= 2, "only {valid} steps gave a throw");
+}
+
+#[test]
 fn a_sub_step_too_long_for_the_rails_coupling_is_a_failure() {
     // Eight lightly damped modes stepped at 1 ms whole (the bound cuts the step
     // into 18 sub-steps): the cams and the modes do not agree within a

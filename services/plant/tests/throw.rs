@@ -344,6 +344,50 @@ fn margins_shrink_as_bearers_fail() {
 }
 
 #[test]
+fn a_failed_bearer_can_leave_the_toe_open() {
+    use repoint_plant::margins::{Conditions, margins};
+    use repoint_plant::switch::TOE_GAP_TOLERANCE_M;
+    let sw = presets::case_study();
+    let l = sw.params.rail.movable_length_m;
+    // Bearer 1 alone (at a = 4 m) holds the rail on its route there, y(a); the rail
+    // beyond is unloaded, so straight: y(L) = y(a) (1 + 3 (L - a) / 2a) for a
+    // cantilever loaded at a, 2.5 y(a) at L = 8 m, short of the route's tip throw.
+    let a = sw.params.bearers[0].position_m;
+    let y_a = sw.rail.reverse_offset_m(a);
+    let expected = sw.params.rail.tip_throw_m - y_a * (1.0 + 1.5 * (l - a) / a);
+    let gap = sw.locked_toe_gap_m(&[0], LockState::Reverse).expect("gap");
+    assert!((gap - expected).abs() < 1e-9 * expected, "{gap} m against {expected} m");
+    assert!(gap > 0.03, "{gap}");
+    // All three: bearer 3 at the toe puts it on the route; normal is straight.
+    assert!(sw.locked_toe_gap_m(&[0, 1, 2], LockState::Reverse).expect("gap") < 1e-9);
+    assert!(sw.locked_toe_gap_m(&[0], LockState::Normal).expect("gap") < 1e-9);
+    // A throw on bearer 1 alone locks, and says the route is not set.
+    let t = sim(&[0], 1e-3)
+        .run_throw(LockState::Reverse, 4.0, |_| {})
+        .checked()
+        .expect("a throw");
+    assert!(t.duration_s.is_some() && !t.sets_route(), "{:?}", t.toe_gap_m);
+    assert!((t.toe_gap_m.expect("locked") - gap).abs() < 1e-3);
+    assert!(
+        sim(&[0, 1, 2], 1e-3)
+            .run_throw(LockState::Reverse, 4.0, |_| {})
+            .sets_route()
+    );
+    // The margins say which scenarios set the route, whatever their torques.
+    let m = margins(
+        &sw,
+        Conditions {
+            supply_voltage_v: 110.0,
+            winding_temperature_c: 20.0,
+        },
+    )
+    .expect("margins");
+    let by = |name: &str| m.iter().find(|s| s.scenario.name == name).expect("scenario");
+    assert!(by("all").sets_route && by("only bearer 3").sets_route);
+    assert!(!by("only bearer 1").sets_route && by("only bearer 1").toe_gap_m > TOE_GAP_TOLERANCE_M);
+}
+
+#[test]
 fn a_snapshot_restores_the_same_trajectory() {
     let mut a = sim(&[0, 1, 2], 1e-3);
     a.command_throw(LockState::Reverse);

@@ -36,6 +36,34 @@ pub struct CaseStudy {
     pub rail_inertia: Vec<crate::rail_inertia::Row>,
     /// The locked rail on the failed bearers' groove floors, one of three working.
     pub floors: Floors,
+    /// Per failure scenario (`margins::scenarios`), how far the toe stands from
+    /// its route locked reverse, m.
+    pub toe_gaps: Vec<(String, f64)>,
+}
+
+/// The report's paragraph on where failed bearers leave the toe.
+fn toe_markdown(gaps: &[(String, f64)]) -> String {
+    let tol = repoint_plant::switch::TOE_GAP_TOLERANCE_M;
+    let rows: Vec<String> = (gaps.iter())
+        .map(|(name, g)| {
+            format!(
+                "| {name} | {:.2} mm | {} |",
+                g * 1e3,
+                if *g <= tol { "yes" } else { "no" }
+            )
+        })
+        .collect();
+    format!(
+        "8. **The toe with bearers failed.** The paper asks whether the remaining bearers \
+can still throw; torque is half of it. The cams put the rail on its route at the \
+working bearers only, and beyond the last of them the unloaded rail runs straight, so \
+where the bearer at the toe has failed the toe stops short of its route, locked \
+reverse (offset layout; the route counts as set within {:.1} mm, the UK obstruction \
+test of detection, an assumption here):\n\n\
+| Working | Toe from its route | Route set |\n|---|---|---|\n{}\n\n",
+        tol * 1e3,
+        rows.join("\n")
+    )
 }
 
 /// What the failed bearers' groove floors do with one bearer of three working,
@@ -194,6 +222,12 @@ impl CaseStudy {
                 &[("one of three", vec![worst]), ("all three", all.clone())],
             )?,
             floors: Floors::of(&offset, worst)?,
+            toe_gaps: (repoint_plant::margins::scenarios(offset.bearers.len()).into_iter())
+                .map(|sc| {
+                    let working: Vec<usize> = sc.working.iter().map(|b| b - 1).collect();
+                    Ok((sc.name, offset.locked_toe_gap_m(&working, LockState::Reverse)?))
+                })
+                .collect::<Result<_, ReportError>>()?,
             worst,
             switch: offset,
         })
@@ -408,7 +442,7 @@ angle and cam torque over a simulated throw.\n",
             sw.bearers[w].cam.lock_tolerance_rad.to_degrees(),
             sw.params.drive.current_limit_a,
             sw.params.drive.supply_voltage_v,
-            self.floors.markdown(one.peaks.max_cam_torque_at_rad),
+            self.floors.markdown(one.peaks.max_cam_torque_at_rad) + &toe_markdown(&self.toe_gaps),
         ));
         s
     }

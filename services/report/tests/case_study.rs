@@ -61,6 +61,14 @@ fn case_study_writes_plots_csv_and_report() {
         f.touch_down_rad
     );
     assert!(report.contains("Near the ends the failed bearers' grooves hold the rail"));
+    // Where failed bearers leave the toe open: every scenario has its row, and
+    // without the bearer at the toe the route is not set.
+    assert!(report.contains("The toe with bearers failed"));
+    assert_eq!(cs.toe_gaps.len(), 7);
+    let gap = |name: &str| cs.toe_gaps.iter().find(|(n, _)| n == name).expect(name).1;
+    assert!(gap("all") < 1e-9 && gap("only bearer 3") < 1e-9);
+    assert!(gap("without bearer 3") > repoint_plant::switch::TOE_GAP_TOLERANCE_M);
+    assert!(report.contains("| without bearer 3 | 4.75 mm | no |"), "{report}");
     // The rail's inertia, tested: every throw time both ways, and at the paper's
     // 2 s the massless rail is close to the rail with its modes.
     assert!(report.contains("## The rail's inertia"), "no rail-inertia section");

@@ -169,13 +169,17 @@ pub struct Margins {
     pub site: String,
     pub switch: String,
     /// The scenario the switch is in now (its working bearers), its smallest margin
-    /// over the working bearers, N·m, and whether it can throw in the target time.
+    /// over the working bearers, N·m, whether it can throw in the target time, and
+    /// whether its cams, once locked, put the rail's toe on its route (within
+    /// 3.5 mm: failed bearers near the toe can leave it standing open).
     pub current_scenario: Option<String>,
     pub current_min_margin_nm: Option<f64>,
     pub current_throw_in_target_time: Option<bool>,
+    pub current_sets_route: Option<bool>,
     /// Every scenario: all working, each N-1, each bearer alone. Per working bearer:
     /// the minimum over the stroke of available minus required motor torque, N·m,
-    /// the cam angle where it occurs, and both torques there.
+    /// the cam angle where it occurs, and both torques there; per scenario, the
+    /// toe's gap to its route when locked reverse (`toe_gap_m`) and `sets_route`.
     #[schema(value_type = Vec<Object>)]
     pub scenarios: serde_json::Value,
     /// Where the numbers came from.
@@ -568,6 +572,7 @@ async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) ->
                 current_min_margin_nm: current
                     .map(|c| c.bearers.iter().map(|b| b.min_margin_nm).fold(f64::INFINITY, f64::min)),
                 current_throw_in_target_time: current.map(|c| c.throw_in_target_time),
+                current_sets_route: current.map(|c| c.sets_route),
                 scenarios: match serde_json::to_value(&m) {
                     Ok(v) => v,
                     Err(e) => return internal("model error", &e),
