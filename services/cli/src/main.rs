@@ -423,14 +423,15 @@ fn run(cli: Cli) -> Result<()> {
             out!("{}", serde_json::to_string_pretty(&report)?);
             match &check {
                 Some(c) if !c.converged => eprintln!(
-                    "warning: the peak torques are not resolved by this step: bearer {}'s is off by about {:.0} % (estimated against the same throw at {:.3} ms sub-steps), as at an impact where the backlash flanks meet; take a smaller --dt (peaks_converged is false)",
+                    "warning: the peak torques are not resolved by this step: bearer {}'s is off by about {:.0} % (estimated from the same throw at 4x and 16x shorter sub-steps, down to {:.4} ms), as at an impact where the backlash flanks meet; take a smaller --dt (peaks_converged is false)",
                     c.worst_bearer,
                     100.0 * c.worst_relative_error,
                     c.check_step_s * 1e3
                 ),
                 None => eprintln!(
-                    "warning: the peak torques could not be checked: the same throw at a {}x shorter step left the model's validity",
-                    repoint_plant::sim::STEP_CHECK_FACTOR
+                    "warning: the peak torques could not be checked: the same throw at a {}x or {}x shorter step left the model's validity",
+                    repoint_plant::sim::STEP_CHECK_FACTOR,
+                    repoint_plant::sim::STEP_CHECK_FACTOR * repoint_plant::sim::STEP_CHECK_FACTOR
                 ),
                 _ => {}
             }
@@ -441,7 +442,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             if let (false, Some(gap)) = (summary.sets_route(), summary.toe_gap_m) {
                 eprintln!(
-                    "warning: the cams locked, but the rail's toe stands {:.1} mm from its route, beyond the {:.1} mm at which the route counts as set (sets_route is false): the working bearers cannot hold the rail beyond the last of them",
+                    "warning: the cams locked, but the rail's toe stands {:.1} mm from its route, beyond the {:.1} mm at which the route counts as set (sets_route is false): beyond the last hopper seated under it the rail runs straight, short of its route",
                     1e3 * gap,
                     1e3 * repoint_plant::switch::TOE_GAP_TOLERANCE_M
                 );
@@ -711,14 +712,15 @@ struct ThrowReport {
     duration_s: Option<f64>,
     electrical_energy_j: f64,
     /// Whether every peak torque agrees within 2 % (estimated error) with the
-    /// same throw at a 4x shorter step; null if that run could not be made.
+    /// limit of the same throw at 4x and 16x shorter steps; null if those runs
+    /// could not be made.
     peaks_converged: Option<bool>,
     /// Whether every cam came into its lock zone within twice the trajectory's
     /// speed there (`lock_speed_rad_s` against `planned_lock_speed_rad_s`).
     held_to_trajectory: bool,
     /// Once locked, how far the rail's toe stands from its route, mm, and whether
-    /// that is within the 3.5 mm of `TOE_GAP_TOLERANCE_M` (failed bearers near
-    /// the toe can leave it open); null if it did not lock.
+    /// that is within the 3.5 mm of `TOE_GAP_TOLERANCE_M` (bearers that stop
+    /// short of the toe leave it open); null if it did not lock.
     toe_gap_mm: Option<f64>,
     sets_route: Option<bool>,
     bearers: Vec<BearerReport>,

@@ -49,7 +49,8 @@ pub struct ScenarioMargin {
     /// its route, m (`Switch::toe_gap_m`).
     pub toe_gap_m: f64,
     /// The toe within `TOE_GAP_TOLERANCE_M`: a throw in this scenario sets the
-    /// route (else the cams lock but the toe stands open, whatever the torques).
+    /// route (else the cams lock but the toe stands open, whatever the torques:
+    /// no hopper, working or failed in its groove, holds the rail near the toe).
     pub sets_route: bool,
 }
 
@@ -167,7 +168,7 @@ pub fn margins_as_found(switch: &Switch, at: Conditions, found: &[AsFound]) -> R
             bearers.push(best);
         }
         let ok = bearers.iter().all(|b| b.min_margin_nm > 0.0);
-        let toe_gap_m = switch.locked_toe_gap_m(&working, crate::cam::LockState::Reverse)?;
+        let (toe_gap_m, _) = switch.locked_toe_gaps_m(&working, crate::cam::LockState::Reverse)?;
         out.push(ScenarioMargin {
             scenario: sc,
             bearers,

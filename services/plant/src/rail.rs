@@ -17,7 +17,7 @@
 //! (`I_lateral`); in the lateral plane there is no gravity and the free shape is
 //! the rail's unstressed line, which the layout sets.
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ParamError, Unit, plausible};
@@ -392,6 +392,22 @@ impl RailPair {
         }))
     }
 
+    /// The rail's lateral position at `x`, m from the normal route, where it is
+    /// held at `pins` (each a position and the lateral position there, m) and
+    /// free of load elsewhere: beyond the last pin it runs straight.
+    pub fn lateral_through_m(&self, pins: &[(f64, f64)], x: f64) -> Result<f64, ParamError> {
+        let at: Vec<f64> = pins.iter().map(|p| p.0).collect();
+        let offset = DVector::from_iterator(pins.len(), pins.iter().map(|&(a, y)| y - self.neutral_lateral_m(a)));
+        let force_n = compliance(&self.lateral, &at)
+            .cholesky()
+            .ok_or_else(|| ParamError::new("working", "two bearers at the same position"))?
+            .solve(&offset);
+        let bent: f64 = (at.iter().zip(force_n.iter()))
+            .map(|(&a, f)| f * self.lateral.influence_m_per_n(x, a))
+            .sum();
+        Ok(self.neutral_lateral_m(x) + bent)
+    }
+
     /// Deflected shape at `x` under the support loads of `sup` (vertical up, lateral
     /// from the normal route), m.
     pub fn shape_at(&self, sup: &Supports, loads: &RailLoads, x: f64) -> (f64, f64) {
@@ -435,9 +451,11 @@ fn compliance(beam: &Cantilever, x: &[f64]) -> DMatrix<f64> {
 /// rail where the working hoppers alone would let the rail sag below it, which
 /// happens near the locked positions (mid-stroke the working hoppers hold the
 /// rail tens of millimetres above it), and lets go, its push falling to zero, as
-/// they lift the rail off. Its lateral hold is not modelled: the working hoppers
-/// keep the rail on its route, and the floor takes only vertical load (the
-/// groove's shape, which would say how much lateral load it takes, is not given).
+/// they lift the rail off. Its lateral hold is not modelled in the loads: the
+/// working hoppers keep the rail on its route, and the floor takes only vertical
+/// load (the groove's shape, which would say how much lateral load it takes, is
+/// not given). Where the rail is locked, `Switch::toe_gap_m` counts a seated
+/// failed hopper as holding the rail on its route, as its groove would.
 /// Which floors touch is found per state (`settle`), so the rail's potential
 /// energy stays continuous and smooth across a touch-down and a lift-off. (With
 /// `rail.dynamics` the bending modes are the rail's between the working hoppers:

@@ -196,7 +196,7 @@ pub struct ThrowSummary {
     pub duration_s: Option<f64>,
     /// Where the run ended locked: how far the rail's toe stands from its route
     /// (`Switch::toe_gap_m`), m. Beyond `TOE_GAP_TOLERANCE_M` the cams locked but
-    /// the route is not set (failed bearers left the toe short).
+    /// the route is not set (no seated hopper holds the rail near the toe).
     #[serde(default)]
     pub toe_gap_m: Option<f64>,
     pub electrical_energy_j: f64,
@@ -278,15 +278,20 @@ pub const STEP_CHECK_FACTOR: usize = 4;
 pub const STEP_CHECK_TOLERANCE: f64 = 0.02;
 const STEP_CHECK_FLOOR: f64 = 0.01;
 
-/// A throw's peaks checked against the same throw at a step `STEP_CHECK_FACTOR`
-/// times shorter. The ledger closes at any step, but a peak taken where the
-/// backlash flanks meet rings at the contact's frequency (about 170 Hz in the case
-/// study), which backward Euler damps unless the step resolves it: at 1 ms such
-/// peaks came out up to half their value. The integrator is first order, so the
-/// coarse step's error is about `k/(k−1)` times the difference (Richardson).
+/// A throw's peaks checked against the same throw at steps `STEP_CHECK_FACTOR`
+/// and its square times shorter. The ledger closes at any step, but a peak taken
+/// where the backlash flanks meet rings at the contact's frequency (about 170 Hz
+/// in the case study), which backward Euler damps unless the step resolves it: at
+/// 1 ms such peaks came out up to half their value. The integrator is first
+/// order, so the limit is about the finest value plus `1/(k−1)` of its last
+/// change (Richardson), and the coarse step's error is its distance from that.
+/// Two finer runs, not one: a peak can stand still over a step range and move
+/// again below it (the case study thrown to normal: bearer 1's braking peak
+/// 125.2, 126.4 and 127.3 N·m at 1, 0.25 and 0.1 ms, 131.1 at 10 µs), where the
+/// first difference alone passed the 1 ms value 4.5 % off.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PeakCheck {
-    /// The check's sub-step, s.
+    /// The check's finest sub-step, s.
     pub check_step_s: f64,
     /// The largest estimated error of a reported peak, relative to the larger of
     /// it and the check's (floored as `STEP_CHECK_FLOOR`), and the bearer it is on
@@ -299,19 +304,36 @@ pub struct PeakCheck {
 
 impl PeakCheck {
     /// `coarse` against `fine`, the same throw at a step `factor` times shorter.
-    pub fn of(coarse: &ThrowSummary, fine: &ThrowSummary, factor: usize, check_step_s: f64) -> Self {
-        let richardson = factor as f64 / (factor as f64 - 1.0);
+    /// From the throw at the coarse step and at `factor` and `factor²` times
+    /// shorter ones.
+    pub fn of(
+        coarse: &ThrowSummary,
+        fine: &ThrowSummary,
+        finest: &ThrowSummary,
+        factor: usize,
+        check_step_s: f64,
+    ) -> Self {
+        let k = factor as f64;
         let largest = (coarse.peak_cam_torque_nm.iter())
             .chain(&coarse.peak_braking_torque_nm)
             .fold(0.0f64, |m, v| m.max(v.abs()));
         let floor = STEP_CHECK_FLOOR * largest;
         let (mut worst, mut worst_bearer) = (0.0f64, 0);
-        for (a, b) in [
-            (&coarse.peak_cam_torque_nm, &fine.peak_cam_torque_nm),
-            (&coarse.peak_braking_torque_nm, &fine.peak_braking_torque_nm),
+        for (a, b, bb) in [
+            (
+                &coarse.peak_cam_torque_nm,
+                &fine.peak_cam_torque_nm,
+                &finest.peak_cam_torque_nm,
+            ),
+            (
+                &coarse.peak_braking_torque_nm,
+                &fine.peak_braking_torque_nm,
+                &finest.peak_braking_torque_nm,
+            ),
         ] {
-            for (w, (c, f)) in a.iter().zip(b).enumerate() {
-                let e = richardson * (c - f).abs() / c.abs().max(f.abs()).max(floor).max(f64::MIN_POSITIVE);
+            for (w, ((c, f), ff)) in a.iter().zip(b).zip(bb).enumerate() {
+                let limit = ff + (ff - f) / (k - 1.0);
+                let e = (c - limit).abs() / c.abs().max(limit.abs()).max(floor).max(f64::MIN_POSITIVE);
                 // A NaN (a peak that is not a number) is never converged.
                 if e.is_nan() || e > worst {
                     (worst, worst_bearer) = (if e.is_nan() { f64::INFINITY } else { e }, w + 1);
@@ -1655,11 +1677,12 @@ impl SwitchSim {
             .locked_since
             .filter(|&(zone, _)| zone == to)
             .map(|(_, t_s)| t_s - start);
-        let toe_gap_m = locked_at.map(|_| {
+        let toe_gap_m = locked_at.and_then(|_| {
             let angles: Vec<f64> = (self.supports.working.iter())
                 .map(|&w| self.bearers[w].cam_angle_rad)
                 .collect();
-            self.switch.toe_gap_m(&self.supports, &angles, to)
+            // Validated bearer positions are never singular.
+            self.switch.toe_gap_m(&self.supports, &angles, to).ok()
         });
         if failure.is_none() {
             failure = self.ledger_failure(&ledger0, stored0);
@@ -1680,19 +1703,21 @@ impl SwitchSim {
     }
 
     /// The throw `run_throw` would make from this state (taken by value: the
-    /// check runs on it), again at sub-steps
-    /// `STEP_CHECK_FACTOR` times shorter, checked against `coarse` (that throw's
-    /// summary): whether its peaks are resolved by the step (`PeakCheck`). `None`
-    /// if the finer run itself left the model's validity.
-    pub fn check_peaks(mut self, coarse: &ThrowSummary, timeout_s: f64) -> Option<PeakCheck> {
-        // As chosen sub-steps: an unsettled one is still taken again in halves.
-        self.substeps *= STEP_CHECK_FACTOR;
-        self.h_s = self.dt_s / self.substeps as f64;
-        let summary = self.run_throw(coarse.to, timeout_s, |_| {});
-        summary
-            .failure
-            .is_none()
-            .then(|| PeakCheck::of(coarse, &summary, STEP_CHECK_FACTOR, self.h_s))
+    /// check runs on it), again at sub-steps `STEP_CHECK_FACTOR` and its square
+    /// times shorter (20 times the throw's work), checked against `coarse` (that
+    /// throw's summary): whether its peaks are resolved by the step
+    /// (`PeakCheck`). `None` if a finer run itself left the model's validity.
+    pub fn check_peaks(self, coarse: &ThrowSummary, timeout_s: f64) -> Option<PeakCheck> {
+        let finer = |mut sim: SwitchSim, factor: usize| {
+            // As chosen sub-steps: an unsettled one is still taken again in halves.
+            sim.substeps *= factor;
+            sim.h_s = sim.dt_s / sim.substeps as f64;
+            let summary = sim.run_throw(coarse.to, timeout_s, |_| {});
+            summary.failure.is_none().then_some((summary, sim.h_s))
+        };
+        let (fine, _) = finer(self.clone(), STEP_CHECK_FACTOR)?;
+        let (finest, h_s) = finer(self, STEP_CHECK_FACTOR * STEP_CHECK_FACTOR)?;
+        Some(PeakCheck::of(coarse, &fine, &finest, STEP_CHECK_FACTOR, h_s))
     }
 
     /// Long enough for any throw the controller can make: its trajectory, half as

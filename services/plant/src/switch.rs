@@ -522,29 +522,70 @@ impl Switch {
     }
 
     /// How far the rail's toe (its free end, `movable_length_m`) stands from its
-    /// route at `to` with the working cams of `sup` at `cam_angle_rad`, m: the
-    /// route is set within `TOE_GAP_TOLERANCE_M`. With every bearer working the
-    /// cams put the rail on its route; with some failed, the working ones may
-    /// lock while the rail beyond them falls short (or runs past) at the toe.
-    pub fn toe_gap_m(&self, sup: &Supports, cam_angle_rad: &[f64], to: LockState) -> f64 {
+    /// route at `to`, locked with the working cams of `sup` at `cam_angle_rad`, m:
+    /// the route is set within `TOE_GAP_TOLERANCE_M`. The rail is held laterally
+    /// where a hopper is seated: at every working hopper, and at every failed
+    /// bearer's hopper in its groove (a free one where its floor carries the rail,
+    /// a back-driven one always, its cam being dragged into the lock with the
+    /// others), since the groove that carries the rail also locates it. Beyond
+    /// the last of them the rail runs straight, so a toe with no seated hopper at
+    /// or near it stands off its route.
+    pub fn toe_gap_m(&self, sup: &Supports, cam_angle_rad: &[f64], to: LockState) -> Result<f64, ParamError> {
+        self.toe_gap_held_m(sup, cam_angle_rad, to, true)
+    }
+
+    /// `toe_gap_m` on the paper's assumption that a failed bearer holds nothing,
+    /// its groove included: only the working hoppers hold the rail.
+    pub fn unheld_toe_gap_m(&self, sup: &Supports, cam_angle_rad: &[f64], to: LockState) -> Result<f64, ParamError> {
+        self.toe_gap_held_m(sup, cam_angle_rad, to, false)
+    }
+
+    fn toe_gap_held_m(
+        &self,
+        sup: &Supports,
+        cam_angle_rad: &[f64],
+        to: LockState,
+        grooves_hold: bool,
+    ) -> Result<f64, ParamError> {
         let x = self.rail.lateral.length_m;
         let route_m = match to {
             LockState::Reverse => self.rail.reverse_offset_m(x),
             _ => 0.0,
         };
         let state = self.load_state(sup, cam_angle_rad);
-        (self.rail.shape_at(sup, &state.loads, x).1 - route_m).abs()
+        let mut pins: Vec<(f64, f64)> = sup.x_m.iter().copied().zip(state.lateral_m.iter().copied()).collect();
+        if grooves_hold {
+            let lock = if to == LockState::Reverse {
+                REVERSE_RAD
+            } else {
+                NORMAL_RAD
+            };
+            let seated = (sup.grooves.iter().enumerate())
+                .filter(|&(g, _)| state.vertical.engaged & (1 << g) != 0)
+                .map(|(_, &b)| b)
+                .chain(self.failed_as(&sup.working, FailedBearer::BackDriven));
+            for b in seated {
+                let lateral_m = self.bearers[b].cam.hopper_position_m(crate::trig::sin_cos(lock)).1;
+                pins.push((self.rail.bearer_x_m[b], lateral_m));
+            }
+        }
+        Ok((self.rail.lateral_through_m(&pins, x)? - route_m).abs())
     }
 
-    /// `toe_gap_m` with every working cam locked at `to`.
-    pub fn locked_toe_gap_m(&self, working: &[usize], to: LockState) -> Result<f64, ParamError> {
+    /// `toe_gap_m` with every working cam locked at `to`, and with
+    /// `unheld_toe_gap_m`'s assumption.
+    pub fn locked_toe_gaps_m(&self, working: &[usize], to: LockState) -> Result<(f64, f64), ParamError> {
         let sup = self.supports(working)?;
         let angle = if to == LockState::Reverse {
             REVERSE_RAD
         } else {
             NORMAL_RAD
         };
-        Ok(self.toe_gap_m(&sup, &vec![angle; working.len()], to))
+        let angles = vec![angle; working.len()];
+        Ok((
+            self.toe_gap_m(&sup, &angles, to)?,
+            self.unheld_toe_gap_m(&sup, &angles, to)?,
+        ))
     }
 
     pub fn load_state(&self, sup: &Supports, cam_angle_rad: &[f64]) -> LoadState {

@@ -344,36 +344,38 @@ fn margins_shrink_as_bearers_fail() {
 }
 
 #[test]
-fn a_failed_bearer_can_leave_the_toe_open() {
+fn the_toe_is_held_by_every_seated_hopper_and_runs_straight_beyond() {
     use repoint_plant::margins::{Conditions, margins};
     use repoint_plant::switch::TOE_GAP_TOLERANCE_M;
     let sw = presets::case_study();
     let l = sw.params.rail.movable_length_m;
-    // Bearer 1 alone (at a = 4 m) holds the rail on its route there, y(a); the rail
-    // beyond is unloaded, so straight: y(L) = y(a) (1 + 3 (L - a) / 2a) for a
-    // cantilever loaded at a, 2.5 y(a) at L = 8 m, short of the route's tip throw.
+    // On the paper's assumption (a failed bearer holds nothing), bearer 1 alone
+    // (at a = 4 m) holds the rail on its route there, y(a); the rail beyond is
+    // unloaded, so straight: y(L) = y(a) (1 + 3 (L - a) / 2a) for a cantilever
+    // loaded at a, 2.5 y(a) at L = 8 m, short of the route's tip throw.
     let a = sw.params.bearers[0].position_m;
     let y_a = sw.rail.reverse_offset_m(a);
     let expected = sw.params.rail.tip_throw_m - y_a * (1.0 + 1.5 * (l - a) / a);
-    let gap = sw.locked_toe_gap_m(&[0], LockState::Reverse).expect("gap");
-    assert!((gap - expected).abs() < 1e-9 * expected, "{gap} m against {expected} m");
-    assert!(gap > 0.03, "{gap}");
-    // All three: bearer 3 at the toe puts it on the route; normal is straight.
-    assert!(sw.locked_toe_gap_m(&[0, 1, 2], LockState::Reverse).expect("gap") < 1e-9);
-    assert!(sw.locked_toe_gap_m(&[0], LockState::Normal).expect("gap") < 1e-9);
-    // A throw on bearer 1 alone locks, and says the route is not set.
+    let (held, unheld) = sw.locked_toe_gaps_m(&[0], LockState::Reverse).expect("gap");
+    assert!(
+        (unheld - expected).abs() < 1e-9 * expected,
+        "{unheld} m against {expected} m"
+    );
+    assert!(unheld > 0.03, "{unheld}");
+    // But locked, the failed bearers' hoppers sit in their grooves, which carry
+    // the rail and locate it: the toe is on its route in every scenario.
+    assert!(held < 1e-9, "{held}");
+    for working in [vec![0, 1, 2], vec![0, 1], vec![1], vec![2]] {
+        for to in [LockState::Reverse, LockState::Normal] {
+            let (held, _) = sw.locked_toe_gaps_m(&working, to).expect("gap");
+            assert!(held < 1e-9, "{working:?} to {to:?}: {held}");
+        }
+    }
     let t = sim(&[0], 1e-3)
         .run_throw(LockState::Reverse, 4.0, |_| {})
         .checked()
         .expect("a throw");
-    assert!(t.duration_s.is_some() && !t.sets_route(), "{:?}", t.toe_gap_m);
-    assert!((t.toe_gap_m.expect("locked") - gap).abs() < 1e-3);
-    assert!(
-        sim(&[0, 1, 2], 1e-3)
-            .run_throw(LockState::Reverse, 4.0, |_| {})
-            .sets_route()
-    );
-    // The margins say which scenarios set the route, whatever their torques.
+    assert!(t.sets_route(), "{:?}", t.toe_gap_m);
     let m = margins(
         &sw,
         Conditions {
@@ -382,9 +384,34 @@ fn a_failed_bearer_can_leave_the_toe_open() {
         },
     )
     .expect("margins");
-    let by = |name: &str| m.iter().find(|s| s.scenario.name == name).expect("scenario");
-    assert!(by("all").sets_route && by("only bearer 3").sets_route);
-    assert!(!by("only bearer 1").sets_route && by("only bearer 1").toe_gap_m > TOE_GAP_TOLERANCE_M);
+    assert!(m.iter().all(|s| s.sets_route), "{m:?}");
+    // A switch whose bearers stop short of the toe (at 2, 3 and 4 m of 8) cannot
+    // set its route with all of them working: the rail runs straight past 4 m.
+    let mut p = sw.params.clone();
+    for (b, x) in p.bearers.iter_mut().zip([2.0, 3.0, 4.0]) {
+        b.position_m = x;
+    }
+    let short = repoint_plant::Switch::new(p).expect("valid");
+    let (gap, unheld) = short.locked_toe_gaps_m(&[0, 1, 2], LockState::Reverse).expect("gap");
+    assert!(gap > TOE_GAP_TOLERANCE_M && (gap - unheld).abs() < 1e-12, "{gap}");
+    let t = SwitchSim::new(short.clone(), &[0, 1, 2], 1e-3)
+        .expect("sim")
+        .run_throw(LockState::Reverse, 4.0, |_| {});
+    let t = t.checked().expect("a throw");
+    assert!(
+        !t.sets_route() && (t.toe_gap_m.expect("locked") - gap).abs() < 1e-3,
+        "{:?}",
+        t.toe_gap_m
+    );
+    let m = margins(
+        &short,
+        Conditions {
+            supply_voltage_v: 110.0,
+            winding_temperature_c: 20.0,
+        },
+    )
+    .expect("margins");
+    assert!(!m[0].sets_route && m[0].toe_gap_m > TOE_GAP_TOLERANCE_M, "{:?}", m[0]);
 }
 
 #[test]

@@ -37,30 +37,40 @@ pub struct CaseStudy {
     /// The locked rail on the failed bearers' groove floors, one of three working.
     pub floors: Floors,
     /// Per failure scenario (`margins::scenarios`), how far the toe stands from
-    /// its route locked reverse, m.
-    pub toe_gaps: Vec<(String, f64)>,
+    /// its route locked reverse, m: held by every seated hopper, and by the
+    /// working ones alone (the paper's assumption).
+    pub toe_gaps: Vec<(String, (f64, f64))>,
 }
 
 /// The report's paragraph on where failed bearers leave the toe.
-fn toe_markdown(gaps: &[(String, f64)]) -> String {
+fn toe_markdown(gaps: &[(String, (f64, f64))]) -> String {
     let tol = repoint_plant::switch::TOE_GAP_TOLERANCE_M;
     let rows: Vec<String> = (gaps.iter())
-        .map(|(name, g)| {
+        .map(|(name, (held, unheld))| {
+            let set = |g: f64| if g <= tol { "yes" } else { "no" };
             format!(
-                "| {name} | {:.2} mm | {} |",
-                g * 1e3,
-                if *g <= tol { "yes" } else { "no" }
+                "| {name} | {:.2} mm | {} | {:.2} mm | {} |",
+                held * 1e3,
+                set(*held),
+                unheld * 1e3,
+                set(*unheld)
             )
         })
         .collect();
     format!(
         "8. **The toe with bearers failed.** The paper asks whether the remaining bearers \
-can still throw; torque is half of it. The cams put the rail on its route at the \
-working bearers only, and beyond the last of them the unloaded rail runs straight, so \
-where the bearer at the toe has failed the toe stops short of its route, locked \
-reverse (offset layout; the route counts as set within {:.1} mm, the UK obstruction \
-test of detection, an assumption here):\n\n\
-| Working | Toe from its route | Route set |\n|---|---|---|\n{}\n\n",
+can still throw; whether the toe then reaches its route is the other half. The working \
+cams put the rail on its route at their bearers, and beyond the last hopper that holds \
+it the unloaded rail runs straight. Locked, a failed bearer's hopper sits in its groove \
+(its floor carries the rail, item 7), and this model takes the groove to locate the \
+rail there too (an assumption: the groove's shape is not given, but holding the toe's \
+hopper off its groove against the rail's weight would take far more than pulling the \
+rail the last millimetres across), so every scenario sets the route. On the paper's \
+assumption that a failed bearer holds nothing, it would not wherever the bearer at the \
+toe has failed. Locked reverse, offset layout; the route counts as set within {:.1} mm \
+(the UK obstruction test of detection, assumed):\n\n\
+| Working | Toe from its route | Route set | Failed bearers holding nothing | Route set |\n\
+|---|---|---|---|---|\n{}\n\n",
         tol * 1e3,
         rows.join("\n")
     )
@@ -225,7 +235,7 @@ impl CaseStudy {
             toe_gaps: (repoint_plant::margins::scenarios(offset.bearers.len()).into_iter())
                 .map(|sc| {
                     let working: Vec<usize> = sc.working.iter().map(|b| b - 1).collect();
-                    Ok((sc.name, offset.locked_toe_gap_m(&working, LockState::Reverse)?))
+                    Ok((sc.name, offset.locked_toe_gaps_m(&working, LockState::Reverse)?))
                 })
                 .collect::<Result<_, ReportError>>()?,
             worst,

@@ -14,8 +14,12 @@ pub const MODES: RailDynamicsParams = RailDynamicsParams {
     damping_ratio: 0.02,
 };
 
-/// Throw times compared, s: the paper's 2 s and two faster ones.
-pub const THROW_TIMES_S: [f64; 3] = [2.0, 1.0, 0.7];
+/// Throw times compared, s: the paper's 2 s and two faster ones, down to about
+/// the fastest the case study's drive can follow. At 1.0 s its trajectory peaks
+/// at 5.9 rad/s of cam against the 4.9 rad/s the motor reaches at no load on the
+/// supply (110 V / 0.45 V·s/rad through 50:1): the drive saturates and the cams
+/// slam into their grooves, which would measure the drive, not the rail.
+pub const THROW_TIMES_S: [f64; 3] = [2.0, 1.5, 1.2];
 
 /// How long after lock the rail's ringing is watched, s.
 const RINGING_WINDOW_S: f64 = 0.3;
@@ -40,6 +44,9 @@ pub enum Outcome {
         /// The rail's largest excursion from its quasi-static shape within
         /// `RINGING_WINDOW_S` of lock, (vertical, lateral), m (zero when massless).
         ringing_m: (f64, f64),
+        /// The drive held every cam to its trajectory (`ThrowSummary::overrun_bearers`
+        /// empty): else the row measures a saturated drive, not the rail.
+        held_to_trajectory: bool,
     },
     /// The run left the model's validity: no numbers.
     Failed(String),
@@ -53,6 +60,7 @@ impl Outcome {
                 peak_cam_torque_nm: summary.peak_cam_torque_nm.iter().copied().fold(0.0, f64::max),
                 duration_s: summary.duration_s,
                 ringing_m,
+                held_to_trajectory: summary.overrun_bearers().is_empty(),
             },
         }
     }
@@ -117,9 +125,13 @@ pub fn markdown(rows: &[Row]) -> String {
         Outcome::Throw {
             peak_cam_torque_nm,
             duration_s,
+            held_to_trajectory,
             ..
         } => (
-            format!("{peak_cam_torque_nm:.0} N·m"),
+            format!(
+                "{peak_cam_torque_nm:.0} N·m{}",
+                if *held_to_trajectory { "" } else { " (drive saturated)" }
+            ),
             duration_s.map_or("did not lock".into(), |d| format!("{d:.3} s")),
         ),
         Outcome::Failed(why) => (format!("failed: {why}"), "-".into()),
@@ -164,16 +176,21 @@ quasi-static shape anywhere along it within {:.1} s of lock, vertical / lateral)
             r.throw_time_s, r.working
         ));
     }
-    // What it costs, in the table's own numbers.
+    // What it costs, in the table's own numbers: from throws the drive held to
+    // their trajectory only.
     let changes: Vec<String> = rows
         .iter()
         .filter_map(|r| match (&r.quasi_static, &r.dynamic) {
             (
                 Outcome::Throw {
-                    peak_cam_torque_nm: a, ..
+                    peak_cam_torque_nm: a,
+                    held_to_trajectory: true,
+                    ..
                 },
                 Outcome::Throw {
-                    peak_cam_torque_nm: b, ..
+                    peak_cam_torque_nm: b,
+                    held_to_trajectory: true,
+                    ..
                 },
             ) => Some(format!(
                 "{:+.1} % at {:.1} s ({})",
@@ -185,7 +202,9 @@ quasi-static shape anywhere along it within {:.1} s of lock, vertical / lateral)
         })
         .collect();
     s.push_str(&format!(
-        "\nWhat the assumption costs in peak cam torque: {}. The rail's inertia loads \
+        "\nWhat the assumption costs in peak cam torque, where the drive held its \
+trajectory (a row marked \"drive saturated\" measures the drive, not the rail): {}. \
+The rail's inertia loads \
 the cams in proportion to the hoppers' accelerations, which grow with the inverse square \
 of the throw time; the start of the throw and the drop into the grooves excite the \
 modes, and the last column is what is left of them at lock.\n\n",

@@ -83,7 +83,8 @@ impl Trace {
         for row in &self.samples {
             for (j, x) in row.iter().enumerate() {
                 s.push_str(&format!(
-                    "{:.4},{},{:.3},{:.4},{:.3},{:.5},{:.3},{:.3}\n",
+                    // Time to the µs: a step may be as short as 10 µs.
+                    "{:.6},{},{:.3},{:.4},{:.3},{:.5},{:.3},{:.3}\n",
                     x.time_s,
                     self.bearers[j],
                     x.voltage_v,

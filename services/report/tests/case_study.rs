@@ -61,18 +61,45 @@ fn case_study_writes_plots_csv_and_report() {
         f.touch_down_rad
     );
     assert!(report.contains("Near the ends the failed bearers' grooves hold the rail"));
-    // Where failed bearers leave the toe open: every scenario has its row, and
-    // without the bearer at the toe the route is not set.
+    // The toe with bearers failed: every scenario has its row; the failed
+    // bearers' grooves set the route in each, where on the paper's assumption
+    // the toe would stand open without bearer 3.
     assert!(report.contains("The toe with bearers failed"));
     assert_eq!(cs.toe_gaps.len(), 7);
     let gap = |name: &str| cs.toe_gaps.iter().find(|(n, _)| n == name).expect(name).1;
-    assert!(gap("all") < 1e-9 && gap("only bearer 3") < 1e-9);
-    assert!(gap("without bearer 3") > repoint_plant::switch::TOE_GAP_TOLERANCE_M);
-    assert!(report.contains("| without bearer 3 | 4.75 mm | no |"), "{report}");
+    assert!(
+        cs.toe_gaps.iter().all(|(_, (held, _))| *held < 1e-9),
+        "{:?}",
+        cs.toe_gaps
+    );
+    assert!(gap("all").1 < 1e-9 && gap("only bearer 3").1 < 1e-9);
+    assert!(gap("without bearer 3").1 > repoint_plant::switch::TOE_GAP_TOLERANCE_M);
+    assert!(
+        report.contains("| without bearer 3 | 0.00 mm | yes | 4.75 mm |"),
+        "{report}"
+    );
     // The rail's inertia, tested: every throw time both ways, and at the paper's
     // 2 s the massless rail is close to the rail with its modes.
     assert!(report.contains("## The rail's inertia"), "no rail-inertia section");
     assert_eq!(cs.rail_inertia.len(), 6);
+    // Every row's throw is one its drive held to its trajectory: a saturated
+    // drive's throw would measure the drive, not the rail.
+    for r in &cs.rail_inertia {
+        for o in [&r.quasi_static, &r.dynamic] {
+            assert!(
+                matches!(
+                    o,
+                    repoint_report::rail_inertia::Outcome::Throw {
+                        held_to_trajectory: true,
+                        ..
+                    }
+                ),
+                "{} s {}: {o:?}",
+                r.throw_time_s,
+                r.working
+            );
+        }
+    }
     let slow = &cs.rail_inertia[0];
     assert_eq!(slow.throw_time_s, 2.0);
     match (&slow.quasi_static, &slow.dynamic) {

@@ -171,7 +171,7 @@ pub struct Margins {
     /// The scenario the switch is in now (its working bearers), its smallest margin
     /// over the working bearers, N·m, whether it can throw in the target time, and
     /// whether its cams, once locked, put the rail's toe on its route (within
-    /// 3.5 mm: failed bearers near the toe can leave it standing open).
+    /// 3.5 mm: a switch whose bearers stop short of the toe leaves it open).
     pub current_scenario: Option<String>,
     pub current_min_margin_nm: Option<f64>,
     pub current_throw_in_target_time: Option<bool>,
