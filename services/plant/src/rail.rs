@@ -408,6 +408,24 @@ impl RailPair {
         Ok(self.neutral_lateral_m(x) + bent)
     }
 
+    /// The rail's lateral stiffness at `x` where it is held at `pins_x` (a force
+    /// at `x` over the deflection it makes there), N/m.
+    pub fn lateral_stiffness_at(&self, pins_x: &[f64], x: f64) -> Result<f64, ParamError> {
+        let own = self.lateral.influence_m_per_n(x, x);
+        if pins_x.is_empty() {
+            return Ok(1.0 / own);
+        }
+        let cross = DVector::from_iterator(
+            pins_x.len(),
+            pins_x.iter().map(|&a| self.lateral.influence_m_per_n(x, a)),
+        );
+        let held = compliance(&self.lateral, pins_x)
+            .cholesky()
+            .ok_or_else(|| ParamError::new("working", "two bearers at the same position"))?
+            .solve(&cross);
+        Ok(1.0 / (own - cross.dot(&held)))
+    }
+
     /// Deflected shape at `x` under the support loads of `sup` (vertical up, lateral
     /// from the normal route), m.
     pub fn shape_at(&self, sup: &Supports, loads: &RailLoads, x: f64) -> (f64, f64) {

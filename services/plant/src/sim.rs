@@ -191,8 +191,9 @@ pub struct DrivetrainInputs {
 pub struct ThrowSummary {
     pub to: LockState,
     pub commanded_at_s: f64,
-    /// Time from command until every working bearer was locked at the target (at
-    /// the end of the sub-step they were, whatever the caller's step), s.
+    /// Time from command until every working bearer was locked at the target, for
+    /// the last time (a bounce out of the zone restarts it), at the end of the
+    /// sub-step they were, whatever the caller's step, s.
     pub duration_s: Option<f64>,
     /// Where the run ended locked: how far the rail's toe stands from its route
     /// (`Switch::toe_gap_m`), m. Beyond `TOE_GAP_TOLERANCE_M` the cams locked but
@@ -235,11 +236,12 @@ pub struct ThrowSummary {
 pub const LOCK_SPEED_OVERRUN_X: f64 = 2.0;
 
 /// A throw is over when the drives are idle and every working cam (and its motor,
-/// referred to the cam) is slower than this fraction of the trajectory's peak
-/// speed in the target's lock zone. Assumed: 1 %, a hopper creeping at well under
-/// a millimetre a second at the case study's 2.9 rad/s peak (80 mm cam), and what
-/// the drive's settling leaves of a tracked throw, so that only a cam still moving
-/// when the drive went idle runs on.
+/// referred to the cam) is slower than this fraction of a full stroke's peak
+/// speed at the throw time, in the target's lock zone. Assumed: 1 %, 0.029 rad/s
+/// at the case study's 2.9 rad/s peak (a hopper on the 80 mm cam creeping at
+/// 2.3 mm/s), far above what the drive's settling leaves of a tracked throw, so
+/// that only a cam still moving when the drive went idle runs on. Of a full
+/// stroke, so that a throw to where the cams already are ends too.
 const REST_SPEED_FRACTION: f64 = 0.01;
 
 impl ThrowSummary {
@@ -270,7 +272,8 @@ impl ThrowSummary {
     }
 }
 
-/// How much shorter a step `SwitchSim::check_peaks` takes the throw again at.
+/// How much shorter the steps `SwitchSim::check_peaks` takes the throw again at
+/// are: this and its square.
 pub const STEP_CHECK_FACTOR: usize = 4;
 
 /// Peaks whose estimated step error is within this fraction of the peak (or of
@@ -293,9 +296,9 @@ const STEP_CHECK_FLOOR: f64 = 0.01;
 pub struct PeakCheck {
     /// The check's finest sub-step, s.
     pub check_step_s: f64,
-    /// The largest estimated error of a reported peak, relative to the larger of
-    /// it and the check's (floored as `STEP_CHECK_FLOOR`), and the bearer it is on
-    /// (from 1).
+    /// The largest estimated error of a reported peak (its distance from the
+    /// finer runs' limit), relative to the larger of it and the limit (floored as
+    /// `STEP_CHECK_FLOOR`), and the bearer it is on (from 1).
     pub worst_relative_error: f64,
     pub worst_bearer: usize,
     /// Whether every peak is within `STEP_CHECK_TOLERANCE`.
@@ -304,8 +307,8 @@ pub struct PeakCheck {
 
 impl PeakCheck {
     /// `coarse` against `fine`, the same throw at a step `factor` times shorter.
-    /// From the throw at the coarse step and at `factor` and `factor²` times
-    /// shorter ones.
+    /// The check of the throw `coarse` from the same throw at `factor` (`fine`)
+    /// and `factor²` (`finest`) times shorter sub-steps, the finest `check_step_s`.
     pub fn of(
         coarse: &ThrowSummary,
         fine: &ThrowSummary,
@@ -1585,8 +1588,9 @@ impl SwitchSim {
         settled
     }
 
-    /// Command a throw and step until every working bearer is locked at the target
-    /// and the drives have gone idle, or `timeout_s` passes. `on_step` sees every step.
+    /// Command a throw and step until the drives have gone idle and every working
+    /// bearer rests locked at the target (`REST_SPEED_FRACTION`), or `timeout_s`
+    /// passes. `on_step` sees every step.
     ///
     /// The run is checked as it goes and at its end: a state that stops being
     /// finite, a current or speed past its physical bound, or an energy ledger that
@@ -1605,9 +1609,13 @@ impl SwitchSim {
             .map(|p| SPEED_BOUND_X * self.supply_voltage_v / p.motor.back_emf_v_s_per_rad)
             .collect();
         let max_steps = (timeout_s / self.dt_s).ceil() as usize;
-        let rest_cam_speed_rad_s = self
-            .trajectory
-            .map_or(0.0, |tr| REST_SPEED_FRACTION * tr.peak_speed_rad_s());
+        let full_stroke = Trajectory {
+            from_rad: NORMAL_RAD,
+            to_rad: REVERSE_RAD,
+            start_s: 0.0,
+            duration_s: self.switch.params.control.throw_time_s,
+        };
+        let rest_cam_speed_rad_s = REST_SPEED_FRACTION * full_stroke.peak_speed_rad_s();
         let mut lock_speed: Vec<Option<f64>> = vec![None; n];
         let planned_lock_speed: Vec<f64> = match self.trajectory {
             Some(tr) => (self.switch.bearers.iter())

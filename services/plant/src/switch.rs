@@ -31,6 +31,19 @@ use crate::units::GRAVITY_M_S2;
 ///   within 0.03 %), the lock at its planned speed (within 9 % at 0.5 m).
 pub const MIN_BEARER_SPACING_M: f64 = 0.5;
 
+/// Whether a free failed bearer's hopper, clipped to the rail, comes down into
+/// its groove at lock: `load_n` down on it (what its floor carries), the rail's
+/// lateral stiffness there `k_n_per_m` against being pulled `gap_m` across to the
+/// groove, its cam radius `r_m`. The hopper's path is its cam's semicircle, and a
+/// free cam takes no torque, so only the forces along the path count. A distance
+/// `ε` (rad) short of the groove the path runs down at slope `ε` to the rail's
+/// side, where the rail, `δ − r ε²/2` from its free line, pulls back: gravity
+/// wins all the way down while `W > k (δ − r ε²/2) ε` for every `ε`, whose
+/// largest right side is `(2/3) k δ √(2δ / 3r)` (at `ε² = 2δ/3r`).
+pub fn seats_free_hopper(load_n: f64, k_n_per_m: f64, gap_m: f64, r_m: f64) -> bool {
+    load_n > 2.0 / 3.0 * k_n_per_m * gap_m * (2.0 * gap_m / (3.0 * r_m)).sqrt()
+}
+
 /// The largest gap between the switch rail's toe (its free end) and its route
 /// there at which the route still counts as set, m. Assumed: 3.5 mm, the UK
 /// obstruction test of point detection (detection must not be obtained with a
@@ -524,12 +537,12 @@ impl Switch {
     /// How far the rail's toe (its free end, `movable_length_m`) stands from its
     /// route at `to`, locked with the working cams of `sup` at `cam_angle_rad`, m:
     /// the route is set within `TOE_GAP_TOLERANCE_M`. The rail is held laterally
-    /// where a hopper is seated: at every working hopper, and at every failed
-    /// bearer's hopper in its groove (a free one where its floor carries the rail,
-    /// a back-driven one always, its cam being dragged into the lock with the
-    /// others), since the groove that carries the rail also locates it. Beyond
-    /// the last of them the rail runs straight, so a toe with no seated hopper at
-    /// or near it stands off its route.
+    /// where a hopper is seated: at every working hopper, at every back-driven
+    /// failed one (its cam is dragged into the lock with the others), and at a
+    /// free failed one that its floor's load seats in its groove
+    /// (`seats_free_hopper`), since the groove that carries the rail also locates
+    /// it (assumed). Beyond the last of them the rail runs straight, so a toe with
+    /// no seated hopper at or near it stands off its route.
     pub fn toe_gap_m(&self, sup: &Supports, cam_angle_rad: &[f64], to: LockState) -> Result<f64, ParamError> {
         self.toe_gap_held_m(sup, cam_angle_rad, to, true)
     }
@@ -547,9 +560,10 @@ impl Switch {
         to: LockState,
         grooves_hold: bool,
     ) -> Result<f64, ParamError> {
-        let x = self.rail.lateral.length_m;
+        let rail = &self.rail;
+        let x = rail.lateral.length_m;
         let route_m = match to {
-            LockState::Reverse => self.rail.reverse_offset_m(x),
+            LockState::Reverse => rail.reverse_offset_m(x),
             _ => 0.0,
         };
         let state = self.load_state(sup, cam_angle_rad);
@@ -560,16 +574,34 @@ impl Switch {
             } else {
                 NORMAL_RAD
             };
-            let seated = (sup.grooves.iter().enumerate())
+            let seat_m = |b: usize| self.bearers[b].cam.hopper_position_m(crate::trig::sin_cos(lock)).1;
+            for b in self.failed_as(&sup.working, FailedBearer::BackDriven) {
+                pins.push((rail.bearer_x_m[b], seat_m(b)));
+            }
+            // Free hoppers whose floors carry the rail, each with the floor's load;
+            // one that seats pulls the rail across, which may let another seat.
+            let mut waiting: Vec<(usize, f64)> = (sup.grooves.iter().enumerate())
                 .filter(|&(g, _)| state.vertical.engaged & (1 << g) != 0)
-                .map(|(_, &b)| b)
-                .chain(self.failed_as(&sup.working, FailedBearer::BackDriven));
-            for b in seated {
-                let lateral_m = self.bearers[b].cam.hopper_position_m(crate::trig::sin_cos(lock)).1;
-                pins.push((self.rail.bearer_x_m[b], lateral_m));
+                .map(|(g, &b)| (b, state.loads.groove_n[g]))
+                .collect();
+            loop {
+                let mut seated = None;
+                for (k, &(b, load_n)) in waiting.iter().enumerate() {
+                    let at = rail.bearer_x_m[b];
+                    let pins_x: Vec<f64> = pins.iter().map(|p| p.0).collect();
+                    let gap_m = (seat_m(b) - rail.lateral_through_m(&pins, at)?).abs();
+                    let k_n_per_m = rail.lateral_stiffness_at(&pins_x, at)?;
+                    if seats_free_hopper(load_n, k_n_per_m, gap_m, self.bearers[b].cam.cam_radius_m) {
+                        seated = Some(k);
+                        break;
+                    }
+                }
+                let Some(k) = seated else { break };
+                let (b, _) = waiting.remove(k);
+                pins.push((rail.bearer_x_m[b], seat_m(b)));
             }
         }
-        Ok((self.rail.lateral_through_m(&pins, x)? - route_m).abs())
+        Ok((rail.lateral_through_m(&pins, x)? - route_m).abs())
     }
 
     /// `toe_gap_m` with every working cam locked at `to`, and with

@@ -559,3 +559,21 @@ fn the_floors_that_touch_are_the_one_consistent_set_whatever_the_start() {
     }
     assert!(checked >= 10, "only {checked} states with a floor touching");
 }
+
+#[test]
+fn a_free_hopper_seats_where_its_load_beats_the_rails_pull_all_the_way_down() {
+    use repoint_plant::switch::seats_free_hopper;
+    // The rail's pull along the path, `k (δ − r ε²/2) ε`, at its largest over ε
+    // (searched on a fine grid) is the threshold the closed form gives.
+    let (k, gap, r) = (4.0e5, 0.01, 0.08);
+    let largest = (1..200_000)
+        .map(|i| {
+            let e = f64::from(i) * 1e-5;
+            k * (gap - 0.5 * r * e * e) * e
+        })
+        .fold(0.0f64, f64::max);
+    assert!(seats_free_hopper(1.0001 * largest, k, gap, r));
+    assert!(!seats_free_hopper(0.9999 * largest, k, gap, r));
+    // On its groove already, any load seats it.
+    assert!(seats_free_hopper(1e-9, k, 0.0, r));
+}

@@ -362,8 +362,9 @@ fn the_toe_is_held_by_every_seated_hopper_and_runs_straight_beyond() {
         "{unheld} m against {expected} m"
     );
     assert!(unheld > 0.03, "{unheld}");
-    // But locked, the failed bearers' hoppers sit in their grooves, which carry
-    // the rail and locate it: the toe is on its route in every scenario.
+    // But locked, the failed bearers' hoppers come down into their grooves (their
+    // floors' load beats the rail's pull across), which carry the rail and locate
+    // it: the toe is on its route in every scenario.
     assert!(held < 1e-9, "{held}");
     for working in [vec![0, 1, 2], vec![0, 1], vec![1], vec![2]] {
         for to in [LockState::Reverse, LockState::Normal] {
@@ -412,6 +413,19 @@ fn the_toe_is_held_by_every_seated_hopper_and_runs_straight_beyond() {
     )
     .expect("margins");
     assert!(!m[0].sets_route && m[0].toe_gap_m > TOE_GAP_TOLERANCE_M, "{:?}", m[0]);
+    // Light hoppers and no fixings on a 0.3 m throw: the floors' load cannot pull
+    // the rail across, the free hoppers hang on their paths and the toe stands
+    // where the working hopper alone leaves it.
+    let mut p = sw.params.clone();
+    p.rail.tip_throw_m = 0.3;
+    p.rail.fixing_mass_per_bearer_kg = 0.0;
+    p.actuator.cam.hopper_mass_kg = 10.0;
+    let light = repoint_plant::Switch::new(p).expect("valid");
+    let (held, unheld) = light.locked_toe_gaps_m(&[0], LockState::Reverse).expect("gap");
+    assert!(
+        held > TOE_GAP_TOLERANCE_M && (held - unheld).abs() < 1e-12,
+        "{held} against {unheld}"
+    );
 }
 
 #[test]

@@ -57,18 +57,24 @@ fn toe_markdown(gaps: &[(String, (f64, f64))]) -> String {
             )
         })
         .collect();
+    let names = |f: &dyn Fn(&(f64, f64)) -> bool| -> String {
+        let n: Vec<&str> = gaps.iter().filter(|(_, g)| f(g)).map(|(n, _)| n.as_str()).collect();
+        if n.is_empty() { "none".into() } else { n.join(", ") }
+    };
+    let held_open = names(&|g| g.0 > tol);
+    let unheld_open = names(&|g| g.1 > tol);
     format!(
         "8. **The toe with bearers failed.** The paper asks whether the remaining bearers \
 can still throw; whether the toe then reaches its route is the other half. The working \
 cams put the rail on its route at their bearers, and beyond the last hopper that holds \
-it the unloaded rail runs straight. Locked, a failed bearer's hopper sits in its groove \
-(its floor carries the rail, item 7), and this model takes the groove to locate the \
-rail there too (an assumption: the groove's shape is not given, but holding the toe's \
-hopper off its groove against the rail's weight would take far more than pulling the \
-rail the last millimetres across), so every scenario sets the route. On the paper's \
-assumption that a failed bearer holds nothing, it would not wherever the bearer at the \
-toe has failed. Locked reverse, offset layout; the route counts as set within {:.1} mm \
-(the UK obstruction test of detection, assumed):\n\n\
+it the unloaded rail runs straight. Locked, a failed bearer's hopper comes down into its \
+groove where the load its floor carries (item 7) beats the rail's pull across all the way \
+down its cam's path (a free cam takes no torque: only forces along the path count), \
+and this model takes the groove to locate the rail there too (an assumption: the \
+groove's shape is not given). Scenarios that leave the toe open: {held_open}. On \
+the paper's assumption that a failed bearer holds nothing: {unheld_open}. Locked \
+reverse, offset layout; the route counts as set within {:.1} mm (the UK obstruction \
+test of detection, assumed):\n\n\
 | Working | Toe from its route | Route set | Failed bearers holding nothing | Route set |\n\
 |---|---|---|---|---|\n{}\n\n",
         tol * 1e3,

@@ -14,12 +14,18 @@ pub const MODES: RailDynamicsParams = RailDynamicsParams {
     damping_ratio: 0.02,
 };
 
-/// Throw times compared, s: the paper's 2 s and two faster ones, down to about
-/// the fastest the case study's drive can follow. At 1.0 s its trajectory peaks
-/// at 5.9 rad/s of cam against the 4.9 rad/s the motor reaches at no load on the
-/// supply (110 V / 0.45 V·s/rad through 50:1): the drive saturates and the cams
-/// slam into their grooves, which would measure the drive, not the rail.
-pub const THROW_TIMES_S: [f64; 3] = [2.0, 1.5, 1.2];
+/// Throw times compared, s: the paper's 2 s and two faster ones the case study's
+/// drive can follow. At 1.2 s its trajectory peaks at 4.91 rad/s of cam against
+/// the 4.89 rad/s its motor reaches at no load on the supply (110 V /
+/// 0.45 V·s/rad through 50:1), and at 1.0 s at 5.9: the drive saturates (and at
+/// 1.0 s slams the cams into their grooves), which would measure the drive, not
+/// the rail. At 1.4 s the peak's back-emf and the winding's drop at 30 A leave
+/// about 8 % of the supply.
+pub const THROW_TIMES_S: [f64; 3] = [2.0, 1.6, 1.4];
+
+/// A drive whose terminal voltage reaches this fraction of its supply while it
+/// throws is saturated: its cascade no longer follows the trajectory.
+const SATURATED_FRACTION: f64 = 0.999;
 
 /// How long after lock the rail's ringing is watched, s.
 const RINGING_WINDOW_S: f64 = 0.3;
@@ -44,8 +50,10 @@ pub enum Outcome {
         /// The rail's largest excursion from its quasi-static shape within
         /// `RINGING_WINDOW_S` of lock, (vertical, lateral), m (zero when massless).
         ringing_m: (f64, f64),
-        /// The drive held every cam to its trajectory (`ThrowSummary::overrun_bearers`
-        /// empty): else the row measures a saturated drive, not the rail.
+        /// The drive held every cam to its trajectory: no drive reached its supply
+        /// voltage while throwing and no cam came into its groove faster than
+        /// `LOCK_SPEED_OVERRUN_X` its planned speed. Else the row measures a
+        /// saturated drive, not the rail.
         held_to_trajectory: bool,
     },
     /// The run left the model's validity: no numbers.
@@ -53,14 +61,14 @@ pub enum Outcome {
 }
 
 impl Outcome {
-    fn of(summary: &ThrowSummary, ringing_m: (f64, f64)) -> Self {
+    fn of(summary: &ThrowSummary, ringing_m: (f64, f64), saturated: bool) -> Self {
         match &summary.failure {
             Some(f) => Outcome::Failed(f.to_string()),
             None => Outcome::Throw {
                 peak_cam_torque_nm: summary.peak_cam_torque_nm.iter().copied().fold(0.0, f64::max),
                 duration_s: summary.duration_s,
                 ringing_m,
-                held_to_trajectory: summary.overrun_bearers().is_empty(),
+                held_to_trajectory: !saturated && summary.overrun_bearers().is_empty(),
             },
         }
     }
@@ -95,7 +103,11 @@ fn throw(switch: Switch, working: &[usize]) -> Result<Outcome, ReportError> {
     let timeout = sim.throw_timeout_s();
     let mut ringing = (0.0f64, 0.0f64);
     let mut locked_at = None;
+    let mut saturated = false;
     let mut watch = |s: &SwitchSim, locked_at: &mut Option<f64>| {
+        let supply_v = s.supply_voltage_v();
+        saturated |= s.is_throwing()
+            && (s.supports().working.iter()).any(|&w| s.bearers()[w].voltage_v.abs() >= SATURATED_FRACTION * supply_v);
         if locked_at.is_none() && s.lock_state() == LockState::Reverse {
             *locked_at = Some(s.time_s());
         }
@@ -116,7 +128,7 @@ fn throw(switch: Switch, working: &[usize]) -> Result<Outcome, ReportError> {
             watch(&sim, &mut locked_at);
         }
     }
-    Ok(Outcome::of(&summary, ringing))
+    Ok(Outcome::of(&summary, ringing, saturated))
 }
 
 /// The comparison as a Markdown section.
@@ -208,7 +220,43 @@ The rail's inertia loads \
 the cams in proportion to the hoppers' accelerations, which grow with the inverse square \
 of the throw time; the start of the throw and the drop into the grooves excite the \
 modes, and the last column is what is left of them at lock.\n\n",
-        changes.join("; ")
+        if changes.is_empty() {
+            "none to tell (no row's drive held its trajectory)".to_string()
+        } else {
+            changes.join("; ")
+        }
     ));
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn throw(peak_cam_torque_nm: f64, held_to_trajectory: bool) -> Outcome {
+        Outcome::Throw {
+            peak_cam_torque_nm,
+            duration_s: Some(1.0),
+            ringing_m: (0.0, 0.0),
+            held_to_trajectory,
+        }
+    }
+
+    #[test]
+    fn a_row_whose_drive_saturated_is_marked_and_left_out() {
+        let row = |t: f64, held: bool| Row {
+            throw_time_s: t,
+            working: "one of three".into(),
+            quasi_static: throw(100.0, held),
+            dynamic: throw(110.0, held),
+        };
+        let text = markdown(&[row(2.0, true), row(1.0, false)]);
+        assert!(text.contains("110 N·m (drive saturated)"), "{text}");
+        assert!(
+            text.contains("+10.0 % at 2.0 s") && !text.contains("at 1.0 s ("),
+            "{text}"
+        );
+        let none = markdown(&[row(1.0, false)]);
+        assert!(none.contains("none to tell"), "{none}");
+    }
 }
