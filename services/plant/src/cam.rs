@@ -52,6 +52,16 @@ pub const CAM_RADIUS_M: (f64, f64) = (1e-3, 0.25);
 pub const NORMAL_RAD: f64 = 0.0;
 pub const REVERSE_RAD: f64 = std::f64::consts::PI;
 
+impl LockState {
+    /// The cam angle a throw to this state ends at, rad (normal for `Moving`).
+    pub fn end_rad(self) -> f64 {
+        match self {
+            LockState::Reverse => REVERSE_RAD,
+            _ => NORMAL_RAD,
+        }
+    }
+}
+
 impl CamHopperParams {
     pub fn validate(&self) -> Result<(), ParamError> {
         plausible(

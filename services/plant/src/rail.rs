@@ -398,10 +398,7 @@ impl RailPair {
     pub fn lateral_through_m(&self, pins: &[(f64, f64)], x: f64) -> Result<f64, ParamError> {
         let at: Vec<f64> = pins.iter().map(|p| p.0).collect();
         let offset = DVector::from_iterator(pins.len(), pins.iter().map(|&(a, y)| y - self.neutral_lateral_m(a)));
-        let force_n = compliance(&self.lateral, &at)
-            .cholesky()
-            .ok_or_else(|| ParamError::new("working", "two bearers at the same position"))?
-            .solve(&offset);
+        let force_n = self.lateral_forces_n(&at, &offset)?;
         let bent: f64 = (at.iter().zip(force_n.iter()))
             .map(|(&a, f)| f * self.lateral.influence_m_per_n(x, a))
             .sum();
@@ -419,11 +416,16 @@ impl RailPair {
             pins_x.len(),
             pins_x.iter().map(|&a| self.lateral.influence_m_per_n(x, a)),
         );
-        let held = compliance(&self.lateral, pins_x)
+        let held = self.lateral_forces_n(pins_x, &cross)?;
+        Ok(1.0 / (own - cross.dot(&held)))
+    }
+
+    /// The lateral forces at `pins_x` that deflect the rail there by `deflection_m`.
+    fn lateral_forces_n(&self, pins_x: &[f64], deflection_m: &DVector<f64>) -> Result<DVector<f64>, ParamError> {
+        Ok(compliance(&self.lateral, pins_x)
             .cholesky()
             .ok_or_else(|| ParamError::new("working", "two bearers at the same position"))?
-            .solve(&cross);
-        Ok(1.0 / (own - cross.dot(&held)))
+            .solve(deflection_m))
     }
 
     /// Deflected shape at `x` under the support loads of `sup` (vertical up, lateral

@@ -1163,10 +1163,7 @@ impl SwitchSim {
 
     /// Start a throw to `to` now, over the configured throw time.
     pub fn command_throw(&mut self, to: LockState) {
-        let target = match to {
-            LockState::Reverse => REVERSE_RAD,
-            _ => NORMAL_RAD,
-        };
+        let target = to.end_rad();
         let from = self.mean_working(|b| b.cam_angle_rad);
         self.follow_temperatures();
         for b in &mut self.bearers {

@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::cam::{CamHopperParams, LockState, NORMAL_RAD, REVERSE_RAD};
+use crate::cam::{CamHopperParams, LockState};
 use crate::control::{ControlParams, DriveParams};
 use crate::error::ParamError;
 use crate::gearhead::GearheadParams;
@@ -569,12 +569,12 @@ impl Switch {
         let state = self.load_state(sup, cam_angle_rad);
         let mut pins: Vec<(f64, f64)> = sup.x_m.iter().copied().zip(state.lateral_m.iter().copied()).collect();
         if grooves_hold {
-            let lock = if to == LockState::Reverse {
-                REVERSE_RAD
-            } else {
-                NORMAL_RAD
+            let seat_m = |b: usize| {
+                self.bearers[b]
+                    .cam
+                    .hopper_position_m(crate::trig::sin_cos(to.end_rad()))
+                    .1
             };
-            let seat_m = |b: usize| self.bearers[b].cam.hopper_position_m(crate::trig::sin_cos(lock)).1;
             for b in self.failed_as(&sup.working, FailedBearer::BackDriven) {
                 pins.push((rail.bearer_x_m[b], seat_m(b)));
             }
@@ -608,12 +608,7 @@ impl Switch {
     /// `unheld_toe_gap_m`'s assumption.
     pub fn locked_toe_gaps_m(&self, working: &[usize], to: LockState) -> Result<(f64, f64), ParamError> {
         let sup = self.supports(working)?;
-        let angle = if to == LockState::Reverse {
-            REVERSE_RAD
-        } else {
-            NORMAL_RAD
-        };
-        let angles = vec![angle; working.len()];
+        let angles = vec![to.end_rad(); working.len()];
         Ok((
             self.toe_gap_m(&sup, &angles, to)?,
             self.unheld_toe_gap_m(&sup, &angles, to)?,
