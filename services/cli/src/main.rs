@@ -448,7 +448,9 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
             if report.duration_s.is_none() {
-                bail!("did not lock within {timeout_s:.1} s (1.5 x control.throw_time_s, its settling time and 1 s)");
+                bail!(
+                    "did not lock and come to rest within {timeout_s:.1} s (1.5 x control.throw_time_s, its settling time and 1 s)"
+                );
             }
         }
         Command::CaseStudy { out } => {
@@ -901,9 +903,11 @@ fn working_set(sw: &Switch, working: Option<Vec<usize>>) -> Result<Vec<usize>> {
         if b == 0 || b > n {
             bail!("--working: bearer {b} does not exist (bearers are numbered 1 to {n})");
         }
-        if !out.contains(&(b - 1)) {
-            out.push(b - 1);
+        // A bearer given twice is most likely a typo for another one.
+        if out.contains(&(b - 1)) {
+            bail!("--working: bearer {b} is given twice (each working bearer once, e.g. 1,3)");
         }
+        out.push(b - 1);
     }
     Ok(out)
 }
@@ -926,5 +930,16 @@ mod tests {
             }
         }
         assert!(missing.is_empty(), "no help text: {missing:?}");
+    }
+
+    /// `--working` takes each bearer once and only bearers that exist.
+    #[test]
+    fn working_set_refuses_a_bearer_given_twice_or_missing() {
+        let sw = repoint_plant::presets::case_study();
+        assert_eq!(super::working_set(&sw, Some(vec![3, 1])).expect("valid"), vec![2, 0]);
+        let twice = super::working_set(&sw, Some(vec![1, 1])).expect_err("duplicate");
+        assert!(twice.to_string().contains("bearer 1 is given twice"), "{twice}");
+        let missing = super::working_set(&sw, Some(vec![4])).expect_err("no bearer 4");
+        assert!(missing.to_string().contains("bearers are numbered 1 to 3"), "{missing}");
     }
 }

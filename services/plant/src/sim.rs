@@ -193,7 +193,8 @@ pub struct ThrowSummary {
     pub commanded_at_s: f64,
     /// Time from command until every working bearer was locked at the target, for
     /// the last time (a bounce out of the zone restarts it), at the end of the
-    /// sub-step they were, whatever the caller's step, s.
+    /// sub-step they were, whatever the caller's step, s. `None` unless the run
+    /// ended with them at rest there (`REST_SPEED_FRACTION`) before its timeout.
     pub duration_s: Option<f64>,
     /// Where the run ended locked: how far the rail's toe stands from its route
     /// (`Switch::toe_gap_m`), m. Beyond `TOE_GAP_TOLERANCE_M` the cams locked but
@@ -1623,6 +1624,7 @@ impl SwitchSim {
                 .collect(),
             None => vec![0.0; n],
         };
+        let mut rested = false;
         for _ in 0..max_steps {
             self.step();
             on_step(self);
@@ -1674,13 +1676,15 @@ impl SwitchSim {
             // any bounce, which a run that stopped as it entered the zone hid.
             let locked = self.locked_since.is_some_and(|(zone, _)| zone == to);
             if locked && !self.drives_enabled() && self.cams_at_rest(rest_cam_speed_rad_s) {
+                rested = true;
                 break;
             }
         }
-        // From the last entry into the zone the cams then stayed in.
-        let locked_at = self
-            .locked_since
-            .filter(|&(zone, _)| zone == to)
+        // From the last entry into the zone the cams then stayed in; none for a run
+        // that timed out with them in the zone but still moving (bouncing, or
+        // dragged): it has not ended, and its time would be a guess.
+        let locked_at = (self.locked_since)
+            .filter(|&(zone, _)| rested && zone == to)
             .map(|(_, t_s)| t_s - start);
         let toe_gap_m = locked_at.and_then(|_| {
             let angles: Vec<f64> = (self.supports.working.iter())

@@ -554,3 +554,16 @@ fn the_peak_check_labels_peaks_the_step_does_not_resolve() {
         }
     }
 }
+
+#[test]
+fn a_run_timed_out_before_its_cams_rest_has_no_duration() {
+    // Cut off just after the cams enter the lock zone, while the drives still
+    // settle them: the throw has not ended, so it has no time.
+    let (full, _) = throw(&presets::case_study().params, &[0, 1, 2], 1e-3, LockState::Reverse);
+    let t_lock = full.duration_s.expect("locks");
+    let mut s = SwitchSim::new(presets::case_study(), &[0, 1, 2], 1e-3).expect("sim");
+    let cut = s.run_throw(LockState::Reverse, t_lock + 0.02, |_| {});
+    assert_eq!(s.lock_state(), LockState::Reverse, "in the zone at the cut");
+    assert_eq!(cut.duration_s, None);
+    assert_eq!(cut.toe_gap_m, None);
+}
