@@ -606,6 +606,7 @@ impl Twin {
                                 name: s.scenario.name.clone(),
                                 bearers_working: s.scenario.working.len(),
                                 min_margin_nm: min,
+                                toe_gap_m: s.toe_gap_m,
                             }
                         })
                         .collect(),

@@ -120,6 +120,9 @@ pub struct ScenarioMargin {
     pub name: String,
     pub bearers_working: usize,
     pub min_margin_nm: f64,
+    /// With the working cams locked reverse, the rail's toe's gap to its route, m:
+    /// the route counts as set within `repoint_plant::switch::TOE_GAP_TOLERANCE_M`.
+    pub toe_gap_m: f64,
 }
 
 /// Takes frames and events without ever blocking: a full sink drops and counts.

@@ -208,6 +208,11 @@ fn switch_layout(s: &SwitchLayout, focus: Option<&str>) -> Node {
                 &[&format!("/{root}/margin_nm")],
                 Property::None,
             ),
+            series(
+                format!("{root}: rail toe's gap to its route when locked, per failure scenario, mm"),
+                &[&format!("/{root}/toe_gap_mm")],
+                Property::None,
+            ),
             view(
                 format!("{root}: log"),
                 "TextLog",

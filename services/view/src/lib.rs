@@ -16,6 +16,7 @@
 //! {site}/{switch}/bearer/{n}/estimate/{friction,resistance,rail_load}      [estimate, -1 σ, +1 σ]
 //! {site}/{switch}/margin_nm                              [one per failure scenario], after each judged throw
 //! {site}/{switch}/n_minus_1_margin_nm                    the least of the N-1 scenarios
+//! {site}/{switch}/toe_gap_mm                             [one per failure scenario, and the set-route limit]
 //! {site}/{switch}/log                                    throws, health, alarms
 //! ```
 //!
@@ -289,6 +290,8 @@ mod colours {
     pub const GEARHEAD: [u8; 4] = [148, 103, 189, 255];
     pub const ESTIMATE: [u8; 4] = [44, 160, 44, 255];
     pub const SIGMA: [u8; 4] = [150, 220, 150, 140];
+    /// A limit drawn beside the series it bounds.
+    pub const LIMIT: [u8; 4] = [90, 90, 90, 200];
     /// Margins and switches, in order.
     pub const PALETTE: [[u8; 4]; 8] = [
         [200, 200, 200, 255],
@@ -567,6 +570,18 @@ impl Scene {
                     .collect();
                 self.style(&path, &names, &palette, &vec![1.5; names.len()]);
                 self.scalars(&path, &scenarios.iter().map(|s| s.min_margin_nm).collect::<Vec<_>>());
+                // Whether each scenario still sets the route: the toe against its limit.
+                let path = format!("{root}/toe_gap_mm");
+                let limit = "route set below";
+                let (mut names, mut palette) = (names, palette);
+                names.push(limit);
+                palette.push(colours::LIMIT);
+                let mut widths = vec![1.5; names.len()];
+                widths[names.len() - 1] = 1.0;
+                self.style(&path, &names, &palette, &widths);
+                let mut gaps: Vec<f64> = scenarios.iter().map(|s| 1e3 * s.toe_gap_m).collect();
+                gaps.push(1e3 * repoint_plant::switch::TOE_GAP_TOLERANCE_M);
+                self.scalars(&path, &gaps);
                 let all = scenarios.iter().map(|s| s.bearers_working).max().unwrap_or(0);
                 let n_minus_1 = scenarios
                     .iter()

@@ -162,6 +162,17 @@ fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
     let last = cam.last().map_or(f64::NAN, |p| p.1);
     assert!((last - status.bearers[0].model_cam_angle_rad).abs() < 1e-12, "{last}");
     assert!(last > 3.0, "the throw reached reverse: {last}");
+    // After the judged throw: each scenario's toe gap beside the set-route limit.
+    // The case study's hoppers all seat, so every scenario sets its route.
+    let limit = series["site-1/sw-001/toe_gap_mm:route set below"]
+        .last()
+        .map_or(f64::NAN, |p| p.1);
+    assert!((limit - 3.5).abs() < 1e-9, "{limit}");
+    for scenario in ["all", "without bearer 3", "only bearer 1"] {
+        let gap = &series[&format!("site-1/sw-001/toe_gap_mm:{scenario}")];
+        let mm = gap.last().map_or(f64::NAN, |p| p.1);
+        assert!((0.0..3.5).contains(&mm), "{scenario}: {mm} mm");
+    }
     let measured = &series["site-1/sw-001/bearer/1/cam_angle_rad:measured"];
     assert!((measured.last().map_or(0.0, |p| p.1) - last).abs() < 0.01);
     for s in [
