@@ -246,16 +246,20 @@ pub fn cascade(p: &ControlParams, drive: &DriveParams, s: &mut ControllerState, 
     };
     let i_unclamped = ff_a + p.speed_kp_a_s_per_rad * speed_err + s.speed_integral_a;
     let i_ref = i_unclamped.clamp(-drive.current_limit_a, drive.current_limit_a);
-    // Anti-windup: integrate only while the current reference is not limited.
-    if i_ref == i_unclamped {
-        s.speed_integral_a += p.speed_ki_a_per_rad * speed_err * dt_s;
-    }
     let wc = p.current_bandwidth_rad_s;
     let i_err = i_ref - u.current_a;
     let v_unclamped = u.back_emf_v_s_per_rad * u.motor_speed_rad_s + u.inductance_h * wc * i_err + s.current_integral_v;
     let v = v_unclamped.clamp(-drive.supply_voltage_v, drive.supply_voltage_v);
+    // Anti-windup: each loop integrates only while its output is not limited, and
+    // the speed loop also only while the current loop can follow it: with the
+    // voltage at the supply (a trajectory faster than the motor's speed on it) the
+    // current is what the back-emf leaves, and an integrator still running winds
+    // up, then drives the cams past their trajectory once the speed comes down.
     if v == v_unclamped {
         s.current_integral_v += u.resistance_ohm * wc * i_err * dt_s;
+        if i_ref == i_unclamped {
+            s.speed_integral_a += p.speed_ki_a_per_rad * speed_err * dt_s;
+        }
     }
     v
 }

@@ -218,7 +218,11 @@ pub struct ThrowSummary {
     /// cam's speed as it came into its lock zone (at the end of the sub-step it
     /// did, whatever the caller's step), rad/s, beside the speed the
     /// trajectory brings it in at (`planned_lock_speed_rad_s`). Far above it, the
-    /// drive did not hold the cam back (the rail ran it into its groove).
+    /// drive did not hold the cam back (the rail ran it into its groove). The
+    /// planned speed is taken as at least `PLANNED_LOCK_SPEED_FLOOR` of the
+    /// trajectory's peak: with a narrow lock zone the plan's speed at its edge
+    /// tends to zero, and a tracking drive's few hundredths of a rad/s over it
+    /// are not a cam run in.
     #[serde(default)]
     pub lock_speed_rad_s: Vec<Option<f64>>,
     #[serde(default)]
@@ -235,6 +239,11 @@ pub struct ThrowSummary {
 /// within tens of percent of the plan (the case study: 0.29 against 0.29 rad/s),
 /// and its cam's impact energy grows with the square, 4x at twice the speed.
 pub const LOCK_SPEED_OVERRUN_X: f64 = 2.0;
+
+/// The least planned lock speed the overrun is judged against, as a fraction of
+/// the trajectory's peak speed. Assumed: a drive tracks to within a few percent
+/// of its peak speed (the case study's zone edge is planned at 20 % of peak).
+pub const PLANNED_LOCK_SPEED_FLOOR: f64 = 0.05;
 
 /// A throw is over when the drives are idle and every working cam (and its motor,
 /// referred to the cam) is slower than this fraction of a full stroke's peak
@@ -1619,7 +1628,8 @@ impl SwitchSim {
             Some(tr) => (self.switch.bearers.iter())
                 .map(|p| {
                     let tol = p.cam.lock_tolerance_rad * (tr.to_rad - tr.from_rad).signum();
-                    tr.speed_at_angle_rad_s(tr.to_rad - tol).abs()
+                    (tr.speed_at_angle_rad_s(tr.to_rad - tol).abs())
+                        .max(PLANNED_LOCK_SPEED_FLOOR * tr.peak_speed_rad_s())
                 })
                 .collect(),
             None => vec![0.0; n],

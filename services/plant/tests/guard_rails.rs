@@ -341,11 +341,14 @@ fn a_lightly_damped_rail_throws_alike_at_any_step() {
 }
 
 #[test]
-fn a_cam_the_drive_could_not_hold_back_shows_in_its_lock_speed() {
-    // The case study comes into its grooves at the trajectory's speed there. With
-    // a gearhead of twice the ratio, the drive at its current limit cannot hold
-    // back the rail in the stroke's second half: it locks early, the cams run into
-    // their grooves several times faster, and the summary says so.
+fn a_drive_short_of_speed_still_brings_its_cams_in_at_the_plans_speed() {
+    // The case study comes into its grooves at the trajectory's speed there, both
+    // ways. With a gearhead of twice the ratio the trajectory needs more than the
+    // motor's no-load speed: the voltage sits at the supply mid-stroke, the cams
+    // fall behind, and with the speed loop's integrator held while it does they
+    // still come in at the plan's speed. (Before it was held, they ran in at over
+    // 4x: the wound-up integrator. A cam that coasts in after its drive went idle
+    // is `a_throw_too_fast_for_the_drive_is_followed_to_rest_at_any_step`.)
     let lock = |ratio: f64| {
         let mut p = presets::case_study().params;
         p.actuator.gearhead.ratio = ratio;
@@ -371,7 +374,10 @@ fn a_cam_the_drive_could_not_hold_back_shows_in_its_lock_speed() {
     let (speeds, planned) = lock(100.0);
     for (v, p) in speeds.iter().zip(&planned) {
         let v = v.expect("locked");
-        assert!(v > 4.0 * p, "{v} rad/s against the trajectory's {p}");
+        assert!(
+            (v - p).abs() < 0.2 * p,
+            "ratio 100: {v} rad/s against the trajectory's {p}"
+        );
     }
 }
 
@@ -566,4 +572,33 @@ fn a_run_timed_out_before_its_cams_rest_has_no_duration() {
     assert_eq!(s.lock_state(), LockState::Reverse, "in the zone at the cut");
     assert_eq!(cut.duration_s, None);
     assert_eq!(cut.toe_gap_m, None);
+}
+
+#[test]
+fn a_trajectory_faster_than_the_motor_does_not_wind_up_the_speed_loop() {
+    // At 1 s the case study's trajectory asks for more back-emf than the 110 V
+    // supply gives: the voltage sits at the supply for about 0.4 s. A speed loop
+    // that integrated on through it ran the cams into their grooves at 8.5 x the
+    // planned speed once the motors caught up; frozen, they come in at 1.5 x.
+    let mut p = presets::case_study().params;
+    p.control.throw_time_s = 1.0;
+    let (s, _) = throw(&p, &[0, 1, 2], 1e-3, LockState::Reverse);
+    assert!(s.failure.is_none(), "{:?}", s.failure);
+    for (got, planned) in s.lock_speed_rad_s.iter().zip(&s.planned_lock_speed_rad_s) {
+        let got = got.expect("locked");
+        assert!(got < 2.0 * planned, "came in at {got} rad/s against {planned}");
+    }
+    assert!(s.overrun_bearers().is_empty());
+}
+
+#[test]
+fn a_narrow_lock_zone_is_no_overrun_for_a_tracking_drive() {
+    // At 1e-4 rad the plan's speed at the zone's edge is about 0.01 rad/s, and a
+    // drive tracking its 2 s trajectory comes in a few hundredths over it.
+    let mut p = presets::case_study().params;
+    p.actuator.cam.lock_tolerance_rad = 1e-4;
+    let (s, _) = throw(&p, &[0, 1, 2], 1e-3, LockState::Reverse);
+    assert!(s.failure.is_none(), "{:?}", s.failure);
+    assert!(s.duration_s.is_some());
+    assert!(s.overrun_bearers().is_empty(), "{:?}", s.overrun_bearers());
 }

@@ -108,8 +108,12 @@ fn throw(switch: Switch, working: &[usize]) -> Result<Outcome, ReportError> {
         let supply_v = s.supply_voltage_v();
         saturated |= s.is_throwing()
             && (s.supports().working.iter()).any(|&w| s.bearers()[w].voltage_v.abs() >= SATURATED_FRACTION * supply_v);
-        if locked_at.is_none() && s.lock_state() == LockState::Reverse {
-            *locked_at = Some(s.time_s());
+        // From the last entry into the lock, as the throw's duration: a bounce out
+        // of the grooves starts the window again.
+        match (s.lock_state(), *locked_at) {
+            (LockState::Reverse, None) => *locked_at = Some(s.time_s()),
+            (LockState::Reverse, Some(_)) => {}
+            _ => *locked_at = None,
         }
         if locked_at.is_some_and(|t0| s.time_s() - t0 <= RINGING_WINDOW_S) {
             let (v, h) = s.rail_ringing_m();
