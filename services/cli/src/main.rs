@@ -418,7 +418,13 @@ fn run(cli: Cli) -> Result<()> {
                 };
                 bail!("the simulation failed, so this is not a throw: {f}{ran_in}");
             }
-            let check = start.check_peaks(&summary, timeout_s);
+            // Peaks of a throw that did not lock are not a throw's to check.
+            let locked = summary.duration_s.is_some();
+            let check = if locked {
+                start.check_peaks(&summary, timeout_s)
+            } else {
+                None
+            };
             let report = ThrowReport::new(&summary, bearers, &working, check.as_ref());
             out!("{}", serde_json::to_string_pretty(&report)?);
             match &check {
@@ -428,7 +434,7 @@ fn run(cli: Cli) -> Result<()> {
                     100.0 * c.worst_relative_error,
                     c.check_step_s * 1e3
                 ),
-                None => eprintln!(
+                None if locked => eprintln!(
                     "warning: the peak torques could not be checked: the same throw at a {}x or {}x shorter step left the model's validity",
                     repoint_plant::sim::STEP_CHECK_FACTOR,
                     repoint_plant::sim::STEP_CHECK_FACTOR * repoint_plant::sim::STEP_CHECK_FACTOR
@@ -447,9 +453,32 @@ fn run(cli: Cli) -> Result<()> {
                     1e3 * repoint_plant::switch::TOE_GAP_TOLERANCE_M
                 );
             }
-            if report.duration_s.is_none() {
+            if !locked {
+                // Which cams are short of the target, where, and whether their drive
+                // was at its current limit: a stall reads differently from a bounce.
+                let limit_a = sim.switch().params.drive.current_limit_a;
+                let short: Vec<String> = (sim.supports().working.iter())
+                    .filter(|&&w| sim.switch().bearers[w].cam.lock_state(sim.bearers()[w].cam_angle_rad) != to)
+                    .map(|&w| {
+                        let stalled = if summary.peak_current_a[w] >= 0.99 * limit_a {
+                            format!(", its drive at its {limit_a:.0} A limit")
+                        } else {
+                            String::new()
+                        };
+                        format!(
+                            "bearer {}'s cam ended at {:.2} rad{stalled}",
+                            w + 1,
+                            sim.bearers()[w].cam_angle_rad
+                        )
+                    })
+                    .collect();
+                let short = if short.is_empty() {
+                    "every cam ended in the lock zone but still moving".to_string()
+                } else {
+                    short.join("; ")
+                };
                 bail!(
-                    "did not lock and come to rest within {timeout_s:.1} s (1.5 x control.throw_time_s, its settling time and 1 s)"
+                    "did not lock and come to rest within {timeout_s:.1} s (1.5 x control.throw_time_s, its settling time and 1 s): {short}"
                 );
             }
         }
@@ -705,8 +734,8 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 /// `repoint throw`'s summary, rounded to what the model resolves: ms of time,
-/// 0.1 J, 0.1 N·m, 0.01 A; a bearer that is not working has no peaks (null),
-/// not zeros.
+/// 0.1 J, 0.1 N·m, 0.01 A; a bearer that is not working, or whose cam never
+/// left its starting groove, has no torque peaks (null), not zeros.
 #[derive(serde::Serialize)]
 struct ThrowReport {
     to: LockState,
@@ -718,8 +747,9 @@ struct ThrowReport {
     /// could not be made.
     peaks_converged: Option<bool>,
     /// Whether every cam came into its lock zone within twice the trajectory's
-    /// speed there (`lock_speed_rad_s` against `planned_lock_speed_rad_s`).
-    held_to_trajectory: bool,
+    /// speed there (`lock_speed_rad_s` against `planned_lock_speed_rad_s`); null
+    /// if it did not lock.
+    held_to_trajectory: Option<bool>,
     /// Once locked, how far the rail's toe stands from its route, mm, and whether
     /// that is within the 3.5 mm of `TOE_GAP_TOLERANCE_M` (bearers that stop
     /// short of the toe leave it open); null if it did not lock.
@@ -760,17 +790,21 @@ impl ThrowReport {
             duration_s: s.duration_s.map(|d| round(d, 3)),
             electrical_energy_j: round(s.electrical_energy_j, 1),
             peaks_converged: check.map(|c| c.converged),
-            held_to_trajectory: s.overrun_bearers().is_empty(),
+            held_to_trajectory: s.duration_s.map(|_| s.overrun_bearers().is_empty()),
             toe_gap_mm: s.toe_gap_m.map(|g| round(1e3 * g, 1)),
             sets_route: s.toe_gap_m.map(|_| s.sets_route()),
             bearers: (0..bearers)
                 .map(|b| {
                     let w = working.contains(&b);
+                    // A cam never off its starting groove has no peaks on the stroke.
+                    let on_stroke = w && s.on_stroke.get(b).copied().unwrap_or(true);
                     BearerReport {
                         bearer: b + 1,
                         working: w,
-                        peak_cam_torque_nm: w.then(|| s.peak_cam_torque_nm.get(b).map(|v| round(*v, 1))).flatten(),
-                        peak_braking_torque_nm: w
+                        peak_cam_torque_nm: on_stroke
+                            .then(|| s.peak_cam_torque_nm.get(b).map(|v| round(*v, 1)))
+                            .flatten(),
+                        peak_braking_torque_nm: on_stroke
                             .then(|| s.peak_braking_torque_nm.get(b).map(|v| round(*v, 1)))
                             .flatten(),
                         peak_current_a: w.then(|| s.peak_current_a.get(b).map(|v| round(*v, 2))).flatten(),

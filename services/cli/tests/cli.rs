@@ -107,12 +107,22 @@ fn a_long_throw_is_simulated_to_its_end_and_one_that_does_not_lock_fails() {
         v["duration_s"].as_f64().is_some_and(|t| (17.0..20.5).contains(&t)),
         "{v}"
     );
-    // A drive too weak to lift the rail with one bearer: the summary, then exit 1.
+    // A drive too weak to lift the rail with one bearer: the summary, then exit 1,
+    // naming the cam that stalled and where. Nothing is claimed of a throw that
+    // was not one: no peak check, no verdict on the trajectory.
     let weak = edited(dir.path(), &[("current_limit_a = 40.0", "current_limit_a = 10.0")]);
     let out = repoint(&["throw", &weak, "--working", "3"]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("did not lock") || err.contains("not a throw"), "{err}");
+    assert!(
+        err.contains("did not lock") && err.contains("bearer 3's cam ended at") && err.contains("10 A limit"),
+        "{err}"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the summary first");
+    assert_eq!(v["duration_s"], serde_json::Value::Null, "{v}");
+    assert_eq!(v["held_to_trajectory"], serde_json::Value::Null, "{v}");
+    assert_eq!(v["peaks_converged"], serde_json::Value::Null, "{v}");
+    assert!(!err.contains("could not be checked"), "{err}");
 }
 
 #[test]
@@ -206,16 +216,17 @@ fn peaks_the_step_does_not_resolve_are_labelled() {
     assert_eq!(fine["peaks_converged"], serde_json::json!(true), "{fine}");
 }
 
-/// A cam the drive did not hold to its trajectory is told apart from a throw: with
-/// twice the gear ratio the rail runs the cams into their grooves at several times
-/// the planned speed. The case study arrives as planned.
+/// A cam the drive did not hold to its trajectory is told apart from a throw: at
+/// 0.5 s the drive goes idle short of the grooves and the cams coast in at several
+/// times the planned speed (a throw at 0.1 ms; at 1 ms the impact opens the
+/// ledger). The case study arrives as planned.
 #[test]
 fn a_cam_the_drive_did_not_hold_back_is_named() {
     let v = throw_json(&["throw", "case-study-mainline"]);
     assert_eq!(v["held_to_trajectory"], serde_json::json!(true), "{v}");
     let dir = tempfile::tempdir().expect("tempdir");
-    let geared = edited(dir.path(), &[("ratio = 50.0", "ratio = 100.0")]);
-    let out = repoint(&["throw", &geared]);
+    let fast = edited(dir.path(), &[("throw_time_s = 2.0", "throw_time_s = 0.5")]);
+    let out = repoint(&["throw", &fast, "--dt", "1e-4"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");

@@ -75,7 +75,10 @@ impl CamHopperParams {
         // is an assumption); below a kilogram is a slip (0.06: tonnes typed as kg).
         // Exactly 0 is the massless idealisation closed-form checks use.
         if self.hopper_mass_kg != 0.0 {
-            plausible("hopper_mass_kg", self.hopper_mass_kg, 1.0, 2000.0, Unit::Kilogram)?;
+            plausible("hopper_mass_kg", self.hopper_mass_kg, 1.0, 2000.0, Unit::Kilogram).map_err(|e| {
+                let reason = e.reason.replacen("must be in", "must be 0 (no hopper) or in", 1);
+                ParamError::new(e.field, reason)
+            })?;
         }
         plausible("inertia_kg_m2", self.inertia_kg_m2, 1e-5, 1000.0, Unit::Other)?;
         plausible(

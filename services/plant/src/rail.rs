@@ -90,6 +90,12 @@ pub fn section(name: &str) -> Option<&'static RailSection> {
     SECTIONS.iter().find(|s| s.name.eq_ignore_ascii_case(name))
 }
 
+/// The bending stress a switch rail may take on its routes, Pa. Assumed: the 0.2 %
+/// proof stress of grade R260, the commonest, about 500 MPa (EN 13674-1 gives its
+/// tensile strength, at least 880 MPa, not its proof stress); switch rails are
+/// planed and bent elastically, so a route past it cannot be thrown to.
+pub const RAIL_YIELD_STRESS_PA: f64 = 500e6;
+
 /// Where the rail pair is unstressed, as a fraction of the reverse route's offset:
 /// the paper's first configuration is straight on the normal route (0), the Y
 /// configuration lies midway between the routes (0.5).
@@ -239,6 +245,28 @@ impl RailPair {
                     ),
                 ));
             }
+        }
+        // The route bends the rail as a cantilever with a tip load: its curvature
+        // at the anchor is 3 δ / L² per unit of offset from the unstressed line,
+        // and the foot's edge is the farthest fibre in lateral bending.
+        let (l, delta) = (params.movable_length_m, params.tip_throw_m);
+        let bent_fraction = layout.neutral_fraction().max(1.0 - layout.neutral_fraction());
+        let stress_pa = params.youngs_modulus_pa * 3.0 * bent_fraction * delta / (l * l) * 0.5 * sec.foot_width_m;
+        if stress_pa > RAIL_YIELD_STRESS_PA {
+            let shortest_m = (params.youngs_modulus_pa * 3.0 * bent_fraction * delta * 0.5 * sec.foot_width_m
+                / RAIL_YIELD_STRESS_PA)
+                .sqrt();
+            return Err(ParamError::new(
+                "tip_throw_m",
+                format!(
+                    "bending {} rails {:.0} mm over movable_length_m = {l} m stresses them to {:.0} MPa at the anchor, past rail steel's yield ({:.0} MPa): a rail this short cannot be bent this far (a {:.0} mm throw needs at least {shortest_m:.2} m)",
+                    sec.name,
+                    1e3 * delta,
+                    1e-6 * stress_pa,
+                    1e-6 * RAIL_YIELD_STRESS_PA,
+                    1e3 * delta
+                ),
+            ));
         }
         let n = f64::from(params.rails);
         Ok(Self {

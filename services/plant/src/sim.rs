@@ -227,6 +227,11 @@ pub struct ThrowSummary {
     pub lock_speed_rad_s: Vec<Option<f64>>,
     #[serde(default)]
     pub planned_lock_speed_rad_s: Vec<f64>,
+    /// Per bearer: whether its cam was ever on its stroke (out of both lock zones)
+    /// while the drives threw. The peaks of one that never was (stalled in its
+    /// starting groove) are zeros that measure nothing.
+    #[serde(default)]
+    pub on_stroke: Vec<bool>,
     /// Why this run is not a throw, if it is not: the simulation left its
     /// validity (see `SimFailure`). Its other fields are then not results.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -1611,6 +1616,7 @@ impl SwitchSim {
         let mut failure = None;
         let n = self.bearers.len();
         let (mut peak_torque, mut peak_braking, mut peak_current) = (vec![0.0f64; n], vec![0.0f64; n], vec![0.0f64; n]);
+        let mut on_stroke = vec![false; n];
         let current_bound_a = CURRENT_BOUND_X * self.switch.params.drive.current_limit_a;
         let speed_bounds: Vec<f64> = (self.switch.bearers.iter())
             .map(|p| SPEED_BOUND_X * self.supply_voltage_v / p.motor.back_emf_v_s_per_rad)
@@ -1647,6 +1653,7 @@ impl SwitchSim {
                     (-e.torque_min_nm, e.torque_max_nm)
                 };
                 // f64::max ignores the NaN of a step off the stroke.
+                on_stroke[w] |= !driving.is_nan();
                 peak_torque[w] = peak_torque[w].max(driving);
                 peak_braking[w] = peak_braking[w].max(braking);
                 let speed_bound = speed_bounds[w];
@@ -1717,6 +1724,7 @@ impl SwitchSim {
             peak_current_a: peak_current,
             lock_speed_rad_s: lock_speed,
             planned_lock_speed_rad_s: planned_lock_speed,
+            on_stroke,
             failure,
         }
     }

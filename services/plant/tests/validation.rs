@@ -154,7 +154,7 @@ fn implausible_values_are_refused_with_the_unit_slip_named() {
             "hopper_mass_kg = 60.0",
             "hopper_mass_kg = 1e12",
             "actuator.cam.hopper_mass_kg",
-            "[1, 2000] kg",
+            "must be 0 (no hopper) or in [1, 2000] kg",
         ),
         (
             "hopper_mass_kg = 60.0",
@@ -300,4 +300,36 @@ fn a_dynamic_rail_without_a_damping_ratio_takes_the_assumed_two_percent() {
     let sw = Switch::from_toml(&text).expect("valid");
     let d = sw.params.rail.dynamics.expect("dynamics");
     assert_eq!((d.modes, d.damping_ratio), (3, 0.02));
+}
+
+#[test]
+fn a_route_that_would_bend_the_rail_past_yield_is_refused() {
+    // 160 mm over 2 m: E 3 δ / L² at the foot's edge (75 mm) is 1.89 GPa.
+    let e = error_for(|t| {
+        t.replace("movable_length_m = 8.0", "movable_length_m = 2.0")
+            .replace("position_m = 4.0", "position_m = 1.0")
+            .replace("position_m = 6.0", "position_m = 1.5")
+            .replace("position_m = 8.0", "position_m = 2.0")
+    });
+    assert_eq!(e.field, "rail.tip_throw_m");
+    assert!(e.reason.contains("stresses them to 1890 MPa"), "{e}");
+    assert!(e.reason.contains("past rail steel's yield (500 MPa)"), "{e}");
+    // The shortest rail for the throw: E 3 δ (w/2) / σ = L², 3.89 m; just past it
+    // the switch is accepted. The Y layout bends each way by half as much.
+    assert!(e.reason.contains("at least 3.89 m"), "{e}");
+    let at = |length: &str, layout: &str| {
+        let text = case_study_text()
+            .replace("movable_length_m = 8.0", &format!("movable_length_m = {length}"))
+            .replace("position_m = 8.0", &format!("position_m = {length}"))
+            .replace("position_m = 6.0", "position_m = 3.0")
+            .replace("position_m = 4.0", "position_m = 2.0")
+            .replace("layout = \"offset\"", layout);
+        Switch::from_toml(&text).map(|_| ())
+    };
+    assert!(at("3.9", "layout = \"offset\"").is_ok());
+    assert_eq!(
+        at("3.85", "layout = \"offset\"").expect_err("past yield").field,
+        "rail.tip_throw_m"
+    );
+    assert!(at("3.85", "layout = \"y\"").is_ok());
 }
