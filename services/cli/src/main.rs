@@ -416,7 +416,25 @@ fn run(cli: Cli) -> Result<()> {
                         "; and {who} came into the lock zone at {lo:.1} to {hi:.1}x the trajectory's speed there: the throw is too fast for the drive (control.throw_time_s)"
                     )
                 };
-                bail!("the simulation failed, so this is not a throw: {f}{ran_in}");
+                // A drive that was held at its current limit had stalled or fought the
+                // rail before the failure: likelier the cause than the model's bound.
+                let limit_a = sim.switch().params.drive.current_limit_a;
+                let overcurrent = matches!(f, repoint_plant::sim::SimFailure::Overcurrent { .. });
+                let at_limit: Vec<String> = (sim.supports().working.iter())
+                    .filter(|&&w| !overcurrent && summary.peak_current_a[w] >= 0.99 * limit_a)
+                    .map(|&w| (w + 1).to_string())
+                    .collect();
+                let stalled = match at_limit.as_slice() {
+                    [] => String::new(),
+                    [one] => format!(
+                        "; bearer {one}'s drive had reached its {limit_a:.0} A current limit (a load beyond the drive: see `repoint profile`)"
+                    ),
+                    many => format!(
+                        "; the drives of bearers {} had reached their {limit_a:.0} A current limit (a load beyond the drive: see `repoint profile`)",
+                        many.join(", ")
+                    ),
+                };
+                bail!("the simulation failed, so this is not a throw: {f}{ran_in}{stalled}");
             }
             // Peaks of a throw that did not lock are not a throw's to check.
             let locked = summary.duration_s.is_some();

@@ -528,8 +528,8 @@ mod tests {
         let l = layout(&[sw("sw-002"), sw("sw-001")], None);
         let mut v = Vec::new();
         names(&l, &mut v);
-        // Fleet: 3, per switch: 3 + 8 per bearer.
-        assert_eq!(v.len(), 3 + 2 * (3 + 8 * 3));
+        // Fleet: 3, per switch: 4 (scene, margins, toe gaps, log) + 8 per bearer.
+        assert_eq!(v.len(), 3 + 2 * (4 + 8 * 3));
         assert!(v[3].starts_with("site-1/sw-001"), "tabs in name order: {}", v[3]);
         let unique: std::collections::HashSet<_> = v.iter().map(|n| id("view", n)).collect();
         assert_eq!(unique.len(), v.len(), "two views share an id");
