@@ -427,10 +427,10 @@ fn run(cli: Cli) -> Result<()> {
                 let stalled = match at_limit.as_slice() {
                     [] => String::new(),
                     [one] => format!(
-                        "; bearer {one}'s drive had reached its {limit_a:.0} A current limit (a load beyond the drive: see `repoint profile`)"
+                        "; bearer {one}'s drive had reached its {limit_a:.0} A current limit (held there, the load is beyond the drive: see `repoint profile`)"
                     ),
                     many => format!(
-                        "; the drives of bearers {} had reached their {limit_a:.0} A current limit (a load beyond the drive: see `repoint profile`)",
+                        "; the drives of bearers {} had reached their {limit_a:.0} A current limit (held there, the load is beyond the drive: see `repoint profile`)",
                         many.join(", ")
                     ),
                 };
@@ -459,9 +459,9 @@ fn run(cli: Cli) -> Result<()> {
                 ),
                 _ => {}
             }
-            for (bearer, got, planned) in summary.overrun_bearers() {
+            for (bearer, got, planned) in summary.overrun_bearers().into_iter().filter(|_| locked) {
                 eprintln!(
-                    "warning: bearer {bearer}'s cam came into its lock zone at {got:.2} rad/s against the trajectory's {planned:.2}: the drive did not hold it to its trajectory (the rail, or its momentum after the drive went idle, ran it in)"
+                    "warning: bearer {bearer}'s cam came into its lock zone at {got:.2} rad/s against the planned {planned:.2} (the trajectory's, at least 5 % of its peak): the drive did not hold it to its trajectory (the rail, or its momentum after the drive went idle, ran it in)"
                 );
             }
             if let (false, Some(gap)) = (summary.sets_route(), summary.toe_gap_m) {
@@ -757,12 +757,13 @@ fn run(cli: Cli) -> Result<()> {
 #[derive(serde::Serialize)]
 struct ThrowReport {
     to: LockState,
-    /// From command to every working bearer locked, s; null if it did not lock.
+    /// From command to every working bearer locked, s; null if it did not lock
+    /// and come to rest there.
     duration_s: Option<f64>,
     electrical_energy_j: f64,
     /// Whether every peak torque agrees within 2 % (estimated error) with the
     /// limit of the same throw at 4x and 16x shorter steps; null if those runs
-    /// could not be made.
+    /// could not be made, or the throw did not lock.
     peaks_converged: Option<bool>,
     /// Whether every cam came into its lock zone within twice the trajectory's
     /// speed there (`lock_speed_rad_s` against `planned_lock_speed_rad_s`); null

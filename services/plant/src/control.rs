@@ -225,6 +225,9 @@ pub struct ControlInputs {
     pub inductance_h: f64,
     pub torque_constant_nm_per_a: f64,
     pub back_emf_v_s_per_rad: f64,
+    /// The supply the bridge has now (a sagging feeder gives less than the
+    /// drive's rated `supply_voltage_v`), V: the voltage is limited to it.
+    pub supply_voltage_v: f64,
 }
 
 /// Integrator states of one bearer's cascade.
@@ -249,7 +252,7 @@ pub fn cascade(p: &ControlParams, drive: &DriveParams, s: &mut ControllerState, 
     let wc = p.current_bandwidth_rad_s;
     let i_err = i_ref - u.current_a;
     let v_unclamped = u.back_emf_v_s_per_rad * u.motor_speed_rad_s + u.inductance_h * wc * i_err + s.current_integral_v;
-    let v = v_unclamped.clamp(-drive.supply_voltage_v, drive.supply_voltage_v);
+    let v = v_unclamped.clamp(-u.supply_voltage_v, u.supply_voltage_v);
     // Anti-windup: each loop integrates only while its output is not limited, and
     // the speed loop also only while the current loop can follow it: with the
     // voltage at the supply (a trajectory faster than the motor's speed on it) the
@@ -262,4 +265,45 @@ pub fn cascade(p: &ControlParams, drive: &DriveParams, s: &mut ControllerState, 
         }
     }
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A motor at its no-load speed on the supply, asked for a little more: the
+    /// current reference is within its limit, but the voltage is at the supply.
+    /// Neither integrator moves, whether the supply is the rated one or a sagging
+    /// feeder's, and the voltage is the supply the bridge has.
+    #[test]
+    fn the_integrators_hold_while_the_voltage_is_at_the_supply() {
+        let sw = crate::presets::case_study();
+        let (control, drive) = (&sw.params.control, &sw.params.drive);
+        let m = &sw.bearers[0].motor;
+        for supply_v in [drive.supply_voltage_v, 0.6 * drive.supply_voltage_v] {
+            let no_load_rad_s = supply_v / m.back_emf_v_s_per_rad;
+            let per_cam = sw.bearers[0].motor_per_cam();
+            let u = ControlInputs {
+                reference: (1.0, no_load_rad_s / per_cam + 0.01, 0.0),
+                cam_angle_rad: 1.0,
+                motor_speed_rad_s: no_load_rad_s,
+                current_a: 0.0,
+                feedforward_nm: 0.0,
+                motor_per_cam: per_cam,
+                resistance_ohm: m.resistance_ohm(20.0),
+                inductance_h: m.inductance_h,
+                torque_constant_nm_per_a: m.torque_constant_nm_per_a,
+                back_emf_v_s_per_rad: m.back_emf_v_s_per_rad,
+                supply_voltage_v: supply_v,
+            };
+            let mut s = ControllerState::default();
+            let i_ref = control.speed_kp_a_s_per_rad * 0.01 * per_cam;
+            assert!(i_ref > 0.0 && i_ref < drive.current_limit_a, "{i_ref} A");
+            for _ in 0..100 {
+                let v = cascade(control, drive, &mut s, &u, drive.control_period_s);
+                assert_eq!(v, supply_v);
+            }
+            assert_eq!(s, ControllerState::default(), "at {supply_v} V");
+        }
+    }
 }

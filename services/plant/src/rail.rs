@@ -246,25 +246,27 @@ impl RailPair {
                 ));
             }
         }
-        // The route bends the rail as a cantilever with a tip load: its curvature
-        // at the anchor is 3 δ / L² per unit of offset from the unstressed line,
-        // and the foot's edge is the farthest fibre in lateral bending.
+        // The route is a tip-loaded cantilever's shape, y = δ x²(3L − x)/2L³, and
+        // the bearers hold the rail on it out to the outermost, at a; beyond, the
+        // rail runs straight. Held at a, its curvature at the anchor is 3 y(a)/a²
+        // = 3δ(3L − a)/2L³ per unit of offset from the unstressed line (f of the
+        // route's, the larger side in Y), and the foot's edge is the farthest fibre
+        // in lateral bending.
         let (l, delta) = (params.movable_length_m, params.tip_throw_m);
+        let a = bearer_x_m.iter().copied().fold(0.0f64, f64::max);
         let bent_fraction = layout.neutral_fraction().max(1.0 - layout.neutral_fraction());
-        let stress_pa = params.youngs_modulus_pa * 3.0 * bent_fraction * delta / (l * l) * 0.5 * sec.foot_width_m;
-        if stress_pa > RAIL_YIELD_STRESS_PA {
-            let shortest_m = (params.youngs_modulus_pa * 3.0 * bent_fraction * delta * 0.5 * sec.foot_width_m
-                / RAIL_YIELD_STRESS_PA)
-                .sqrt();
+        let stress_per_m = params.youngs_modulus_pa * 3.0 * bent_fraction * (3.0 * l - a) / (2.0 * l * l * l)
+            * (0.5 * sec.foot_width_m);
+        if delta * stress_per_m > RAIL_YIELD_STRESS_PA {
             return Err(ParamError::new(
                 "tip_throw_m",
                 format!(
-                    "bending {} rails {:.0} mm over movable_length_m = {l} m stresses them to {:.0} MPa at the anchor, past rail steel's yield ({:.0} MPa): a rail this short cannot be bent this far (a {:.0} mm throw needs at least {shortest_m:.2} m)",
-                    sec.name,
+                    "the reverse route, {:.0} mm off at the toe, bends the {} rails (held on it out to the bearer at {a} m) to {:.0} MPa at the anchor, past rail steel's yield ({:.0} MPa): this rail and these bearers take at most {:.0} mm of throw (a longer movable_length_m takes more)",
                     1e3 * delta,
-                    1e-6 * stress_pa,
+                    sec.name,
+                    1e-6 * delta * stress_per_m,
                     1e-6 * RAIL_YIELD_STRESS_PA,
-                    1e3 * delta
+                    1e3 * RAIL_YIELD_STRESS_PA / stress_per_m
                 ),
             ));
         }

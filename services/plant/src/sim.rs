@@ -247,7 +247,7 @@ pub const LOCK_SPEED_OVERRUN_X: f64 = 2.0;
 
 /// The least planned lock speed the overrun is judged against, as a fraction of
 /// the trajectory's peak speed. Assumed: a drive tracks to within a few percent
-/// of its peak speed (the case study's zone edge is planned at 20 % of peak).
+/// of its peak speed (the case study's zone edge is planned at 10 % of peak).
 pub const PLANNED_LOCK_SPEED_FLOOR: f64 = 0.05;
 
 /// A throw is over when the drives are idle and every working cam (and its motor,
@@ -1439,9 +1439,9 @@ impl SwitchSim {
                             inductance_h: design.motor.inductance_h,
                             torque_constant_nm_per_a: design.motor.torque_constant_nm_per_a,
                             back_emf_v_s_per_rad: design.motor.back_emf_v_s_per_rad,
+                            supply_voltage_v: self.supply_voltage_v,
                         };
                         cascade(control, &self.switch.params.drive, &mut b.controller, &u, period)
-                            .clamp(-self.supply_voltage_v, self.supply_voltage_v)
                     }),
                 };
                 // Rail load at the start of the step plus half its change over the step:

@@ -312,11 +312,12 @@ fn a_route_that_would_bend_the_rail_past_yield_is_refused() {
             .replace("position_m = 8.0", "position_m = 2.0")
     });
     assert_eq!(e.field, "rail.tip_throw_m");
-    assert!(e.reason.contains("stresses them to 1890 MPa"), "{e}");
+    assert!(e.reason.contains("to 1890 MPa at the anchor"), "{e}");
     assert!(e.reason.contains("past rail steel's yield (500 MPa)"), "{e}");
-    // The shortest rail for the throw: E 3 δ (w/2) / σ = L², 3.89 m; just past it
-    // the switch is accepted. The Y layout bends each way by half as much.
-    assert!(e.reason.contains("at least 3.89 m"), "{e}");
+    // The largest throw there: σ L² / (3 E w/2), 42 mm. The shortest rail for
+    // 160 mm, E 3 δ (w/2) / σ = L², is 3.89 m: just past it the switch is
+    // accepted. The Y layout bends each way by half as much.
+    assert!(e.reason.contains("at most 42 mm of throw"), "{e}");
     let at = |length: &str, layout: &str| {
         let text = case_study_text()
             .replace("movable_length_m = 8.0", &format!("movable_length_m = {length}"))
@@ -332,4 +333,18 @@ fn a_route_that_would_bend_the_rail_past_yield_is_refused() {
         "rail.tip_throw_m"
     );
     assert!(at("3.85", "layout = \"y\"").is_ok());
+    // Bearers short of the toe hold the rail on the route only out to the last,
+    // and bend it harder at the anchor: (3L − a)/2L times, 1.2 with the last at
+    // 2.5 m of 4.2 (429 MPa held to the toe, 515 here).
+    let short = |last: &str| {
+        let text = case_study_text()
+            .replace("movable_length_m = 8.0", "movable_length_m = 4.2")
+            .replace("position_m = 4.0", "position_m = 1.5")
+            .replace("position_m = 6.0", "position_m = 2.0")
+            .replace("position_m = 8.0", &format!("position_m = {last}"));
+        Switch::from_toml(&text).map(|_| ())
+    };
+    short("4.2").expect("held to the toe: 429 MPa");
+    let e = short("2.5").expect_err("past yield");
+    assert!(e.reason.contains("to 515 MPa"), "{e}");
 }

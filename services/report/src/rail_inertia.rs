@@ -113,7 +113,10 @@ fn throw(switch: Switch, working: &[usize]) -> Result<Outcome, ReportError> {
         match (s.lock_state(), *locked_at) {
             (LockState::Reverse, None) => *locked_at = Some(s.time_s()),
             (LockState::Reverse, Some(_)) => {}
-            _ => *locked_at = None,
+            _ => {
+                *locked_at = None;
+                ringing = (0.0, 0.0);
+            }
         }
         if locked_at.is_some_and(|t0| s.time_s() - t0 <= RINGING_WINDOW_S) {
             let (v, h) = s.rail_ringing_m();

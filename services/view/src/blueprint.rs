@@ -5,7 +5,7 @@
 //! ```text
 //! tabs: Fleet | site-1/sw-001 | site-1/sw-002 | ...
 //!   Fleet:   3D of every switch side by side (coloured by health) | lowest N-1 margin per switch | every switch's log
-//!   switch:  3D of its rails and hoppers, margins per scenario, its log | a tab per bearer:
+//!   switch:  3D of its rails and hoppers, margins and toe gaps per scenario, its log | a tab per bearer:
 //!            current, motor speed, cam angle, cam torque, temperatures (measured against model),
 //!            friction, winding resistance, rail load (estimate with ±1 σ)
 //! ```
@@ -83,6 +83,10 @@ enum Property {
 }
 
 fn container(name: &str, kind: ContainerKind, children: Vec<Node>, shares: &[f32]) -> Node {
+    debug_assert!(
+        shares.is_empty() || shares.len() == children.len(),
+        "{name}: a share per child"
+    );
     Node::Container {
         name: name.to_string(),
         kind,
@@ -221,7 +225,7 @@ fn switch_layout(s: &SwitchLayout, focus: Option<&str>) -> Node {
                 Property::None,
             ),
         ],
-        &[2.2, 1.0, 0.8],
+        &[2.2, 1.0, 0.8, 0.8],
     );
     let shown = focus
         .and_then(|f| f.strip_prefix(&format!("{root}/")))

@@ -572,7 +572,7 @@ impl Scene {
                 self.scalars(&path, &scenarios.iter().map(|s| s.min_margin_nm).collect::<Vec<_>>());
                 // Whether each scenario still sets the route: the toe against its limit.
                 let path = format!("{root}/toe_gap_mm");
-                let limit = "route set below";
+                let limit = "set-route limit";
                 let (mut names, mut palette) = (names, palette);
                 names.push(limit);
                 palette.push(colours::LIMIT);

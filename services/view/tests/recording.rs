@@ -164,7 +164,7 @@ fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
     assert!(last > 3.0, "the throw reached reverse: {last}");
     // After the judged throw: each scenario's toe gap beside the set-route limit.
     // The case study's hoppers all seat, so every scenario sets its route.
-    let limit = series["site-1/sw-001/toe_gap_mm:route set below"]
+    let limit = series["site-1/sw-001/toe_gap_mm:set-route limit"]
         .last()
         .map_or(f64::NAN, |p| p.1);
     assert!((limit - 3.5).abs() < 1e-9, "{limit}");
