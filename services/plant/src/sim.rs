@@ -558,6 +558,10 @@ pub struct SwitchSim {
     /// Take a sub-step whose rail coupling does not agree again in halves
     /// (`substep_halving`; off after `force_substeps`).
     halve_unsettled: bool,
+    /// End a step at the sub-step that took a current or speed past its bound
+    /// (`bound_failure`): `run_throw`'s, so that where and how far a run failed
+    /// does not depend on the caller's step. Off for a twin, whose steps keep time.
+    halt_past_bounds: bool,
     /// When the drives' cascade samples next, s (it runs every
     /// `drive.control_period_s`, holding its voltage between samples).
     control_next_s: f64,
@@ -681,6 +685,7 @@ impl SwitchSim {
             coupling: CouplingPass::default(),
             floors_unsettled: false,
             halve_unsettled: true,
+            halt_past_bounds: false,
             control_next_s: 0.0,
             extremes: vec![StepExtremes::default(); n],
             locked_since: None,
@@ -1304,7 +1309,37 @@ impl SwitchSim {
                 (now, Some((zone, t_s))) if zone == now => Some((zone, t_s)),
                 (now, _) => Some((now, self.t_s)),
             };
+            if self.halt_past_bounds && self.bound_failure(0.0).is_some() {
+                break;
+            }
         }
+    }
+
+    /// A current or speed past its physical bound in the last step's sub-steps
+    /// (so far), the first bearer's; its time counts from `since_s`.
+    fn bound_failure(&self, since_s: f64) -> Option<SimFailure> {
+        let current_bound_a = CURRENT_BOUND_X * self.switch.params.drive.current_limit_a;
+        let t_s = self.t_s - since_s;
+        (self.extremes.iter().zip(&self.switch.bearers).enumerate()).find_map(|(w, (e, p))| {
+            let speed_bound = SPEED_BOUND_X * self.supply_voltage_v / p.motor.back_emf_v_s_per_rad;
+            if e.current_a > current_bound_a {
+                Some(SimFailure::Overcurrent {
+                    bearer: w + 1,
+                    t_s,
+                    current_a: e.current_a,
+                    bound_a: current_bound_a,
+                })
+            } else if e.speed_rad_s > speed_bound {
+                Some(SimFailure::Overspeed {
+                    bearer: w + 1,
+                    t_s,
+                    speed_rad_s: e.speed_rad_s,
+                    bound_rad_s: speed_bound,
+                })
+            } else {
+                None
+            }
+        })
     }
 
     /// A sub-step of length `h`; one whose cams and rail modes do not agree is
@@ -1612,15 +1647,12 @@ impl SwitchSim {
         let ledger0 = self.ledger;
         let stored0 = self.stored_energy_j();
         self.command_throw(to);
+        let halt_before = std::mem::replace(&mut self.halt_past_bounds, true);
         let travel = if to == LockState::Reverse { 1.0 } else { -1.0 };
         let mut failure = None;
         let n = self.bearers.len();
         let (mut peak_torque, mut peak_braking, mut peak_current) = (vec![0.0f64; n], vec![0.0f64; n], vec![0.0f64; n]);
         let mut on_stroke = vec![false; n];
-        let current_bound_a = CURRENT_BOUND_X * self.switch.params.drive.current_limit_a;
-        let speed_bounds: Vec<f64> = (self.switch.bearers.iter())
-            .map(|p| SPEED_BOUND_X * self.supply_voltage_v / p.motor.back_emf_v_s_per_rad)
-            .collect();
         let max_steps = (timeout_s / self.dt_s).ceil() as usize;
         let full_stroke = Trajectory {
             from_rad: NORMAL_RAD,
@@ -1656,27 +1688,10 @@ impl SwitchSim {
                 on_stroke[w] |= !driving.is_nan();
                 peak_torque[w] = peak_torque[w].max(driving);
                 peak_braking[w] = peak_braking[w].max(braking);
-                let speed_bound = speed_bounds[w];
-                let t_s = self.t_s - start;
-                failure = failure.or(if e.current_a > current_bound_a {
-                    Some(SimFailure::Overcurrent {
-                        bearer: w + 1,
-                        t_s,
-                        current_a: e.current_a,
-                        bound_a: current_bound_a,
-                    })
-                } else if e.speed_rad_s > speed_bound {
-                    Some(SimFailure::Overspeed {
-                        bearer: w + 1,
-                        t_s,
-                        speed_rad_s: e.speed_rad_s,
-                        bound_rad_s: speed_bound,
-                    })
-                } else {
-                    None
-                });
             }
-            failure = failure.or_else(|| self.last_step_failure(start));
+            failure = failure
+                .or_else(|| self.bound_failure(start))
+                .or_else(|| self.last_step_failure(start));
             if failure.is_some() {
                 break;
             }
@@ -1713,6 +1728,7 @@ impl SwitchSim {
         if failure.is_none() {
             failure = self.ledger_failure(&ledger0, stored0);
         }
+        self.halt_past_bounds = halt_before;
         ThrowSummary {
             to,
             commanded_at_s: start,

@@ -602,3 +602,22 @@ fn a_narrow_lock_zone_is_no_overrun_for_a_tracking_drive() {
     assert!(s.duration_s.is_some());
     assert!(s.overrun_bearers().is_empty(), "{:?}", s.overrun_bearers());
 }
+
+#[test]
+fn a_failure_is_where_it_happened_whatever_the_callers_step() {
+    // An end stop far too soft to hold the cam: the current trips its bound within
+    // milliseconds. At 0.1 s steps (1 ms sub-steps) the run stops at the sub-step
+    // that crossed it, as at 1 ms; it used to run on to the step's end and report
+    // that time and a current far past the trip.
+    let mut p = presets::case_study().params;
+    p.actuator.cam.end_stop_stiffness_nm_per_rad = 1.0;
+    let failure = |dt: f64| throw(&p, &[0, 1, 2], dt, LockState::Reverse).0.failure;
+    let at_1ms = failure(1e-3).expect("trips");
+    assert!(
+        matches!(at_1ms, SimFailure::Overcurrent { .. } | SimFailure::Overspeed { .. }),
+        "{at_1ms:?}"
+    );
+    for dt in [1e-2, 0.1] {
+        assert_eq!(failure(dt), Some(at_1ms.clone()), "at {dt} s");
+    }
+}
