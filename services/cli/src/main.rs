@@ -416,23 +416,21 @@ fn run(cli: Cli) -> Result<()> {
                         "; and {who} came into the lock zone at {lo:.1} to {hi:.1}x the trajectory's speed there: the throw is too fast for the drive (control.throw_time_s)"
                     )
                 };
-                // A drive that was held at its current limit had stalled or fought the
-                // rail before the failure: likelier the cause than the model's bound.
+                // A drive held at its current limit for much of the run had stalled or
+                // fought the rail before the failure: likelier the cause than the bound.
                 let limit_a = sim.switch().params.drive.current_limit_a;
-                let overcurrent = matches!(f, repoint_plant::sim::SimFailure::Overcurrent { .. });
+                let elapsed_s = sim.time_s() - start.time_s();
                 let at_limit: Vec<String> = (sim.supports().working.iter())
-                    .filter(|&&w| !overcurrent && summary.peak_current_a[w] >= 0.99 * limit_a)
-                    .map(|&w| (w + 1).to_string())
+                    .filter(|&&w| summary.at_current_limit_s[w] > repoint_plant::sim::AT_LIMIT_SHARE * elapsed_s)
+                    .map(|&w| format!("bearer {}'s for {:.2} s", w + 1, summary.at_current_limit_s[w]))
                     .collect();
-                let stalled = match at_limit.as_slice() {
-                    [] => String::new(),
-                    [one] => format!(
-                        "; bearer {one}'s drive had reached its {limit_a:.0} A current limit (held there, the load is beyond the drive: see `repoint profile`)"
-                    ),
-                    many => format!(
-                        "; the drives of bearers {} had reached their {limit_a:.0} A current limit (held there, the load is beyond the drive: see `repoint profile`)",
-                        many.join(", ")
-                    ),
+                let stalled = if at_limit.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        "; of the {elapsed_s:.2} s it ran, drives stood at their {limit_a:.0} A current limit ({}): the load is at or beyond the drive (see `repoint profile`)",
+                        at_limit.join(", ")
+                    )
                 };
                 bail!("the simulation failed, so this is not a throw: {f}{ran_in}{stalled}");
             }
@@ -464,6 +462,13 @@ fn run(cli: Cli) -> Result<()> {
                     "warning: bearer {bearer}'s cam came into its lock zone at {got:.2} rad/s against the planned {planned:.2} (the trajectory's, at least 5 % of its peak): the drive did not hold it to its trajectory (the rail, or its momentum after the drive went idle, ran it in)"
                 );
             }
+            let limit_a = sim.switch().params.drive.current_limit_a;
+            for (bearer, t_s) in summary.current_limited_bearers() {
+                eprintln!(
+                    "warning: bearer {bearer}'s drive stood at its {limit_a:.0} A current limit for {t_s:.2} s of the {:.2} s throw: it was short of torque for much of it (a load at the edge of the drive, or drives fighting through the rail: see `repoint profile`)",
+                    summary.duration_s.unwrap_or(f64::NAN)
+                );
+            }
             if let (false, Some(gap)) = (summary.sets_route(), summary.toe_gap_m) {
                 eprintln!(
                     "warning: the cams locked, but the rail's toe stands {:.1} mm from its route, beyond the {:.1} mm at which the route counts as set (sets_route is false): beyond the last hopper seated under it the rail runs straight, short of its route",
@@ -474,20 +479,18 @@ fn run(cli: Cli) -> Result<()> {
             if !locked {
                 // Which cams are short of the target, where, and whether their drive
                 // was at its current limit: a stall reads differently from a bounce.
-                let limit_a = sim.switch().params.drive.current_limit_a;
                 let short: Vec<String> = (sim.supports().working.iter())
                     .filter(|&&w| sim.switch().bearers[w].cam.lock_state(sim.bearers()[w].cam_angle_rad) != to)
                     .map(|&w| {
-                        let stalled = if summary.peak_current_a[w] >= 0.99 * limit_a {
-                            format!(", its drive at its {limit_a:.0} A limit")
+                        let t_s = summary.at_current_limit_s[w];
+                        let stalled = if t_s > 0.0 {
+                            format!(", its drive at its {limit_a:.0} A limit for {t_s:.2} s")
                         } else {
                             String::new()
                         };
-                        format!(
-                            "bearer {}'s cam ended at {:.2} rad{stalled}",
-                            w + 1,
-                            sim.bearers()[w].cam_angle_rad
-                        )
+                        // `+ 0.0` after rounding: a cam a hair below 0 reads 0.00, not -0.00.
+                        let angle_rad = (sim.bearers()[w].cam_angle_rad * 100.0).round() / 100.0 + 0.0;
+                        format!("bearer {}'s cam ended at {angle_rad:.2} rad{stalled}", w + 1)
                     })
                     .collect();
                 let short = if short.is_empty() {
@@ -786,6 +789,9 @@ struct BearerReport {
     /// Against it: where the rail drove the cam and the drive held it back.
     peak_braking_torque_nm: Option<f64>,
     peak_current_a: Option<f64>,
+    /// How long its drive's current stood at its limit, s: over a tenth of the
+    /// throw, a warning says the drive was short of torque.
+    at_current_limit_s: Option<f64>,
     /// The cam's speed coming into its lock zone, and the trajectory's there: far
     /// above it, the drive did not hold the cam back.
     lock_speed_rad_s: Option<f64>,
@@ -827,6 +833,7 @@ impl ThrowReport {
                             .then(|| s.peak_braking_torque_nm.get(b).map(|v| round(*v, 1)))
                             .flatten(),
                         peak_current_a: w.then(|| s.peak_current_a.get(b).map(|v| round(*v, 2))).flatten(),
+                        at_current_limit_s: w.then(|| s.at_current_limit_s.get(b).map(|v| round(*v, 3))).flatten(),
                         lock_speed_rad_s: s.lock_speed_rad_s.get(b).copied().flatten().map(|v| round(v, 3)),
                         planned_lock_speed_rad_s: w
                             .then(|| s.planned_lock_speed_rad_s.get(b).map(|v| round(*v, 3)))

@@ -123,6 +123,12 @@ fn a_long_throw_is_simulated_to_its_end_and_one_that_does_not_lock_fails() {
     assert_eq!(v["held_to_trajectory"], serde_json::Value::Null, "{v}");
     assert_eq!(v["peaks_converged"], serde_json::Value::Null, "{v}");
     assert!(!err.contains("could not be checked"), "{err}");
+    // Its cam never left the normal groove: no peaks, not zeros.
+    assert_eq!(v["bearers"][2]["peak_cam_torque_nm"], serde_json::Value::Null, "{v}");
+    assert!(
+        v["bearers"][2]["at_current_limit_s"].as_f64().is_some_and(|t| t > 1.0),
+        "{v}"
+    );
 }
 
 #[test]
@@ -232,6 +238,38 @@ fn a_cam_the_drive_did_not_hold_back_is_named() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert_eq!(v["held_to_trajectory"], serde_json::json!(false), "{v}");
     assert!(err.contains("did not hold it to its trajectory"), "{err}");
+}
+
+/// Bearers 0.5 m apart near the toe fight through the rail: the cams lock, and a
+/// warning names each drive held at its current limit for much of the throw.
+#[test]
+fn drives_held_at_their_current_limit_are_named() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let close = edited(
+        dir.path(),
+        &[
+            ("position_m = 4.0", "position_m = 7.0"),
+            ("position_m = 6.0", "position_m = 7.5"),
+        ],
+    );
+    let out = repoint(&["throw", &close]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("bearer 1's drive stood at its 40 A current limit for"),
+        "{err}"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert!(
+        v["bearers"][0]["at_current_limit_s"].as_f64().is_some_and(|t| t > 0.5),
+        "{v}"
+    );
+    let fine = throw_json(&["throw", "case-study-mainline"]);
+    assert_eq!(
+        fine["bearers"][0]["at_current_limit_s"],
+        serde_json::json!(0.0),
+        "{fine}"
+    );
 }
 
 /// A switch whose bearers stop short of the toe locks without setting its route:

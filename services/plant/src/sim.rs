@@ -232,6 +232,10 @@ pub struct ThrowSummary {
     /// starting groove) are zeros that measure nothing.
     #[serde(default)]
     pub on_stroke: Vec<bool>,
+    /// Per bearer: how long its drive's current stood at its limit during the
+    /// run, s (`AT_LIMIT_FRACTION`; sub-step by sub-step).
+    #[serde(default)]
+    pub at_current_limit_s: Vec<f64>,
     /// Why this run is not a throw, if it is not: the simulation left its
     /// validity (see `SimFailure`). Its other fields are then not results.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -249,6 +253,16 @@ pub const LOCK_SPEED_OVERRUN_X: f64 = 2.0;
 /// the trajectory's peak speed. Assumed: a drive tracks to within a few percent
 /// of its peak speed (the case study's zone edge is planned at 10 % of peak).
 pub const PLANNED_LOCK_SPEED_FLOOR: f64 = 0.05;
+
+/// A current at this fraction of the drive's limit is at the limit: the current
+/// loop holds it a hair under.
+pub const AT_LIMIT_FRACTION: f64 = 0.99;
+
+/// A drive at its current limit for more than this share of a throw's duration
+/// was short of torque for a good part of it, though the cams locked (a load at
+/// the edge of the drive, or two drives fighting through the rail). Assumed: a
+/// drive sized for its load touches its limit only at breakaway, briefly.
+pub const AT_LIMIT_SHARE: f64 = 0.1;
 
 /// A throw is over when the drives are idle and every working cam (and its motor,
 /// referred to the cam) is slower than this fraction of a full stroke's peak
@@ -269,6 +283,16 @@ impl ThrowSummary {
                 got.filter(|g| *g > LOCK_SPEED_OVERRUN_X * planned)
                     .map(|g| (w + 1, g, *planned))
             })
+            .collect()
+    }
+
+    /// The bearers (from 1) whose drive stood at its current limit for more than
+    /// `AT_LIMIT_SHARE` of the throw's duration, with that time, s.
+    pub fn current_limited_bearers(&self) -> Vec<(usize, f64)> {
+        let Some(d) = self.duration_s else { return Vec::new() };
+        (self.at_current_limit_s.iter().enumerate())
+            .filter(|&(_, &t)| t > AT_LIMIT_SHARE * d)
+            .map(|(w, &t)| (w + 1, t))
             .collect()
     }
 
@@ -578,6 +602,8 @@ pub struct SwitchSim {
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct StepExtremes {
     current_a: f64,
+    /// How long the current stood at the drive's limit (`AT_LIMIT_FRACTION`), s.
+    at_limit_s: f64,
     speed_rad_s: f64,
     /// The largest and smallest cam torque while the cam was on its stroke, N·m
     /// (NaN when it never was).
@@ -592,6 +618,7 @@ impl Default for StepExtremes {
     fn default() -> Self {
         Self {
             current_a: 0.0,
+            at_limit_s: 0.0,
             speed_rad_s: 0.0,
             torque_max_nm: f64::NAN,
             torque_min_nm: f64::NAN,
@@ -1420,6 +1447,7 @@ impl SwitchSim {
 
         let amb = self.switch.params.ambient_temperature_c;
         let drive = &self.switch.params.drive;
+        let at_limit_a = AT_LIMIT_FRACTION * drive.current_limit_a;
         let energy_tolerance_w = STEP_LOSS_FRACTION * drive.supply_voltage_v * drive.current_limit_a;
         if let Some(m) = &self.rail_modes {
             m.vertical
@@ -1523,6 +1551,9 @@ impl SwitchSim {
                 out.p_h_n = self.load.loads.lateral_n[j];
                 let e = &mut self.extremes[i];
                 e.current_a = e.current_a.max(b.motor.current_a.abs());
+                if b.motor.current_a.abs() >= at_limit_a {
+                    e.at_limit_s += h;
+                }
                 e.speed_rad_s = e.speed_rad_s.max(b.motor.speed_rad_s.abs());
                 let lock = p.cam.lock_state(b.cam_angle_rad);
                 // While the drives throw: once they are idle the stroke is over,
@@ -1653,6 +1684,7 @@ impl SwitchSim {
         let n = self.bearers.len();
         let (mut peak_torque, mut peak_braking, mut peak_current) = (vec![0.0f64; n], vec![0.0f64; n], vec![0.0f64; n]);
         let mut on_stroke = vec![false; n];
+        let mut at_limit_s = vec![0.0f64; n];
         let max_steps = (timeout_s / self.dt_s).ceil() as usize;
         let full_stroke = Trajectory {
             from_rad: NORMAL_RAD,
@@ -1686,6 +1718,7 @@ impl SwitchSim {
                 };
                 // f64::max ignores the NaN of a step off the stroke.
                 on_stroke[w] |= !driving.is_nan();
+                at_limit_s[w] += e.at_limit_s;
                 peak_torque[w] = peak_torque[w].max(driving);
                 peak_braking[w] = peak_braking[w].max(braking);
             }
@@ -1741,6 +1774,7 @@ impl SwitchSim {
             lock_speed_rad_s: lock_speed,
             planned_lock_speed_rad_s: planned_lock_speed,
             on_stroke,
+            at_current_limit_s: at_limit_s,
             failure,
         }
     }

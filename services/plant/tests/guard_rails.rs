@@ -621,3 +621,29 @@ fn a_failure_is_where_it_happened_whatever_the_callers_step() {
         assert_eq!(failure(dt), Some(at_1ms.clone()), "at {dt} s");
     }
 }
+
+#[test]
+fn a_drive_held_at_its_current_limit_for_much_of_a_throw_is_named() {
+    // The case study's drives touch their limit at most briefly. Bearers 0.5 m
+    // apart near the toe fight through the rail: one is held at its limit for
+    // much of the throw, though the cams lock.
+    let (fine, _) = throw(&presets::case_study().params, &[0, 1, 2], 1e-3, LockState::Reverse);
+    assert!(
+        fine.current_limited_bearers().is_empty(),
+        "{:?}",
+        fine.at_current_limit_s
+    );
+    let mut p = presets::case_study().params;
+    p.bearers[0].position_m = 7.0;
+    p.bearers[1].position_m = 7.5;
+    let (s, _) = throw(&p, &[0, 1, 2], 1e-3, LockState::Reverse);
+    let d = s.duration_s.expect("locks");
+    let limited = s.current_limited_bearers();
+    assert!(!limited.is_empty(), "{:?} of {d} s", s.at_current_limit_s);
+    for (_, t) in limited {
+        assert!(
+            t > repoint_plant::sim::AT_LIMIT_SHARE * d && t <= d + 1.0,
+            "{t} s of {d}"
+        );
+    }
+}
