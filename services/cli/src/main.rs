@@ -416,23 +416,10 @@ fn run(cli: Cli) -> Result<()> {
                         "; and {who} came into the lock zone at {lo:.1} to {hi:.1}x the trajectory's speed there: the throw is too fast for the drive (control.throw_time_s)"
                     )
                 };
-                // A drive held at its current limit for much of the run had stalled or
-                // fought the rail before the failure: likelier the cause than the bound.
-                let limit_a = sim.switch().params.drive.current_limit_a;
-                let elapsed_s = sim.time_s() - start.time_s();
-                let at_limit: Vec<String> = (sim.supports().working.iter())
-                    .filter(|&&w| summary.at_current_limit_s[w] > repoint_plant::sim::AT_LIMIT_SHARE * elapsed_s)
-                    .map(|&w| format!("bearer {}'s for {:.2} s", w + 1, summary.at_current_limit_s[w]))
-                    .collect();
-                let stalled = if at_limit.is_empty() {
-                    String::new()
-                } else {
-                    format!(
-                        "; of the {elapsed_s:.2} s it ran, drives stood at their {limit_a:.0} A current limit ({}): the load is at or beyond the drive (see `repoint profile`)",
-                        at_limit.join(", ")
-                    )
-                };
-                bail!("the simulation failed, so this is not a throw: {f}{ran_in}{stalled}");
+                // A drive held at its limits for much of the run had stalled, fought
+                // the rail or fallen behind before the failure: likelier the cause.
+                let limits = drive_limits(&sim, &summary, sim.time_s() - start.time_s());
+                bail!("the simulation failed, so this is not a throw: {f}{ran_in}{limits}");
             }
             // Peaks of a throw that did not lock are not a throw's to check.
             let locked = summary.duration_s.is_some();
@@ -457,17 +444,38 @@ fn run(cli: Cli) -> Result<()> {
                 ),
                 _ => {}
             }
-            for (bearer, got, planned) in summary.overrun_bearers().into_iter().filter(|_| locked) {
+            if let Some((fine, finest)) = check.as_ref().and_then(|c| c.overrun_at_finer.as_ref()) {
+                let list = |b: &[usize]| match b {
+                    [] => "none".to_string(),
+                    b => b.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(", "),
+                };
+                let here: Vec<usize> = summary.overrun_bearers().iter().map(|o| o.0).collect();
+                eprintln!(
+                    "warning: whether the drive held the cams to their trajectory is not resolved by this step: the cams of bearers {} came in at over twice the planned speed here, of bearers {} at a 4x and {} at a 16x shorter step; take a smaller --dt (held_to_trajectory is null)",
+                    list(&here),
+                    list(fine),
+                    list(finest)
+                );
+            }
+            let resolved = check.as_ref().is_none_or(|c| c.overrun_at_finer.is_none());
+            for (bearer, got, planned) in summary.overrun_bearers().into_iter().filter(|_| locked && resolved) {
                 eprintln!(
                     "warning: bearer {bearer}'s cam came into its lock zone at {got:.2} rad/s against the planned {planned:.2} (the trajectory's, at least 5 % of its peak): the drive did not hold it to its trajectory (the rail, or its momentum after the drive went idle, ran it in)"
                 );
             }
-            let limit_a = sim.switch().params.drive.current_limit_a;
-            for (bearer, t_s) in summary.current_limited_bearers() {
-                eprintln!(
-                    "warning: bearer {bearer}'s drive stood at its {limit_a:.0} A current limit for {t_s:.2} s of the {:.2} s throw: it was short of torque for much of it (a load at the edge of the drive, or drives fighting through the rail: see `repoint profile`)",
-                    summary.duration_s.unwrap_or(f64::NAN)
-                );
+            if let Some(d) = summary.duration_s {
+                let limit_a = sim.switch().params.drive.current_limit_a;
+                for (bearer, t_s) in summary.current_limited_bearers(d) {
+                    eprintln!(
+                        "warning: bearer {bearer}'s drive stood at its {limit_a} A current limit for {t_s:.2} s of the {d:.2} s throw: it was short of torque for much of it (a load at the edge of the drive, or drives fighting through the rail: see `repoint profile`)"
+                    );
+                }
+                let supply_v = sim.supply_voltage_v();
+                for (bearer, t_s) in summary.voltage_limited_bearers(d) {
+                    eprintln!(
+                        "warning: bearer {bearer}'s drive stood at its {supply_v} V supply for {t_s:.2} s of the {d:.2} s throw: the motor was short of speed for the trajectory (control.throw_time_s against drive.supply_voltage_v and the gear ratio), and the cams fell behind it"
+                    );
+                }
             }
             if let (false, Some(gap)) = (summary.sets_route(), summary.toe_gap_m) {
                 eprintln!(
@@ -477,20 +485,14 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
             if !locked {
-                // Which cams are short of the target, where, and whether their drive
-                // was at its current limit: a stall reads differently from a bounce.
+                // Which cams are short of the target and where, and the drives' limits:
+                // a stall reads differently from a bounce.
                 let short: Vec<String> = (sim.supports().working.iter())
                     .filter(|&&w| sim.switch().bearers[w].cam.lock_state(sim.bearers()[w].cam_angle_rad) != to)
                     .map(|&w| {
-                        let t_s = summary.at_current_limit_s[w];
-                        let stalled = if t_s > 0.0 {
-                            format!(", its drive at its {limit_a:.0} A limit for {t_s:.2} s")
-                        } else {
-                            String::new()
-                        };
                         // `+ 0.0` after rounding: a cam a hair below 0 reads 0.00, not -0.00.
                         let angle_rad = (sim.bearers()[w].cam_angle_rad * 100.0).round() / 100.0 + 0.0;
-                        format!("bearer {}'s cam ended at {angle_rad:.2} rad{stalled}", w + 1)
+                        format!("bearer {}'s cam ended at {angle_rad:.2} rad", w + 1)
                     })
                     .collect();
                 let short = if short.is_empty() {
@@ -498,8 +500,9 @@ fn run(cli: Cli) -> Result<()> {
                 } else {
                     short.join("; ")
                 };
+                let limits = drive_limits(&sim, &summary, sim.time_s() - start.time_s());
                 bail!(
-                    "did not lock and come to rest within {timeout_s:.1} s (1.5 x control.throw_time_s, its settling time and 1 s): {short}"
+                    "did not lock and come to rest within {timeout_s:.1} s (1.5 x control.throw_time_s, its settling time and 1 s): {short}{limits}"
                 );
             }
         }
@@ -792,6 +795,9 @@ struct BearerReport {
     /// How long its drive's current stood at its limit, s: over a tenth of the
     /// throw, a warning says the drive was short of torque.
     at_current_limit_s: Option<f64>,
+    /// How long its drive's voltage stood at the supply while throwing, s: over a
+    /// tenth of the throw, a warning says the motor was short of speed.
+    at_supply_voltage_s: Option<f64>,
     /// The cam's speed coming into its lock zone, and the trajectory's there: far
     /// above it, the drive did not hold the cam back.
     lock_speed_rad_s: Option<f64>,
@@ -815,7 +821,11 @@ impl ThrowReport {
             duration_s: s.duration_s.map(|d| round(d, 3)),
             electrical_energy_j: round(s.electrical_energy_j, 1),
             peaks_converged: check.map(|c| c.converged),
-            held_to_trajectory: s.duration_s.map(|_| s.overrun_bearers().is_empty()),
+            // No verdict where the finer steps reach another.
+            held_to_trajectory: s
+                .duration_s
+                .filter(|_| check.is_none_or(|c| c.overrun_at_finer.is_none()))
+                .map(|_| s.overrun_bearers().is_empty()),
             toe_gap_mm: s.toe_gap_m.map(|g| round(1e3 * g, 1)),
             sets_route: s.toe_gap_m.map(|_| s.sets_route()),
             bearers: (0..bearers)
@@ -834,6 +844,7 @@ impl ThrowReport {
                             .flatten(),
                         peak_current_a: w.then(|| s.peak_current_a.get(b).map(|v| round(*v, 2))).flatten(),
                         at_current_limit_s: w.then(|| s.at_current_limit_s.get(b).map(|v| round(*v, 3))).flatten(),
+                        at_supply_voltage_s: w.then(|| s.at_supply_voltage_s.get(b).map(|v| round(*v, 3))).flatten(),
                         lock_speed_rad_s: s.lock_speed_rad_s.get(b).copied().flatten().map(|v| round(v, 3)),
                         planned_lock_speed_rad_s: w
                             .then(|| s.planned_lock_speed_rad_s.get(b).map(|v| round(*v, 3)))
@@ -942,6 +953,34 @@ fn load_switch(arg: &str) -> Result<Switch> {
         return Ok(Switch::from_toml(text)?);
     }
     bail!("no switch file or preset named `{arg}` (presets: {})", presets::names())
+}
+
+/// The drives held at their current limit or their supply voltage for more than
+/// `AT_LIMIT_SHARE` of a run that did not make a throw (`ran_s` long), as a
+/// clause of its error: which, how long, and what it says of the cause.
+fn drive_limits(sim: &SwitchSim, summary: &repoint_plant::ThrowSummary, ran_s: f64) -> String {
+    let clause = |limited: Vec<(usize, f64)>, what: String, meaning: &str| {
+        if limited.is_empty() {
+            return String::new();
+        }
+        let who: Vec<String> = (limited.iter())
+            .map(|(b, t)| format!("bearer {b}'s for {t:.2} s"))
+            .collect();
+        format!(
+            "; of the {ran_s:.2} s it ran, drives stood at their {what} ({}): {meaning}",
+            who.join(", ")
+        )
+    };
+    let drive = &sim.switch().params.drive;
+    clause(
+        summary.current_limited_bearers(ran_s),
+        format!("{} A current limit", drive.current_limit_a),
+        "the load is at or beyond the drive's torque (see `repoint profile`)",
+    ) + &clause(
+        summary.voltage_limited_bearers(ran_s),
+        format!("{} V supply", sim.supply_voltage_v()),
+        "the motor was short of speed for the trajectory (control.throw_time_s against drive.supply_voltage_v and the gear ratio)",
+    )
 }
 
 /// One bearer number of `--working`, spaces around it allowed (`1, 3`).

@@ -115,7 +115,7 @@ fn a_long_throw_is_simulated_to_its_end_and_one_that_does_not_lock_fails() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("did not lock") && err.contains("bearer 3's cam ended at") && err.contains("10 A limit"),
+        err.contains("did not lock") && err.contains("bearer 3's cam ended at") && err.contains("10 A current limit"),
         "{err}"
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the summary first");
@@ -269,6 +269,19 @@ fn drives_held_at_their_current_limit_are_named() {
         fine["bearers"][0]["at_current_limit_s"],
         serde_json::json!(0.0),
         "{fine}"
+    );
+    assert_eq!(
+        fine["bearers"][0]["at_supply_voltage_s"],
+        serde_json::json!(0.0),
+        "{fine}"
+    );
+    // A supply too low for the trajectory: the motors fall behind, and say so.
+    let low = edited(dir.path(), &[("supply_voltage_v = 110.0", "supply_voltage_v = 60.0")]);
+    let out = repoint(&["throw", &low]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("drive stood at its 60 V supply for") || err.contains("stood at their 60 V supply"),
+        "{err}"
     );
 }
 

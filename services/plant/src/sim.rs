@@ -236,6 +236,10 @@ pub struct ThrowSummary {
     /// run, s (`AT_LIMIT_FRACTION`; sub-step by sub-step).
     #[serde(default)]
     pub at_current_limit_s: Vec<f64>,
+    /// Per bearer: how long its drive's voltage stood at the supply while the
+    /// drives threw, s: a trajectory faster than the motor on that supply.
+    #[serde(default)]
+    pub at_supply_voltage_s: Vec<f64>,
     /// Why this run is not a throw, if it is not: the simulation left its
     /// validity (see `SimFailure`). Its other fields are then not results.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -273,6 +277,14 @@ pub const AT_LIMIT_SHARE: f64 = 0.1;
 /// stroke, so that a throw to where the cams already are ends too.
 const REST_SPEED_FRACTION: f64 = 0.01;
 
+/// The bearers (from 1) with more than `AT_LIMIT_SHARE` of `over_s` in `times_s`.
+fn limited(times_s: &[f64], over_s: f64) -> Vec<(usize, f64)> {
+    (times_s.iter().enumerate())
+        .filter(|&(_, &t)| t > AT_LIMIT_SHARE * over_s)
+        .map(|(w, &t)| (w + 1, t))
+        .collect()
+}
+
 impl ThrowSummary {
     /// The bearers (from 1) whose cams came into the lock zone faster than
     /// `LOCK_SPEED_OVERRUN_X` times the planned speed, with the two speeds.
@@ -287,13 +299,15 @@ impl ThrowSummary {
     }
 
     /// The bearers (from 1) whose drive stood at its current limit for more than
-    /// `AT_LIMIT_SHARE` of the throw's duration, with that time, s.
-    pub fn current_limited_bearers(&self) -> Vec<(usize, f64)> {
-        let Some(d) = self.duration_s else { return Vec::new() };
-        (self.at_current_limit_s.iter().enumerate())
-            .filter(|&(_, &t)| t > AT_LIMIT_SHARE * d)
-            .map(|(w, &t)| (w + 1, t))
-            .collect()
+    /// `AT_LIMIT_SHARE` of `over_s` (the throw's duration, or how long a run that
+    /// did not lock ran), with that time, s.
+    pub fn current_limited_bearers(&self, over_s: f64) -> Vec<(usize, f64)> {
+        limited(&self.at_current_limit_s, over_s)
+    }
+
+    /// The same for the voltage at the supply: the motor short of speed.
+    pub fn voltage_limited_bearers(&self, over_s: f64) -> Vec<(usize, f64)> {
+        limited(&self.at_supply_voltage_s, over_s)
     }
 
     /// Whether the run ended with the route set: locked, the toe within
@@ -342,6 +356,11 @@ pub struct PeakCheck {
     pub worst_bearer: usize,
     /// Whether every peak is within `STEP_CHECK_TOLERANCE`.
     pub converged: bool,
+    /// The bearers (from 1) whose cams came in too fast (`overrun_bearers`) at
+    /// each of the two finer steps, where that is not what the throw found: its
+    /// verdict on the trajectory depends on the step. `None` when they agree.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub overrun_at_finer: Option<(Vec<usize>, Vec<usize>)>,
 }
 
 impl PeakCheck {
@@ -382,11 +401,14 @@ impl PeakCheck {
                 }
             }
         }
+        let overrun = |s: &ThrowSummary| -> Vec<usize> { s.overrun_bearers().iter().map(|o| o.0).collect() };
+        let (at_coarse, at_fine, at_finest) = (overrun(coarse), overrun(fine), overrun(finest));
         PeakCheck {
             check_step_s,
             worst_relative_error: worst,
             worst_bearer,
             converged: worst <= STEP_CHECK_TOLERANCE,
+            overrun_at_finer: (at_fine != at_coarse || at_finest != at_coarse).then_some((at_fine, at_finest)),
         }
     }
 }
@@ -399,7 +421,9 @@ pub enum SimFailure {
     NotFinite { t_s: f64 },
     /// `bearer` counts from 1.
     #[error(
-        "bearer {bearer}'s current reached {current_a:.1} A at t = {t_s:.3} s, beyond {bound_a:.1} A (1.5 x the drive's limit, where a drive trips)"
+        "bearer {bearer}'s current reached {} A at t = {t_s:.3} s, beyond {} A (1.5 x the drive's limit, where a drive trips)",
+        apart(.current_a, .bound_a).0,
+        apart(.current_a, .bound_a).1
     )]
     Overcurrent {
         bearer: usize,
@@ -408,7 +432,9 @@ pub enum SimFailure {
         bound_a: f64,
     },
     #[error(
-        "bearer {bearer}'s motor reached {speed_rad_s:.1} rad/s at t = {t_s:.3} s, beyond {bound_rad_s:.1} rad/s (1.5 x its no-load speed on the supply: past that speed an open bridge's freewheel diodes, which the model does not have, conduct and brake it, so well past it the run is outside the model)"
+        "bearer {bearer}'s motor reached {} rad/s at t = {t_s:.3} s, beyond {} rad/s (1.5 x its no-load speed on the supply: past that speed an open bridge's freewheel diodes, which the model does not have, conduct and brake it, so well past it the run is outside the model)",
+        apart(.speed_rad_s, .bound_rad_s).0,
+        apart(.speed_rad_s, .bound_rad_s).1
     )]
     Overspeed {
         bearer: usize,
@@ -432,6 +458,16 @@ pub enum SimFailure {
         "the cams and the rail's bending modes did not agree within a sub-step at t = {t_s:.3} s: the sub-step is too long for their coupling (a shorter step resolves it: `--dt` for a throw)"
     )]
     RailCouplingUnsettled { t_s: f64 },
+}
+
+/// A value past its bound and the bound, to one decimal or as many more (up to
+/// six) as it takes for the two to read apart.
+fn apart(value: &f64, bound: &f64) -> (String, String) {
+    let mut decimals = 1;
+    while decimals < 6 && format!("{value:.decimals$}") == format!("{bound:.decimals$}") {
+        decimals += 1;
+    }
+    (format!("{value:.decimals$}"), format!("{bound:.decimals$}"))
 }
 
 /// How far a run's energy ledger may be from closing, relative (and an absolute
@@ -604,6 +640,9 @@ struct StepExtremes {
     current_a: f64,
     /// How long the current stood at the drive's limit (`AT_LIMIT_FRACTION`), s.
     at_limit_s: f64,
+    /// How long the drive's voltage stood at the supply while it threw
+    /// (`AT_LIMIT_FRACTION`), s: the motor could not follow the trajectory.
+    at_supply_s: f64,
     speed_rad_s: f64,
     /// The largest and smallest cam torque while the cam was on its stroke, N·m
     /// (NaN when it never was).
@@ -619,6 +658,7 @@ impl Default for StepExtremes {
         Self {
             current_a: 0.0,
             at_limit_s: 0.0,
+            at_supply_s: 0.0,
             speed_rad_s: 0.0,
             torque_max_nm: f64::NAN,
             torque_min_nm: f64::NAN,
@@ -1554,6 +1594,9 @@ impl SwitchSim {
                 if b.motor.current_a.abs() >= at_limit_a {
                     e.at_limit_s += h;
                 }
+                if reference.is_some() && b.voltage_v.abs() >= AT_LIMIT_FRACTION * self.supply_voltage_v {
+                    e.at_supply_s += h;
+                }
                 e.speed_rad_s = e.speed_rad_s.max(b.motor.speed_rad_s.abs());
                 let lock = p.cam.lock_state(b.cam_angle_rad);
                 // While the drives throw: once they are idle the stroke is over,
@@ -1685,6 +1728,7 @@ impl SwitchSim {
         let (mut peak_torque, mut peak_braking, mut peak_current) = (vec![0.0f64; n], vec![0.0f64; n], vec![0.0f64; n]);
         let mut on_stroke = vec![false; n];
         let mut at_limit_s = vec![0.0f64; n];
+        let mut at_supply_s = vec![0.0f64; n];
         let max_steps = (timeout_s / self.dt_s).ceil() as usize;
         let full_stroke = Trajectory {
             from_rad: NORMAL_RAD,
@@ -1719,6 +1763,7 @@ impl SwitchSim {
                 // f64::max ignores the NaN of a step off the stroke.
                 on_stroke[w] |= !driving.is_nan();
                 at_limit_s[w] += e.at_limit_s;
+                at_supply_s[w] += e.at_supply_s;
                 peak_torque[w] = peak_torque[w].max(driving);
                 peak_braking[w] = peak_braking[w].max(braking);
             }
@@ -1775,6 +1820,7 @@ impl SwitchSim {
             planned_lock_speed_rad_s: planned_lock_speed,
             on_stroke,
             at_current_limit_s: at_limit_s,
+            at_supply_voltage_s: at_supply_s,
             failure,
         }
     }

@@ -629,7 +629,7 @@ fn a_drive_held_at_its_current_limit_for_much_of_a_throw_is_named() {
     // much of the throw, though the cams lock.
     let (fine, _) = throw(&presets::case_study().params, &[0, 1, 2], 1e-3, LockState::Reverse);
     assert!(
-        fine.current_limited_bearers().is_empty(),
+        fine.current_limited_bearers(fine.duration_s.expect("locks")).is_empty(),
         "{:?}",
         fine.at_current_limit_s
     );
@@ -638,7 +638,7 @@ fn a_drive_held_at_its_current_limit_for_much_of_a_throw_is_named() {
     p.bearers[1].position_m = 7.5;
     let (s, _) = throw(&p, &[0, 1, 2], 1e-3, LockState::Reverse);
     let d = s.duration_s.expect("locks");
-    let limited = s.current_limited_bearers();
+    let limited = s.current_limited_bearers(d);
     assert!(!limited.is_empty(), "{:?} of {d} s", s.at_current_limit_s);
     for (_, t) in limited {
         assert!(
@@ -646,4 +646,62 @@ fn a_drive_held_at_its_current_limit_for_much_of_a_throw_is_named() {
             "{t} s of {d}"
         );
     }
+    // Never at the supply in the case study; on 60 V (a 2 s stroke's peak speed
+    // takes 66 V of back-emf, and the winding's drop on top) the motors stand at
+    // it mid-stroke.
+    assert!(fine.voltage_limited_bearers(fine.duration_s.expect("locks")).is_empty());
+    let mut p = presets::case_study().params;
+    p.drive.supply_voltage_v = 60.0;
+    let (s, _) = throw(&p, &[0, 1, 2], 1e-3, LockState::Reverse);
+    let over_s = s.duration_s.unwrap_or(4.0);
+    assert!(
+        !s.voltage_limited_bearers(over_s).is_empty(),
+        "{:?}",
+        s.at_supply_voltage_s
+    );
+}
+
+#[test]
+fn a_verdict_on_the_trajectory_that_depends_on_the_step_is_flagged() {
+    // At 0.7 s the drive saturates and the cams' speed into the grooves is set by
+    // how the step resolves the catch-up: at 1 ms bearer 3 came in at over twice
+    // the plan, at 0.25 ms and below none did. The check says they disagree.
+    let mut p = presets::case_study().params;
+    p.control.throw_time_s = 0.7;
+    let start = SwitchSim::new(Switch::new(p).expect("valid"), &[0, 1, 2], 1e-3).expect("sim");
+    let timeout = start.throw_timeout_s();
+    let coarse = start.clone().run_throw(LockState::Reverse, timeout, |_| {});
+    let check = start.check_peaks(&coarse, timeout).expect("checked");
+    let (fine, finest) = check.overrun_at_finer.expect("the verdicts differ");
+    let here: Vec<usize> = coarse.overrun_bearers().iter().map(|o| o.0).collect();
+    assert!(here != fine || here != finest, "{here:?} {fine:?} {finest:?}");
+    // The case study's verdict holds at every step.
+    let cs = SwitchSim::new(presets::case_study(), &[0, 1, 2], 1e-3).expect("sim");
+    let t = cs.clone().run_throw(LockState::Reverse, timeout, |_| {});
+    assert_eq!(cs.check_peaks(&t, timeout).expect("checked").overrun_at_finer, None);
+}
+
+#[test]
+fn a_value_past_its_bound_reads_apart_from_it() {
+    let f = SimFailure::Overspeed {
+        bearer: 3,
+        t_s: 1.258,
+        speed_rad_s: 366.74,
+        bound_rad_s: 366.666,
+    };
+    assert!(
+        f.to_string()
+            .contains("reached 366.74 rad/s at t = 1.258 s, beyond 366.67 rad/s"),
+        "{f}"
+    );
+    let f = SimFailure::Overcurrent {
+        bearer: 1,
+        t_s: 0.005,
+        current_a: 72.61,
+        bound_a: 60.0,
+    };
+    assert!(
+        f.to_string().contains("reached 72.6 A at t = 0.005 s, beyond 60.0 A"),
+        "{f}"
+    );
 }
