@@ -1386,9 +1386,11 @@ impl SwitchSim {
     /// (so far), the first bearer's; its time counts from `since_s`.
     fn bound_failure(&self, since_s: f64) -> Option<SimFailure> {
         let current_bound_a = CURRENT_BOUND_X * self.switch.params.drive.current_limit_a;
+        let emf_bound_v = SPEED_BOUND_X * self.supply_voltage_v;
         let t_s = self.t_s - since_s;
         (self.extremes.iter().zip(&self.switch.bearers).enumerate()).find_map(|(w, (e, p))| {
-            let speed_bound = SPEED_BOUND_X * self.supply_voltage_v / p.motor.back_emf_v_s_per_rad;
+            // Compared as back-emf: no division every sub-step.
+            let ke = p.motor.back_emf_v_s_per_rad;
             if e.current_a > current_bound_a {
                 Some(SimFailure::Overcurrent {
                     bearer: w + 1,
@@ -1396,12 +1398,12 @@ impl SwitchSim {
                     current_a: e.current_a,
                     bound_a: current_bound_a,
                 })
-            } else if e.speed_rad_s > speed_bound {
+            } else if e.speed_rad_s * ke > emf_bound_v {
                 Some(SimFailure::Overspeed {
                     bearer: w + 1,
                     t_s,
                     speed_rad_s: e.speed_rad_s,
-                    bound_rad_s: speed_bound,
+                    bound_rad_s: emf_bound_v / ke,
                 })
             } else {
                 None
@@ -1488,6 +1490,11 @@ impl SwitchSim {
         let amb = self.switch.params.ambient_temperature_c;
         let drive = &self.switch.params.drive;
         let at_limit_a = AT_LIMIT_FRACTION * drive.current_limit_a;
+        let at_supply_v = if reference.is_some() {
+            AT_LIMIT_FRACTION * self.supply_voltage_v
+        } else {
+            f64::INFINITY
+        };
         let energy_tolerance_w = STEP_LOSS_FRACTION * drive.supply_voltage_v * drive.current_limit_a;
         if let Some(m) = &self.rail_modes {
             m.vertical
@@ -1594,7 +1601,7 @@ impl SwitchSim {
                 if b.motor.current_a.abs() >= at_limit_a {
                     e.at_limit_s += h;
                 }
-                if reference.is_some() && b.voltage_v.abs() >= AT_LIMIT_FRACTION * self.supply_voltage_v {
+                if b.voltage_v.abs() >= at_supply_v {
                     e.at_supply_s += h;
                 }
                 e.speed_rad_s = e.speed_rad_s.max(b.motor.speed_rad_s.abs());
