@@ -387,6 +387,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             let timeout_s = sim.throw_timeout_s();
             let start = sim.clone();
+            let start_s = start.time_s();
             // Every step is kept only for the CSV.
             let summary = match csv {
                 Some((path, mut file)) => {
@@ -418,7 +419,7 @@ fn run(cli: Cli) -> Result<()> {
                 };
                 // A drive held at its limits for much of the run had stalled, fought
                 // the rail or fallen behind before the failure: likelier the cause.
-                let limits = drive_limits(&sim, &summary, sim.time_s() - start.time_s());
+                let limits = drive_limits(&sim, &summary, sim.time_s() - start_s);
                 bail!("the simulation failed, so this is not a throw: {f}{ran_in}{limits}");
             }
             // Peaks of a throw that did not lock are not a throw's to check.
@@ -451,7 +452,7 @@ fn run(cli: Cli) -> Result<()> {
                 };
                 let here: Vec<usize> = summary.overrun_bearers().iter().map(|o| o.0).collect();
                 eprintln!(
-                    "warning: whether the drive held the cams to their trajectory is not resolved by this step: the cams of bearers {} came in at over twice the planned speed here, of bearers {} at a 4x and {} at a 16x shorter step; take a smaller --dt (held_to_trajectory is null)",
+                    "warning: whether the drive held the cams to their trajectory is not resolved by this step: cams came in at over twice the planned speed on bearers {} here, on {} at a 4x and on {} at a 16x shorter step; take a smaller --dt (held_to_trajectory is null)",
                     list(&here),
                     list(fine),
                     list(finest)
@@ -500,7 +501,7 @@ fn run(cli: Cli) -> Result<()> {
                 } else {
                     short.join("; ")
                 };
-                let limits = drive_limits(&sim, &summary, sim.time_s() - start.time_s());
+                let limits = drive_limits(&sim, &summary, sim.time_s() - start_s);
                 bail!(
                     "did not lock and come to rest within {timeout_s:.1} s (1.5 x control.throw_time_s, its settling time and 1 s): {short}{limits}"
                 );
