@@ -458,10 +458,12 @@ fn run(cli: Cli) -> Result<()> {
                     list(finest)
                 );
             }
-            let resolved = check.as_ref().is_none_or(|c| c.overrun_at_finer.is_none());
-            for (bearer, got, planned) in summary.overrun_bearers().into_iter().filter(|_| locked && resolved) {
+            // Only where the report gives a verdict: locked, and the finer steps agree.
+            let verdict = report.held_to_trajectory.is_some();
+            for (bearer, got, planned) in summary.overrun_bearers().into_iter().filter(|_| verdict) {
                 eprintln!(
-                    "warning: bearer {bearer}'s cam came into its lock zone at {got:.2} rad/s against the planned {planned:.2} (the trajectory's, at least 5 % of its peak): the drive did not hold it to its trajectory (the rail, or its momentum after the drive went idle, ran it in)"
+                    "warning: bearer {bearer}'s cam came into its lock zone at {got:.2} rad/s against the planned {planned:.2} (the trajectory's, at least {:.0} % of its peak): the drive did not hold it to its trajectory (the rail, or its momentum after the drive went idle, ran it in)",
+                    100.0 * repoint_plant::sim::PLANNED_LOCK_SPEED_FLOOR
                 );
             }
             if let Some(d) = summary.duration_s {

@@ -23,10 +23,6 @@ pub const MODES: RailDynamicsParams = RailDynamicsParams {
 /// about 8 % of the supply.
 pub const THROW_TIMES_S: [f64; 3] = [2.0, 1.6, 1.4];
 
-/// A drive whose terminal voltage reaches this fraction of its supply while it
-/// throws is saturated: its cascade no longer follows the trajectory.
-const SATURATED_FRACTION: f64 = 0.999;
-
 /// How long after lock the rail's ringing is watched, s.
 const RINGING_WINDOW_S: f64 = 0.3;
 
@@ -61,7 +57,10 @@ pub enum Outcome {
 }
 
 impl Outcome {
-    fn of(summary: &ThrowSummary, ringing_m: (f64, f64), saturated: bool) -> Self {
+    fn of(summary: &ThrowSummary, ringing_m: (f64, f64)) -> Self {
+        // A drive whose voltage stood at the supply while it threw no longer
+        // followed the trajectory (`ThrowSummary::at_supply_voltage_s`).
+        let saturated = summary.at_supply_voltage_s.iter().any(|&t| t > 0.0);
         match &summary.failure {
             Some(f) => Outcome::Failed(f.to_string()),
             None => Outcome::Throw {
@@ -103,11 +102,7 @@ fn throw(switch: Switch, working: &[usize]) -> Result<Outcome, ReportError> {
     let timeout = sim.throw_timeout_s();
     let mut ringing = (0.0f64, 0.0f64);
     let mut locked_at = None;
-    let mut saturated = false;
     let mut watch = |s: &SwitchSim, locked_at: &mut Option<f64>| {
-        let supply_v = s.supply_voltage_v();
-        saturated |= s.is_throwing()
-            && (s.supports().working.iter()).any(|&w| s.bearers()[w].voltage_v.abs() >= SATURATED_FRACTION * supply_v);
         // From the last entry into the lock, as the throw's duration: a bounce out
         // of the grooves starts the window again.
         match (s.lock_state(), *locked_at) {
@@ -135,7 +130,7 @@ fn throw(switch: Switch, working: &[usize]) -> Result<Outcome, ReportError> {
             watch(&sim, &mut locked_at);
         }
     }
-    Ok(Outcome::of(&summary, ringing, saturated))
+    Ok(Outcome::of(&summary, ringing))
 }
 
 /// The comparison as a Markdown section.
