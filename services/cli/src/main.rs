@@ -11,6 +11,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use repoint_emulator::fleet::{EncodingName, FleetConfig};
 use repoint_emulator::{Scenario, record};
+use repoint_plant::cam::{CamHopperParams, END_STOP_GIVE_LIMIT_RAD};
 use repoint_plant::quasi_static::{Direction, profile, stroke_angles};
 use repoint_plant::{Layout, LockState, Switch, SwitchSim, presets};
 use repoint_report::{CaseStudy, Trace};
@@ -531,11 +532,22 @@ fn run(cli: Cli) -> Result<()> {
                 // Which cams are short of the target and where, and the drives' limits:
                 // a stall reads differently from a bounce.
                 let short: Vec<String> = (sim.supports().working.iter())
-                    .filter(|&&w| sim.switch().bearers[w].cam.lock_state(sim.bearers()[w].cam_angle_rad) != to)
+                    .filter(|&&w| !sim.switch().bearers[w].cam.seated(sim.bearers()[w].cam_angle_rad, to))
                     .map(|&w| {
+                        let cam = &sim.switch().bearers[w].cam;
+                        let theta = sim.bearers()[w].cam_angle_rad;
                         // `+ 0.0` after rounding: a cam a hair below 0 reads 0.00, not -0.00.
-                        let angle_rad = (sim.bearers()[w].cam_angle_rad * 100.0).round() / 100.0 + 0.0;
-                        format!("bearer {}'s cam ended at {angle_rad:.2} rad", w + 1)
+                        let angle_rad = (theta * 100.0).round() / 100.0 + 0.0;
+                        if cam.lock_state(theta) == to {
+                            format!(
+                                "bearer {}'s cam ended at {angle_rad:.2} rad, {:.3} rad past its groove, further than an end stop gives ({} rad at most): its end stop gave that far under the load (cam.end_stop_stiffness_nm_per_rad)",
+                                w + 1,
+                                CamHopperParams::past_groove_rad(theta, to),
+                                cam.lock_tolerance_rad.max(END_STOP_GIVE_LIMIT_RAD)
+                            )
+                        } else {
+                            format!("bearer {}'s cam ended at {angle_rad:.2} rad", w + 1)
+                        }
                     })
                     .collect();
                 let short = if short.is_empty() {

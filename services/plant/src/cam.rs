@@ -50,6 +50,12 @@ pub enum LockState {
 pub const CAM_RADIUS_M: (f64, f64) = (1e-3, 0.25);
 
 pub const NORMAL_RAD: f64 = 0.0;
+/// The furthest an end stop gives under the rail's load, rad. Assumed: the stop
+/// is the groove's steel seat, which gives micrometres (the case study's
+/// 1e6 N·m/rad, a few hundred N·m: some 3e-4 rad); 1 degree, 1.4 mm of hopper
+/// travel into the seat at an 80 mm cam, is well past any seat's elastic give,
+/// so a cam resting further past its groove is not held by it.
+pub const END_STOP_GIVE_LIMIT_RAD: f64 = 0.0175;
 pub const REVERSE_RAD: f64 = std::f64::consts::PI;
 
 impl LockState {
@@ -182,6 +188,8 @@ impl CamHopperParams {
         0.5 * self.end_stop_stiffness_nm_per_rad * pen * pen
     }
 
+    /// The zone a cam is in: one-sided, a cam in or past its groove is in that
+    /// end's zone (see `seated` for one resting there).
     pub fn lock_state(&self, cam_angle_rad: f64) -> LockState {
         if cam_angle_rad <= NORMAL_RAD + self.lock_tolerance_rad {
             LockState::Normal
@@ -190,5 +198,25 @@ impl CamHopperParams {
         } else {
             LockState::Moving
         }
+    }
+
+    /// How far a cam at `cam_angle_rad` stands past the groove of `at`, into its
+    /// end stop, rad (negative short of it).
+    pub fn past_groove_rad(cam_angle_rad: f64, at: LockState) -> f64 {
+        match at {
+            LockState::Normal => NORMAL_RAD - cam_angle_rad,
+            LockState::Reverse => cam_angle_rad - REVERSE_RAD,
+            LockState::Moving => f64::NAN,
+        }
+    }
+
+    /// Whether a cam at `cam_angle_rad` sits in the groove of `at`: in its lock
+    /// zone, and no further past it than its end stop can give
+    /// (`END_STOP_GIVE_LIMIT_RAD`, or the lock tolerance if wider). One that rests
+    /// further past, on an end stop soft enough to give that far under the rail's
+    /// load, has its hopper beyond the groove, not in it.
+    pub fn seated(&self, cam_angle_rad: f64, at: LockState) -> bool {
+        self.lock_state(cam_angle_rad) == at
+            && Self::past_groove_rad(cam_angle_rad, at) <= self.lock_tolerance_rad.max(END_STOP_GIVE_LIMIT_RAD)
     }
 }

@@ -18,6 +18,12 @@ use serde::{Deserialize, Serialize};
 use crate::error::{ParamError, Unit, plausible};
 use crate::units::{COPPER_ALPHA_PER_K, REFERENCE_TEMPERATURE_C};
 
+/// The hottest a winding may run, °C. Assumed (the paper gives no insulation
+/// class): class H, 180 °C (IEC 60085), the highest of an industrial motor's
+/// usual classes; past it the insulation fails within hours, and the copper's
+/// resistance law (linear from 20 °C) is no longer the motor's.
+pub const WINDING_LIMIT_C: f64 = 180.0;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MotorParams {

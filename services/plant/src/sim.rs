@@ -522,6 +522,18 @@ pub enum SimFailure {
         "the cams and the rail's bending modes did not agree within a sub-step at t = {t_s:.3} s: the sub-step is too long for their coupling (a shorter step resolves it: `--dt` for a throw)"
     )]
     RailCouplingUnsettled { t_s: f64 },
+    /// `bearer` counts from 1.
+    #[error(
+        "bearer {bearer}'s motor winding reached {} °C at t = {t_s:.3} s, beyond {} °C (class H insulation, which the winding would not survive): its losses outran its heat capacity and dissipation (motor.heat_capacity_j_per_k, heat_dissipation_w_per_k)",
+        apart(.temperature_c, .bound_c).0,
+        apart(.temperature_c, .bound_c).1
+    )]
+    Overheated {
+        bearer: usize,
+        t_s: f64,
+        temperature_c: f64,
+        bound_c: f64,
+    },
 }
 
 /// What a ledger's residual (input less losses and stored energy) points to.
@@ -1473,12 +1485,15 @@ impl SwitchSim {
     }
 
     /// A current or speed past its physical bound in the last step's sub-steps
-    /// (so far), the first bearer's; its time counts from `since_s`.
+    /// (so far), or a winding past its temperature limit, the first bearer's; its
+    /// time counts from `since_s`.
     fn bound_failure(&self, since_s: f64) -> Option<SimFailure> {
         let current_bound_a = CURRENT_BOUND_X * self.switch.params.drive.current_limit_a;
         let emf_bound_v = SPEED_BOUND_X * self.supply_voltage_v;
         let t_s = self.t_s - since_s;
+        let bound_c = crate::motor::WINDING_LIMIT_C;
         (self.extremes.iter().zip(&self.switch.bearers).enumerate()).find_map(|(w, (e, p))| {
+            let temperature_c = self.bearers[w].motor.temperature_c;
             // Compared as back-emf: no division every sub-step.
             let ke = p.motor.back_emf_v_s_per_rad;
             if e.current_a > current_bound_a {
@@ -1494,6 +1509,13 @@ impl SwitchSim {
                     t_s,
                     speed_rad_s: e.speed_rad_s,
                     bound_rad_s: emf_bound_v / ke,
+                })
+            } else if temperature_c > bound_c {
+                Some(SimFailure::Overheated {
+                    bearer: w + 1,
+                    t_s,
+                    temperature_c,
+                    bound_c,
                 })
             } else {
                 None
@@ -1890,8 +1912,12 @@ impl SwitchSim {
         // From the last entry into the zone the cams then stayed in; none for a run
         // that timed out with them in the zone but still moving (bouncing, or
         // dragged): it has not ended, and its time would be a guess.
+        // A cam resting past its groove (on an end stop that gave that far) is in
+        // the zone but not seated: no lock.
+        let seated = (self.supports.working.iter())
+            .all(|&w| self.switch.bearers[w].cam.seated(self.bearers[w].cam_angle_rad, to));
         let locked_at = (self.locked_since)
-            .filter(|&(zone, _)| rested && zone == to)
+            .filter(|&(zone, _)| rested && seated && zone == to)
             .map(|(_, t_s)| t_s - start);
         let toe_gap_m = locked_at.and_then(|_| {
             let angles: Vec<f64> = (self.supports.working.iter())

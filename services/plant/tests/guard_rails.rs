@@ -923,3 +923,61 @@ fn the_check_covers_peak_currents() {
     let check = start.check_peaks(&coarse, timeout).expect("checked");
     assert!(!check.converged, "{check:?}");
 }
+
+#[test]
+fn a_winding_past_its_insulation_limit_is_a_failure() {
+    // A motor with next to no heat capacity or dissipation on a slow throw: its
+    // winding heats without bound, and the run fails when it passes class H.
+    let mut p = presets::case_study().params;
+    p.actuator.motor.heat_capacity_j_per_k = 1.0;
+    p.actuator.motor.heat_dissipation_w_per_k = 1e-3;
+    p.control.throw_time_s = 30.0;
+    let (s, sim) = throw(&p, &[0, 1, 2], 1e-3, LockState::Reverse);
+    match s.failure {
+        Some(SimFailure::Overheated {
+            temperature_c, bound_c, ..
+        }) => {
+            assert_eq!(bound_c, repoint_plant::motor::WINDING_LIMIT_C);
+            assert!(
+                temperature_c > bound_c && temperature_c < bound_c + 5.0,
+                "{temperature_c}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(s.duration_s.is_none() || s.failure.is_some());
+    let hottest = sim.bearers().iter().map(|b| b.motor.temperature_c).fold(0.0, f64::max);
+    assert!(hottest > 180.0, "{hottest}");
+    // The case study's own motor stays far below it over the same slow throw.
+    let mut p = presets::case_study().params;
+    p.control.throw_time_s = 30.0;
+    let (s, sim) = throw(&p, &[0, 1, 2], 1e-3, LockState::Reverse);
+    assert!(s.failure.is_none() && s.duration_s.is_some(), "{:?}", s.failure);
+    assert!(sim.bearers().iter().all(|b| b.motor.temperature_c < 60.0));
+}
+
+#[test]
+fn a_cam_resting_past_its_groove_is_not_locked() {
+    // An end stop soft enough to give a third of a radian under the load: the cam
+    // comes to rest in the lock zone but past its groove, so the throw did not lock.
+    let mut p = presets::preset("lab-demonstrator").expect("preset").params;
+    p.actuator.cam.end_stop_stiffness_nm_per_rad = 100.0;
+    p.actuator.cam.end_stop_damping_nm_s_per_rad = 0.0;
+    let (s, sim) = throw(&p, &[0], 1e-3, LockState::Reverse);
+    let cam = &sim.switch().bearers[0].cam;
+    let theta = sim.bearers()[0].cam_angle_rad;
+    assert!(theta - std::f64::consts::PI > 10.0 * cam.lock_tolerance_rad, "{theta}");
+    assert_eq!(cam.lock_state(theta), LockState::Reverse);
+    assert!(!cam.seated(theta, LockState::Reverse));
+    assert!(repoint_plant::cam::CamHopperParams::past_groove_rad(theta, LockState::Reverse) > 0.3);
+    assert_eq!(s.duration_s, None, "{s:?}");
+    // The preset's own end stop seats it.
+    let p = presets::preset("lab-demonstrator").expect("preset").params;
+    let (s, sim) = throw(&p, &[0], 1e-3, LockState::Reverse);
+    assert!(s.duration_s.is_some(), "{s:?}");
+    assert!(
+        sim.switch().bearers[0]
+            .cam
+            .seated(sim.bearers()[0].cam_angle_rad, LockState::Reverse)
+    );
+}
