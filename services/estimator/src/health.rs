@@ -144,7 +144,9 @@ pub enum ThrowOutcome {
     Reversed,
     /// Commanded, and nothing moved.
     DidNotMove,
-    /// The telemetry of every bearer stopped while it was under way.
+    /// Seen only in part: the telemetry of every bearer stopped while it was
+    /// under way, or it was first seen already under way (after a gap, a clock
+    /// jump, or the twin's start or restart).
     Incomplete,
 }
 

@@ -5,6 +5,9 @@
 //!
 //! Each step gives the aligned samples (`None`: a gap). A gap is never evidence
 //! that the drives stopped: only steps with samples count towards ending a throw.
+//! A throw first seen already under way (its start unseen), or whose end is
+//! first seen as every bearer's telemetry comes back from a silence, ends
+//! `Incomplete`: the twin does not know when (or how) it began or ended.
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
@@ -32,6 +35,14 @@ const AT_START_RAD: f64 = 0.15;
 const MOVING_MOTOR_RAD_S: f64 = 10.0;
 /// Cam travel that counts as motion, rad.
 const MOTION_RAD: f64 = 0.02;
+/// A throw first seen under way, mid-stroke, this far from the cams' last
+/// reading (or with none since the twin started) was under way unseen, rad:
+/// at full stroke speed (about 1.7 rad/s) some 30 ms of it missed.
+const UNSEEN_START_RAD: f64 = 0.05;
+/// A silence of every bearer longer than this hides a throw's end (its lock, its
+/// turn back, its drives stopping) if that is first seen as it ends, ns: a few
+/// lost batches, in which a cam at full speed turns 0.17 rad.
+const UNSEEN_GAP_NS: i64 = 100_000_000;
 /// A `throw_commanded` belongs to the throw the telemetry shows starting within
 /// this window around it, ns (events and telemetry travel separately).
 pub const COMMAND_WINDOW_NS: i64 = 2_000_000_000;
@@ -56,6 +67,21 @@ pub struct ActiveThrow {
     /// Whether it started at an end stop (not first seen mid-stroke).
     #[serde(default)]
     pub from_start: bool,
+    /// Whether its start or its end happened unseen: first seen already under
+    /// way, mid-stroke and away from the cams' last reading (after every bearer
+    /// was silent, or the twin's start or restart), or its end first seen as the
+    /// telemetry came back from a silence. Seen only in part, it ends
+    /// `Incomplete` whatever its end shows, never as a whole throw of another
+    /// length.
+    #[serde(default)]
+    pub seen_in_part: bool,
+    /// When the cams last went further, ns, and whether they were at the far
+    /// end ever since the telemetry came back from a silence: a turn back or a
+    /// lock that the silence hid.
+    #[serde(default)]
+    pub furthest_at_ns: i64,
+    #[serde(default)]
+    pub at_end_since_silence: bool,
     /// Furthest travel along the throw's direction, rad: of any bearer, and per bearer.
     pub furthest_rad: f64,
     #[serde(default)]
@@ -162,6 +188,12 @@ pub struct ThrowDetector {
     resumed: bool,
     #[serde(default)]
     own_gaps_until_ns: Option<i64>,
+    /// When the silence of every bearer under way began, and the step at which
+    /// the last one longer than `UNSEEN_GAP_NS` ended, ns.
+    #[serde(default)]
+    gap_since_ns: Option<i64>,
+    #[serde(default)]
+    gap_ended_ns: Option<i64>,
 }
 
 /// How long after the twin resumes gaps are its own, ns: a restarted subscriber
@@ -222,6 +254,8 @@ impl ThrowDetector {
             silent: false,
             resumed: false,
             own_gaps_until_ns: None,
+            gap_since_ns: None,
+            gap_ended_ns: None,
         }
     }
 
@@ -292,6 +326,9 @@ impl ThrowDetector {
             command,
             driven,
             from_start: cam_rad.abs() < AT_START_RAD || (cam_rad - PI).abs() < AT_START_RAD,
+            seen_in_part: false,
+            furthest_at_ns: t_ns,
+            at_end_since_silence: false,
             furthest_rad: 0.0,
             furthest_by_bearer_rad: vec![f64::NEG_INFINITY; n],
             last_ns: t_ns,
@@ -312,12 +349,33 @@ impl ThrowDetector {
         }
         let nominal_steps = self.nominal_steps;
         self.active.take().map(|throw| Ended {
+            outcome: if throw.seen_in_part && outcome.moved() {
+                ThrowOutcome::Incomplete
+            } else {
+                outcome
+            },
             throw,
             nominal_steps,
-            outcome,
             ended_ns,
             end_cam_rad,
         })
+    }
+
+    /// The switch's clock stepped by `shift_ns` with its telemetry going on: the
+    /// times kept move with it, so a throw under way goes on, timed on one clock.
+    pub fn clock_stepped(&mut self, shift_ns: i64) {
+        if let Some(a) = &mut self.active {
+            a.started_ns += shift_ns;
+            a.last_ns += shift_ns;
+            if let Some(c) = &mut a.command {
+                c.t_ns += shift_ns;
+            }
+        }
+        if let Some(c) = &mut self.command {
+            c.t_ns += shift_ns;
+        }
+        self.last_throw_ns = self.last_throw_ns.map(|(from, to)| (from + shift_ns, to + shift_ns));
+        self.own_gaps_until_ns = self.own_gaps_until_ns.map(|t| t + shift_ns);
     }
 
     /// Every bearer was silent for `slots` steps past the coasting limit: a throw
@@ -386,13 +444,26 @@ impl ThrowDetector {
                 let from = cam.or(self.last_cam_rad).unwrap_or(0.0);
                 let speed = mean(samples.iter().flatten().map(|s| f64::from(s.motor_speed_rad_s)));
                 tr.started = Some(self.start_moving(t_ns, from, speed.unwrap_or(0.0), command, driving));
+                let unseen = cam.is_some_and(|c| {
+                    let at_an_end = c.abs() < AT_START_RAD || (c - PI).abs() < AT_START_RAD;
+                    !at_an_end && self.last_cam_rad.is_none_or(|l| (l - c).abs() > UNSEEN_START_RAD)
+                });
+                if let Some(a) = &mut self.active {
+                    a.seen_in_part = unseen;
+                }
             }
         }
         if let Some(c) = cam {
             self.last_cam_rad = Some(c);
             self.silent = false;
+            if let Some(since) = self.gap_since_ns.take()
+                && t_ns - since > UNSEEN_GAP_NS
+            {
+                self.gap_ended_ns = Some(t_ns);
+            }
         } else {
             self.silent = true;
+            self.gap_since_ns.get_or_insert(t_ns);
         }
         if std::mem::take(&mut self.resumed) {
             self.own_gaps_until_ns = Some(t_ns.saturating_add(OWN_GAPS_NS));
@@ -418,6 +489,9 @@ impl ThrowDetector {
         let Some(cam) = cam else { return tr }; // a gap says nothing of the motion
         let travelled = travel(a.direction, a.start_cam_rad, cam);
         a.driven |= driving;
+        if travelled > a.furthest_rad {
+            a.furthest_at_ns = t_ns;
+        }
         a.furthest_rad = a.furthest_rad.max(travelled);
         a.furthest_by_bearer_rad.resize(samples.len(), f64::NEG_INFINITY);
         // Turned back: every trusted cam seen now is well behind its own furthest
@@ -431,6 +505,8 @@ impl ThrowDetector {
         }
         a.idle_steps = if driving { 0 } else { a.idle_steps + 1 };
         let at_end = cams().all(|(_, c)| (c - target(a.direction)).abs() < AT_END_RAD);
+        let resumed = self.gap_ended_ns == Some(t_ns);
+        a.at_end_since_silence = at_end && (resumed || a.at_end_since_silence);
 
         let outcome = if !a.driven && a.furthest_rad < MOTION_RAD {
             // Commanded, not moving yet: give the drives time to start.
@@ -450,6 +526,19 @@ impl ThrowDetector {
             None
         };
         let Some(outcome) = outcome else { return tr };
+        // An end the silence of every bearer hid: the cams already at the far end
+        // as the telemetry came back, furthest then and turning back since, or
+        // the drives stopped within the idle steps that show it.
+        let idle_ns = (f64::from(END_IDLE_STEPS + 1) * dt_s * 1e9) as i64;
+        let end_unseen = match outcome {
+            ThrowOutcome::Locked => a.at_end_since_silence,
+            ThrowOutcome::Reversed => self.gap_ended_ns == Some(a.furthest_at_ns),
+            ThrowOutcome::NotLocked => self.gap_ended_ns.is_some_and(|g| t_ns - g <= idle_ns),
+            ThrowOutcome::DidNotMove | ThrowOutcome::Incomplete => false,
+        };
+        if end_unseen && let Some(a) = &mut self.active {
+            a.seen_in_part = true;
+        }
         let ended_ns = if outcome == ThrowOutcome::NotLocked {
             t_ns - (f64::from(END_IDLE_STEPS) * dt_s * 1e9) as i64
         } else {
@@ -461,6 +550,7 @@ impl ThrowDetector {
             let command = self.command.take_if(|c| (t_ns - c.t_ns).abs() < COMMAND_WINDOW_NS);
             let dir = self.start(t_ns, cam, command, true);
             if let Some(a) = &mut self.active {
+                a.seen_in_part = end_unseen;
                 // Towards where it is now heading, whatever the cam's half.
                 a.direction = match tr.ended.as_ref().map(|e| e.throw.direction) {
                     Some(ThrowDirection::NormalToReverse) => ThrowDirection::ReverseToNormal,
@@ -537,6 +627,49 @@ mod tests {
         assert_eq!(e2[0].outcome, ThrowOutcome::Reversed);
         assert_eq!(s2, vec![ThrowDirection::ReverseToNormal]);
         assert_eq!(e2[1].outcome, ThrowOutcome::Locked);
+    }
+
+    #[test]
+    fn a_throw_first_seen_under_way_is_incomplete_and_one_from_rest_mid_stroke_is_not() {
+        let stroke = |from: f64, k: usize, n: usize| from + (PI - from) * k as f64 / n as f64;
+        let tail = |from: f64| -> Vec<_> {
+            (0..600)
+                .map(|k| at(stroke(from, k, 600), 100.0, DriveStatus::Running))
+                .chain((0..30).map(|_| at(PI, 0.0, DriveStatus::Idle)))
+                .collect()
+        };
+        // The twin's first samples, mid-stroke (its start, or a restart).
+        let mut d = ThrowDetector::new(1, 2000);
+        let (ended, started) = run(&mut d, 0, &tail(1.5));
+        assert_eq!(started.len(), 1);
+        assert_eq!(ended.len(), 1, "{ended:?}");
+        assert_eq!(ended[0].outcome, ThrowOutcome::Incomplete);
+        assert!(!ended[0].record("s", "w", None).locked);
+
+        // After every bearer was silent while the cams moved (not far enough to
+        // have made a whole throw unseen).
+        let back = |from: f64, k: usize| from * (1.0 - k as f64 / 600.0);
+        let mut d = ThrowDetector::new(1, 2000);
+        let whole: Vec<_> = (0..600)
+            .map(|k| at(PI - back(PI, k), 100.0, DriveStatus::Running))
+            .chain((0..30).map(|_| at(PI, 0.0, DriveStatus::Idle)))
+            .chain((0..200).map(|_| None))
+            .chain((0..400).map(|k| at(2.2 - 2.2 * k as f64 / 400.0, -100.0, DriveStatus::Running)))
+            .chain((0..30).map(|_| at(0.0, 0.0, DriveStatus::Idle)))
+            .collect();
+        let (ended, _) = run(&mut d, 0, &whole);
+        let outcomes: Vec<_> = ended.iter().map(|e| e.outcome).collect();
+        assert_eq!(outcomes, [ThrowOutcome::Locked, ThrowOutcome::Incomplete]);
+
+        // Seen at rest mid-stroke, then driven on: seen from its start.
+        let mut d = ThrowDetector::new(1, 2000);
+        let retry: Vec<_> = (0..50)
+            .map(|_| at(1.5, 0.0, DriveStatus::Idle))
+            .chain(tail(1.5))
+            .collect();
+        let (ended, _) = run(&mut d, 0, &retry);
+        assert_eq!(ended.len(), 1, "{ended:?}");
+        assert_eq!(ended[0].outcome, ThrowOutcome::Locked);
     }
 
     #[test]
