@@ -136,6 +136,10 @@ pub struct Checkpoint {
     /// The last instant the model stepped, ns: what comes again is not new.
     #[serde(default)]
     stepped_until_ns: Option<i64>,
+    /// The definition of the switch it was learnt against (`None`: an older
+    /// checkpoint, taken as the current one's).
+    #[serde(default)]
+    definition: Option<repoint_plant::SwitchParams>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
@@ -179,6 +183,9 @@ pub struct TwinStatus {
     /// no model.
     pub steps_outside_validity: u64,
     pub last_sample_t_ns: Option<i64>,
+    /// When the service last received telemetry for this twin, by its own clock,
+    /// and the switch's clock against it (`None` offline and until telemetry comes).
+    pub received: Option<Received>,
     /// Detection as the switch last reported it (events): position and locked.
     #[schema(value_type = Option<String>)]
     pub reported_position: Option<Position>,
@@ -193,6 +200,16 @@ pub struct TwinStatus {
     /// What the baseline found the switch to be against its definition (empty
     /// until it is learnt).
     pub calibration: Vec<calibration::CalibrationValue>,
+}
+
+/// Telemetry as the service received it, by the service's clock.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Received {
+    /// When the last batch came, ns.
+    pub at_ns: i64,
+    /// The switch's clock less the service's, from the newest sample as it came
+    /// (its latency included: a few milliseconds on a live link), ns.
+    pub clock_offset_ns: i64,
 }
 
 /// Why a checkpoint could not be taken or used.
@@ -225,6 +242,9 @@ pub struct Twin {
     steps: u64,
     steps_at_rest: u64,
     estimates_since_ns: Option<i64>,
+    /// When the service last received telemetry for it, and the switch's clock
+    /// against the service's then (newest sample less receipt), ns.
+    received: Option<Received>,
     /// Set when health was judged anew (a throw ended, live evidence changed).
     pub health_changed: bool,
     released: Vec<Released>,
@@ -290,6 +310,7 @@ impl Twin {
             steps: 0,
             steps_at_rest: 0,
             estimates_since_ns: None,
+            received: None,
             health_changed: false,
             released: Vec::new(),
             recorder: Recorder::new(n, store_key, cfg.record),
@@ -375,6 +396,23 @@ impl Twin {
         self.seq.bearers()
     }
 
+    /// The service received `batch` at `now_ns` by its own clock: staleness is
+    /// judged by that, so a switch whose clock is off is not taken for silent.
+    /// A batch carrying the newest sample also dates the switch's clock.
+    pub fn received(&mut self, batch: &TelemetryBatch, now_ns: i64) {
+        let newest = batch.samples.iter().map(|s| s.t_ns).max();
+        let offset = match (newest, self.last_t_ns()) {
+            (Some(t), last) if last.is_none_or(|l| t >= l) => Some(t - now_ns),
+            _ => self.received.map(|r| r.clock_offset_ns),
+        };
+        if let Some(clock_offset_ns) = offset {
+            self.received = Some(Received {
+                at_ns: now_ns,
+                clock_offset_ns,
+            });
+        }
+    }
+
     /// Take a validated batch; step the model over every instant it completes.
     /// A bearer the switch does not have is refused with its number.
     pub fn ingest(&mut self, batch: &TelemetryBatch, out: &mut TwinOutput) -> Result<(), UnknownBearer> {
@@ -435,6 +473,8 @@ impl Twin {
                     self.transitions(tr, out);
                 }
                 Released::Late { bearer, sample } => self.recorder.row(self.sync.late_row(bearer, sample), out),
+                // The model goes on as it was: only the clock moved.
+                Released::ClockStepped { shift_ns } => self.detector.clock_stepped(shift_ns),
             }
         }
     }
@@ -630,6 +670,7 @@ impl Twin {
             steps_at_rest: self.steps_at_rest,
             steps_outside_validity: self.sync.steps_outside_validity(),
             last_sample_t_ns: self.last_t_ns(),
+            received: self.received,
             reported_position: self.reported.detection.map(|d| d.1),
             reported_locked: self.reported.detection.map(|d| d.2),
             health: self.health(),
@@ -686,6 +727,7 @@ impl Twin {
             steps_outside_validity: self.sync.steps_outside_validity(),
             grid_phase_ns: self.seq.phase_ns(),
             stepped_until_ns: self.seq.stepped_until_ns(),
+            definition: Some(self.sync.sim.switch().params.clone()),
         }
     }
 
@@ -715,6 +757,15 @@ impl Twin {
             return Err(repoint_plant::ParamError::new(
                 "checkpoint",
                 "bearer count differs from the switch's",
+            ));
+        }
+        if c.definition
+            .as_ref()
+            .is_some_and(|d| d != &self.sync.sim.switch().params)
+        {
+            return Err(repoint_plant::ParamError::new(
+                "checkpoint",
+                "learnt against another definition of the switch (registered since with other parameters): its estimates and baseline are relative to that one's motor, gearhead and rail, and would be judged against the wrong ones",
             ));
         }
         // What may refuse it first, the estimator into a copy: a refused

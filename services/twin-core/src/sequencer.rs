@@ -12,7 +12,11 @@
 //! A run of slots with no bearer at all is coasted through for at most
 //! `max_coast` slots; past that the grid skips to the next data (the twin is told
 //! how far), so an hour's silence costs nothing. A timestamp far off the grid
-//! moves it only when ten in a row confirm the clock jumped.
+//! moves it only when ten in a row confirm the clock jumped. A jump in the middle
+//! of a motion whose samples go on from the bearer's last sequence number (none
+//! lost) and from its last cam angle is the clock stepping, not the telemetry
+//! stopping: the grid steps with it and nothing is missing. Any other is a
+//! silence (ahead) or a new grid (back): at rest the two cannot be told apart.
 //!
 //! Assumption (not in the paper): the bearers of one switch share one clock (one
 //! controller samples them), so equal `t_ns` means the same instant.
@@ -88,6 +92,10 @@ pub enum Released {
     /// A sample of bearer `bearer` (0-based) that came after its instant was
     /// stepped: to be stored, not stepped.
     Late { bearer: usize, sample: Sample },
+    /// The switch's clock stepped by `shift_ns` while its telemetry went on (no
+    /// sequence number skipped): the grid's times from here on are `shift_ns`
+    /// from where they would have been, and nothing was missed.
+    ClockStepped { shift_ns: i64 },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -131,8 +139,37 @@ pub struct Sequencer {
     /// Samples at or before this time were stepped before a restart (a publisher's
     /// cache replays them to the new subscriber): repeats.
     seen_until_ns: Option<i64>,
+    /// The last step of the switch's clock, while samples stamped before it may
+    /// still come (another bearer's batch, reordered): those are re-timed onto
+    /// the new clock.
+    clock_step: Option<ClockStep>,
+    /// Per bearer, its newest sample on the grid.
+    last_placed: Vec<Option<Sample>>,
     quality: Vec<BearerQuality>,
 }
+
+/// Motor speed of a bearer in motion, rad/s, and the most its cam angle may move
+/// from one sample to the next for the stream to go on where it was, rad (a 2 s
+/// throw's cam turns some 2 mrad a millisecond).
+const MOVING_MOTOR_RAD_S: f32 = 10.0;
+const CONTINUED_CAM_RAD: f32 = 0.05;
+
+/// A step of the switch's clock by `shift_ns` at `at_ns` (old clock): a sample
+/// stamped within `old_from_ns..at_ns` was sampled before it. Kept until the
+/// grid reaches `until_ns` (new clock).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ClockStep {
+    shift_ns: i64,
+    at_ns: i64,
+    old_from_ns: i64,
+    until_ns: i64,
+}
+
+/// How long before a clock step samples are taken for the old clock's, and how
+/// long after it they still are, as a fraction of the step (which is at least
+/// `clock_jump_s`): at least 1.25 s, beyond the reorder window; and a clock gone
+/// back reaches the old clock's times only half the step later still.
+const CLOCK_STEP_KEPT: f64 = 0.25;
 
 /// `SequencerParams`' windows in slots of the grid.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -235,6 +272,8 @@ impl Sequencer {
             spare: Vec::new(),
             off_grid: vec![Vec::new(); bearers],
             seen_until_ns: None,
+            clock_step: None,
+            last_placed: vec![None; bearers],
             quality: vec![BearerQuality::default(); bearers],
         }
     }
@@ -255,6 +294,14 @@ impl Sequencer {
     pub fn push(&mut self, b: usize, s: Sample, out: &mut Vec<Released>) {
         if b >= self.quality.len() {
             return;
+        }
+        let mut s = s;
+        if let Some(c) = self.clock_step {
+            if self.slot_time(self.next) >= c.until_ns {
+                self.clock_step = None;
+            } else if (c.old_from_ns..c.at_ns).contains(&s.t_ns) {
+                s.t_ns += c.shift_ns;
+            }
         }
         let jump_ns = self.windows.jump_ns;
         if self.seen_until_ns.is_some_and(|t| s.t_ns <= t && t - s.t_ns < jump_ns) {
@@ -345,7 +392,37 @@ impl Sequencer {
                 runs.push((o, std::mem::take(r)));
             }
         }
-        if behind {
+        let first = runs[0].1[0];
+        let continued = self.newest[b] != i64::MIN
+            && self.quality[b].last_seq.is_some_and(|l| first.seq == l + 1)
+            && self.last_placed[b].is_some_and(|l| {
+                l.motor_speed_rad_s.abs() > MOVING_MOTOR_RAD_S
+                    && (first.cam_angle_rad - l.cam_angle_rad).abs() < CONTINUED_CAM_RAD
+            });
+        if continued {
+            // The stream went on from its last sample: the clock stepped. The grid
+            // steps with it, the first sample of the run in the slot after its
+            // bearer's newest.
+            let offset = self.phase_offset_ns[b].unwrap_or(0);
+            let at_ns = self.slot_time(self.newest[b] + 1) + offset;
+            let shift_ns = first.t_ns - at_ns;
+            let kept_ns = (CLOCK_STEP_KEPT * shift_ns.abs() as f64) as i64;
+            self.clock_step = Some(ClockStep {
+                shift_ns,
+                // Half a period of jitter on the old clock's last samples.
+                at_ns: at_ns + (0.5 * self.period_ns) as i64,
+                old_from_ns: at_ns - kept_ns,
+                until_ns: first.t_ns + kept_ns,
+            });
+            self.quality[b].clock_jumps += 1;
+            self.origin_ns = self.origin_ns.map(|t| t + shift_ns);
+            self.phase_ns = self.phase_ns.map(|t| t + shift_ns);
+            self.seen_until_ns = self.seen_until_ns.map(|t| t + shift_ns);
+            for q in &mut self.quality {
+                q.last_t_ns = q.last_t_ns.map(|t| t + shift_ns);
+            }
+            out.push(Released::ClockStepped { shift_ns });
+        } else if behind {
             self.quality[b].clock_jumps += 1;
             self.flush(out);
             // A new grid on the new clock: nothing of the old one carries over.
@@ -456,6 +533,9 @@ impl Sequencer {
         q.seen(&s, newer_seq);
         q.samples += 1;
         self.held[i][b] = Some(s);
+        if slot >= self.newest[b] {
+            self.last_placed[b] = Some(s);
+        }
         self.newest[b] = self.newest[b].max(slot);
         self.release(false, out);
     }
@@ -581,6 +661,7 @@ impl Sequencer {
         // samples: a restored or new grid does not know them.
         self.phase_offset_ns.iter_mut().for_each(|p| *p = None);
         self.off_grid.iter_mut().for_each(Vec::clear);
+        self.clock_step = None;
     }
 
     /// A time on the grid, for a checkpoint.
@@ -719,6 +800,64 @@ mod tests {
         s.push(0, sample(390, T0 + 389 * MS), &mut out);
         assert!(out.is_empty());
         assert_eq!(s.quality()[0].duplicates, 2);
+    }
+
+    #[test]
+    fn a_clock_stepping_mid_motion_steps_the_grid_and_misses_nothing() {
+        // Two bearers in batches of 10, turning; at sample 300 the switch's clock
+        // steps by 30 s ahead or 20 s back. Bearer 2's last batch before the step
+        // comes after bearer 1's first two after it.
+        for shift in [30_000 * MS, -20_000 * MS] {
+            let mut s = seq2();
+            let mut out = Vec::new();
+            let moving = |seq: u64| {
+                let k = seq as i64 - 1;
+                let t = T0 + k * MS + if k >= 300 { shift } else { 0 };
+                Sample {
+                    motor_speed_rad_s: 100.0,
+                    cam_angle_rad: 0.002 * k as f32,
+                    drive_status: DriveStatus::Running,
+                    ..sample(seq, t)
+                }
+            };
+            let batch = |s: &mut Sequencer, b: usize, from: u64, out: &mut Vec<Released>| {
+                for seq in from..from + 10 {
+                    s.push(b, moving(seq), out);
+                }
+            };
+            for from in (1..291).step_by(10) {
+                batch(&mut s, 0, from, &mut out);
+                batch(&mut s, 1, from, &mut out);
+            }
+            batch(&mut s, 0, 291, &mut out);
+            batch(&mut s, 0, 301, &mut out);
+            batch(&mut s, 0, 311, &mut out);
+            batch(&mut s, 1, 291, &mut out);
+            for from in (301..600).step_by(10) {
+                if from > 311 {
+                    batch(&mut s, 0, from, &mut out);
+                }
+                batch(&mut s, 1, from, &mut out);
+            }
+            s.flush(&mut out);
+            let st = steps(&out);
+            assert_eq!(st.len(), 600, "shift {shift}");
+            assert!(st.iter().all(|(_, p)| p == &vec![true, true]), "shift {shift}: a gap");
+            // One interval holds the step (instants held when it came are timed
+            // on the new clock), the others are a period.
+            let mut intervals: Vec<i64> = st.windows(2).map(|w| w[1].0 - w[0].0).collect();
+            intervals.sort_unstable();
+            intervals.dedup();
+            let mut expected = vec![MS, shift + MS];
+            expected.sort_unstable();
+            assert_eq!(intervals, expected, "shift {shift}");
+            assert!(out.contains(&Released::ClockStepped { shift_ns: shift }));
+            assert!(!out.iter().any(|r| matches!(r, Released::Skipped { .. })));
+            for q in s.quality() {
+                assert_eq!((q.missing, q.late, q.duplicates), (0, 0, 0), "shift {shift}: {q:?}");
+            }
+            assert_eq!(s.quality()[0].clock_jumps, 1);
+        }
     }
 
     #[test]

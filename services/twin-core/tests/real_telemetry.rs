@@ -44,6 +44,9 @@ struct Bench {
     /// The last second of batches each bearer's publisher keeps (its cache).
     cache: Vec<VecDeque<TelemetryBatch>>,
     delivered: u64,
+    /// From this switch time on, the switch's clock reads this much off (ns):
+    /// its samples and events are stamped so.
+    clock_step: Option<(i64, i64)>,
 }
 
 fn fault(kind: FaultKind, bearer: Option<u8>, start_throw: u32, magnitude: f64, duration_s: Option<f64>) -> Fault {
@@ -102,6 +105,7 @@ impl Bench {
             batches: 0,
             cache: Vec::new(),
             delivered: 0,
+            clock_step: None,
         }
     }
 
@@ -159,9 +163,21 @@ impl Bench {
                 self.throw_starts.push(self.t_ns);
             }
             for e in &out.events {
-                self.twin.event(e);
+                let mut e = e.clone();
+                if let Some((from, shift)) = self.clock_step
+                    && e.t_ns >= from
+                {
+                    e.t_ns += shift;
+                }
+                self.twin.event(&e);
             }
             for mut b in std::mem::take(&mut out.batches) {
+                if let Some((from, shift)) = self.clock_step {
+                    b.samples
+                        .iter_mut()
+                        .filter(|s| s.t_ns >= from)
+                        .for_each(|s| s.t_ns += shift);
+                }
                 self.batches += 1;
                 let i = usize::from(b.bearer) - 1;
                 if self.cache.len() <= i {
@@ -401,6 +417,80 @@ fn duplicates_and_a_publisher_restart_are_counted_and_name_nothing() {
     assert_eq!(restarts, 3, "one publisher restart seen on each bearer");
     assert!(b.wrong(&[]).is_empty(), "{:?}", b.wrong(&[]));
     assert!(b2.wrong(&[]).is_empty(), "{:?}", b2.wrong(&[]));
+}
+
+#[test]
+fn a_clock_stepping_mid_throw_loses_nothing_and_names_nothing() {
+    // The switch's clock steps 30 s ahead, or 20 s back, in the middle of a
+    // throw (an NTP step, a controller's clock set): its telemetry goes on. The
+    // throw under way is judged whole, on one clock, and nothing is missing.
+    for shift in [30 * S, -20 * S] {
+        let mut b = Bench::new("case-study-mainline", vec![], 2.5, 71);
+        b.run_until(
+            |b| b.em.throws() == BASELINE + 2 && b.throw_elapsed_s() > 1.0,
+            20,
+            on_time,
+        );
+        b.clock_step = Some((b.t_ns, shift));
+        b.run(BASELINE + 5, on_time);
+        b.finish();
+        let q = &b.twin.status().bearers;
+        assert!(q.iter().all(|s| s.quality.missing == 0), "shift {shift}: {q:?}");
+        assert!(q.iter().any(|s| s.quality.clock_jumps == 1), "shift {shift}");
+        assert!(
+            b.throws
+                .iter()
+                .all(|t| t.outcome == ThrowOutcome::Locked && (1.8..2.5).contains(&t.duration_s)),
+            "shift {shift}: {:?}",
+            b.throws.iter().map(|t| (t.outcome, t.duration_s)).collect::<Vec<_>>()
+        );
+        assert!(b.throws.len() as u32 >= BASELINE + 4, "shift {shift}");
+        assert!(b.wrong(&[]).is_empty(), "shift {shift}: {:?}", b.wrong(&[]));
+    }
+}
+
+#[test]
+fn a_throw_seen_only_in_part_is_incomplete_never_a_short_whole_one() {
+    // A store-and-forward logger's burst after a 20 s outage, with the queue
+    // dropping a run of batches in it; and the twin's first samples mid-throw.
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 72);
+    b.run_until(
+        |b| b.em.throws() == BASELINE + 2 && b.throw_elapsed_s() > 0.8,
+        20,
+        on_time,
+    );
+    let (held_from, release_at) = (b.t_ns, b.t_ns + 20 * S);
+    let mut dropped = 0;
+    b.run(BASELINE + 9, |b, _| {
+        if b.t_ns < release_at {
+            // Held back by the logger, then a queue's worth dropped.
+            if b.t_ns < held_from + 3 * S && dropped < 600 {
+                dropped += 1;
+                return None;
+            }
+            return Some(release_at);
+        }
+        Some(b.t_ns)
+    });
+    b.finish();
+    for t in &b.throws {
+        assert!(
+            t.outcome == ThrowOutcome::Incomplete || (1.8..2.5).contains(&t.duration_s),
+            "{:?} in {} s",
+            t.outcome,
+            t.duration_s
+        );
+    }
+    assert!(b.throws.iter().any(|t| t.outcome == ThrowOutcome::Incomplete));
+    let allowed = [missing(1), missing(2), missing(3)];
+    assert!(b.wrong(&allowed).is_empty(), "{:?}", b.wrong(&allowed));
+
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 73);
+    b.run_until(|b| b.em.throws() == 1 && b.throw_elapsed_s() > 1.2, 20, |_, _| None);
+    b.run(4, on_time);
+    b.finish();
+    assert_eq!(b.throws[0].outcome, ThrowOutcome::Incomplete, "{:?}", b.throws[0]);
+    assert!(b.throws[1..].iter().all(|t| t.outcome == ThrowOutcome::Locked));
 }
 
 #[test]
