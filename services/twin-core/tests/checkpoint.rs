@@ -112,3 +112,27 @@ fn an_older_checkpoint_restores_naming_what_it_lacks() {
         "{left:?}"
     );
 }
+
+/// A checkpoint learnt against another definition of the switch (registered
+/// again with another motor constant) is refused, so the twin starts fresh
+/// rather than judge the new definition by a baseline of the old; one without a
+/// definition (an older version) restores; the same definition restores.
+#[test]
+fn a_checkpoint_of_another_definition_is_refused() {
+    let sw = repoint_plant::presets::case_study();
+    let cfg = TwinConfig::default();
+    let a = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
+    let json = a.checkpoint_json().expect("serialises");
+    let mut p = sw.params.clone();
+    p.actuator.motor.torque_constant_nm_per_a *= 0.92;
+    let other = repoint_plant::Switch::new(p).expect("valid");
+    let mut b = Twin::new("site-1", "sw-001", 1, other.clone(), &cfg).expect("twin");
+    let e = b.restore_json(&json).expect_err("another definition");
+    assert!(e.to_string().contains("another definition"), "{e}");
+    let mut v: serde_json::Value = serde_json::from_str(&json).expect("JSON");
+    v.as_object_mut().expect("an object").remove("definition");
+    let mut c = Twin::new("site-1", "sw-001", 1, other, &cfg).expect("twin");
+    assert!(c.restore_json(&v.to_string()).is_ok());
+    let mut d = Twin::new("site-1", "sw-001", 1, sw, &cfg).expect("twin");
+    assert!(d.restore_json(&json).is_ok());
+}

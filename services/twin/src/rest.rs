@@ -118,7 +118,8 @@ pub struct SwitchSummary {
     pub position: repoint_plant::LockState,
     pub in_throw: bool,
     pub throws: u64,
-    /// Seconds since the newest sample, if any.
+    /// Seconds since the service last received telemetry for the switch, by its
+    /// own clock (whatever the switch's clock says), if any.
     pub staleness_s: Option<f64>,
 }
 
@@ -340,18 +341,36 @@ pub struct HistoryPoint {
     pub samples: i64,
 }
 
+/// Silence, and a switch clock off the service's, that degrade health, s.
+const STALE_S: f64 = 10.0;
+
+/// How long since the service last received telemetry for a twin, by its own
+/// clock (a restored twin that has received none yet: since its newest sample).
+fn staleness_s(s: &TwinStatus, now: i64) -> Option<f64> {
+    let at = s.received.map(|r| r.at_ns).or(s.last_sample_t_ns)?;
+    Some((now - at) as f64 * 1e-9)
+}
+
 /// Status and data-quality findings of a twin: the worst of its condition health
 /// and the quality of its telemetry.
 fn health_of(s: &TwinStatus, now: i64) -> (HealthStatus, Vec<String>) {
     let mut causes = Vec::new();
     let mut worst = s.health.status as usize;
-    let Some(last) = s.last_sample_t_ns else {
+    if s.last_sample_t_ns.is_none() {
         return (HealthStatus::Unknown, vec!["no telemetry yet".into()]);
-    };
-    let stale = (now - last) as f64 * 1e-9;
-    if stale > 10.0 {
+    }
+    let stale = staleness_s(s, now).unwrap_or(0.0);
+    if stale > STALE_S {
         causes.push(format!("no telemetry for {stale:.0} s"));
         worst = worst.max(1);
+    }
+    if let Some(r) = s.received {
+        let offset_s = r.clock_offset_ns as f64 * 1e-9;
+        if offset_s.abs() > STALE_S {
+            let side = if offset_s < 0.0 { "behind" } else { "ahead of" };
+            causes.push(format!("switch clock {:.0} s {side} the service's", offset_s.abs()));
+            worst = worst.max(1);
+        }
     }
     for b in &s.bearers {
         if b.drive_status == Some(repoint_api::DriveStatus::Tripped) {
@@ -395,7 +414,7 @@ async fn list_switches(State(st): St) -> Json<Vec<SwitchSummary>> {
                 position: s.position,
                 in_throw: s.in_throw,
                 throws: s.throws,
-                staleness_s: s.last_sample_t_ns.map(|t| (now - t) as f64 * 1e-9),
+                staleness_s: staleness_s(&s, now),
             }
         })
         .collect();

@@ -161,10 +161,24 @@ impl Service {
             }),
             replicas: std::sync::OnceLock::new(),
         });
+        let before = svc.store.active_switches().await?;
         for reg in &config.switches {
             let (sw, preset) = switch_of(reg)
                 .map_err(|e| crate::ServeError::Config(format!("switches: {}/{}: {e}", reg.site, reg.switch)))?;
-            svc.store.upsert_switch(&stored(reg, &sw, preset)?, now_ns()).await?;
+            let row = stored(reg, &sw, preset)?;
+            // The configuration is what is declared: it wins, but not silently
+            // (a checkpoint learnt against the stored one is then set aside).
+            if before
+                .iter()
+                .any(|s| s.site == row.site && s.switch == row.switch && s.params_json != row.params_json)
+            {
+                tracing::warn!(
+                    "switches: {}/{}: the configuration's definition replaces the stored one (registered over REST or by an earlier configuration); the twin starts from the configuration's",
+                    reg.site,
+                    reg.switch
+                );
+            }
+            svc.store.upsert_switch(&row, now_ns()).await?;
         }
         // In a fleet, a site's switches are hosted once it is owned.
         if svc.config.fleet.instance.is_none() {
@@ -283,12 +297,13 @@ impl Service {
         let sub = repoint_bus::telemetry_subscriber(session, telemetry_key, self.config.bus.recovery).await?;
         let svc = self.clone();
         let telemetry = tokio::spawn(async move {
+            let mut said = Sampled::default();
             while let Ok(sample) = sub.recv_async().await {
                 match repoint_bus::decode(&sample).and_then(|b| b.check_received(now_ns()).map(|()| b)) {
                     Ok(batch) => svc.route(batch).await,
                     Err(e) => {
                         svc.metrics.rejects.add(e.reason);
-                        tracing::debug!("refused telemetry on {}: {e}", sample.key_expr());
+                        said.say(|more| tracing::warn!("refused telemetry on {}: {e}{more}", sample.key_expr()));
                     }
                 }
             }
@@ -300,6 +315,7 @@ impl Service {
             .map_err(|e| repoint_bus::BusError::Zenoh(repoint_bus::describe(e)))?;
         let svc = self.clone();
         let events = tokio::spawn(async move {
+            let mut said = Sampled::default();
             while let Ok(sample) = events.recv_async().await {
                 let key = sample.key_expr().as_str();
                 match EventMessage::decode(&sample.payload().to_bytes(), Some(key))
@@ -308,7 +324,7 @@ impl Service {
                     Ok(ev) => svc.route_event(ev).await,
                     Err(e) => {
                         svc.metrics.event_rejects.add(e.reason);
-                        tracing::debug!("refused event on {key}: {e}");
+                        said.say(|more| tracing::warn!("refused event on {key}: {e}{more}"));
                     }
                 }
             }
@@ -760,6 +776,7 @@ async fn twin_actor(
         tokio::select! {
             msg = rx.recv() => match msg {
                 Some(TwinMsg::Batch(b)) => {
+                    twin.received(&b, now_ns());
                     if let Err(e) = twin.ingest(&b, &mut out) {
                         metrics.dropped_unknown_bearer.fetch_add(1, Relaxed);
                         tracing::debug!("{}/{}: {e}", twin.site, twin.switch);
@@ -793,6 +810,33 @@ async fn twin_actor(
                 save(&twin, true, false).await;
             }
         }
+    }
+}
+
+/// A message said at most once per `SAMPLED_EVERY`, naming how many went unsaid
+/// since: a controller sending bad telemetry is seen in the log (which key, what
+/// field, why) without a flood of it filling the disk; every one is counted in
+/// the metrics.
+#[derive(Default)]
+struct Sampled {
+    last: Option<Instant>,
+    unsaid: u64,
+}
+
+const SAMPLED_EVERY: Duration = Duration::from_secs(10);
+
+impl Sampled {
+    fn say(&mut self, say: impl FnOnce(&str)) {
+        if self.last.is_some_and(|t| t.elapsed() < SAMPLED_EVERY) {
+            self.unsaid += 1;
+            return;
+        }
+        let more = match std::mem::take(&mut self.unsaid) {
+            0 => String::new(),
+            n => format!(" ({n} more refused since the last said, counted in the metrics)"),
+        };
+        say(&more);
+        self.last = Some(Instant::now());
     }
 }
 
