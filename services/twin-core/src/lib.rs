@@ -474,7 +474,10 @@ impl Twin {
                 }
                 Released::Late { bearer, sample } => self.recorder.row(self.sync.late_row(bearer, sample), out),
                 // The model goes on as it was: only the clock moved.
-                Released::ClockStepped { shift_ns } => self.detector.clock_stepped(shift_ns),
+                Released::ClockStepped { shift_ns } => {
+                    self.detector.clock_stepped(shift_ns);
+                    self.recorder.clock_stepped(shift_ns);
+                }
             }
         }
     }

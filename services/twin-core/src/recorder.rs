@@ -251,6 +251,20 @@ impl Recorder {
         }
     }
 
+    /// The switch's clock stepped by `shift_ns` (its telemetry going on): what is
+    /// kept is moved onto the new clock, so a throw's recording is whole, on one.
+    pub fn clock_stepped(&mut self, shift_ns: i64) {
+        for c in self.active.iter_mut().chain(self.ending.iter_mut()) {
+            c.from_ns += shift_ns;
+            c.rows.iter_mut().for_each(|r| r.sample.t_ns += shift_ns);
+            if let Some(e) = &mut c.ended {
+                e.1 += shift_ns;
+            }
+        }
+        self.before.iter_mut().for_each(|r| r.sample.t_ns += shift_ns);
+        self.before_t_ns.iter_mut().for_each(|t| *t += shift_ns);
+    }
+
     /// A throw started at `t_ns`: its recording begins with the margin before.
     pub fn throw_started(&mut self, t_ns: i64) {
         let from_ns = t_ns - self.before_ns;

@@ -421,6 +421,10 @@ impl Sequencer {
             for q in &mut self.quality {
                 q.last_t_ns = q.last_t_ns.map(|t| t + shift_ns);
             }
+            // What is held is handed on on the new clock, as what follows.
+            for s in self.held.iter_mut().flatten().flatten() {
+                s.t_ns += shift_ns;
+            }
             out.push(Released::ClockStepped { shift_ns });
         } else if behind {
             self.quality[b].clock_jumps += 1;

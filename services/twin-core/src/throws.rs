@@ -444,9 +444,12 @@ impl ThrowDetector {
                 let from = cam.or(self.last_cam_rad).unwrap_or(0.0);
                 let speed = mean(samples.iter().flatten().map(|s| f64::from(s.motor_speed_rad_s)));
                 tr.started = Some(self.start_moving(t_ns, from, speed.unwrap_or(0.0), command, driving));
+                // Nothing seen before it (the twin's start or restart): its start
+                // was unseen, however near an end the cams are now.
                 let unseen = cam.is_some_and(|c| {
                     let at_an_end = c.abs() < AT_START_RAD || (c - PI).abs() < AT_START_RAD;
-                    !at_an_end && self.last_cam_rad.is_none_or(|l| (l - c).abs() > UNSEEN_START_RAD)
+                    self.last_cam_rad
+                        .is_none_or(|l| !at_an_end && (l - c).abs() > UNSEEN_START_RAD)
                 });
                 if let Some(a) = &mut self.active {
                     a.seen_in_part = unseen;
@@ -592,6 +595,12 @@ mod tests {
         })
     }
 
+    /// The switch seen at rest at `cam_rad` for 10 ms, as a twin sees it before a
+    /// throw.
+    fn at_rest(cam_rad: f64) -> impl Iterator<Item = Option<Sample>> {
+        (0..10).map(move |_| at(cam_rad, 0.0, DriveStatus::Idle))
+    }
+
     /// Steps `samples` (one bearer) from `t0`, 1 ms apart; what ended and started.
     fn run(d: &mut ThrowDetector, t0: i64, samples: &[Option<Sample>]) -> (Vec<Ended>, Vec<ThrowDirection>) {
         let torque = |_: usize| 0.0;
@@ -612,8 +621,8 @@ mod tests {
     #[test]
     fn a_reversal_mid_stroke_ends_one_throw_and_starts_the_other_way() {
         let mut d = ThrowDetector::new(1, 0);
-        let out: Vec<_> = (0..1000)
-            .map(|k| at(1.5 * k as f64 / 1000.0, 100.0, DriveStatus::Running))
+        let out: Vec<_> = at_rest(0.0)
+            .chain((0..1000).map(|k| at(1.5 * k as f64 / 1000.0, 100.0, DriveStatus::Running)))
             .collect();
         let back: Vec<_> = (0..1000)
             .map(|k| at(1.5 - 1.5 * k as f64 / 1000.0, -100.0, DriveStatus::Running))
@@ -645,13 +654,18 @@ mod tests {
         assert_eq!(ended.len(), 1, "{ended:?}");
         assert_eq!(ended[0].outcome, ThrowOutcome::Incomplete);
         assert!(!ended[0].record("s", "w", None).locked);
+        // Near the end it started from, but with nothing seen before it.
+        let mut d = ThrowDetector::new(1, 2000);
+        let (ended, _) = run(&mut d, 0, &tail(0.07));
+        assert_eq!(ended.len(), 1, "{ended:?}");
+        assert_eq!(ended[0].outcome, ThrowOutcome::Incomplete);
 
         // After every bearer was silent while the cams moved (not far enough to
         // have made a whole throw unseen).
         let back = |from: f64, k: usize| from * (1.0 - k as f64 / 600.0);
         let mut d = ThrowDetector::new(1, 2000);
-        let whole: Vec<_> = (0..600)
-            .map(|k| at(PI - back(PI, k), 100.0, DriveStatus::Running))
+        let whole: Vec<_> = at_rest(0.0)
+            .chain((0..600).map(|k| at(PI - back(PI, k), 100.0, DriveStatus::Running)))
             .chain((0..30).map(|_| at(PI, 0.0, DriveStatus::Idle)))
             .chain((0..200).map(|_| None))
             .chain((0..400).map(|k| at(2.2 - 2.2 * k as f64 / 400.0, -100.0, DriveStatus::Running)))
@@ -675,8 +689,8 @@ mod tests {
     #[test]
     fn a_gap_never_ends_a_throw_and_a_command_that_moves_nothing_fails() {
         let mut d = ThrowDetector::new(1, 0);
-        let samples: Vec<_> = (0..800)
-            .map(|k| at(0.001 * k as f64, 50.0, DriveStatus::Running))
+        let samples: Vec<_> = at_rest(0.0)
+            .chain((0..800).map(|k| at(0.001 * k as f64, 50.0, DriveStatus::Running)))
             .chain((0..500).map(|_| None))
             .chain((0..1400).map(|k| at(0.8 + 0.0017 * k as f64, 50.0, DriveStatus::Running)))
             .chain((0..5).map(|_| at(PI, 0.0, DriveStatus::Idle)))
@@ -684,7 +698,7 @@ mod tests {
         let (ended, _) = run(&mut d, 0, &samples);
         assert_eq!(ended.len(), 1, "{ended:?}");
         assert_eq!(ended[0].outcome, ThrowOutcome::Locked);
-        assert!((ended[0].missing_fraction(0) - 500.0 / 2705.0).abs() < 0.01);
+        assert!((ended[0].missing_fraction(0) - 500.0 / 2715.0).abs() < 0.01);
 
         let mut d = ThrowDetector::new(1, 0);
         d.commanded(Commanded {

@@ -446,6 +446,23 @@ fn a_clock_stepping_mid_throw_loses_nothing_and_names_nothing() {
         );
         assert!(b.throws.len() as u32 >= BASELINE + 4, "shift {shift}");
         assert!(b.wrong(&[]).is_empty(), "shift {shift}: {:?}", b.wrong(&[]));
+        // Each throw's recording whole, on one clock: every bearer's samples a
+        // millisecond apart from the margin before to the margin after.
+        assert!(!b.recordings.is_empty());
+        for r in &b.recordings {
+            assert!(!r.truncated, "shift {shift}");
+            for bearer in 1..=3 {
+                let t: Vec<i64> = r
+                    .rows
+                    .iter()
+                    .filter(|x| x.bearer == bearer)
+                    .map(|x| x.sample.t_ns)
+                    .collect();
+                assert!(t.len() >= 2_200, "shift {shift}: bearer {bearer}: {} rows", t.len());
+                let widest = t.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0);
+                assert!(widest < 5_000_000, "shift {shift}: bearer {bearer}: a {widest} ns step");
+            }
+        }
     }
 }
 
