@@ -85,7 +85,9 @@ pub struct BearerQuality {
     pub late: u64,
     /// Times the publisher started its sequence numbers again (a restart).
     pub restarts: u64,
-    /// Times the bearer's clock jumped back and the time grid started again.
+    /// Times the bearer's clock jumped: back, with samples lost, the time grid
+    /// starting again; or a step mid-motion with none lost, which the grid
+    /// followed (counted on the bearer that showed it first).
     pub clock_jumps: u64,
     pub last_seq: Option<u64>,
     pub last_t_ns: Option<i64>,

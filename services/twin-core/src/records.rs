@@ -85,6 +85,8 @@ pub struct ThrowBearer {
     pub peak_current_a: f64,
     pub electrical_energy_j: f64,
     pub peak_model_cam_torque_nm: f64,
+    /// The share of the throw with no sample of this bearer, the service's own
+    /// gaps after a restart included: its peak and energy rest on the rest.
     #[serde(default)]
     pub missing_fraction: f64,
 }

@@ -94,6 +94,11 @@ pub struct ActiveThrow {
     /// of the working set.
     pub steps: u64,
     pub missing: Vec<u64>,
+    /// Per bearer, steps without a sample while the gaps were the service's own
+    /// (just after it resumed): not the switch's missing telemetry, but not seen
+    /// either, so the throw's record counts them.
+    #[serde(default)]
+    pub unseen_own: Vec<u64>,
     pub out_of_service: Vec<bool>,
     pub peak_current_a: Vec<f64>,
     pub energy_j: Vec<f64>,
@@ -113,9 +118,19 @@ pub struct Ended {
 }
 
 impl Ended {
+    /// The share of the throw bearer `b`'s telemetry was missing from, as the
+    /// switch's (what health judges: not the service's own gaps).
     pub fn missing_fraction(&self, b: usize) -> f64 {
         let steps = self.throw.steps.max(self.nominal_steps).max(1);
         self.throw.missing.get(b).map_or(0.0, |&m| m as f64 / steps as f64)
+    }
+
+    /// The share of the throw the twin has no sample of bearer `b` for, the
+    /// service's own gaps included (what the record says its values rest on).
+    pub fn unseen_fraction(&self, b: usize) -> f64 {
+        let own = self.throw.unseen_own.get(b).copied().unwrap_or(0);
+        let steps = self.throw.steps.max(self.nominal_steps).max(1);
+        self.missing_fraction(b) + own as f64 / steps as f64
     }
 
     pub fn record(&self, site: &str, switch: &str, detection: Option<(i64, Position, bool)>) -> ThrowRecord {
@@ -151,7 +166,7 @@ impl Ended {
                     peak_current_a: a.peak_current_a[b],
                     electrical_energy_j: a.energy_j[b],
                     peak_model_cam_torque_nm: a.peak_model_cam_torque_nm[b],
-                    missing_fraction: self.missing_fraction(b),
+                    missing_fraction: self.unseen_fraction(b),
                 })
                 .collect(),
         }
@@ -335,6 +350,7 @@ impl ThrowDetector {
             idle_steps: 0,
             steps: 0,
             missing: vec![0; n],
+            unseen_own: vec![0; n],
             out_of_service: vec![false; n],
             peak_current_a: vec![0.0; n],
             energy_j: vec![0.0; n],
@@ -479,7 +495,10 @@ impl ThrowDetector {
                 a.out_of_service[b] = true;
             }
             let Some(s) = s else {
-                if !own_gap {
+                if own_gap {
+                    a.unseen_own.resize(samples.len(), 0);
+                    a.unseen_own[b] += 1;
+                } else {
                     a.missing[b] += 1;
                 }
                 continue;

@@ -709,6 +709,7 @@ fn a_restarted_subscriber_whose_cache_misses_part_of_the_outage_names_nothing() 
         on_time,
     );
     b.restart(true);
+    let down = b.t_ns;
     let up = b.t_ns + S / 2;
     b.run_until(|b| b.t_ns >= up, 20, |_, _| None);
     if let Some(c) = b.cache.get_mut(0) {
@@ -719,6 +720,20 @@ fn a_restarted_subscriber_whose_cache_misses_part_of_the_outage_names_nothing() 
     b.replay_caches();
     b.run(BASELINE + 5, on_time);
     assert!(b.wrong(&[]).is_empty(), "{:?}", b.named);
+    // The throw under way: bearer 1's record says how much of it it has no
+    // sample for (its peak and energy rest on the rest), though health does not
+    // count the service's own gap as the switch's.
+    let t = b
+        .throws
+        .iter()
+        .find(|t| t.started_ns <= down && down <= t.ended_ns)
+        .expect("the throw under way is recorded");
+    let unseen: Vec<f64> = t.bearers.iter().map(|x| x.missing_fraction).collect();
+    assert!(
+        unseen[0] > 0.1 && unseen[0] > unseen[1] + 0.1,
+        "{:?}: {unseen:?}",
+        t.outcome
+    );
 }
 
 #[test]
