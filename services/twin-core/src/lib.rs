@@ -85,9 +85,9 @@ pub struct BearerQuality {
     pub late: u64,
     /// Times the publisher started its sequence numbers again (a restart).
     pub restarts: u64,
-    /// Times the bearer's clock jumped: back, with samples lost, the time grid
-    /// starting again; or a step mid-motion with none lost, which the grid
-    /// followed (counted on the bearer that showed it first).
+    /// Times the bearer's clock jumped by `clock_jump_s` or more: a step mid-motion
+    /// with no sample lost, which the grid followed (counted on the bearer that
+    /// showed it); or any other jump back, the time grid starting again.
     pub clock_jumps: u64,
     pub last_seq: Option<u64>,
     pub last_t_ns: Option<i64>,
@@ -478,7 +478,7 @@ impl Twin {
                 // The model goes on as it was: only the clock moved.
                 Released::ClockStepped { shift_ns } => {
                     self.detector.clock_stepped(shift_ns);
-                    self.recorder.clock_stepped(shift_ns);
+                    self.recorder.clock_stepped(shift_ns, out);
                 }
             }
         }

@@ -252,14 +252,16 @@ impl Recorder {
     }
 
     /// The switch's clock stepped by `shift_ns` (its telemetry going on): what is
-    /// kept is moved onto the new clock, so a throw's recording is whole, on one.
-    pub fn clock_stepped(&mut self, shift_ns: i64) {
-        for c in self.active.iter_mut().chain(self.ending.iter_mut()) {
+    /// kept is moved onto the new clock, so the recording of the throw under way
+    /// is whole, on one. Throws already ended (their records handed on, on the
+    /// old clock) are sealed now, their margin after cut short at the step.
+    pub fn clock_stepped(&mut self, shift_ns: i64, out: &mut TwinOutput) {
+        for c in self.ending.drain(..) {
+            out.recordings.extend(Self::seal(c));
+        }
+        if let Some(c) = &mut self.active {
             c.from_ns += shift_ns;
             c.rows.iter_mut().for_each(|r| r.sample.t_ns += shift_ns);
-            if let Some(e) = &mut c.ended {
-                e.1 += shift_ns;
-            }
         }
         self.before.iter_mut().for_each(|r| r.sample.t_ns += shift_ns);
         self.before_t_ns.iter_mut().for_each(|t| *t += shift_ns);

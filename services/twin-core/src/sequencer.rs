@@ -12,9 +12,10 @@
 //! A run of slots with no bearer at all is coasted through for at most
 //! `max_coast` slots; past that the grid skips to the next data (the twin is told
 //! how far), so an hour's silence costs nothing. A timestamp far off the grid
-//! moves it only when ten in a row confirm the clock jumped. A jump in the middle
-//! of a motion whose samples go on from the bearer's last sequence number (none
-//! lost) and from its last cam angle is the clock stepping, not the telemetry
+//! moves it only when ten in a row confirm the clock jumped. A jump (of
+//! `clock_jump_s` or more) in the middle of a motion whose samples go on from the
+//! bearer's last sequence number (none lost) and from its last cam angle is the
+//! clock stepping, not the telemetry
 //! stopping: the grid steps with it and nothing is missing. Any other is a
 //! silence (ahead) or a new grid (back): at rest the two cannot be told apart.
 //!
@@ -166,10 +167,13 @@ struct ClockStep {
 }
 
 /// How long before a clock step samples are taken for the old clock's, and how
-/// long after it they still are, as a fraction of the step (which is at least
-/// `clock_jump_s`): at least 1.25 s, beyond the reorder window; and a clock gone
-/// back reaches the old clock's times only half the step later still.
+/// long after it they still are: this fraction of the step, and at least the
+/// silence and reorder windows (as far as a bearer may lag the others); for a
+/// clock gone back, at most `CLOCK_STEP_KEPT_BACK` of the step, so the window
+/// closes (by the newest sample placed) well before the new clock's times reach
+/// the old one's.
 const CLOCK_STEP_KEPT: f64 = 0.25;
+const CLOCK_STEP_KEPT_BACK: f64 = 0.4;
 
 /// `SequencerParams`' windows in slots of the grid.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -297,7 +301,8 @@ impl Sequencer {
         }
         let mut s = s;
         if let Some(c) = self.clock_step {
-            if self.slot_time(self.next) >= c.until_ns {
+            let newest = self.newest.iter().copied().max().unwrap_or(i64::MIN);
+            if newest != i64::MIN && self.slot_time(newest) >= c.until_ns {
                 self.clock_step = None;
             } else if (c.old_from_ns..c.at_ns).contains(&s.t_ns) {
                 s.t_ns += c.shift_ns;
@@ -312,7 +317,19 @@ impl Sequencer {
             let slot = self.slot_of(b, s.t_ns);
             let jump = self.windows.jump;
             let newest = self.newest.iter().copied().max().filter(|&n| n != i64::MIN);
-            let behind = slot < self.next - jump;
+            // Back by the jump from the grid, or from the bearer's own last sample
+            // with the stream going on (next sequence number): a clock stepping
+            // back while another bearer lags the grid behind this one.
+            let pred = self.off_grid[b].last().map(|x| x.seq).or(self.quality[b].last_seq);
+            let stepped_back = match (self.quality[b].last_seq, self.newest[b]) {
+                (Some(last), newest_b) if newest_b != i64::MIN && pred == Some(s.seq.wrapping_sub(1)) => {
+                    // Where this sample would be had the clock gone on.
+                    let expected = newest_b + s.seq.saturating_sub(last) as i64;
+                    slot <= expected - jump
+                }
+                _ => false,
+            };
+            let behind = slot < self.next - jump || stepped_back;
             let ahead = newest.is_some_and(|n| slot > n + jump);
             if behind || ahead {
                 return self.off_grid(b, s, behind, out);
@@ -392,29 +409,41 @@ impl Sequencer {
                 runs.push((o, std::mem::take(r)));
             }
         }
-        let first = runs[0].1[0];
-        let continued = self.newest[b] != i64::MIN
-            && self.quality[b].last_seq.is_some_and(|l| first.seq == l + 1)
-            && self.last_placed[b].is_some_and(|l| {
-                l.motor_speed_rad_s.abs() > MOVING_MOTOR_RAD_S
-                    && (first.cam_angle_rad - l.cam_angle_rad).abs() < CONTINUED_CAM_RAD
-            });
-        if continued {
+        // Any bearer whose stream goes on from its last sample (a failed bearer's
+        // still motor, or a batch still on its way, says nothing either way).
+        let continued = runs.iter().find_map(|(o, run)| {
+            let (o, first) = (*o, run[0]);
+            (self.newest[o] != i64::MIN
+                && self.quality[o].last_seq.is_some_and(|l| first.seq == l + 1)
+                && self.last_placed[o].is_some_and(|l| {
+                    l.motor_speed_rad_s.abs() > MOVING_MOTOR_RAD_S
+                        && (first.cam_angle_rad - l.cam_angle_rad).abs() < CONTINUED_CAM_RAD
+                }))
+            .then_some((o, first))
+        });
+        if let Some((o, first)) = continued {
             // The stream went on from its last sample: the clock stepped. The grid
             // steps with it, the first sample of the run in the slot after its
             // bearer's newest.
-            let offset = self.phase_offset_ns[b].unwrap_or(0);
-            let at_ns = self.slot_time(self.newest[b] + 1) + offset;
+            let offset = self.phase_offset_ns[o].unwrap_or(0);
+            let at_ns = self.slot_time(self.newest[o] + 1) + offset;
             let shift_ns = first.t_ns - at_ns;
-            let kept_ns = (CLOCK_STEP_KEPT * shift_ns.abs() as f64) as i64;
+            // Long enough for a bearer as far behind as the windows let it be;
+            // back, short of where the new clock's times reach the old one's.
+            let period_ns = self.period_ns as i64;
+            let windows_ns = (self.windows.silence + self.windows.reorder) * period_ns;
+            let mut kept_ns = ((CLOCK_STEP_KEPT * shift_ns.abs() as f64) as i64).max(windows_ns);
+            if shift_ns < 0 {
+                kept_ns = kept_ns.min((CLOCK_STEP_KEPT_BACK * shift_ns.abs() as f64) as i64);
+            }
             self.clock_step = Some(ClockStep {
                 shift_ns,
                 // Half a period of jitter on the old clock's last samples.
-                at_ns: at_ns + (0.5 * self.period_ns) as i64,
+                at_ns: at_ns + period_ns / 2,
                 old_from_ns: at_ns - kept_ns,
                 until_ns: first.t_ns + kept_ns,
             });
-            self.quality[b].clock_jumps += 1;
+            self.quality[o].clock_jumps += 1;
             self.origin_ns = self.origin_ns.map(|t| t + shift_ns);
             self.phase_ns = self.phase_ns.map(|t| t + shift_ns);
             self.seen_until_ns = self.seen_until_ns.map(|t| t + shift_ns);
@@ -861,6 +890,48 @@ mod tests {
                 assert_eq!((q.missing, q.late, q.duplicates), (0, 0, 0), "shift {shift}: {q:?}");
             }
             assert_eq!(s.quality()[0].clock_jumps, 1);
+        }
+    }
+
+    #[test]
+    fn a_clock_step_is_followed_whichever_bearer_shows_it_and_however_far_another_lags() {
+        // The smallest step followed (5 s), either way; bearer 2 runs 1.5 s behind
+        // bearer 1 throughout (within the silence window), so its last samples
+        // before the step come long after bearer 1's first after it.
+        for shift in [5_000 * MS, -5_000 * MS] {
+            let mut s = seq2();
+            let mut out = Vec::new();
+            let moving = |seq: u64| {
+                let k = seq as i64 - 1;
+                Sample {
+                    motor_speed_rad_s: 100.0,
+                    cam_angle_rad: 0.0005 * k as f32,
+                    drive_status: DriveStatus::Running,
+                    ..sample(seq, T0 + k * MS + if k >= 2000 { shift } else { 0 })
+                }
+            };
+            let lag = 150;
+            for i in 0..400 + lag {
+                for (b, batch) in [(0, i), (1, i - lag)] {
+                    if (0..400).contains(&batch) {
+                        for seq in (10 * batch as u64 + 1)..=(10 * batch as u64 + 10) {
+                            s.push(b, moving(seq), &mut out);
+                        }
+                    }
+                }
+            }
+            s.flush(&mut out);
+            let st = steps(&out);
+            assert_eq!(st.len(), 4000, "shift {shift}: {:?}", s.quality());
+            assert!(st.iter().all(|(_, p)| p == &vec![true, true]), "shift {shift}: a gap");
+            assert!(
+                out.contains(&Released::ClockStepped { shift_ns: shift }),
+                "shift {shift}"
+            );
+            assert!(!out.iter().any(|r| matches!(r, Released::Skipped { .. })));
+            for q in s.quality() {
+                assert_eq!((q.missing, q.late), (0, 0), "shift {shift}: {q:?}");
+            }
         }
     }
 

@@ -75,13 +75,10 @@ pub struct ActiveThrow {
     /// length.
     #[serde(default)]
     pub seen_in_part: bool,
-    /// When the cams last went further, ns, and whether they were at the far
-    /// end ever since the telemetry came back from a silence: a turn back or a
-    /// lock that the silence hid.
+    /// When the cams last went further, ns: a turn back after a silence that
+    /// came later is one the silence hid.
     #[serde(default)]
     pub furthest_at_ns: i64,
-    #[serde(default)]
-    pub at_end_since_silence: bool,
     /// Furthest travel along the throw's direction, rad: of any bearer, and per bearer.
     pub furthest_rad: f64,
     #[serde(default)]
@@ -305,6 +302,7 @@ impl ThrowDetector {
         self.silent = false;
         self.resumed = true;
         self.own_gaps_until_ns = None;
+        (self.gap_since_ns, self.gap_ended_ns) = (None, None);
     }
 
     fn start(&mut self, t_ns: i64, cam_rad: f64, command: Option<Commanded>, driven: bool) -> ThrowDirection {
@@ -343,7 +341,6 @@ impl ThrowDetector {
             from_start: cam_rad.abs() < AT_START_RAD || (cam_rad - PI).abs() < AT_START_RAD,
             seen_in_part: false,
             furthest_at_ns: t_ns,
-            at_end_since_silence: false,
             furthest_rad: 0.0,
             furthest_by_bearer_rad: vec![f64::NEG_INFINITY; n],
             last_ns: t_ns,
@@ -390,6 +387,11 @@ impl ThrowDetector {
         if let Some(c) = &mut self.command {
             c.t_ns += shift_ns;
         }
+        if let Some(a) = &mut self.active {
+            a.furthest_at_ns += shift_ns;
+        }
+        self.gap_since_ns = self.gap_since_ns.map(|t| t + shift_ns);
+        self.gap_ended_ns = self.gap_ended_ns.map(|t| t + shift_ns);
         self.last_throw_ns = self.last_throw_ns.map(|(from, to)| (from + shift_ns, to + shift_ns));
         self.own_gaps_until_ns = self.own_gaps_until_ns.map(|t| t + shift_ns);
     }
@@ -398,6 +400,8 @@ impl ThrowDetector {
     /// under way is over, unseen.
     pub fn skipped(&mut self, slots: u64) -> Transitions {
         self.silent = true;
+        // What follows is judged from the next samples on, not by this silence.
+        (self.gap_since_ns, self.gap_ended_ns) = (None, None);
         let Some(a) = &mut self.active else {
             return Transitions::default();
         };
@@ -460,12 +464,13 @@ impl ThrowDetector {
                 let from = cam.or(self.last_cam_rad).unwrap_or(0.0);
                 let speed = mean(samples.iter().flatten().map(|s| f64::from(s.motor_speed_rad_s)));
                 tr.started = Some(self.start_moving(t_ns, from, speed.unwrap_or(0.0), command, driving));
-                // Nothing seen before it (the twin's start or restart): its start
-                // was unseen, however near an end the cams are now.
+                // Nothing seen before it (the twin's start or restart), or the
+                // cams moved during a silence of every bearer just before: its
+                // start was unseen, however near an end the cams are now.
+                let silent = self.silent;
                 let unseen = cam.is_some_and(|c| {
-                    let at_an_end = c.abs() < AT_START_RAD || (c - PI).abs() < AT_START_RAD;
                     self.last_cam_rad
-                        .is_none_or(|l| !at_an_end && (l - c).abs() > UNSEEN_START_RAD)
+                        .is_none_or(|l| silent && (l - c).abs() > UNSEEN_START_RAD)
                 });
                 if let Some(a) = &mut self.active {
                     a.seen_in_part = unseen;
@@ -527,8 +532,6 @@ impl ThrowDetector {
         }
         a.idle_steps = if driving { 0 } else { a.idle_steps + 1 };
         let at_end = cams().all(|(_, c)| (c - target(a.direction)).abs() < AT_END_RAD);
-        let resumed = self.gap_ended_ns == Some(t_ns);
-        a.at_end_since_silence = at_end && (resumed || a.at_end_since_silence);
 
         let outcome = if !a.driven && a.furthest_rad < MOTION_RAD {
             // Commanded, not moving yet: give the drives time to start.
@@ -548,16 +551,17 @@ impl ThrowDetector {
             None
         };
         let Some(outcome) = outcome else { return tr };
-        // An end the silence of every bearer hid: the cams already at the far end
-        // as the telemetry came back, furthest then and turning back since, or
-        // the drives stopped within the idle steps that show it.
+        // An end the silence of every bearer hid: the cams at the far end with the
+        // drives idle as the telemetry came back, turned back since the silence
+        // within this throw with no new furthest after it, or the drives stopped
+        // within the idle steps that show it.
         let idle_ns = (f64::from(END_IDLE_STEPS + 1) * dt_s * 1e9) as i64;
-        let end_unseen = match outcome {
-            ThrowOutcome::Locked => a.at_end_since_silence,
-            ThrowOutcome::Reversed => self.gap_ended_ns == Some(a.furthest_at_ns),
-            ThrowOutcome::NotLocked => self.gap_ended_ns.is_some_and(|g| t_ns - g <= idle_ns),
+        let end_unseen = self.gap_ended_ns.is_some_and(|g| match outcome {
+            ThrowOutcome::Locked => g == t_ns,
+            ThrowOutcome::Reversed => g >= a.furthest_at_ns && g > a.started_ns,
+            ThrowOutcome::NotLocked => (0..=idle_ns).contains(&(t_ns - g)),
             ThrowOutcome::DidNotMove | ThrowOutcome::Incomplete => false,
-        };
+        });
         if end_unseen && let Some(a) = &mut self.active {
             a.seen_in_part = true;
         }
@@ -703,6 +707,34 @@ mod tests {
         let (ended, _) = run(&mut d, 0, &retry);
         assert_eq!(ended.len(), 1, "{ended:?}");
         assert_eq!(ended[0].outcome, ThrowOutcome::Locked);
+    }
+
+    #[test]
+    fn a_silence_long_past_hides_no_failure_after_the_clock_steps_back() {
+        // A throw with a silence in it, then the clock steps 20 s back, then a
+        // throw that stops short: it did not lock, and says so.
+        let mut d = ThrowDetector::new(1, 2000);
+        let first: Vec<_> = at_rest(0.0)
+            .chain((0..1000).map(|k| at(PI * k as f64 / 2000.0, 100.0, DriveStatus::Running)))
+            .chain((0..300).map(|_| None))
+            .chain((1300..2000).map(|k| at(PI * k as f64 / 2000.0, 100.0, DriveStatus::Running)))
+            .chain(at_rest(PI))
+            .collect();
+        let (ended, _) = run(&mut d, 0, &first);
+        assert_eq!(
+            ended.iter().map(|e| e.outcome).collect::<Vec<_>>(),
+            [ThrowOutcome::Locked]
+        );
+        d.clock_stepped(-20_000 * MS);
+        let short: Vec<_> = at_rest(PI)
+            .chain((0..500).map(|k| at(PI - 1.5 * k as f64 / 500.0, -100.0, DriveStatus::Running)))
+            .chain((0..40).map(|_| at(PI - 1.5, 0.0, DriveStatus::Idle)))
+            .collect();
+        let (ended, _) = run(&mut d, 2_100 * MS - 20_000 * MS, &short);
+        assert_eq!(
+            ended.iter().map(|e| e.outcome).collect::<Vec<_>>(),
+            [ThrowOutcome::NotLocked]
+        );
     }
 
     #[test]
