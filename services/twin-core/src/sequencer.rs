@@ -157,7 +157,7 @@ const CONTINUED_CAM_RAD: f32 = 0.05;
 
 /// A step of the switch's clock by `shift_ns` at `at_ns` (old clock): a sample
 /// stamped within `old_from_ns..at_ns` was sampled before it. Kept until the
-/// grid reaches `until_ns` (new clock).
+/// newest sample placed reaches `until_ns` (new clock).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct ClockStep {
     shift_ns: i64,
@@ -835,6 +835,18 @@ mod tests {
         assert_eq!(s.quality()[0].duplicates, 2);
     }
 
+    /// Sample `seq` of a bearer turning `cam_rad` a sample, its clock stepping by
+    /// `step.1` ns from the sample `step.0` (0-based) on.
+    fn turning(seq: u64, cam_rad: f32, step: (i64, i64)) -> Sample {
+        let k = seq as i64 - 1;
+        Sample {
+            motor_speed_rad_s: 100.0,
+            cam_angle_rad: cam_rad * k as f32,
+            drive_status: DriveStatus::Running,
+            ..sample(seq, T0 + k * MS + if k >= step.0 { step.1 } else { 0 })
+        }
+    }
+
     #[test]
     fn a_clock_stepping_mid_motion_steps_the_grid_and_misses_nothing() {
         // Two bearers in batches of 10, turning; at sample 300 the switch's clock
@@ -843,16 +855,7 @@ mod tests {
         for shift in [30_000 * MS, -20_000 * MS] {
             let mut s = seq2();
             let mut out = Vec::new();
-            let moving = |seq: u64| {
-                let k = seq as i64 - 1;
-                let t = T0 + k * MS + if k >= 300 { shift } else { 0 };
-                Sample {
-                    motor_speed_rad_s: 100.0,
-                    cam_angle_rad: 0.002 * k as f32,
-                    drive_status: DriveStatus::Running,
-                    ..sample(seq, t)
-                }
-            };
+            let moving = |seq: u64| turning(seq, 0.002, (300, shift));
             let batch = |s: &mut Sequencer, b: usize, from: u64, out: &mut Vec<Released>| {
                 for seq in from..from + 10 {
                     s.push(b, moving(seq), out);
@@ -901,15 +904,7 @@ mod tests {
         for shift in [5_000 * MS, -5_000 * MS] {
             let mut s = seq2();
             let mut out = Vec::new();
-            let moving = |seq: u64| {
-                let k = seq as i64 - 1;
-                Sample {
-                    motor_speed_rad_s: 100.0,
-                    cam_angle_rad: 0.0005 * k as f32,
-                    drive_status: DriveStatus::Running,
-                    ..sample(seq, T0 + k * MS + if k >= 2000 { shift } else { 0 })
-                }
-            };
+            let moving = |seq: u64| turning(seq, 0.0005, (2000, shift));
             let lag = 150;
             for i in 0..400 + lag {
                 for (b, batch) in [(0, i), (1, i - lag)] {
