@@ -149,10 +149,9 @@ pub struct Sequencer {
     quality: Vec<BearerQuality>,
 }
 
-/// Motor speed of a bearer in motion, rad/s, and the most its cam angle may move
-/// from one sample to the next for the stream to go on where it was, rad (a 2 s
-/// throw's cam turns some 2 mrad a millisecond).
-const MOVING_MOTOR_RAD_S: f32 = 10.0;
+/// The most a cam angle may move from one sample to the next for a bearer's
+/// stream to go on where it was, rad (a 2 s throw's cam turns some 2 mrad a
+/// millisecond).
 const CONTINUED_CAM_RAD: f32 = 0.05;
 
 /// A step of the switch's clock by `shift_ns` at `at_ns` (old clock): a sample
@@ -416,7 +415,7 @@ impl Sequencer {
             (self.newest[o] != i64::MIN
                 && self.quality[o].last_seq.is_some_and(|l| first.seq == l + 1)
                 && self.last_placed[o].is_some_and(|l| {
-                    l.motor_speed_rad_s.abs() > MOVING_MOTOR_RAD_S
+                    f64::from(l.motor_speed_rad_s.abs()) > crate::throws::MOVING_MOTOR_RAD_S
                         && (first.cam_angle_rad - l.cam_angle_rad).abs() < CONTINUED_CAM_RAD
                 }))
             .then_some((o, first))

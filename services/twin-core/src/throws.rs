@@ -30,14 +30,14 @@ const REVERSAL_RAD: f64 = 0.2;
 const NO_MOTION_S: f64 = 1.0;
 /// A throw whose cams start this close to an end stop was seen from its start, rad.
 const AT_START_RAD: f64 = 0.15;
-/// Motor speed that shows which way a throw first seen mid-stroke is going, rad/s
-/// (a 2 s throw runs the motor at up to some 150).
-const MOVING_MOTOR_RAD_S: f64 = 10.0;
+/// Motor speed of a bearer in motion, rad/s: it shows which way a throw first
+/// seen mid-stroke is going (a 2 s throw runs the motor at up to some 150).
+pub(crate) const MOVING_MOTOR_RAD_S: f64 = 10.0;
 /// Cam travel that counts as motion, rad.
 const MOTION_RAD: f64 = 0.02;
-/// A throw first seen under way, mid-stroke, this far from the cams' last
-/// reading (or with none since the twin started) was under way unseen, rad:
-/// at full stroke speed (about 1.7 rad/s) some 30 ms of it missed.
+/// A throw first seen under way after a silence of every bearer, this far from
+/// the cams' last reading, was under way unseen, rad: at full stroke speed
+/// (about 1.7 rad/s) some 30 ms of it missed.
 const UNSEEN_START_RAD: f64 = 0.05;
 /// A silence of every bearer longer than this hides a throw's end (its lock, its
 /// turn back, its drives stopping) if that is first seen as it ends, ns: a few
@@ -68,9 +68,9 @@ pub struct ActiveThrow {
     #[serde(default)]
     pub from_start: bool,
     /// Whether its start or its end happened unseen: first seen already under
-    /// way, mid-stroke and away from the cams' last reading (after every bearer
-    /// was silent, or the twin's start or restart), or its end first seen as the
-    /// telemetry came back from a silence. Seen only in part, it ends
+    /// way with nothing seen before it (the twin's start or restart) or away from
+    /// the cams' last reading after every bearer was silent, or its end first
+    /// seen as the telemetry came back from a silence. Seen only in part, it ends
     /// `Incomplete` whatever its end shows, never as a whole throw of another
     /// length.
     #[serde(default)]
@@ -118,16 +118,19 @@ impl Ended {
     /// The share of the throw bearer `b`'s telemetry was missing from, as the
     /// switch's (what health judges: not the service's own gaps).
     pub fn missing_fraction(&self, b: usize) -> f64 {
-        let steps = self.throw.steps.max(self.nominal_steps).max(1);
-        self.throw.missing.get(b).map_or(0.0, |&m| m as f64 / steps as f64)
+        self.share(self.throw.missing.get(b))
     }
 
     /// The share of the throw the twin has no sample of bearer `b` for, the
     /// service's own gaps included (what the record says its values rest on).
     pub fn unseen_fraction(&self, b: usize) -> f64 {
-        let own = self.throw.unseen_own.get(b).copied().unwrap_or(0);
+        self.missing_fraction(b) + self.share(self.throw.unseen_own.get(b))
+    }
+
+    /// A count of steps as a share of the throw (of a whole one, if seen less).
+    fn share(&self, steps_of: Option<&u64>) -> f64 {
         let steps = self.throw.steps.max(self.nominal_steps).max(1);
-        self.missing_fraction(b) + own as f64 / steps as f64
+        steps_of.map_or(0.0, |&m| m as f64 / steps as f64)
     }
 
     pub fn record(&self, site: &str, switch: &str, detection: Option<(i64, Position, bool)>) -> ThrowRecord {
