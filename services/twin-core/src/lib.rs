@@ -91,6 +91,37 @@ pub struct BearerQuality {
     pub clock_jumps: u64,
     pub last_seq: Option<u64>,
     pub last_t_ns: Option<i64>,
+    /// The instants of about the last `RECENT_WINDOW_S` (since the twin started,
+    /// if less): what health judges, so an outage is forgotten once it is that
+    /// far behind, where the lifetime counts above keep it for good.
+    pub recent: RecentQuality,
+}
+
+/// How far back `BearerQuality::recent` looks, s: long enough that a lossy link
+/// shows in it for good, short enough that an outage over is forgotten within
+/// minutes. An assumption of this model; no standard gives one.
+pub const RECENT_WINDOW_S: f64 = 600.0;
+
+/// A bearer's released instants over the recent window (`RECENT_WINDOW_S`),
+/// counted in buckets of released slots (`sequencer::RecentWindow`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(default)]
+pub struct RecentQuality {
+    /// Instants stepped with this bearer's sample.
+    pub stepped: u64,
+    /// Instants without it (stepped or skipped).
+    pub missing: u64,
+    /// The time the two cover, s.
+    pub span_s: f64,
+}
+
+impl RecentQuality {
+    /// The share of the window's instants without the sample, once the window
+    /// covers at least `min_span_s` (a twin's first seconds are no support).
+    pub fn missing_share(&self, min_span_s: f64) -> Option<f64> {
+        (self.span_s >= min_span_s && self.span_s > 0.0)
+            .then(|| self.missing as f64 / (self.stepped + self.missing) as f64)
+    }
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -116,6 +147,9 @@ struct Reported {
 pub struct Checkpoint {
     pub sim: SimSnapshot,
     pub quality: Vec<BearerQuality>,
+    /// The buckets `quality`'s recent counts are summed from (none before they were).
+    #[serde(default)]
+    pub recent: Option<sequencer::RecentWindow>,
     pub residual_ms: Vec<[f64; 3]>,
     pub throws: u64,
     last: Vec<Option<Sample>>,
@@ -720,6 +754,7 @@ impl Twin {
         Checkpoint {
             sim: self.sync.sim.snapshot(),
             quality: self.seq.quality().to_vec(),
+            recent: Some(self.seq.recent_window().clone()),
             residual_ms: self.sync.residual_ms.clone(),
             throws: self.throws,
             last: self.sync.last.clone(),
@@ -786,7 +821,15 @@ impl Twin {
         };
         left_fresh.extend(self.sync.sim.restore(&c.sim)?);
         self.sync.estimator = estimator;
-        self.seq.restore(&c.quality, c.grid_phase_ns, c.stepped_until_ns);
+        if !self
+            .seq
+            .restore(&c.quality, c.recent.as_ref(), c.grid_phase_ns, c.stepped_until_ns)
+        {
+            left_fresh.push(LeftFresh::new(
+                "checkpoint.recent",
+                "none of this sample rate in the checkpoint (an older version): the data-quality window starts again",
+            ));
+        }
         self.sync.residual_ms = c.residual_ms.clone();
         self.sync.last = c.last.clone();
         self.throws = c.throws;

@@ -147,6 +147,25 @@ pub struct Sequencer {
     /// Per bearer, its newest sample on the grid.
     last_placed: Vec<Option<Sample>>,
     quality: Vec<BearerQuality>,
+    /// Each bearer's recent window, summed into its `quality`.
+    recent: RecentWindow,
+}
+
+/// Buckets the recent window is counted in: it reaches back between 9 and 10
+/// of them.
+const RECENT_BUCKETS: usize = 10;
+
+/// The bearers' instants over the last `RECENT_WINDOW_S`, counted in buckets
+/// of released slots, not of times: a clock that steps or starts again does not
+/// move it. Kept in a checkpoint, so a restart forgets nothing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RecentWindow {
+    bucket_slots: u64,
+    /// The bucket the next released slot falls in, and how many more it takes.
+    bucket: u64,
+    left: u64,
+    /// Per bearer, per bucket: its number + 1 (0: not used yet), stepped, missing.
+    buckets: Vec<[(u64, u64, u64); RECENT_BUCKETS]>,
 }
 
 /// The most a cam angle may move from one sample to the next for a bearer's
@@ -278,7 +297,60 @@ impl Sequencer {
             clock_step: None,
             last_placed: vec![None; bearers],
             quality: vec![BearerQuality::default(); bearers],
+            recent: {
+                let bucket_slots = ((crate::RECENT_WINDOW_S / RECENT_BUCKETS as f64) * sample_rate_hz)
+                    .round()
+                    .max(1.0) as u64;
+                RecentWindow {
+                    bucket_slots,
+                    bucket: 0,
+                    left: bucket_slots,
+                    buckets: vec![Default::default(); bearers],
+                }
+            },
         }
+    }
+
+    /// Count `n` released slots into each bearer's recent window, with its sample
+    /// where `samples` has it (`None`: a skip, no bearer's).
+    fn count_recent(&mut self, mut n: u64, samples: Option<&[Option<Sample>]>) {
+        let period_s = self.period_ns * 1e-9;
+        let w = &mut self.recent;
+        // Of a run longer than the window, only its end is in it.
+        let window = w.bucket_slots * RECENT_BUCKETS as u64;
+        if n > window {
+            let at = n - window + w.bucket_slots - w.left;
+            (w.bucket, w.left) = (w.bucket + at / w.bucket_slots, w.bucket_slots - at % w.bucket_slots);
+            n = window;
+        }
+        while n > 0 {
+            let take = n.min(w.left);
+            for (b, (q, buckets)) in self.quality.iter_mut().zip(&mut w.buckets).enumerate() {
+                let r = &mut q.recent;
+                let k = &mut buckets[(w.bucket % RECENT_BUCKETS as u64) as usize];
+                if k.0 != w.bucket + 1 {
+                    // A bucket a window old: out of the window.
+                    (r.stepped, r.missing) = (r.stepped - k.1, r.missing - k.2);
+                    *k = (w.bucket + 1, 0, 0);
+                }
+                if samples.is_some_and(|s| s[b].is_some()) {
+                    (k.1, r.stepped) = (k.1 + take, r.stepped + take);
+                } else {
+                    (k.2, r.missing) = (k.2 + take, r.missing + take);
+                }
+                r.span_s = (r.stepped + r.missing) as f64 * period_s;
+            }
+            n -= take;
+            w.left -= take;
+            if w.left == 0 {
+                (w.bucket, w.left) = (w.bucket + 1, w.bucket_slots);
+            }
+        }
+    }
+
+    /// The recent window, for a checkpoint.
+    pub fn recent_window(&self) -> &RecentWindow {
+        &self.recent
     }
 
     pub fn bearers(&self) -> usize {
@@ -591,6 +663,7 @@ impl Sequencer {
             let slot = self.next;
             self.next += 1;
             let silent = samples.iter().all(Option::is_none);
+            self.count_recent(1, Some(&samples));
             for (b, s) in samples.iter().enumerate() {
                 self.stepped[b].set(slot, s.is_some());
                 if s.is_none() {
@@ -637,6 +710,7 @@ impl Sequencer {
                 q.missing += 1;
                 st.set(slot, false);
             }
+            self.count_recent(1, None);
             out.push(Released::Step {
                 t_ns: self.slot_time(slot),
                 samples: vec![None; n],
@@ -654,6 +728,7 @@ impl Sequencer {
         for q in &mut self.quality {
             q.missing += slots;
         }
+        self.count_recent(slots, None);
         let from = self.next - slots as i64;
         for st in &mut self.stepped {
             if slots >= HISTORY as u64 {
@@ -709,14 +784,32 @@ impl Sequencer {
     }
 
     /// Restore a checkpoint: quality counters, the grid's phase and what was
-    /// stepped already (the grid starts again at the next newer sample).
-    pub fn restore(&mut self, quality: &[BearerQuality], phase_ns: Option<i64>, stepped_until_ns: Option<i64>) {
+    /// stepped already (the grid starts again at the next newer sample); whether
+    /// its recent window was one of this grid's, restored.
+    pub fn restore(
+        &mut self,
+        quality: &[BearerQuality],
+        recent: Option<&RecentWindow>,
+        phase_ns: Option<i64>,
+        stepped_until_ns: Option<i64>,
+    ) -> bool {
+        let mut restored = false;
         if quality.len() == self.quality.len() {
             self.quality = quality.to_vec();
+            // A window of this grid, or none (an older checkpoint, another sample
+            // rate): then it starts again.
+            match recent {
+                Some(w) if w.bucket_slots == self.recent.bucket_slots && w.buckets.len() == quality.len() => {
+                    self.recent = w.clone();
+                    restored = true;
+                }
+                _ => self.quality.iter_mut().for_each(|q| q.recent = Default::default()),
+            }
         }
         self.restart();
         self.phase_ns = phase_ns;
         self.seen_until_ns = stepped_until_ns;
+        restored
     }
 }
 
@@ -802,6 +895,54 @@ mod tests {
         }
         assert_eq!(steps(&out).len(), 3000 - 2000);
         assert!(steps(&out).iter().all(|(_, p)| p == &vec![true, false]));
+    }
+
+    #[test]
+    fn the_recent_window_forgets_an_outage_the_lifetime_counts_keep() {
+        // 10 Hz: the 600 s window is 6,000 slots, in buckets of 600.
+        let mut s = Sequencer::new(2, 10.0, SequencerParams::default());
+        let mut out = Vec::new();
+        let period = 100 * MS;
+        let mut seq = 0;
+        let mut run = |s: &mut Sequencer, from_s: i64, secs: i64, lossy: bool, out: &mut Vec<Released>| {
+            for k in from_s * 10..(from_s + secs) * 10 {
+                seq += 1;
+                s.push(0, sample(seq, T0 + k * period), out);
+                if !(lossy && k % 10 == 3) {
+                    s.push(1, sample(seq, T0 + k * period), out);
+                }
+            }
+        };
+        // 300 s with bearer 2 losing one sample in ten.
+        run(&mut s, 0, 300, true, &mut out);
+        let r = &s.quality()[1].recent;
+        let share = r.missing_share(10.0).expect("300 s is support");
+        assert!((share - 0.1).abs() < 0.005, "{r:?}");
+        assert!(
+            s.quality()[0].recent.missing_share(10.0) == Some(0.0),
+            "{:?}",
+            s.quality()[0]
+        );
+        assert!(
+            (r.span_s - 298.0).abs() < 3.0,
+            "the window covers what was released: {r:?}"
+        );
+        // Then an hour of silence on both, and 5 minutes clean: most of the window
+        // is the outage.
+        run(&mut s, 3900, 300, false, &mut out);
+        let r = s.quality()[1].recent;
+        assert!((540.0..=600.0).contains(&r.span_s), "at most the window: {r:?}");
+        let share = r.missing_share(10.0).expect("support");
+        assert!((0.4..0.6).contains(&share), "half outage, half clean: {r:?}");
+        // After 10 minutes clean it is forgotten; the lifetime counts keep it.
+        run(&mut s, 4200, 600, false, &mut out);
+        let q = &s.quality()[1];
+        assert_eq!(q.recent.missing_share(10.0), Some(0.0), "{q:?}");
+        assert!(q.missing > 36_000, "the hour and the losses stay counted: {q:?}");
+        // A fresh window has no support for its first seconds.
+        let mut s = Sequencer::new(2, 10.0, SequencerParams::default());
+        run(&mut s, 0, 5, true, &mut out);
+        assert_eq!(s.quality()[1].recent.missing_share(10.0), None);
     }
 
     #[test]
@@ -1055,7 +1196,7 @@ mod tests {
         run(&mut s, 1, T0 + 200 * MS + MS / 2, 100, &mut out);
         let (phase, until) = (s.phase_ns(), s.stepped_until_ns());
         let mut r = seq2();
-        r.restore(s.quality(), phase, until);
+        r.restore(s.quality(), Some(s.recent_window()), phase, until);
         let mut out = Vec::new();
         run(&mut r, 101, T0 + 300 * MS + MS / 2, 1000, &mut out);
         r.flush(&mut out);

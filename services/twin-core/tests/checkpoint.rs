@@ -90,7 +90,7 @@ fn restored_twin_continues(sw: repoint_plant::Switch) {
 }
 
 /// A checkpoint of an older version, without the parts added since (the
-/// estimator's and the monitor's state, the rail's modes): it restores, and each
+/// estimator's and the monitor's state, the data-quality window, the rail's modes): it restores, and each
 /// missing part is named.
 #[test]
 fn an_older_checkpoint_restores_naming_what_it_lacks() {
@@ -98,7 +98,7 @@ fn an_older_checkpoint_restores_naming_what_it_lacks() {
     let cfg = TwinConfig::default();
     let a = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
     let mut v: serde_json::Value = serde_json::from_str(&a.checkpoint_json().expect("serialises")).expect("JSON");
-    for key in ["estimator", "monitor"] {
+    for key in ["estimator", "monitor", "recent"] {
         v.as_object_mut().expect("an object").remove(key);
     }
     v["sim"].as_object_mut().expect("an object").remove("rail_modes");
@@ -108,7 +108,12 @@ fn an_older_checkpoint_restores_naming_what_it_lacks() {
     fields.sort_unstable();
     assert_eq!(
         fields,
-        ["checkpoint.estimator", "checkpoint.monitor", "snapshot.rail_modes"],
+        [
+            "checkpoint.estimator",
+            "checkpoint.monitor",
+            "checkpoint.recent",
+            "snapshot.rail_modes"
+        ],
         "{left:?}"
     );
 }

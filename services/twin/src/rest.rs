@@ -142,7 +142,8 @@ pub struct Health {
     /// (estimate, baseline, threshold, trend) and confidence.
     #[schema(value_type = Vec<Object>)]
     pub causes: Vec<repoint_estimator::Cause>,
-    /// Data-quality findings, e.g. "bearer 2: 40 of 9000 samples missing".
+    /// Data-quality findings, e.g. "bearer 2: 40 of 9000 samples missing in
+    /// the last 9 s".
     pub data_quality: Vec<String>,
     /// Healthy throws learnt into the baseline, and how many it needs.
     pub baseline_throws: u32,
@@ -344,6 +345,12 @@ pub struct HistoryPoint {
 /// Silence, and a switch clock off the service's, that degrade health, s.
 const STALE_S: f64 = 10.0;
 
+/// The share of a bearer's recent samples missing that degrades health, once
+/// they cover `MISSING_SUPPORT_S`: a fresh twin's first batches, one of them
+/// lost while it subscribed, are no sign of a lossy link.
+const MISSING_SHARE: f64 = 0.01;
+const MISSING_SUPPORT_S: f64 = 10.0;
+
 /// How long since the service last received telemetry for a twin, by its own
 /// clock (a restored twin that has received none yet: since its newest sample).
 fn staleness_s(s: &TwinStatus, now: i64) -> Option<f64> {
@@ -377,12 +384,21 @@ fn health_of(s: &TwinStatus, now: i64) -> (HealthStatus, Vec<String>) {
             causes.push(format!("bearer {}: drive tripped", b.bearer));
             worst = 2;
         }
-        let q = &b.quality;
-        let total = q.samples + q.missing;
-        if total > 0 && q.missing as f64 > 0.01 * total as f64 {
+        // Over the recent window: an outage once over is forgotten.
+        let r = &b.quality.recent;
+        if r.missing_share(MISSING_SUPPORT_S)
+            .is_some_and(|share| share > MISSING_SHARE)
+        {
             causes.push(format!(
-                "bearer {}: {} of {} samples missing",
-                b.bearer, q.missing, total
+                "bearer {}: {} of {} samples missing in the last {}",
+                b.bearer,
+                r.missing,
+                r.stepped + r.missing,
+                if r.span_s < 120.0 {
+                    format!("{:.0} s", r.span_s)
+                } else {
+                    format!("{:.0} min", r.span_s / 60.0)
+                }
             ));
             worst = worst.max(1);
         }
