@@ -142,8 +142,8 @@ pub struct Health {
     /// (estimate, baseline, threshold, trend) and confidence.
     #[schema(value_type = Vec<Object>)]
     pub causes: Vec<repoint_estimator::Cause>,
-    /// Data-quality findings, e.g. "bearer 2: 40 of 9000 samples missing in
-    /// the last 9 s".
+    /// Data-quality findings, e.g. "bearer 2: 1500 of 120000 samples missing
+    /// in the last 2 min".
     pub data_quality: Vec<String>,
     /// Healthy throws learnt into the baseline, and how many it needs.
     pub baseline_throws: u32,
