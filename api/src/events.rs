@@ -19,6 +19,69 @@ pub enum Position {
     Lost,
 }
 
+/// Which way a throw moves the rails.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ThrowDirection {
+    /// Normal to reverse (cam angle rising).
+    NormalToReverse,
+    ReverseToNormal,
+}
+
+impl ThrowDirection {
+    pub const ALL: [Self; 2] = [Self::NormalToReverse, Self::ReverseToNormal];
+
+    /// The one moving to `to` (`Normal` or `Reverse`).
+    pub fn towards(to: Position) -> Option<Self> {
+        match to {
+            Position::Reverse => Some(Self::NormalToReverse),
+            Position::Normal => Some(Self::ReverseToNormal),
+            Position::Moving | Position::Lost => None,
+        }
+    }
+
+    /// The end it moves to.
+    pub fn to(self) -> Position {
+        match self {
+            Self::NormalToReverse => Position::Reverse,
+            Self::ReverseToNormal => Position::Normal,
+        }
+    }
+
+    /// The other way.
+    pub fn opposite(self) -> Self {
+        match self {
+            Self::NormalToReverse => Self::ReverseToNormal,
+            Self::ReverseToNormal => Self::NormalToReverse,
+        }
+    }
+
+    /// Its place in a table per direction.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// As stored and sent: `normal_to_reverse`, `reverse_to_normal`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::NormalToReverse => "normal_to_reverse",
+            Self::ReverseToNormal => "reverse_to_normal",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|d| d.as_str() == name)
+    }
+
+    /// In words, for messages: "normal to reverse".
+    pub fn words(self) -> &'static str {
+        match self {
+            Self::NormalToReverse => "normal to reverse",
+            Self::ReverseToNormal => "reverse to normal",
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Event {
@@ -216,6 +279,21 @@ impl AlarmMessage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_throw_direction_is_one_name_in_json_and_in_storage_and_knows_its_end() {
+        for d in ThrowDirection::ALL {
+            assert_eq!(serde_json::to_string(&d).ok(), Some(format!("\"{}\"", d.as_str())));
+            assert_eq!(ThrowDirection::from_name(d.as_str()), Some(d));
+            assert_eq!(ThrowDirection::towards(d.to()), Some(d));
+            assert_ne!(d.opposite(), d);
+            assert_eq!(d.opposite().opposite(), d);
+            assert_eq!(d.words(), d.as_str().replace('_', " "));
+        }
+        assert_ne!(ThrowDirection::ALL[0].index(), ThrowDirection::ALL[1].index());
+        assert_eq!(ThrowDirection::from_name("to_reverse"), None);
+        assert_eq!(ThrowDirection::towards(Position::Moving), None);
+    }
 
     #[test]
     fn an_alarm_severity_is_one_name_in_json_in_storage_and_in_text() {

@@ -15,7 +15,9 @@ pub mod telemetry;
 
 pub use codec::{BINARY_ENCODING, Encoding, JSON_ENCODING, decode_telemetry, encode_telemetry};
 pub use error::{ApiError, Reason};
-pub use events::{Alarm, AlarmMessage, AlarmSeverity, AlarmState, CommandMessage, Event, EventMessage, Position};
+pub use events::{
+    Alarm, AlarmMessage, AlarmSeverity, AlarmState, CommandMessage, Event, EventMessage, Position, ThrowDirection,
+};
 pub use fleet::{InstanceId, InstanceInfo, Rank};
 pub use health::{CauseKind, HealthStatus};
 pub use keys::Key;

@@ -41,6 +41,7 @@
 use std::collections::VecDeque;
 use std::f64::consts::PI;
 
+pub use repoint_api::ThrowDirection;
 use repoint_api::{DriveStatus, Sample};
 use repoint_plant::sim::{BearerState, StateCorrection};
 use repoint_plant::switch::Bearer;
@@ -119,20 +120,6 @@ impl Constants {
             rack_m_per_motor_rad: b.rack_m_per_gear_rad(),
             cam_gear_radius_m: b.linkage.cam_gear_radius_m,
         }
-    }
-}
-
-/// Direction of a throw: normal to reverse (cam angle rising) or back.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ThrowDirection {
-    NormalToReverse,
-    ReverseToNormal,
-}
-
-impl ThrowDirection {
-    fn index(self) -> usize {
-        self as usize
     }
 }
 

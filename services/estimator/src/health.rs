@@ -710,7 +710,7 @@ impl Monitor {
                 format!("winding resistance +{:.0}% on bearer {n}", 100.0 * rise),
                 rise,
             ));
-            if let (Some(lost), Some(lost0)) = (t.flank_gap_m, base.flank_gap_m[b][dir_index(m.direction)]) {
+            if let (Some(lost), Some(lost0)) = (t.flank_gap_m, base.flank_gap_m[b][m.direction.index()]) {
                 let rise = lost - lost0;
                 found.push((
                     CauseKind::BacklashGrowth,
@@ -857,13 +857,6 @@ impl Monitor {
     }
 }
 
-fn dir_index(d: ThrowDirection) -> usize {
-    match d {
-        ThrowDirection::NormalToReverse => 0,
-        ThrowDirection::ReverseToNormal => 1,
-    }
-}
-
 fn threshold_pair(kind: CauseKind, p: &HealthParams) -> [f64; 2] {
     match kind {
         CauseKind::FrictionRise => p.friction_ratio,
@@ -909,7 +902,7 @@ fn learn(throws: &[ThrowMetrics]) -> Baseline {
     let lost = |b: usize, d: usize| {
         let v: Vec<f64> = throws
             .iter()
-            .filter(|t| dir_index(t.direction) == d)
+            .filter(|t| t.direction.index() == d)
             .filter_map(|t| t.bearers.get(b)?.flank_gap_m)
             .collect();
         (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)

@@ -650,7 +650,7 @@ impl Twin {
             "INFO",
             format!(
                 "throw {} in {:.2} s, {}, peak current {:.1} A, {:.0} J",
-                record.direction,
+                record.direction.words(),
                 record.duration_s,
                 record.outcome.as_str().replace('_', " "),
                 record.peak_current_a,

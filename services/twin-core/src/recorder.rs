@@ -404,7 +404,7 @@ mod tests {
             switch: "w".into(),
             started_ns,
             ended_ns,
-            direction: "normal_to_reverse".into(),
+            direction: repoint_api::ThrowDirection::NormalToReverse,
             outcome: ThrowOutcome::Locked,
             duration_s: 0.0,
             locked: true,

@@ -1,7 +1,7 @@
 //! What a twin hands on to be stored: telemetry rows with the model beside them,
 //! and throw summaries.
 
-use repoint_api::Sample;
+use repoint_api::{Sample, ThrowDirection};
 use repoint_estimator::ThrowOutcome;
 use serde::Serialize;
 
@@ -52,7 +52,8 @@ pub struct ThrowRecord {
     pub started_ns: i64,
     pub ended_ns: i64,
     /// `normal_to_reverse` or `reverse_to_normal`.
-    pub direction: String,
+    #[schema(value_type = String)]
+    pub direction: ThrowDirection,
     /// How it ended: `locked`, `not_locked`, `reversed`, `did_not_move` or
     /// `incomplete` (telemetry lost while it was under way).
     #[schema(value_type = String)]

@@ -135,7 +135,6 @@ impl Ended {
 
     pub fn record(&self, site: &str, switch: &str, detection: Option<(i64, Position, bool)>) -> ThrowRecord {
         let a = &self.throw;
-        let forward = a.direction == ThrowDirection::NormalToReverse;
         ThrowRecord {
             id: None,
             reference: false,
@@ -144,18 +143,13 @@ impl Ended {
             switch: switch.into(),
             started_ns: a.started_ns,
             ended_ns: self.ended_ns,
-            direction: if forward {
-                "normal_to_reverse"
-            } else {
-                "reverse_to_normal"
-            }
-            .into(),
+            direction: a.direction,
             outcome: self.outcome,
             duration_s: (self.ended_ns - a.started_ns) as f64 * 1e-9,
             locked: self.outcome == ThrowOutcome::Locked,
             detected_locked: detection
                 .filter(|d| d.0 >= a.started_ns)
-                .map(|(_, p, locked)| locked && p == if forward { Position::Reverse } else { Position::Normal }),
+                .map(|(_, p, locked)| locked && p == a.direction.to()),
             commanded_ns: a.command.as_ref().map(|c| c.t_ns),
             request_id: a.command.as_ref().and_then(|c| c.request_id.clone()),
             peak_current_a: a.peak_current_a.iter().copied().fold(0.0, f64::max),
@@ -218,11 +212,7 @@ pub struct ThrowDetector {
 const OWN_GAPS_NS: i64 = 5_000_000_000;
 
 fn direction_to(to: Position, cam_rad: f64) -> ThrowDirection {
-    match to {
-        Position::Reverse => ThrowDirection::NormalToReverse,
-        Position::Normal => ThrowDirection::ReverseToNormal,
-        Position::Moving | Position::Lost => direction_from(cam_rad),
-    }
+    ThrowDirection::towards(to).unwrap_or_else(|| direction_from(cam_rad))
 }
 
 /// The way a throw from `cam_rad` goes: towards the far end.
@@ -581,11 +571,7 @@ impl ThrowDetector {
             if let Some(a) = &mut self.active {
                 a.seen_in_part = end_unseen;
                 // Towards where it is now heading, whatever the cam's half.
-                a.direction = match tr.ended.as_ref().map(|e| e.throw.direction) {
-                    Some(ThrowDirection::NormalToReverse) => ThrowDirection::ReverseToNormal,
-                    Some(ThrowDirection::ReverseToNormal) => ThrowDirection::NormalToReverse,
-                    None => dir,
-                };
+                a.direction = (tr.ended.as_ref()).map_or(dir, |e| e.throw.direction.opposite());
                 tr.started = Some(a.direction);
             }
         }

@@ -164,7 +164,7 @@ pub fn curves(
         reference_missing: references.is_empty().then(|| {
             format!(
                 "no reference throws {} yet: the baseline in force at this throw has not been learnt",
-                t.direction.replace('_', " ")
+                t.direction.words()
             )
         }),
         compare: compare.map(|c| c.record.clone()),
@@ -218,7 +218,7 @@ pub async fn load(
         None => None,
     };
     let ids = store
-        .reference_throws(site, switch, &rec.record.direction, rec.record.started_ns)
+        .reference_throws(site, switch, rec.record.direction, rec.record.started_ns)
         .await?;
     let mut refs = Vec::with_capacity(ids.len());
     for r in ids {
@@ -277,7 +277,7 @@ pub fn png(c: &ThrowCurves) -> Result<Vec<u8>, repoint_report::ReportError> {
                 t.site,
                 t.switch,
                 t.id.unwrap_or(0),
-                t.direction.replace('_', " "),
+                t.direction.words(),
                 b.bearer
             );
             (format!("{head}: current"), format!("{head}: model cam torque"))

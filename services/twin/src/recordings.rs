@@ -7,7 +7,7 @@ use std::collections::{BTreeMap, HashSet};
 use std::fmt::Write as _;
 use std::sync::OnceLock;
 
-use repoint_api::{DriveStatus, Sample};
+use repoint_api::{DriveStatus, Sample, ThrowDirection};
 use repoint_twin_core::records::Width;
 use repoint_twin_core::{Channel, ModelValues, Stat, Summary, TelemetryRow, ThrowRecord, ThrowRecording};
 use sqlx::{QueryBuilder, Row, SqliteConnection};
@@ -389,7 +389,7 @@ impl Store {
         &self,
         site: &str,
         switch: &str,
-        direction: &str,
+        direction: ThrowDirection,
         at_ns: i64,
     ) -> Result<Vec<i64>, StoreError> {
         Ok(sqlx::query_scalar(
@@ -399,7 +399,7 @@ impl Store {
         )
         .bind(site)
         .bind(switch)
-        .bind(direction)
+        .bind(direction.as_str())
         .bind(at_ns)
         .fetch_all(&self.pool)
         .await?)
@@ -938,7 +938,7 @@ async fn insert_throw_row(
     .bind(&t.switch)
     .bind(t.started_ns)
     .bind(t.ended_ns)
-    .bind(&t.direction)
+    .bind(t.direction.as_str())
     .bind(t.duration_s)
     .bind(t.locked)
     .bind(t.peak_current_a)

@@ -846,7 +846,7 @@ fn log_throw(t: &repoint_twin_core::records::ThrowRecord) {
         "{}/{}: throw {} in {:.2} s, {}, peak {:.1} A, {:.0} J",
         t.site,
         t.switch,
-        t.direction.replace('_', " "),
+        t.direction.words(),
         t.duration_s,
         t.outcome.as_str().replace('_', " "),
         t.peak_current_a,

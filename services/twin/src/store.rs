@@ -6,7 +6,7 @@ use std::path::Path;
 use std::sync::LazyLock;
 use std::time::Duration;
 
-use repoint_api::{Alarm, AlarmSeverity, AlarmState, CauseKind};
+use repoint_api::{Alarm, AlarmSeverity, AlarmState, CauseKind, ThrowDirection};
 use sqlx::pool::PoolConnection;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Row, Sqlite, SqliteConnection, SqlitePool};
@@ -686,7 +686,11 @@ pub(crate) fn throw_of(r: &sqlx::sqlite::SqliteRow) -> Result<ThrowRecord, Store
         switch: r.get("switch"),
         started_ns: r.get("started_ns"),
         ended_ns: r.get("ended_ns"),
-        direction: r.get("direction"),
+        direction: {
+            let d: String = r.get("direction");
+            ThrowDirection::from_name(&d)
+                .ok_or_else(|| StoreError::Decode(format!("throws.direction: `{d}` is no throw direction")))?
+        },
         duration_s: r.get("duration_s"),
         locked,
         peak_current_a: r.get("peak_current_a"),

@@ -101,7 +101,7 @@ pub fn summary(c: &ThrowCurves) -> String {
         t.site,
         t.switch,
         t.id.unwrap_or(0),
-        t.direction.replace('_', " "),
+        t.direction.words(),
         t.outcome.as_str().replace('_', " "),
         t.peak_current_a
     );
