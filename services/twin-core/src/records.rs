@@ -68,6 +68,8 @@ pub struct ThrowRecord {
     /// and the request it answered.
     pub commanded_ns: Option<i64>,
     pub request_id: Option<String>,
+    /// Over the samples seen: of an `incomplete` throw, only its part (whose
+    /// energy is negative where that part was braking), never the throw's.
     pub peak_current_a: f64,
     pub electrical_energy_j: f64,
     /// Per bearer: peak current, electrical energy, peak model cam torque, and the
