@@ -10,6 +10,10 @@
 //! winding). The margin is available minus required; its minimum over the stroke,
 //! and where it occurs, is the answer. A negative minimum means the throw in the
 //! target time is not possible (the drive saturates and the throw runs late).
+//!
+//! With a twin's estimates, each margin carries the standard uncertainty its
+//! bearer's factors give it (`margins_with_uncertainty`), and a scenario whose
+//! verdict they do not support either way is `uncertain`.
 
 use serde::Serialize;
 
@@ -37,6 +41,9 @@ pub struct BearerMargin {
     pub at_cam_angle_rad: f64,
     pub required_nm: f64,
     pub available_nm: f64,
+    /// The minimum's standard uncertainty from the bearer's estimated factors,
+    /// N·m; none as designed.
+    pub sigma_nm: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -52,6 +59,82 @@ pub struct ScenarioMargin {
     /// route (else the cams lock but the toe stands open, whatever the torques:
     /// no hopper, working or failed in its groove, holds the rail near the toe).
     pub sets_route: bool,
+    /// Some working bearer's margin is within `DECIDED_SIGMAS` of its σ of zero:
+    /// the estimates do not support `throw_in_target_time` either way.
+    pub uncertain: bool,
+}
+
+/// How many standard uncertainties from zero every margin must be for a
+/// scenario's verdict to stand (about 95 % two-sided, for a normal error).
+pub const DECIDED_SIGMAS: f64 = 2.0;
+
+/// The standard uncertainty of a bearer's `AsFound` factors (its estimates' σ).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct FoundSigma {
+    pub friction_factor: f64,
+    pub resistance_factor: f64,
+    pub motor_constant_factor: f64,
+    pub load_factor: f64,
+}
+
+/// A factor of `AsFound`, its σ in `FoundSigma`, and the largest value it takes.
+type Factor = (fn(&mut AsFound) -> &mut f64, fn(&FoundSigma) -> f64, f64);
+
+const FACTORS: [Factor; 4] = [
+    (|f| &mut f.condition.friction_factor, |s| s.friction_factor, 100.0),
+    (|f| &mut f.condition.resistance_factor, |s| s.resistance_factor, 10.0),
+    (
+        |f| &mut f.condition.motor_constant_factor,
+        |s| s.motor_constant_factor,
+        2.0,
+    ),
+    (|f| &mut f.load_factor, |s| s.load_factor, f64::INFINITY),
+];
+
+/// `margins_as_found`, each bearer's margin with its standard uncertainty from
+/// `sigma[b]` (none for a bearer without one), to first order: each factor
+/// moved a little on every bearer at once (the margins are near linear in it,
+/// and a bearer's margin moves with its own factors only: the rail's shares do
+/// not depend on them), the factors' errors taken as independent.
+pub fn margins_with_uncertainty(
+    switch: &Switch,
+    at: Conditions,
+    found: &[AsFound],
+    sigma: &[FoundSigma],
+) -> Result<Vec<ScenarioMargin>, ParamError> {
+    let mut out = margins_as_found(switch, at, found)?;
+    let mut variance: Vec<Vec<f64>> = out.iter().map(|s| vec![0.0; s.bearers.len()]).collect();
+    for (factor, sigma_of, max) in FACTORS {
+        let mut moved = found.to_vec();
+        let steps: Vec<f64> = (moved.iter_mut())
+            .map(|f| {
+                let x = factor(f);
+                // Inwards at the top of its range.
+                let h = 0.01 * x.abs().max(0.1);
+                let h = if *x + h <= max { h } else { -h };
+                *x += h;
+                h
+            })
+            .collect();
+        let m = margins_as_found(switch, at, &moved)?;
+        for ((o, m), v) in out.iter().zip(&m).zip(&mut variance) {
+            for ((bo, bm), v) in o.bearers.iter().zip(&m.bearers).zip(v) {
+                let b = bo.bearer - 1;
+                if let (Some(s), Some(h)) = (sigma.get(b), steps.get(b)) {
+                    *v += ((bm.min_margin_nm - bo.min_margin_nm) / h * sigma_of(s)).powi(2);
+                }
+            }
+        }
+    }
+    for (s, v) in out.iter_mut().zip(variance) {
+        for (b, v) in s.bearers.iter_mut().zip(v) {
+            b.sigma_nm = sigma.get(b.bearer - 1).map(|_| v.sqrt());
+        }
+        // A σ that is not finite (an estimate with no support) decides nothing.
+        let decided = |b: &BearerMargin| b.sigma_nm.is_none_or(|sd| b.min_margin_nm.abs() > DECIDED_SIGMAS * sd);
+        s.uncertain = !s.bearers.iter().all(decided);
+    }
+    Ok(out)
 }
 
 /// Operating conditions the margins are computed at.
@@ -148,6 +231,7 @@ pub fn margins_as_found(switch: &Switch, at: Conditions, found: &[AsFound]) -> R
                 at_cam_angle_rad: 0.0,
                 required_nm: 0.0,
                 available_nm: 0.0,
+                sigma_nm: None,
             };
             for (i, &(theta, omega, alpha)) in samples.iter().enumerate() {
                 let speed = omega * k;
@@ -162,6 +246,7 @@ pub fn margins_as_found(switch: &Switch, at: Conditions, found: &[AsFound]) -> R
                         at_cam_angle_rad: theta,
                         required_nm: required,
                         available_nm: available,
+                        sigma_nm: None,
                     };
                 }
             }
@@ -175,6 +260,7 @@ pub fn margins_as_found(switch: &Switch, at: Conditions, found: &[AsFound]) -> R
             throw_in_target_time: ok,
             toe_gap_m,
             sets_route: toe_gap_m <= crate::switch::TOE_GAP_TOLERANCE_M,
+            uncertain: false,
         });
     }
     Ok(out)

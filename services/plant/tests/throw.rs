@@ -343,6 +343,112 @@ fn margins_shrink_as_bearers_fail() {
     assert!(!weak3.throw_in_target_time, "{weak3:?}");
 }
 
+/// A margin's σ from its bearer's factors: for the rail-load factor, the
+/// quasi-static motor torque at the minimum times its σ (the margin is
+/// `available − L·τ_qs − ...`); independent factors add in quadrature; a
+/// verdict within 2σ of zero is uncertain, and none with no σ.
+#[test]
+fn margins_carry_their_estimates_uncertainty() {
+    use repoint_plant::margins::{
+        AsFound, Conditions, DECIDED_SIGMAS, FoundSigma, margins_as_found, margins_with_uncertainty,
+    };
+    use repoint_plant::quasi_static::{Direction, profile};
+    let sw = presets::case_study();
+    let at = Conditions {
+        supply_voltage_v: 110.0,
+        winding_temperature_c: 20.0,
+    };
+    let found = vec![
+        AsFound {
+            condition: repoint_plant::condition::Condition::default(),
+            load_factor: 1.0,
+            winding_temperature_c: 20.0,
+        };
+        3
+    ];
+    let plain = margins_as_found(&sw, at, &found).expect("margins");
+    let load = FoundSigma {
+        load_factor: 0.05,
+        ..FoundSigma::default()
+    };
+    let with = margins_with_uncertainty(&sw, at, &found, &[load; 3]).expect("margins");
+    let tau = |working: &[usize], bearer: usize, angle_rad: f64| {
+        let p = profile(&sw, working, &[angle_rad], Direction::NormalToReverse).expect("profile");
+        p.bearers
+            .iter()
+            .find(|b| b.bearer == bearer)
+            .expect("bearer")
+            .motor_torque_nm[0]
+    };
+    for (p, w) in plain.iter().zip(&with) {
+        let working: Vec<usize> = p.scenario.working.iter().map(|b| b - 1).collect();
+        for (bp, bw) in p.bearers.iter().zip(&w.bearers) {
+            assert_eq!(
+                bp.min_margin_nm, bw.min_margin_nm,
+                "the margins themselves are unchanged"
+            );
+            let expected = 0.05 * tau(&working, bp.bearer, bp.at_cam_angle_rad).abs();
+            let sigma = bw.sigma_nm.expect("a σ");
+            assert!(
+                (sigma - expected).abs() < 2e-3 * expected,
+                "{}: {sigma} against {expected}",
+                p.scenario.name
+            );
+        }
+        assert!(
+            !p.uncertain && p.bearers.iter().all(|b| b.sigma_nm.is_none()),
+            "as designed: no σ"
+        );
+    }
+    // Two factors at once: in quadrature.
+    let resistance = FoundSigma {
+        resistance_factor: 0.1,
+        ..FoundSigma::default()
+    };
+    let both = FoundSigma {
+        load_factor: 0.05,
+        resistance_factor: 0.1,
+        ..FoundSigma::default()
+    };
+    let r = margins_with_uncertainty(&sw, at, &found, &[resistance; 3]).expect("margins");
+    let b = margins_with_uncertainty(&sw, at, &found, &[both; 3]).expect("margins");
+    for ((l, r), b) in with.iter().zip(&r).zip(&b) {
+        for ((l, r), b) in l.bearers.iter().zip(&r.bearers).zip(&b.bearers) {
+            let (l, r, b) = (
+                l.sigma_nm.unwrap_or(0.0),
+                r.sigma_nm.unwrap_or(0.0),
+                b.sigma_nm.unwrap_or(0.0),
+            );
+            assert!((b - l.hypot(r)).abs() < 1e-9 * b.max(1e-9), "{b} against {l} and {r}");
+        }
+    }
+    // An estimate with little support: its margins decide nothing, and each
+    // scenario says so exactly where a margin is within 2σ of zero.
+    let loose = FoundSigma {
+        load_factor: 0.3,
+        friction_factor: 0.5,
+        ..FoundSigma::default()
+    };
+    let m = margins_with_uncertainty(&sw, at, &found, &[loose; 3]).expect("margins");
+    assert!(
+        m.iter().any(|s| s.uncertain) && m.iter().any(|s| !s.uncertain),
+        "{m:#?}"
+    );
+    for s in &m {
+        let near = (s.bearers.iter()).any(|b| b.min_margin_nm.abs() <= DECIDED_SIGMAS * b.sigma_nm.expect("σ"));
+        assert_eq!(s.uncertain, near, "{s:?}");
+    }
+    let unsupported = FoundSigma {
+        load_factor: f64::INFINITY,
+        ..FoundSigma::default()
+    };
+    let m = margins_with_uncertainty(&sw, at, &found, &[unsupported; 3]).expect("margins");
+    assert!(
+        m.iter().all(|s| s.uncertain),
+        "an estimate with no support decides nothing"
+    );
+}
+
 #[test]
 fn the_toe_is_held_by_every_seated_hopper_and_runs_straight_beyond() {
     use repoint_plant::margins::{Conditions, margins};

@@ -671,8 +671,7 @@ impl Twin {
         }
         if let Some(v) = &self.view {
             let sw = self.sync.sim.switch();
-            let (at, found) = margins::as_found(sw, &self.status());
-            if let Ok(m) = repoint_plant::margins::margins_as_found(sw, at, &found) {
+            if let Ok(margins::Live { scenarios: m, .. }) = margins::live(sw, &self.status()) {
                 v.sink.event(ViewEvent::Margins {
                     site: self.site.clone(),
                     switch: self.switch.clone(),

@@ -1,15 +1,49 @@
 //! Live torque margins: the plant's margins with each bearer as the twin finds it.
 
-use repoint_plant::Switch;
 use repoint_plant::condition::Condition;
-use repoint_plant::margins::{AsFound, Conditions};
+use repoint_plant::margins::{AsFound, Conditions, FoundSigma, ScenarioMargin};
+use repoint_plant::{ParamError, Switch};
 
 use crate::TwinStatus;
+
+/// A twin's margins now, and what they rest on.
+pub struct Live {
+    pub at: Conditions,
+    pub found: Vec<AsFound>,
+    /// With the estimates' uncertainties once the twin has estimates; as
+    /// designed (at `at`) before.
+    pub scenarios: Vec<ScenarioMargin>,
+    pub estimated: bool,
+}
+
+pub fn live(sw: &Switch, twin: &TwinStatus) -> Result<Live, ParamError> {
+    let (at, found) = as_found(sw, twin);
+    let estimated = twin.estimates_since_ns.is_some();
+    let scenarios = if estimated {
+        let sigma: Vec<FoundSigma> = (twin.bearers.iter())
+            .map(|b| FoundSigma {
+                friction_factor: b.estimates.friction_factor_sigma,
+                resistance_factor: b.estimates.resistance_factor_sigma,
+                motor_constant_factor: b.estimates.motor_constant_factor_sigma,
+                load_factor: b.estimates.load_factor_sigma,
+            })
+            .collect();
+        repoint_plant::margins::margins_with_uncertainty(sw, at, &found, &sigma)?
+    } else {
+        repoint_plant::margins::margins_as_found(sw, at, &[])?
+    };
+    Ok(Live {
+        at,
+        found,
+        scenarios,
+        estimated,
+    })
+}
 
 /// Conditions and bearers as found: the lowest supply voltage last measured (the
 /// design supply before any telemetry), each bearer's measured winding temperature
 /// (ambient before any), and its friction, resistance and rail-load estimates.
-pub fn as_found(sw: &Switch, twin: &TwinStatus) -> (Conditions, Vec<AsFound>) {
+fn as_found(sw: &Switch, twin: &TwinStatus) -> (Conditions, Vec<AsFound>) {
     let supply = twin
         .bearers
         .iter()

@@ -176,12 +176,19 @@ pub struct Margins {
     /// 3.5 mm: a switch whose bearers stop short of the toe leaves it open).
     pub current_scenario: Option<String>,
     pub current_min_margin_nm: Option<f64>,
+    /// That margin's standard uncertainty from its bearer's estimates, N·m (none
+    /// as designed).
+    pub current_min_margin_sigma_nm: Option<f64>,
     pub current_throw_in_target_time: Option<bool>,
+    /// A working bearer's margin within 2σ of zero: the estimates do not support
+    /// `current_throw_in_target_time` either way.
+    pub current_uncertain: Option<bool>,
     pub current_sets_route: Option<bool>,
     /// Every scenario: all working, each N-1, each bearer alone. Per working bearer:
     /// the minimum over the stroke of available minus required motor torque, N·m,
-    /// the cam angle where it occurs, and both torques there; per scenario, the
-    /// toe's gap to its route when locked reverse (`toe_gap_m`) and `sets_route`.
+    /// its σ (`sigma_nm`), the cam angle where it occurs, and both torques there;
+    /// per scenario, the toe's gap to its route when locked reverse (`toe_gap_m`),
+    /// `sets_route` and `uncertain`.
     #[schema(value_type = Vec<Object>)]
     pub scenarios: serde_json::Value,
     /// Where the numbers came from.
@@ -589,10 +596,13 @@ async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) ->
             None => return not_found(&site, &switch),
         }
     };
-    let (at, found) = repoint_twin_core::margins::as_found(&sw, &twin);
-    let estimated = twin.estimates_since_ns.is_some();
-    match repoint_plant::margins::margins_as_found(&sw, at, if estimated { &found } else { &[] }) {
-        Ok(m) => {
+    match repoint_twin_core::margins::live(&sw, &twin) {
+        Ok(repoint_twin_core::margins::Live {
+            at,
+            found,
+            scenarios: m,
+            estimated,
+        }) => {
             let working: Vec<usize> = twin
                 .bearers
                 .iter()
@@ -600,13 +610,19 @@ async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) ->
                 .map(|b| usize::from(b.bearer))
                 .collect();
             let current = m.iter().find(|s| s.scenario.working == working);
+            let smallest = current.and_then(|c| {
+                c.bearers
+                    .iter()
+                    .min_by(|a, b| a.min_margin_nm.total_cmp(&b.min_margin_nm))
+            });
             Json(Margins {
                 site,
                 switch,
                 current_scenario: current.map(|c| c.scenario.name.clone()),
-                current_min_margin_nm: current
-                    .map(|c| c.bearers.iter().map(|b| b.min_margin_nm).fold(f64::INFINITY, f64::min)),
+                current_min_margin_nm: smallest.map(|b| b.min_margin_nm),
+                current_min_margin_sigma_nm: smallest.and_then(|b| b.sigma_nm),
                 current_throw_in_target_time: current.map(|c| c.throw_in_target_time),
+                current_uncertain: current.map(|c| c.uncertain),
                 current_sets_route: current.map(|c| c.sets_route),
                 scenarios: match serde_json::to_value(&m) {
                     Ok(v) => v,
