@@ -387,19 +387,31 @@ fn run(cli: Cli) -> Result<()> {
                 sim.rest_at(repoint_plant::cam::REVERSE_RAD);
             }
             let timeout_s = sim.throw_timeout_s();
-            let start = sim.clone();
+            let chosen_substep_s = sim.substep_s();
+            let mut start = sim.clone();
             let start_s = start.time_s();
             // Every step is kept only for the CSV.
-            let summary = match csv {
-                Some((path, mut file)) => {
-                    use std::io::Write;
-                    let trace = Trace::record(&mut sim, to, timeout_s);
-                    file.write_all(trace.to_csv().as_bytes())
-                        .with_context(|| format!("--csv: cannot write {}", path.display()))?;
-                    trace.summary
+            let (summary, trace, refined) = sim.run_resolving_ledger(|sim| {
+                if csv.is_some() {
+                    let trace = Trace::record(sim, to, timeout_s);
+                    (trace.summary.clone(), Some(trace))
+                } else {
+                    (sim.run_throw(to, timeout_s, |_| {}), None)
                 }
-                None => sim.run_throw(to, timeout_s, |_| {}),
-            };
+            });
+            if let (Some((path, mut file)), Some(trace)) = (csv, trace) {
+                use std::io::Write;
+                file.write_all(trace.to_csv().as_bytes())
+                    .with_context(|| format!("--csv: cannot write {}", path.display()))?;
+            }
+            start.refine_substeps(refined);
+            if refined > 1 && summary.failure.is_none() {
+                eprintln!(
+                    "note: at {} ms sub-steps the energy ledger did not close (impacts the step does not resolve, as where cams crash into their grooves): the throw was taken at {} ms (substep_ms)",
+                    chosen_substep_s * 1e3,
+                    sim.substep_s() * 1e3
+                );
+            }
             if let Some(f) = &summary.failure {
                 // A cam that crashed into its groove is the likelier cause than the step.
                 let overrun = summary.overrun_bearers();
@@ -426,7 +438,15 @@ fn run(cli: Cli) -> Result<()> {
                 // A drive held at its limits for much of the run had stalled, fought
                 // the rail or fallen behind before the failure: likelier the cause.
                 let limits = drive_limits(&sim, &summary, sim.time_s() - start_s);
-                bail!("the simulation failed, so this is not a throw: {f}{ran_in}{limits}");
+                let refined = if refined > 1 {
+                    format!(
+                        " (taken again at sub-steps down to {} ms, {refined}x shorter than chosen)",
+                        sim.substep_s() * 1e3
+                    )
+                } else {
+                    String::new()
+                };
+                bail!("the simulation failed, so this is not a throw: {f}{refined}{ran_in}{limits}");
             }
             // Peaks of a throw that did not lock are not a throw's to check.
             let locked = summary.duration_s.is_some();
@@ -442,7 +462,7 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 None
             };
-            let report = ThrowReport::new(&summary, bearers, &working, check.as_ref());
+            let report = ThrowReport::new(&summary, bearers, &working, check.as_ref(), sim.substep_s());
             out!("{}", serde_json::to_string_pretty(&report)?);
             match &check {
                 Some(c) if !c.converged => eprintln!(
@@ -838,6 +858,9 @@ struct ThrowReport {
     /// short of the toe leave it open); null if it did not lock.
     toe_gap_mm: Option<f64>,
     sets_route: Option<bool>,
+    /// The model's sub-step the throw was taken at, ms: `--dt`'s, cut where the
+    /// stiff modes need it or where the energy ledger did not close at that.
+    substep_ms: f64,
     bearers: Vec<BearerReport>,
 }
 
@@ -868,6 +891,7 @@ impl ThrowReport {
         bearers: usize,
         working: &[usize],
         check: Option<&repoint_plant::PeakCheck>,
+        substep_s: f64,
     ) -> Self {
         let round = |v: f64, decimals: i32| {
             let k = 10f64.powi(decimals);
@@ -888,6 +912,7 @@ impl ThrowReport {
                 .map(|_| s.overrun_bearers().is_empty()),
             toe_gap_mm: s.toe_gap_m.map(|g| round(1e3 * g, 1)),
             sets_route: s.toe_gap_m.map(|_| s.sets_route()),
+            substep_ms: substep_s * 1e3,
             bearers: (0..bearers)
                 .map(|b| {
                     let w = working.contains(&b);

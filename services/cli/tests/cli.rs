@@ -320,18 +320,26 @@ fn a_toe_left_open_is_named() {
 }
 
 /// A throw too fast for its drive: the cams coast into their grooves after the
-/// drive goes idle. At 1 ms the impact leaves the ledger open; the failure says
-/// the cams ran in, not only that a shorter step would help.
+/// drive goes idle. At 1 ms the impact leaves the ledger open, so the throw is
+/// taken again at shorter sub-steps, which close it; the note says so, and the
+/// report says the cams ran in and the sub-step it was taken at.
 #[test]
 fn a_throw_too_fast_for_the_drive_says_so() {
     let dir = tempfile::tempdir().expect("tempdir");
     let fast = edited(dir.path(), &[("throw_time_s = 2.0", "throw_time_s = 0.5")]);
     let out = repoint(&["throw", &fast]);
     let err = String::from_utf8_lossy(&out.stderr);
-    if out.status.success() {
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
-        assert_eq!(v["held_to_trajectory"], serde_json::json!(false), "{v}");
-    } else {
-        assert!(err.contains("too fast for the drive"), "{err}");
-    }
+    assert!(out.status.success(), "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["held_to_trajectory"], serde_json::json!(false), "{v}");
+    let substep_ms = v["substep_ms"].as_f64().expect("substep_ms");
+    assert!(substep_ms < 1.0, "{v}");
+    assert!(
+        err.contains("energy ledger did not close") && err.contains(&format!("taken at {substep_ms} ms")),
+        "{err}"
+    );
+    // A throw the chosen sub-step resolves is taken at it.
+    let out = repoint(&["throw", "case-study-mainline"]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["substep_ms"], serde_json::json!(1.0), "{v}");
 }

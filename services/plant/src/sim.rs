@@ -577,6 +577,12 @@ fn apart(value: &f64, bound: &f64) -> (String, String) {
 pub const LEDGER_TOLERANCE: f64 = 0.01;
 const LEDGER_FLOOR_J: f64 = 0.01;
 
+/// How many times shorter than chosen a throw's sub-steps are taken, at most,
+/// for its energy ledger to close (`SwitchSim::run_resolving_ledger`): 0.125 ms
+/// at the 1 ms step, for 8 times the work; a run that needs more fails, naming
+/// the step to take.
+pub const LEDGER_REFINEMENT_MAX: usize = 8;
+
 /// Overcurrent and overspeed bounds, as multiples of the drive's current limit and
 /// of the motor's no-load speed on the supply. A controlled drive keeps inside its
 /// limit but for short overshoots; a drive's overcurrent trip sits at about 1.5x.
@@ -951,6 +957,18 @@ impl SwitchSim {
     /// Sub-steps per step (1 where the step is within `stable_step_s`).
     pub fn substeps(&self) -> usize {
         self.substeps
+    }
+
+    /// The sub-step, s.
+    pub fn substep_s(&self) -> f64 {
+        self.h_s
+    }
+
+    /// Cut each step into `factor` times as many sub-steps as it has. Chosen ones
+    /// stay chosen: an unsettled one is still taken again in halves.
+    pub fn refine_substeps(&mut self, factor: usize) {
+        self.substeps *= factor.max(1);
+        self.h_s = self.dt_s / self.substeps as f64;
     }
 
     /// Integrate with `n` sub-steps per step whatever the bound, for tests that
@@ -1948,6 +1966,30 @@ impl SwitchSim {
         }
     }
 
+    /// A throw (`run`, e.g. `run_throw`) from this state; where its energy ledger
+    /// does not close, the numerical damping of impacts its sub-step does not
+    /// resolve (cams slamming into their grooves on a fast throw), the same throw
+    /// again from the same state at 2, 4, ... `LEDGER_REFINEMENT_MAX` times
+    /// shorter sub-steps, until one closes. The run kept, its summary and the
+    /// factor it ran at; the state is that run's end (or the last's).
+    pub fn run_resolving_ledger<T>(
+        &mut self,
+        mut run: impl FnMut(&mut SwitchSim) -> (ThrowSummary, T),
+    ) -> (ThrowSummary, T, usize) {
+        let start = self.clone();
+        let mut factor = 1;
+        loop {
+            let (summary, t) = run(self);
+            let open = matches!(summary.failure, Some(SimFailure::EnergyLedger { .. }));
+            if !open || factor >= LEDGER_REFINEMENT_MAX {
+                return (summary, t, factor);
+            }
+            factor *= 2;
+            *self = start.clone();
+            self.refine_substeps(factor);
+        }
+    }
+
     /// The throw `run_throw` would make from this state (taken by value: the
     /// check runs on it), again at sub-steps `STEP_CHECK_FACTOR` and its square
     /// times shorter (20 times the throw's work), checked against `coarse` (that
@@ -1956,9 +1998,7 @@ impl SwitchSim {
     /// more accurate run says the coarse throw's numbers do not hold.
     pub fn check_peaks(self, coarse: &ThrowSummary, timeout_s: f64) -> Result<PeakCheck, FinerFailure> {
         let finer = |mut sim: SwitchSim, factor: usize| {
-            // As chosen sub-steps: an unsettled one is still taken again in halves.
-            sim.substeps *= factor;
-            sim.h_s = sim.dt_s / sim.substeps as f64;
+            sim.refine_substeps(factor);
             let summary = sim.run_throw(coarse.to, timeout_s, |_| {});
             match summary.failure {
                 None => Ok((summary, sim.h_s)),

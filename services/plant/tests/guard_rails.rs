@@ -414,6 +414,33 @@ fn a_throw_too_fast_for_the_drive_is_followed_to_rest_at_any_step() {
         assert!(e.abs() < 0.01, "at {dt} s: energy off by {e}");
     }
     assert!(valid >= 2, "only {valid} steps gave a throw");
+    // Where the ledger stays open (at 1 ms), the throw taken again at shorter
+    // sub-steps closes it: every step gives the throw.
+    let (plain, _) = throw(&p, &[0, 1, 2], 1e-3, LockState::Reverse);
+    assert!(
+        matches!(plain.failure, Some(SimFailure::EnergyLedger { .. })),
+        "the case this is about: {:?}",
+        plain.failure
+    );
+    for dt in [2.5e-4, 5e-4, 1e-3, 1e-2, 0.1] {
+        let mut sim = SwitchSim::new(Switch::new(p.clone()).expect("valid"), &[0, 1, 2], dt).expect("sim");
+        let (h, timeout) = (sim.substep_s(), sim.throw_timeout_s());
+        let (s, (), factor) = sim.run_resolving_ledger(|sim| (sim.run_throw(LockState::Reverse, timeout, |_| {}), ()));
+        let s = s.checked().unwrap_or_else(|e| panic!("at {dt} s: {e}"));
+        assert!(factor.is_power_of_two() && factor <= repoint_plant::sim::LEDGER_REFINEMENT_MAX);
+        assert_eq!(
+            sim.substep_s(),
+            h / factor as f64,
+            "at {dt} s: the run kept is the refined one"
+        );
+        let t = s.duration_s.expect("locks");
+        assert!(
+            (t - t_fine).abs() <= 2e-3,
+            "at {dt} s ({factor}x): {t} s against {t_fine} s"
+        );
+        let e = s.electrical_energy_j / fine.electrical_energy_j - 1.0;
+        assert!(e.abs() < 0.01, "at {dt} s ({factor}x): energy off by {e}");
+    }
 }
 
 #[test]
