@@ -103,17 +103,46 @@ pub(crate) fn from_json<T: serde::de::DeserializeOwned>(payload: &[u8]) -> Resul
     serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
+        let field = if path == "." { "payload".into() } else { path };
+        if let Some(token) = non_finite_token(payload, &inner) {
+            return ApiError::new(
+                Reason::NotFinite,
+                field,
+                format!(
+                    "`{token}` (line {} column {}) is no number in JSON, which has no NaN or infinity: send a finite value, or leave the sample out",
+                    inner.line(),
+                    inner.column()
+                ),
+            );
+        }
         let reason = if inner.is_eof() {
             Reason::Truncated
         } else {
             Reason::Malformed
         };
-        ApiError::new(
-            reason,
-            if path == "." { "payload".into() } else { path },
-            inner.to_string(),
-        )
+        ApiError::new(reason, field, inner.to_string())
     })
+}
+
+/// The non-finite number a JSON writer put where a syntax error stopped the
+/// parse (Python's `json.dumps` writes `NaN`, `Infinity` and `-Infinity`),
+/// which JSON does not have: named, rather than "expected value".
+fn non_finite_token(payload: &[u8], e: &serde_json::Error) -> Option<&'static str> {
+    if e.classify() != serde_json::error::Category::Syntax || e.line() == 0 {
+        return None;
+    }
+    let line_start = (payload.split(|&b| b == b'\n'))
+        .take(e.line() - 1)
+        .map(|l| l.len() + 1)
+        .sum::<usize>();
+    // The column is of the byte the parser stopped at (1-based): the token's
+    // first, or the one after a sign.
+    let at = line_start + e.column().saturating_sub(1);
+    let from = at.saturating_sub(1).min(payload.len());
+    let near = &payload[from..payload.len().min(at + 10)];
+    ["-Infinity", "Infinity", "NaN", "-inf", "inf", "nan"]
+        .into_iter()
+        .find(|t| (0..near.len().min(2)).any(|k| near[k..].starts_with(t.as_bytes())))
 }
 
 fn encode_binary(b: &TelemetryBatch) -> Vec<u8> {

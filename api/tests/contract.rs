@@ -70,6 +70,27 @@ fn nan_and_infinity_are_refused_naming_the_field() {
         assert_eq!(e.field, "samples[3].current_a", "{enc:?}: {e}");
         assert!(matches!(e.reason, Reason::NotFinite | Reason::Malformed), "{e}");
     }
+    // Written by hand, or by Python's `json.dumps`: named as not finite, with
+    // the field and the token.
+    let json = String::from_utf8(encode_telemetry(&batch(3), Encoding::Json)).expect("utf8");
+    for token in ["NaN", "Infinity", "-Infinity", "nan"] {
+        let bad = json.replacen("\"current_a\":-3.25", &format!("\"current_a\":{token}"), 1);
+        assert_ne!(bad, json, "the test's edit applies");
+        let e = decode_telemetry(bad.as_bytes(), Encoding::Json, Some(KEY)).expect_err(token);
+        assert_eq!(
+            (e.reason, e.field.as_str()),
+            (Reason::NotFinite, "samples[0].current_a"),
+            "{token}: {e}"
+        );
+        assert!(
+            e.to_string().contains(&format!("`{token}`")) && e.to_string().contains("no NaN"),
+            "{e}"
+        );
+    }
+    // Other syntax errors stay malformed.
+    let bad = json.replacen("\"current_a\":-3.25", "\"current_a\":--3", 1);
+    let e = decode_telemetry(bad.as_bytes(), Encoding::Json, Some(KEY)).expect_err("bad number");
+    assert_eq!(e.reason, Reason::Malformed, "{e}");
     let mut b = batch(5);
     b.samples[1].supply_voltage_v = f32::INFINITY;
     let e = refused(&b, Encoding::Binary);
