@@ -380,9 +380,16 @@ fn health_of(s: &TwinStatus, now: i64) -> (HealthStatus, Vec<String>) {
     }
     if let Some(r) = s.received {
         let offset_s = r.clock_offset_ns as f64 * 1e-9;
-        if offset_s.abs() > STALE_S {
-            let side = if offset_s < 0.0 { "behind" } else { "ahead of" };
-            causes.push(format!("switch clock {:.0} s {side} the service's", offset_s.abs()));
+        // Behind may also be late: a store-and-forward backlog draining reads
+        // the same by its newest sample; ahead cannot be.
+        if offset_s > STALE_S {
+            causes.push(format!("switch clock {offset_s:.0} s ahead of the service's"));
+            worst = worst.max(1);
+        } else if offset_s < -STALE_S {
+            causes.push(format!(
+                "telemetry stamped {:.0} s behind the service's clock (the switch clock behind, or a backlog arriving late)",
+                -offset_s
+            ));
             worst = worst.max(1);
         }
     }
@@ -1197,3 +1204,103 @@ pub fn router(state: Arc<AppState>, fleet: Option<Arc<crate::fleet::Fleet>>) -> 
 
 /// Largest request body, bytes (a registration with full parameters is ~10 kB).
 const MAX_BODY_BYTES: usize = 1 << 20;
+
+#[cfg(test)]
+mod tests {
+    use repoint_api::{DriveStatus, Sample, TelemetryBatch};
+    use repoint_twin_core::{Twin, TwinConfig, TwinOutput};
+
+    use super::*;
+
+    const S: i64 = 1_000_000_000;
+    const T0: i64 = 1_700_000_000 * S;
+
+    /// A case-study twin fed `secs` of a switch at rest at 100 Hz from `from_s`,
+    /// bearer 2 losing every `lose_every`th sample (0: none), each batch
+    /// received `late_s` after its newest sample's stamp by the service's clock.
+    fn feed(twin: &mut Twin, from_s: i64, secs: i64, lose_every: i64, late_s: i64) -> i64 {
+        let mut out = TwinOutput::default();
+        let period = S / 100;
+        let mut now = 0;
+        for k in (from_s * 100..(from_s + secs) * 100).step_by(10) {
+            for bearer in 1..=3u8 {
+                let samples: Vec<Sample> = (k..k + 10)
+                    .filter(|i| !(bearer == 2 && lose_every > 0 && i % lose_every == 0))
+                    .map(|i| Sample {
+                        seq: i as u64 + 1,
+                        t_ns: T0 + i * period,
+                        terminal_voltage_v: 0.0,
+                        current_a: 0.0,
+                        motor_speed_rad_s: 0.0,
+                        motor_angle_rad: 0.0,
+                        cam_angle_rad: 0.0,
+                        motor_temperature_c: 20.0,
+                        gearhead_temperature_c: 20.0,
+                        supply_voltage_v: 110.0,
+                        drive_status: DriveStatus::Idle,
+                    })
+                    .collect();
+                let Some(last) = samples.last() else { continue };
+                now = last.t_ns + late_s * S;
+                let batch = TelemetryBatch {
+                    version: repoint_api::VERSION,
+                    site: "site-1".into(),
+                    switch: "sw-001".into(),
+                    bearer,
+                    samples,
+                };
+                twin.received(&batch, now);
+                twin.ingest(&batch, &mut out).expect("a bearer of the switch");
+                out = TwinOutput::default();
+            }
+        }
+        now
+    }
+
+    fn twin() -> Twin {
+        let cfg = TwinConfig {
+            sample_rate_hz: 100.0,
+            ..TwinConfig::default()
+        };
+        Twin::new("site-1", "sw-001", 1, repoint_plant::presets::case_study(), &cfg).expect("twin")
+    }
+
+    /// Health names a lossy bearer over the recent window and forgets an outage
+    /// once it is that far behind; and it tells a switch clock ahead from
+    /// telemetry stamped behind (a late backlog reads so too).
+    #[test]
+    fn health_names_recent_losses_and_clock_offsets() {
+        let mut t = twin();
+        let now = feed(&mut t, 0, 60, 20, 0);
+        let (status, causes) = health_of(&t.status(), now);
+        let lossy: Vec<&String> = causes.iter().filter(|c| c.contains("samples missing")).collect();
+        assert_eq!(lossy.len(), 1, "{causes:?}");
+        assert!(
+            lossy[0].starts_with("bearer 2: ") && lossy[0].ends_with("in the last 60 s"),
+            "{causes:?}"
+        );
+        assert_eq!(status, HealthStatus::Degraded, "{causes:?}");
+        // An hour's outage, then 11 minutes clean: forgotten, though counted.
+        let now = feed(&mut t, 3660, 660, 0, 0);
+        let s = t.status();
+        let (_, causes) = health_of(&s, now);
+        assert!(!causes.iter().any(|c| c.contains("missing")), "{causes:?}");
+        assert!(s.bearers[1].quality.missing > 300_000, "{:?}", s.bearers[1].quality);
+        // Stamped 30 s behind the service's clock, then a clock 30 s ahead.
+        let now = feed(&mut t, 4320, 20, 0, 30);
+        let (_, causes) = health_of(&t.status(), now);
+        assert!(
+            causes
+                .iter()
+                .any(|c| c.starts_with("telemetry stamped 30 s behind the service's clock")),
+            "{causes:?}"
+        );
+        let now = feed(&mut t, 4340, 20, 0, -30);
+        let (_, causes) = health_of(&t.status(), now);
+        assert!(
+            causes.iter().any(|c| c == "switch clock 30 s ahead of the service's"),
+            "{causes:?}"
+        );
+        assert!(!causes.iter().any(|c| c.contains("behind")), "{causes:?}");
+    }
+}
