@@ -826,7 +826,7 @@ impl Twin {
         {
             left_fresh.push(LeftFresh::new(
                 "checkpoint.recent",
-                "none of this sample rate in the checkpoint (an older version): the data-quality window starts again",
+                "none whole of this sample rate in the checkpoint (an older version, or another rate): the data-quality window starts again",
             ));
         }
         self.sync.residual_ms = c.residual_ms.clone();

@@ -27,7 +27,7 @@ use std::collections::VecDeque;
 use repoint_api::Sample;
 use serde::{Deserialize, Serialize};
 
-use crate::BearerQuality;
+use crate::{BearerQuality, RecentQuality};
 
 /// Sequencing settings, from the service's `sample_rate_hz` and `[sequencer]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -164,8 +164,37 @@ pub struct RecentWindow {
     /// The bucket the next released slot falls in, and how many more it takes.
     bucket: u64,
     left: u64,
-    /// Per bearer, per bucket: its number + 1 (0: not used yet), stepped, missing.
-    buckets: Vec<[(u64, u64, u64); RECENT_BUCKETS]>,
+    /// Per bearer, `RECENT_BUCKETS` of: its number + 1 (0: not used yet),
+    /// stepped, missing.
+    buckets: Vec<Vec<(u64, u64, u64)>>,
+}
+
+impl RecentWindow {
+    fn new(bearers: usize, sample_rate_hz: f64) -> Self {
+        let bucket_slots = ((crate::RECENT_WINDOW_S / RECENT_BUCKETS as f64) * sample_rate_hz)
+            .round()
+            .max(1.0) as u64;
+        Self {
+            bucket_slots,
+            bucket: 0,
+            left: bucket_slots,
+            buckets: vec![vec![(0, 0, 0); RECENT_BUCKETS]; bearers],
+        }
+    }
+
+    /// Empty, as a new twin's.
+    fn clear(&mut self) {
+        (self.bucket, self.left) = (0, self.bucket_slots);
+        self.buckets.iter_mut().flatten().for_each(|k| *k = (0, 0, 0));
+    }
+
+    /// One of this grid's (its bucket size, its bearers), whole.
+    fn fits(&self, bucket_slots: u64, bearers: usize) -> bool {
+        self.bucket_slots == bucket_slots
+            && (1..=bucket_slots).contains(&self.left)
+            && self.buckets.len() == bearers
+            && self.buckets.iter().all(|b| b.len() == RECENT_BUCKETS)
+    }
 }
 
 /// The most a cam angle may move from one sample to the next for a bearer's
@@ -297,17 +326,7 @@ impl Sequencer {
             clock_step: None,
             last_placed: vec![None; bearers],
             quality: vec![BearerQuality::default(); bearers],
-            recent: {
-                let bucket_slots = ((crate::RECENT_WINDOW_S / RECENT_BUCKETS as f64) * sample_rate_hz)
-                    .round()
-                    .max(1.0) as u64;
-                RecentWindow {
-                    bucket_slots,
-                    bucket: 0,
-                    left: bucket_slots,
-                    buckets: vec![Default::default(); bearers],
-                }
-            },
+            recent: RecentWindow::new(bearers, sample_rate_hz),
         }
     }
 
@@ -796,14 +815,23 @@ impl Sequencer {
         let mut restored = false;
         if quality.len() == self.quality.len() {
             self.quality = quality.to_vec();
-            // A window of this grid, or none (an older checkpoint, another sample
-            // rate): then it starts again.
+            // A window of this grid, whole, or none (an older checkpoint, another
+            // sample rate): then it starts again. Its sums are the buckets'.
+            let period_s = self.period_ns * 1e-9;
             match recent {
-                Some(w) if w.bucket_slots == self.recent.bucket_slots && w.buckets.len() == quality.len() => {
+                Some(w) if w.fits(self.recent.bucket_slots, quality.len()) => {
                     self.recent = w.clone();
                     restored = true;
                 }
-                _ => self.quality.iter_mut().for_each(|q| q.recent = Default::default()),
+                _ => self.recent.clear(),
+            }
+            for (q, buckets) in self.quality.iter_mut().zip(&self.recent.buckets) {
+                let (stepped, missing) = (buckets.iter()).fold((0, 0), |(s, m), k| (s + k.1, m + k.2));
+                q.recent = RecentQuality {
+                    stepped,
+                    missing,
+                    span_s: (stepped + missing) as f64 * period_s,
+                };
             }
         }
         self.restart();
@@ -939,6 +967,39 @@ mod tests {
         let q = &s.quality()[1];
         assert_eq!(q.recent.missing_share(10.0), Some(0.0), "{q:?}");
         assert!(q.missing > 36_000, "the hour and the losses stay counted: {q:?}");
+        // Every slot released, stepped or skipped (the hour in one run longer
+        // than the window), moved the window's clock by one.
+        let released: u64 = (out.iter())
+            .map(|r| match r {
+                Released::Step { .. } => 1,
+                Released::Skipped { slots } => *slots,
+                _ => 0,
+            })
+            .sum();
+        let w = s.recent_window();
+        assert!(released > 47_000, "the hour and 20 minutes: {released}");
+        assert_eq!(w.bucket * w.bucket_slots + (w.bucket_slots - w.left), released, "{w:?}");
+        // Restored: a whole window of this grid is taken, with its sums; a
+        // broken one or one of another rate starts again.
+        let whole = w.clone();
+        let mut r = Sequencer::new(2, 10.0, SequencerParams::default());
+        assert!(r.restore(s.quality(), Some(&whole), None, None));
+        assert_eq!(r.quality()[1].recent, s.quality()[1].recent);
+        let mut broken = whole.clone();
+        broken.left = 0;
+        let other = Sequencer::new(2, 20.0, SequencerParams::default())
+            .recent_window()
+            .clone();
+        for w in [Some(&broken), Some(&other), None] {
+            let mut r = Sequencer::new(2, 10.0, SequencerParams::default());
+            assert!(!r.restore(s.quality(), w, None, None));
+            assert_eq!(r.quality()[1].recent, RecentQuality::default());
+            assert_eq!(
+                r.quality()[1].missing,
+                s.quality()[1].missing,
+                "the lifetime counts are kept"
+            );
+        }
         // A fresh window has no support for its first seconds.
         let mut s = Sequencer::new(2, 10.0, SequencerParams::default());
         run(&mut s, 0, 5, true, &mut out);
