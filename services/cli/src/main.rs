@@ -408,8 +408,8 @@ fn run(cli: Cli) -> Result<()> {
             if refined > 1 && summary.failure.is_none() {
                 eprintln!(
                     "note: at {} ms sub-steps the energy ledger did not close (impacts the step does not resolve, as where cams crash into their grooves): the throw was taken at {} ms (substep_ms)",
-                    chosen_substep_s * 1e3,
-                    sim.substep_s() * 1e3
+                    ms(chosen_substep_s),
+                    ms(sim.substep_s())
                 );
             }
             if let Some(f) = &summary.failure {
@@ -441,7 +441,7 @@ fn run(cli: Cli) -> Result<()> {
                 let refined = if refined > 1 {
                     format!(
                         " (taken again at sub-steps down to {} ms, {refined}x shorter than chosen)",
-                        sim.substep_s() * 1e3
+                        ms(sim.substep_s())
                     )
                 } else {
                     String::new()
@@ -912,7 +912,7 @@ impl ThrowReport {
                 .map(|_| s.overrun_bearers().is_empty()),
             toe_gap_mm: s.toe_gap_m.map(|g| round(1e3 * g, 1)),
             sets_route: s.toe_gap_m.map(|_| s.sets_route()),
-            substep_ms: substep_s * 1e3,
+            substep_ms: round(substep_s * 1e3, 6),
             bearers: (0..bearers)
                 .map(|b| {
                     let w = working.contains(&b);
@@ -1044,6 +1044,12 @@ fn load_switch(arg: &str) -> Result<Switch> {
         return Ok(Switch::from_toml(text)?);
     }
     bail!("no switch file or preset named `{arg}` (presets: {})", presets::names())
+}
+
+/// A time in ms to four decimals, without trailing zeros: "0.5", "0.3333".
+fn ms(t_s: f64) -> String {
+    let s = format!("{:.4}", t_s * 1e3);
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
 /// The drives held at their current limit or their supply voltage for more than

@@ -27,6 +27,12 @@ const OBSTRUCTION_SPEED_RAD_S: f64 = 0.05;
 /// Electrical cycles of torque ripple per motor revolution (4 pole pairs, 6-step).
 const RIPPLE_PER_REV: f64 = 24.0;
 
+/// The ranges `Condition::validate` allows its factors, (lowest, highest): a
+/// twin's estimates are held to them before they are applied.
+pub const FRICTION_FACTOR_RANGE: (f64, f64) = (0.1, 100.0);
+pub const RESISTANCE_FACTOR_RANGE: (f64, f64) = (0.5, 10.0);
+pub const MOTOR_CONSTANT_FACTOR_RANGE: (f64, f64) = (0.5, 2.0);
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Condition {
@@ -64,12 +70,17 @@ impl Default for Condition {
 
 impl Condition {
     pub fn validate(&self) -> Result<(), ParamError> {
-        in_range("friction_factor", self.friction_factor, 0.1, 100.0)?;
+        let ((f0, f1), (r0, r1), (k0, k1)) = (
+            FRICTION_FACTOR_RANGE,
+            RESISTANCE_FACTOR_RANGE,
+            MOTOR_CONSTANT_FACTOR_RANGE,
+        );
+        in_range("friction_factor", self.friction_factor, f0, f1)?;
         in_range("extra_backlash_m", self.extra_backlash_m, 0.0, 0.02)?;
-        in_range("resistance_factor", self.resistance_factor, 0.5, 10.0)?;
+        in_range("resistance_factor", self.resistance_factor, r0, r1)?;
         in_range("torque_ripple_fraction", self.torque_ripple_fraction, 0.0, 0.5)?;
         in_range("rail_load_factor", self.rail_load_factor, 0.1, 20.0)?;
-        in_range("motor_constant_factor", self.motor_constant_factor, 0.5, 2.0)?;
+        in_range("motor_constant_factor", self.motor_constant_factor, k0, k1)?;
         if let Some(o) = &self.obstruction {
             in_range("obstruction.at_rad", o.at_rad, 0.0, std::f64::consts::PI)?;
             in_range("obstruction.width_rad", o.width_rad, 1e-3, std::f64::consts::PI)?;

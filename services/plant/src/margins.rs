@@ -17,7 +17,7 @@
 
 use serde::Serialize;
 
-use crate::condition::Condition;
+use crate::condition::{Condition, FRICTION_FACTOR_RANGE, MOTOR_CONSTANT_FACTOR_RANGE, RESISTANCE_FACTOR_RANGE};
 use crate::control::Trajectory;
 use crate::error::ParamError;
 use crate::quasi_static::{Direction, profile};
@@ -42,7 +42,8 @@ pub struct BearerMargin {
     pub required_nm: f64,
     pub available_nm: f64,
     /// The minimum's standard uncertainty from the bearer's estimated factors,
-    /// N·m; none as designed.
+    /// N·m; none as designed (and, in JSON, where the estimates give no finite
+    /// one: its scenario is then `uncertain`).
     pub sigma_nm: Option<f64>,
 }
 
@@ -81,12 +82,20 @@ pub struct FoundSigma {
 type Factor = (fn(&mut AsFound) -> &mut f64, fn(&FoundSigma) -> f64, f64);
 
 const FACTORS: [Factor; 4] = [
-    (|f| &mut f.condition.friction_factor, |s| s.friction_factor, 100.0),
-    (|f| &mut f.condition.resistance_factor, |s| s.resistance_factor, 10.0),
+    (
+        |f| &mut f.condition.friction_factor,
+        |s| s.friction_factor,
+        FRICTION_FACTOR_RANGE.1,
+    ),
+    (
+        |f| &mut f.condition.resistance_factor,
+        |s| s.resistance_factor,
+        RESISTANCE_FACTOR_RANGE.1,
+    ),
     (
         |f| &mut f.condition.motor_constant_factor,
         |s| s.motor_constant_factor,
-        2.0,
+        MOTOR_CONSTANT_FACTOR_RANGE.1,
     ),
     (|f| &mut f.load_factor, |s| s.load_factor, f64::INFINITY),
 ];
@@ -128,7 +137,8 @@ pub fn margins_with_uncertainty(
     }
     for (s, v) in out.iter_mut().zip(variance) {
         for (b, v) in s.bearers.iter_mut().zip(v) {
-            b.sigma_nm = sigma.get(b.bearer - 1).map(|_| v.sqrt());
+            // Only for a bearer with both its factors and their σ.
+            b.sigma_nm = (sigma.len().min(found.len()) >= b.bearer).then(|| v.sqrt());
         }
         // A σ that is not finite (an estimate with no support) decides nothing.
         let decided = |b: &BearerMargin| b.sigma_nm.is_none_or(|sd| b.min_margin_nm.abs() > DECIDED_SIGMAS * sd);

@@ -400,28 +400,45 @@ fn margins_carry_their_estimates_uncertainty() {
             "as designed: no σ"
         );
     }
-    // Two factors at once: in quadrature.
-    let resistance = FoundSigma {
-        resistance_factor: 0.1,
-        ..FoundSigma::default()
-    };
+    // Two factors at once: in quadrature, against the margins moved by each σ
+    // in turn, taken by the test itself.
     let both = FoundSigma {
         load_factor: 0.05,
-        resistance_factor: 0.1,
+        motor_constant_factor: 0.05,
         ..FoundSigma::default()
     };
-    let r = margins_with_uncertainty(&sw, at, &found, &[resistance; 3]).expect("margins");
     let b = margins_with_uncertainty(&sw, at, &found, &[both; 3]).expect("margins");
-    for ((l, r), b) in with.iter().zip(&r).zip(&b) {
-        for ((l, r), b) in l.bearers.iter().zip(&r.bearers).zip(&b.bearers) {
-            let (l, r, b) = (
-                l.sigma_nm.unwrap_or(0.0),
-                r.sigma_nm.unwrap_or(0.0),
-                b.sigma_nm.unwrap_or(0.0),
+    let moved = |f: &dyn Fn(&mut AsFound)| {
+        let mut m = found.clone();
+        m.iter_mut().for_each(f);
+        margins_as_found(&sw, at, &m).expect("margins")
+    };
+    let by_load = moved(&|f| f.load_factor += 0.05);
+    let by_constant = moved(&|f| f.condition.motor_constant_factor += 0.05);
+    let mut constant_moved_some = false;
+    for (((s, l), r), b) in plain.iter().zip(&by_load).zip(&by_constant).zip(&b) {
+        for (((p, l), r), b) in s.bearers.iter().zip(&l.bearers).zip(&r.bearers).zip(&b.bearers) {
+            let (dl, dr) = (l.min_margin_nm - p.min_margin_nm, r.min_margin_nm - p.min_margin_nm);
+            constant_moved_some |= dr.abs() > 1e-3;
+            let sigma = b.sigma_nm.expect("σ");
+            let expected = dl.hypot(dr);
+            assert!(
+                (sigma - expected).abs() <= 0.02 * expected + 1e-9,
+                "{} bearer {}: {sigma} against {expected}",
+                s.scenario.name,
+                p.bearer
             );
-            assert!((b - l.hypot(r)).abs() < 1e-9 * b.max(1e-9), "{b} against {l} and {r}");
         }
     }
+    assert!(
+        constant_moved_some,
+        "the case this is about: a motor constant that moves the margin"
+    );
+    let short = margins_with_uncertainty(&sw, at, &found[..2], &[both; 3]).expect("margins");
+    assert!(
+        short[0].bearers[2].sigma_nm.is_none(),
+        "no σ for a bearer without its factors"
+    );
     // An estimate with little support: its margins decide nothing, and each
     // scenario says so exactly where a margin is within 2σ of zero.
     let loose = FoundSigma {

@@ -1,6 +1,8 @@
 //! Live torque margins: the plant's margins with each bearer as the twin finds it.
 
-use repoint_plant::condition::Condition;
+use repoint_plant::condition::{
+    Condition, FRICTION_FACTOR_RANGE, MOTOR_CONSTANT_FACTOR_RANGE, RESISTANCE_FACTOR_RANGE,
+};
 use repoint_plant::margins::{AsFound, Conditions, FoundSigma, ScenarioMargin};
 use repoint_plant::{ParamError, Switch};
 
@@ -64,9 +66,9 @@ fn as_found(sw: &Switch, twin: &TwinStatus) -> (Conditions, Vec<AsFound>) {
         .iter()
         .map(|b| AsFound {
             condition: Condition {
-                friction_factor: b.estimates.friction_factor.clamp(0.1, 100.0),
-                resistance_factor: b.estimates.resistance_factor.clamp(0.5, 10.0),
-                motor_constant_factor: b.estimates.motor_constant_factor.clamp(0.5, 2.0),
+                friction_factor: clamp(b.estimates.friction_factor, FRICTION_FACTOR_RANGE),
+                resistance_factor: clamp(b.estimates.resistance_factor, RESISTANCE_FACTOR_RANGE),
+                motor_constant_factor: clamp(b.estimates.motor_constant_factor, MOTOR_CONSTANT_FACTOR_RANGE),
                 ..Condition::default()
             },
             load_factor: b.estimates.load_factor.max(0.0),
@@ -74,4 +76,8 @@ fn as_found(sw: &Switch, twin: &TwinStatus) -> (Conditions, Vec<AsFound>) {
         })
         .collect();
     (at, found)
+}
+
+fn clamp(x: f64, (lo, hi): (f64, f64)) -> f64 {
+    x.clamp(lo, hi)
 }
