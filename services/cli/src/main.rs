@@ -566,7 +566,12 @@ fn run(cli: Cli) -> Result<()> {
                                 cam.lock_tolerance_rad.max(END_STOP_GIVE_LIMIT_RAD)
                             )
                         } else {
-                            format!("bearer {}'s cam ended at {angle_rad:.2} rad", w + 1)
+                            format!(
+                                "bearer {}'s cam ended at {angle_rad:.2} rad, {:.3} rad short of its groove (its lock zone is {} rad)",
+                                w + 1,
+                                -CamHopperParams::past_groove_rad(theta, to),
+                                cam.lock_tolerance_rad
+                            )
                         }
                     })
                     .collect();

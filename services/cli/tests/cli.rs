@@ -302,9 +302,9 @@ fn a_toe_left_open_is_named() {
     let short = edited(
         dir.path(),
         &[
-            ("position_m = 4.0", "position_m = 2.0"),
-            ("position_m = 6.0", "position_m = 3.0"),
-            ("position_m = 8.0", "position_m = 4.0"),
+            ("position_m = 4.0", "position_m = 3.0"),
+            ("position_m = 6.0", "position_m = 4.0"),
+            ("position_m = 8.0", "position_m = 5.0"),
         ],
     );
     let out = repoint(&["throw", &short]);

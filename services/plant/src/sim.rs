@@ -280,6 +280,14 @@ pub const AT_LIMIT_SHARE: f64 = 0.1;
 /// stroke, so that a throw to where the cams already are ends too.
 const REST_SPEED_FRACTION: f64 = 0.01;
 
+/// And stays so at every step's end for this long, s: a cam bouncing in its
+/// groove passes through zero speed at each turning point, below the rest
+/// speed for a few milliseconds, and a run that ended there timed a lock the
+/// bounce then left (a 0.5 s one-bearer throw read 0.715 s at 0.1 ms steps
+/// against 0.776 s at 1 ms). Assumed: 50 ms, longer than a turning point and
+/// short beside a throw; at least two steps' ends at any step.
+const REST_DWELL_S: f64 = 0.05;
+
 /// The bearers (from 1) with more than `AT_LIMIT_SHARE` of `over_s` in `times_s`.
 fn limited(times_s: &[f64], over_s: f64) -> Vec<(usize, f64)> {
     (times_s.iter().enumerate())
@@ -1847,8 +1855,8 @@ impl SwitchSim {
     }
 
     /// Command a throw and step until the drives have gone idle and every working
-    /// bearer rests locked at the target (`REST_SPEED_FRACTION`), or `timeout_s`
-    /// passes. `on_step` sees every step.
+    /// bearer rests locked at the target (`REST_SPEED_FRACTION`, for
+    /// `REST_DWELL_S`), or `timeout_s` passes. `on_step` sees every step.
     ///
     /// The run is checked as it goes and at its end: a state that stops being
     /// finite, a current or speed past its physical bound, or an energy ledger that
@@ -1886,6 +1894,7 @@ impl SwitchSim {
             None => vec![0.0; n],
         };
         let mut rested = false;
+        let mut at_rest_since: Option<f64> = None;
         for _ in 0..max_steps {
             self.step();
             on_step(self);
@@ -1923,8 +1932,13 @@ impl SwitchSim {
             // any bounce, which a run that stopped as it entered the zone hid.
             let locked = self.locked_since.is_some_and(|(zone, _)| zone == to);
             if locked && !self.drives_enabled() && self.cams_at_rest(rest_cam_speed_rad_s) {
-                rested = true;
-                break;
+                let since = *at_rest_since.get_or_insert(self.t_s);
+                if self.t_s - since >= REST_DWELL_S - 1e-9 * self.dt_s {
+                    rested = true;
+                    break;
+                }
+            } else {
+                at_rest_since = None;
             }
         }
         // From the last entry into the zone the cams then stayed in; none for a run

@@ -443,6 +443,47 @@ fn a_throw_too_fast_for_the_drive_is_followed_to_rest_at_any_step() {
     }
 }
 
+/// A throw is over once every cam has rested in its groove for `REST_DWELL_S`,
+/// not at the first step it is slow there: a cam bouncing in its groove is
+/// slow at each turning point (a one-bearer 0.5 s throw read 0.715 s at 0.1 ms
+/// against 0.776 s at 1 ms), and one the rail pulls back out of its groove once
+/// the drive goes idle (bearers at 2, 3 and 4 m of 8: bearer 1's rests 0.025 rad
+/// short) has not locked, where it read locked as the drive went idle.
+#[test]
+fn a_throw_ends_with_its_cams_resting_in_their_grooves_not_passing_through_rest() {
+    let mut p = presets::case_study().params;
+    p.control.throw_time_s = 0.5;
+    let times: Vec<f64> = [1e-4, 2.5e-4, 1e-3, 1e-2]
+        .iter()
+        .map(|&dt| {
+            let (s, _) = throw(&p, &[0], dt, LockState::Reverse);
+            s.checked()
+                .unwrap_or_else(|e| panic!("at {dt}: {e}"))
+                .duration_s
+                .expect("locks")
+        })
+        .collect();
+    for t in &times {
+        assert!((t - times[0]).abs() <= 2e-3, "{times:?}");
+    }
+    let mut p = presets::case_study().params;
+    for (b, x) in p.bearers.iter_mut().zip([2.0, 3.0, 4.0]) {
+        b.position_m = x;
+    }
+    for dt in [1e-4, 1e-3] {
+        let (s, sim) = throw(&p, &[0, 1, 2], dt, LockState::Reverse);
+        assert!(s.failure.is_none() && s.duration_s.is_none(), "at {dt}: {s:?}");
+        let cam = &sim.switch().bearers[0].cam;
+        let short_rad =
+            -repoint_plant::cam::CamHopperParams::past_groove_rad(sim.bearers()[0].cam_angle_rad, LockState::Reverse);
+        assert!(short_rad > cam.lock_tolerance_rad, "at {dt}: {short_rad} rad short");
+        assert!(
+            sim.bearers()[0].cam_speed_rad_s.abs() < 1e-2,
+            "at rest there, not passing"
+        );
+    }
+}
+
 #[test]
 fn a_sub_step_too_long_for_the_rails_coupling_is_a_failure() {
     // Eight lightly damped modes stepped at 1 ms whole (the bound cuts the step

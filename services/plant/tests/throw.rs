@@ -509,10 +509,10 @@ fn the_toe_is_held_by_every_seated_hopper_and_runs_straight_beyond() {
     )
     .expect("margins");
     assert!(m.iter().all(|s| s.sets_route), "{m:?}");
-    // A switch whose bearers stop short of the toe (at 2, 3 and 4 m of 8) cannot
-    // set its route with all of them working: the rail runs straight past 4 m.
+    // A switch whose bearers stop short of the toe (at 3, 4 and 5 m of 8) cannot
+    // set its route with all of them working: the rail runs straight past 5 m.
     let mut p = sw.params.clone();
-    for (b, x) in p.bearers.iter_mut().zip([2.0, 3.0, 4.0]) {
+    for (b, x) in p.bearers.iter_mut().zip([3.0, 4.0, 5.0]) {
         b.position_m = x;
     }
     let short = repoint_plant::Switch::new(p).expect("valid");
