@@ -297,13 +297,14 @@ impl Service {
         let sub = repoint_bus::telemetry_subscriber(session, telemetry_key, self.config.bus.recovery).await?;
         let svc = self.clone();
         let telemetry = tokio::spawn(async move {
-            let mut said = Sampled::default();
+            let mut said = SampledByKey::default();
             while let Ok(sample) = sub.recv_async().await {
                 match repoint_bus::decode(&sample).and_then(|b| b.check_received(now_ns()).map(|()| b)) {
                     Ok(batch) => svc.route(batch).await,
                     Err(e) => {
                         svc.metrics.rejects.add(e.reason);
-                        said.say(|more| tracing::warn!("refused telemetry on {}: {e}{more}", sample.key_expr()));
+                        let key = sample.key_expr().as_str();
+                        said.say(key, |more| tracing::warn!("refused telemetry on {key}: {e}{more}"));
                     }
                 }
             }
@@ -315,7 +316,7 @@ impl Service {
             .map_err(|e| repoint_bus::BusError::Zenoh(repoint_bus::describe(e)))?;
         let svc = self.clone();
         let events = tokio::spawn(async move {
-            let mut said = Sampled::default();
+            let mut said = SampledByKey::default();
             while let Ok(sample) = events.recv_async().await {
                 let key = sample.key_expr().as_str();
                 match EventMessage::decode(&sample.payload().to_bytes(), Some(key))
@@ -324,7 +325,7 @@ impl Service {
                     Ok(ev) => svc.route_event(ev).await,
                     Err(e) => {
                         svc.metrics.event_rejects.add(e.reason);
-                        said.say(|more| tracing::warn!("refused event on {key}: {e}{more}"));
+                        said.say(key, |more| tracing::warn!("refused event on {key}: {e}{more}"));
                     }
                 }
             }
@@ -825,15 +826,40 @@ struct Sampled {
 
 const SAMPLED_EVERY: Duration = Duration::from_secs(10);
 
+/// Keys sampled each on their own; beyond, while all were said within
+/// `SAMPLED_EVERY` (a flood on random keys), the rest share one.
+const SAMPLED_KEYS: usize = 1024;
+
+/// `Sampled` per key expression: a flood on one key hides no other's line.
+#[derive(Default)]
+struct SampledByKey {
+    keys: HashMap<String, Sampled>,
+    others: Sampled,
+}
+
+impl SampledByKey {
+    fn say(&mut self, key: &str, say: impl FnOnce(&str)) {
+        if !self.keys.contains_key(key) && self.keys.len() >= SAMPLED_KEYS {
+            self.keys
+                .retain(|_, s| s.last.is_some_and(|t| t.elapsed() < SAMPLED_EVERY));
+        }
+        if self.keys.len() < SAMPLED_KEYS || self.keys.contains_key(key) {
+            self.keys.entry(key.to_string()).or_default().say("on this key", say);
+        } else {
+            self.others.say("on keys not sampled on their own", say);
+        }
+    }
+}
+
 impl Sampled {
-    fn say(&mut self, say: impl FnOnce(&str)) {
+    fn say(&mut self, scope: &str, say: impl FnOnce(&str)) {
         if self.last.is_some_and(|t| t.elapsed() < SAMPLED_EVERY) {
             self.unsaid += 1;
             return;
         }
         let more = match std::mem::take(&mut self.unsaid) {
             0 => String::new(),
-            n => format!(" ({n} more refused since the last said, counted in the metrics)"),
+            n => format!(" ({n} more refused {scope} since the last said, counted in the metrics)"),
         };
         say(&more);
         self.last = Some(Instant::now());
@@ -883,5 +909,35 @@ impl HealthSaid {
             _ => tracing::warn!("{site}/{switch}: health {what}"),
         }
         self.0 = Some(now);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A refusal on one key is said however many another's flood brings, and
+    /// each line counts its own key's unsaid; past `SAMPLED_KEYS` keys said
+    /// within the period, the rest share one line.
+    #[test]
+    fn refusals_are_sampled_per_key() {
+        let mut s = SampledByKey::default();
+        let mut lines = Vec::new();
+        for k in 0..100 {
+            s.say("a", |more| lines.push(format!("a{k}{more}")));
+        }
+        s.say("b", |more| lines.push(format!("b{more}")));
+        assert_eq!(lines, ["a0", "b"], "one line per key within the period");
+        // The next line on `a` counts a's 99, not b's.
+        s.keys.get_mut("a").expect("a").last = None;
+        s.say("a", |more| lines.push(more.to_string()));
+        assert!(lines[2].contains("99 more refused on this key"), "{lines:?}");
+        let mut flood = SampledByKey::default();
+        let mut said = 0;
+        for k in 0..SAMPLED_KEYS + 10 {
+            flood.say(&format!("k{k}"), |_| said += 1);
+        }
+        assert_eq!(said, SAMPLED_KEYS + 1, "the keys beyond share one line");
+        assert_eq!(flood.keys.len(), SAMPLED_KEYS);
     }
 }
