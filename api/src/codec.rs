@@ -105,11 +105,16 @@ pub(crate) fn from_json<T: serde::de::DeserializeOwned>(payload: &[u8]) -> Resul
         let inner = e.into_inner();
         let field = if path == "." { "payload".into() } else { path };
         if let Some(token) = non_finite_token(payload, &inner) {
+            let or = if field.starts_with("samples[") {
+                ", or leave the sample out"
+            } else {
+                ""
+            };
             return ApiError::new(
                 Reason::NotFinite,
                 field,
                 format!(
-                    "`{token}` (line {} column {}) is no number in JSON, which has no NaN or infinity: send a finite value, or leave the sample out",
+                    "`{token}` (line {} column {}) is no number in JSON, which has no NaN or infinity: send a finite value{or}",
                     inner.line(),
                     inner.column()
                 ),

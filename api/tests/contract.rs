@@ -87,6 +87,12 @@ fn nan_and_infinity_are_refused_naming_the_field() {
             "{e}"
         );
     }
+    // Outside a sample, no advice to leave the sample out.
+    let bad = json.replacen("\"bearer\":3", "\"bearer\":NaN", 1);
+    assert_ne!(bad, json, "the test's edit applies");
+    let e = decode_telemetry(bad.as_bytes(), Encoding::Json, Some(KEY)).expect_err("bearer");
+    assert_eq!((e.reason, e.field.as_str()), (Reason::NotFinite, "bearer"), "{e}");
+    assert!(!e.to_string().contains("leave the sample out"), "{e}");
     // Other syntax errors stay malformed.
     let bad = json.replacen("\"current_a\":-3.25", "\"current_a\":--3", 1);
     let e = decode_telemetry(bad.as_bytes(), Encoding::Json, Some(KEY)).expect_err("bad number");

@@ -866,8 +866,18 @@ impl Sampled {
     }
 }
 
-/// One line per throw, as the twin judged it.
+/// One line per throw, as the twin judged it: of one seen only in part, no
+/// time, peak or energy (its part's are in its record), which would read as
+/// the throw's.
 fn log_throw(t: &repoint_twin_core::records::ThrowRecord) {
+    if t.outcome == repoint_estimator::ThrowOutcome::Incomplete {
+        return tracing::info!(
+            "{}/{}: throw {} seen only in part (telemetry lost while it was under way)",
+            t.site,
+            t.switch,
+            t.direction.words()
+        );
+    }
     tracing::info!(
         "{}/{}: throw {} in {:.2} s, {}, peak {:.1} A, {:.0} J",
         t.site,
