@@ -331,6 +331,19 @@ const OFFSET_SIGMA_A: f64 = 0.002;
 /// Recent throws kept for trends.
 const TREND_THROWS: usize = 8;
 
+/// Judged throws before `Monitor::scatter` says anything: two beyond the
+/// straight line's two parameters.
+const SCATTER_THROWS: usize = 4;
+
+/// `Monitor::scatter`: the throw-to-throw σ of a bearer's factor estimates.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct FactorScatter {
+    pub friction_factor: f64,
+    pub resistance_factor: f64,
+    pub motor_constant_factor: f64,
+    pub load_factor: f64,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Monitor {
     pub params: HealthParams,
@@ -840,6 +853,39 @@ impl Monitor {
         }
     }
 
+    /// How far bearer `b`'s estimates moved from throw to throw over the recent
+    /// judged throws, about their trend (wear is not scatter): the sample σ of
+    /// the residuals of a straight-line fit, none before `SCATTER_THROWS`. What
+    /// one throw's estimate is worth, beside the filter's σ (which the
+    /// throw-to-throw moves can exceed several times: errors correlated within a
+    /// throw average down in the filter, not across throws).
+    pub fn scatter(&self, b: usize) -> Option<FactorScatter> {
+        let ys: Vec<&BearerThrow> = (self.recent.iter()).filter_map(|m| m.bearers.get(b)).collect();
+        if ys.len() < SCATTER_THROWS || !ys.iter().all(|t| t.working) {
+            return None;
+        }
+        let sigma = |f: fn(&BearerThrow) -> f64| {
+            let y: Vec<f64> = ys.iter().map(|t| f(t)).collect();
+            let n = y.len() as f64;
+            let (xm, ym) = ((n - 1.0) / 2.0, y.iter().sum::<f64>() / n);
+            let (sxy, sxx) = (y.iter().enumerate()).fold((0.0, 0.0), |(a, d), (i, v)| {
+                let dx = i as f64 - xm;
+                (a + dx * (v - ym), d + dx * dx)
+            });
+            let slope = sxy / sxx;
+            let ss: f64 = (y.iter().enumerate())
+                .map(|(i, v)| (v - ym - slope * (i as f64 - xm)).powi(2))
+                .sum();
+            (ss / (n - 2.0)).sqrt()
+        };
+        Some(FactorScatter {
+            friction_factor: sigma(|t| t.friction_factor),
+            resistance_factor: sigma(|t| t.resistance_factor),
+            motor_constant_factor: sigma(|t| t.motor_constant_factor),
+            load_factor: sigma(|t| t.load_factor),
+        })
+    }
+
     /// Least-squares slope of a bearer's quantity over the recent throws.
     fn trend(&self, b: usize, f: fn(&BearerThrow) -> f64) -> Option<f64> {
         let ys: Vec<f64> = self.recent.iter().filter_map(|m| m.bearers.get(b)).map(f).collect();
@@ -998,6 +1044,26 @@ mod tests {
         }
         assert!(m.baseline.is_some());
         m
+    }
+
+    /// The scatter is the residuals' σ about the trend: none for a steady
+    /// trend, the alternation's for one that alternates, none before four.
+    #[test]
+    fn the_scatter_is_about_the_trend() {
+        let mut m = learnt(2);
+        for i in 0..8 {
+            let mut b = [healthy(0), healthy(1)];
+            b[0].friction_factor = 1.0 + 0.01 * f64::from(i);
+            b[1].friction_factor = 1.0 + if i % 2 == 0 { 0.05 } else { -0.05 };
+            m.on_throw(throw(b.to_vec(), ThrowOutcome::Locked));
+            if i < 3 {
+                assert_eq!(m.scatter(0), None, "{i}");
+            }
+        }
+        let (s0, s1) = (m.scatter(0).expect("8 throws"), m.scatter(1).expect("8 throws"));
+        assert!(s0.friction_factor < 1e-12, "a steady rise is wear, not scatter: {s0:?}");
+        assert!((s1.friction_factor / 0.05 - 1.0).abs() < 0.2, "{s1:?}");
+        assert_eq!((s1.load_factor, s1.resistance_factor), (0.0, 0.0));
     }
 
     #[test]

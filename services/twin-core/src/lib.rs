@@ -196,6 +196,11 @@ pub struct BearerStatus {
     /// The estimator's condition estimates with their standard deviations.
     #[schema(value_type = Object)]
     pub estimates: Estimates,
+    /// How far those estimates moved from throw to throw about their trend over
+    /// the recent judged throws (none before four): what one throw's estimate
+    /// is worth, which can be several times the filter's σ.
+    #[schema(value_type = Option<Object>)]
+    pub estimate_scatter: Option<repoint_estimator::health::FactorScatter>,
     /// Mean NIS of the model-state corrections: current, speed, cam angle.
     pub state_nis: [f64; 3],
 }
@@ -736,6 +741,7 @@ impl Twin {
                         supply_voltage_v: last.map(|s| s.supply_voltage_v),
                         drive_status: last.map(|s| s.drive_status),
                         estimates: estimates[b],
+                        estimate_scatter: self.tracker.monitor.scatter(b),
                         state_nis: self.sync.estimator.bearer(b).state_nis(),
                     }
                 })

@@ -12,8 +12,9 @@ use crate::TwinStatus;
 pub struct Live {
     pub at: Conditions,
     pub found: Vec<AsFound>,
-    /// With the estimates' uncertainties once the twin has estimates; as
-    /// designed (at `at`) before.
+    /// With the estimates' uncertainties once the twin has estimates (each the
+    /// filter's σ or the throw-to-throw scatter, the wider); as designed (at
+    /// `at`) before.
     pub scenarios: Vec<ScenarioMargin>,
     pub estimated: bool,
 }
@@ -22,12 +23,16 @@ pub fn live(sw: &Switch, twin: &TwinStatus) -> Result<Live, ParamError> {
     let (at, found) = as_found(sw, twin);
     let estimated = twin.estimates_since_ns.is_some();
     let scenarios = if estimated {
+        // The filter's σ, or the throw-to-throw scatter where that is wider.
         let sigma: Vec<FoundSigma> = (twin.bearers.iter())
-            .map(|b| FoundSigma {
-                friction_factor: b.estimates.friction_factor_sigma,
-                resistance_factor: b.estimates.resistance_factor_sigma,
-                motor_constant_factor: b.estimates.motor_constant_factor_sigma,
-                load_factor: b.estimates.load_factor_sigma,
+            .map(|b| {
+                let (e, s) = (&b.estimates, b.estimate_scatter.unwrap_or_default());
+                FoundSigma {
+                    friction_factor: e.friction_factor_sigma.max(s.friction_factor),
+                    resistance_factor: e.resistance_factor_sigma.max(s.resistance_factor),
+                    motor_constant_factor: e.motor_constant_factor_sigma.max(s.motor_constant_factor),
+                    load_factor: e.load_factor_sigma.max(s.load_factor),
+                }
             })
             .collect();
         repoint_plant::margins::margins_with_uncertainty(sw, at, &found, &sigma)?

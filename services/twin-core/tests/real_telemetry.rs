@@ -294,6 +294,37 @@ fn healthy_telemetry_on_time_names_nothing_and_every_throw_is_judged() {
     assert_eq!(b.rows_late, 0);
 }
 
+/// A healthy switch's margin moves from throw to throw within what its σ
+/// says: each reading within 3σ of the last once the estimates' scatter is
+/// known (here about 0.02 N·m against σ 0.027: the filter's σ is the wider,
+/// and the scatter widens it only where the estimates move more).
+#[test]
+fn margins_move_from_throw_to_throw_within_their_sigma() {
+    let mut b = Bench::new("case-study-mainline", vec![], 2.5, 3);
+    let sw = repoint_plant::presets::case_study();
+    let mut readings = Vec::new();
+    for n in BASELINE + 1..=BASELINE + 10 {
+        b.run(n, on_time);
+        let status = b.twin.status();
+        let live = repoint_twin_core::margins::live(&sw, &status).expect("margins");
+        let all = &live.scenarios[0];
+        let worst = (all.bearers.iter())
+            .min_by(|x, y| x.min_margin_nm.total_cmp(&y.min_margin_nm))
+            .expect("bearers");
+        let scattered = status.bearers.iter().all(|x| x.estimate_scatter.is_some());
+        readings.push((worst.min_margin_nm, worst.sigma_nm.expect("estimated"), scattered));
+    }
+    let judged: Vec<_> = readings.iter().filter(|r| r.2).collect();
+    assert!(judged.len() >= 5, "{readings:?}");
+    for w in judged.windows(2) {
+        let ((m0, s0, _), (m1, s1, _)) = (w[0], w[1]);
+        assert!(
+            (m1 - m0).abs() <= 3.0 * s0.hypot(*s1),
+            "{m0} ± {s0} then {m1} ± {s1}: {readings:?}"
+        );
+    }
+}
+
 #[test]
 fn one_lost_batch_on_one_bearer_leaves_the_bearers_aligned() {
     let mut b = Bench::new("case-study-mainline", vec![], 2.5, 2);
