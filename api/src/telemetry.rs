@@ -125,6 +125,24 @@ const RANGES: [Range; 8] = [
 ];
 
 impl Sample {
+    /// A bearer at rest at normal, its drive idle and everything at 20 °C on a
+    /// `supply_voltage_v` supply: a starting point for test clients.
+    pub fn at_rest(seq: u64, t_ns: i64, supply_voltage_v: f32) -> Self {
+        Self {
+            seq,
+            t_ns,
+            terminal_voltage_v: 0.0,
+            current_a: 0.0,
+            motor_speed_rad_s: 0.0,
+            motor_angle_rad: 0.0,
+            cam_angle_rad: 0.0,
+            motor_temperature_c: 20.0,
+            gearhead_temperature_c: 20.0,
+            supply_voltage_v,
+            drive_status: DriveStatus::Idle,
+        }
+    }
+
     /// The measured values, in the order of `RANGES`: terminal voltage,
     /// current, motor speed and angle, cam angle, winding and gearhead
     /// temperatures, supply voltage.

@@ -851,19 +851,7 @@ mod tests {
     const MS: i64 = 1_000_000;
 
     fn sample(seq: u64, t_ns: i64) -> Sample {
-        Sample {
-            seq,
-            t_ns,
-            terminal_voltage_v: 0.0,
-            current_a: 0.0,
-            motor_speed_rad_s: 0.0,
-            motor_angle_rad: 0.0,
-            cam_angle_rad: 0.0,
-            motor_temperature_c: 20.0,
-            gearhead_temperature_c: 20.0,
-            supply_voltage_v: 110.0,
-            drive_status: DriveStatus::Idle,
-        }
+        Sample::at_rest(seq, t_ns, 110.0)
     }
 
     fn seq2() -> Sequencer {

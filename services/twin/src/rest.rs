@@ -1207,7 +1207,7 @@ const MAX_BODY_BYTES: usize = 1 << 20;
 
 #[cfg(test)]
 mod tests {
-    use repoint_api::{DriveStatus, Sample, TelemetryBatch};
+    use repoint_api::{Sample, TelemetryBatch};
     use repoint_twin_core::{Twin, TwinConfig, TwinOutput};
 
     use super::*;
@@ -1226,19 +1226,7 @@ mod tests {
             for bearer in 1..=3u8 {
                 let samples: Vec<Sample> = (k..k + 10)
                     .filter(|i| !(bearer == 2 && lose_every > 0 && i % lose_every == 0))
-                    .map(|i| Sample {
-                        seq: i as u64 + 1,
-                        t_ns: T0 + i * period,
-                        terminal_voltage_v: 0.0,
-                        current_a: 0.0,
-                        motor_speed_rad_s: 0.0,
-                        motor_angle_rad: 0.0,
-                        cam_angle_rad: 0.0,
-                        motor_temperature_c: 20.0,
-                        gearhead_temperature_c: 20.0,
-                        supply_voltage_v: 110.0,
-                        drive_status: DriveStatus::Idle,
-                    })
+                    .map(|i| Sample::at_rest(i as u64 + 1, T0 + i * period, 110.0))
                     .collect();
                 let Some(last) = samples.last() else { continue };
                 now = last.t_ns + late_s * S;

@@ -398,19 +398,7 @@ mod tests {
             .map(|i| TelemetryRow {
                 switch_key: 1,
                 bearer: 1,
-                sample: Sample {
-                    seq: i as u64,
-                    t_ns: t0 + i as i64,
-                    terminal_voltage_v: 0.0,
-                    current_a: 0.0,
-                    motor_speed_rad_s: 0.0,
-                    motor_angle_rad: 0.0,
-                    cam_angle_rad: 0.0,
-                    motor_temperature_c: 20.0,
-                    gearhead_temperature_c: 20.0,
-                    supply_voltage_v: 48.0,
-                    drive_status: repoint_api::DriveStatus::Idle,
-                },
+                sample: Sample::at_rest(i as u64, t0 + i as i64, 48.0),
                 model: None,
             })
             .collect()
