@@ -375,7 +375,12 @@ fn health_of(s: &TwinStatus, now: i64) -> (HealthStatus, Vec<String>) {
     }
     let stale = staleness_s(s, now).unwrap_or(0.0);
     if stale > STALE_S {
-        causes.push(format!("no telemetry for {stale:.0} s"));
+        // Silent mid-throw: its position and `in_throw` are the last seen, not now.
+        causes.push(if s.in_throw {
+            format!("no telemetry for {stale:.0} s, since a throw was under way: where the switch stands is not known")
+        } else {
+            format!("no telemetry for {stale:.0} s")
+        });
         worst = worst.max(1);
     }
     if let Some(r) = s.received {
@@ -1219,6 +1224,18 @@ mod tests {
     /// bearer 2 losing every `lose_every`th sample (0: none), each batch
     /// received `late_s` after its newest sample's stamp by the service's clock.
     fn feed(twin: &mut Twin, from_s: i64, secs: i64, lose_every: i64, late_s: i64) -> i64 {
+        feed_moving(twin, from_s, secs, lose_every, late_s, |_| {})
+    }
+
+    /// `feed`, each sample as `edit` leaves it.
+    fn feed_moving(
+        twin: &mut Twin,
+        from_s: i64,
+        secs: i64,
+        lose_every: i64,
+        late_s: i64,
+        edit: impl Fn(&mut Sample),
+    ) -> i64 {
         let mut out = TwinOutput::default();
         let period = S / 100;
         let mut now = 0;
@@ -1226,7 +1243,11 @@ mod tests {
             for bearer in 1..=3u8 {
                 let samples: Vec<Sample> = (k..k + 10)
                     .filter(|i| !(bearer == 2 && lose_every > 0 && i % lose_every == 0))
-                    .map(|i| Sample::at_rest(i as u64 + 1, T0 + i * period, 110.0))
+                    .map(|i| {
+                        let mut s = Sample::at_rest(i as u64 + 1, T0 + i * period, 110.0);
+                        edit(&mut s);
+                        s
+                    })
                     .collect();
                 let Some(last) = samples.last() else { continue };
                 now = last.t_ns + late_s * S;
@@ -1290,5 +1311,31 @@ mod tests {
             "{causes:?}"
         );
         assert!(!causes.iter().any(|c| c.contains("behind")), "{causes:?}");
+    }
+
+    /// A switch gone silent mid-throw: its health says so, and that where it
+    /// stands is not known (its position is the last seen).
+    #[test]
+    fn silence_mid_throw_is_named() {
+        let mut t = twin();
+        feed(&mut t, 0, 20, 0, 0);
+        let t0_s = 20.0;
+        let now = feed_moving(&mut t, 20, 1, 0, 0, |s| {
+            let into_s = (s.t_ns - T0) as f64 * 1e-9 - t0_s;
+            (s.terminal_voltage_v, s.current_a, s.motor_speed_rad_s) = (60.0, 5.0, 80.0);
+            s.cam_angle_rad = (1.6 * into_s) as f32;
+            s.drive_status = repoint_api::DriveStatus::Running;
+        });
+        let status = t.status();
+        assert!(status.in_throw, "a throw under way");
+        let (_, causes) = health_of(&status, now + 30 * S);
+        assert!(
+            causes
+                .iter()
+                .any(|c| c.starts_with("no telemetry for 30 s, since a throw was under way")),
+            "{causes:?}"
+        );
+        let (_, causes) = health_of(&status, now + 5 * S);
+        assert!(!causes.iter().any(|c| c.contains("no telemetry")), "{causes:?}");
     }
 }
