@@ -484,13 +484,14 @@ fn run(cli: Cli) -> Result<()> {
                         format!("{what} is not resolved ({unknown})")
                     }
                 };
-                let mut parts = Vec::new();
+                let (mut parts, mut flags) = (Vec::new(), Vec::new());
                 if !c.energy_converged() {
                     parts.push(off(
                         "the electrical energy",
                         c.energy_relative_error,
                         "not a number at a finer step",
                     ));
+                    flags.push("energy_converged");
                 }
                 if !c.duration_converged() {
                     parts.push(off(
@@ -498,12 +499,14 @@ fn run(cli: Cli) -> Result<()> {
                         c.duration_relative_error,
                         "a finer run did not lock",
                     ));
+                    flags.push("duration_converged");
                 }
                 eprintln!(
-                    "warning: this step does not resolve the throw: {} (estimated from the same throw at {}x and {}x shorter sub-steps), as where drives fight or cams crash into their grooves; take a smaller --dt (energy_converged, duration_converged)",
+                    "warning: this step does not resolve the throw: {} (estimated from the same throw at {}x and {}x shorter sub-steps), as where drives fight or cams crash into their grooves; take a smaller --dt ({} false)",
                     parts.join(" and "),
                     repoint_plant::sim::STEP_CHECK_FACTOR,
-                    repoint_plant::sim::STEP_CHECK_FACTOR * repoint_plant::sim::STEP_CHECK_FACTOR
+                    repoint_plant::sim::STEP_CHECK_FACTOR * repoint_plant::sim::STEP_CHECK_FACTOR,
+                    flags.join(" and ")
                 );
             }
             if let Some((fine, finest)) = check.as_ref().and_then(|c| c.overrun_at_finer.as_ref()) {
@@ -582,7 +585,7 @@ fn run(cli: Cli) -> Result<()> {
                 };
                 let limits = drive_limits(&sim, &summary, sim.time_s() - start_s);
                 bail!(
-                    "did not lock and come to rest within {timeout_s:.1} s (1.5 x control.throw_time_s, its settling time and 1 s): {short}{limits}"
+                    "did not lock and come to rest within {timeout_s:.2} s (1.5 x control.throw_time_s, its settling time and 1 s): {short}{limits}"
                 );
             }
         }

@@ -226,6 +226,33 @@ fn peaks_the_step_does_not_resolve_are_labelled() {
     // A step short enough resolves them.
     let fine = throw_json(&["throw", &one_rail, "--dt", "1e-5"]);
     assert_eq!(fine["peaks_converged"], serde_json::json!(true), "{fine}");
+    // A lock time the step does not resolve (a soft end stop on a fast throw)
+    // names the flag that is false, not both.
+    let soft = edited(
+        dir.path(),
+        &[
+            (
+                "end_stop_stiffness_nm_per_rad = 1.0e6",
+                "end_stop_stiffness_nm_per_rad = 1.0e5",
+            ),
+            ("throw_time_s = 2.0", "throw_time_s = 0.5"),
+        ],
+    );
+    let out = repoint(&["throw", &soft]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(
+        (&v["energy_converged"], &v["duration_converged"]),
+        (&serde_json::json!(true), &serde_json::json!(false)),
+        "the case this is about: {v}"
+    );
+    assert!(
+        err.contains("the lock time is off")
+            && err.contains("(duration_converged false)")
+            && !err.contains("energy_converged"),
+        "{err}"
+    );
 }
 
 /// A cam the drive did not hold to its trajectory is told apart from a throw: at
