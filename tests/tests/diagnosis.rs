@@ -117,7 +117,18 @@ async fn faults_are_named_margins_follow_failures_and_alarms_have_a_lifecycle() 
     // decides the verdict.
     let sigma = during["current_min_margin_sigma_nm"].as_f64().expect("a σ");
     assert!(sigma.is_finite() && sigma > 0.0, "{during}");
-    assert!(during["current_uncertain"].is_boolean(), "{during}");
+    // Uncertain exactly where a working bearer's margin is within 2σ of zero.
+    let current = (during["scenarios"].as_array().expect("scenarios").iter())
+        .find(|s| s["scenario"]["name"] == "without bearer 2")
+        .expect("the current scenario");
+    let near = (current["bearers"].as_array().expect("bearers").iter()).any(|b| {
+        let (m, s) = (
+            b["min_margin_nm"].as_f64().expect("margin"),
+            b["sigma_nm"].as_f64().expect("σ"),
+        );
+        m.abs() <= 2.0 * s
+    });
+    assert_eq!(during["current_uncertain"].as_bool(), Some(near), "{during}");
 
     // The wear faults, after two throws to confirm.
     for (switch, kind, bearer) in [

@@ -920,7 +920,7 @@ impl ThrowReport {
                 .map(|_| s.overrun_bearers().is_empty()),
             toe_gap_mm: s.toe_gap_m.map(|g| round(1e3 * g, 1)),
             sets_route: s.toe_gap_m.map(|_| s.sets_route()),
-            substep_ms: round(substep_s * 1e3, 6),
+            substep_ms: ms(substep_s),
             bearers: (0..bearers)
                 .map(|b| {
                     let w = working.contains(&b);
@@ -1054,10 +1054,9 @@ fn load_switch(arg: &str) -> Result<Switch> {
     bail!("no switch file or preset named `{arg}` (presets: {})", presets::names())
 }
 
-/// A time in ms to four decimals, without trailing zeros: "0.5", "0.3333".
-fn ms(t_s: f64) -> String {
-    let s = format!("{:.4}", t_s * 1e3);
-    s.trim_end_matches('0').trim_end_matches('.').to_string()
+/// A sub-step in ms to the nanosecond, as the report and its messages give it.
+fn ms(t_s: f64) -> f64 {
+    (t_s * 1e9).round() / 1e6 + 0.0
 }
 
 /// The drives held at their current limit or their supply voltage for more than

@@ -855,26 +855,36 @@ impl Monitor {
 
     /// How far bearer `b`'s estimates moved from throw to throw over the recent
     /// judged throws, about their trend (wear is not scatter): the sample σ of
-    /// the residuals of a straight-line fit, none before `SCATTER_THROWS`. What
+    /// the residuals of a straight-line fit over those seen from their start
+    /// with the bearer working, carrying and seen (below the degraded idle and
+    /// missing thresholds), at their places among the recent throws; none with
+    /// fewer than `SCATTER_THROWS` of them. What
     /// one throw's estimate is worth, beside the filter's σ (which the
     /// throw-to-throw moves can exceed several times: errors correlated within a
     /// throw average down in the filter, not across throws).
     pub fn scatter(&self, b: usize) -> Option<FactorScatter> {
-        let ys: Vec<&BearerThrow> = (self.recent.iter()).filter_map(|m| m.bearers.get(b)).collect();
-        if ys.len() < SCATTER_THROWS || !ys.iter().all(|t| t.working) {
+        let p = &self.params;
+        let clean: Vec<(f64, &BearerThrow)> = (self.recent.iter().enumerate())
+            .filter(|(_, m)| m.from_start)
+            .filter_map(|(i, m)| m.bearers.get(b).map(|t| (i as f64, t)))
+            .filter(|(_, t)| {
+                t.working && t.idle_fraction < p.idle_fraction[0] && t.missing_fraction < p.missing_fraction[0]
+            })
+            .collect();
+        if clean.len() < SCATTER_THROWS {
             return None;
         }
         let sigma = |f: fn(&BearerThrow) -> f64| {
-            let y: Vec<f64> = ys.iter().map(|t| f(t)).collect();
-            let n = y.len() as f64;
-            let (xm, ym) = ((n - 1.0) / 2.0, y.iter().sum::<f64>() / n);
-            let (sxy, sxx) = (y.iter().enumerate()).fold((0.0, 0.0), |(a, d), (i, v)| {
-                let dx = i as f64 - xm;
-                (a + dx * (v - ym), d + dx * dx)
+            let n = clean.len() as f64;
+            let xm = clean.iter().map(|(x, _)| x).sum::<f64>() / n;
+            let ym = clean.iter().map(|(_, t)| f(t)).sum::<f64>() / n;
+            let (sxy, sxx) = (clean.iter()).fold((0.0, 0.0), |(a, d), (x, t)| {
+                let dx = x - xm;
+                (a + dx * (f(t) - ym), d + dx * dx)
             });
             let slope = sxy / sxx;
-            let ss: f64 = (y.iter().enumerate())
-                .map(|(i, v)| (v - ym - slope * (i as f64 - xm)).powi(2))
+            let ss: f64 = (clean.iter())
+                .map(|(x, t)| (f(t) - ym - slope * (x - xm)).powi(2))
                 .sum();
             (ss / (n - 2.0)).sqrt()
         };
@@ -1064,6 +1074,15 @@ mod tests {
         assert!(s0.friction_factor < 1e-12, "a steady rise is wear, not scatter: {s0:?}");
         assert!((s1.friction_factor / 0.05 - 1.0).abs() < 0.2, "{s1:?}");
         assert_eq!((s1.load_factor, s1.resistance_factor), (0.0, 0.0));
+        // A throw the bearer sat out is left out of its fit, not the fit
+        // dropped; a steady rise stays wear across the gap.
+        let mut b = [healthy(0), healthy(1)];
+        b[0].friction_factor = 1.08;
+        b[1].working = false;
+        m.on_throw(throw(b.to_vec(), ThrowOutcome::Locked));
+        let s1 = m.scatter(1).expect("7 clean throws of 8");
+        assert!((s1.friction_factor / 0.05 - 1.0).abs() < 0.25, "{s1:?}");
+        assert!(m.scatter(0).expect("8").friction_factor < 1e-12);
     }
 
     #[test]

@@ -194,7 +194,8 @@ pub struct ThrowSummary {
     /// Time from command until every working bearer was locked at the target, for
     /// the last time (a bounce out of the zone restarts it), at the end of the
     /// sub-step they were, whatever the caller's step, s. `None` unless the run
-    /// ended with them at rest there (`REST_SPEED_FRACTION`) before its timeout.
+    /// ended with them at rest there (`REST_SPEED_FRACTION`, for `REST_DWELL_S`)
+    /// before its timeout.
     pub duration_s: Option<f64>,
     /// Where the run ended locked: how far the rail's toe stands from its route
     /// (`Switch::toe_gap_m`), m. Beyond `TOE_GAP_TOLERANCE_M` the cams locked but
@@ -1933,7 +1934,8 @@ impl SwitchSim {
             let locked = self.locked_since.is_some_and(|(zone, _)| zone == to);
             if locked && !self.drives_enabled() && self.cams_at_rest(rest_cam_speed_rad_s) {
                 let since = *at_rest_since.get_or_insert(self.t_s);
-                if self.t_s - since >= REST_DWELL_S - 1e-9 * self.dt_s {
+                // Half a step of tolerance: `t_s` is a sum of steps.
+                if self.t_s - since >= REST_DWELL_S - 0.5 * self.dt_s {
                     rested = true;
                     break;
                 }

@@ -197,8 +197,9 @@ pub struct BearerStatus {
     #[schema(value_type = Object)]
     pub estimates: Estimates,
     /// How far those estimates moved from throw to throw about their trend over
-    /// the recent judged throws (none before four): what one throw's estimate
-    /// is worth, which can be several times the filter's σ.
+    /// the recent judged throws (`Monitor::scatter`: none before four clean
+    /// ones): what one throw's estimate is worth, which can be several times
+    /// the filter's σ.
     #[schema(value_type = Option<Object>)]
     pub estimate_scatter: Option<repoint_estimator::health::FactorScatter>,
     /// Mean NIS of the model-state corrections: current, speed, cam angle.

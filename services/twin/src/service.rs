@@ -835,13 +835,22 @@ const SAMPLED_KEYS: usize = 1024;
 struct SampledByKey {
     keys: HashMap<String, Sampled>,
     others: Sampled,
+    /// When the keys were last pruned: at most once a period, so a flood on
+    /// random keys does not scan them all at every refusal.
+    pruned: Option<Instant>,
 }
 
 impl SampledByKey {
     fn say(&mut self, key: &str, say: impl FnOnce(&str)) {
-        if !self.keys.contains_key(key) && self.keys.len() >= SAMPLED_KEYS {
+        if !self.keys.contains_key(key)
+            && self.keys.len() >= SAMPLED_KEYS
+            && self.pruned.is_none_or(|t| t.elapsed() >= SAMPLED_EVERY)
+        {
+            let now = Instant::now();
+            // A key said within the period stays (with what it has not said).
             self.keys
-                .retain(|_, s| s.last.is_some_and(|t| t.elapsed() < SAMPLED_EVERY));
+                .retain(|_, s| s.last.is_some_and(|t| now.duration_since(t) < SAMPLED_EVERY));
+            self.pruned = Some(now);
         }
         if self.keys.len() < SAMPLED_KEYS || self.keys.contains_key(key) {
             self.keys.entry(key.to_string()).or_default().say("on this key", say);
