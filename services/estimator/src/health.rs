@@ -10,6 +10,7 @@
 
 use std::collections::VecDeque;
 
+use repoint_plant::margins::FoundSigma;
 use serde::{Deserialize, Serialize};
 
 use crate::bearer::{Channel, ThrowDirection};
@@ -334,15 +335,6 @@ const TREND_THROWS: usize = 8;
 /// Judged throws before `Monitor::scatter` says anything: two beyond the
 /// straight line's two parameters.
 const SCATTER_THROWS: usize = 4;
-
-/// `Monitor::scatter`: the throw-to-throw σ of a bearer's factor estimates.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct FactorScatter {
-    pub friction_factor: f64,
-    pub resistance_factor: f64,
-    pub motor_constant_factor: f64,
-    pub load_factor: f64,
-}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Monitor {
@@ -862,7 +854,7 @@ impl Monitor {
     /// one throw's estimate is worth, beside the filter's σ (which the
     /// throw-to-throw moves can exceed several times: errors correlated within a
     /// throw average down in the filter, not across throws).
-    pub fn scatter(&self, b: usize) -> Option<FactorScatter> {
+    pub fn scatter(&self, b: usize) -> Option<FoundSigma> {
         let p = &self.params;
         let clean: Vec<(f64, &BearerThrow)> = (self.recent.iter().enumerate())
             .filter(|(_, m)| m.from_start)
@@ -875,20 +867,12 @@ impl Monitor {
             return None;
         }
         let sigma = |f: fn(&BearerThrow) -> f64| {
-            let n = clean.len() as f64;
-            let xm = clean.iter().map(|(x, _)| x).sum::<f64>() / n;
-            let ym = clean.iter().map(|(_, t)| f(t)).sum::<f64>() / n;
-            let (sxy, sxx) = (clean.iter()).fold((0.0, 0.0), |(a, d), (x, t)| {
-                let dx = x - xm;
-                (a + dx * (f(t) - ym), d + dx * dx)
-            });
-            let slope = sxy / sxx;
-            let ss: f64 = (clean.iter())
-                .map(|(x, t)| (f(t) - ym - slope * (x - xm)).powi(2))
-                .sum();
-            (ss / (n - 2.0)).sqrt()
+            let points: Vec<(f64, f64)> = clean.iter().map(|&(x, t)| (x, f(t))).collect();
+            let (xm, ym, slope) = line(&points);
+            let ss: f64 = (points.iter()).map(|(x, y)| (y - ym - slope * (x - xm)).powi(2)).sum();
+            (ss / (points.len() as f64 - 2.0)).sqrt()
         };
-        Some(FactorScatter {
+        Some(FoundSigma {
             friction_factor: sigma(|t| t.friction_factor),
             resistance_factor: sigma(|t| t.resistance_factor),
             motor_constant_factor: sigma(|t| t.motor_constant_factor),
@@ -898,19 +882,24 @@ impl Monitor {
 
     /// Least-squares slope of a bearer's quantity over the recent throws.
     fn trend(&self, b: usize, f: fn(&BearerThrow) -> f64) -> Option<f64> {
-        let ys: Vec<f64> = self.recent.iter().filter_map(|m| m.bearers.get(b)).map(f).collect();
-        if ys.len() < 3 {
-            return None;
-        }
-        let n = ys.len() as f64;
-        let xm = (n - 1.0) / 2.0;
-        let ym = ys.iter().sum::<f64>() / n;
-        let (num, den) = ys.iter().enumerate().fold((0.0, 0.0), |(a, d), (i, y)| {
-            let dx = i as f64 - xm;
-            (a + dx * (y - ym), d + dx * dx)
-        });
-        Some(num / den)
+        let points: Vec<(f64, f64)> = (self.recent.iter().filter_map(|m| m.bearers.get(b)).map(f).enumerate())
+            .map(|(i, y)| (i as f64, y))
+            .collect();
+        (points.len() >= 3).then(|| line(&points).2)
     }
+}
+
+/// The least-squares straight line through `points` (at least two distinct
+/// x): the means of x and y, and the slope.
+fn line(points: &[(f64, f64)]) -> (f64, f64, f64) {
+    let n = points.len() as f64;
+    let xm = points.iter().map(|p| p.0).sum::<f64>() / n;
+    let ym = points.iter().map(|p| p.1).sum::<f64>() / n;
+    let (sxy, sxx) = (points.iter()).fold((0.0, 0.0), |(a, d), (x, y)| {
+        let dx = x - xm;
+        (a + dx * (y - ym), d + dx * dx)
+    });
+    (xm, ym, sxy / sxx)
 }
 
 fn threshold_pair(kind: CauseKind, p: &HealthParams) -> [f64; 2] {

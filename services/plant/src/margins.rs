@@ -69,13 +69,26 @@ pub struct ScenarioMargin {
 /// scenario's verdict to stand (about 95 % two-sided, for a normal error).
 pub const DECIDED_SIGMAS: f64 = 2.0;
 
-/// The standard uncertainty of a bearer's `AsFound` factors (its estimates' σ).
+/// The standard uncertainty of a bearer's `AsFound` factors (its estimates' σ,
+/// or how far they move from throw to throw: `Monitor::scatter`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct FoundSigma {
     pub friction_factor: f64,
     pub resistance_factor: f64,
     pub motor_constant_factor: f64,
     pub load_factor: f64,
+}
+
+impl FoundSigma {
+    /// Factor by factor, the wider of the two.
+    pub fn wider(self, o: Self) -> Self {
+        Self {
+            friction_factor: self.friction_factor.max(o.friction_factor),
+            resistance_factor: self.resistance_factor.max(o.resistance_factor),
+            motor_constant_factor: self.motor_constant_factor.max(o.motor_constant_factor),
+            load_factor: self.load_factor.max(o.load_factor),
+        }
+    }
 }
 
 /// A factor of `AsFound`, its σ in `FoundSigma`, and the largest value it takes.

@@ -201,7 +201,7 @@ pub struct BearerStatus {
     /// ones): what one throw's estimate is worth, which can be several times
     /// the filter's σ.
     #[schema(value_type = Option<Object>)]
-    pub estimate_scatter: Option<repoint_estimator::health::FactorScatter>,
+    pub estimate_scatter: Option<repoint_plant::margins::FoundSigma>,
     /// Mean NIS of the model-state corrections: current, speed, cam angle.
     pub state_nis: [f64; 3],
 }

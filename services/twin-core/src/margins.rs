@@ -26,13 +26,14 @@ pub fn live(sw: &Switch, twin: &TwinStatus) -> Result<Live, ParamError> {
         // The filter's σ, or the throw-to-throw scatter where that is wider.
         let sigma: Vec<FoundSigma> = (twin.bearers.iter())
             .map(|b| {
-                let (e, s) = (&b.estimates, b.estimate_scatter.unwrap_or_default());
-                FoundSigma {
-                    friction_factor: e.friction_factor_sigma.max(s.friction_factor),
-                    resistance_factor: e.resistance_factor_sigma.max(s.resistance_factor),
-                    motor_constant_factor: e.motor_constant_factor_sigma.max(s.motor_constant_factor),
-                    load_factor: e.load_factor_sigma.max(s.load_factor),
-                }
+                let e = &b.estimates;
+                let filter = FoundSigma {
+                    friction_factor: e.friction_factor_sigma,
+                    resistance_factor: e.resistance_factor_sigma,
+                    motor_constant_factor: e.motor_constant_factor_sigma,
+                    load_factor: e.load_factor_sigma,
+                };
+                b.estimate_scatter.map_or(filter, |s| filter.wider(s))
             })
             .collect();
         repoint_plant::margins::margins_with_uncertainty(sw, at, &found, &sigma)?
