@@ -1,5 +1,6 @@
 //! Helpers for the end-to-end tests: free ports, a running service, HTTP.
 
+use repoint_api::{SiteId, SwitchId};
 use std::net::SocketAddr;
 use std::time::Duration;
 
@@ -23,8 +24,8 @@ pub fn config(dir: &std::path::Path, switches: usize) -> repoint_twin::ServiceCo
         checkpoint_interval_s: 1.0,
         switches: (0..switches)
             .map(|i| repoint_twin::config::SwitchRegistration {
-                site: "site-1".into(),
-                switch: format!("sw-{:03}", i + 1),
+                site: SiteId::new("site-1").expect("valid"),
+                switch: SwitchId::new(&format!("sw-{:03}", i + 1)).expect("valid"),
                 preset: Some("case-study-mainline".into()),
                 params: None,
                 layout: None,
@@ -362,8 +363,8 @@ pub fn fleet_instance(
     c.switches = switches
         .iter()
         .map(|(site, switch)| repoint_twin::config::SwitchRegistration {
-            site: site.to_string(),
-            switch: switch.to_string(),
+            site: SiteId::new(site).expect("valid"),
+            switch: SwitchId::new(switch).expect("valid"),
             preset: Some("case-study-mainline".into()),
             params: None,
             layout: None,

@@ -1,5 +1,6 @@
 //! Encode and decode (with validation) throughput of a 10-sample batch, both encodings.
 
+use repoint_api::{BearerNumber, SiteId, SwitchId};
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -8,9 +9,9 @@ use repoint_api::{DriveStatus, Encoding, Sample, TelemetryBatch, decode_telemetr
 fn batch() -> TelemetryBatch {
     TelemetryBatch {
         version: 1,
-        site: "site-1".into(),
-        switch: "sw-001".into(),
-        bearer: 1,
+        site: SiteId::new("site-1").expect("valid"),
+        switch: SwitchId::new("sw-001").expect("valid"),
+        bearer: BearerNumber::new(1).expect("valid"),
         samples: (0..10)
             .map(|k| Sample {
                 seq: 100 + k,
@@ -35,9 +36,9 @@ fn codec(c: &mut Criterion) {
     let mut g = c.benchmark_group("codec");
     g.throughput(Throughput::Elements(b.samples.len() as u64));
     for (name, enc) in [("json", Encoding::Json), ("binary", Encoding::Binary)] {
-        let bytes = encode_telemetry(&b, enc);
+        let bytes = encode_telemetry(&b, enc).expect("encodes");
         g.bench_function(format!("encode_{name}"), |x| {
-            x.iter(|| black_box(encode_telemetry(black_box(&b), enc)))
+            x.iter(|| black_box(encode_telemetry(black_box(&b), enc).expect("encodes")))
         });
         g.bench_function(format!("decode_{name}"), |x| {
             x.iter(|| black_box(decode_telemetry(black_box(&bytes), enc, Some(key)).expect("valid")))

@@ -29,6 +29,7 @@
 //! `drive_status` u8 and 3 zero bytes.
 
 use crate::error::{ApiError, Reason};
+use crate::ids::{BearerNumber, SiteId, SwitchId};
 use crate::keys::Key;
 use crate::telemetry::{DriveStatus, MAX_SAMPLES, Sample, TelemetryBatch};
 
@@ -68,10 +69,24 @@ impl Encoding {
     }
 }
 
-pub fn encode_telemetry(batch: &TelemetryBatch, enc: Encoding) -> Vec<u8> {
+/// Encode a batch. JSON has no NaN or infinity (a JSON writer would put `null`,
+/// which no receiver takes), so a non-finite value is refused here, naming its
+/// field; the binary layout carries any value, and receivers judge it.
+pub fn encode_telemetry(batch: &TelemetryBatch, enc: Encoding) -> Result<Vec<u8>, ApiError> {
     match enc {
-        Encoding::Json => serde_json::to_vec(batch).unwrap_or_default(),
-        Encoding::Binary => encode_binary(batch),
+        Encoding::Json => {
+            for (at, s) in batch.samples.iter().enumerate() {
+                if let Some(field) = s.non_finite_field() {
+                    return Err(ApiError::new(
+                        Reason::NotFinite,
+                        format!("samples[{at}].{field}"),
+                        "JSON has no NaN or infinity: send it as binary, or leave the sample out",
+                    ));
+                }
+            }
+            serde_json::to_vec(batch).map_err(|e| ApiError::new(Reason::Malformed, "payload", e.to_string()))
+        }
+        Encoding::Binary => Ok(encode_binary(batch)),
     }
 }
 
@@ -120,6 +135,9 @@ pub(crate) fn from_json<T: serde::de::DeserializeOwned>(payload: &[u8]) -> Resul
                 ),
             );
         }
+        if let Some(e) = typed_error(&field, &inner) {
+            return e;
+        }
         let reason = if inner.is_eof() {
             Reason::Truncated
         } else {
@@ -127,6 +145,30 @@ pub(crate) fn from_json<T: serde::de::DeserializeOwned>(payload: &[u8]) -> Resul
         };
         ApiError::new(reason, field, inner.to_string())
     })
+}
+
+/// A value one of the contract's types refused as it was made (an id, a bearer
+/// number: `crate::ids`), with the reason and detail it gave rather than
+/// `malformed`. Serde carries the type's error as text: `ApiError`'s `Display`.
+fn typed_error(field: &str, e: &serde_json::Error) -> Option<ApiError> {
+    use strum::IntoEnumIterator;
+    if e.classify() != serde_json::error::Category::Data {
+        return None;
+    }
+    let text = e.to_string();
+    let reason = Reason::iter().find(|r| text.starts_with(&format!("{} in `", r.as_str())))?;
+    let (head, detail) = text.split_once("`: ")?;
+    // serde_json appends where it stopped.
+    let detail = detail.rsplit_once(" at line ").map_or(detail, |(d, _)| d);
+    // Inside an internally tagged enum the path stops at the enum (`event`);
+    // the type named its own field (`bearer`).
+    let own = head.split_once(" in `").map_or("", |(_, f)| f);
+    let field = if own.is_empty() || field == own || field.ends_with(&format!(".{own}")) {
+        field.to_string()
+    } else {
+        format!("{field}.{own}")
+    };
+    Some(ApiError::new(reason, field, detail))
 }
 
 /// The non-finite number a JSON writer put where a syntax error stopped the
@@ -155,7 +197,7 @@ fn encode_binary(b: &TelemetryBatch) -> Vec<u8> {
     let mut out = Vec::with_capacity(HEADER_BYTES + site.len() + switch.len() + SAMPLE_BYTES * b.samples.len());
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&b.version.to_le_bytes());
-    out.push(b.bearer);
+    out.push(b.bearer.get());
     out.push(site.len().min(255) as u8);
     out.push(switch.len().min(255) as u8);
     out.push(0);
@@ -246,12 +288,14 @@ fn decode_binary(p: &[u8]) -> Result<TelemetryBatch, ApiError> {
         ));
     }
     let text = |range: std::ops::Range<usize>, field: &str| {
-        std::str::from_utf8(&p[range])
-            .map(str::to_string)
-            .map_err(|_| ApiError::new(Reason::Malformed, field, "not UTF-8"))
+        std::str::from_utf8(&p[range]).map_err(|_| ApiError::new(Reason::Malformed, field, "not UTF-8"))
     };
-    let site = text(HEADER_BYTES..HEADER_BYTES + site_len, "site")?;
-    let switch = text(HEADER_BYTES + site_len..HEADER_BYTES + site_len + switch_len, "switch")?;
+    let site = SiteId::new(text(HEADER_BYTES..HEADER_BYTES + site_len, "site")?)?;
+    let switch = SwitchId::new(text(
+        HEADER_BYTES + site_len..HEADER_BYTES + site_len + switch_len,
+        "switch",
+    )?)?;
+    let bearer = BearerNumber::new(bearer)?;
     let mut r = Reader {
         bytes: p,
         at: HEADER_BYTES + site_len + switch_len,

@@ -5,7 +5,8 @@ use serde::{Deserialize, Serialize};
 use crate::codec::{check_version, from_json};
 use crate::error::{ApiError, Reason};
 use crate::health::CauseKind;
-use crate::keys::{self, Key};
+use crate::ids::{BearerNumber, SiteId, SwitchId};
+use crate::keys::Key;
 
 /// Where the switch rails are.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -94,15 +95,15 @@ pub enum Event {
     /// Detection changed: where the rails are and whether they are locked there.
     Detection { position: Position, locked: bool },
     /// A bearer's drive tripped or recovered.
-    DriveFault { bearer: u8, tripped: bool },
+    DriveFault { bearer: BearerNumber, tripped: bool },
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EventMessage {
     pub version: u16,
-    pub site: String,
-    pub switch: String,
+    pub site: SiteId,
+    pub switch: SwitchId,
     /// UTC, ns since the Unix epoch.
     pub t_ns: i64,
     pub event: Event,
@@ -167,8 +168,6 @@ impl EventMessage {
         }
         let m: EventMessage = from_json(payload)?;
         check_version(m.version)?;
-        keys::validate_id("site", &m.site)?;
-        keys::validate_id("switch", &m.switch)?;
         if m.t_ns <= 0 {
             return Err(ApiError::new(Reason::OutOfRange, "t_ns", "must be after 1970"));
         }
@@ -182,11 +181,6 @@ impl EventMessage {
             ));
         }
         match &m.event {
-            Event::DriveFault { bearer, .. } if *bearer == 0 || *bearer > keys::MAX_BEARERS => Err(ApiError::new(
-                Reason::OutOfRange,
-                "event.bearer",
-                format!("must be 1 to {}, got {bearer}", keys::MAX_BEARERS),
-            )),
             Event::ThrowCommanded {
                 request_id: Some(id), ..
             } if id.len() > 128 => Err(ApiError::new(Reason::Oversize, "event.request_id", "at most 128 bytes")),
@@ -247,7 +241,7 @@ pub struct Alarm {
     pub id: i64,
     pub cause: CauseKind,
     /// Bearer from 1, or none for the whole switch.
-    pub bearer: Option<u8>,
+    pub bearer: Option<BearerNumber>,
     pub severity: AlarmSeverity,
     pub message: String,
     pub state: AlarmState,
@@ -261,8 +255,8 @@ pub struct Alarm {
 #[serde(deny_unknown_fields)]
 pub struct AlarmMessage {
     pub version: u16,
-    pub site: String,
-    pub switch: String,
+    pub site: SiteId,
+    pub switch: SwitchId,
     /// When the change happened, UTC ns.
     pub t_ns: i64,
     pub alarm: Alarm,

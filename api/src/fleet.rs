@@ -17,44 +17,10 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ApiError, Reason};
+pub use crate::ids::InstanceId;
+use crate::ids::{SiteId, SwitchId};
 
 pub const PREFIX: &str = "repoint-fleet";
-
-/// An instance of the twin service, named in its configuration: the same
-/// characters as a site id (`keys::validate_id`).
-#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(try_from = "String", into = "String")]
-pub struct InstanceId(String);
-
-impl InstanceId {
-    pub fn new(id: &str) -> Result<Self, ApiError> {
-        crate::keys::validate_id("instance", id)?;
-        Ok(Self(id.to_string()))
-    }
-
-    pub fn as_str(&self) -> &str {
-        &self.0
-    }
-}
-
-impl TryFrom<String> for InstanceId {
-    type Error = ApiError;
-    fn try_from(s: String) -> Result<Self, ApiError> {
-        Self::new(&s)
-    }
-}
-
-impl From<InstanceId> for String {
-    fn from(i: InstanceId) -> String {
-        i.0
-    }
-}
-
-impl std::fmt::Display for InstanceId {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
 
 /// Which of two claimants of a site keeps it: the higher priority, then the
 /// smaller id. A total order, so every instance reaches the same verdict.
@@ -99,7 +65,7 @@ pub fn alive(instance: &InstanceId, priority: u32) -> String {
 
 pub const ALL_ALIVE: &str = "repoint-fleet/alive/*/*";
 
-pub fn owner(site: &str, rank: &Rank) -> String {
+pub fn owner(site: &SiteId, rank: &Rank) -> String {
     format!("{PREFIX}/owner/{site}/{}/{}", rank.priority, rank.instance)
 }
 
@@ -109,7 +75,7 @@ pub fn info(instance: &InstanceId) -> String {
     format!("{PREFIX}/info/{instance}")
 }
 
-pub fn state(site: &str, switch: &str) -> String {
+pub fn state(site: &SiteId, switch: &SwitchId) -> String {
     format!("{PREFIX}/state/{site}/{switch}")
 }
 
@@ -131,8 +97,8 @@ pub const ALL_REST: &str = "repoint-fleet/rest/*";
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum FleetKey {
     Alive { instance: InstanceId, priority: u32 },
-    Owner { site: String, rank: Rank },
-    State { site: String, switch: String },
+    Owner { site: SiteId, rank: Rank },
+    State { site: SiteId, switch: SwitchId },
     Rest { instance: InstanceId },
     Info { instance: InstanceId },
 }
@@ -150,24 +116,17 @@ impl FleetKey {
                 instance: InstanceId::new(i)?,
                 priority: priority(p)?,
             }),
-            ["owner", site, p, i] => {
-                crate::keys::validate_id("key.site", site)?;
-                Ok(Self::Owner {
-                    site: site.into(),
-                    rank: Rank {
-                        priority: priority(p)?,
-                        instance: InstanceId::new(i)?,
-                    },
-                })
-            }
-            ["state", site, switch] => {
-                crate::keys::validate_id("key.site", site)?;
-                crate::keys::validate_id("key.switch", switch)?;
-                Ok(Self::State {
-                    site: site.into(),
-                    switch: switch.into(),
-                })
-            }
+            ["owner", site, p, i] => Ok(Self::Owner {
+                site: SiteId::parse_as("key.site", site)?,
+                rank: Rank {
+                    priority: priority(p)?,
+                    instance: InstanceId::new(i)?,
+                },
+            }),
+            ["state", site, switch] => Ok(Self::State {
+                site: SiteId::parse_as("key.site", site)?,
+                switch: SwitchId::parse_as("key.switch", switch)?,
+            }),
             ["rest", i] => Ok(Self::Rest {
                 instance: InstanceId::new(i)?,
             }),
@@ -202,9 +161,9 @@ mod tests {
     fn keys_round_trip_and_bad_ones_are_named() {
         let r = rank(7, "north-1");
         assert_eq!(
-            FleetKey::parse(&owner("site-2", &r)).expect("valid"),
+            FleetKey::parse(&owner(&SiteId::new("site-2").expect("valid"), &r)).expect("valid"),
             FleetKey::Owner {
-                site: "site-2".into(),
+                site: SiteId::new("site-2").expect("valid"),
                 rank: r.clone()
             }
         );

@@ -7,16 +7,13 @@
 //! repoint/{site}/{switch}/alarms                 the twin service's alarm changes
 //! ```
 //!
-//! Site and switch ids: 1 to 64 characters from `a-z 0-9 _ -`, starting with a
-//! letter or digit (no `/`, `*`, `$`, `?`, `#`, which Zenoh reserves, and no
-//! upper case, so one switch cannot appear under two spellings). Bearers are
-//! numbered from 1 to 16.
+//! Ids and bearer numbers: `crate::ids`.
 
 use crate::error::{ApiError, Reason};
+use crate::ids::{BearerNumber, SiteId, SwitchId};
+pub use crate::ids::{MAX_BEARERS, MAX_ID_LEN};
 
 pub const PREFIX: &str = "repoint";
-pub const MAX_ID_LEN: usize = 64;
-pub const MAX_BEARERS: u8 = 16;
 
 /// Every telemetry key of every switch.
 pub const ALL_TELEMETRY: &str = "repoint/*/*/bearer/*/telemetry";
@@ -27,54 +24,49 @@ pub const ALL_EVENTS: &str = "repoint/*/*/events";
 /// A parsed key expression.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub enum Key {
-    Telemetry { site: String, switch: String, bearer: u8 },
-    Events { site: String, switch: String },
-    Command { site: String, switch: String },
-    Alarms { site: String, switch: String },
+    Telemetry {
+        site: SiteId,
+        switch: SwitchId,
+        bearer: BearerNumber,
+    },
+    Events {
+        site: SiteId,
+        switch: SwitchId,
+    },
+    Command {
+        site: SiteId,
+        switch: SwitchId,
+    },
+    Alarms {
+        site: SiteId,
+        switch: SwitchId,
+    },
 }
 
-pub fn telemetry(site: &str, switch: &str, bearer: u8) -> String {
+pub fn telemetry(site: &SiteId, switch: &SwitchId, bearer: BearerNumber) -> String {
     format!("{PREFIX}/{site}/{switch}/bearer/{bearer}/telemetry")
 }
 
 /// Every telemetry key of one site's switches.
-pub fn site_telemetry(site: &str) -> String {
+pub fn site_telemetry(site: &SiteId) -> String {
     format!("{PREFIX}/{site}/*/bearer/*/telemetry")
 }
 
 /// Every event key of one site's switches.
-pub fn site_events(site: &str) -> String {
+pub fn site_events(site: &SiteId) -> String {
     format!("{PREFIX}/{site}/*/events")
 }
 
-pub fn events(site: &str, switch: &str) -> String {
+pub fn events(site: &SiteId, switch: &SwitchId) -> String {
     format!("{PREFIX}/{site}/{switch}/events")
 }
 
-pub fn command(site: &str, switch: &str) -> String {
+pub fn command(site: &SiteId, switch: &SwitchId) -> String {
     format!("{PREFIX}/{site}/{switch}/command")
 }
 
-pub fn alarms(site: &str, switch: &str) -> String {
+pub fn alarms(site: &SiteId, switch: &SwitchId) -> String {
     format!("{PREFIX}/{site}/{switch}/alarms")
-}
-
-/// Check a site or switch id; `what` names it in the error.
-pub fn validate_id(what: &str, id: &str) -> Result<(), ApiError> {
-    let bad = |detail: String| Err(ApiError::new(Reason::MalformedKey, what, detail));
-    if id.is_empty() || id.len() > MAX_ID_LEN {
-        return bad(format!("must be 1 to {MAX_ID_LEN} characters, got {}", id.len()));
-    }
-    if !id.as_bytes()[0].is_ascii_alphanumeric() {
-        return bad(format!("`{id}` must start with a letter or digit"));
-    }
-    if let Some(c) = id
-        .chars()
-        .find(|c| !(c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_' || *c == '-'))
-    {
-        return bad(format!("`{id}` contains `{c}`; allowed: a-z 0-9 _ -"));
-    }
-    Ok(())
 }
 
 impl Key {
@@ -88,9 +80,8 @@ impl Key {
             (Some(s), Some(w)) => (*s, *w),
             _ => return bad("missing site or switch"),
         };
-        validate_id("key.site", site)?;
-        validate_id("key.switch", switch)?;
-        let (site, switch) = (site.to_string(), switch.to_string());
+        let site = SiteId::parse_as("key.site", site)?;
+        let switch = SwitchId::parse_as("key.switch", switch)?;
         match &parts[3..] {
             ["bearer", n, "telemetry"] => {
                 // One spelling per bearer: decimal digits, no sign, no leading zero.
@@ -102,13 +93,11 @@ impl Key {
                         format!("`{n}` is not a bearer number"),
                     )
                 })?;
-                if bearer == 0 || bearer > MAX_BEARERS {
-                    return Err(ApiError::new(
-                        Reason::MalformedKey,
-                        "key.bearer",
-                        format!("must be 1 to {MAX_BEARERS}, got {bearer}"),
-                    ));
-                }
+                // Out of range in a key is a key outside the scheme.
+                let bearer = BearerNumber::parse_as("key.bearer", bearer).map_err(|e| ApiError {
+                    reason: Reason::MalformedKey,
+                    ..e
+                })?;
                 Ok(Key::Telemetry { site, switch, bearer })
             }
             ["events"] => Ok(Key::Events { site, switch }),

@@ -10,6 +10,7 @@ pub mod error;
 pub mod events;
 pub mod fleet;
 pub mod health;
+pub mod ids;
 pub mod keys;
 pub mod telemetry;
 
@@ -18,8 +19,9 @@ pub use error::{ApiError, Reason};
 pub use events::{
     Alarm, AlarmMessage, AlarmSeverity, AlarmState, CommandMessage, Event, EventMessage, Position, ThrowDirection,
 };
-pub use fleet::{InstanceId, InstanceInfo, Rank};
+pub use fleet::{InstanceInfo, Rank};
 pub use health::{CauseKind, HealthStatus};
+pub use ids::{BearerNumber, InstanceId, SiteId, SwitchId, SwitchRef};
 pub use keys::Key;
 pub use telemetry::{DriveStatus, Sample, TelemetryBatch};
 

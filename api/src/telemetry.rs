@@ -3,7 +3,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ApiError, Reason};
-use crate::keys::{self, Key};
+use crate::ids::{BearerNumber, SiteId, SwitchId};
+use crate::keys::Key;
 
 /// Most samples one batch may carry (1 s at 1 kHz).
 pub const MAX_SAMPLES: usize = 1000;
@@ -66,10 +67,9 @@ pub struct Sample {
 #[serde(deny_unknown_fields)]
 pub struct TelemetryBatch {
     pub version: u16,
-    pub site: String,
-    pub switch: String,
-    /// Bearer number, from 1.
-    pub bearer: u8,
+    pub site: SiteId,
+    pub switch: SwitchId,
+    pub bearer: BearerNumber,
     pub samples: Vec<Sample>,
 }
 
@@ -159,6 +159,13 @@ impl Sample {
         ]
     }
 
+    /// The first field whose value is NaN or infinite.
+    pub fn non_finite_field(&self) -> Option<&'static str> {
+        (self.values().iter().zip(RANGES.iter()))
+            .find(|(v, _)| !v.is_finite())
+            .map(|(_, r)| r.field)
+    }
+
     /// Check every value is finite and in range; `at` is the sample's index.
     pub fn validate(&self, at: usize) -> Result<(), ApiError> {
         for (v, r) in self.values().iter().zip(RANGES.iter()) {
@@ -217,15 +224,6 @@ impl TelemetryBatch {
     /// Check the whole batch, and that it belongs on `key` if one is given.
     pub fn validate(&self, key: Option<&Key>) -> Result<(), ApiError> {
         crate::codec::check_version(self.version)?;
-        keys::validate_id("site", &self.site)?;
-        keys::validate_id("switch", &self.switch)?;
-        if self.bearer == 0 || self.bearer > keys::MAX_BEARERS {
-            return Err(ApiError::new(
-                Reason::OutOfRange,
-                "bearer",
-                format!("must be 1 to {}, got {}", keys::MAX_BEARERS, self.bearer),
-            ));
-        }
         if let Some(k) = key {
             let matches = matches!(k, Key::Telemetry { site, switch, bearer }
                 if *site == self.site && *switch == self.switch && *bearer == self.bearer);

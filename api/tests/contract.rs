@@ -1,7 +1,9 @@
 //! Round trips in both encodings, and each kind of bad input refused with its reason.
 
 use repoint_api::codec::{SAMPLE_BYTES, encode_telemetry};
-use repoint_api::{DriveStatus, Encoding, Key, Reason, Sample, TelemetryBatch, decode_telemetry, keys};
+use repoint_api::{
+    BearerNumber, DriveStatus, Encoding, Key, Reason, Sample, SiteId, SwitchId, TelemetryBatch, decode_telemetry, keys,
+};
 
 fn batch(n: usize) -> TelemetryBatch {
     let samples = (0..n)
@@ -25,9 +27,9 @@ fn batch(n: usize) -> TelemetryBatch {
         .collect();
     TelemetryBatch {
         version: 1,
-        site: "loughborough".into(),
-        switch: "sw-101".into(),
-        bearer: 3,
+        site: SiteId::new("loughborough").expect("valid"),
+        switch: SwitchId::new("sw-101").expect("valid"),
+        bearer: BearerNumber::new(3).expect("valid"),
         samples,
     }
 }
@@ -39,40 +41,58 @@ fn both_encodings_round_trip_exactly() {
     for enc in [Encoding::Json, Encoding::Binary] {
         for n in [1, 10, 1000] {
             let b = batch(n);
-            let bytes = encode_telemetry(&b, enc);
+            let bytes = encode_telemetry(&b, enc).expect("encodes");
             let back = decode_telemetry(&bytes, enc, Some(KEY)).unwrap_or_else(|e| panic!("{enc:?} {n}: {e}"));
             assert_eq!(back, b, "{enc:?} with {n} samples");
         }
     }
     let b = batch(10);
-    let bin = encode_telemetry(&b, Encoding::Binary);
+    let bin = encode_telemetry(&b, Encoding::Binary).expect("encodes");
     assert_eq!(
         bin.len(),
         12 + "loughborough".len() + "sw-101".len() + 10 * SAMPLE_BYTES
     );
     assert!(
-        bin.len() * 4 < encode_telemetry(&b, Encoding::Json).len(),
+        bin.len() * 4 < encode_telemetry(&b, Encoding::Json).expect("encodes").len(),
         "binary should be much smaller"
     );
 }
 
 fn refused(b: &TelemetryBatch, enc: Encoding) -> repoint_api::ApiError {
-    decode_telemetry(&encode_telemetry(b, enc), enc, Some(KEY)).expect_err("must be refused")
+    decode_telemetry(&encode_telemetry(b, enc).expect("encodes"), enc, Some(KEY)).expect_err("must be refused")
 }
 
 #[test]
 fn nan_and_infinity_are_refused_naming_the_field() {
-    for enc in [Encoding::Binary, Encoding::Json] {
-        let mut b = batch(5);
-        b.samples[3].current_a = f32::NAN;
-        // JSON has no NaN: serde writes null, which is a type error; binary carries the NaN.
-        let e = refused(&b, enc);
-        assert_eq!(e.field, "samples[3].current_a", "{enc:?}: {e}");
-        assert!(matches!(e.reason, Reason::NotFinite | Reason::Malformed), "{e}");
-    }
+    let mut b = batch(5);
+    b.samples[3].current_a = f32::NAN;
+    // Binary carries the NaN, and the receiver refuses it.
+    let e = refused(&b, Encoding::Binary);
+    assert_eq!(
+        (e.reason, e.field.as_str()),
+        (Reason::NotFinite, "samples[3].current_a"),
+        "{e}"
+    );
+    // JSON has none (a writer would put null): refused by the sender, named.
+    let e = encode_telemetry(&b, Encoding::Json).expect_err("no NaN in JSON");
+    assert_eq!(
+        (e.reason, e.field.as_str()),
+        (Reason::NotFinite, "samples[3].current_a"),
+        "{e}"
+    );
+    // A null that arrives anyway is a type error at its field.
+    let json = String::from_utf8(encode_telemetry(&batch(5), Encoding::Json).expect("encodes")).expect("utf8");
+    let bad = json.replacen("\"current_a\":-0.25", "\"current_a\":null", 1);
+    assert_ne!(bad, json, "the test's edit applies");
+    let e = decode_telemetry(bad.as_bytes(), Encoding::Json, Some(KEY)).expect_err("null");
+    assert_eq!(
+        (e.reason, e.field.as_str()),
+        (Reason::Malformed, "samples[3].current_a"),
+        "{e}"
+    );
     // Written by hand, or by Python's `json.dumps`: named as not finite, with
     // the field and the token.
-    let json = String::from_utf8(encode_telemetry(&batch(3), Encoding::Json)).expect("utf8");
+    let json = String::from_utf8(encode_telemetry(&batch(3), Encoding::Json).expect("encodes")).expect("utf8");
     for token in ["NaN", "Infinity", "-Infinity", "nan"] {
         let bad = json.replacen("\"current_a\":-3.25", &format!("\"current_a\":{token}"), 1);
         assert_ne!(bad, json, "the test's edit applies");
@@ -150,7 +170,7 @@ fn oversize_batches_are_refused() {
 
 #[test]
 fn truncated_and_malformed_payloads_are_refused() {
-    let bin = encode_telemetry(&batch(10), Encoding::Binary);
+    let bin = encode_telemetry(&batch(10), Encoding::Binary).expect("encodes");
     let e = decode_telemetry(&bin[..bin.len() - 7], Encoding::Binary, Some(KEY)).expect_err("truncated");
     assert_eq!(e.reason, Reason::Truncated);
     let e = decode_telemetry(&bin[..5], Encoding::Binary, Some(KEY)).expect_err("truncated header");
@@ -163,7 +183,7 @@ fn truncated_and_malformed_payloads_are_refused() {
             .field,
         "magic"
     );
-    let json = encode_telemetry(&batch(3), Encoding::Json);
+    let json = encode_telemetry(&batch(3), Encoding::Json).expect("encodes");
     let e = decode_telemetry(&json[..json.len() / 2], Encoding::Json, Some(KEY)).expect_err("cut");
     assert_eq!(e.reason, Reason::Truncated);
     let wrong_type =
@@ -189,9 +209,9 @@ fn keys_are_checked_and_must_match_the_body() {
     assert_eq!(
         Key::parse(KEY).expect("valid"),
         Key::Telemetry {
-            site: "loughborough".into(),
-            switch: "sw-101".into(),
-            bearer: 3
+            site: SiteId::new("loughborough").expect("valid"),
+            switch: SwitchId::new("sw-101").expect("valid"),
+            bearer: BearerNumber::new(3).expect("valid")
         }
     );
     for bad in [
@@ -204,11 +224,16 @@ fn keys_are_checked_and_must_match_the_body() {
     ] {
         assert_eq!(Key::parse(bad).expect_err(bad).reason, Reason::MalformedKey, "{bad}");
     }
-    let bytes = encode_telemetry(&batch(2), Encoding::Binary);
+    let b = batch(2);
+    let bytes = encode_telemetry(&b, Encoding::Binary).expect("encodes");
     let e = decode_telemetry(
         &bytes,
         Encoding::Binary,
-        Some(&keys::telemetry("loughborough", "sw-101", 2)),
+        Some(&keys::telemetry(
+            &b.site,
+            &b.switch,
+            BearerNumber::new(2).expect("valid"),
+        )),
     )
     .expect_err("wrong bearer");
     assert_eq!(e.reason, Reason::MalformedKey);
@@ -219,8 +244,8 @@ fn events_are_validated_against_their_key() {
     use repoint_api::{Event, EventMessage, Position};
     let ev = |event: Event| EventMessage {
         version: 1,
-        site: "site-1".into(),
-        switch: "sw-001".into(),
+        site: SiteId::new("site-1").expect("valid"),
+        switch: SwitchId::new("sw-001").expect("valid"),
         t_ns: 1_767_225_600_000_000_000,
         event,
     };
@@ -235,13 +260,20 @@ fn events_are_validated_against_their_key() {
     let e = EventMessage::decode(&bytes, Some("repoint/site-1/sw-002/events")).expect_err("refused");
     assert_eq!((e.reason, e.field.as_str()), (Reason::MalformedKey, "key"));
 
-    let bad = serde_json::to_vec(&ev(Event::DriveFault {
-        bearer: 0,
-        tripped: true,
-    }))
-    .expect("valid");
-    let e = EventMessage::decode(&bad, Some(key)).expect_err("refused");
-    assert_eq!((e.reason, e.field.as_str()), (Reason::OutOfRange, "event.bearer"));
+    // A bearer number outside 1-16 cannot be made, only sent.
+    let bad = br#"{"version":1,"site":"site-1","switch":"sw-001","t_ns":1767225600000000000,"event":{"kind":"drive_fault","bearer":0,"tripped":true}}"#;
+    let e = EventMessage::decode(bad, Some(key)).expect_err("refused");
+    assert_eq!(
+        (e.reason, e.field.as_str()),
+        (Reason::OutOfRange, "event.bearer"),
+        "{e}"
+    );
+    assert_eq!(e.detail, "must be 1 to 16, got 0");
+    // So can a bad id, refused with the reason its type gives.
+    let bad = br#"{"version":1,"site":"Site-1","switch":"sw-001","t_ns":1767225600000000000,"event":{"kind":"drive_fault","bearer":1,"tripped":true}}"#;
+    let e = EventMessage::decode(bad, None).expect_err("refused");
+    assert_eq!((e.reason, e.field.as_str()), (Reason::MalformedKey, "site"), "{e}");
+    assert!(e.detail.starts_with("`Site-1` contains `S`"), "{e}");
 
     let e = EventMessage::decode(
         br#"{"version":1,"site":"site-1","switch":"sw-001","t_ns":5,"event":{"kind":"explode"}}"#,
@@ -289,7 +321,7 @@ fn one_spelling_only_reserved_and_padding_bytes_zero() {
     }
     assert!(Key::parse("repoint/loughborough/sw-101/bearer/12/telemetry").is_ok());
     let b = batch(2);
-    let good = encode_telemetry(&b, Encoding::Binary);
+    let good = encode_telemetry(&b, Encoding::Binary).expect("encodes");
     let mut reserved = good.clone();
     reserved[9] = 1;
     let e = decode_telemetry(&reserved, Encoding::Binary, Some(KEY)).expect_err("reserved");

@@ -6,8 +6,8 @@
 
 use proptest::prelude::*;
 use repoint_api::{
-    AlarmMessage, CommandMessage, DriveStatus, Encoding, EventMessage, Key, Sample, TelemetryBatch, decode_telemetry,
-    encode_telemetry,
+    AlarmMessage, BearerNumber, CommandMessage, DriveStatus, Encoding, EventMessage, Key, Sample, SiteId, SwitchId,
+    TelemetryBatch, decode_telemetry, encode_telemetry,
 };
 
 const T0: i64 = 1_765_000_000_000_000_000;
@@ -67,9 +67,9 @@ fn batch() -> impl Strategy<Value = TelemetryBatch> {
             }
             TelemetryBatch {
                 version: 1,
-                site,
-                switch,
-                bearer,
+                site: SiteId::new(&site).expect("a valid id"),
+                switch: SwitchId::new(&switch).expect("a valid id"),
+                bearer: BearerNumber::new(bearer).expect("in range"),
                 samples,
             }
         })
@@ -105,7 +105,7 @@ proptest! {
     fn every_valid_batch_round_trips_exactly(b in batch()) {
         let key = key_of(&b);
         for enc in [Encoding::Binary, Encoding::Json] {
-            let back = decode_telemetry(&encode_telemetry(&b, enc), enc, Some(&key));
+            let back = decode_telemetry(&encode_telemetry(&b, enc).expect("encodes"), enc, Some(&key));
             prop_assert_eq!(back.as_ref(), Ok(&b), "{:?}", enc);
         }
     }
@@ -114,7 +114,7 @@ proptest! {
     fn one_changed_byte_is_refused_or_still_the_same_switch(b in batch(), at in any::<prop::sample::Index>(), to in any::<u8>()) {
         let key = key_of(&b);
         for enc in [Encoding::Binary, Encoding::Json] {
-            let mut bytes = encode_telemetry(&b, enc);
+            let mut bytes = encode_telemetry(&b, enc).expect("encodes");
             let i = at.index(bytes.len());
             bytes[i] = to;
             if let Ok(d) = decode_telemetry(&bytes, enc, Some(&key)) {
@@ -136,8 +136,8 @@ proptest! {
                 | Key::Command { site, switch }
                 | Key::Alarms { site, switch } => (site.clone(), switch.clone()),
             };
-            prop_assert!(repoint_api::keys::validate_id("site", &site).is_ok());
-            prop_assert!(repoint_api::keys::validate_id("switch", &switch).is_ok());
+            prop_assert!(SiteId::new(&site).is_ok());
+            prop_assert!(SwitchId::new(&switch).is_ok());
         }
     }
 }

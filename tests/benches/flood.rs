@@ -16,7 +16,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
 use std::time::{Duration, Instant};
 
-use repoint_api::{Encoding, Sample, TelemetryBatch, encode_telemetry, keys};
+use repoint_api::{Encoding, Sample, TelemetryBatch, encode_telemetry};
 use repoint_bus::BusConfig;
 use repoint_e2e::*;
 use repoint_emulator::Scenario;
@@ -56,7 +56,7 @@ struct Class {
 const BIN: &str = repoint_api::BINARY_ENCODING;
 
 fn key1() -> String {
-    keys::telemetry("site-1", "sw-001", 1)
+    "repoint/site-1/sw-001/bearer/1/telemetry".to_string()
 }
 
 fn stamped(b: &TelemetryBatch, now: i64) -> TelemetryBatch {
@@ -71,7 +71,7 @@ fn stamped(b: &TelemetryBatch, now: i64) -> TelemetryBatch {
 fn with(b: &TelemetryBatch, now: i64, f: impl Fn(&mut TelemetryBatch)) -> Vec<u8> {
     let mut b = stamped(b, now);
     f(&mut b);
-    encode_telemetry(&b, Encoding::Binary)
+    encode_telemetry(&b, Encoding::Binary).expect("encodes")
 }
 
 const CLASSES: &[Class] = &[
@@ -106,7 +106,15 @@ const CLASSES: &[Class] = &[
     Class {
         name: "body for another switch",
         counter: "repoint_ingest_rejects_total{reason=\"malformed_key\"}",
-        make: |b, now| (key1(), with(b, now, |b| b.switch = "sw-002".into()), BIN),
+        make: |b, now| {
+            (
+                key1(),
+                with(b, now, |b| {
+                    b.switch = repoint_api::SwitchId::new("sw-002").expect("valid")
+                }),
+                BIN,
+            )
+        },
     },
     Class {
         name: "bearer key spelt 01",
@@ -168,8 +176,10 @@ const CLASSES: &[Class] = &[
         name: "switch not hosted",
         counter: "repoint_ingest_dropped_total{cause=\"unregistered\"}",
         make: |b, now| {
-            let v = with(b, now, |b| b.switch = "sw-999".into());
-            (keys::telemetry("site-1", "sw-999", 1), v, BIN)
+            let v = with(b, now, |b| {
+                b.switch = repoint_api::SwitchId::new("sw-999").expect("valid")
+            });
+            ("repoint/site-1/sw-999/bearer/1/telemetry".to_string(), v, BIN)
         },
     },
     Class {
@@ -177,8 +187,8 @@ const CLASSES: &[Class] = &[
         counter: "repoint_ingest_dropped_total{cause=\"unknown_bearer\"}",
         make: |b, now| {
             (
-                keys::telemetry("site-1", "sw-001", 5),
-                with(b, now, |b| b.bearer = 5),
+                "repoint/site-1/sw-001/bearer/5/telemetry".to_string(),
+                with(b, now, |b| b.bearer = repoint_api::BearerNumber::new(5).expect("valid")),
                 BIN,
             )
         },

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use repoint_api::{Encoding, encode_telemetry, keys};
+use repoint_api::{Encoding, encode_telemetry};
 use repoint_bus::BusConfig;
 use repoint_e2e::*;
 use repoint_emulator::Scenario;
@@ -41,8 +41,8 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
         .expect("rogue session");
     tokio::time::sleep(Duration::from_millis(1500)).await;
     let good = emulated_batch();
-    let key = keys::telemetry("site-1", "sw-001", 1);
-    let bin = encode_telemetry(&good, Encoding::Binary);
+    let key = "repoint/site-1/sw-001/bearer/1/telemetry".to_string();
+    let bin = encode_telemetry(&good, Encoding::Binary).expect("encodes");
     let mut nan = good.clone();
     nan.samples[0].current_a = f32::NAN;
     // A publisher whose clock is some 30 years ahead: refused, and the lag gauge unmoved.
@@ -52,7 +52,7 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     }
     // Bearer 5 of a three-bearer switch: valid by the contract, dropped by the service.
     let mut fifth = good.clone();
-    fifth.bearer = 5;
+    fifth.bearer = repoint_api::BearerNumber::new(5).expect("valid");
     let now_ns = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as i64);
@@ -62,13 +62,16 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     }
     for (k, payload) in [
         (
-            keys::telemetry("site-1", "sw-001", 5),
-            encode_telemetry(&fifth, Encoding::Binary),
+            "repoint/site-1/sw-001/bearer/5/telemetry".to_string(),
+            encode_telemetry(&fifth, Encoding::Binary).expect("encodes"),
         ),
         (key.clone(), bin[..bin.len() - 3].to_vec()),
-        (key.clone(), encode_telemetry(&nan, Encoding::Binary)),
-        (key.clone(), encode_telemetry(&future, Encoding::Binary)),
-        (keys::telemetry("site-1", "sw-001", 2), bin.clone()),
+        (key.clone(), encode_telemetry(&nan, Encoding::Binary).expect("encodes")),
+        (
+            key.clone(),
+            encode_telemetry(&future, Encoding::Binary).expect("encodes"),
+        ),
+        ("repoint/site-1/sw-001/bearer/2/telemetry".to_string(), bin.clone()),
     ] {
         rogue
             .put(k, payload)
@@ -81,7 +84,7 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
     let ahead = br#"{"version":1,"site":"site-1","switch":"sw-001","t_ns":9000000000000000000,"event":{"kind":"detection","position":"normal","locked":true}}"#;
     for payload in [&stray[..], b"{not json", &ahead[..]] {
         rogue
-            .put(keys::events("site-1", "sw-001"), payload.to_vec())
+            .put("repoint/site-1/sw-001/events".to_string(), payload.to_vec())
             .await
             .expect("put");
     }
@@ -238,6 +241,18 @@ async fn throws_are_summarised_bad_telemetry_counted_history_served_changes_guar
             .expect("req");
         assert_eq!(r.status(), 404, "{path}");
         assert_eq!(r.headers()["content-type"], "application/problem+json");
+    }
+    // Ids that are no ids name no switch: 404, saying which and why.
+    for (sw, field) in [("Site-1/sw-001", "`site`"), ("site-1/SW_1", "`switch`")] {
+        let r = reqwest::get(format!("http://{addr}/api/v1/switches/{sw}/health"))
+            .await
+            .expect("req");
+        assert_eq!(r.status(), 404, "{sw}");
+        let body = r.text().await.expect("body");
+        assert!(
+            body.contains(field) && body.contains("allowed: a-z 0-9 _ -"),
+            "{sw}: {body}"
+        );
     }
 
     // Changes need the token; bad registrations name the field.

@@ -134,7 +134,7 @@ async fn only_authorised_nodes_are_heard_through_the_shipped_router() {
         })
         .expect("command encodes")
     };
-    let key = repoint_api::keys::command("site-1", "sw-001");
+    let key = "repoint/site-1/sw-001/command".to_string();
     let intruder = repoint_bus::open(&intruder)
         .await
         .expect("intruder connects (its TLS is valid)");

@@ -603,9 +603,10 @@ fn run(cli: Cli) -> Result<()> {
             rerun_save,
             rerun_connect,
         } => {
-            let Some((site, switch)) = switch.split_once('/') else {
-                bail!("SWITCH `{switch}`: give it as site/switch, e.g. site-1/sw-002");
-            };
+            let sw: repoint_api::SwitchRef = switch
+                .parse()
+                .map_err(|e: repoint_api::ApiError| anyhow::anyhow!("SWITCH `{switch}`: {}", e.detail))?;
+            let (site, switch) = (sw.site.as_str(), sw.switch.as_str());
             if !database.is_file() {
                 bail!("--database `{}`: no such file", database.display());
             }
@@ -618,7 +619,7 @@ fn run(cli: Cli) -> Result<()> {
                         database.display()
                     );
                 }
-                match repoint_twin::curves::load(&store, site, switch, throw, compare).await {
+                match repoint_twin::curves::load(&store, &sw, throw, compare).await {
                     Err(repoint_twin::curves::CurvesError::NotRecorded { field, id, .. }) => {
                         let arg = if field == "compare" { "--compare" } else { "THROW" };
                         bail!("{arg} {id}: {site}/{switch} has no throw {id} with its samples kept")

@@ -25,7 +25,7 @@ async fn database(path: &std::path::Path) -> Store {
     let mut cfg = TwinConfig::default();
     cfg.health.baseline_skip = 0;
     cfg.health.baseline_throws = 2;
-    let mut twin = Twin::new("site-1", "sw-001", 1, sw, &cfg).expect("twin");
+    let mut twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw, &cfg).expect("twin");
     let mut out = TwinOutput::default();
     for b in &batches {
         twin.ingest(b, &mut out).expect("its bearers");
@@ -85,7 +85,12 @@ fn a_throw_against_its_reference_reads_back_from_the_recording() {
     let first = throws.iter().find(|t| t.reference).expect("a reference throw");
     let (id, cmp) = (last.id.expect("id"), first.id.expect("id"));
     let curves = rt
-        .block_on(repoint_twin::curves::load(&store, "site-1", "sw-001", id, Some(cmp)))
+        .block_on(repoint_twin::curves::load(
+            &store,
+            &"site-1/sw-001".parse().expect("valid"),
+            id,
+            Some(cmp),
+        ))
         .expect("curves");
     assert!(curves.reference_missing.is_none(), "{:?}", curves.reference_missing);
     rt.block_on(store.close());
@@ -163,8 +168,7 @@ fn a_throw_against_its_reference_reads_back_from_the_recording() {
     let own = rt
         .block_on(repoint_twin::curves::load(
             &store,
-            "site-1",
-            "sw-001",
+            &"site-1/sw-001".parse().expect("valid"),
             curves.reference_throws[0],
             None,
         ))

@@ -6,7 +6,7 @@
 
 use std::time::{Duration, Instant};
 
-use repoint_api::{Encoding, decode_telemetry, encode_telemetry, keys};
+use repoint_api::{Encoding, decode_telemetry, encode_telemetry};
 use repoint_bus::{BusConfig, Recovery, decode, telemetry_publisher, telemetry_subscriber};
 use repoint_emulator::fleet::{FleetConfig, OFFLINE_EPOCH_NS};
 use repoint_emulator::{Scenario, run_offline};
@@ -55,11 +55,14 @@ fn sample_batches(n: usize) -> Vec<repoint_api::TelemetryBatch> {
 async fn pubsub(batches: &[repoint_api::TelemetryBatch], enc: Encoding, contract: bool) -> f64 {
     use zenoh::qos::CongestionControl;
     let per = batches[0].samples.len();
-    let payloads: Vec<Vec<u8>> = batches.iter().map(|b| encode_telemetry(b, enc)).collect();
+    let payloads: Vec<Vec<u8>> = batches
+        .iter()
+        .map(|b| encode_telemetry(b, enc).expect("encodes"))
+        .collect();
     let port = free_port();
     let a = repoint_bus::open(&BusConfig::listen_on(port)).await.expect("session");
     let b = repoint_bus::open(&BusConfig::connect_to(port)).await.expect("session");
-    let key = keys::telemetry("site-1", "sw-001", 1);
+    let key = "repoint/site-1/sw-001/bearer/1/telemetry".to_string();
     let (tx, mut rx) = tokio::sync::mpsc::channel::<usize>(1);
     let consumer: tokio::task::JoinHandle<(usize, Instant)> = if contract {
         let sub = telemetry_subscriber(&b, &key, Recovery::FromCache).await.expect("sub");
@@ -105,7 +108,9 @@ async fn pubsub(batches: &[repoint_api::TelemetryBatch], enc: Encoding, contract
         wait_matched(|| async { p.matching_status().await.map(|m| m.matching()).unwrap_or(false) }).await;
         began = Instant::now();
         for batch in batches.iter().cycle().take(BATCHES) {
-            p.put(encode_telemetry(batch, enc)).await.expect("put");
+            p.put(encode_telemetry(batch, enc).expect("encodes"))
+                .await
+                .expect("put");
         }
     } else {
         let p = a
@@ -160,13 +165,16 @@ async fn main() {
     );
     println!("|---|---|---|---|---|---|---|");
     for enc in [Encoding::Json, Encoding::Binary] {
-        let payloads: Vec<Vec<u8>> = batches.iter().map(|b| encode_telemetry(b, enc)).collect();
+        let payloads: Vec<Vec<u8>> = batches
+            .iter()
+            .map(|b| encode_telemetry(b, enc).expect("encodes"))
+            .collect();
         let bytes = payloads.iter().map(Vec::len).sum::<usize>() / payloads.len();
-        let key = keys::telemetry("site-1", "sw-001", 1);
+        let key = "repoint/site-1/sw-001/bearer/1/telemetry".to_string();
         let t = Instant::now();
         let mut n = 0;
         while n < 200_000 && t.elapsed() < Duration::from_secs(2) {
-            std::hint::black_box(encode_telemetry(&batches[n % batches.len()], enc));
+            std::hint::black_box(encode_telemetry(&batches[n % batches.len()], enc).expect("encodes"));
             n += 1;
         }
         let enc_rate = n as f64 * per as f64 / t.elapsed().as_secs_f64();
@@ -197,7 +205,7 @@ async fn main() {
         &mut fleet,
         seconds,
         cfg.rate_hz,
-        |b| bytes += encode_telemetry(b, Encoding::Binary).len(),
+        |b| bytes += encode_telemetry(b, Encoding::Binary).expect("encodes").len(),
         |_| {},
     )
     .expect("runs");

@@ -3,7 +3,9 @@
 
 use std::time::{Duration, Instant};
 
-use repoint_api::{CommandMessage, Encoding, EventMessage, TelemetryBatch, encode_telemetry, keys};
+use repoint_api::{
+    BearerNumber, CommandMessage, Encoding, EventMessage, SiteId, SwitchId, TelemetryBatch, encode_telemetry, keys,
+};
 use repoint_bus::CongestionControl;
 use repoint_bus::{BusConfig, telemetry_publisher};
 use serde::{Deserialize, Serialize};
@@ -113,12 +115,12 @@ impl FleetConfig {
         Ok(())
     }
 
-    pub fn switch_id(i: usize) -> String {
-        format!("sw-{:03}", i + 1)
+    pub fn switch_id(i: usize) -> SwitchId {
+        SwitchId::new(&format!("sw-{:03}", i + 1)).expect("`sw-` and digits is an id")
     }
 
-    pub fn site_id(&self, i: usize) -> String {
-        format!("site-{}", i % self.sites + 1)
+    pub fn site_id(&self, i: usize) -> SiteId {
+        SiteId::new(&format!("site-{}", i % self.sites + 1)).expect("`site-` and digits is an id")
     }
 
     /// Build the fleet; switch `i` gets seed `seed + i` and throws first at a
@@ -126,14 +128,19 @@ impl FleetConfig {
     pub fn build(&self, scenario: &Scenario, start_t_ns: i64) -> Result<Vec<EmulatedSwitch>, EmulatorError> {
         self.validate()?;
         let switch = repoint_plant::presets::preset(&self.preset)?;
-        let ids: Vec<(String, usize)> = (0..self.switches)
+        let ids: Vec<(SwitchId, usize)> = (0..self.switches)
             .map(|i| (Self::switch_id(i), switch.bearers.len()))
             .collect();
         scenario.validate(&ids)?;
         (0..self.switches)
             .map(|i| {
                 let id = Self::switch_id(i);
-                let faults = scenario.faults.iter().filter(|f| f.switch == id).cloned().collect();
+                let faults = scenario
+                    .faults
+                    .iter()
+                    .filter(|f| f.switch == id.as_str())
+                    .cloned()
+                    .collect();
                 let stagger = self.stagger_s.unwrap_or(self.throw_interval_s.min(5.0));
                 let first = 0.5 + (i as f64 * 0.37) % stagger;
                 Ok(EmulatedSwitch::new(
@@ -213,11 +220,11 @@ pub async fn run_online(
     let mut event_pubs = Vec::new();
     for sw in &fleet {
         let mut per_bearer = Vec::new();
-        for b in 1..=sw.sim().bearers().len() {
+        for b in BearerNumber::first(sw.sim().bearers().len()) {
             per_bearer.push(
                 telemetry_publisher(
                     &session,
-                    keys::telemetry(&sw.site, &sw.id, b as u8),
+                    keys::telemetry(&sw.site, &sw.id, b),
                     enc,
                     CongestionControl::Drop,
                 )
@@ -297,8 +304,9 @@ pub async fn run_online(
             for batch in &out.batches {
                 stats.batches += 1;
                 stats.samples += batch.samples.len() as u64;
-                let payload = encode_telemetry(batch, enc);
-                publishers[i][usize::from(batch.bearer) - 1]
+                let payload =
+                    encode_telemetry(batch, enc).map_err(|e| EmulatorError::Bus(format!("telemetry: {e}")))?;
+                publishers[i][batch.bearer.index()]
                     .put(payload)
                     .await
                     .map_err(|e| EmulatorError::Bus(repoint_bus::describe(e)))?;

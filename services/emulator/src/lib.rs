@@ -27,8 +27,8 @@ pub enum EmulatorError {
     /// would be no switch's, so the emulator stops rather than publish it.
     #[error("{site}/{switch}: the plant model left its validity: {failure}")]
     Plant {
-        site: String,
-        switch: String,
+        site: repoint_api::SiteId,
+        switch: repoint_api::SwitchId,
         failure: repoint_plant::SimFailure,
     },
     #[error(transparent)]

@@ -11,6 +11,7 @@
 //! magnitude = 2.0          # kind-specific, see `FaultKind`
 //! ```
 
+use repoint_api::{BearerNumber, SwitchId};
 use serde::{Deserialize, Serialize};
 
 use crate::sensors::Channel;
@@ -63,7 +64,7 @@ pub struct Fault {
     #[serde(default)]
     pub switch: String,
     #[serde(default)]
-    pub bearer: Option<u8>,
+    pub bearer: Option<BearerNumber>,
     pub kind: FaultKind,
     #[serde(default)]
     pub start_throw: u32,
@@ -105,23 +106,35 @@ pub struct ScenarioError {
     pub reason: String,
 }
 
+/// A TOML file of the emulator's or the evaluation's, read with the field an
+/// error is about named by its path (`fault[0].bearer`; `file` for syntax).
+pub fn from_toml_at<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, ScenarioError> {
+    let de = toml::Deserializer::parse(text).map_err(|e| ScenarioError {
+        field: "file".into(),
+        reason: e.to_string().trim_end().to_string(),
+    })?;
+    serde_path_to_error::deserialize(de).map_err(|e| ScenarioError {
+        field: match e.path().to_string() {
+            p if p == "." => "file".into(),
+            p => p,
+        },
+        reason: e.inner().message().to_string(),
+    })
+}
+
 impl Scenario {
     pub fn from_toml(text: &str) -> Result<Self, ScenarioError> {
-        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError {
-            field: "file".into(),
-            reason: e.message().to_string(),
-        })?;
-        Ok(s)
+        from_toml_at(text)
     }
 
     /// Check every fault against the fleet's switch ids and bearer counts.
-    pub fn validate(&self, switches: &[(String, usize)]) -> Result<(), ScenarioError> {
+    pub fn validate(&self, switches: &[(SwitchId, usize)]) -> Result<(), ScenarioError> {
         for (i, f) in self.faults.iter().enumerate() {
             let err = |field: &str, reason: String| ScenarioError {
                 field: format!("fault[{i}].{field}"),
                 reason,
             };
-            let Some((_, bearers)) = switches.iter().find(|(id, _)| *id == f.switch) else {
+            let Some((_, bearers)) = switches.iter().find(|(id, _)| *id == f.switch.as_str()) else {
                 let ids: Vec<_> = switches.iter().map(|(id, _)| id.as_str()).collect();
                 return Err(err(
                     "switch",
@@ -131,7 +144,7 @@ impl Scenario {
             let needs_bearer = f.kind != FaultKind::SupplySag;
             match f.bearer {
                 None if needs_bearer => return Err(err("bearer", format!("{} needs a bearer", f.kind.as_str()))),
-                Some(b) if b == 0 || usize::from(b) > *bearers => {
+                Some(b) if b.index() >= *bearers => {
                     return Err(err("bearer", format!("must be 1 to {bearers}, got {b}")));
                 }
                 _ => {}

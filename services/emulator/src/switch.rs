@@ -1,6 +1,7 @@
 //! One emulated switch: the plant under its throw controller, sensors, faults, a
 //! throw schedule, commands; it turns its steps into telemetry batches and events.
 
+use repoint_api::{BearerNumber, SiteId, SwitchId};
 use std::collections::VecDeque;
 
 use repoint_api::{DriveStatus, Event, EventMessage, Position, Sample, TelemetryBatch};
@@ -32,8 +33,8 @@ const REST_SPEED_RAD_S: f64 = 1e-4;
 const REST_CURRENT_A: f64 = 1e-4;
 
 pub struct EmulatedSwitch {
-    pub site: String,
-    pub id: String,
+    pub site: SiteId,
+    pub id: SwitchId,
     sim: SwitchSim,
     sensor_params: SensorParams,
     scales: SensorScales,
@@ -69,8 +70,8 @@ fn position(l: LockState) -> Position {
 impl EmulatedSwitch {
     #[allow(clippy::too_many_arguments)]
     pub fn new(
-        site: String,
-        id: String,
+        site: SiteId,
+        id: SwitchId,
         switch: Switch,
         rate_hz: f64,
         batch_samples: usize,
@@ -194,7 +195,7 @@ impl EmulatedSwitch {
                 self.fault_started_s[k] = Some(now);
             }
             self.fault_started_s[k].get_or_insert(now);
-            let b = f.bearer.map_or(0, |b| usize::from(b) - 1);
+            let b = f.bearer.map_or(0, BearerNumber::index);
             let c = &mut conditions[b];
             match f.kind {
                 FaultKind::FrictionRise => c.friction_factor *= 1.0 + p * (f.magnitude - 1.0),
@@ -233,7 +234,7 @@ impl EmulatedSwitch {
                 .collect();
             for (b, tripped) in changed {
                 out.events.push(self.event(Event::DriveFault {
-                    bearer: b as u8 + 1,
+                    bearer: BearerNumber::at(b),
                     tripped,
                 }));
             }
@@ -340,7 +341,7 @@ impl EmulatedSwitch {
             let mut dropout = false;
             let mut stuck = None;
             for (k, f) in self.faults.iter().enumerate() {
-                if f.bearer.map(usize::from) == Some(b + 1) && self.fault_active(k) {
+                if f.bearer.map(BearerNumber::index) == Some(b) && self.fault_active(k) {
                     match f.kind {
                         FaultKind::SensorDropout => dropout = true,
                         FaultKind::SensorStuck => stuck = f.channel,
@@ -375,7 +376,7 @@ impl EmulatedSwitch {
                     version: repoint_api::VERSION,
                     site: self.site.clone(),
                     switch: self.id.clone(),
-                    bearer: b as u8 + 1,
+                    bearer: BearerNumber::at(b),
                     samples,
                 });
             }
@@ -386,7 +387,7 @@ impl EmulatedSwitch {
 
 #[cfg(test)]
 mod tests {
-    use repoint_api::Position;
+    use repoint_api::{Position, SiteId, SwitchId};
     use repoint_plant::rail_modes::RailDynamicsParams;
     use repoint_plant::{SimFailure, Switch, presets};
 
@@ -406,8 +407,8 @@ mod tests {
         });
         let sw = Switch::new(p).expect("valid");
         let mut em = EmulatedSwitch::new(
-            "site".into(),
-            "sw".into(),
+            SiteId::new("site").expect("valid"),
+            SwitchId::new("sw").expect("valid"),
             sw,
             1000.0,
             10,

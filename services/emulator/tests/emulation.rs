@@ -1,5 +1,6 @@
 //! Offline emulation: physically consistent throws, determinism, faults as specified.
 
+use repoint_api::BearerNumber;
 use repoint_api::{DriveStatus, Event, EventMessage, Position, TelemetryBatch};
 use repoint_emulator::fleet::{FleetConfig, OFFLINE_EPOCH_NS};
 use repoint_emulator::{Scenario, run_offline};
@@ -132,7 +133,7 @@ fn faults_take_effect_as_the_scenario_says() {
     // Bearer 3 trips at the second throw (t = 3.5 s) and reports it.
     assert!(events.iter().any(|e| e.event
         == Event::DriveFault {
-            bearer: 3,
+            bearer: BearerNumber::new(3).expect("valid"),
             tripped: true
         }));
     let last3 = batches.iter().rfind(|b| b.bearer == 3).expect("bearer 3 telemetry");
@@ -164,6 +165,15 @@ fn faults_take_effect_as_the_scenario_says() {
             .expect("parses");
     let e = cfg.build(&bad, OFFLINE_EPOCH_NS).err().expect("refused");
     assert!(e.to_string().contains("fault[0].switch"), "{e}");
+    // A bearer number that is none is refused as the file is read, by its path.
+    let e = Scenario::from_toml(
+        "[[fault]]\nswitch = \"sw-001\"\nbearer = 1\nkind = \"friction_rise\"\n[[fault]]\nbearer = 0\nkind = \"obstruction\"\n",
+    )
+    .expect_err("no bearer 0");
+    assert_eq!(
+        (e.field.as_str(), e.reason.as_str()),
+        ("fault[1].bearer", "out_of_range in `bearer`: must be 1 to 16, got 0")
+    );
 }
 
 #[test]
@@ -182,7 +192,7 @@ fn the_shipped_scenario_is_valid_and_runs() {
     assert!(events.iter().any(|e| e.switch == "sw-003"
         && e.event
             == Event::DriveFault {
-                bearer: 2,
+                bearer: BearerNumber::new(2).expect("valid"),
                 tripped: true
             }));
     assert!(batches.len() > 20_000);
@@ -210,7 +220,7 @@ fn a_repaired_drive_rejoins_without_a_transient() {
     let (batches, events, _) = run(&cfg, &scenario, 10.0);
     assert!(events.iter().any(|e| e.event
         == Event::DriveFault {
-            bearer: 2,
+            bearer: BearerNumber::new(2).expect("valid"),
             tripped: false
         }));
     let sw = repoint_plant::presets::case_study();

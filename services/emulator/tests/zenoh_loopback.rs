@@ -1,6 +1,7 @@
 //! Telemetry over real Zenoh sessions on loopback: both encodings, late joiners,
 //! gap recovery, malformed payloads, record and replay.
 
+use repoint_api::{BearerNumber, SiteId, SwitchId};
 use std::collections::BTreeSet;
 use std::time::Duration;
 
@@ -22,9 +23,9 @@ fn free_port() -> u16 {
 fn batch(bearer: u8, first_seq: u64, n: usize) -> TelemetryBatch {
     TelemetryBatch {
         version: 1,
-        site: "lab".into(),
-        switch: "sw-001".into(),
-        bearer,
+        site: SiteId::new("lab").expect("valid"),
+        switch: SwitchId::new("sw-001").expect("valid"),
+        bearer: BearerNumber::new(bearer).expect("valid"),
         samples: (0..n as u64)
             .map(|k| Sample {
                 seq: first_seq + k,
@@ -76,13 +77,15 @@ async fn round_trip_in_both_encodings() {
         .await
         .expect("sub");
     for (bearer, enc) in [(1u8, Encoding::Json), (2, Encoding::Binary)] {
-        let key = keys::telemetry("lab", "sw-001", bearer);
+        let key = format!("repoint/lab/sw-001/bearer/{}/telemetry", bearer);
         let p = telemetry_publisher(&a, key, enc, CongestionControl::Drop)
             .await
             .expect("pub");
         wait_matched(&p).await;
         let sent = batch(bearer, 1, 10);
-        p.put(encode_telemetry(&sent, enc)).await.expect("put");
+        p.put(encode_telemetry(&sent, enc).expect("encodes"))
+            .await
+            .expect("put");
         let got = recv(&sub).await;
         assert_eq!(got.encoding().to_string(), enc.as_str());
         assert_eq!(decode(&got).expect("valid"), sent, "{enc:?}");
@@ -97,14 +100,14 @@ async fn a_late_joiner_gets_the_publishers_cache() {
     let a = repoint_bus::open(&BusConfig::listen_on(port)).await.expect("session");
     let p = telemetry_publisher(
         &a,
-        keys::telemetry("lab", "sw-001", 1),
+        "repoint/lab/sw-001/bearer/1/telemetry".to_string(),
         Encoding::Binary,
         CongestionControl::Drop,
     )
     .await
     .expect("pub");
     for k in 0..20u64 {
-        p.put(encode_telemetry(&batch(1, 1 + 10 * k, 10), Encoding::Binary))
+        p.put(encode_telemetry(&batch(1, 1 + 10 * k, 10), Encoding::Binary).expect("encodes"))
             .await
             .expect("put");
     }
@@ -152,14 +155,14 @@ async fn a_subscriber_that_misses_samples_recovers_them_from_the_cache() {
         .expect("sub");
     let p = telemetry_publisher(
         &a,
-        keys::telemetry("lab", "sw-001", 1),
+        "repoint/lab/sw-001/bearer/1/telemetry".to_string(),
         Encoding::Binary,
         CongestionControl::Drop,
     )
     .await
     .expect("pub");
     wait_matched(&p).await;
-    p.put(encode_telemetry(&batch(1, 1, 10), Encoding::Binary))
+    p.put(encode_telemetry(&batch(1, 1, 10), Encoding::Binary).expect("encodes"))
         .await
         .expect("put");
     assert_eq!(decode(&recv(&sub).await).expect("valid").samples[0].seq, 1);
@@ -167,7 +170,7 @@ async fn a_subscriber_that_misses_samples_recovers_them_from_the_cache() {
     router.close().await.expect("close router");
     tokio::time::sleep(Duration::from_millis(500)).await;
     for k in 1..4u64 {
-        p.put(encode_telemetry(&batch(1, 1 + 10 * k, 10), Encoding::Binary))
+        p.put(encode_telemetry(&batch(1, 1 + 10 * k, 10), Encoding::Binary).expect("encodes"))
             .await
             .expect("put");
     }
@@ -175,7 +178,7 @@ async fn a_subscriber_that_misses_samples_recovers_them_from_the_cache() {
     // fetches the missed batches from the publisher's cache, in order.
     let router = zenoh::open(router_config(port)).await.expect("router again");
     tokio::time::sleep(Duration::from_secs(8)).await; // clients reconnect
-    p.put(encode_telemetry(&batch(1, 41, 10), Encoding::Binary))
+    p.put(encode_telemetry(&batch(1, 41, 10), Encoding::Binary).expect("encodes"))
         .await
         .expect("put");
     let mut seqs = Vec::new();
@@ -196,7 +199,7 @@ async fn malformed_payloads_are_rejected_with_the_right_reason() {
     let sub = telemetry_subscriber(&b, keys::ALL_TELEMETRY, Recovery::FromCache)
         .await
         .expect("sub");
-    let key1 = keys::telemetry("lab", "sw-001", 1);
+    let key1 = "repoint/lab/sw-001/bearer/1/telemetry".to_string();
     let p = a.declare_publisher(key1.clone()).await.expect("plain publisher");
     for _ in 0..100 {
         if p.matching_status().await.map(|m| m.matching()).unwrap_or(false) {
@@ -204,8 +207,8 @@ async fn malformed_payloads_are_rejected_with_the_right_reason() {
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    let bin = encode_telemetry(&batch(1, 1, 10), Encoding::Binary);
-    let json = String::from_utf8(encode_telemetry(&batch(1, 1, 3), Encoding::Json)).expect("utf8");
+    let bin = encode_telemetry(&batch(1, 1, 10), Encoding::Binary).expect("encodes");
+    let json = String::from_utf8(encode_telemetry(&batch(1, 1, 3), Encoding::Json).expect("encodes")).expect("utf8");
     let cases: Vec<(Vec<u8>, &str, Reason)> = vec![
         (
             bin[..bin.len() - 10].to_vec(),
@@ -218,7 +221,7 @@ async fn malformed_payloads_are_rejected_with_the_right_reason() {
             Reason::Malformed,
         ),
         (
-            encode_telemetry(&batch(2, 1, 3), Encoding::Binary),
+            encode_telemetry(&batch(2, 1, 3), Encoding::Binary).expect("encodes"),
             repoint_api::BINARY_ENCODING,
             Reason::MalformedKey,
         ),
@@ -354,7 +357,7 @@ async fn a_command_message_throws_the_switch() {
         tokio::time::sleep(Duration::from_millis(300)).await;
         let s = repoint_bus::open(&BusConfig::connect_to(port)).await.expect("session");
         let events = s
-            .declare_subscriber(keys::events("site-1", "sw-001"))
+            .declare_subscriber("repoint/site-1/sw-001/events".to_string())
             .await
             .expect("sub");
         tokio::time::sleep(Duration::from_millis(700)).await;
@@ -364,12 +367,12 @@ async fn a_command_message_throws_the_switch() {
             throw_to: repoint_api::Position::Normal,
         };
         s.put(
-            keys::command("site-1", "sw-001"),
+            "repoint/site-1/sw-001/command".to_string(),
             serde_json::to_vec(&cmd).expect("json"),
         )
         .await
         .expect("put");
-        s.put(keys::command("site-1", "sw-001"), b"{not json".to_vec())
+        s.put("repoint/site-1/sw-001/command".to_string(), b"{not json".to_vec())
             .await
             .expect("put");
         let deadline = tokio::time::Instant::now() + Duration::from_secs(5);

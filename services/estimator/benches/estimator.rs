@@ -26,7 +26,7 @@ fn one_throw() -> Vec<Vec<Option<Sample>>> {
         &mut em,
         3.0,
         1000.0,
-        |b| per_bearer[usize::from(b.bearer) - 1].extend(&b.samples),
+        |b| per_bearer[b.bearer.index()].extend(&b.samples),
         |_| {},
     )
     .expect("runs");

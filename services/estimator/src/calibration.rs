@@ -154,7 +154,7 @@ impl Quantity {
 /// and the offset, which are absolute.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Calibrated {
-    pub bearer: u8,
+    pub bearer: repoint_api::BearerNumber,
     pub quantity: Quantity,
     pub value: f64,
     pub sigma: f64,

@@ -8,6 +8,7 @@
 //! `confirm_throws` throws in a row beyond its threshold, so one odd throw is not
 //! an alarm; a cause seen live (a stuck sensor) is raised at once.
 
+use repoint_api::BearerNumber;
 use std::collections::VecDeque;
 
 use repoint_plant::margins::FoundSigma;
@@ -69,8 +70,8 @@ pub struct Evidence {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Cause {
     pub kind: CauseKind,
-    /// Bearer from 1; none for the whole switch.
-    pub bearer: Option<u8>,
+    /// None for the whole switch.
+    pub bearer: Option<BearerNumber>,
     pub severity: Severity,
     pub message: String,
     pub evidence: Evidence,
@@ -417,7 +418,7 @@ impl Monitor {
         let at = |v: &Vec<f64>, b: usize, default: f64| v.get(b).copied().unwrap_or(default);
         let mut out = Vec::new();
         for b in 0..n {
-            let bearer = b as u8 + 1;
+            let bearer = BearerNumber::at(b);
             let mut push = |quantity, value, sigma, throws, range: &Option<[f64; 2]>| {
                 out.push(Calibrated {
                     bearer,
@@ -486,11 +487,11 @@ impl Monitor {
         causes.sort_by(|a, b| b.severity.cmp(&a.severity).then(a.bearer.cmp(&b.bearer)));
         Health {
             status: causes.iter().map(|c| c.severity).max().unwrap_or(Status::Ok),
-            bearers: (1..=bearers)
+            bearers: BearerNumber::first(bearers)
                 .map(|b| {
                     causes
                         .iter()
-                        .filter(|c| c.bearer.is_some_and(|n| usize::from(n) == b))
+                        .filter(|c| c.bearer == Some(b))
                         .map(|c| c.severity)
                         .max()
                         .unwrap_or(Status::Ok)
@@ -515,7 +516,7 @@ impl Monitor {
         for (b, _) in tripped.iter().enumerate().filter(|(_, t)| **t) {
             self.live_causes.push(Cause {
                 kind: CauseKind::NotContributing,
-                bearer: Some(b as u8 + 1),
+                bearer: Some(BearerNumber::at(b)),
                 severity: Status::Fault,
                 message: format!("bearer {} not contributing: drive tripped", b + 1),
                 evidence: Evidence {
@@ -543,7 +544,7 @@ impl Monitor {
                     };
                     self.live_causes.push(Cause {
                         kind: stuck_cause(c),
-                        bearer: Some(b as u8 + 1),
+                        bearer: Some(BearerNumber::at(b)),
                         severity: Status::Fault,
                         message: format!("{name} sensor stuck on bearer {}", b + 1),
                         evidence: Evidence {
@@ -598,14 +599,14 @@ impl Monitor {
                 self.recent.pop_front();
             }
         }
-        let mut found: Vec<(CauseKind, Option<u8>, Evidence, String, f64)> = Vec::new();
+        let mut found: Vec<(CauseKind, Option<BearerNumber>, Evidence, String, f64)> = Vec::new();
         // What this throw cannot say anything about keeps its standing cause and run:
         // (bearer, 0: the switch) whose condition causes carry over.
         let mut unjudged: Vec<u8> = Vec::new();
         // Healthy throws teach each bearer's friction law further.
         let mut learn_law: Vec<(usize, f64, f64)> = Vec::new();
         for (b, t) in m.bearers.iter().enumerate() {
-            let n = b as u8 + 1;
+            let n = BearerNumber::at(b);
             let trend = |f: fn(&BearerThrow) -> f64| self.trend(b, f);
             if !t.working || t.idle_fraction > p.idle_fraction[0] {
                 let v = if t.working { t.idle_fraction } else { 1.0 };
@@ -626,7 +627,7 @@ impl Monitor {
                     ),
                     v,
                 ));
-                unjudged.push(n);
+                unjudged.push(n.get());
                 continue; // its estimates say nothing about its condition this throw
             }
             if t.missing_fraction > p.missing_fraction[0] {
@@ -647,11 +648,11 @@ impl Monitor {
                     ),
                     t.missing_fraction,
                 ));
-                unjudged.push(n);
+                unjudged.push(n.get());
                 continue;
             }
             if !m.outcome.moved() {
-                unjudged.push(n);
+                unjudged.push(n.get());
                 continue;
             }
             // Friction against what the bearer's law expects at this temperature;
@@ -793,7 +794,7 @@ impl Monitor {
         let mut causes: Vec<Cause> = self
             .throw_causes
             .iter()
-            .filter(|c| carried(c.kind, c.bearer.unwrap_or(0)))
+            .filter(|c| carried(c.kind, c.bearer.map_or(0, u8::from)))
             .cloned()
             .collect();
         let mut still: Vec<Run> = self
@@ -803,7 +804,7 @@ impl Monitor {
             .copied()
             .collect();
         for (kind, bearer, mut ev, message, value) in found {
-            let key = bearer.unwrap_or(0);
+            let key = bearer.map_or(0, u8::from);
             if value <= ev.threshold {
                 continue;
             }

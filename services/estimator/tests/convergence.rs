@@ -23,7 +23,7 @@ fn run(faults: &str, seconds: f64) -> (SwitchEstimator, Vec<Vec<ThrowStats>>) {
         &mut emulated,
         seconds,
         1000.0,
-        |b| pending[usize::from(b.bearer) - 1].extend(&b.samples),
+        |b| pending[b.bearer.index()].extend(&b.samples),
         |_| {},
     )
     .expect("runs");

@@ -6,11 +6,12 @@
 //! bearer were right, and every wrong cause named during the case; and how many
 //! healthy throws raised anything.
 
+use repoint_api::{SiteId, SwitchId};
 use std::collections::VecDeque;
 use std::time::Instant;
 
 use anyhow::{Context, bail, ensure};
-use repoint_api::TelemetryBatch;
+use repoint_api::{BearerNumber, TelemetryBatch};
 use repoint_emulator::EmulatedSwitch;
 use repoint_emulator::fleet::OFFLINE_EPOCH_NS;
 use repoint_emulator::rng::Rng;
@@ -89,7 +90,7 @@ pub struct Network {
     /// `burst_bearers` (all when empty) is lost.
     pub burst_every_s: f64,
     pub burst_s: f64,
-    pub burst_bearers: Vec<u8>,
+    pub burst_bearers: Vec<BearerNumber>,
     /// Batches held back by `reorder_batches` batches (arriving out of order).
     pub reorder: f64,
     pub reorder_batches: usize,
@@ -126,7 +127,7 @@ impl Network {
         );
         for &b in &self.burst_bearers {
             ensure!(
-                (1..=bearers).contains(&usize::from(b)),
+                b.index() < bearers,
                 "`{at}.network.burst_bearers`: bearer {b} does not exist (the switch has {bearers})"
             );
         }
@@ -183,7 +184,7 @@ pub struct Case {
     #[serde(default)]
     pub kind: Option<FaultKind>,
     #[serde(default)]
-    pub bearer: Option<u8>,
+    pub bearer: Option<BearerNumber>,
     /// Run the case on each bearer of the switch in turn.
     #[serde(default)]
     pub every_bearer: bool,
@@ -250,7 +251,7 @@ pub struct Outcome {
     pub switch: String,
     /// The fault kind; none (null) for a case of network and restarts alone.
     pub kind: Option<FaultKind>,
-    pub bearer: Option<u8>,
+    pub bearer: Option<BearerNumber>,
     pub magnitude: f64,
     /// Throws at the full magnitude (finished or under way) when the right cause
     /// was first named: 1 on the first such throw; 0 or less while still ramping.
@@ -283,7 +284,7 @@ pub struct HealthyReport {
 pub struct CalibrationRow {
     pub switch: String,
     pub quantity: Quantity,
-    pub bearer: u8,
+    pub bearer: BearerNumber,
     #[serde(rename = "true")]
     pub truth: f64,
     pub definition: f64,
@@ -442,8 +443,8 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
     let cfg = TwinConfig::default();
     let rate_hz = cfg.sample_rate_hz;
     let mut em = EmulatedSwitch::new(
-        "site-1".into(),
-        "sw-001".into(),
+        SiteId::new("site-1").expect("valid"),
+        SwitchId::new("sw-001").expect("valid"),
         sw,
         rate_hz,
         10,
@@ -456,7 +457,7 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
     )?;
     em.set_supply_jitter_v(site.jitter_v);
     em.set_truth(&truth.sensors, cycle);
-    let new_twin = || Twin::new("site-1", "sw-001", 0, twin_def.clone(), &cfg);
+    let new_twin = || Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, twin_def.clone(), &cfg);
     let mut twin = new_twin()?;
     let mut link = Link::new(net, seed);
     let (mut out, mut tout) = (Output::default(), TwinOutput::default());
@@ -540,7 +541,7 @@ fn with_sensor_duration(mut f: Fault) -> Fault {
 
 impl Case {
     /// The case's own fault on `bearer` at `magnitude`.
-    fn fault(&self, kind: FaultKind, bearer: Option<u8>, magnitude: f64) -> Fault {
+    fn fault(&self, kind: FaultKind, bearer: Option<BearerNumber>, magnitude: f64) -> Fault {
         with_sensor_duration(Fault {
             switch: "sw-001".into(),
             bearer,
@@ -605,7 +606,7 @@ fn run_case(
     plan: &Plan,
     switches: &Switches,
     case: &Case,
-    bearer: Option<u8>,
+    bearer: Option<BearerNumber>,
     magnitude: f64,
     seed: u64,
 ) -> anyhow::Result<(Outcome, f64)> {
@@ -613,7 +614,7 @@ fn run_case(
     let spec = plan.truth.spec();
     let truth = spec.draw(base, &mut Rng::new(seed ^ 0x7472_7574_6800))?;
     let want = case.kind.map(|k| (expected(k, case.channel), bearer));
-    let also: Vec<(CauseKind, Option<u8>)> = case
+    let also: Vec<(CauseKind, Option<BearerNumber>)> = case
         .also
         .iter()
         .map(|f| (expected(f.kind, f.channel), f.bearer))
@@ -642,7 +643,7 @@ fn run_case(
         right: false,
         wrong_causes: Vec::new(),
     };
-    let mut wrong_keys: Vec<(CauseKind, Option<u8>)> = Vec::new();
+    let mut wrong_keys: Vec<(CauseKind, Option<BearerNumber>)> = Vec::new();
     let mut also_seen = vec![false; also.len()];
     let site = Site {
         ambient_c: case.ambient_c,
@@ -758,8 +759,8 @@ pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {
     let mut jobs: Vec<Job<'_, anyhow::Result<RunResult>>> = Vec::new();
     for (i, case) in plan.cases.iter().enumerate() {
         let (def, _) = switches.pair(case.twin.as_ref(), case.truth.as_ref());
-        let bearers: Vec<Option<u8>> = if case.every_bearer {
-            (1..=def.bearers.len() as u8).map(Some).collect()
+        let bearers: Vec<Option<BearerNumber>> = if case.every_bearer {
+            BearerNumber::first(def.bearers.len()).map(Some).collect()
         } else {
             vec![case.bearer]
         };
@@ -846,7 +847,7 @@ pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {
                 .calibration
                 .iter()
                 .filter_map(|c| {
-                    let b = usize::from(c.bearer).checked_sub(1)?;
+                    let b = c.bearer.index();
                     // No truth to compare with (a profile that failed): no row.
                     let truth = rows.iter().find(|r| r.0 == c.quantity && r.1 == b)?.2;
                     if !truth.is_finite() {
@@ -1088,7 +1089,7 @@ impl Report {
     /// The targets: every case right (fault kinds: within 5 throws at their largest
     /// magnitude), no wrong cause anywhere, and no healthy throw with a cause.
     pub fn meets_targets(&self) -> bool {
-        let mut names: Vec<(&str, &str, Option<u8>)> = self
+        let mut names: Vec<(&str, &str, Option<BearerNumber>)> = self
             .cases
             .iter()
             .map(|o| (o.name.as_str(), o.switch.as_str(), o.bearer))
@@ -1166,12 +1167,13 @@ fn check_fault(at: &str, f: &Fault, bearers: usize) -> anyhow::Result<()> {
     let sc = repoint_emulator::Scenario {
         faults: vec![f.clone()],
     };
-    sc.validate(&[("sw-001".into(), bearers)])
+    sc.validate(&[(SwitchId::new("sw-001").expect("valid"), bearers)])
         .map_err(|e| anyhow::anyhow!("`{at}.{}`: {}", e.field.trim_start_matches("fault[0]."), e.reason))
 }
 
 pub fn parse_in(text: &str, dir: &std::path::Path) -> anyhow::Result<Plan> {
-    let mut plan: Plan = toml::from_str(text)?;
+    let mut plan: Plan =
+        repoint_emulator::scenario::from_toml_at(text).map_err(|e| anyhow::anyhow!("`{}`: {}", e.field, e.reason))?;
     plan.dir = dir.to_path_buf();
     let switches = plan_switches(&plan)?;
     interval_ok("throw_interval_s", plan.throw_interval_s)?;
@@ -1226,7 +1228,7 @@ pub fn parse_in(text: &str, dir: &std::path::Path) -> anyhow::Result<Plan> {
         }
         if let Some(b) = c.bearer {
             ensure!(
-                (1..=bearers).contains(&usize::from(b)),
+                b.index() < bearers,
                 "`{at}.bearer`: bearer {b} does not exist (the switch has {bearers})"
             );
         }
@@ -1261,7 +1263,7 @@ pub fn parse_in(text: &str, dir: &std::path::Path) -> anyhow::Result<Plan> {
             Some(_) => {}
         }
         if let Some(kind) = c.kind {
-            let b = c.bearer.or(c.every_bearer.then_some(1));
+            let b = c.bearer.or(c.every_bearer.then_some(BearerNumber::FIRST));
             for &m in &c.magnitudes {
                 check_fault(&format!("{at} (magnitude {m})"), &c.fault(kind, b, m), bearers)?;
             }

@@ -239,6 +239,10 @@ impl Bearer {
     }
 }
 
+/// The most bearers a switch has: the telemetry contract's limit too
+/// (`repoint_api::ids::MAX_BEARERS`), so every bearer has a number there.
+pub const MAX_BEARERS: usize = 16;
+
 /// A validated switch: its rail pair and bearers.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Switch {
@@ -305,10 +309,10 @@ impl Switch {
             crate::error::Unit::Celsius,
         )?;
         discrete_loops_stable(&params)?;
-        if params.bearers.is_empty() || params.bearers.len() > 16 {
+        if params.bearers.is_empty() || params.bearers.len() > MAX_BEARERS {
             return Err(ParamError::new(
                 "bearers",
-                format!("must list 1 to 16 bearers, got {}", params.bearers.len()),
+                format!("must list 1 to {MAX_BEARERS} bearers, got {}", params.bearers.len()),
             ));
         }
         let xs: Vec<f64> = params.bearers.iter().map(|b| b.position_m).collect();

@@ -8,6 +8,8 @@
 //! over the minute); only `Twin::ingest` is timed. Under `cargo test` it runs a
 //! small version.
 
+use repoint_api::SiteId;
+use repoint_api::SwitchRef;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
@@ -40,7 +42,15 @@ fn run(switches: usize, seconds: f64, batch: usize) -> (Duration, u64, u64, f64)
     let sw = repoint_plant::presets::case_study();
     let cfg = TwinConfig::default();
     let mut twins: Vec<Twin> = (0..switches)
-        .map(|i| Twin::new("site-1", &FleetConfig::switch_id(i), i as i64, sw.clone(), &cfg).expect("twin"))
+        .map(|i| {
+            Twin::new(
+                &SwitchRef::new(SiteId::new("site-1").expect("valid"), FleetConfig::switch_id(i)),
+                i as i64,
+                sw.clone(),
+                &cfg,
+            )
+            .expect("twin")
+        })
         .collect();
     let mut out = Output::default();
     let mut tout = TwinOutput::default();

@@ -62,7 +62,7 @@ fn twin(c: &mut Criterion) {
         g.bench_function(name, |b| {
             let mut out = TwinOutput::default();
             b.iter(|| {
-                let mut t = Twin::new("site-1", "sw-001", 0, sw.clone(), &cfg).expect("twin");
+                let mut t = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, sw.clone(), &cfg).expect("twin");
                 for batch in input {
                     t.ingest(batch, &mut out).expect("bearer");
                     out.rows.clear();
@@ -77,7 +77,7 @@ fn twin(c: &mut Criterion) {
             let mut s = Sequencer::new(3, 1000.0, SequencerParams::default());
             for batch in &late {
                 for x in &batch.samples {
-                    s.push(usize::from(batch.bearer) - 1, *x, &mut out);
+                    s.push(batch.bearer.index(), *x, &mut out);
                 }
                 for r in out.drain(..) {
                     if let Released::Step { samples, .. } = r {
@@ -95,7 +95,7 @@ fn twin(c: &mut Criterion) {
         for batch in &batches {
             for s in &batch.samples {
                 let i = (s.seq as usize).saturating_sub(1).min(n - 1);
-                voltages[i][usize::from(batch.bearer) - 1] = Some(f64::from(s.terminal_voltage_v));
+                voltages[i][batch.bearer.index()] = Some(f64::from(s.terminal_voltage_v));
             }
         }
         b.iter(|| {

@@ -1,13 +1,15 @@
 //! The switch as its twin found it against its definition: each calibrated value
 //! with its uncertainty, the definition's value and the throws it came from.
 
+use repoint_api::BearerNumber;
 use repoint_estimator::{Calibrated, Quantity};
 use repoint_plant::Switch;
 use serde::Serialize;
 
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct CalibrationValue {
-    pub bearer: u8,
+    #[schema(value_type = u8)]
+    pub bearer: BearerNumber,
     #[schema(value_type = String)]
     pub quantity: Quantity,
     pub unit: &'static str,
@@ -26,7 +28,7 @@ pub fn values(definition_switch: &Switch, learnt: &[Calibrated]) -> Vec<Calibrat
     learnt
         .iter()
         .filter_map(|c| {
-            let b = definition_switch.bearers.get(usize::from(c.bearer).checked_sub(1)?)?;
+            let b = definition_switch.bearers.get(c.bearer.index())?;
             let (definition, scale) = match c.quantity {
                 Quantity::Resistance20c => (b.motor.resistance_ohm_20c, b.motor.resistance_ohm_20c),
                 Quantity::BackEmfConstant => (b.motor.back_emf_v_s_per_rad, b.motor.back_emf_v_s_per_rad),

@@ -3,6 +3,7 @@
 //! view (`repoint-view` logs them). Against cam angle every quantity is a bin
 //! mean over [0, π].
 
+use repoint_api::BearerNumber;
 use serde::Serialize;
 use utoipa::ToSchema;
 
@@ -36,7 +37,8 @@ pub struct AngleQuantity {
 
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct BearerCurves {
-    pub bearer: u8,
+    #[schema(value_type = u8)]
+    pub bearer: BearerNumber,
     /// Time from the throw's start, s, at full rate (the recording's margins included).
     pub time_s: Vec<f64>,
     pub by_time: Vec<Series>,

@@ -19,6 +19,8 @@ pub mod throws;
 pub mod tracker;
 pub mod view;
 
+use repoint_api::SwitchRef;
+use repoint_api::{BearerNumber, SiteId, SwitchId};
 use std::sync::Arc;
 
 use repoint_api::{DriveStatus, Event, EventMessage, Position, Sample, TelemetryBatch};
@@ -180,7 +182,8 @@ pub struct Checkpoint {
 
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct BearerStatus {
-    pub bearer: u8,
+    #[schema(value_type = u8)]
+    pub bearer: BearerNumber,
     pub working: bool,
     pub quality: BearerQuality,
     pub residuals: Residuals,
@@ -209,8 +212,10 @@ pub struct BearerStatus {
 /// A twin's state as REST shows it.
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct TwinStatus {
-    pub site: String,
-    pub switch: String,
+    #[schema(value_type = String)]
+    pub site: SiteId,
+    #[schema(value_type = String)]
+    pub switch: SwitchId,
     /// Model position: `normal`, `reverse` or `moving`.
     #[schema(value_type = String)]
     pub position: LockState,
@@ -273,8 +278,8 @@ struct Scratch {
 }
 
 pub struct Twin {
-    pub site: Arc<str>,
-    pub switch: Arc<str>,
+    pub site: SiteId,
+    pub switch: SwitchId,
     seq: Sequencer,
     sync: Synchroniser,
     detector: ThrowDetector,
@@ -319,8 +324,7 @@ impl TwinOutput {
 
 impl Twin {
     pub fn new(
-        site: &str,
-        switch_id: &str,
+        id: &SwitchRef,
         store_key: i64,
         switch: Switch,
         cfg: &TwinConfig,
@@ -338,8 +342,8 @@ impl Twin {
             .map(|b| b.gearhead.friction_temperature_coeff_per_k)
             .collect();
         Ok(Self {
-            site: site.into(),
-            switch: switch_id.into(),
+            site: id.site.clone(),
+            switch: id.switch.clone(),
             seq: Sequencer::new(n, cfg.sample_rate_hz, cfg.sequencer),
             sync: Synchroniser::new(switch, &cfg.estimator, dt_s, store_key)?,
             detector: ThrowDetector::new(n, (switch_throw_s / dt_s).round() as u64),
@@ -405,7 +409,7 @@ impl Twin {
                 let st = &sim.bearers()[b];
                 let (vertical, lateral) = sw.bearers[b].cam.hopper_position_m(st.cam_angle_rad.sin_cos());
                 BearerFrame {
-                    bearer: b as u8 + 1,
+                    bearer: BearerNumber::at(b),
                     x_m: sw.bearers[b].position_m,
                     working: sup.working.contains(&b),
                     status: health.bearers.get(b).copied().unwrap_or(repoint_estimator::Status::Ok),
@@ -458,7 +462,7 @@ impl Twin {
     /// Take a validated batch; step the model over every instant it completes.
     /// A bearer the switch does not have is refused with its number.
     pub fn ingest(&mut self, batch: &TelemetryBatch, out: &mut TwinOutput) -> Result<(), UnknownBearer> {
-        let b = usize::from(batch.bearer).wrapping_sub(1);
+        let b = batch.bearer.index();
         if b >= self.bearers() {
             return Err(UnknownBearer {
                 bearer: batch.bearer,
@@ -493,7 +497,7 @@ impl Twin {
             }),
             Event::Detection { position, locked } => self.reported.detection = Some((m.t_ns, *position, *locked)),
             Event::DriveFault { bearer, tripped } => {
-                if let Some(t) = self.reported.tripped.get_mut(usize::from(*bearer).wrapping_sub(1)) {
+                if let Some(t) = self.reported.tripped.get_mut(bearer.index()) {
                     *t = *tripped;
                 }
             }
@@ -705,8 +709,8 @@ impl Twin {
         let quality = self.seq.quality();
         let estimates = self.sync.estimator.estimates();
         TwinStatus {
-            site: self.site.to_string(),
-            switch: self.switch.to_string(),
+            site: self.site.clone(),
+            switch: self.switch.clone(),
             position: sim.lock_state(),
             in_throw: self.in_throw(),
             throws: self.throws,
@@ -725,7 +729,7 @@ impl Twin {
                     let last = self.sync.last[b];
                     let [ci, cw, cc] = self.sync.residual_ms[b];
                     BearerStatus {
-                        bearer: b as u8 + 1,
+                        bearer: BearerNumber::at(b),
                         working: working.contains(&b),
                         quality: quality[b].clone(),
                         residuals: Residuals {
@@ -871,6 +875,6 @@ impl Twin {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[error("`bearer`: {bearer} is not a bearer of this switch (it has {bearers})")]
 pub struct UnknownBearer {
-    pub bearer: u8,
+    pub bearer: BearerNumber,
     pub bearers: usize,
 }

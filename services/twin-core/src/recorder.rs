@@ -5,6 +5,7 @@
 //! min, max of every channel) per bearer per interval. A raw copy of every row
 //! is handed on only when the service keeps a raw ring for diagnosis.
 
+use repoint_api::BearerNumber;
 use std::collections::VecDeque;
 
 use crate::TwinOutput;
@@ -127,7 +128,7 @@ impl Acc {
         }
     }
 
-    fn summary(&self, switch_key: i64, bearer: u8, interval_ns: i64) -> Summary {
+    fn summary(&self, switch_key: i64, bearer: BearerNumber, interval_ns: i64) -> Summary {
         let mut stats = [None; 13];
         for (i, s) in stats.iter_mut().enumerate() {
             let n = if i < Channel::MEASURED {
@@ -233,7 +234,7 @@ impl Recorder {
     }
 
     fn summarise(&mut self, r: &TelemetryRow) {
-        let Some(open) = self.open.get_mut(usize::from(r.bearer).wrapping_sub(1)) else {
+        let Some(open) = self.open.get_mut(r.bearer.index()) else {
             return;
         };
         let (t, interval) = (r.sample.t_ns, self.interval_ns);
@@ -320,7 +321,7 @@ impl Recorder {
             while open.front().is_some_and(|a| a.t_ns <= due) {
                 if let Some(a) = open.pop_front() {
                     out.summaries
-                        .push(a.summary(self.switch_key, b as u8 + 1, self.interval_ns));
+                        .push(a.summary(self.switch_key, BearerNumber::at(b), self.interval_ns));
                 }
             }
         }
@@ -337,7 +338,7 @@ impl Recorder {
         for (b, open) in self.open.iter_mut().enumerate() {
             for a in open.drain(..) {
                 out.summaries
-                    .push(a.summary(self.switch_key, b as u8 + 1, self.interval_ns));
+                    .push(a.summary(self.switch_key, BearerNumber::at(b), self.interval_ns));
             }
         }
     }
@@ -366,13 +367,13 @@ impl Recorder {
 mod tests {
     use super::*;
     use crate::records::ModelValues;
-    use repoint_api::{DriveStatus, Sample};
+    use repoint_api::{DriveStatus, Sample, SiteId, SwitchId};
     use repoint_estimator::ThrowOutcome;
 
     fn row(bearer: u8, t_ns: i64, current_a: f32) -> TelemetryRow {
         TelemetryRow {
             switch_key: 7,
-            bearer,
+            bearer: BearerNumber::new(bearer).expect("valid"),
             sample: Sample {
                 seq: t_ns as u64,
                 t_ns,
@@ -400,8 +401,8 @@ mod tests {
             id: None,
             reference: false,
             recorded: false,
-            site: "s".into(),
-            switch: "w".into(),
+            site: SiteId::new("s").expect("valid"),
+            switch: SwitchId::new("w").expect("valid"),
             started_ns,
             ended_ns,
             direction: repoint_api::ThrowDirection::NormalToReverse,

@@ -1,7 +1,7 @@
 //! What a twin hands on to be stored: telemetry rows with the model beside them,
 //! and throw summaries.
 
-use repoint_api::{Sample, ThrowDirection};
+use repoint_api::{BearerNumber, Sample, SiteId, SwitchId, ThrowDirection};
 use repoint_estimator::ThrowOutcome;
 use serde::Serialize;
 
@@ -12,7 +12,7 @@ use serde::Serialize;
 pub struct TelemetryRow {
     /// The switch's key in the store.
     pub switch_key: i64,
-    pub bearer: u8,
+    pub bearer: BearerNumber,
     pub sample: Sample,
     pub model: Option<ModelValues>,
 }
@@ -47,8 +47,10 @@ pub struct ThrowRecord {
     /// The throw's number in the store (`.../throws/{id}/curves`); none until stored.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub id: Option<i64>,
-    pub site: String,
-    pub switch: String,
+    #[schema(value_type = String)]
+    pub site: SiteId,
+    #[schema(value_type = String)]
+    pub switch: SwitchId,
     pub started_ns: i64,
     pub ended_ns: i64,
     /// `normal_to_reverse` or `reverse_to_normal`.
@@ -84,7 +86,8 @@ pub struct ThrowRecord {
 
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
 pub struct ThrowBearer {
-    pub bearer: u8,
+    #[schema(value_type = u8)]
+    pub bearer: BearerNumber,
     pub peak_current_a: f64,
     pub electrical_energy_j: f64,
     pub peak_model_cam_torque_nm: f64,
@@ -225,7 +228,7 @@ pub struct Stat {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Summary {
     pub switch_key: i64,
-    pub bearer: u8,
+    pub bearer: BearerNumber,
     /// Start of the interval, ns (a multiple of the interval).
     pub t_ns: i64,
     pub interval_ns: i64,

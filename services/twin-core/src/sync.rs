@@ -7,6 +7,7 @@
 //! is taken as open (a drive left at a throw's voltage for seconds would run the
 //! model's cam into its stop). The estimator skips it and widens its uncertainty.
 
+use repoint_api::BearerNumber;
 use repoint_api::{DriveStatus, Sample};
 use repoint_estimator::{Channel, EstimatorParams, SwitchEstimator};
 use repoint_plant::cam::{NORMAL_RAD, REVERSE_RAD};
@@ -294,7 +295,7 @@ impl Synchroniser {
         }
         rows.push(TelemetryRow {
             switch_key: self.store_key,
-            bearer: b as u8 + 1,
+            bearer: BearerNumber::at(b),
             sample: *s,
             model: Some(ModelValues {
                 current_a: state.motor.current_a,
@@ -336,7 +337,7 @@ impl Synchroniser {
     pub fn late_row(&self, bearer: usize, sample: Sample) -> TelemetryRow {
         TelemetryRow {
             switch_key: self.store_key,
-            bearer: bearer as u8 + 1,
+            bearer: BearerNumber::at(bearer),
             sample,
             model: None,
         }

@@ -9,6 +9,7 @@
 //! first seen as every bearer's telemetry comes back from a silence, ends
 //! `Incomplete`: the twin does not know when (or how) it began or ended.
 
+use repoint_api::{BearerNumber, SiteId, SwitchId};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use repoint_api::{DriveStatus, Position, Sample};
@@ -133,14 +134,14 @@ impl Ended {
         steps_of.map_or(0.0, |&m| m as f64 / steps as f64)
     }
 
-    pub fn record(&self, site: &str, switch: &str, detection: Option<(i64, Position, bool)>) -> ThrowRecord {
+    pub fn record(&self, site: &SiteId, switch: &SwitchId, detection: Option<(i64, Position, bool)>) -> ThrowRecord {
         let a = &self.throw;
         ThrowRecord {
             id: None,
             reference: false,
             recorded: false,
-            site: site.into(),
-            switch: switch.into(),
+            site: site.clone(),
+            switch: switch.clone(),
             started_ns: a.started_ns,
             ended_ns: self.ended_ns,
             direction: a.direction,
@@ -156,7 +157,7 @@ impl Ended {
             electrical_energy_j: a.energy_j.iter().sum(),
             bearers: (0..a.missing.len())
                 .map(|b| ThrowBearer {
-                    bearer: b as u8 + 1,
+                    bearer: BearerNumber::at(b),
                     peak_current_a: a.peak_current_a[b],
                     electrical_energy_j: a.energy_j[b],
                     peak_model_cam_torque_nm: a.peak_model_cam_torque_nm[b],
@@ -665,7 +666,15 @@ mod tests {
         assert_eq!(started.len(), 1);
         assert_eq!(ended.len(), 1, "{ended:?}");
         assert_eq!(ended[0].outcome, ThrowOutcome::Incomplete);
-        assert!(!ended[0].record("s", "w", None).locked);
+        assert!(
+            !ended[0]
+                .record(
+                    &SiteId::new("s").expect("valid"),
+                    &SwitchId::new("w").expect("valid"),
+                    None
+                )
+                .locked
+        );
         // Near the end it started from, but with nothing seen before it.
         let mut d = ThrowDetector::new(1, 2000);
         let (ended, _) = run(&mut d, 0, &tail(0.07));

@@ -2,7 +2,8 @@
 //! and its events, handed to a sink that must never block ingest. The twin knows
 //! nothing of Rerun; `repoint-view` implements the sink.
 
-use std::sync::Arc;
+use repoint_api::BearerNumber;
+use repoint_api::{SiteId, SwitchId};
 
 use repoint_api::Sample;
 use repoint_estimator::{Estimates, Status};
@@ -59,7 +60,7 @@ impl ViewConfig {
 /// One bearer at one instant.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BearerFrame {
-    pub bearer: u8,
+    pub bearer: BearerNumber,
     /// Position along the switch from the heel, m.
     pub x_m: f64,
     pub working: bool,
@@ -79,8 +80,8 @@ pub struct BearerFrame {
 /// A twin at one instant: its bearers and its rails' deflected shape.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
-    pub site: Arc<str>,
-    pub switch: Arc<str>,
+    pub site: SiteId,
+    pub switch: SwitchId,
     pub t_ns: i64,
     pub status: Status,
     pub bearers: Vec<BearerFrame>,
@@ -98,16 +99,16 @@ pub struct Frame {
 pub enum ViewEvent {
     /// A line for the switch's log: a throw, a health change, an alarm.
     Log {
-        site: Arc<str>,
-        switch: Arc<str>,
+        site: SiteId,
+        switch: SwitchId,
         t_ns: i64,
         level: &'static str,
         text: String,
     },
     /// Minimum torque margin per scenario (name, N·m), after each judged throw.
     Margins {
-        site: Arc<str>,
-        switch: Arc<str>,
+        site: SiteId,
+        switch: SwitchId,
         t_ns: i64,
         scenarios: Vec<ScenarioMargin>,
     },
@@ -129,7 +130,7 @@ pub struct ScenarioMargin {
 pub trait ViewSink: Send + Sync {
     /// Whether a frame of this twin at `t_ns` would be shown (asked before one is
     /// built, so frames over the sink's budget cost nothing).
-    fn wants_frame(&self, site: &Arc<str>, switch: &Arc<str>, t_ns: i64) -> bool;
+    fn wants_frame(&self, site: &SiteId, switch: &SwitchId, t_ns: i64) -> bool;
     fn frame(&self, frame: Frame);
     fn event(&self, event: ViewEvent);
     /// Frames and events dropped so far.

@@ -42,7 +42,7 @@ fn restored_twin_continues(sw: repoint_plant::Switch) {
     .expect("scenario");
     let mut em = fleet.build(&faults, OFFLINE_EPOCH_NS).expect("fleet").remove(0);
     let cfg = TwinConfig::default();
-    let mut a = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
+    let mut a = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw.clone(), &cfg).expect("twin");
     let mut b: Option<Twin> = None;
     let (mut out, mut ta, mut tb) = (Output::default(), TwinOutput::default(), TwinOutput::default());
     // 9 throws at 2.5 s: the baseline is learnt by throw 7; checkpoint after throw 8.
@@ -73,7 +73,7 @@ fn restored_twin_continues(sw: repoint_plant::Switch) {
                     "the checkpoint carries no ringing: {eta}"
                 );
             }
-            let mut fresh = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
+            let mut fresh = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw.clone(), &cfg).expect("twin");
             let left_fresh = fresh.restore_json(&json).expect("restores");
             assert!(left_fresh.is_empty(), "parts not restored: {left_fresh:?}");
             b = Some(fresh);
@@ -96,13 +96,13 @@ fn restored_twin_continues(sw: repoint_plant::Switch) {
 fn an_older_checkpoint_restores_naming_what_it_lacks() {
     let sw = ringing_rail();
     let cfg = TwinConfig::default();
-    let a = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
+    let a = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw.clone(), &cfg).expect("twin");
     let mut v: serde_json::Value = serde_json::from_str(&a.checkpoint_json().expect("serialises")).expect("JSON");
     for key in ["estimator", "monitor", "recent"] {
         v.as_object_mut().expect("an object").remove(key);
     }
     v["sim"].as_object_mut().expect("an object").remove("rail_modes");
-    let mut b = Twin::new("site-1", "sw-001", 1, sw, &cfg).expect("twin");
+    let mut b = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw, &cfg).expect("twin");
     let left = b.restore_json(&v.to_string()).expect("restores");
     let mut fields: Vec<&str> = left.iter().map(|p| p.field).collect();
     fields.sort_unstable();
@@ -126,18 +126,18 @@ fn an_older_checkpoint_restores_naming_what_it_lacks() {
 fn a_checkpoint_of_another_definition_is_refused() {
     let sw = repoint_plant::presets::case_study();
     let cfg = TwinConfig::default();
-    let a = Twin::new("site-1", "sw-001", 1, sw.clone(), &cfg).expect("twin");
+    let a = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw.clone(), &cfg).expect("twin");
     let json = a.checkpoint_json().expect("serialises");
     let mut p = sw.params.clone();
     p.actuator.motor.torque_constant_nm_per_a *= 0.92;
     let other = repoint_plant::Switch::new(p).expect("valid");
-    let mut b = Twin::new("site-1", "sw-001", 1, other.clone(), &cfg).expect("twin");
+    let mut b = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, other.clone(), &cfg).expect("twin");
     let e = b.restore_json(&json).expect_err("another definition");
     assert!(e.to_string().contains("another definition"), "{e}");
     let mut v: serde_json::Value = serde_json::from_str(&json).expect("JSON");
     v.as_object_mut().expect("an object").remove("definition");
-    let mut c = Twin::new("site-1", "sw-001", 1, other, &cfg).expect("twin");
+    let mut c = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, other, &cfg).expect("twin");
     assert!(c.restore_json(&v.to_string()).is_ok());
-    let mut d = Twin::new("site-1", "sw-001", 1, sw, &cfg).expect("twin");
+    let mut d = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw, &cfg).expect("twin");
     assert!(d.restore_json(&json).is_ok());
 }

@@ -7,6 +7,8 @@
 //! Emulated switches (the plant under its controller, sensors with noise,
 //! quantisation, jitter and ripple) feed the twin offline, as the service does.
 
+use repoint_api::BearerNumber;
+use repoint_api::{SiteId, SwitchId};
 use std::collections::VecDeque;
 
 use repoint_api::TelemetryBatch;
@@ -52,7 +54,7 @@ struct Bench {
 fn fault(kind: FaultKind, bearer: Option<u8>, start_throw: u32, magnitude: f64, duration_s: Option<f64>) -> Fault {
     Fault {
         switch: "sw-001".into(),
-        bearer,
+        bearer: bearer.map(|n| BearerNumber::new(n).expect("a bearer number")),
         kind,
         start_throw,
         ramp_throws: 0,
@@ -73,8 +75,8 @@ impl Bench {
         // Every row handed on, to count what the twin took sample by sample.
         cfg.record.raw_rows = true;
         let em = EmulatedSwitch::new(
-            "site-1".into(),
-            "sw-001".into(),
+            SiteId::new("site-1").expect("valid"),
+            SwitchId::new("sw-001").expect("valid"),
             sw.clone(),
             cfg.sample_rate_hz,
             10,
@@ -86,7 +88,7 @@ impl Bench {
             OFFLINE_EPOCH_NS,
         )
         .expect("emulator");
-        let twin = Twin::new("site-1", "sw-001", 0, sw, &cfg).expect("twin");
+        let twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, sw, &cfg).expect("twin");
         Self {
             em,
             twin,
@@ -130,8 +132,13 @@ impl Bench {
         self.recordings.extend(out.recordings);
         let h = self.twin.health();
         for c in &h.causes {
-            if !self.named.iter().any(|n| n.0 == c.kind && n.1 == c.bearer) {
-                self.named.push((c.kind, c.bearer, c.message.clone(), h.throws_judged));
+            if !self
+                .named
+                .iter()
+                .any(|n| n.0 == c.kind && n.1 == c.bearer.map(u8::from))
+            {
+                self.named
+                    .push((c.kind, c.bearer.map(u8::from), c.message.clone(), h.throws_judged));
             }
         }
     }
@@ -179,7 +186,7 @@ impl Bench {
                         .for_each(|s| s.t_ns += shift);
                 }
                 self.batches += 1;
-                let i = usize::from(b.bearer) - 1;
+                let i = b.bearer.index();
                 if self.cache.len() <= i {
                     self.cache.resize(i + 1, VecDeque::new());
                 }
@@ -236,7 +243,7 @@ impl Bench {
             .checkpoint_json()
             .expect("every piece of twin state serialises");
         let sw = repoint_plant::presets::preset(self.preset).expect("preset");
-        let mut twin = Twin::new("site-1", "sw-001", 0, sw, &self.cfg).expect("twin");
+        let mut twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, sw, &self.cfg).expect("twin");
         assert_eq!(twin.restore_json(&json).expect("restores"), vec![]);
         self.twin = twin;
     }
@@ -374,7 +381,7 @@ fn a_dropout_of_any_length_on_any_bearers_names_only_missing_telemetry() {
             b.run(BASELINE + 5, |b, batch| {
                 let into = b.throw_elapsed_s();
                 let out = b.em.throws() == BASELINE + 2 && (0.4..0.4 + d).contains(&into);
-                (!(out && bearers.contains(&batch.bearer))).then_some(b.t_ns)
+                (!(out && bearers.contains(&batch.bearer.get()))).then_some(b.t_ns)
             });
             let allowed: Vec<_> = bearers.iter().map(|&n| missing(n)).collect();
             let ctx = format!("{d} s on bearers {bearers:?}");
@@ -431,7 +438,7 @@ fn duplicates_and_a_publisher_restart_are_counted_and_name_nothing() {
     let mut seq_base = [0u64; 3];
     b2.run(14, |b, batch| {
         if batch.samples[0].t_ns >= restart_at {
-            let base = &mut seq_base[usize::from(batch.bearer) - 1];
+            let base = &mut seq_base[batch.bearer.index()];
             if *base == 0 {
                 *base = batch.samples[0].seq - 1;
             }
@@ -673,7 +680,7 @@ fn the_configuration_s_settings_win_over_a_restored_checkpoint() {
     cfg.health.baseline_throws = 3;
     cfg.health.friction_ratio = [1.2, 1.5];
     let sw = repoint_plant::presets::case_study();
-    let mut twin = Twin::new("site-1", "sw-001", 0, sw, &cfg).expect("twin");
+    let mut twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, sw, &cfg).expect("twin");
     assert_eq!(twin.restore_json(&json).expect("restores"), vec![]);
     assert_eq!(twin.health().baseline_needed, 3);
     let restored: serde_json::Value = serde_json::from_str(&twin.checkpoint_json().expect("serialises")).expect("json");
@@ -773,13 +780,13 @@ fn a_throw_recording_holds_each_sample_that_arrived_once_and_nothing_else() {
     let mut b = Bench::new("case-study-mainline", vec![], 2.5, 41);
     // One batch in forty delivered twice (a cache recovered twice).
     b.repeat = Some((40, S / 4));
-    let mut sent: HashMap<(u8, u64), repoint_api::Sample> = HashMap::new();
-    let mut lost: HashSet<(u8, u64)> = HashSet::new();
-    let mut late: HashSet<(u8, u64)> = HashSet::new();
+    let mut sent: HashMap<(BearerNumber, u64), repoint_api::Sample> = HashMap::new();
+    let mut lost: HashSet<(BearerNumber, u64)> = HashSet::new();
+    let mut late: HashSet<(BearerNumber, u64)> = HashSet::new();
     let mut lost_t = Vec::new();
     b.run(6, |b, batch| {
         let mid_throw = b.em.sim().is_throwing() && b.throw_elapsed_s() > 0.5;
-        let ids: Vec<(u8, u64)> = batch.samples.iter().map(|s| (batch.bearer, s.seq)).collect();
+        let ids: Vec<(BearerNumber, u64)> = batch.samples.iter().map(|s| (batch.bearer, s.seq)).collect();
         // Mid-throw on throw 3: a batch of bearer 2 lost; on throw 5, one of
         // bearer 3 arriving 0.3 s late (past the reorder window: stored, not stepped).
         if mid_throw && b.em.throws() == 3 && batch.bearer == 2 && lost.is_empty() {
@@ -821,7 +828,7 @@ fn a_throw_recording_holds_each_sample_that_arrived_once_and_nothing_else() {
             assert!(here.insert((r.bearer, r.sample.seq)), "recorded twice: {r:?}");
             recorded.insert((r.bearer, r.sample.seq));
             // By bearer, then time.
-            if let Some(t) = last.insert(r.bearer, r.sample.t_ns) {
+            if let Some(t) = last.insert(r.bearer.get(), r.sample.t_ns) {
                 assert!(r.sample.t_ns > t, "bearer {} out of order", r.bearer);
             }
             assert!((rec.from_ns..=rec.to_ns).contains(&r.sample.t_ns));

@@ -4,6 +4,7 @@
 //! differ from it (physics and sensors drawn), and it still follows and judges
 //! every throw.
 
+use repoint_api::{SiteId, SwitchId};
 use repoint_emulator::EmulatedSwitch;
 use repoint_emulator::fleet::OFFLINE_EPOCH_NS;
 use repoint_emulator::rng::Rng;
@@ -30,8 +31,8 @@ fn run(truth: &TruthSpec, seed: u64, seconds: f64, first_throw_s: f64, interval_
     let drawn = truth.draw(&definition, &mut Rng::new(seed)).expect("draws");
     let cfg = TwinConfig::default();
     let mut em = EmulatedSwitch::new(
-        "site-1".into(),
-        "sw-001".into(),
+        SiteId::new("site-1").expect("valid"),
+        SwitchId::new("sw-001").expect("valid"),
         drawn.switch,
         cfg.sample_rate_hz,
         50,
@@ -44,7 +45,7 @@ fn run(truth: &TruthSpec, seed: u64, seconds: f64, first_throw_s: f64, interval_
     )
     .expect("emulator");
     em.set_truth(&drawn.sensors, None);
-    let mut twin = Twin::new("site-1", "sw-001", 1, definition, &cfg).expect("twin");
+    let mut twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, definition, &cfg).expect("twin");
     let mut out = Output::default();
     let mut tout = TwinOutput::default();
     for _ in 0..(seconds * cfg.sample_rate_hz) as u64 {
@@ -118,8 +119,8 @@ fn a_twin_started_while_its_switch_lies_reverse_follows_it_there_before_it_rests
     let cfg = TwinConfig::default();
     let definition = repoint_plant::presets::case_study();
     let mut em = EmulatedSwitch::new(
-        "site-1".into(),
-        "sw-001".into(),
+        SiteId::new("site-1").expect("valid"),
+        SwitchId::new("sw-001").expect("valid"),
         definition.clone(),
         cfg.sample_rate_hz,
         50,
@@ -138,7 +139,7 @@ fn a_twin_started_while_its_switch_lies_reverse_follows_it_there_before_it_rests
         em.step(&mut out).expect("steps");
         out.clear();
     }
-    let mut twin = Twin::new("site-1", "sw-001", 1, definition, &cfg).expect("twin");
+    let mut twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, definition, &cfg).expect("twin");
     let mut tout = TwinOutput::default();
     for _ in 0..(10.0 * cfg.sample_rate_hz) as u64 {
         em.step(&mut out).expect("steps");

@@ -81,7 +81,7 @@ async fn run(seconds: f64, full: bool) {
     let mut em = fleet.build(&Scenario::default(), OFFLINE_EPOCH_NS).expect("fleet");
     let mut cfg = TwinConfig::default();
     cfg.record.raw_rows = true;
-    let mut twin = Twin::new("site-1", "sw-001", 1, sw, &cfg).expect("twin");
+    let mut twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw, &cfg).expect("twin");
     let mut out = TwinOutput::default();
     let (mut raw, mut samples) = (Vec::new(), 0u64);
     let raw_s = seconds.min(120.0);

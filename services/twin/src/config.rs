@@ -1,6 +1,7 @@
 //! Service configuration (TOML). Every key has a default, so `repoint serve` runs
 //! with no file; `deploy/repoint.toml` documents each key.
 
+use repoint_api::{SiteId, SwitchId, SwitchRef};
 use std::path::PathBuf;
 
 use repoint_bus::BusConfig;
@@ -188,10 +189,10 @@ impl std::fmt::Debug for TokenEntry {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SwitchRegistration {
-    #[schema(pattern = "^[a-z0-9][a-z0-9_-]*$", min_length = 1, max_length = 64)]
-    pub site: String,
-    #[schema(pattern = "^[a-z0-9][a-z0-9_-]*$", min_length = 1, max_length = 64)]
-    pub switch: String,
+    #[schema(value_type = String, pattern = "^[a-z0-9][a-z0-9_-]*$", min_length = 1, max_length = 64)]
+    pub site: SiteId,
+    #[schema(value_type = String, pattern = "^[a-z0-9][a-z0-9_-]*$", min_length = 1, max_length = 64)]
+    pub switch: SwitchId,
     /// A preset name (`repoint presets`); ignored if `params` is given.
     #[serde(default)]
     #[schema(schema_with = preset_schema)]
@@ -208,6 +209,13 @@ pub struct SwitchRegistration {
     /// without it, registering an existing switch is refused (409).
     #[serde(default)]
     pub replace: bool,
+}
+
+impl SwitchRegistration {
+    /// The switch this registers.
+    pub fn id(&self) -> SwitchRef {
+        SwitchRef::new(self.site.clone(), self.switch.clone())
+    }
 }
 
 impl Default for ServiceConfig {

@@ -11,6 +11,7 @@
 //! floor because a baseline of three throws a direction gives a poor σ (an
 //! assumption, not from the paper).
 
+use repoint_api::{BearerNumber, SwitchRef};
 use repoint_twin_core::Channel;
 pub use repoint_twin_core::curves::{AngleQuantity, BearerCurves, CAM_BINS, Series, ThrowCurves};
 
@@ -108,7 +109,7 @@ pub fn curves(
     let centres: Vec<f64> = (0..CAM_BINS)
         .map(|k| (k as f64 + 0.5) * std::f64::consts::PI / CAM_BINS as f64)
         .collect();
-    let bins_of = |r: &StoredRecording, bearer: u8, c: Channel| {
+    let bins_of = |r: &StoredRecording, bearer: BearerNumber, c: Channel| {
         r.bearers
             .iter()
             .find(|b| b.bearer == bearer)
@@ -176,11 +177,10 @@ pub fn curves(
 #[derive(Debug, thiserror::Error)]
 pub enum CurvesError {
     /// `field` names the request's part (`id` or `compare`).
-    #[error("`{field}`: {site}/{switch} has no throw {id} with its samples kept")]
+    #[error("`{field}`: {switch} has no throw {id} with its samples kept")]
     NotRecorded {
         field: &'static str,
-        site: String,
-        switch: String,
+        switch: SwitchRef,
         id: i64,
     },
     #[error(transparent)]
@@ -190,14 +190,9 @@ pub enum CurvesError {
 /// Throw `id` of a switch read from the store with its reference throws (same
 /// direction, learnt into the baseline in force at it) and, if asked, another
 /// throw to compare; drawn by [`curves`].
-pub async fn load(
-    store: &Store,
-    site: &str,
-    switch: &str,
-    id: i64,
-    compare: Option<i64>,
-) -> Result<ThrowCurves, CurvesError> {
+pub async fn load(store: &Store, sw: &SwitchRef, id: i64, compare: Option<i64>) -> Result<ThrowCurves, CurvesError> {
     let needed = channels_needed();
+    let (site, switch) = (sw.site.as_str(), sw.switch.as_str());
     let recorded = |field: &'static str, id: i64| {
         let needed = &needed;
         async move {
@@ -205,8 +200,7 @@ pub async fn load(
                 Some(r) if r.record.recorded => Ok(r),
                 _ => Err(CurvesError::NotRecorded {
                     field,
-                    site: site.into(),
-                    switch: switch.into(),
+                    switch: sw.clone(),
                     id,
                 }),
             }

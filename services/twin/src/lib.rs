@@ -95,8 +95,8 @@ pub async fn serve_with(
                 }
                 let Some(sink) = &view else { continue };
                 sink.event(view::ViewEvent::Log {
-                    site: m.site.as_str().into(),
-                    switch: m.switch.as_str().into(),
+                    site: m.site.clone(),
+                    switch: m.switch.clone(),
                     t_ns: m.t_ns,
                     level: if m.alarm.severity == repoint_api::AlarmSeverity::Fault {
                         "ERROR"

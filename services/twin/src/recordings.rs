@@ -3,6 +3,7 @@
 //! recent, one block per switch, bearer and hour after that), an optional raw
 //! ring; and history read across all three.
 
+use repoint_api::BearerNumber;
 use std::collections::{BTreeMap, HashSet};
 use std::fmt::Write as _;
 use std::sync::OnceLock;
@@ -25,7 +26,7 @@ fn corrupt(what: &str) -> impl Fn(blocks::BlockError) -> StoreError + '_ {
 /// every channel, at full rate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BearerSeries {
-    pub bearer: u8,
+    pub bearer: BearerNumber,
     pub t_ns: Vec<i64>,
     pub seq: Vec<u64>,
     /// By channel (`Channel::index`), then sample; empty for a channel not read.
@@ -339,9 +340,9 @@ impl Store {
             .bind(id)
             .fetch_all(&self.pool)
             .await?;
-        let mut bearers: BTreeMap<u8, BearerSeries> = BTreeMap::new();
+        let mut bearers: BTreeMap<BearerNumber, BearerSeries> = BTreeMap::new();
         for s in &streams {
-            let bearer = u8::try_from(s.get::<i64, _>(0)).unwrap_or(0);
+            let bearer = crate::store::stored_bearer(s.get(0), "throw_channels.bearer")?;
             let name: String = s.get(1);
             let n = usize::try_from(s.get::<i64, _>(2)).unwrap_or(0);
             let width = usize::try_from(s.get::<i64, _>(3)).unwrap_or(0);
@@ -410,7 +411,7 @@ impl Store {
     pub async fn summary_points(
         &self,
         key: i64,
-        bearer: u8,
+        bearer: BearerNumber,
         channel: Channel,
         from_ns: i64,
         to_ns: i64,
@@ -422,7 +423,7 @@ impl Store {
              ORDER BY hour_ns",
         )
         .bind(key)
-        .bind(i64::from(bearer))
+        .bind(i64::from(bearer.get()))
         .bind(to_ns)
         .bind(from_ns)
         .fetch_all(&self.pool)
@@ -463,7 +464,7 @@ impl Store {
              WHERE switch_id = ? AND bearer = ? AND t_ns >= ? AND t_ns < ? ORDER BY t_ns"
         ))
         .bind(key)
-        .bind(i64::from(bearer))
+        .bind(i64::from(bearer.get()))
         .bind(from_ns)
         .bind(to_ns)
         .fetch_all(&self.pool)
@@ -494,7 +495,7 @@ impl Store {
         site: &str,
         switch: &str,
         key: i64,
-        bearer: u8,
+        bearer: BearerNumber,
         channel: Channel,
         range: std::ops::Range<i64>,
     ) -> Result<BTreeMap<i64, f64>, StoreError> {
@@ -529,7 +530,7 @@ impl Store {
             channel.name()
         ))
         .bind(key)
-        .bind(i64::from(bearer))
+        .bind(i64::from(bearer.get()))
         .bind(from_ns)
         .bind(to_ns)
         .fetch_all(&self.pool)
@@ -552,7 +553,7 @@ impl Store {
         &self,
         site: &str,
         switch: &str,
-        bearer: u8,
+        bearer: BearerNumber,
         channel: Channel,
         from_ns: i64,
         to_ns: i64,
@@ -608,7 +609,12 @@ impl Store {
 
     /// The earliest time anything of this bearer is stored, ns (summaries cover
     /// every sample the twin took), or `None` if nothing is.
-    pub async fn first_stored_ns(&self, site: &str, switch: &str, bearer: u8) -> Result<Option<i64>, StoreError> {
+    pub async fn first_stored_ns(
+        &self,
+        site: &str,
+        switch: &str,
+        bearer: BearerNumber,
+    ) -> Result<Option<i64>, StoreError> {
         let Some(key) = self.key_of(site, switch).await? else {
             return Ok(None);
         };
@@ -617,7 +623,7 @@ impl Store {
              UNION ALL SELECT MIN(first_ns) FROM summary_blocks WHERE switch_id = ?1 AND bearer = ?2)",
         )
         .bind(key)
-        .bind(i64::from(bearer))
+        .bind(i64::from(bearer.get()))
         .fetch_one(&self.pool)
         .await?)
     }
@@ -898,7 +904,7 @@ fn summarise_seconds(rows: &[TelemetryRow]) -> Vec<Summary> {
         summary_interval_s: 1.0,
         ..Default::default()
     };
-    let bearers = rows.iter().map(|r| usize::from(r.bearer)).max().unwrap_or(1);
+    let bearers = rows.iter().map(|r| r.bearer.index() + 1).max().unwrap_or(1);
     let mut rec = repoint_twin_core::Recorder::new(bearers, first.switch_key, p);
     let mut out = repoint_twin_core::TwinOutput::default();
     for r in rows {
@@ -911,8 +917,8 @@ fn summarise_seconds(rows: &[TelemetryRow]) -> Vec<Summary> {
 /// A channel's column block: its name, width, rows and bytes.
 type ColumnBlock = (&'static str, usize, usize, Vec<u8>);
 
-fn encode_rows(rows: &[TelemetryRow]) -> Vec<(u8, Vec<ColumnBlock>)> {
-    let mut by_bearer: BTreeMap<u8, Vec<&TelemetryRow>> = BTreeMap::new();
+fn encode_rows(rows: &[TelemetryRow]) -> Vec<(BearerNumber, Vec<ColumnBlock>)> {
+    let mut by_bearer: BTreeMap<BearerNumber, Vec<&TelemetryRow>> = BTreeMap::new();
     for r in rows {
         by_bearer.entry(r.bearer).or_default().push(r);
     }
@@ -934,8 +940,8 @@ async fn insert_throw_row(
          electrical_energy_j, bearers_json, detected_locked, commanded_ns, request_id, outcome, recorded_from_ns, \
          recorded_to_ns, reference, truncated) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
     )
-    .bind(&t.site)
-    .bind(&t.switch)
+    .bind(t.site.as_str())
+    .bind(t.switch.as_str())
     .bind(t.started_ns)
     .bind(t.ended_ns)
     .bind(t.direction.as_str())
@@ -957,14 +963,14 @@ async fn insert_throw_row(
     Ok(r.last_insert_rowid())
 }
 
-type Encoded = [(u8, Vec<(&'static str, usize, usize, Vec<u8>)>)];
+type Encoded = [(BearerNumber, Vec<(&'static str, usize, usize, Vec<u8>)>)];
 
 async fn insert_channels(tx: &mut SqliteConnection, id: i64, encoded: &Encoded) -> Result<(), StoreError> {
     for (bearer, streams) in encoded {
         let mut q = QueryBuilder::new("INSERT INTO throw_channels (throw_id, bearer, stream, samples, width, data) ");
         q.push_values(streams, |mut b, (stream, n, width, data)| {
             b.push_bind(id)
-                .push_bind(i64::from(*bearer))
+                .push_bind(i64::from(bearer.get()))
                 .push_bind(*stream)
                 .push_bind(*n as i64)
                 .push_bind(*width as i64)
@@ -982,7 +988,7 @@ async fn insert_summaries_on(tx: &mut SqliteConnection, s: &[Summary]) -> Result
         let mut q = QueryBuilder::new(summary_insert_head());
         q.push_values(chunk, |mut b, s| {
             b.push_bind(s.switch_key)
-                .push_bind(i64::from(s.bearer))
+                .push_bind(i64::from(s.bearer.get()))
                 .push_bind(s.t_ns)
                 .push_bind(s.interval_ns)
                 .push_bind(i64::from(s.samples));
@@ -1017,5 +1023,5 @@ async fn legacy_rows(
     .bind(to_ns)
     .fetch_all(&mut *tx)
     .await?;
-    Ok(rows.iter().map(|r| crate::store::row_of(key, r, 0)).collect())
+    rows.iter().map(|r| crate::store::row_of(key, r, 0)).collect()
 }

@@ -12,7 +12,7 @@ use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
-use repoint_api::HealthStatus;
+use repoint_api::{BearerNumber, HealthStatus, SiteId, SwitchId, SwitchRef};
 use serde::{Deserialize, Serialize};
 use subtle::ConstantTimeEq;
 use utoipa::{OpenApi, ToSchema};
@@ -74,19 +74,13 @@ fn store_failed(e: &impl std::fmt::Display) -> Response {
 
 /// The switch's bearer count if it is hosted, `None` if it is known only to the
 /// store (decommissioned: its history kept); 404 if neither.
-async fn known(st: &AppState, site: &str, switch: &str) -> Result<Option<usize>, Response> {
-    if let Some(h) = st
-        .service
-        .registry
-        .read()
-        .await
-        .get(&(site.to_string(), switch.to_string()))
-    {
+async fn known(st: &AppState, sw: &SwitchRef) -> Result<Option<usize>, Response> {
+    if let Some(h) = st.service.registry.read().await.get(sw) {
         return Ok(Some(h.switch.bearers.len()));
     }
-    match st.service.store.is_known(site, switch).await {
+    match st.service.store.is_known(&sw.site, &sw.switch).await {
         Ok(true) => Ok(None),
-        Ok(false) => Err(not_found(site, switch)),
+        Ok(false) => Err(not_found(sw)),
         Err(e) => Err(store_failed(&e)),
     }
 }
@@ -96,18 +90,33 @@ fn out_of_range(field: &str, reason: String) -> Response {
     problem(StatusCode::BAD_REQUEST, "invalid query", format!("`{field}`: {reason}"))
 }
 
-fn not_found(site: &str, switch: &str) -> Response {
+fn not_found(sw: &SwitchRef) -> Response {
     problem(
         StatusCode::NOT_FOUND,
         "unknown switch",
-        format!("no switch {site}/{switch} is hosted here"),
+        format!("no switch {sw} is hosted here"),
     )
+}
+
+/// The switch a request's path names. Ids that are no ids name no switch (404,
+/// saying why), so handlers only ever see valid ones.
+fn switch_at(site: &str, switch: &str) -> Result<SwitchRef, Response> {
+    match (SiteId::new(site), SwitchId::new(switch)) {
+        (Ok(site), Ok(switch)) => Ok(SwitchRef::new(site, switch)),
+        (Err(e), _) | (_, Err(e)) => Err(problem(
+            StatusCode::NOT_FOUND,
+            "unknown switch",
+            format!("no switch {site}/{switch} is hosted here: `{}` {}", e.field, e.detail),
+        )),
+    }
 }
 
 #[derive(Serialize, ToSchema)]
 pub struct SwitchSummary {
-    pub site: String,
-    pub switch: String,
+    #[schema(value_type = String)]
+    pub site: SiteId,
+    #[schema(value_type = String)]
+    pub switch: SwitchId,
     pub preset: Option<String>,
     pub bearers: usize,
     /// `ok`, `degraded`, `fault`, `learning` (baseline incomplete) or `unknown`
@@ -131,8 +140,10 @@ pub struct SwitchDetail {
 
 #[derive(Serialize, ToSchema)]
 pub struct Health {
-    pub site: String,
-    pub switch: String,
+    #[schema(value_type = String)]
+    pub site: SiteId,
+    #[schema(value_type = String)]
+    pub switch: SwitchId,
     /// `ok`, `degraded`, `fault`; `learning` while nothing is wrong but the
     /// baseline is incomplete; `unknown` before any telemetry. The worst of the
     /// condition causes and the data-quality findings.
@@ -154,8 +165,10 @@ pub struct Health {
 /// The switch as its twin found it against its definition.
 #[derive(Serialize, ToSchema)]
 pub struct CalibrationResponse {
-    pub site: String,
-    pub switch: String,
+    #[schema(value_type = String)]
+    pub site: SiteId,
+    #[schema(value_type = String)]
+    pub switch: SwitchId,
     /// Calibrated once the baseline is learnt (`baseline_throws` of
     /// `baseline_needed`); maintenance starts it again.
     pub calibrated: bool,
@@ -168,8 +181,10 @@ pub struct CalibrationResponse {
 
 #[derive(Serialize, ToSchema)]
 pub struct Margins {
-    pub site: String,
-    pub switch: String,
+    #[schema(value_type = String)]
+    pub site: SiteId,
+    #[schema(value_type = String)]
+    pub switch: SwitchId,
     /// The scenario the switch is in now (its working bearers), its smallest margin
     /// over the working bearers, N·m, whether it can throw in the target time, and
     /// whether its cams, once locked, put the rail's toe on its route (within
@@ -273,7 +288,7 @@ pub struct FieldError {
 #[derive(Debug, PartialEq)]
 pub struct HistoryRequest {
     pub channel: Channel,
-    pub bearer: u8,
+    pub bearer: BearerNumber,
     pub from_ns: i64,
     pub to_ns: i64,
     pub points: i64,
@@ -292,10 +307,10 @@ impl HistoryQuery {
                 format!("`{}` unknown; one of {}", self.quantity, names.join(", ")),
             );
         };
-        if self.bearer == 0 || self.bearer > repoint_api::keys::MAX_BEARERS {
-            let max = repoint_api::keys::MAX_BEARERS;
-            return bad("bearer", format!("must be 1 to {max}, got {}", self.bearer));
-        }
+        let bearer = match BearerNumber::new(self.bearer) {
+            Ok(b) => b,
+            Err(e) => return bad("bearer", e.detail),
+        };
         // Telemetry times are UTC ns since 1970: never negative.
         for (field, v) in [("from_ns", self.from_ns), ("to_ns", self.to_ns)] {
             if let Some(v) = v
@@ -320,7 +335,7 @@ impl HistoryQuery {
         };
         Ok(HistoryRequest {
             channel,
-            bearer: self.bearer,
+            bearer,
             from_ns,
             to_ns,
             points,
@@ -495,12 +510,7 @@ async fn register(
         )
         .await;
     }
-    let exists = st
-        .service
-        .registry
-        .read()
-        .await
-        .contains_key(&(reg.site.clone(), reg.switch.clone()));
+    let exists = st.service.registry.read().await.contains_key(&reg.id());
     if exists && !reg.replace {
         return problem(
             StatusCode::CONFLICT,
@@ -532,14 +542,18 @@ async fn register(
 
 #[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}", responses((status = 200, body = SwitchDetail), (status = 404, body = Problem, content_type = "application/problem+json")))]
 async fn get_switch(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
+    let sw = match switch_at(&site, &switch) {
+        Ok(s) => s,
+        Err(r) => return r,
+    };
     let reg = st.service.registry.read().await;
-    match reg.get(&(site.clone(), switch.clone())) {
+    match reg.get(&sw) {
         Some(h) => Json(SwitchDetail {
             registration: h.registration.clone(),
             status: h.status.borrow().clone(),
         })
         .into_response(),
-        None => not_found(&site, &switch),
+        None => not_found(&sw),
     }
 }
 
@@ -547,18 +561,26 @@ async fn get_switch(State(st): St, Path((site, switch)): Path<(String, String)>)
     responses((status = 204, description = "decommissioned; history kept"), (status = 401, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json")),
     security(("bearer" = [])))]
 async fn decommission(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
-    match st.service.decommission(&site, &switch).await {
+    let sw = match switch_at(&site, &switch) {
+        Ok(s) => s,
+        Err(r) => return r,
+    };
+    match st.service.decommission(&sw).await {
         Ok(true) => StatusCode::NO_CONTENT.into_response(),
-        Ok(false) => not_found(&site, &switch),
+        Ok(false) => not_found(&sw),
         Err(e) => store_failed(&e),
     }
 }
 
 #[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/health", responses((status = 200, body = Health), (status = 404, body = Problem, content_type = "application/problem+json")))]
 async fn health(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
+    let sw = match switch_at(&site, &switch) {
+        Ok(s) => s,
+        Err(r) => return r,
+    };
     let reg = st.service.registry.read().await;
-    let Some(h) = reg.get(&(site.clone(), switch.clone())) else {
-        return not_found(&site, &switch);
+    let Some(h) = reg.get(&sw) else {
+        return not_found(&sw);
     };
     let twin = h.status.borrow().clone();
     let (mut status, mut data_quality) = health_of(&twin, now_ns());
@@ -567,8 +589,8 @@ async fn health(State(st): St, Path((site, switch)): Path<(String, String)>) -> 
         status = status.max(HealthStatus::Degraded);
     }
     Json(Health {
-        site,
-        switch,
+        site: sw.site,
+        switch: sw.switch,
         status,
         causes: twin.health.causes.clone(),
         data_quality,
@@ -581,16 +603,20 @@ async fn health(State(st): St, Path((site, switch)): Path<(String, String)>) -> 
 
 #[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/calibration", responses((status = 200, body = CalibrationResponse), (status = 404, body = Problem, content_type = "application/problem+json")))]
 async fn calibration(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
+    let sw = match switch_at(&site, &switch) {
+        Ok(s) => s,
+        Err(r) => return r,
+    };
     let twin = {
         let reg = st.service.registry.read().await;
-        match reg.get(&(site.clone(), switch.clone())) {
+        match reg.get(&sw) {
             Some(h) => h.status.borrow().clone(),
-            None => return not_found(&site, &switch),
+            None => return not_found(&sw),
         }
     };
     Json(CalibrationResponse {
-        site,
-        switch,
+        site: sw.site,
+        switch: sw.switch,
         calibrated: !twin.calibration.is_empty(),
         baseline_throws: twin.health.baseline_throws,
         baseline_needed: twin.health.baseline_needed,
@@ -601,11 +627,15 @@ async fn calibration(State(st): St, Path((site, switch)): Path<(String, String)>
 
 #[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/margins", responses((status = 200, body = Margins), (status = 404, body = Problem, content_type = "application/problem+json")))]
 async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) -> Response {
+    let id = match switch_at(&site, &switch) {
+        Ok(s) => s,
+        Err(r) => return r,
+    };
     let (sw, twin) = {
         let reg = st.service.registry.read().await;
-        match reg.get(&(site.clone(), switch.clone())) {
+        match reg.get(&id) {
             Some(h) => (h.switch.clone(), h.status.borrow().clone()),
-            None => return not_found(&site, &switch),
+            None => return not_found(&id),
         }
     };
     match repoint_twin_core::margins::live(&sw, &twin) {
@@ -619,7 +649,7 @@ async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) ->
                 .bearers
                 .iter()
                 .filter(|b| b.working)
-                .map(|b| usize::from(b.bearer))
+                .map(|b| usize::from(b.bearer.get()))
                 .collect();
             let current = m.iter().find(|s| s.scenario.working == working);
             let smallest = current.and_then(|c| {
@@ -628,8 +658,8 @@ async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) ->
                     .min_by(|a, b| a.min_margin_nm.total_cmp(&b.min_margin_nm))
             });
             Json(Margins {
-                site,
-                switch,
+                site: id.site.clone(),
+                switch: id.switch.clone(),
                 current_scenario: current.map(|c| c.scenario.name.clone()),
                 current_min_margin_nm: smallest.map(|b| b.min_margin_nm),
                 current_min_margin_sigma_nm: smallest.and_then(|b| b.sigma_nm),
@@ -669,14 +699,18 @@ async fn margins(State(st): St, Path((site, switch)): Path<(String, String)>) ->
 
 #[utoipa::path(get, path = "/api/v1/switches/{site}/{switch}/throws", params(ThrowsQuery), responses((status = 200, body = [ThrowRecord])))]
 async fn throws(State(st): St, Path((site, switch)): Path<(String, String)>, Query(q): Query<ThrowsQuery>) -> Response {
-    if let Err(r) = known(&st, &site, &switch).await {
+    let sw = match switch_at(&site, &switch) {
+        Ok(s) => s,
+        Err(r) => return r,
+    };
+    if let Err(r) = known(&st, &sw).await {
         return r;
     }
     let limit = match limit_of(q.limit, 50, 1000) {
         Ok(l) => l,
         Err(e) => return out_of_range(e.field, e.reason),
     };
-    match st.service.store.throws(&site, &switch, limit).await {
+    match st.service.store.throws(&sw.site, &sw.switch, limit).await {
         Ok(t) => Json(t).into_response(),
         Err(e) => store_failed(&e),
     }
@@ -706,6 +740,10 @@ async fn throw_curves(
     Path((site, switch, id)): Path<(String, String, i64)>,
     q: Result<Query<CurvesQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Response {
+    let sw = match switch_at(&site, &switch) {
+        Ok(s) => s,
+        Err(r) => return r,
+    };
     let Query(q) = match q {
         Ok(q) => q,
         Err(e) => return problem(StatusCode::BAD_REQUEST, "invalid query", e.body_text()),
@@ -714,10 +752,10 @@ async fn throw_curves(
     if !matches!(format, "json" | "csv" | "png") {
         return out_of_range("format", format!("`{format}`: use json, csv or png"));
     }
-    if let Err(r) = known(&st, &site, &switch).await {
+    if let Err(r) = known(&st, &sw).await {
         return r;
     }
-    let c = match crate::curves::load(&st.service.store, &site, &switch, id, q.compare).await {
+    let c = match crate::curves::load(&st.service.store, &sw, id, q.compare).await {
         Ok(c) => c,
         Err(e @ crate::curves::CurvesError::NotRecorded { .. }) => {
             return problem(StatusCode::NOT_FOUND, "unknown throw", e.to_string());
@@ -742,6 +780,10 @@ async fn history(
     Path((site, switch)): Path<(String, String)>,
     q: Result<Query<HistoryQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Response {
+    let sw = match switch_at(&site, &switch) {
+        Ok(s) => s,
+        Err(r) => return r,
+    };
     let Query(q) = match q {
         Ok(q) => q,
         Err(e) => return problem(StatusCode::BAD_REQUEST, "invalid query", e.body_text()),
@@ -750,17 +792,17 @@ async fn history(
         Ok(r) => r,
         Err(e) => return out_of_range(e.field, e.reason),
     };
-    let bearers = match known(&st, &site, &switch).await {
+    let bearers = match known(&st, &sw).await {
         Ok(b) => b,
         Err(r) => return r,
     };
     if let Some(n) = bearers
-        && usize::from(r.bearer) > n
+        && r.bearer.index() >= n
     {
         return problem(
             StatusCode::NOT_FOUND,
             "unknown bearer",
-            format!("`bearer`: {site}/{switch} has bearers 1 to {n}, not {}", r.bearer),
+            format!("`bearer`: {sw} has bearers 1 to {n}, not {}", r.bearer),
         );
     }
     let (mut from, to, points, column) = (r.from_ns, r.to_ns, r.points, r.channel);
@@ -768,7 +810,7 @@ async fn history(
     // data: a switch heard for two minutes shows its two minutes in `points`
     // buckets, not one bucket of an hour mostly empty.
     if q.from_ns.is_none() {
-        match st.service.store.first_stored_ns(&site, &switch, r.bearer).await {
+        match st.service.store.first_stored_ns(&sw.site, &sw.switch, r.bearer).await {
             Ok(Some(first)) if first > from && first < to => from = first,
             Ok(_) => {}
             Err(e) => return store_failed(&e),
@@ -777,7 +819,7 @@ async fn history(
     let rows = match st
         .service
         .store
-        .history(&site, &switch, r.bearer, column, from, to, points)
+        .history(&sw.site, &sw.switch, r.bearer, column, from, to, points)
         .await
     {
         Ok(r) => r,
@@ -812,14 +854,16 @@ pub struct AlarmsQuery {
 
 #[derive(Serialize, ToSchema)]
 pub struct AlarmView {
-    pub site: String,
-    pub switch: String,
+    #[schema(value_type = String)]
+    pub site: SiteId,
+    #[schema(value_type = String)]
+    pub switch: SwitchId,
     #[serde(flatten)]
     #[schema(value_type = Object)]
     pub alarm: repoint_api::Alarm,
 }
 
-async fn alarms_of(st: &AppState, switch: Option<(&str, &str)>, q: &AlarmsQuery) -> Response {
+async fn alarms_of(st: &AppState, switch: Option<&SwitchRef>, q: &AlarmsQuery) -> Response {
     let limit = match limit_of(q.limit, 200, 1000) {
         Ok(l) => l,
         Err(e) => return out_of_range(e.field, e.reason),
@@ -855,22 +899,35 @@ async fn switch_alarms(
     Path((site, switch)): Path<(String, String)>,
     Query(q): Query<AlarmsQuery>,
 ) -> Response {
-    if let Err(r) = known(&st, &site, &switch).await {
+    let sw = match switch_at(&site, &switch) {
+        Ok(s) => s,
+        Err(r) => return r,
+    };
+    if let Err(r) = known(&st, &sw).await {
         return r;
     }
-    alarms_of(&st, Some((&site, &switch)), &q).await
+    alarms_of(&st, Some(&sw), &q).await
 }
 
 #[utoipa::path(post, path = "/api/v1/switches/{site}/{switch}/alarms/{id}/acknowledge",
     responses((status = 200, body = AlarmView), (status = 401, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json")),
     security(("bearer" = [])))]
 async fn acknowledge(State(st): St, Path((site, switch, id)): Path<(String, String, i64)>) -> Response {
-    match st.service.acknowledge(&site, &switch, id).await {
-        Ok(Some(alarm)) => Json(AlarmView { site, switch, alarm }).into_response(),
+    let sw = match switch_at(&site, &switch) {
+        Ok(s) => s,
+        Err(r) => return r,
+    };
+    match st.service.acknowledge(&sw, id).await {
+        Ok(Some(alarm)) => Json(AlarmView {
+            site: sw.site,
+            switch: sw.switch,
+            alarm,
+        })
+        .into_response(),
         Ok(None) => problem(
             StatusCode::NOT_FOUND,
             "unknown alarm",
-            format!("{site}/{switch} has no alarm {id}"),
+            format!("{sw} has no alarm {id}"),
         ),
         Err(e) => store_failed(&e),
     }
@@ -893,6 +950,10 @@ async fn maintenance(
     Path((site, switch)): Path<(String, String)>,
     body: Result<Json<MaintenanceRecord>, axum::extract::rejection::JsonRejection>,
 ) -> Response {
+    let sw = match switch_at(&site, &switch) {
+        Ok(s) => s,
+        Err(r) => return r,
+    };
     let Json(rec) = match body {
         Ok(b) => b,
         Err(e) => {
@@ -906,9 +967,9 @@ async fn maintenance(
             "`note`: at most 2000 bytes",
         );
     }
-    match st.service.record_maintenance(&site, &switch, &rec.note).await {
+    match st.service.record_maintenance(&sw, &rec.note).await {
         Ok(true) => StatusCode::ACCEPTED.into_response(),
-        Ok(false) => not_found(&site, &switch),
+        Ok(false) => not_found(&sw),
         Err(e) => store_failed(&e),
     }
 }
@@ -1240,7 +1301,7 @@ mod tests {
         let period = S / 100;
         let mut now = 0;
         for k in (from_s * 100..(from_s + secs) * 100).step_by(10) {
-            for bearer in 1..=3u8 {
+            for bearer in BearerNumber::first(3) {
                 let samples: Vec<Sample> = (k..k + 10)
                     .filter(|i| !(bearer == 2 && lose_every > 0 && i % lose_every == 0))
                     .map(|i| {
@@ -1253,8 +1314,8 @@ mod tests {
                 now = last.t_ns + late_s * S;
                 let batch = TelemetryBatch {
                     version: repoint_api::VERSION,
-                    site: "site-1".into(),
-                    switch: "sw-001".into(),
+                    site: SiteId::new("site-1").expect("valid"),
+                    switch: SwitchId::new("sw-001").expect("valid"),
                     bearer,
                     samples,
                 };
@@ -1271,7 +1332,13 @@ mod tests {
             sample_rate_hz: 100.0,
             ..TwinConfig::default()
         };
-        Twin::new("site-1", "sw-001", 1, repoint_plant::presets::case_study(), &cfg).expect("twin")
+        Twin::new(
+            &"site-1/sw-001".parse().expect("valid"),
+            1,
+            repoint_plant::presets::case_study(),
+            &cfg,
+        )
+        .expect("twin")
     }
 
     /// Health names a lossy bearer over the recent window and forgets an outage

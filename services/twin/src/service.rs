@@ -5,7 +5,7 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
-use repoint_api::{Alarm, AlarmMessage, EventMessage, TelemetryBatch};
+use repoint_api::{Alarm, AlarmMessage, BearerNumber, EventMessage, SiteId, SwitchId, SwitchRef, TelemetryBatch};
 use repoint_plant::{Switch, SwitchParams};
 use tokio::sync::{RwLock, broadcast, mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
@@ -37,8 +37,6 @@ pub fn switch_of(reg: &SwitchRegistration) -> Result<(Switch, Option<String>), R
         field: field.into(),
         reason,
     };
-    repoint_api::keys::validate_id("site", &reg.site).map_err(|e| bad("site", e.detail))?;
-    repoint_api::keys::validate_id("switch", &reg.switch).map_err(|e| bad("switch", e.detail))?;
     let mut params: SwitchParams = match (&reg.params, &reg.preset) {
         (Some(p), _) => serde_json::from_value(p.clone()).map_err(|e| bad("params", e.to_string()))?,
         (None, Some(name)) => {
@@ -76,7 +74,7 @@ pub struct SwitchHandle {
     bus_keys: Vec<zenoh::key_expr::KeyExpr<'static>>,
 }
 
-pub type Registry = RwLock<HashMap<(String, String), SwitchHandle>>;
+pub type Registry = RwLock<HashMap<SwitchRef, SwitchHandle>>;
 
 pub struct Service {
     pub config: ServiceConfig,
@@ -101,7 +99,7 @@ pub struct Service {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Hosting {
     Every,
-    Only(std::collections::BTreeSet<String>),
+    Only(std::collections::BTreeSet<SiteId>),
 }
 
 /// An ingest subscription: telemetry and events, each decoded, validated and
@@ -190,7 +188,7 @@ impl Service {
     /// Host every stored active switch `which` picks that is not hosted yet.
     async fn host_stored(&self, which: impl Fn(&StoredSwitch) -> bool) -> Result<(), crate::ServeError> {
         for s in self.store.active_switches().await? {
-            if !which(&s) || self.is_hosted(&s.site, &s.switch).await {
+            if !which(&s) || self.is_hosted(&SwitchRef::new(s.site.clone(), s.switch.clone())).await {
                 continue;
             }
             let reg = SwitchRegistration {
@@ -209,11 +207,8 @@ impl Service {
         Ok(())
     }
 
-    pub async fn is_hosted(&self, site: &str, switch: &str) -> bool {
-        self.registry
-            .read()
-            .await
-            .contains_key(&(site.to_string(), switch.to_string()))
+    pub async fn is_hosted(&self, id: &SwitchRef) -> bool {
+        self.registry.read().await.contains_key(id)
     }
 
     /// Whether `site`'s switches are hosted here.
@@ -225,7 +220,7 @@ impl Service {
     }
 
     /// The sites hosted here; `None`: every site (a lone instance).
-    pub fn served_sites(&self) -> Option<Vec<String>> {
+    pub fn served_sites(&self) -> Option<Vec<SiteId>> {
         match &*self.sites.read().unwrap_or_else(|p| p.into_inner()) {
             Hosting::Every => None,
             Hosting::Only(s) => Some(s.iter().cloned().collect()),
@@ -233,22 +228,22 @@ impl Service {
     }
 
     /// Host `site` from now on: every stored switch of it.
-    pub async fn host_site(&self, site: &str) -> Result<(), crate::ServeError> {
+    pub async fn host_site(&self, site: &SiteId) -> Result<(), crate::ServeError> {
         if let Hosting::Only(s) = &mut *self.sites.write().unwrap_or_else(|p| p.into_inner()) {
-            s.insert(site.to_string());
+            s.insert(site.clone());
         }
-        self.host_stored(|s| s.site == site).await
+        self.host_stored(|s| s.site == *site).await
     }
 
     /// Stop hosting `site`: each of its twins checkpoints (its replica goes out
     /// with it) and stops; their history stays.
-    pub async fn retire_site(&self, site: &str) {
+    pub async fn retire_site(&self, site: &SiteId) {
         if let Hosting::Only(s) = &mut *self.sites.write().unwrap_or_else(|p| p.into_inner()) {
             s.remove(site);
         }
-        let handles: Vec<((String, String), SwitchHandle)> = {
+        let handles: Vec<(SwitchRef, SwitchHandle)> = {
             let mut reg = self.registry.write().await;
-            let keys: Vec<_> = reg.keys().filter(|(s, _)| s == site).cloned().collect();
+            let keys: Vec<_> = reg.keys().filter(|k| k.site == *site).cloned().collect();
             keys.into_iter()
                 .filter_map(|k| reg.remove(&k).map(|h| (k, h)))
                 .collect()
@@ -260,7 +255,7 @@ impl Service {
         {
             tracing::error!("site {site}: twins not checkpointed within {SHUTDOWN_DEADLINE:?}");
         }
-        for ((site, switch), h) in handles {
+        for (SwitchRef { site, switch }, h) in handles {
             h.task.abort();
             self.metrics.twins.fetch_sub(1, Relaxed);
             self.replicate(crate::fleet::ReplicaEvent::Retired {
@@ -356,9 +351,8 @@ impl Service {
         let Some(session) = self.bus.get() else {
             return Vec::new();
         };
-        let keys = (1..=repoint_api::keys::MAX_BEARERS)
-            .take(sw.bearers.len())
-            .map(|b| repoint_api::keys::telemetry(&reg.site, &reg.switch, b));
+        let keys =
+            BearerNumber::first(sw.bearers.len()).map(|b| repoint_api::keys::telemetry(&reg.site, &reg.switch, b));
         repoint_bus::expect_keys(session, keys).await.unwrap_or_else(|e| {
             tracing::warn!(
                 "{}/{}: telemetry keys not declared ({e}); routed uncached",
@@ -385,7 +379,7 @@ impl Service {
                 .await;
             return Ok(());
         }
-        self.retire(&reg.site, &reg.switch, false).await;
+        self.retire(&reg.id(), false).await;
         self.host(reg, sw).await
     }
 
@@ -397,20 +391,16 @@ impl Service {
     }
 
     /// Decommission: the twin stops (after a last checkpoint); its history stays.
-    pub async fn decommission(&self, site: &str, switch: &str) -> Result<bool, StoreError> {
-        let found = self.store.decommission(site, switch, now_ns()).await?;
-        self.retire(site, switch, true).await;
+    pub async fn decommission(&self, id: &SwitchRef) -> Result<bool, StoreError> {
+        let found = self.store.decommission(&id.site, &id.switch, now_ns()).await?;
+        self.retire(id, true).await;
         Ok(found)
     }
 
     /// Stop a twin after a last checkpoint; `decommissioned`: for good, which
     /// its replica says, so no standby hosts it again.
-    async fn retire(&self, site: &str, switch: &str, decommissioned: bool) {
-        let handle = self
-            .registry
-            .write()
-            .await
-            .remove(&(site.to_string(), switch.to_string()));
+    async fn retire(&self, id: &SwitchRef, decommissioned: bool) {
+        let handle = self.registry.write().await.remove(id);
         if let Some(h) = handle {
             let (tx, rx) = oneshot::channel();
             if h.tx.send(TwinMsg::Checkpoint(tx)).await.is_ok() {
@@ -420,8 +410,8 @@ impl Service {
             self.metrics.twins.fetch_sub(1, Relaxed);
         }
         self.replicate(crate::fleet::ReplicaEvent::Retired {
-            site: site.into(),
-            switch: switch.into(),
+            site: id.site.clone(),
+            switch: id.switch.clone(),
             decommissioned,
         })
         .await;
@@ -429,7 +419,7 @@ impl Service {
 
     async fn host(&self, reg: SwitchRegistration, sw: Switch) -> Result<(), crate::ServeError> {
         let key = self.store.switch_key(&reg.site, &reg.switch).await?;
-        let mut twin = Twin::new(&reg.site, &reg.switch, key, sw.clone(), &self.config.twin())
+        let mut twin = Twin::new(&reg.id(), key, sw.clone(), &self.config.twin())
             .map_err(|e| crate::ServeError::Config(e.to_string()))?;
         let mut checkpoint = self.store.load_checkpoint(&reg.site, &reg.switch).await?;
         if let Some((_, json)) = &checkpoint {
@@ -458,10 +448,7 @@ impl Service {
             }
         }
         if self.replicas.get().is_some() {
-            let alarms = self
-                .store
-                .alarms(Some((&reg.site, &reg.switch)), None, true, 1000)
-                .await?;
+            let alarms = self.store.alarms(Some(&reg.id()), None, true, 1000).await?;
             let throws = self
                 .store
                 .throws(&reg.site, &reg.switch, self.config.fleet.replica_throws as i64)
@@ -504,7 +491,7 @@ impl Service {
         let mut registry = self.registry.write().await;
         let bus_keys = self.declare_keys(&reg, &sw).await;
         registry.insert(
-            (reg.site.clone(), reg.switch.clone()),
+            reg.id(),
             SwitchHandle {
                 registration: reg,
                 switch: sw,
@@ -521,13 +508,13 @@ impl Service {
     /// Route one received telemetry sample (already decoded) to its twin.
     pub async fn route(&self, batch: TelemetryBatch) {
         let reg = self.registry.read().await;
-        let Some(h) = reg.get(&(batch.site.clone(), batch.switch.clone())) else {
+        let Some(h) = reg.get(&SwitchRef::new(batch.site.clone(), batch.switch.clone())) else {
             self.metrics.unregistered.fetch_add(1, Relaxed);
             return;
         };
         // A bearer the switch does not have is dropped here, counted, never
         // counted as accepted.
-        if usize::from(batch.bearer) > h.switch.bearers.len() {
+        if batch.bearer.index() >= h.switch.bearers.len() {
             self.metrics.dropped_unknown_bearer.fetch_add(1, Relaxed);
             return;
         }
@@ -550,7 +537,7 @@ impl Service {
     pub async fn route_event(&self, event: EventMessage) {
         let tx = {
             let reg = self.registry.read().await;
-            match reg.get(&(event.site.clone(), event.switch.clone())) {
+            match reg.get(&SwitchRef::new(event.site.clone(), event.switch.clone())) {
                 Some(h) => h.tx.clone(),
                 None => {
                     self.metrics.unregistered.fetch_add(1, Relaxed);
@@ -564,23 +551,27 @@ impl Service {
     }
 
     /// Acknowledge alarm `id` of a switch; `None` if it has no such alarm.
-    pub async fn acknowledge(&self, site: &str, switch: &str, id: i64) -> Result<Option<Alarm>, StoreError> {
+    pub async fn acknowledge(&self, sw: &SwitchRef, id: i64) -> Result<Option<Alarm>, StoreError> {
         let now = now_ns();
-        let alarm = self.store.acknowledge_alarm(site, switch, id, now).await?;
+        let alarm = self.store.acknowledge_alarm(&sw.site, &sw.switch, id, now).await?;
         if let Some(a) = &alarm {
-            let _ = self.alarm_events.send(alarm_message(site, switch, now, a.clone()));
+            let _ = self
+                .alarm_events
+                .send(alarm_message(&sw.site, &sw.switch, now, a.clone()));
         }
         Ok(alarm)
     }
 
     /// Record maintenance of a switch: its twin learns a new baseline. False if
     /// the switch is not hosted here.
-    pub async fn record_maintenance(&self, site: &str, switch: &str, note: &str) -> Result<bool, StoreError> {
-        let tx = match self.registry.read().await.get(&(site.to_string(), switch.to_string())) {
+    pub async fn record_maintenance(&self, sw: &SwitchRef, note: &str) -> Result<bool, StoreError> {
+        let tx = match self.registry.read().await.get(sw) {
             Some(h) => h.tx.clone(),
             None => return Ok(false),
         };
-        self.store.record_maintenance(site, switch, now_ns(), note).await?;
+        self.store
+            .record_maintenance(&sw.site, &sw.switch, now_ns(), note)
+            .await?;
         Ok(tx.send(TwinMsg::Maintenance).await.is_ok())
     }
 
@@ -637,11 +628,11 @@ const SHUTDOWN_DEADLINE: Duration = Duration::from_secs(15);
 /// Alarm changes held for slow listeners before the oldest are dropped.
 const ALARM_EVENTS: usize = 1024;
 
-pub(crate) fn alarm_message(site: &str, switch: &str, t_ns: i64, alarm: Alarm) -> AlarmMessage {
+pub(crate) fn alarm_message(site: &SiteId, switch: &SwitchId, t_ns: i64, alarm: Alarm) -> AlarmMessage {
     AlarmMessage {
         version: repoint_api::VERSION,
-        site: site.into(),
-        switch: switch.into(),
+        site: site.clone(),
+        switch: switch.clone(),
         t_ns,
         alarm,
     }
@@ -715,8 +706,8 @@ async fn twin_actor(
                 *t = Instant::now();
             }
             outlets.replicate(crate::fleet::ReplicaEvent::Checkpoint {
-                site: twin.site.to_string(),
-                switch: twin.switch.to_string(),
+                site: twin.site.clone(),
+                switch: twin.switch.clone(),
                 t_ns,
                 json: json.clone(),
             });
@@ -724,8 +715,8 @@ async fn twin_actor(
         if stored {
             let _ = store
                 .send(StoreMsg::Checkpoint {
-                    site: twin.site.to_string(),
-                    switch: twin.switch.to_string(),
+                    site: twin.site.clone(),
+                    switch: twin.switch.clone(),
                     t_ns,
                     json,
                 })
@@ -764,8 +755,8 @@ async fn twin_actor(
             said.say(&twin.site, &twin.switch, &twin.health());
             let _ = store
                 .send(StoreMsg::Health {
-                    site: twin.site.to_string(),
-                    switch: twin.switch.to_string(),
+                    site: twin.site.clone(),
+                    switch: twin.switch.clone(),
                     t_ns: twin.last_t_ns().unwrap_or_else(now_ns),
                     health: twin.health(),
                 })

@@ -2,6 +2,7 @@
 //! one-second means, throws, checkpoints, alarms. Writes come in batches from one
 //! writer task, off the ingest path.
 
+use repoint_api::{BearerNumber, SiteId, SwitchId, SwitchRef};
 use std::path::Path;
 use std::sync::LazyLock;
 use std::time::Duration;
@@ -161,8 +162,8 @@ pub use repoint_twin_core::records::{TelemetryRow, ThrowBearer, ThrowRecord};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct StoredSwitch {
-    pub site: String,
-    pub switch: String,
+    pub site: SiteId,
+    pub switch: SwitchId,
     pub preset: Option<String>,
     pub params_json: String,
 }
@@ -291,8 +292,8 @@ impl Store {
              ON CONFLICT (site, switch) DO UPDATE SET preset = excluded.preset, params_json = excluded.params_json,
              decommissioned_ns = NULL",
         )
-        .bind(&s.site)
-        .bind(&s.switch)
+        .bind(s.site.as_str())
+        .bind(s.switch.as_str())
         .bind(&s.preset)
         .bind(&s.params_json)
         .bind(now_ns)
@@ -342,13 +343,24 @@ impl Store {
         let rows = sqlx::query("SELECT site, switch, preset, params_json FROM switches WHERE decommissioned_ns IS NULL ORDER BY site, switch")
             .fetch_all(&self.pool)
             .await?;
+        // A row no version of this service wrote (ids that are no ids) is said
+        // and left as stored; it costs no other switch its twin.
         Ok(rows
-            .into_iter()
-            .map(|r| StoredSwitch {
-                site: r.get(0),
-                switch: r.get(1),
-                preset: r.get(2),
-                params_json: r.get(3),
+            .iter()
+            .filter_map(|r| {
+                let ids = stored_id(r, "switches.site").and_then(|site| Ok((site, stored_id(r, "switches.switch")?)));
+                match ids {
+                    Ok((site, switch)) => Some(StoredSwitch {
+                        site,
+                        switch,
+                        preset: r.get("preset"),
+                        params_json: r.get("params_json"),
+                    }),
+                    Err(e) => {
+                        tracing::warn!("a stored switch not hosted: {e}");
+                        None
+                    }
+                }
             })
             .collect())
     }
@@ -370,7 +382,7 @@ impl Store {
             q.push_values(chunk, |mut b, r| {
                 let s = &r.sample;
                 b.push_bind(r.switch_key)
-                    .push_bind(i64::from(r.bearer))
+                    .push_bind(i64::from(r.bearer.get()))
                     .push_bind(s.t_ns)
                     .push_bind(s.seq as i64)
                     .push_bind(f64::from(s.terminal_voltage_v))
@@ -493,7 +505,7 @@ impl Store {
             )
             .bind(site)
             .bind(switch)
-            .bind(b.bearer.map(i64::from))
+            .bind(b.bearer.map(|b| i64::from(b.get())))
             .bind(b.severity.as_str())
             .bind(b.cause.as_str())
             .bind(b.raised_ns)
@@ -569,7 +581,7 @@ impl Store {
             )
             .bind(site)
             .bind(switch)
-            .bind(c.bearer.map(i64::from))
+            .bind(c.bearer.map(|b| i64::from(b.get())))
             .bind(severity.as_str())
             .bind(c.kind.as_str())
             .bind(now_ns)
@@ -631,11 +643,11 @@ impl Store {
     /// open only or all.
     pub async fn alarms(
         &self,
-        switch: Option<(&str, &str)>,
-        except_sites: Option<&[String]>,
+        switch: Option<&SwitchRef>,
+        except_sites: Option<&[SiteId]>,
         open_only: bool,
         limit: i64,
-    ) -> Result<Vec<(String, String, Alarm)>, StoreError> {
+    ) -> Result<Vec<(SiteId, SwitchId, Alarm)>, StoreError> {
         let sql = format!(
             "{ALARM_COLUMNS} WHERE (?1 IS NULL OR (site = ?1 AND switch = ?2)) AND (?3 = 0 OR cleared_ns IS NULL) \
              AND (?5 IS NULL OR site NOT IN (SELECT value FROM json_each(?5))) \
@@ -647,15 +659,21 @@ impl Store {
             .transpose()
             .map_err(|e| StoreError::Encode(format!("sites: {e}")))?;
         let rows = sqlx::query(&sql)
-            .bind(switch.map(|s| s.0))
-            .bind(switch.map(|s| s.1))
+            .bind(switch.map(|s| s.site.as_str()))
+            .bind(switch.map(|s| s.switch.as_str()))
             .bind(open_only)
             .bind(limit)
             .bind(sites)
             .fetch_all(&self.pool)
             .await?;
         rows.iter()
-            .map(|r| Ok((r.get("site"), r.get("switch"), alarm_of(r)?)))
+            .map(|r| {
+                Ok((
+                    stored_id(r, "alarms.site")?,
+                    stored_id(r, "alarms.switch")?,
+                    alarm_of(r)?,
+                ))
+            })
             .collect()
     }
 
@@ -682,8 +700,8 @@ pub(crate) fn throw_of(r: &sqlx::sqlite::SqliteRow) -> Result<ThrowRecord, Store
     let locked: bool = r.get("locked");
     Ok(ThrowRecord {
         id: Some(r.get("id")),
-        site: r.get("site"),
-        switch: r.get("switch"),
+        site: stored_id(r, "throws.site")?,
+        switch: stored_id(r, "throws.switch")?,
         started_ns: r.get("started_ns"),
         ended_ns: r.get("ended_ns"),
         direction: {
@@ -707,13 +725,13 @@ pub(crate) fn throw_of(r: &sqlx::sqlite::SqliteRow) -> Result<ThrowRecord, Store
 
 /// A raw row (the ring's, or the earlier layout's) from `bearer, t_ns, seq`
 /// and the channels in the table's order, starting at column `at`.
-pub(crate) fn row_of(switch_key: i64, r: &sqlx::sqlite::SqliteRow, at: usize) -> TelemetryRow {
+pub(crate) fn row_of(switch_key: i64, r: &sqlx::sqlite::SqliteRow, at: usize) -> Result<TelemetryRow, StoreError> {
     let f = |i: usize| r.get::<f64, _>(at + i) as f32;
     let m = |i: usize| r.get::<Option<f64>, _>(at + i);
     let model = repoint_twin_core::ModelValues::from_parts(m(12), m(13), m(14), m(15));
-    TelemetryRow {
+    Ok(TelemetryRow {
         switch_key,
-        bearer: u8::try_from(r.get::<i64, _>(at)).unwrap_or(0),
+        bearer: stored_bearer(r.get(at), "telemetry.bearer")?,
         sample: repoint_api::Sample {
             t_ns: r.get(at + 1),
             seq: r.get::<i64, _>(at + 2) as u64,
@@ -729,7 +747,25 @@ pub(crate) fn row_of(switch_key: i64, r: &sqlx::sqlite::SqliteRow, at: usize) ->
                 .unwrap_or(repoint_api::DriveStatus::Idle),
         },
         model,
-    }
+    })
+}
+
+/// A stored site or switch id, checked as it is read: a row no version of this
+/// service could have written is an error naming its column, not a switch.
+pub(crate) fn stored_id<T: TryFrom<String, Error = repoint_api::ApiError>>(
+    r: &sqlx::sqlite::SqliteRow,
+    column: &str,
+) -> Result<T, StoreError> {
+    let name = column.rsplit('.').next().unwrap_or(column);
+    T::try_from(r.get::<String, _>(name)).map_err(|e| StoreError::Decode(format!("{column}: {}", e.detail)))
+}
+
+/// A stored bearer number, checked as it is read.
+pub(crate) fn stored_bearer(n: i64, column: &str) -> Result<BearerNumber, StoreError> {
+    u8::try_from(n)
+        .map_err(|_| format!("{n} is no bearer number"))
+        .and_then(|n| BearerNumber::new(n).map_err(|e| e.detail))
+        .map_err(|detail| StoreError::Decode(format!("{column}: {detail}")))
 }
 
 async fn clear_alarm(tx: &mut WriteTx, id: i64, now_ns: i64) -> Result<(), StoreError> {
@@ -778,7 +814,9 @@ fn alarm_of(r: &sqlx::sqlite::SqliteRow) -> Result<Alarm, StoreError> {
     Ok(Alarm {
         id,
         cause,
-        bearer: r.get::<Option<i64>, _>("bearer").and_then(|b| u8::try_from(b).ok()),
+        bearer: (r.get::<Option<i64>, _>("bearer"))
+            .map(|b| stored_bearer(b, "alarms.bearer"))
+            .transpose()?,
         // Only these two are ever written (migration 0001); anything else is shown
         // as a fault, the side that gets looked at.
         severity: AlarmSeverity::from_name(r.get::<&str, _>("severity")).unwrap_or(AlarmSeverity::Fault),

@@ -4,6 +4,7 @@
 //! writes keep arriving; what the backlog cannot hold is counted lost, by cause.
 //! Twins never wait on the disk: the writer receives while a commit runs.
 
+use repoint_api::{SiteId, SwitchId};
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
@@ -27,15 +28,15 @@ pub enum StoreMsg {
     Throw(Box<ThrowRecording>),
     /// A twin's state; only the newest of a switch is worth keeping.
     Checkpoint {
-        site: String,
-        switch: String,
+        site: SiteId,
+        switch: SwitchId,
         t_ns: i64,
         json: String,
     },
     /// Health judged anew: snapshot it and bring the alarms in line.
     Health {
-        site: String,
-        switch: String,
+        site: SiteId,
+        switch: SwitchId,
         t_ns: i64,
         health: Health,
     },
@@ -391,13 +392,13 @@ pub async fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use repoint_api::Sample;
+    use repoint_api::{BearerNumber, Sample};
 
     fn rows(n: usize, t0: i64) -> Vec<TelemetryRow> {
         (0..n)
             .map(|i| TelemetryRow {
                 switch_key: 1,
-                bearer: 1,
+                bearer: BearerNumber::FIRST,
                 sample: Sample::at_rest(i as u64, t0 + i as i64, 48.0),
                 model: None,
             })
@@ -440,8 +441,8 @@ mod tests {
     fn a_newer_checkpoint_replaces_the_waiting_one_and_goes_after_the_rows() {
         let mut b = Backlog::new(cfg(100, 1000));
         let cp = |t_ns| StoreMsg::Checkpoint {
-            site: "s".into(),
-            switch: "w".into(),
+            site: SiteId::new("s").expect("valid"),
+            switch: SwitchId::new("w").expect("valid"),
             t_ns,
             json: "{}".into(),
         };
@@ -459,7 +460,7 @@ mod tests {
 
     #[test]
     fn what_the_backlog_gives_up_is_told_by_its_table() {
-        let summaries = (1..=3)
+        let summaries = BearerNumber::first(3)
             .map(|bearer| Summary {
                 switch_key: 1,
                 bearer,

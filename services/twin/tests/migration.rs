@@ -8,7 +8,7 @@
 
 use std::borrow::Cow;
 
-use repoint_api::{DriveStatus, Sample};
+use repoint_api::{BearerNumber, DriveStatus, Sample};
 use repoint_twin::recordings::Retention;
 use repoint_twin::store::{Store, TelemetryRow};
 use repoint_twin_core::{Channel, ModelValues};
@@ -27,7 +27,7 @@ fn raw_rows() -> Vec<TelemetryRow> {
                 let x = i as f32 * 1e-3;
                 TelemetryRow {
                     switch_key: 1,
-                    bearer: b,
+                    bearer: BearerNumber::new(b).expect("valid"),
                     sample: Sample {
                         seq: i as u64,
                         t_ns: T0 + i * MS,
@@ -108,7 +108,7 @@ async fn a_database_of_the_previous_layout_moves_to_recordings_and_summaries_los
             let s = &r.sample;
             sqlx::query("INSERT INTO telemetry VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)")
                 .bind(1)
-                .bind(i64::from(r.bearer))
+                .bind(i64::from(r.bearer.get()))
                 .bind(s.t_ns)
                 .bind(s.seq as i64)
                 .bind(f64::from(s.terminal_voltage_v))
@@ -173,7 +173,13 @@ async fn a_database_of_the_previous_layout_moves_to_recordings_and_summaries_los
     // Summaries of every second, against a direct computation over the rows.
     for bearer in 1..=3u8 {
         let points = store
-            .summary_points(1, bearer, Channel::Current, T0, T0 + 4000 * MS)
+            .summary_points(
+                1,
+                BearerNumber::new(bearer).expect("valid"),
+                Channel::Current,
+                T0,
+                T0 + 4000 * MS,
+            )
             .await
             .expect("summaries");
         assert_eq!(points.len(), 4);
@@ -193,7 +199,15 @@ async fn a_database_of_the_previous_layout_moves_to_recordings_and_summaries_los
     // The old mean is a summary still, and history reads across both.
     let hour = 3_600_000_000_000;
     let h = store
-        .history("site-1", "sw-001", 1, Channel::Current, T0 - hour, T0 + 4000 * MS, 2)
+        .history(
+            "site-1",
+            "sw-001",
+            BearerNumber::new(1).expect("valid"),
+            Channel::Current,
+            T0 - hour,
+            T0 + 4000 * MS,
+            2,
+        )
         .await
         .expect("history");
     assert_eq!(h.len(), 2, "{h:?}");
@@ -203,7 +217,7 @@ async fn a_database_of_the_previous_layout_moves_to_recordings_and_summaries_los
         .history(
             "site-1",
             "sw-001",
-            1,
+            BearerNumber::new(1).expect("valid"),
             Channel::ModelCamTorque,
             T0 - hour,
             T0 - hour + 1_000_000_000,
@@ -234,9 +248,15 @@ async fn alarm_rows_this_version_does_not_name_are_left_as_stored() {
         acknowledged_ns: None,
         cleared_ns: None,
     };
-    let open = [alarm(CauseKind::FrictionRise, 2), alarm(CauseKind::NotContributing, 1)];
+    let open = [
+        alarm(CauseKind::FrictionRise, BearerNumber::new(2).expect("valid")),
+        alarm(CauseKind::NotContributing, BearerNumber::new(1).expect("valid")),
+    ];
     store.adopt_alarms("s", "w", &open, T0).await.expect("adopt");
-    let listed = store.alarms(Some(("s", "w")), None, false, 10).await.expect("alarms");
+    let listed = store
+        .alarms(Some(&"s/w".parse().expect("valid")), None, false, 10)
+        .await
+        .expect("alarms");
     assert_eq!(listed.len(), 2, "{listed:?}");
     let other_id = (listed.iter().find(|(_, _, a)| a.cause == CauseKind::NotContributing))
         .map(|(_, _, a)| a.id)
@@ -252,11 +272,17 @@ async fn alarm_rows_this_version_does_not_name_are_left_as_stored() {
     ] {
         sqlx::query(q).execute(&pool).await.expect(q);
     }
-    let listed = store.alarms(Some(("s", "w")), None, false, 10).await.expect("alarms");
+    let listed = store
+        .alarms(Some(&"s/w".parse().expect("valid")), None, false, 10)
+        .await
+        .expect("alarms");
     let causes: Vec<_> = listed.iter().map(|(_, _, a)| (a.cause, a.severity)).collect();
     assert_eq!(causes, [(CauseKind::FrictionRise, AlarmSeverity::Fault)]);
     // The newest row is the other version's: a limit of one still finds ours.
-    let first = store.alarms(Some(("s", "w")), None, false, 1).await.expect("alarms");
+    let first = store
+        .alarms(Some(&"s/w".parse().expect("valid")), None, false, 1)
+        .await
+        .expect("alarms");
     assert_eq!(first.first().map(|(_, _, a)| a.cause), Some(CauseKind::FrictionRise));
     // It cannot be acknowledged from here, and is not written to by trying.
     let acked = store
@@ -284,4 +310,63 @@ async fn alarm_rows_this_version_does_not_name_are_left_as_stored() {
         .expect("raw read");
     assert_eq!(still_open, ["gearbox_wear"]);
     store.close().await;
+}
+
+/// Ids are checked as they are read back: a row with ids no version of the
+/// service could write (edited by hand, say) is said and left as stored, and
+/// costs no other switch its twin; a bearer number out of range is named.
+#[tokio::test(flavor = "multi_thread")]
+async fn stored_ids_are_checked_as_they_are_read() {
+    use repoint_api::{Alarm, AlarmSeverity, AlarmState, CauseKind, SiteId, SwitchId};
+    use repoint_twin::store::StoredSwitch;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("twin.db");
+    let store = Store::open(&path, None).await.expect("open");
+    for switch in ["sw-001", "sw-002"] {
+        let s = StoredSwitch {
+            site: SiteId::new("site-1").expect("valid"),
+            switch: SwitchId::new(switch).expect("valid"),
+            preset: Some("case-study-mainline".into()),
+            params_json: "{}".into(),
+        };
+        store.upsert_switch(&s, T0).await.expect("stored");
+    }
+    let alarm = Alarm {
+        id: 0,
+        cause: CauseKind::FrictionRise,
+        bearer: Some(BearerNumber::new(2).expect("valid")),
+        severity: AlarmSeverity::Degraded,
+        message: "friction".into(),
+        state: AlarmState::Raised,
+        raised_ns: T0,
+        acknowledged_ns: None,
+        cleared_ns: None,
+    };
+    store
+        .adopt_alarms("site-1", "sw-001", &[alarm], T0)
+        .await
+        .expect("adopt");
+    let pool = sqlx::SqlitePool::connect_with(SqliteConnectOptions::new().filename(&path))
+        .await
+        .expect("raw connection");
+    for q in [
+        "UPDATE switches SET switch = 'SW 2' WHERE switch = 'sw-002'",
+        "UPDATE alarms SET bearer = 0",
+    ] {
+        sqlx::query(q).execute(&pool).await.expect(q);
+    }
+    let active = store.active_switches().await.expect("the readable ones");
+    let names: Vec<&str> = active.iter().map(|s| s.switch.as_str()).collect();
+    assert_eq!(names, ["sw-001"]);
+    let e = store
+        .alarms(Some(&"site-1/sw-001".parse().expect("valid")), None, false, 10)
+        .await
+        .expect_err("bearer 0 is no bearer");
+    assert!(e.to_string().contains("alarms.bearer: must be 1 to 16, got 0"), "{e}");
+    // The edited row is still there as it was.
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM switches WHERE switch = 'SW 2'")
+        .fetch_one(&pool)
+        .await
+        .expect("count");
+    assert_eq!(n, 1);
 }

@@ -56,7 +56,6 @@ proptest! {
                 Ok(r) => {
                     prop_assert!(0 <= r.from_ns && r.from_ns < r.to_ns);
                     prop_assert!((1..=10_000).contains(&r.points));
-                    prop_assert!((1..=16).contains(&r.bearer));
                     prop_assert!(Channel::ALL.contains(&r.channel));
                 }
                 Err(e) => prop_assert!(

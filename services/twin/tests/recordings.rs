@@ -5,6 +5,7 @@
 //! compaction into blocks), and history across the classes (full rate inside
 //! the throws' recordings, summaries between them) against the raw samples.
 
+use repoint_api::BearerNumber;
 use std::collections::BTreeMap;
 
 use repoint_emulator::Scenario;
@@ -27,7 +28,7 @@ fn twin_output(seconds: f64) -> TwinOutput {
     let sw = repoint_plant::presets::preset(&fleet.preset).expect("preset").clone();
     let mut cfg = TwinConfig::default();
     cfg.record.raw_rows = true;
-    let mut twin = Twin::new("site-1", "sw-001", 1, sw, &cfg).expect("twin");
+    let mut twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw, &cfg).expect("twin");
     let mut out = TwinOutput::default();
     for b in &batches {
         twin.ingest(b, &mut out).expect("its bearers");
@@ -107,7 +108,7 @@ async fn throws_summaries_and_history_read_back_as_the_twin_made_them() {
     let t1 = out.rows.last().expect("rows").sample.t_ns + 1;
     // Rows keep every statistic as computed; blocks keep them as f32 (seven
     // digits; a measurement's min and max exactly, it came as f32).
-    let check = |points: &[repoint_twin::recordings::SummaryPoint], bearer: u8, c: Channel, tol: f64| {
+    let check = |points: &[repoint_twin::recordings::SummaryPoint], bearer: BearerNumber, c: Channel, tol: f64| {
         assert!(points.len() >= 12, "{} summaries", points.len());
         for p in points {
             let v: Vec<f64> = out
@@ -133,7 +134,7 @@ async fn throws_summaries_and_history_read_back_as_the_twin_made_them() {
         }
     };
     for c in [Channel::Current, Channel::MotorTemperature, Channel::ModelCamTorque] {
-        for bearer in 1..=3 {
+        for bearer in BearerNumber::first(3) {
             check(
                 &store.summary_points(1, bearer, c, t0, t1).await.expect("rows"),
                 bearer,
@@ -154,18 +155,18 @@ async fn throws_summaries_and_history_read_back_as_the_twin_made_them() {
     assert_eq!(done.summaries_compacted as usize, out.summaries.len());
     for c in [Channel::Current, Channel::ModelCamTorque] {
         check(
-            &store.summary_points(1, 2, c, t0, t1).await.expect("blocks"),
-            2,
+            &store.summary_points(1, b(2), c, t0, t1).await.expect("blocks"),
+            b(2),
             c,
             1e-7,
         );
     }
     // A measurement's extremes come back exactly.
     let exact = store
-        .summary_points(1, 2, Channel::SupplyVoltage, t0, t1)
+        .summary_points(1, b(2), Channel::SupplyVoltage, t0, t1)
         .await
         .expect("blocks");
-    check(&exact, 2, Channel::SupplyVoltage, 1e-7);
+    check(&exact, b(2), Channel::SupplyVoltage, 1e-7);
     assert!(
         exact
             .iter()
@@ -178,7 +179,7 @@ async fn throws_summaries_and_history_read_back_as_the_twin_made_them() {
 
     // History across the classes. Coarse buckets: the raw rows' means exactly.
     let h = store
-        .history("site-1", "sw-001", 1, Channel::Current, t0, t0 + 12 * SECOND, 4)
+        .history("site-1", "sw-001", b(1), Channel::Current, t0, t0 + 12 * SECOND, 4)
         .await
         .expect("history");
     assert_eq!(h.len(), 4);
@@ -224,7 +225,7 @@ async fn throws_summaries_and_history_read_back_as_the_twin_made_them() {
         }
     }
     let fine = store
-        .history("site-1", "sw-001", 1, Channel::Current, t0, t0 + 12 * SECOND, 120)
+        .history("site-1", "sw-001", b(1), Channel::Current, t0, t0 + 12 * SECOND, 120)
         .await
         .expect("fine history");
     let got: BTreeMap<i64, (f64, i64)> = fine.iter().map(|(b, v, n)| ((b - t0) / bucket, (*v, *n))).collect();
@@ -252,7 +253,7 @@ async fn the_raw_ring_adds_full_rate_history_between_throws() {
         .history(
             "site-1",
             "sw-001",
-            2,
+            b(2),
             Channel::SupplyVoltage,
             quiet,
             quiet + SECOND / 10,
@@ -272,4 +273,8 @@ async fn the_raw_ring_adds_full_rate_history_between_throws() {
         "every sample of the ring"
     );
     store.close().await;
+}
+
+fn b(n: u8) -> BearerNumber {
+    BearerNumber::new(n).expect("a bearer number")
 }

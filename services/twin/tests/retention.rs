@@ -10,7 +10,7 @@ fn rows(from: usize, n: usize) -> Vec<TelemetryRow> {
     (from..from + n)
         .map(|i| TelemetryRow {
             switch_key: 1,
-            bearer: (i % 3) as u8 + 1,
+            bearer: repoint_api::BearerNumber::from_index(i % 3).expect("valid"),
             sample: Sample {
                 seq: i as u64,
                 t_ns: 1_000_000_000 * 1_000_000 + (i / 3) as i64 * 1_000_000,

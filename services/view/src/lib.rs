@@ -23,6 +23,7 @@
 //! The layout (`blueprint`) is sent at start and again when a switch is first
 //! heard. Everything is on the `telemetry` timeline (the samples' UTC time).
 
+use repoint_api::{SiteId, SwitchId};
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
@@ -69,7 +70,7 @@ enum Msg {
 }
 
 /// A twin: its site and switch.
-type TwinKey = (Arc<str>, Arc<str>);
+type TwinKey = (SiteId, SwitchId);
 
 pub struct RerunSink {
     tx: SyncSender<Msg>,
@@ -162,7 +163,7 @@ impl RerunSink {
 impl ViewSink for RerunSink {
     /// Share the frame budget among the twins streaming: each may send one frame
     /// per `twins / max_total_hz` seconds of its telemetry.
-    fn wants_frame(&self, site: &Arc<str>, switch: &Arc<str>, t_ns: i64) -> bool {
+    fn wants_frame(&self, site: &SiteId, switch: &SwitchId, t_ns: i64) -> bool {
         let Ok(mut last) = self.last_frame.lock() else {
             return true;
         };
@@ -384,7 +385,7 @@ impl Scene {
         let layout = blueprint::SwitchLayout {
             site: f.site.to_string(),
             switch: f.switch.to_string(),
-            bearers: f.bearers.iter().map(|b| b.bearer).collect(),
+            bearers: f.bearers.iter().map(|b| b.bearer.get()).collect(),
             bearer_span_m: if span.0.is_finite() { span } else { (0.0, 0.0) },
             gauge_m: f.gauge_m,
             exaggeration: self.exaggeration,

@@ -1,6 +1,7 @@
 //! Recorded telemetry through twins offline, as fast as possible, into a Rerun
 //! recording: an engineer's way to inspect a past throw.
 
+use repoint_api::SwitchRef;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
@@ -38,7 +39,7 @@ pub fn replay<'a>(
     let sync = TwinConfig::default();
     let mut stats = ReplayStats::default();
     let mut out = TwinOutput::default();
-    let mut twins: BTreeMap<(String, String), Twin> = BTreeMap::new();
+    let mut twins: BTreeMap<SwitchRef, Twin> = BTreeMap::new();
     for (key, encoding, payload) in messages {
         match Key::parse(key) {
             Ok(Key::Telemetry { site, switch: sw, .. }) => {
@@ -47,7 +48,7 @@ pub fn replay<'a>(
                     stats.refused += 1;
                     continue;
                 };
-                let twin = twin_for(&mut twins, &site, &sw, switch, &sync, &view, cfg)?;
+                let twin = twin_for(&mut twins, SwitchRef::new(site, sw), switch, &sync, &view, cfg)?;
                 backpressure(&sink);
                 if twin.ingest(&batch, &mut out).is_err() {
                     stats.refused += 1;
@@ -60,7 +61,7 @@ pub fn replay<'a>(
             }
             Ok(Key::Events { site, switch: sw }) => match EventMessage::decode(payload, Some(key)) {
                 Ok(ev) => {
-                    twin_for(&mut twins, &site, &sw, switch, &sync, &view, cfg)?.event(&ev);
+                    twin_for(&mut twins, SwitchRef::new(site, sw), switch, &sync, &view, cfg)?.event(&ev);
                     stats.events += 1;
                 }
                 Err(_) => stats.refused += 1,
@@ -81,17 +82,15 @@ pub fn replay<'a>(
 }
 
 fn twin_for<'t>(
-    twins: &'t mut BTreeMap<(String, String), Twin>,
-    site: &str,
-    sw: &str,
+    twins: &'t mut BTreeMap<SwitchRef, Twin>,
+    key: SwitchRef,
     switch: &Switch,
     sync: &TwinConfig,
     view: &Arc<dyn ViewSink>,
     cfg: &ViewConfig,
 ) -> Result<&'t mut Twin, ViewError> {
-    let key = (site.to_string(), sw.to_string());
     if !twins.contains_key(&key) {
-        let mut t = Twin::new(site, sw, 0, switch.clone(), sync).map_err(|e| ViewError::Rerun(e.to_string()))?;
+        let mut t = Twin::new(&key, 0, switch.clone(), sync).map_err(|e| ViewError::Rerun(e.to_string()))?;
         t.set_view(view.clone(), cfg);
         twins.insert(key.clone(), t);
     }

@@ -1,6 +1,7 @@
 //! A twin's recording, written to an `.rrd` file and read back: its entities, its
 //! timeline and its values (the cam angle series is the twin's own state).
 
+use repoint_api::{SiteId, SwitchId};
 use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt;
 use std::sync::Arc;
@@ -112,7 +113,7 @@ fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
     let sink = RerunSink::start(&cfg).expect("sink");
     let view: Arc<dyn ViewSink> = sink.clone();
     let sw = repoint_plant::presets::case_study();
-    let mut twin = Twin::new("site-1", "sw-001", 0, sw, &TwinConfig::default()).expect("twin");
+    let mut twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, sw, &TwinConfig::default()).expect("twin");
     twin.set_view(view, &cfg);
 
     let fleet = FleetConfig {
@@ -243,7 +244,7 @@ fn a_recorded_throw_replays_through_a_twin_into_a_recording() {
             rec.write(&Recorded {
                 key: keys::telemetry(&b.site, &b.switch, b.bearer),
                 encoding: BINARY_ENCODING.into(),
-                payload: encode_telemetry(b, Encoding::Binary),
+                payload: encode_telemetry(b, Encoding::Binary).expect("encodes"),
                 log_time_ns: t,
                 publish_time_ns: t,
             })
@@ -323,8 +324,7 @@ fn a_headless_rerun_receives_the_stream() {
     let sink = RerunSink::start(&cfg).expect("sink");
     let view: Arc<dyn ViewSink> = sink.clone();
     let mut twin = Twin::new(
-        "site-1",
-        "sw-001",
+        &"site-1/sw-001".parse().expect("valid"),
         0,
         repoint_plant::presets::case_study(),
         &TwinConfig::default(),
@@ -423,8 +423,8 @@ fn a_viewer_gone_or_stuck_never_holds_up_closing() {
 fn offer_log_lines(sink: &RerunSink, n: u64) {
     for i in 0..n {
         sink.event(repoint_twin_core::view::ViewEvent::Log {
-            site: "site-1".into(),
-            switch: "sw-001".into(),
+            site: SiteId::new("site-1").expect("valid"),
+            switch: SwitchId::new("sw-001").expect("valid"),
             t_ns: OFFLINE_EPOCH_NS + i as i64,
             level: "INFO",
             text: format!("event {i}: a line long enough to fill a viewer's queue before long"),

@@ -162,8 +162,13 @@ pub async fn route(State(fleet): State<Arc<Fleet>>, mut req: Request, next: Next
     }
     let path = req.uri().path().to_string();
     let segments: Vec<&str> = path.trim_start_matches('/').split('/').collect();
-    match segments.as_slice() {
-        ["api", "v1", "switches", site, ..] if !site.is_empty() => match fleet.owner_of(site) {
+    // A site that is no id is the local router's to refuse.
+    let site = match segments.as_slice() {
+        ["api", "v1", "switches", site, ..] => repoint_api::SiteId::new(site).ok(),
+        _ => None,
+    };
+    match (segments.as_slice(), site) {
+        (_, Some(site)) => match fleet.owner_of(&site) {
             Owner::Here | Owner::Unknown => next.run(req).await,
             Owner::There(id) => forward(&fleet, &id, req).await,
             Owner::Nobody => {
@@ -177,7 +182,7 @@ pub async fn route(State(fleet): State<Arc<Fleet>>, mut req: Request, next: Next
                 r
             }
         },
-        ["api", "v1", "switches"] | ["api", "v1", "alarms"] if req.method() == Method::GET => {
+        (["api", "v1", "switches"] | ["api", "v1", "alarms"], None) if req.method() == Method::GET => {
             scatter(&fleet, req, segments[2] == "alarms").await
         }
         _ => next.run(req).await,

@@ -27,7 +27,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use repoint_api::fleet::{self as keys, FleetKey};
-use repoint_api::{InstanceId, InstanceInfo, Rank};
+use repoint_api::{InstanceId, InstanceInfo, Rank, SiteId};
 use tokio::task::JoinHandle;
 use zenoh::Session;
 use zenoh::key_expr::{KeyExpr, OwnedKeyExpr};
@@ -64,15 +64,15 @@ struct Member {
 struct View {
     members: BTreeMap<InstanceId, Member>,
     /// Other instances' owner tokens, by site.
-    owners: BTreeMap<String, BTreeSet<Rank>>,
+    owners: BTreeMap<SiteId, BTreeSet<Rank>>,
     /// Sites this instance may host that it has heard of.
-    known: BTreeSet<String>,
+    known: BTreeSet<SiteId>,
     /// Since when each known site has had no owner.
-    free_since: HashMap<String, Instant>,
+    free_since: HashMap<SiteId, Instant>,
     /// A claim that failed here is not tried again before this.
-    retry_after: HashMap<String, Instant>,
+    retry_after: HashMap<SiteId, Instant>,
     /// Sites being claimed here now: announced, their switches not all hosted yet.
-    claiming: BTreeSet<String>,
+    claiming: BTreeSet<SiteId>,
 }
 
 /// A site owned here: its token and its ingest, both ended when dropped.
@@ -102,7 +102,7 @@ pub struct Fleet {
     service: Arc<Service>,
     cfg: crate::config::FleetConfig,
     view: Mutex<View>,
-    owned: tokio::sync::Mutex<BTreeMap<String, Owned>>,
+    owned: tokio::sync::Mutex<BTreeMap<SiteId, Owned>>,
     standby: replica::Standby,
     replicator: replica::Outbox,
     wake: tokio::sync::Notify,
@@ -187,22 +187,22 @@ impl Fleet {
         Ok(fleet)
     }
 
-    pub fn may_host(&self, site: &str) -> bool {
+    pub fn may_host(&self, site: &SiteId) -> bool {
         may_host(&self.patterns, site)
     }
 
     /// A site this instance may host, heard of (a stored switch, a replica, an
     /// owner token): from now on the election watches it.
-    pub fn hear_of(&self, site: &str) {
+    pub fn hear_of(&self, site: &SiteId) {
         if self.may_host(site) {
             let mut v = self.view.lock().unwrap_or_else(|p| p.into_inner());
-            if v.known.insert(site.to_string()) {
+            if v.known.insert(site.clone()) {
                 self.wake.notify_one();
             }
         }
     }
 
-    pub fn owner_of(&self, site: &str) -> Owner {
+    pub fn owner_of(&self, site: &SiteId) -> Owner {
         let v = self.view.lock().unwrap_or_else(|p| p.into_inner());
         // Mid-claim the site's switches are still being hosted: not yet an answer.
         if v.claiming.contains(site) {
@@ -219,7 +219,7 @@ impl Fleet {
     }
 
     /// Sites another instance owns (and this one does not).
-    pub fn owned_elsewhere(&self) -> Vec<String> {
+    pub fn owned_elsewhere(&self) -> Vec<SiteId> {
         let v = self.view.lock().unwrap_or_else(|p| p.into_inner());
         v.owners.keys().filter(|s| !self.service.serves(s)).cloned().collect()
     }
@@ -397,7 +397,7 @@ impl Fleet {
         let (mut claims, mut releases) = (Vec::new(), Vec::new());
         {
             let mut v = self.view.lock().unwrap_or_else(|p| p.into_inner());
-            let sites: Vec<String> = v.known.iter().cloned().collect();
+            let sites: Vec<SiteId> = v.known.iter().cloned().collect();
             for site in sites {
                 let best_other = v.owners.get(&site).and_then(|o| o.first()).cloned();
                 if self.service.serves(&site) {
@@ -454,7 +454,7 @@ impl Fleet {
     /// kept here (where newer than this instance's own), host them, ingest. On
     /// a failure, all of it is undone: the site hosted no more, the replicas
     /// kept again, the token withdrawn.
-    async fn claim(self: &Arc<Self>, site: &str) -> Result<(), crate::ServeError> {
+    async fn claim(self: &Arc<Self>, site: &SiteId) -> Result<(), crate::ServeError> {
         let began = Instant::now();
         let token = self
             .session
@@ -466,7 +466,7 @@ impl Fleet {
         let claiming = |on: bool| {
             let mut v = self.view.lock().unwrap_or_else(|p| p.into_inner());
             if on {
-                v.claiming.insert(site.to_string());
+                v.claiming.insert(site.clone());
             } else {
                 v.claiming.remove(site);
             }
@@ -479,7 +479,7 @@ impl Fleet {
                 self.owned
                     .lock()
                     .await
-                    .insert(site.to_string(), Owned { _token: token, ingest });
+                    .insert(site.clone(), Owned { _token: token, ingest });
                 let mut v = self.view.lock().unwrap_or_else(|p| p.into_inner());
                 v.free_since.remove(site);
                 v.retry_after.remove(site);
@@ -506,7 +506,7 @@ impl Fleet {
 
     /// A claim's work once announced: adopt, host, ingest. How many replicas
     /// were newer than this instance's own state.
-    async fn take(&self, site: &str, replicas: &[Replica]) -> Result<(Ingest, usize), crate::ServeError> {
+    async fn take(&self, site: &SiteId, replicas: &[Replica]) -> Result<(Ingest, usize), crate::ServeError> {
         let mut resumed = 0;
         for r in replicas {
             if replica::adopt(&self.service, r).await? {
@@ -527,7 +527,7 @@ impl Fleet {
 
     /// Give `site` up: stop its ingest, checkpoint its twins (their replicas go
     /// out), then withdraw the token.
-    async fn release(&self, site: &str) {
+    async fn release(&self, site: &SiteId) {
         let Some(owned) = self.owned.lock().await.remove(site) else {
             return;
         };
@@ -597,7 +597,7 @@ impl Fleet {
                 for_s: Some(m.since.elapsed().as_secs_f64()),
             });
         }
-        let mut sites: BTreeSet<String> = v.known.clone();
+        let mut sites: BTreeSet<SiteId> = v.known.clone();
         sites.extend(v.owners.keys().cloned());
         sites.extend(mine.iter().cloned());
         let sites = sites
@@ -651,14 +651,16 @@ pub struct InstanceView {
     pub alive: bool,
     /// The instance that answered this request.
     pub this: bool,
-    pub owns: Vec<String>,
+    #[schema(value_type = Vec<String>)]
+    pub owns: Vec<SiteId>,
     /// Seconds since it was last seen to come up or go (none: this instance).
     pub for_s: Option<f64>,
 }
 
 #[derive(Debug, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
 pub struct SiteView {
-    pub site: String,
+    #[schema(value_type = String)]
+    pub site: SiteId,
     /// Who owns it: one, or none while free; two only until the lower-ranked
     /// gives way.
     #[schema(value_type = Vec<String>)]

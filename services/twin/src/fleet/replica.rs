@@ -11,7 +11,7 @@ use std::sync::Mutex;
 use std::sync::atomic::Ordering::Relaxed;
 
 use repoint_api::fleet::{self as keys, FleetKey};
-use repoint_api::{Alarm, AlarmMessage, AlarmState, Rank};
+use repoint_api::{Alarm, AlarmMessage, AlarmState, Rank, SiteId, SwitchId, SwitchRef};
 use repoint_twin_core::ThrowRecord;
 use serde::{Deserialize, Serialize};
 use tokio::sync::{broadcast, mpsc, oneshot};
@@ -90,8 +90,8 @@ impl Replica {
         }
     }
 
-    fn key(&self) -> (String, String) {
-        (self.registration.site.clone(), self.registration.switch.clone())
+    fn key(&self) -> SwitchRef {
+        self.registration.id()
     }
 
     /// Which of two copies is the newer: the later telemetry its checkpoint
@@ -113,16 +113,16 @@ pub enum ReplicaEvent {
         throws: Vec<ThrowRecord>,
     },
     Checkpoint {
-        site: String,
-        switch: String,
+        site: SiteId,
+        switch: SwitchId,
         t_ns: i64,
         json: String,
     },
     Throw(Box<ThrowRecord>),
     /// A twin stopped here (its last checkpoint already sent).
     Retired {
-        site: String,
-        switch: String,
+        site: SiteId,
+        switch: SwitchId,
         decommissioned: bool,
     },
     /// A switch registered here for a site owned by nobody: announced, so the
@@ -160,7 +160,7 @@ impl Outbox {
 /// on every change; answers requests for them.
 pub async fn publish(fleet: Arc<Fleet>, mut events: mpsc::Receiver<ReplicaEvent>) {
     let mut alarms = fleet.service.alarm_events.subscribe();
-    let mut state: HashMap<(String, String), Replica> = HashMap::new();
+    let mut state: HashMap<SwitchRef, Replica> = HashMap::new();
     loop {
         let changed = tokio::select! {
             ev = events.recv() => match ev {
@@ -173,10 +173,10 @@ pub async fn publish(fleet: Arc<Fleet>, mut events: mpsc::Receiver<ReplicaEvent>
                     // Changes missed: every hosted switch's open alarms read again from
                     // the store, and carried by its next replica.
                     tracing::warn!("fleet: {n} alarm changes missed by the replica publisher; reread");
-                    for ((site, switch), r) in state.iter_mut() {
-                        match fleet.service.store.alarms(Some((site, switch)), None, true, 1000).await {
+                    for (id, r) in state.iter_mut() {
+                        match fleet.service.store.alarms(Some(id), None, true, 1000).await {
                             Ok(a) => r.alarms = a.into_iter().map(|(_, _, a)| a).collect(),
-                            Err(e) => tracing::error!("fleet: {site}/{switch}: open alarms not reread: {e}"),
+                            Err(e) => tracing::error!("fleet: {id}: open alarms not reread: {e}"),
                         }
                     }
                     None
@@ -190,7 +190,7 @@ pub async fn publish(fleet: Arc<Fleet>, mut events: mpsc::Receiver<ReplicaEvent>
         let bytes = match r.encode() {
             Ok(b) => b,
             Err(e) => {
-                tracing::error!("fleet: {}/{}: {e}", key.0, key.1);
+                tracing::error!("fleet: {key}: {e}");
                 continue;
             }
         };
@@ -213,22 +213,18 @@ pub async fn publish(fleet: Arc<Fleet>, mut events: mpsc::Receiver<ReplicaEvent>
                 .insert(key.clone(), bytes.clone());
         }
         let n = bytes.len() as u64;
-        match fleet.session.put(keys::state(&key.0, &key.1), bytes).await {
+        match fleet.session.put(keys::state(&key.site, &key.switch), bytes).await {
             Ok(()) => {
                 fleet.service.metrics.replicas_published.fetch_add(1, Relaxed);
                 fleet.service.metrics.replica_bytes_published.fetch_add(n, Relaxed);
             }
-            Err(e) => tracing::warn!("fleet: {}/{}: replica not published: {e}", key.0, key.1),
+            Err(e) => tracing::warn!("fleet: {key}: replica not published: {e}"),
         }
     }
 }
 
 /// The switch whose replica changed, and whether it is no longer hosted here.
-fn apply_event(
-    fleet: &Fleet,
-    state: &mut HashMap<(String, String), Replica>,
-    ev: ReplicaEvent,
-) -> Option<((String, String), bool)> {
+fn apply_event(fleet: &Fleet, state: &mut HashMap<SwitchRef, Replica>, ev: ReplicaEvent) -> Option<(SwitchRef, bool)> {
     match ev {
         ReplicaEvent::Hosted {
             registration,
@@ -256,12 +252,12 @@ fn apply_event(
             t_ns,
             json,
         } => {
-            let key = (site, switch);
+            let key = SwitchRef::new(site, switch);
             state.get_mut(&key)?.checkpoint = Some(Checkpoint { t_ns, json });
             Some((key, false))
         }
         ReplicaEvent::Throw(t) => {
-            let key = (t.site.clone(), t.switch.clone());
+            let key = SwitchRef::new(t.site.clone(), t.switch.clone());
             let r = state.get_mut(&key)?;
             r.throws.push(*t);
             let excess = r.throws.len().saturating_sub(fleet.cfg.replica_throws);
@@ -273,7 +269,7 @@ fn apply_event(
             switch,
             decommissioned,
         } => {
-            let key = (site, switch);
+            let key = SwitchRef::new(site, switch);
             state.get_mut(&key)?.decommissioned = decommissioned;
             Some((key, true))
         }
@@ -284,8 +280,8 @@ fn apply_event(
     }
 }
 
-fn apply_alarm(state: &mut HashMap<(String, String), Replica>, m: &AlarmMessage) -> Option<((String, String), bool)> {
-    let key = (m.site.clone(), m.switch.clone());
+fn apply_alarm(state: &mut HashMap<SwitchRef, Replica>, m: &AlarmMessage) -> Option<(SwitchRef, bool)> {
+    let key = SwitchRef::new(m.site.clone(), m.switch.clone());
     let r = state.get_mut(&key)?;
     r.alarms.retain(|a| a.id != m.alarm.id);
     if m.alarm.state != AlarmState::Cleared {
@@ -298,8 +294,8 @@ fn apply_alarm(state: &mut HashMap<(String, String), Replica>, m: &AlarmMessage)
 /// instance may host and does not, and the last published bytes of those it does.
 #[derive(Default)]
 pub struct Standby {
-    kept: Mutex<HashMap<(String, String), Replica>>,
-    pub(super) published: Mutex<HashMap<(String, String), Vec<u8>>>,
+    kept: Mutex<HashMap<SwitchRef, Replica>>,
+    pub(super) published: Mutex<HashMap<SwitchRef, Vec<u8>>>,
 }
 
 impl Standby {
@@ -314,18 +310,18 @@ impl Standby {
         true
     }
 
-    pub fn has_site(&self, site: &str) -> bool {
+    pub fn has_site(&self, site: &SiteId) -> bool {
         self.kept
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .keys()
-            .any(|(s, _)| s == site)
+            .any(|k| k.site == *site)
     }
 
     /// Every replica of `site`, handed over to a claim.
-    pub fn take_site(&self, site: &str) -> Vec<Replica> {
+    pub fn take_site(&self, site: &SiteId) -> Vec<Replica> {
         let mut kept = self.kept.lock().unwrap_or_else(|p| p.into_inner());
-        let keys: Vec<_> = kept.keys().filter(|(s, _)| s == site).cloned().collect();
+        let keys: Vec<_> = kept.keys().filter(|k| k.site == *site).cloned().collect();
         keys.into_iter().filter_map(|k| kept.remove(&k)).collect()
     }
 }
@@ -416,20 +412,20 @@ impl Fleet {
         Ok(tokio::spawn(async move {
             while let Ok(query) = q.recv_async().await {
                 let wanted = query.key_expr().clone();
-                let matching: Vec<((String, String), Vec<u8>)> = self
+                let matching: Vec<(SwitchRef, Vec<u8>)> = self
                     .standby
                     .published
                     .lock()
                     .unwrap_or_else(|p| p.into_inner())
                     .iter()
-                    .filter(|((site, switch), _)| {
-                        zenoh::key_expr::KeyExpr::try_from(keys::state(site, switch))
+                    .filter(|(k, _)| {
+                        zenoh::key_expr::KeyExpr::try_from(keys::state(&k.site, &k.switch))
                             .is_ok_and(|k| k.intersects(&wanted))
                     })
                     .map(|(k, b)| (k.clone(), b.clone()))
                     .collect();
-                for ((site, switch), bytes) in matching {
-                    if let Err(e) = query.reply(keys::state(&site, &switch), bytes).await {
+                for (k, bytes) in matching {
+                    if let Err(e) = query.reply(keys::state(&k.site, &k.switch), bytes).await {
                         tracing::debug!("fleet: state reply: {e}");
                     }
                 }
@@ -465,6 +461,7 @@ mod tests {
     use super::*;
 
     fn replica(site: &str, published_ns: i64) -> Replica {
+        let site = SiteId::new(site).expect("valid");
         Replica {
             version: REPLICA_VERSION,
             from: Rank {
@@ -473,8 +470,8 @@ mod tests {
             },
             published_ns,
             registration: SwitchRegistration {
-                site: site.into(),
-                switch: "sw-001".into(),
+                site,
+                switch: SwitchId::new("sw-001").expect("valid"),
                 preset: Some("case-study-mainline".into()),
                 params: None,
                 layout: None,
@@ -517,10 +514,11 @@ mod tests {
             json: "{}".into(),
         });
         assert!(!s.keep(stale));
-        assert!(s.has_site("site-1") && !s.has_site("site-2"));
-        let taken = s.take_site("site-1");
+        let site = |s: &str| SiteId::new(s).expect("valid");
+        assert!(s.has_site(&site("site-1")) && !s.has_site(&site("site-2")));
+        let taken = s.take_site(&site("site-1"));
         assert_eq!(taken.len(), 1);
         assert_eq!(taken[0].published_ns, 11);
-        assert!(!s.has_site("site-1"));
+        assert!(!s.has_site(&site("site-1")));
     }
 }
