@@ -160,13 +160,13 @@ fn typed_error(field: &str, e: &serde_json::Error) -> Option<ApiError> {
     let (head, detail) = text.split_once("`: ")?;
     // serde_json appends where it stopped.
     let detail = detail.rsplit_once(" at line ").map_or(detail, |(d, _)| d);
-    // Inside an internally tagged enum the path stops at the enum (`event`);
-    // the type named its own field (`bearer`).
+    // Inside an internally tagged enum (`event`, the contract's only one) serde
+    // buffers the content, so the path stops at the enum; the type named its
+    // own field (`bearer`). Anywhere else the path is the value's own.
     let own = head.split_once(" in `").map_or("", |(_, f)| f);
-    let field = if own.is_empty() || field == own || field.ends_with(&format!(".{own}")) {
-        field.to_string()
-    } else {
-        format!("{field}.{own}")
+    let field = match field.rsplit('.').next() {
+        Some("event") if !own.is_empty() => format!("{field}.{own}"),
+        _ => field.to_string(),
     };
     Some(ApiError::new(reason, field, detail))
 }

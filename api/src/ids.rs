@@ -213,7 +213,7 @@ impl BearerNumber {
     }
 
     /// The bearer at 0-based `index` of a switch's model. A switch has at most
-    /// `MAX_BEARERS` (the plant model refuses more: `repoint_plant::MAX_BEARERS`),
+    /// `MAX_BEARERS` (the plant model refuses more: `repoint_plant::switch::MAX_BEARERS`),
     /// so an index past it is a bug, and panics.
     pub fn at(index: usize) -> Self {
         Self::from_index(index).expect("a switch has at most MAX_BEARERS bearers")

@@ -193,6 +193,9 @@ pub struct RunStats {
     pub rejected_commands: u64,
     /// Batch periods that started late by more than one period.
     pub overruns: u64,
+    /// Batches not published: their encoding refused them (a non-finite value
+    /// in JSON), named in a warning.
+    pub unencodable: u64,
     /// Time publishing ran, s (after the session opened and every key was
     /// declared, before they are undeclared).
     pub running_s: f64,
@@ -304,8 +307,22 @@ pub async fn run_online(
             for batch in &out.batches {
                 stats.batches += 1;
                 stats.samples += batch.samples.len() as u64;
-                let payload =
-                    encode_telemetry(batch, enc).map_err(|e| EmulatorError::Bus(format!("telemetry: {e}")))?;
+                let payload = match encode_telemetry(batch, enc) {
+                    Ok(p) => p,
+                    Err(e) => {
+                        // One switch's bad batch stops no other's publishing.
+                        if stats.unencodable == 0 {
+                            tracing::warn!(
+                                "{}/{} bearer {}: batch not published: {e}",
+                                batch.site,
+                                batch.switch,
+                                batch.bearer
+                            );
+                        }
+                        stats.unencodable += 1;
+                        continue;
+                    }
+                };
                 publishers[i][batch.bearer.index()]
                     .put(payload)
                     .await

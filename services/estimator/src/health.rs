@@ -383,6 +383,11 @@ impl Monitor {
         self.params = params;
     }
 
+    /// The bearers its baseline was learnt over, if it has one.
+    pub fn baseline_bearers(&self) -> Option<usize> {
+        self.baseline.as_ref().map(|b| b.resistance.len())
+    }
+
     pub fn friction_prior_per_k(&self) -> &[f64] {
         &self.friction_prior_per_k
     }
@@ -417,8 +422,9 @@ impl Monitor {
         let learnt = self.params.baseline_throws;
         let at = |v: &Vec<f64>, b: usize, default: f64| v.get(b).copied().unwrap_or(default);
         let mut out = Vec::new();
-        for b in 0..n {
-            let bearer = BearerNumber::at(b);
+        // A baseline is of its switch's bearers (a twin's restore checks it),
+        // so of no more than can be numbered.
+        for (b, bearer) in BearerNumber::first(n).enumerate() {
             let mut push = |quantity, value, sigma, throws, range: &Option<[f64; 2]>| {
                 out.push(Calibrated {
                     bearer,

@@ -8,6 +8,9 @@
 //!   --> HealthTracker: each ended throw judged against the baseline; live evidence
 //! ```
 
+// Every bearer a switch can have has a number in the contract.
+const _: () = assert!(repoint_plant::switch::MAX_BEARERS == repoint_api::ids::MAX_BEARERS as usize);
+
 pub mod calibration;
 pub mod curves;
 pub mod margins;
@@ -845,9 +848,14 @@ impl Twin {
         self.throws = c.throws;
         self.reported = c.reported.clone();
         self.reported.tripped.resize(n, false);
-        match &c.monitor {
-            Some(m) => self.tracker.restore(m.clone()),
-            None => left_fresh.push(LeftFresh::new(
+        let baseline_bearers = c.monitor.as_ref().and_then(|m| m.baseline_bearers());
+        match (&c.monitor, baseline_bearers) {
+            (Some(_), Some(b)) if b != n => left_fresh.push(LeftFresh::new(
+                "checkpoint.monitor",
+                format!("a baseline of {b} bearers, where the switch has {n}: the baseline is learnt again"),
+            )),
+            (Some(m), _) => self.tracker.restore(m.clone()),
+            (None, _) => left_fresh.push(LeftFresh::new(
                 "checkpoint.monitor",
                 "none in the checkpoint (an older version): the baseline is learnt again",
             )),

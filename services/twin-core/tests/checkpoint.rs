@@ -76,6 +76,20 @@ fn restored_twin_continues(sw: repoint_plant::Switch) {
             let mut fresh = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw.clone(), &cfg).expect("twin");
             let left_fresh = fresh.restore_json(&json).expect("restores");
             assert!(left_fresh.is_empty(), "parts not restored: {left_fresh:?}");
+            // A baseline of more bearers than the switch has (a doctored or
+            // corrupt checkpoint) is learnt again, not read past its bearers.
+            let mut v: serde_json::Value = serde_json::from_str(&json).expect("JSON");
+            let resistance = v["monitor"]["baseline"]["resistance"]
+                .as_array_mut()
+                .expect("a learnt baseline");
+            resistance.resize(17, serde_json::json!(1.0));
+            let mut other = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw.clone(), &cfg).expect("twin");
+            let left = other.restore_json(&v.to_string()).expect("restores the rest");
+            assert!(
+                left.iter().any(|l| l.to_string().contains("a baseline of 17 bearers")),
+                "{left:?}"
+            );
+            assert_eq!(other.status().health.baseline_throws, 0);
             b = Some(fresh);
             ta = TwinOutput::default();
         }

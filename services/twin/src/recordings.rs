@@ -1016,11 +1016,14 @@ async fn legacy_rows(
         "SELECT bearer, t_ns, seq, terminal_voltage_v, current_a, motor_speed_rad_s, motor_angle_rad, cam_angle_rad, \
          motor_temperature_c, gearhead_temperature_c, supply_voltage_v, drive_status, model_current_a, \
          model_motor_speed_rad_s, model_cam_angle_rad, model_cam_torque_nm FROM legacy_telemetry \
-         WHERE switch_id = ? AND t_ns >= ? AND t_ns <= ? ORDER BY bearer, t_ns",
+         WHERE switch_id = ? AND t_ns >= ? AND t_ns <= ? AND bearer BETWEEN 1 AND ? ORDER BY bearer, t_ns",
     )
     .bind(key)
     .bind(from_ns)
     .bind(to_ns)
+    // A row of no bearer was no sample of one (the earlier layout took a bearer
+    // number it could not read as 0): left out, as that layout's readers did.
+    .bind(i64::from(repoint_api::ids::MAX_BEARERS))
     .fetch_all(&mut *tx)
     .await?;
     rows.iter().map(|r| crate::store::row_of(key, r, 0)).collect()

@@ -216,13 +216,13 @@ impl Store {
             .await
             .map_err(failed)?;
         sqlx::migrate!("../../migrations").run(&writes).await?;
-        let others: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) FROM alarms WHERE NOT {}", *KNOWN_CAUSE))
+        let others: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) FROM alarms WHERE NOT {}", *KNOWN_ALARM))
             .fetch_one(&writes)
             .await?;
         if others > 0 {
             tracing::warn!(
                 alarms = others,
-                "alarms.cause: {others} alarms name causes this version does not; left as stored, not shown"
+                "alarms: {others} alarms name causes (or bearers) this version does not; left as stored, not shown"
             );
         }
         // 8 MiB each: a history query scans one switch's rows in key order.
@@ -616,7 +616,7 @@ impl Store {
         sqlx::query(&format!(
             "UPDATE alarms SET acknowledged_ns = COALESCE(acknowledged_ns, ?) WHERE id = ? AND site = ? AND switch = ? \
              AND {}",
-            *KNOWN_CAUSE
+            *KNOWN_ALARM
         ))
         .bind(now_ns)
         .bind(id)
@@ -626,7 +626,7 @@ impl Store {
         .await?;
         let row = sqlx::query(&format!(
             "{ALARM_COLUMNS} WHERE id = ? AND site = ? AND switch = ? AND {}",
-            *KNOWN_CAUSE
+            *KNOWN_ALARM
         ))
         .bind(id)
         .bind(site)
@@ -652,7 +652,7 @@ impl Store {
             "{ALARM_COLUMNS} WHERE (?1 IS NULL OR (site = ?1 AND switch = ?2)) AND (?3 = 0 OR cleared_ns IS NULL) \
              AND (?5 IS NULL OR site NOT IN (SELECT value FROM json_each(?5))) \
              AND {} ORDER BY raised_ns DESC, id DESC LIMIT ?4",
-            *KNOWN_CAUSE
+            *KNOWN_ALARM
         );
         let sites = except_sites
             .map(serde_json::to_string)
@@ -781,7 +781,7 @@ async fn clear_alarm(tx: &mut WriteTx, id: i64, now_ns: i64) -> Result<(), Store
 async fn open_alarms(tx: &mut WriteTx, site: &str, switch: &str) -> Result<Vec<Alarm>, StoreError> {
     sqlx::query(&format!(
         "{ALARM_COLUMNS} WHERE site = ? AND switch = ? AND cleared_ns IS NULL AND {}",
-        *KNOWN_CAUSE
+        *KNOWN_ALARM
     ))
     .bind(site)
     .bind(switch)
@@ -795,15 +795,20 @@ async fn open_alarms(tx: &mut WriteTx, site: &str, switch: &str) -> Result<Vec<A
 const ALARM_COLUMNS: &str = "SELECT id, site, switch, bearer, severity, cause, message, raised_ns, acknowledged_ns, \
                              cleared_ns FROM alarms";
 
-/// `cause IN (...)` the causes this version names: every read and acknowledgement
-/// of alarms passes over rows another version wrote, left as stored (`Store::open`
-/// says how many there are).
-static KNOWN_CAUSE: LazyLock<String> = LazyLock::new(|| {
+/// Alarms of the causes this version names, on a bearer it can number (or the
+/// whole switch): every read and acknowledgement of alarms passes over rows
+/// another version (or a hand) wrote, left as stored (`Store::open` says how
+/// many there are), so one such row costs no other alarm its reading.
+static KNOWN_ALARM: LazyLock<String> = LazyLock::new(|| {
     let names: Vec<String> = CauseKind::ALL.iter().map(|c| format!("'{}'", c.as_str())).collect();
-    format!("cause IN ({})", names.join(", "))
+    format!(
+        "cause IN ({}) AND (bearer IS NULL OR bearer BETWEEN 1 AND {})",
+        names.join(", "),
+        repoint_api::ids::MAX_BEARERS
+    )
 });
 
-/// An alarm row (of a cause this version names, by `KNOWN_CAUSE`).
+/// An alarm row (of a cause and bearer this version names, by `KNOWN_ALARM`).
 fn alarm_of(r: &sqlx::sqlite::SqliteRow) -> Result<Alarm, StoreError> {
     let cleared: Option<i64> = r.get("cleared_ns");
     let acknowledged: Option<i64> = r.get("acknowledged_ns");

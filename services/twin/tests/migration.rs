@@ -312,9 +312,9 @@ async fn alarm_rows_this_version_does_not_name_are_left_as_stored() {
     store.close().await;
 }
 
-/// Ids are checked as they are read back: a row with ids no version of the
-/// service could write (edited by hand, say) is said and left as stored, and
-/// costs no other switch its twin; a bearer number out of range is named.
+/// Ids are checked as they are read back: a row with ids or a bearer number no
+/// version of the service could write (edited by hand, say) is said and left as
+/// stored, and costs no other switch its twin, no other alarm its reading.
 #[tokio::test(flavor = "multi_thread")]
 async fn stored_ids_are_checked_as_they_are_read() {
     use repoint_api::{Alarm, AlarmSeverity, AlarmState, CauseKind, SiteId, SwitchId};
@@ -342,8 +342,13 @@ async fn stored_ids_are_checked_as_they_are_read() {
         acknowledged_ns: None,
         cleared_ns: None,
     };
+    let other = Alarm {
+        cause: CauseKind::ResistanceRise,
+        bearer: None,
+        ..alarm.clone()
+    };
     store
-        .adopt_alarms("site-1", "sw-001", &[alarm], T0)
+        .adopt_alarms("site-1", "sw-001", &[alarm, other], T0)
         .await
         .expect("adopt");
     let pool = sqlx::SqlitePool::connect_with(SqliteConnectOptions::new().filename(&path))
@@ -351,22 +356,25 @@ async fn stored_ids_are_checked_as_they_are_read() {
         .expect("raw connection");
     for q in [
         "UPDATE switches SET switch = 'SW 2' WHERE switch = 'sw-002'",
-        "UPDATE alarms SET bearer = 0",
+        "UPDATE alarms SET bearer = 0 WHERE bearer IS NOT NULL",
     ] {
         sqlx::query(q).execute(&pool).await.expect(q);
     }
     let active = store.active_switches().await.expect("the readable ones");
     let names: Vec<&str> = active.iter().map(|s| s.switch.as_str()).collect();
     assert_eq!(names, ["sw-001"]);
-    let e = store
+    let listed = store
         .alarms(Some(&"site-1/sw-001".parse().expect("valid")), None, false, 10)
         .await
-        .expect_err("bearer 0 is no bearer");
-    assert!(e.to_string().contains("alarms.bearer: must be 1 to 16, got 0"), "{e}");
-    // The edited row is still there as it was.
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM switches WHERE switch = 'SW 2'")
-        .fetch_one(&pool)
-        .await
-        .expect("count");
-    assert_eq!(n, 1);
+        .expect("the readable ones");
+    let causes: Vec<CauseKind> = listed.iter().map(|(_, _, a)| a.cause).collect();
+    assert_eq!(causes, [CauseKind::ResistanceRise]);
+    // The edited rows are still there as they were.
+    for q in [
+        "SELECT COUNT(*) FROM switches WHERE switch = 'SW 2'",
+        "SELECT COUNT(*) FROM alarms WHERE bearer = 0",
+    ] {
+        let (n,): (i64,) = sqlx::query_as(q).fetch_one(&pool).await.expect(q);
+        assert_eq!(n, 1, "{q}");
+    }
 }
