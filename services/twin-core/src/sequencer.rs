@@ -12,12 +12,13 @@
 //! A run of slots with no bearer at all is coasted through for at most
 //! `max_coast` slots; past that the grid skips to the next data (the twin is told
 //! how far), so an hour's silence costs nothing. A timestamp far off the grid
-//! moves it only when ten in a row confirm the clock jumped. A jump (of
-//! `clock_jump_s` or more) in the middle of a motion whose samples go on from the
-//! bearer's last sequence number (none lost) and from its last cam angle is the
-//! clock stepping, not the telemetry
-//! stopping: the grid steps with it and nothing is missing. Any other is a
-//! silence (ahead) or a new grid (back): at rest the two cannot be told apart.
+//! moves it only when ten in a row confirm the clock jumped. A jump in the
+//! middle of a motion whose samples go on from the bearer's last sequence number
+//! (none lost) and from its last cam angle is the clock stepping, not the
+//! telemetry stopping, however small (from `STEP_SLOTS`): the grid steps with it
+//! and nothing is missing. At rest the two cannot be told apart: a jump of
+//! `clock_jump_s` or more is a silence (ahead) or a new grid (back), a smaller
+//! one is taken as stamped.
 //!
 //! Assumption (not in the paper): the bearers of one switch share one clock (one
 //! controller samples them), so equal `t_ns` means the same instant.
@@ -44,7 +45,8 @@ pub struct SequencerParams {
     /// beyond it the grid skips to the next data.
     pub max_coast_s: f64,
     /// Samples this far off the grid, ten in a row from one bearer, mean its clock
-    /// jumped: back, the grid starts again; ahead, every bearer was silent, s.
+    /// jumped even at rest: back, the grid starts again; ahead, every bearer was
+    /// silent, s. (Mid-motion a stream going on is followed from `STEP_SLOTS`.)
     pub clock_jump_s: f64,
 }
 
@@ -202,13 +204,17 @@ impl RecentWindow {
 /// millisecond).
 const CONTINUED_CAM_RAD: f32 = 0.05;
 
-/// A step of the switch's clock by `shift_ns` at `at_ns` (old clock): a sample
-/// stamped within `old_from_ns..at_ns` was sampled before it. Kept until the
-/// newest sample placed reaches `until_ns` (new clock).
+/// A step of the switch's clock by `shift_ns` at `at_ns` (old clock), in slot
+/// `slot`: a sample of a stream going on from its bearer's last is on the clock
+/// that puts it where its sequence number says; any other, stamped within
+/// `old_from_ns..at_ns`, was sampled before the step while the newest sample
+/// placed is short of `until_ns` (new clock). Kept until then and every bearer
+/// has a sample past the step, or a silence window longer.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct ClockStep {
     shift_ns: i64,
     at_ns: i64,
+    slot: i64,
     old_from_ns: i64,
     until_ns: i64,
 }
@@ -240,6 +246,13 @@ fn round_ns(x: f64) -> i64 {
 
 /// Samples in a row off the grid that confirm the bearer's clock jumped.
 const JUMP_SAMPLES: usize = 10;
+
+/// The smallest clock step followed, in slots: a sample going on from its
+/// bearer's last sequence number this far from the slot that number puts it in.
+/// A stream that goes on cannot be that far off by jitter (half a period) or a
+/// drifting clock (a slot at a time); a smaller step is a short gap ahead or a
+/// few late samples back.
+const STEP_SLOTS: i64 = 10;
 
 /// A bearer's phase beyond this fraction of a period slips a slot: past half, so
 /// one that samples near half a period does not slip back and forth.
@@ -392,10 +405,27 @@ impl Sequencer {
         let mut s = s;
         if let Some(c) = self.clock_step {
             let newest = self.newest.iter().copied().max().unwrap_or(i64::MIN);
-            if newest != i64::MIN && self.slot_time(newest) >= c.until_ns {
+            let newest_ns = if newest == i64::MIN {
+                i64::MIN
+            } else {
+                self.slot_time(newest)
+            };
+            let all_past = self.newest.iter().all(|&n| n == i64::MIN || n >= c.slot);
+            let bound_ns = c.until_ns.saturating_add(self.windows_ns());
+            if newest_ns >= bound_ns || (newest_ns >= c.until_ns && all_past) {
                 self.clock_step = None;
-            } else if (c.old_from_ns..c.at_ns).contains(&s.t_ns) {
-                s.t_ns += c.shift_ns;
+            } else {
+                // A stream going on says by its sequence number which clock stamped
+                // it (a bearer lagging the others still sends the old one's); any
+                // other sample, by its time, while the old clock's times cannot
+                // yet be the new one's.
+                let old = match self.expected_slot(b, s.seq) {
+                    Some(e) => (self.slot_of(b, s.t_ns + c.shift_ns) - e).abs() < (self.slot_of(b, s.t_ns) - e).abs(),
+                    None => newest_ns < c.until_ns && (c.old_from_ns..c.at_ns).contains(&s.t_ns),
+                };
+                if old {
+                    s.t_ns += c.shift_ns;
+                }
             }
         }
         let jump_ns = self.windows.jump_ns;
@@ -411,18 +441,17 @@ impl Sequencer {
             // with the stream going on (next sequence number): a clock stepping
             // back while another bearer lags the grid behind this one.
             let pred = self.off_grid[b].last().map(|x| x.seq).or(self.quality[b].last_seq);
-            let stepped_back = match (self.quality[b].last_seq, self.newest[b]) {
-                (Some(last), newest_b) if newest_b != i64::MIN && pred == Some(s.seq.wrapping_sub(1)) => {
-                    // Where this sample would be had the clock gone on.
-                    let expected = newest_b + s.seq.saturating_sub(last) as i64;
-                    slot <= expected - jump
-                }
-                _ => false,
+            // How far the sample is from where its stream going on puts it (the
+            // next sequence number): off by a step of the clock, not by a gap.
+            let off = match self.expected_slot(b, s.seq) {
+                Some(expected) if pred == Some(s.seq.wrapping_sub(1)) => slot - expected,
+                _ => 0,
             };
-            let behind = slot < self.next - jump || stepped_back;
-            let ahead = newest.is_some_and(|n| slot > n + jump);
-            if behind || ahead {
-                return self.off_grid(b, s, behind, out);
+            let far_behind = slot < self.next - jump || off <= -jump;
+            let far_ahead = newest.is_some_and(|n| slot > n + jump);
+            let behind = far_behind || off <= -STEP_SLOTS;
+            if behind || far_ahead || off >= STEP_SLOTS {
+                return self.off_grid(b, s, behind, far_behind || far_ahead, out);
             }
         }
         if !self.off_grid[b].is_empty() {
@@ -434,6 +463,20 @@ impl Sequencer {
             }
         }
         self.place(b, s, out);
+    }
+
+    /// The slot bearer `b`'s sample `seq` is in had the clock gone on: its newest
+    /// slot and a slot a sample since, if its stream goes on from there (its
+    /// sequence number newer, within a silence window's samples).
+    fn expected_slot(&self, b: usize, seq: u64) -> Option<i64> {
+        let since = seq.checked_sub(self.quality[b].last_seq?)?;
+        let newest = self.newest[b];
+        (newest != i64::MIN && (1..=self.windows.silence.max(1) as u64).contains(&since)).then(|| newest + since as i64)
+    }
+
+    /// The silence and reorder windows, ns: as far as a bearer may lag the others.
+    fn windows_ns(&self) -> i64 {
+        (self.windows.silence + self.windows.reorder) * self.period_ns as i64
     }
 
     /// The slot of bearer `b`'s sample at `t_ns`, on the bearer's own phase.
@@ -479,11 +522,13 @@ impl Sequencer {
         self.phase_offset_ns[b] = Some(self.wrapped(next));
     }
 
-    /// A sample `clock_jump_s` or more off the grid: held until `JUMP_SAMPLES` in a
-    /// row from its bearer confirm the clock really moved (one stray timestamp must
-    /// not move the grid); then a clock gone back starts a new grid, and one gone
-    /// ahead is a silence.
-    fn off_grid(&mut self, b: usize, s: Sample, behind: bool, out: &mut Vec<Released>) {
+    /// A sample `clock_jump_s` or more off the grid (`far`), or `STEP_SLOTS` off
+    /// where its stream going on puts it: held until `JUMP_SAMPLES` in a row from
+    /// its bearer confirm the clock really moved (one stray timestamp must not move
+    /// the grid). Mid-motion the grid then steps with the clock; otherwise a clock
+    /// far back starts a new grid, one far ahead is a silence, and one a little off
+    /// is taken as stamped (a short gap, or late samples).
+    fn off_grid(&mut self, b: usize, s: Sample, behind: bool, far: bool, out: &mut Vec<Released>) {
         let run = &mut self.off_grid[b];
         if run.last().is_some_and(|l| s.t_ns <= l.t_ns) {
             run.clear();
@@ -521,8 +566,7 @@ impl Sequencer {
             // Long enough for a bearer as far behind as the windows let it be;
             // back, short of where the new clock's times reach the old one's.
             let period_ns = self.period_ns as i64;
-            let windows_ns = (self.windows.silence + self.windows.reorder) * period_ns;
-            let mut kept_ns = ((CLOCK_STEP_KEPT * shift_ns.abs() as f64) as i64).max(windows_ns);
+            let mut kept_ns = ((CLOCK_STEP_KEPT * shift_ns.abs() as f64) as i64).max(self.windows_ns());
             if shift_ns < 0 {
                 kept_ns = kept_ns.min((CLOCK_STEP_KEPT_BACK * shift_ns.abs() as f64) as i64);
             }
@@ -530,6 +574,7 @@ impl Sequencer {
                 shift_ns,
                 // Half a period of jitter on the old clock's last samples.
                 at_ns: at_ns + period_ns / 2,
+                slot: self.newest[o] + 1,
                 old_from_ns: at_ns - kept_ns,
                 until_ns: first.t_ns + kept_ns,
             });
@@ -545,6 +590,9 @@ impl Sequencer {
                 s.t_ns += shift_ns;
             }
             out.push(Released::ClockStepped { shift_ns });
+        } else if !far {
+            // A little off its stream at rest (a step, or a publisher that paused):
+            // as stamped, as a stream that did not go on would be.
         } else if behind {
             self.quality[b].clock_jumps += 1;
             self.flush(out);
@@ -1087,10 +1135,19 @@ mod tests {
 
     #[test]
     fn a_clock_step_is_followed_whichever_bearer_shows_it_and_however_far_another_lags() {
-        // The smallest step followed (5 s), either way; bearer 2 runs 1.5 s behind
-        // bearer 1 throughout (within the silence window), so its last samples
-        // before the step come long after bearer 1's first after it.
-        for shift in [5_000 * MS, -5_000 * MS] {
+        // Steps of the clock_jump_s (5 s) and far under it, down to the smallest
+        // followed (`STEP_SLOTS`), either way; bearer 2 runs 1.5 s behind bearer 1
+        // throughout (within the silence window), so its last samples before the
+        // step come long after bearer 1's first after it, and after the new
+        // clock's times have passed the old one's.
+        for shift in [
+            5_000 * MS,
+            -5_000 * MS,
+            700 * MS,
+            -700 * MS,
+            STEP_SLOTS * MS,
+            -STEP_SLOTS * MS,
+        ] {
             let mut s = seq2();
             let mut out = Vec::new();
             let moving = |seq: u64| turning(seq, 0.0005, (2000, shift));
@@ -1115,6 +1172,54 @@ mod tests {
             assert!(!out.iter().any(|r| matches!(r, Released::Skipped { .. })));
             for q in s.quality() {
                 assert_eq!((q.missing, q.late), (0, 0), "shift {shift}: {q:?}");
+            }
+            let jumps: u64 = s.quality().iter().map(|q| q.clock_jumps).sum();
+            assert_eq!(jumps, 1, "shift {shift}: one step, followed once");
+        }
+    }
+
+    #[test]
+    fn a_small_step_at_rest_or_under_the_smallest_is_taken_as_stamped() {
+        // At rest a step cannot be told from a pause: ahead it is a gap, back a
+        // run of late samples, and the grid stays. Mid-motion a step under
+        // `STEP_SLOTS` is the same.
+        let at_rest =
+            |seq: u64, shift: i64| sample(seq, T0 + (seq as i64 - 1) * MS + if seq > 300 { shift } else { 0 });
+        let cases: [(i64, &dyn Fn(u64, i64) -> Sample); 4] = [
+            (700 * MS, &at_rest),
+            (-700 * MS, &at_rest),
+            ((STEP_SLOTS - 2) * MS, &|seq, shift| turning(seq, 0.002, (300, shift))),
+            (-(STEP_SLOTS - 2) * MS, &|seq, shift| turning(seq, 0.002, (300, shift))),
+        ];
+        for (shift, make) in cases {
+            let mut s = seq2();
+            let mut out = Vec::new();
+            for from in (1..1500).step_by(10) {
+                for b in 0..2 {
+                    for seq in from..from + 10 {
+                        s.push(b, make(seq, shift), &mut out);
+                    }
+                }
+            }
+            s.flush(&mut out);
+            assert!(
+                !out.iter().any(|r| matches!(r, Released::ClockStepped { .. })),
+                "shift {shift}"
+            );
+            let q = &s.quality()[0];
+            let slots = (shift / MS).unsigned_abs();
+            if shift > 0 {
+                assert_eq!(
+                    (q.missing, q.late, q.clock_jumps),
+                    (slots, 0, 0),
+                    "shift {shift}: {q:?}"
+                );
+            } else {
+                assert_eq!(
+                    (q.missing, q.late, q.clock_jumps),
+                    (0, slots, 0),
+                    "shift {shift}: {q:?}"
+                );
             }
         }
     }

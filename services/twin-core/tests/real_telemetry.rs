@@ -460,9 +460,10 @@ fn duplicates_and_a_publisher_restart_are_counted_and_name_nothing() {
 #[test]
 fn a_clock_stepping_mid_throw_loses_nothing_and_names_nothing() {
     // The switch's clock steps 30 s ahead, or 20 s back, in the middle of a
-    // throw (an NTP step, a controller's clock set): its telemetry goes on. The
-    // throw under way is judged whole, on one clock, and nothing is missing.
-    for shift in [30 * S, -20 * S] {
+    // throw (a controller's clock set), or by less than a silence window (an
+    // NTP step, from 128 ms): its telemetry goes on. The throw under way is
+    // judged whole, on one clock, and nothing is missing.
+    for shift in [S * 7 / 10, -S * 7 / 10, 3 * S, -3 * S, 30 * S, -20 * S] {
         let mut b = Bench::new("case-study-mainline", vec![], 2.5, 71);
         b.run_until(
             |b| b.em.throws() == BASELINE + 2 && b.throw_elapsed_s() > 1.0,
