@@ -96,11 +96,35 @@ pub struct Network {
     pub reorder_batches: usize,
     /// Batches delivered twice.
     pub duplicate: f64,
+    /// Every `clock_step_every_s` of switch time the switch's clock steps by
+    /// `clock_step_s` (an NTP correction, a controller's clock set), ahead and
+    /// back in turn: its telemetry is stamped on it, and goes on.
+    pub clock_step_every_s: f64,
+    pub clock_step_s: f64,
 }
 
 impl Network {
     fn impaired(&self) -> bool {
-        self.batch_loss > 0.0 || self.burst_s > 0.0 || self.reorder > 0.0 || self.duplicate > 0.0
+        self.batch_loss > 0.0
+            || self.burst_s > 0.0
+            || self.reorder > 0.0
+            || self.duplicate > 0.0
+            || self.clock_step_s != 0.0
+    }
+
+    /// How far the switch's clock is off true time at `t_ns` (true), ns.
+    fn clock_offset_ns(&self, t_ns: i64) -> i64 {
+        if self.clock_step_s == 0.0 || self.clock_step_every_s <= 0.0 {
+            return 0;
+        }
+        // The first step a third of a period in (bursts start at half of theirs).
+        let t_s = (t_ns - OFFLINE_EPOCH_NS) as f64 * 1e-9 + self.clock_step_every_s / 1.5;
+        let steps = (t_s / self.clock_step_every_s).floor() as i64;
+        if steps.rem_euclid(2) == 1 {
+            (self.clock_step_s * 1e9) as i64
+        } else {
+            0
+        }
     }
 
     fn validate(&self, at: &str, bearers: usize) -> anyhow::Result<()> {
@@ -111,9 +135,24 @@ impl Network {
         ] {
             ensure!((0.0..=1.0).contains(&v), "`{at}.network.{k}`: must be 0 to 1, got {v}");
         }
-        for (k, v) in [("burst_every_s", self.burst_every_s), ("burst_s", self.burst_s)] {
+        for (k, v) in [
+            ("burst_every_s", self.burst_every_s),
+            ("burst_s", self.burst_s),
+            ("clock_step_every_s", self.clock_step_every_s),
+        ] {
             ensure!(v.is_finite() && v >= 0.0, "`{at}.network.{k}`: must be >= 0 s, got {v}");
         }
+        ensure!(
+            self.clock_step_s.is_finite() && self.clock_step_s.abs() <= 3600.0,
+            "`{at}.network.clock_step_s`: must be within ±3600 s, got {}",
+            self.clock_step_s
+        );
+        ensure!(
+            self.clock_step_s == 0.0 || self.clock_step_every_s > self.clock_step_s.abs(),
+            "`{at}.network.clock_step_every_s`: must exceed |clock_step_s| ({} s) when the clock steps, got {}",
+            self.clock_step_s.abs(),
+            self.clock_step_every_s
+        );
         ensure!(
             self.burst_s == 0.0 || self.burst_every_s > self.burst_s,
             "`{at}.network.burst_every_s`: must exceed burst_s ({} s), got {}",
@@ -265,6 +304,9 @@ pub struct Outcome {
     pub right: bool,
     /// Every wrong cause named during the case (after the baseline), once each.
     pub wrong_causes: Vec<String>,
+    /// Throws the twin judged whole (counted by the twin): fewer than were run
+    /// where telemetry was lost or could not be put on one clock.
+    pub throws_judged: u64,
 }
 
 #[derive(Debug, Clone, Default, Serialize)]
@@ -368,6 +410,19 @@ impl<'a> Link<'a> {
         if self.in_burst(batch) || self.rng.uniform() < self.net.batch_loss {
             return;
         }
+        let stamped;
+        let batch = if self.net.clock_step_s == 0.0 {
+            batch
+        } else {
+            // Stamped on the switch's clock, sample by sample (a step may fall
+            // inside a batch).
+            let mut b = batch.clone();
+            for s in &mut b.samples {
+                s.t_ns += self.net.clock_offset_ns(s.t_ns);
+            }
+            stamped = b;
+            &stamped
+        };
         if self.net.reorder > 0.0 && self.rng.uniform() < self.net.reorder {
             self.held
                 .push_back((self.delivered + self.net.reorder_batches.max(1), batch.clone()));
@@ -509,7 +564,10 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
             continue; // the service is down: what was sent is lost
         }
         for ev in &out.events {
-            twin.event(ev);
+            // Stamped on the switch's clock, as its telemetry is.
+            let mut ev = ev.clone();
+            ev.t_ns += net.clock_offset_ns(ev.t_ns);
+            twin.event(&ev);
         }
         for b in &out.batches {
             link.pass(b, &mut arrived);
@@ -642,6 +700,7 @@ fn run_case(
         estimated: None,
         right: false,
         wrong_causes: Vec::new(),
+        throws_judged: 0,
     };
     let mut wrong_keys: Vec<(CauseKind, Option<BearerNumber>)> = Vec::new();
     let mut also_seen = vec![false; also.len()];
@@ -694,6 +753,7 @@ fn run_case(
     outcome.right = outcome.wrong_causes.is_empty()
         && (want.is_none() || outcome.throws_to_name.is_some())
         && also_seen.iter().all(|&s| s);
+    outcome.throws_judged = ran.judged;
     Ok((outcome, ran.simulated_s))
 }
 

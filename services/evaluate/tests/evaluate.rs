@@ -98,6 +98,32 @@ restarts = {{ before_throws = [5, 11], down_s = 0.5 }}
 }
 
 #[test]
+fn a_clock_stepping_mid_throw_costs_no_throw_and_names_nothing() {
+    // Throws back to back, so most steps fall mid-motion: NTP-sized steps and a
+    // clock set 20 s off and back. The twin judges every throw a clean network
+    // lets it judge, and names nothing.
+    let case = |network: &str| {
+        format!("[[case]]\nname = \"{network}\"\nthrows = 16\nthrow_interval_s = 2.5\nnetwork = {{ {network} }}\n")
+    };
+    let steps = [
+        "clock_step_every_s = 7.0, clock_step_s = 0.7",
+        "clock_step_every_s = 5.0, clock_step_s = -0.15",
+        "clock_step_every_s = 31.0, clock_step_s = 20.0",
+    ];
+    let mut plan = format!("{HEALTHY}{}", case("batch_loss = 0.0"));
+    for n in steps {
+        plan += &case(n);
+    }
+    let r = run(&plan);
+    let clean = r.cases[0].throws_judged;
+    assert!(clean >= 8, "the throws after the baseline: {:?}", r.cases[0]);
+    for c in &r.cases[1..] {
+        assert!(c.right && c.wrong_causes.is_empty(), "{c:?}");
+        assert_eq!(c.throws_judged, clean, "{}: a throw lost to the clock", c.name);
+    }
+}
+
+#[test]
 fn bad_plans_are_refused_naming_the_field() {
     for (plan, field) in [
         (
@@ -114,6 +140,10 @@ fn bad_plans_are_refused_naming_the_field() {
             "case[0].network.batch_loss",
         ),
         ("[[case]]\nthrows = 0\n", "case[0].throws"),
+        (
+            "[[case]]\nthrows = 3\nnetwork = { clock_step_s = 2.0, clock_step_every_s = 1.0 }\n",
+            "case[0].network.clock_step_every_s",
+        ),
         ("[truth.spread]\nresistance = -0.1\n", "truth.spread.resistance"),
         ("[truth.grease]\nk_per_k = [0.03, 0.01]\n", "truth.grease.k_per_k"),
         ("[truth.ambient]\nmean_c = 10\nswing_c = 80\n", "truth.ambient.swing_c"),
