@@ -90,10 +90,10 @@ pub struct BearerQuality {
     pub late: u64,
     /// Times the publisher started its sequence numbers again (a restart).
     pub restarts: u64,
-    /// Times the bearer's clock jumped: a step mid-motion with no sample lost (10
-    /// periods or more), which the grid followed (counted on the bearer that
-    /// showed it); or a jump back of `clock_jump_s` or more at rest, the time grid
-    /// starting again.
+    /// Times the bearer's clock jumped: a step mid-motion (10 periods or more)
+    /// with the stream going on where its sequence numbers put it, which the grid
+    /// followed (counted on the bearer that showed it); or any other jump back of
+    /// `clock_jump_s` or more, the time grid starting again.
     pub clock_jumps: u64,
     pub last_seq: Option<u64>,
     pub last_t_ns: Option<i64>,

@@ -136,8 +136,9 @@ pub struct Sequencer {
     phase_offset_ns: Vec<Option<i64>>,
     /// Slot vectors handed back after stepping, for reuse (no allocation per instant).
     spare: Vec<Vec<Option<Sample>>>,
-    /// Per bearer, samples off the grid by more than `clock_jump_s`, until enough
-    /// in a row confirm a jump.
+    /// Per bearer, samples `clock_jump_s` off the grid or `STEP_SLOTS` off where
+    /// their sequence numbers put them, in sequence order, until enough confirm a
+    /// jump.
     off_grid: Vec<Vec<Sample>>,
     /// Samples at or before this time were stepped before a restart (a publisher's
     /// cache replays them to the new subscriber): repeats.
@@ -146,8 +147,9 @@ pub struct Sequencer {
     /// still come (another bearer's batch, reordered): those are re-timed onto
     /// the new clock.
     clock_step: Option<ClockStep>,
-    /// Per bearer, its newest sample on the grid.
-    last_placed: Vec<Option<Sample>>,
+    /// Per bearer, the slot of its newest sample (by sequence number) on this
+    /// grid, late or not: where its stream going on puts the next ones.
+    anchor: Vec<Option<Anchor>>,
     quality: Vec<BearerQuality>,
     /// Each bearer's recent window, summed into its `quality`.
     recent: RecentWindow,
@@ -204,20 +206,31 @@ impl RecentWindow {
 /// millisecond).
 const CONTINUED_CAM_RAD: f32 = 0.05;
 
-/// A step of the switch's clock by `shift_ns` at `at_ns` (old clock), in slot
-/// `slot`: a sample of a stream going on from its bearer's last is on the clock
-/// that puts it where its sequence number says; any other, stamped within
-/// `old_from_ns..at_ns`, was sampled before the step while the newest sample
-/// placed is short of `until_ns` (new clock). Kept until then and every bearer
-/// has a sample past the step, or a silence window longer.
+/// A step of the switch's clock by `shift_ns` at `at_ns` (old clock): a sample
+/// of a bearer with an anchor is on the clock that puts it nearer the slot its
+/// sequence number says (a bearer lagging the others, or a batch reordered,
+/// still brings the old clock's); any other, stamped within
+/// `old_from_ns..at_ns`, was sampled before the step, while the newest sample
+/// placed is short of `until_ns` (new clock). Kept a silence and a reorder
+/// window longer.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct ClockStep {
     shift_ns: i64,
     at_ns: i64,
-    slot: i64,
     old_from_ns: i64,
     until_ns: i64,
 }
+
+/// A bearer's newest sample on the grid and its slot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Anchor {
+    slot: i64,
+    sample: Sample,
+}
+
+/// The most samples between a bearer's anchor and the first of a run off the
+/// grid for its stream to go on from the anchor (a batch or two lost at the step).
+const CONTINUED_SAMPLES: u64 = 21;
 
 /// How long before a clock step samples are taken for the old clock's, and how
 /// long after it they still are: this fraction of the step, and at least the
@@ -337,7 +350,7 @@ impl Sequencer {
             off_grid: vec![Vec::new(); bearers],
             seen_until_ns: None,
             clock_step: None,
-            last_placed: vec![None; bearers],
+            anchor: vec![None; bearers],
             quality: vec![BearerQuality::default(); bearers],
             recent: RecentWindow::new(bearers, sample_rate_hz),
         }
@@ -410,15 +423,12 @@ impl Sequencer {
             } else {
                 self.slot_time(newest)
             };
-            let all_past = self.newest.iter().all(|&n| n == i64::MIN || n >= c.slot);
-            let bound_ns = c.until_ns.saturating_add(self.windows_ns());
-            if newest_ns >= bound_ns || (newest_ns >= c.until_ns && all_past) {
+            if newest_ns >= c.until_ns.saturating_add(self.windows_ns()) {
                 self.clock_step = None;
             } else {
-                // A stream going on says by its sequence number which clock stamped
-                // it (a bearer lagging the others still sends the old one's); any
-                // other sample, by its time, while the old clock's times cannot
-                // yet be the new one's.
+                // A stream with an anchor says by its sequence number which clock
+                // stamped it; any other sample, by its time, while the old clock's
+                // times cannot yet be the new one's.
                 let old = match self.expected_slot(b, s.seq) {
                     Some(e) => (self.slot_of(b, s.t_ns + c.shift_ns) - e).abs() < (self.slot_of(b, s.t_ns) - e).abs(),
                     None => newest_ns < c.until_ns && (c.old_from_ns..c.at_ns).contains(&s.t_ns),
@@ -437,16 +447,12 @@ impl Sequencer {
             let slot = self.slot_of(b, s.t_ns);
             let jump = self.windows.jump;
             let newest = self.newest.iter().copied().max().filter(|&n| n != i64::MIN);
-            // Back by the jump from the grid, or from the bearer's own last sample
-            // with the stream going on (next sequence number): a clock stepping
-            // back while another bearer lags the grid behind this one.
-            let pred = self.off_grid[b].last().map(|x| x.seq).or(self.quality[b].last_seq);
-            // How far the sample is from where its stream going on puts it (the
-            // next sequence number): off by a step of the clock, not by a gap.
-            let off = match self.expected_slot(b, s.seq) {
-                Some(expected) if pred == Some(s.seq.wrapping_sub(1)) => slot - expected,
-                _ => 0,
-            };
+            // How far the sample is from where its sequence number puts it (from
+            // its bearer's anchor, whatever came between: a loss, a reorder, a
+            // late batch): off by a step of the clock, not by a gap. Back by the
+            // jump from the grid, or from the anchor (a clock stepping back while
+            // another bearer lags the grid behind this one).
+            let off = self.expected_slot(b, s.seq).map_or(0, |e| slot - e);
             let far_behind = slot < self.next - jump || off <= -jump;
             let far_ahead = newest.is_some_and(|n| slot > n + jump);
             let behind = far_behind || off <= -STEP_SLOTS;
@@ -454,8 +460,10 @@ impl Sequencer {
                 return self.off_grid(b, s, behind, far_behind || far_ahead, out);
             }
         }
-        if !self.off_grid[b].is_empty() {
-            // What looked like a jump was a few stray samples: late, not stepped.
+        if self.off_grid[b].last().is_some_and(|l| s.seq > l.seq) {
+            // What looked like a jump was a few stray samples (the stream went on
+            // on the grid after them): late, not stepped. An older sample on the
+            // grid (a batch reordered before the step) says nothing of them.
             for x in std::mem::take(&mut self.off_grid[b]) {
                 self.quality[b].late += 1;
                 self.quality[b].samples += 1;
@@ -465,13 +473,13 @@ impl Sequencer {
         self.place(b, s, out);
     }
 
-    /// The slot bearer `b`'s sample `seq` is in had the clock gone on: its newest
-    /// slot and a slot a sample since, if its stream goes on from there (its
-    /// sequence number newer, within a silence window's samples).
+    /// The slot bearer `b`'s sample `seq` is in had the clock gone on: its
+    /// anchor's, a slot a sample from it (either way), within a silence window's
+    /// samples (beyond it a clock's drift may add up to a slot).
     fn expected_slot(&self, b: usize, seq: u64) -> Option<i64> {
-        let since = seq.checked_sub(self.quality[b].last_seq?)?;
-        let newest = self.newest[b];
-        (newest != i64::MIN && (1..=self.windows.silence.max(1) as u64).contains(&since)).then(|| newest + since as i64)
+        let a = self.anchor[b]?;
+        let since = seq as i128 - a.sample.seq as i128;
+        (since.abs() <= i128::from(self.windows.silence.max(JUMP_SAMPLES as i64))).then(|| a.slot + since as i64)
     }
 
     /// The silence and reorder windows, ns: as far as a bearer may lag the others.
@@ -530,10 +538,23 @@ impl Sequencer {
     /// is taken as stamped (a short gap, or late samples).
     fn off_grid(&mut self, b: usize, s: Sample, behind: bool, far: bool, out: &mut Vec<Released>) {
         let run = &mut self.off_grid[b];
-        if run.last().is_some_and(|l| s.t_ns <= l.t_ns) {
-            run.clear();
+        if run.iter().any(|x| x.seq == s.seq) {
+            self.quality[b].duplicates += 1;
+            return;
         }
-        run.push(s);
+        if run.last().is_some_and(|l| s.seq > l.seq && s.t_ns <= l.t_ns) {
+            // Newer but stamped no later: not one clock's run. What was held is
+            // handed back as late, not stepped.
+            for x in std::mem::take(run) {
+                self.quality[b].late += 1;
+                self.quality[b].samples += 1;
+                out.push(Released::Late { bearer: b, sample: x });
+            }
+        }
+        let run = &mut self.off_grid[b];
+        // In sequence order: a batch reordered within the run goes where it belongs.
+        let at = run.partition_point(|x| x.seq < s.seq);
+        run.insert(at, s);
         if run.len() < JUMP_SAMPLES {
             return;
         }
@@ -544,24 +565,23 @@ impl Sequencer {
                 runs.push((o, std::mem::take(r)));
             }
         }
-        // Any bearer whose stream goes on from its last sample (a failed bearer's
-        // still motor, or a batch still on its way, says nothing either way).
+        // Any bearer whose stream goes on from its anchor while turning (a failed
+        // bearer's still motor, or a batch still on its way, says nothing either
+        // way): the first of its run where its sequence number puts it.
         let continued = runs.iter().find_map(|(o, run)| {
             let (o, first) = (*o, run[0]);
-            (self.newest[o] != i64::MIN
-                && self.quality[o].last_seq.is_some_and(|l| first.seq == l + 1)
-                && self.last_placed[o].is_some_and(|l| {
-                    f64::from(l.motor_speed_rad_s.abs()) > crate::throws::MOVING_MOTOR_RAD_S
-                        && (first.cam_angle_rad - l.cam_angle_rad).abs() < CONTINUED_CAM_RAD
-                }))
-            .then_some((o, first))
+            let a = self.anchor[o]?;
+            let since = first.seq.checked_sub(a.sample.seq)?;
+            ((1..=CONTINUED_SAMPLES).contains(&since)
+                && f64::from(a.sample.motor_speed_rad_s.abs()) > crate::throws::MOVING_MOTOR_RAD_S
+                && (first.cam_angle_rad - a.sample.cam_angle_rad).abs() < CONTINUED_CAM_RAD)
+                .then_some((o, first, a.slot + since as i64))
         });
-        if let Some((o, first)) = continued {
-            // The stream went on from its last sample: the clock stepped. The grid
-            // steps with it, the first sample of the run in the slot after its
-            // bearer's newest.
+        if let Some((o, first, slot)) = continued {
+            // The stream went on from its anchor: the clock stepped. The grid
+            // steps with it, the first sample of the run in its slot.
             let offset = self.phase_offset_ns[o].unwrap_or(0);
-            let at_ns = self.slot_time(self.newest[o] + 1) + offset;
+            let at_ns = self.slot_time(slot) + offset;
             let shift_ns = first.t_ns - at_ns;
             // Long enough for a bearer as far behind as the windows let it be;
             // back, short of where the new clock's times reach the old one's.
@@ -574,7 +594,6 @@ impl Sequencer {
                 shift_ns,
                 // Half a period of jitter on the old clock's last samples.
                 at_ns: at_ns + period_ns / 2,
-                slot: self.newest[o] + 1,
                 old_from_ns: at_ns - kept_ns,
                 until_ns: first.t_ns + kept_ns,
             });
@@ -639,6 +658,7 @@ impl Sequencer {
             q.restarts += 1;
             q.last_seq = None;
             self.phase_offset_ns[b] = None;
+            self.anchor[b] = None;
         }
         self.learn_phase(b, s.t_ns);
         let mut slot = self.slot_of(b, s.t_ns);
@@ -647,6 +667,9 @@ impl Sequencer {
             // slot before the origin: the grid starts at its slot instead.
             let o = self.slot_time(slot);
             (self.origin_ns, self.phase_ns, slot) = (Some(o), Some(o), 0);
+        }
+        if self.anchor[b].is_none_or(|a| s.seq > a.sample.seq) {
+            self.anchor[b] = Some(Anchor { slot, sample: s });
         }
         let q = &mut self.quality[b];
         let newer_seq = q.last_seq.is_none_or(|last| s.seq > last);
@@ -704,9 +727,6 @@ impl Sequencer {
         q.seen(&s, newer_seq);
         q.samples += 1;
         self.held[i][b] = Some(s);
-        if slot >= self.newest[b] {
-            self.last_placed[b] = Some(s);
-        }
         self.newest[b] = self.newest[b].max(slot);
         self.release(false, out);
     }
@@ -835,6 +855,7 @@ impl Sequencer {
         // samples: a restored or new grid does not know them.
         self.phase_offset_ns.iter_mut().for_each(|p| *p = None);
         self.off_grid.iter_mut().for_each(Vec::clear);
+        self.anchor.iter_mut().for_each(|a| *a = None);
         self.clock_step = None;
     }
 
@@ -1176,6 +1197,105 @@ mod tests {
             let jumps: u64 = s.quality().iter().map(|q| q.clock_jumps).sum();
             assert_eq!(jumps, 1, "shift {shift}: one step, followed once");
         }
+    }
+
+    #[test]
+    fn a_clock_step_is_followed_across_a_reorder_a_loss_and_a_repeat_at_it() {
+        // Two bearers turning, in batches of 10; the clock steps at sample 301.
+        // Bearer 1's batches around the step come as a network delivers them:
+        // the first after the step before the last before it; the last before
+        // it lost; the first after it twice (again after the next); one two
+        // batches before the step after the first after it.
+        type Order = fn(u64) -> Vec<u64>;
+        let cases: [(&str, Order); 4] = [
+            ("reordered", |from| match from {
+                291 => vec![301, 291],
+                301 => vec![],
+                f => vec![f],
+            }),
+            ("lost", |from| if from == 291 { vec![] } else { vec![from] }),
+            ("repeated", |from| match from {
+                311 => vec![311, 301],
+                f => vec![f],
+            }),
+            ("reordered by two", |from| match from {
+                281 => vec![],
+                301 => vec![301, 281],
+                f => vec![f],
+            }),
+        ];
+        for shift in [700 * MS, -700 * MS, 15 * MS, -15 * MS] {
+            for (name, order) in cases {
+                let mut s = seq2();
+                let mut out = Vec::new();
+                let moving = |seq: u64| turning(seq, 0.002, (300, shift));
+                for from in (1..900).step_by(10) {
+                    for b in 0..2 {
+                        let batches = if b == 0 { order(from) } else { vec![from] };
+                        for f in batches {
+                            for seq in f..f + 10 {
+                                s.push(b, moving(seq), &mut out);
+                            }
+                        }
+                    }
+                }
+                s.flush(&mut out);
+                let case = format!("shift {shift}, {name}");
+                let stepped: Vec<_> = (out.iter())
+                    .filter(|r| matches!(r, Released::ClockStepped { .. }))
+                    .collect();
+                assert_eq!(stepped, vec![&Released::ClockStepped { shift_ns: shift }], "{case}");
+                let st = steps(&out);
+                assert_eq!(st.len(), 900, "{case}");
+                let lost = if name == "lost" { 10 } else { 0 };
+                let q = &s.quality();
+                assert_eq!((q[0].missing, q[0].late), (lost, 0), "{case}: {:?}", q[0]);
+                assert_eq!(
+                    (q[1].missing, q[1].late, q[1].duplicates),
+                    (0, 0, 0),
+                    "{case}: {:?}",
+                    q[1]
+                );
+                let repeats = if name == "repeated" { 10 } else { 0 };
+                assert_eq!(q[0].duplicates, repeats, "{case}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_bearer_whose_batches_stall_mid_motion_shows_no_clock_step() {
+        // Bearer 2's link stalls 2.5 s mid-throw (past the silence window), then
+        // delivers its backlog: late for the instants already stepped, and on
+        // the grid after; the clock did not step.
+        let mut s = seq2();
+        let mut out = Vec::new();
+        let moving = |seq: u64| turning(seq, 0.002, (0, 0));
+        let mut backlog = Vec::new();
+        for from in (1..6000).step_by(10) {
+            for seq in from..from + 10 {
+                s.push(0, moving(seq), &mut out);
+            }
+            if (1001..3500).contains(&from) {
+                backlog.push(from);
+                continue;
+            }
+            for f in std::mem::take(&mut backlog).into_iter().chain([from]) {
+                for seq in f..f + 10 {
+                    s.push(1, moving(seq), &mut out);
+                }
+            }
+        }
+        s.flush(&mut out);
+        assert!(!out.iter().any(|r| matches!(r, Released::ClockStepped { .. })));
+        let q = &s.quality()[1];
+        assert_eq!(q.clock_jumps, 0, "{q:?}");
+        assert_eq!(
+            q.late + q.missing,
+            q.late * 2,
+            "every instant it missed came late: {q:?}"
+        );
+        assert!(q.late > 400, "{q:?}");
+        assert_eq!(s.quality()[0].late + s.quality()[0].missing, 0);
     }
 
     #[test]
