@@ -121,6 +121,12 @@ impl Constants {
             cam_gear_radius_m: b.linkage.cam_gear_radius_m,
         }
     }
+
+    /// The least motor current a static cam torque `cam_nm` takes, A: through
+    /// the gearhead at its efficiency either way (driving it needs more).
+    pub fn least_current_a(&self, cam_nm: f64) -> f64 {
+        cam_nm.abs() * self.cam_per_motor * self.efficiency / self.kt
+    }
 }
 
 /// A measured channel that can stick.

@@ -31,7 +31,8 @@ pub use health::{Cause, CauseKind, Health, Monitor, Severity, Status, ThrowOutco
 pub use params::EstimatorParams;
 
 /// Current above which a bearer is carrying load, A; a bearer under
-/// `IDLE_CURRENT_A` while another carries is not contributing.
+/// `IDLE_CURRENT_A` while another carries, where the model's rail load needs
+/// more than `LOADED_CURRENT_A` of it, is not contributing.
 const LOADED_CURRENT_A: f64 = 5.0;
 const IDLE_CURRENT_A: f64 = 0.5;
 
@@ -122,10 +123,6 @@ impl SwitchEstimator {
                 self.bearers[b].missing(self.dt_s);
                 continue;
             };
-            // Idle below IDLE_CURRENT_A (so not itself among the loaded) while another carries.
-            if current(&self.bearers[b], &samples[b]).is_some_and(|i| i < IDLE_CURRENT_A) && loaded > 0 {
-                self.bearers[b].note_idle();
-            }
             // A bearer out of the working set carries none of the rail.
             let static_nm = rail_known.then(|| {
                 self.supports
@@ -134,6 +131,14 @@ impl SwitchEstimator {
                     .position(|&w| w == b)
                     .map_or(0.0, |j| self.load.cam_torque_nm[j])
             });
+            // Idle below IDLE_CURRENT_A (so not itself among the loaded) while another
+            // carries and the rail, by the model, loads it: a healthy bearer near a
+            // balance point of the rail (one whose neighbour failed, say) carries
+            // next to nothing. Where the rail's load is not known, idle is enough.
+            let loads_it = static_nm.is_none_or(|nm| self.constants[b].least_current_a(nm) > LOADED_CURRENT_A);
+            if current(&self.bearers[b], &samples[b]).is_some_and(|i| i < IDLE_CURRENT_A) && loaded > 0 && loads_it {
+                self.bearers[b].note_idle();
+            }
             self.bearers[b].observe(&self.constants[b], &self.params, s, static_nm, self.dt_s);
         }
     }

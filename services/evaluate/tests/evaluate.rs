@@ -3,7 +3,7 @@
 //! targets, and bad plans are refused naming the field.
 
 use repoint_estimator::Quantity;
-use repoint_evaluate::{Report, evaluate, parse};
+use repoint_evaluate::{Report, evaluate, parse, parse_in};
 
 const HEALTHY: &str = r#"
 seed = 3
@@ -121,6 +121,28 @@ fn a_clock_stepping_mid_throw_costs_no_throw_and_names_nothing() {
         assert!(c.right && c.wrong_causes.is_empty(), "{c:?}");
         assert_eq!(c.throws_judged, clean, "{}: a throw lost to the clock", c.name);
     }
+}
+
+#[test]
+fn a_bearer_near_the_rails_balance_point_after_its_neighbour_fails_is_not_named() {
+    // Bearer 1 of the five-bearer file trips: bearer 3 then carries next to
+    // nothing for a third of every throw (the rail balances there), which is
+    // physics, not a fault. The definition exact, so only the fault is to name.
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../emulator/scenarios");
+    let plan = format!(
+        "{HEALTHY}
+[[case]]
+kind = \"bearer_failure\"
+twin = \"switches/five-bearer.toml\"
+bearer = 1
+magnitudes = [1.0]
+start_throw = 8
+throws = 14
+"
+    );
+    let r = evaluate(&parse_in(&plan, &dir).expect("a valid plan")).expect("runs");
+    let case = &r.cases[0];
+    assert!(case.right && case.wrong_causes.is_empty(), "{case:?}");
 }
 
 #[test]
