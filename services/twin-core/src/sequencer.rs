@@ -212,11 +212,14 @@ const CONTINUED_CAM_RAD: f32 = 0.05;
 /// still brings the old clock's); any other, stamped within
 /// `old_from_ns..at_ns`, was sampled before the step, while the newest sample
 /// placed is short of `until_ns` (new clock). Kept a silence and a reorder
-/// window longer.
+/// window longer, and until every bearer with an anchor has one in or past the
+/// step's `slot` (a bearer whose link stalled still brings the old clock's),
+/// or the grid is that far past it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct ClockStep {
     shift_ns: i64,
     at_ns: i64,
+    slot: i64,
     old_from_ns: i64,
     until_ns: i64,
 }
@@ -229,8 +232,20 @@ struct Anchor {
 }
 
 /// The most samples between a bearer's anchor and the first of a run off the
-/// grid for its stream to go on from the anchor (a batch or two lost at the step).
+/// grid for its stream to go on from the anchor (a batch or two lost at the
+/// step; at least a reorder window's).
 const CONTINUED_SAMPLES: u64 = 21;
+
+/// The fastest a cam turns in a throw, rad/s: how far it may have gone between
+/// an anchor and a run a few samples on. Assumption (not in the paper): a
+/// minimum-jerk quarter turn in 0.6 s peaks at 1.875·(π/2)/0.6 = 4.9 rad/s,
+/// faster than any throw plan here (2 s: 1.5 rad/s).
+const MAX_CAM_RATE_RAD_S: f64 = 5.0;
+
+/// Whether a sample's motor turns (the throw detector's threshold).
+fn turning(s: &Sample) -> bool {
+    f64::from(s.motor_speed_rad_s.abs()) > crate::throws::MOVING_MOTOR_RAD_S
+}
 
 /// How long before a clock step samples are taken for the old clock's, and how
 /// long after it they still are: this fraction of the step, and at least the
@@ -423,7 +438,9 @@ impl Sequencer {
             } else {
                 self.slot_time(newest)
             };
-            if newest_ns >= c.until_ns.saturating_add(self.windows_ns()) {
+            let passed = self.anchor.iter().all(|a| a.is_none_or(|a| a.slot >= c.slot));
+            let past = self.next > c.slot + self.windows.silence + self.windows.reorder;
+            if past || (passed && newest_ns >= c.until_ns.saturating_add(self.windows_ns())) {
                 self.clock_step = None;
             } else {
                 // A stream with an anchor says by its sequence number which clock
@@ -480,6 +497,25 @@ impl Sequencer {
         let a = self.anchor[b]?;
         let since = seq as i128 - a.sample.seq as i128;
         (since.abs() <= i128::from(self.windows.silence.max(JUMP_SAMPLES as i64))).then(|| a.slot + since as i64)
+    }
+
+    /// The slot of bearer `o`'s sample `first` (the first of a run off the grid)
+    /// if its stream goes on from its anchor mid-motion: a few samples on (a
+    /// batch or two lost, at least a reorder window's), both turning, the cam
+    /// no further than it can turn meanwhile, and not a backlog of instants
+    /// already stepped (a bearer whose link stalled sends those late).
+    fn continues(&self, o: usize, first: &Sample) -> Option<i64> {
+        let a = self.anchor[o]?;
+        let since = first.seq.checked_sub(a.sample.seq)?;
+        let slot = a.slot + since as i64;
+        let reach_rad = f64::from(CONTINUED_CAM_RAD) + MAX_CAM_RATE_RAD_S * since as f64 * self.period_ns * 1e-9;
+        let most = CONTINUED_SAMPLES.max(self.windows.reorder as u64);
+        ((1..=most).contains(&since)
+            && slot >= self.next
+            && turning(&a.sample)
+            && turning(first)
+            && f64::from((first.cam_angle_rad - a.sample.cam_angle_rad).abs()) < reach_rad)
+            .then_some(slot)
     }
 
     /// The silence and reorder windows, ns: as far as a bearer may lag the others.
@@ -555,7 +591,24 @@ impl Sequencer {
         // In sequence order: a batch reordered within the run goes where it belongs.
         let at = run.partition_point(|x| x.seq < s.seq);
         run.insert(at, s);
-        if run.len() < JUMP_SAMPLES {
+        let held = run.len();
+        if held < JUMP_SAMPLES {
+            return;
+        }
+        // Any bearer whose stream goes on from its anchor while turning (a failed
+        // bearer's still motor, or a batch still on its way, says nothing either
+        // way): the first of its run where its sequence number puts it.
+        let continued = (b..self.off_grid.len()).chain(0..b).find_map(|o| {
+            self.off_grid[o]
+                .first()
+                .and_then(|first| self.continues(o, first))
+                .map(|slot| (o, slot))
+        });
+        // A bearer that cannot show it (a failed bearer's, often first of its
+        // switch's batches) waits, up to a reorder window, while another turns.
+        let turning_elsewhere =
+            (self.anchor.iter().enumerate()).any(|(o, a)| o != b && a.is_some_and(|a| turning(&a.sample)));
+        if continued.is_none() && turning_elsewhere && held < self.windows.reorder.max(JUMP_SAMPLES as i64) as usize {
             return;
         }
         // This bearer's run first (it sets the new grid), then any other's.
@@ -565,19 +618,12 @@ impl Sequencer {
                 runs.push((o, std::mem::take(r)));
             }
         }
-        // Any bearer whose stream goes on from its anchor while turning (a failed
-        // bearer's still motor, or a batch still on its way, says nothing either
-        // way): the first of its run where its sequence number puts it.
-        let continued = runs.iter().find_map(|(o, run)| {
-            let (o, first) = (*o, run[0]);
-            let a = self.anchor[o]?;
-            let since = first.seq.checked_sub(a.sample.seq)?;
-            ((1..=CONTINUED_SAMPLES).contains(&since)
-                && f64::from(a.sample.motor_speed_rad_s.abs()) > crate::throws::MOVING_MOTOR_RAD_S
-                && (first.cam_angle_rad - a.sample.cam_angle_rad).abs() < CONTINUED_CAM_RAD)
-                .then_some((o, first, a.slot + since as i64))
-        });
-        if let Some((o, first, slot)) = continued {
+        if let Some((o, slot)) = continued {
+            let first = runs
+                .iter()
+                .find(|(x, _)| *x == o)
+                .map(|(_, r)| r[0])
+                .expect("the continued run is held");
             // The stream went on from its anchor: the clock stepped. The grid
             // steps with it, the first sample of the run in its slot.
             let offset = self.phase_offset_ns[o].unwrap_or(0);
@@ -594,6 +640,7 @@ impl Sequencer {
                 shift_ns,
                 // Half a period of jitter on the old clock's last samples.
                 at_ns: at_ns + period_ns / 2,
+                slot,
                 old_from_ns: at_ns - kept_ns,
                 until_ns: first.t_ns + kept_ns,
             });
@@ -836,8 +883,16 @@ impl Sequencer {
         }
     }
 
-    /// Release everything held, gaps and all: nothing held is lost at shutdown.
+    /// Release everything held, gaps and all: nothing held is lost at shutdown
+    /// (samples held off the grid are handed back as late, not stepped).
     pub fn flush(&mut self, out: &mut Vec<Released>) {
+        for (b, run) in self.off_grid.iter_mut().enumerate() {
+            for x in run.drain(..) {
+                self.quality[b].late += 1;
+                self.quality[b].samples += 1;
+                out.push(Released::Late { bearer: b, sample: x });
+            }
+        }
         self.release(true, out);
     }
 
@@ -1263,6 +1318,74 @@ mod tests {
     }
 
     #[test]
+    fn a_clock_step_is_followed_when_a_still_failed_bearers_batch_comes_first() {
+        // Bearer 1 has failed (its motor still, its cam riding with the rail)
+        // and its batches come first; bearer 2 turns. Only bearer 2 can show the
+        // step: bearer 1's run waits for it instead of settling it alone.
+        for shift in [700 * MS, -700 * MS, 20_000 * MS, -20_000 * MS] {
+            let mut s = seq2();
+            let mut out = Vec::new();
+            let still = |seq: u64| Sample {
+                cam_angle_rad: 0.002 * (seq as f32 - 1.0),
+                ..sample(seq, T0 + (seq as i64 - 1) * MS + if seq > 300 { shift } else { 0 })
+            };
+            let moving = |seq: u64| turning(seq, 0.002, (300, shift));
+            for from in (1..900).step_by(10) {
+                for seq in from..from + 10 {
+                    s.push(0, still(seq), &mut out);
+                }
+                for seq in from..from + 10 {
+                    s.push(1, moving(seq), &mut out);
+                }
+            }
+            s.flush(&mut out);
+            let stepped: Vec<_> = (out.iter())
+                .filter(|r| matches!(r, Released::ClockStepped { .. } | Released::Skipped { .. }))
+                .collect();
+            assert_eq!(
+                stepped,
+                vec![&Released::ClockStepped { shift_ns: shift }],
+                "shift {shift}"
+            );
+            assert_eq!(steps(&out).len(), 900, "shift {shift}");
+            for q in s.quality() {
+                assert_eq!((q.missing, q.late), (0, 0), "shift {shift}: {q:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_stalled_bearers_backlog_after_a_clock_step_is_late_not_another_step() {
+        // The clock steps 0.7 s back mid-throw; bearer 2's link has stalled since
+        // before it and delivers its backlog (old clock, then new) 2.6 s later,
+        // after the step is no longer kept: late, never a step of its own.
+        let mut s = seq2();
+        let mut out = Vec::new();
+        let moving = |seq: u64| turning(seq, 0.0005, (1200, -700 * MS));
+        let mut backlog = Vec::new();
+        for from in (1..6000).step_by(10) {
+            for seq in from..from + 10 {
+                s.push(0, moving(seq), &mut out);
+            }
+            if (1001..3600).contains(&from) {
+                backlog.push(from);
+                continue;
+            }
+            for f in std::mem::take(&mut backlog).into_iter().chain([from]) {
+                for seq in f..f + 10 {
+                    s.push(1, moving(seq), &mut out);
+                }
+            }
+        }
+        s.flush(&mut out);
+        let stepped: Vec<_> = (out.iter())
+            .filter(|r| matches!(r, Released::ClockStepped { .. } | Released::Skipped { .. }))
+            .collect();
+        assert_eq!(stepped, vec![&Released::ClockStepped { shift_ns: -700 * MS }]);
+        assert_eq!(s.quality()[0].late + s.quality()[0].missing, 0, "{:?}", s.quality()[0]);
+    }
+
+    #[test]
     fn a_bearer_whose_batches_stall_mid_motion_shows_no_clock_step() {
         // Bearer 2's link stalls 2.5 s mid-throw (past the silence window), then
         // delivers its backlog: late for the instants already stepped, and on
@@ -1305,7 +1428,8 @@ mod tests {
         // `STEP_SLOTS` is the same.
         let at_rest =
             |seq: u64, shift: i64| sample(seq, T0 + (seq as i64 - 1) * MS + if seq > 300 { shift } else { 0 });
-        let cases: [(i64, &dyn Fn(u64, i64) -> Sample); 4] = [
+        type Make<'a> = &'a dyn Fn(u64, i64) -> Sample;
+        let cases: [(i64, Make); 4] = [
             (700 * MS, &at_rest),
             (-700 * MS, &at_rest),
             ((STEP_SLOTS - 2) * MS, &|seq, shift| turning(seq, 0.002, (300, shift))),
