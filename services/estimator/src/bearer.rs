@@ -204,8 +204,11 @@ pub struct ThrowStats {
     /// Sums of that lead and sample counts, driving and braking.
     lead_sum_m: [f64; 2],
     lead_samples: [u32; 2],
-    /// Steps the drive was on (or should have been) and the bearer carried nothing.
+    /// Steps another bearer carried, the model's rail load needed this one's
+    /// current too, and this one carried nothing; and the steps of that test.
     pub idle_steps: u32,
+    #[serde(default)]
+    pub loaded_steps: u32,
     pub steps: u32,
     pub electrical_updates: u32,
     pub mechanical_updates: u32,
@@ -216,7 +219,23 @@ pub struct ThrowStats {
     pub gear_temperature_sum_c: f64,
 }
 
+/// The least share of a throw's steps an idle share is taken over: a bearer the
+/// model loads for only a few steps cannot be named on them.
+const IDLE_SUPPORT: f64 = 0.2;
+
 impl ThrowStats {
+    /// The share of the steps it should have carried in that it carried nothing,
+    /// over at least `IDLE_SUPPORT` of the throw's `steps`. (A throw under way
+    /// in a checkpoint of an older version counted idle steps alone: over all.)
+    pub fn idle_fraction(&self, steps: f64) -> f64 {
+        let over = if self.loaded_steps == 0 && self.idle_steps > 0 {
+            steps
+        } else {
+            f64::from(self.loaded_steps).max(IDLE_SUPPORT * steps)
+        };
+        (f64::from(self.idle_steps) / over.max(1.0)).min(1.0)
+    }
+
     fn new() -> Self {
         Self {
             excess_cam_torque_nm: vec![0.0; CAM_BINS],
@@ -426,10 +445,12 @@ impl BearerEstimator {
         self.window.push_back((*s, None));
     }
 
-    /// Count a step on which the others carried the load and this bearer did not.
-    pub fn note_idle(&mut self) {
+    /// Count a step on which another carried the load and the model's rail
+    /// load needed this bearer's current too, and whether it carried nothing.
+    pub fn note_loaded(&mut self, idle: bool) {
         if let Some(t) = &mut self.throw {
-            t.idle_steps += 1;
+            t.loaded_steps += 1;
+            t.idle_steps += u32::from(idle);
         }
     }
 

@@ -32,9 +32,15 @@ pub use params::EstimatorParams;
 
 /// Current above which a bearer is carrying load, A; a bearer under
 /// `IDLE_CURRENT_A` while another carries, where the model's rail load needs
-/// more than `LOADED_CURRENT_A` of it, is not contributing.
+/// more than `MODEL_LOADED_CURRENT_A` of it (counted only there), is not
+/// contributing.
 const LOADED_CURRENT_A: f64 = 5.0;
 const IDLE_CURRENT_A: f64 = 0.5;
+/// Four times the idle bar: a healthy bearer the model loads this much draws
+/// well over the bar with its rail load 20 % off the model's and its current
+/// sensor 0.1 A off (the case study's lightest bearer peaks at 4.9 A of static
+/// load, so `LOADED_CURRENT_A` would never judge it).
+const MODEL_LOADED_CURRENT_A: f64 = 2.0;
 
 #[derive(Clone)]
 pub struct SwitchEstimator {
@@ -134,10 +140,10 @@ impl SwitchEstimator {
             // Idle below IDLE_CURRENT_A (so not itself among the loaded) while another
             // carries and the rail, by the model, loads it: a healthy bearer near a
             // balance point of the rail (one whose neighbour failed, say) carries
-            // next to nothing. Where the rail's load is not known, idle is enough.
-            let loads_it = static_nm.is_none_or(|nm| self.constants[b].least_current_a(nm) > LOADED_CURRENT_A);
-            if current(&self.bearers[b], &samples[b]).is_some_and(|i| i < IDLE_CURRENT_A) && loaded > 0 && loads_it {
-                self.bearers[b].note_idle();
+            // next to nothing. Where the rail's load is not known, nothing is said.
+            let loads_it = static_nm.is_some_and(|nm| self.constants[b].least_current_a(nm) > MODEL_LOADED_CURRENT_A);
+            if let Some(i) = current(&self.bearers[b], &samples[b]).filter(|_| loaded > 0 && loads_it) {
+                self.bearers[b].note_loaded(i < IDLE_CURRENT_A);
             }
             self.bearers[b].observe(&self.constants[b], &self.params, s, static_nm, self.dt_s);
         }

@@ -78,7 +78,7 @@ impl HealthTracker {
                 resistance_factor: est.resistance_factor,
                 flank_gap_m: st.flank_gap_m,
                 excess_peak: st.peak_excess(EXCESS_MIN_SAMPLES),
-                idle_fraction: f64::from(st.idle_steps) / steps,
+                idle_fraction: st.idle_fraction(steps),
                 missing_fraction: e.missing_fraction(b),
                 gear_temperature_c: if st.steps > 0 {
                     st.gear_temperature_sum_c / f64::from(st.steps)

@@ -7,7 +7,7 @@
 //! Emulated switches (the plant under its controller, sensors with noise,
 //! quantisation, jitter and ripple) feed the twin offline, as the service does.
 
-use repoint_api::BearerNumber;
+use repoint_api::{BearerNumber, DriveStatus};
 use repoint_api::{SiteId, SwitchId};
 use std::collections::VecDeque;
 
@@ -49,6 +49,9 @@ struct Bench {
     /// From this switch time on, the switch's clock reads this much off (ns):
     /// its samples and events are stamped so.
     clock_step: Option<(i64, i64)>,
+    /// Drive faults unreported: no event, and the samples' drive status says
+    /// running (a drive that goes off and says nothing).
+    drop_drive_faults: bool,
 }
 
 fn fault(kind: FaultKind, bearer: Option<u8>, start_throw: u32, magnitude: f64, duration_s: Option<f64>) -> Fault {
@@ -108,6 +111,7 @@ impl Bench {
             cache: Vec::new(),
             delivered: 0,
             clock_step: None,
+            drop_drive_faults: false,
         }
     }
 
@@ -170,6 +174,9 @@ impl Bench {
                 self.throw_starts.push(self.t_ns);
             }
             for e in &out.events {
+                if self.drop_drive_faults && matches!(e.event, repoint_api::Event::DriveFault { .. }) {
+                    continue;
+                }
                 let mut e = e.clone();
                 if let Some((from, shift)) = self.clock_step
                     && e.t_ns >= from
@@ -179,6 +186,11 @@ impl Bench {
                 self.twin.event(&e);
             }
             for mut b in std::mem::take(&mut out.batches) {
+                if self.drop_drive_faults {
+                    for s in b.samples.iter_mut().filter(|s| s.drive_status == DriveStatus::Tripped) {
+                        s.drive_status = DriveStatus::Running;
+                    }
+                }
                 if let Some((from, shift)) = self.clock_step {
                     b.samples
                         .iter_mut()
@@ -566,6 +578,35 @@ fn back_to_back_throws_are_each_judged() {
             b.named
         );
         assert!(b.named(CauseKind::FrictionRise, Some(2)), "{interval} s: {:?}", b.named);
+    }
+}
+
+#[test]
+fn a_bearer_whose_drive_goes_off_unreported_is_named_from_its_idle_current() {
+    // No drive-fault event: the twin's model still counts the bearer as
+    // working, so only its current (idle where the model's rail load needs
+    // current) can say it has stopped carrying. (The others then carry its
+    // share, which the model does not expect of them: that may be named on
+    // them too, not on it.)
+    for bearer in [1, 2] {
+        let mut b = Bench::new(
+            "case-study-mainline",
+            vec![fault(FaultKind::BearerFailure, Some(bearer), BASELINE + 1, 1.0, None)],
+            2.5,
+            52,
+        );
+        b.drop_drive_faults = true;
+        b.run(BASELINE + 5, on_time);
+        assert!(
+            b.named(CauseKind::NotContributing, Some(bearer)),
+            "bearer {bearer}: {:?}",
+            b.named
+        );
+        assert!(
+            (b.named.iter().filter(|n| n.1 == Some(bearer))).all(|n| n.0 == CauseKind::NotContributing),
+            "bearer {bearer}: {:?}",
+            b.named
+        );
     }
 }
 
