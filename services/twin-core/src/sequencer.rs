@@ -1354,30 +1354,36 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_stalled_bearers_backlog_after_a_clock_step_is_late_not_another_step() {
-        // The clock steps 0.7 s back mid-throw; bearer 2's link has stalled since
-        // before it and delivers its backlog (old clock, then new) 2.6 s later,
-        // after the step is no longer kept: late, never a step of its own.
+    /// Two bearers' samples `make(seq)` in batches of 10 to 6,000, bearer 2's
+    /// batches from `held` held back and delivered with the first after them.
+    fn stalled(make: impl Fn(u64) -> Sample, held: std::ops::Range<u64>) -> (Sequencer, Vec<Released>) {
         let mut s = seq2();
         let mut out = Vec::new();
-        let moving = |seq: u64| turning(seq, 0.0005, (1200, -700 * MS));
         let mut backlog = Vec::new();
         for from in (1..6000).step_by(10) {
             for seq in from..from + 10 {
-                s.push(0, moving(seq), &mut out);
+                s.push(0, make(seq), &mut out);
             }
-            if (1001..3600).contains(&from) {
+            if held.contains(&from) {
                 backlog.push(from);
                 continue;
             }
             for f in std::mem::take(&mut backlog).into_iter().chain([from]) {
                 for seq in f..f + 10 {
-                    s.push(1, moving(seq), &mut out);
+                    s.push(1, make(seq), &mut out);
                 }
             }
         }
         s.flush(&mut out);
+        (s, out)
+    }
+
+    #[test]
+    fn a_stalled_bearers_backlog_after_a_clock_step_is_late_not_another_step() {
+        // The clock steps 0.7 s back mid-throw; bearer 2's link has stalled since
+        // before it and delivers its backlog (old clock, then new) 2.6 s later,
+        // after the step is no longer kept: late, never a step of its own.
+        let (s, out) = stalled(|seq| turning(seq, 0.0005, (1200, -700 * MS)), 1001..3600);
         let stepped: Vec<_> = (out.iter())
             .filter(|r| matches!(r, Released::ClockStepped { .. } | Released::Skipped { .. }))
             .collect();
@@ -1390,25 +1396,7 @@ mod tests {
         // Bearer 2's link stalls 2.5 s mid-throw (past the silence window), then
         // delivers its backlog: late for the instants already stepped, and on
         // the grid after; the clock did not step.
-        let mut s = seq2();
-        let mut out = Vec::new();
-        let moving = |seq: u64| turning(seq, 0.002, (0, 0));
-        let mut backlog = Vec::new();
-        for from in (1..6000).step_by(10) {
-            for seq in from..from + 10 {
-                s.push(0, moving(seq), &mut out);
-            }
-            if (1001..3500).contains(&from) {
-                backlog.push(from);
-                continue;
-            }
-            for f in std::mem::take(&mut backlog).into_iter().chain([from]) {
-                for seq in f..f + 10 {
-                    s.push(1, moving(seq), &mut out);
-                }
-            }
-        }
-        s.flush(&mut out);
+        let (s, out) = stalled(|seq| turning(seq, 0.002, (0, 0)), 1001..3500);
         assert!(!out.iter().any(|r| matches!(r, Released::ClockStepped { .. })));
         let q = &s.quality()[1];
         assert_eq!(q.clock_jumps, 0, "{q:?}");
