@@ -154,6 +154,13 @@ impl BearerSensors {
         }
     }
 
+    /// The model re-seated the motor on its cam (a repaired bearer rejoining:
+    /// `SwitchSim::set_working`), a jump the real encoder never makes: its next
+    /// count starts the speed afresh instead of reading the jump as a speed.
+    pub fn motor_reseated(&mut self) {
+        self.last_motor_angle_q = None;
+    }
+
     /// Give the sensors their own errors, sampled every `period_s`.
     pub fn set_errors(&mut self, errors: BearerSensorErrors, period_s: f64) {
         let lag = errors.temperature_lag_s;

@@ -224,6 +224,9 @@ impl EmulatedSwitch {
             let working: Vec<usize> = (0..n).filter(|&b| !failed[b]).collect();
             if !working.is_empty() {
                 self.sim.set_working(&working)?;
+                for b in (0..n).filter(|&b| self.tripped[b] && !failed[b]) {
+                    self.sensors[b].motor_reseated();
+                }
             }
             let changed: Vec<(usize, bool)> = failed
                 .iter()

@@ -306,3 +306,29 @@ fn a_slow_telemetry_rate_still_throws_where_it_should() {
         assert_eq!(*p, expect, "throw {}: {locks:?}", k + 1);
     }
 }
+
+#[test]
+fn a_repaired_bearer_rejoins_without_a_reading_the_service_would_refuse() {
+    // A failure on for one throw in two: each repair re-seats the model's motor
+    // on its cam, a jump no encoder makes; its speed reading stays in range.
+    let scenario = Scenario::from_toml(
+        r#"
+        [[fault]]
+        switch = "sw-001"
+        bearer = 3
+        kind = "bearer_failure"
+        start_throw = 1
+        on_throws = 1
+        off_throws = 1
+        "#,
+    )
+    .expect("parses");
+    let (batches, events, _) = run(&one_switch(), &scenario, 30.0);
+    let repairs = (events.iter())
+        .filter(|e| matches!(e.event, Event::DriveFault { tripped: false, .. }))
+        .count();
+    assert!(repairs >= 2, "{repairs} repairs");
+    for b in &batches {
+        assert!(b.validate(None).is_ok(), "{:?}", b.validate(None));
+    }
+}

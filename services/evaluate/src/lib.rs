@@ -307,6 +307,8 @@ pub struct Outcome {
     /// Throws the twin judged whole (counted by the twin): fewer than were run
     /// where telemetry was lost or could not be put on one clock.
     pub throws_judged: u64,
+    /// Batches the service's checks refused (a clock stepping back inside one).
+    pub batches_refused: u64,
 }
 
 #[derive(Debug, Clone, Default, Serialize)]
@@ -461,6 +463,8 @@ struct Run<'a> {
 struct Ran {
     simulated_s: f64,
     judged: u64,
+    /// Batches the service's checks would refuse.
+    refused: u64,
     calibration: Vec<CalibrationValue>,
     ambient_range_c: (f64, f64),
 }
@@ -518,7 +522,7 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
     let (mut out, mut tout) = (Output::default(), TwinOutput::default());
     let mut arrived = Vec::new();
     let max_steps = ((f64::from(throws) + 1.0) * interval_s * rate_hz) as u64;
-    let (mut judged, mut steps) = (0u32, 0u64);
+    let (mut judged, mut steps, mut refused) = (0u32, 0u64, 0u64);
     let mut pending_restarts: VecDeque<u32> = restarts.before_throws.iter().copied().collect();
     let mut down_until: Option<u64> = None;
     let mut periodic: Option<String> = None;
@@ -573,6 +577,12 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
             link.pass(b, &mut arrived);
         }
         for b in arrived.drain(..) {
+            // As the service takes it: a batch its checks refuse (times going
+            // back inside it, where the clock stepped back) never reaches a twin.
+            if b.validate(None).is_err() {
+                refused += 1;
+                continue;
+            }
             twin.ingest(&b, &mut tout)?;
             judged += tout.throws.len() as u32;
             tout.rows.clear();
@@ -584,6 +594,7 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
     Ok(Ran {
         simulated_s: steps as f64 / rate_hz,
         judged: twin.health().throws_judged,
+        refused,
         calibration: twin.calibration(),
         ambient_range_c,
     })
@@ -701,6 +712,7 @@ fn run_case(
         right: false,
         wrong_causes: Vec::new(),
         throws_judged: 0,
+        batches_refused: 0,
     };
     let mut wrong_keys: Vec<(CauseKind, Option<BearerNumber>)> = Vec::new();
     let mut also_seen = vec![false; also.len()];
@@ -754,6 +766,7 @@ fn run_case(
         && (want.is_none() || outcome.throws_to_name.is_some())
         && also_seen.iter().all(|&s| s);
     outcome.throws_judged = ran.judged;
+    outcome.batches_refused = ran.refused;
     Ok((outcome, ran.simulated_s))
 }
 

@@ -100,7 +100,7 @@ restarts = {{ before_throws = [5, 11], down_s = 0.5 }}
 #[test]
 fn a_clock_stepping_mid_throw_costs_no_throw_and_names_nothing() {
     // Throws back to back, so most steps fall mid-motion: NTP-sized steps and a
-    // clock set 20 s off and back. The twin judges every throw a clean network
+    // clock set 20 s off and back, each inside a batch. The twin judges every throw a clean network
     // lets it judge, and names nothing.
     let case = |network: &str| {
         format!("[[case]]\nname = \"{network}\"\nthrows = 16\nthrow_interval_s = 2.5\nnetwork = {{ {network} }}\n")
@@ -120,6 +120,12 @@ fn a_clock_stepping_mid_throw_costs_no_throw_and_names_nothing() {
     for c in &r.cases[1..] {
         assert!(c.right && c.wrong_causes.is_empty(), "{c:?}");
         assert_eq!(c.throws_judged, clean, "{}: a throw lost to the clock", c.name);
+        // The NTP-sized steps back fell inside batches, which the service
+        // refuses (their times go back): every throw judged without them. (The
+        // 20 s step's way back comes after the run.)
+        if !c.name.contains("20.0") {
+            assert!(c.batches_refused > 0, "{c:?}");
+        }
     }
 }
 
