@@ -14,7 +14,7 @@
 //! how far), so an hour's silence costs nothing. A timestamp far off the grid
 //! moves it only when ten in a row confirm the clock jumped. A jump in the
 //! middle of a motion whose samples go on from the bearer's last sequence number
-//! (none lost) and from its last cam angle is the clock stepping, not the
+//! (a batch or two lost at most) and from its last cam angle is the clock stepping, not the
 //! telemetry stopping, however small (from `STEP_SLOTS`): the grid steps with it
 //! and nothing is missing. At rest the two cannot be told apart: a jump of
 //! `clock_jump_s` or more is a silence (ahead) or a new grid (back), a smaller
@@ -481,11 +481,7 @@ impl Sequencer {
             // What looked like a jump was a few stray samples (the stream went on
             // on the grid after them): late, not stepped. An older sample on the
             // grid (a batch reordered before the step) says nothing of them.
-            for x in std::mem::take(&mut self.off_grid[b]) {
-                self.quality[b].late += 1;
-                self.quality[b].samples += 1;
-                out.push(Released::Late { bearer: b, sample: x });
-            }
+            self.hand_back_late(b, out);
         }
         self.place(b, s, out);
     }
@@ -581,11 +577,7 @@ impl Sequencer {
         if run.last().is_some_and(|l| s.seq > l.seq && s.t_ns <= l.t_ns) {
             // Newer but stamped no later: not one clock's run. What was held is
             // handed back as late, not stepped.
-            for x in std::mem::take(run) {
-                self.quality[b].late += 1;
-                self.quality[b].samples += 1;
-                out.push(Released::Late { bearer: b, sample: x });
-            }
+            self.hand_back_late(b, out);
         }
         let run = &mut self.off_grid[b];
         // In sequence order: a batch reordered within the run goes where it belongs.
@@ -601,8 +593,7 @@ impl Sequencer {
         let continued = (b..self.off_grid.len()).chain(0..b).find_map(|o| {
             self.off_grid[o]
                 .first()
-                .and_then(|first| self.continues(o, first))
-                .map(|slot| (o, slot))
+                .and_then(|first| self.continues(o, first).map(|slot| (o, slot, *first)))
         });
         // A bearer that cannot show it (a failed bearer's, often first of its
         // switch's batches) waits, up to a reorder window, while another turns.
@@ -618,12 +609,7 @@ impl Sequencer {
                 runs.push((o, std::mem::take(r)));
             }
         }
-        if let Some((o, slot)) = continued {
-            let first = runs
-                .iter()
-                .find(|(x, _)| *x == o)
-                .map(|(_, r)| r[0])
-                .expect("the continued run is held");
+        if let Some((o, slot, first)) = continued {
             // The stream went on from its anchor: the clock stepped. The grid
             // steps with it, the first sample of the run in its slot.
             let offset = self.phase_offset_ns[o].unwrap_or(0);
@@ -886,14 +872,20 @@ impl Sequencer {
     /// Release everything held, gaps and all: nothing held is lost at shutdown
     /// (samples held off the grid are handed back as late, not stepped).
     pub fn flush(&mut self, out: &mut Vec<Released>) {
-        for (b, run) in self.off_grid.iter_mut().enumerate() {
-            for x in run.drain(..) {
-                self.quality[b].late += 1;
-                self.quality[b].samples += 1;
-                out.push(Released::Late { bearer: b, sample: x });
-            }
+        for b in 0..self.off_grid.len() {
+            self.hand_back_late(b, out);
         }
         self.release(true, out);
+    }
+
+    /// Bearer `b`'s samples held off the grid, handed back as late (stored, not
+    /// stepped) and counted.
+    fn hand_back_late(&mut self, b: usize, out: &mut Vec<Released>) {
+        for x in std::mem::take(&mut self.off_grid[b]) {
+            self.quality[b].late += 1;
+            self.quality[b].samples += 1;
+            out.push(Released::Late { bearer: b, sample: x });
+        }
     }
 
     /// Start a new grid at the next sample (after a restart: the twin was down,
