@@ -97,7 +97,12 @@ pub struct Health {
 /// throw statistics).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct BearerThrow {
+    /// Its drive did not report a trip over the throw.
     pub working: bool,
+    /// The twin's model left it out all the same (named not contributing from
+    /// its idle current at an earlier throw), so the others' loads were its own.
+    #[serde(default)]
+    pub presumed_off: bool,
     pub friction_factor: f64,
     pub load_factor: f64,
     pub resistance_factor: f64,
@@ -611,10 +616,16 @@ impl Monitor {
         let mut unjudged: Vec<u8> = Vec::new();
         // Healthy throws teach each bearer's friction law further.
         let mut learn_law: Vec<(usize, f64, f64)> = Vec::new();
+        // A bearer that carried nothing though its drive ran and the model counted
+        // it in, or one the model left out that carried: the others' loads were
+        // not the model's, so their estimates this throw say nothing about their
+        // condition.
+        let idle = |t: &BearerThrow| t.working && t.idle_fraction > p.idle_fraction[0];
+        let share_misplaced = m.bearers.iter().any(|t| t.working && idle(t) != t.presumed_off);
         for (b, t) in m.bearers.iter().enumerate() {
             let n = BearerNumber::at(b);
             let trend = |f: fn(&BearerThrow) -> f64| self.trend(b, f);
-            if !t.working || t.idle_fraction > p.idle_fraction[0] {
+            if !t.working || idle(t) {
                 let v = if t.working { t.idle_fraction } else { 1.0 };
                 found.push((
                     CauseKind::NotContributing,
@@ -657,7 +668,7 @@ impl Monitor {
                 unjudged.push(n.get());
                 continue;
             }
-            if !m.outcome.moved() {
+            if !m.outcome.moved() || share_misplaced {
                 unjudged.push(n.get());
                 continue;
             }
@@ -1017,6 +1028,7 @@ mod tests {
     fn healthy(b: usize) -> BearerThrow {
         BearerThrow {
             working: true,
+            presumed_off: false,
             friction_factor: 1.0 + 0.01 * b as f64,
             load_factor: 1.0,
             resistance_factor: 1.0,
@@ -1081,10 +1093,51 @@ mod tests {
         assert!(m.scatter(0).expect("8").friction_factor < 1e-12);
     }
 
+    /// A bearer idle where the model loaded it: the others carried its share, so
+    /// their wear is not judged on that throw (what stood before stands); once the
+    /// model leaves it out, it is. One the model left out that carried again
+    /// makes the others' throw unjudged alike.
+    #[test]
+    fn the_others_are_not_judged_on_a_throw_whose_idle_bearer_the_model_loaded() {
+        let worn = BearerThrow {
+            friction_factor: 2.0,
+            ..healthy(0)
+        };
+        let idle = |presumed_off| BearerThrow {
+            idle_fraction: 0.9,
+            presumed_off,
+            ..healthy(1)
+        };
+        let named = |m: &Monitor| {
+            (m.health(2).causes.iter())
+                .map(|c| (c.kind, c.bearer.map(u8::from)))
+                .collect::<Vec<_>>()
+        };
+        let mut m = learnt(2);
+        for _ in 0..3 {
+            m.on_throw(throw(vec![worn.clone(), idle(false)], ThrowOutcome::Locked));
+        }
+        assert_eq!(named(&m), [(CauseKind::NotContributing, Some(2))]);
+        for _ in 0..2 {
+            m.on_throw(throw(vec![worn.clone(), idle(true)], ThrowOutcome::Locked));
+        }
+        let now = named(&m);
+        assert!(now.contains(&(CauseKind::FrictionRise, Some(1))), "{now:?}");
+        assert!(now.contains(&(CauseKind::NotContributing, Some(2))), "{now:?}");
+        // Back and carrying while the model left it out: bearer 1's cause stands.
+        let back = BearerThrow {
+            presumed_off: true,
+            ..healthy(1)
+        };
+        m.on_throw(throw(vec![healthy(0), back], ThrowOutcome::Locked));
+        assert_eq!(named(&m), [(CauseKind::FrictionRise, Some(1))]);
+    }
+
     #[test]
     fn a_monitor_with_every_cause_active_round_trips_through_json() {
         let mut m = learnt(4);
-        // Bearer 1 worn every way, 2 silent, 3 tripped, 4 idle; the supply sagging.
+        // Bearer 1 worn every way, 2 silent, 3 tripped, 4 idle (and out of the
+        // model already, so the others' estimates stand); the supply sagging.
         let worn = BearerThrow {
             friction_factor: 2.0,
             load_factor: 2.0,
@@ -1103,6 +1156,7 @@ mod tests {
         };
         let idle = BearerThrow {
             idle_fraction: 0.9,
+            presumed_off: true,
             ..healthy(3)
         };
         for _ in 0..2 {

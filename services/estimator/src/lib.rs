@@ -56,6 +56,11 @@ pub struct SwitchEstimator {
     measured_run: Vec<usize>,
     smoothing: Vec<f64>,
     bearers: Vec<BearerEstimator>,
+    /// Bearers the twin's model leaves out without a report that their drive is
+    /// off (named not contributing from their idle current): their idle share is
+    /// counted over every step another bearer carries, so one whose drive comes
+    /// back is seen carrying again (the model no longer loads it).
+    presumed_off: Vec<bool>,
     dt_s: f64,
 }
 
@@ -95,6 +100,7 @@ impl SwitchEstimator {
             measured_run: vec![0; n],
             smoothing: savitzky_golay_quadratic(params.half_window),
             bearers: (0..n).map(|_| BearerEstimator::new(&params)).collect(),
+            presumed_off: vec![false; n],
             switch: switch.clone(),
             params,
             dt_s,
@@ -107,6 +113,13 @@ impl SwitchEstimator {
             self.supports = self.switch.supports(working)?;
         }
         Ok(())
+    }
+
+    /// Which bearers the twin's model leaves out on its own inference (see
+    /// `presumed_off`), per bearer.
+    pub fn set_presumed_off(&mut self, off: &[bool]) {
+        self.presumed_off.clear();
+        self.presumed_off.extend_from_slice(off);
     }
 
     /// One step: this step's sample of each bearer (`None`: missing, a gap that
@@ -141,7 +154,10 @@ impl SwitchEstimator {
             // carries and the rail, by the model, loads it: a healthy bearer near a
             // balance point of the rail (one whose neighbour failed, say) carries
             // next to nothing. Where the rail's load is not known, nothing is said.
-            let loads_it = static_nm.is_some_and(|nm| self.constants[b].least_current_a(nm) > MODEL_LOADED_CURRENT_A);
+            // One presumed off is judged wherever another carries: the model,
+            // without it, cannot say where the rail would load it.
+            let loads_it = self.presumed_off.get(b).copied().unwrap_or(false)
+                || static_nm.is_some_and(|nm| self.constants[b].least_current_a(nm) > MODEL_LOADED_CURRENT_A);
             if let Some(i) = current(&self.bearers[b], &samples[b]).filter(|_| loaded > 0 && loads_it) {
                 self.bearers[b].note_loaded(i < IDLE_CURRENT_A);
             }

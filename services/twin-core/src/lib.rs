@@ -28,7 +28,7 @@ use std::sync::Arc;
 
 use repoint_api::{DriveStatus, Event, EventMessage, Position, Sample, TelemetryBatch};
 use repoint_estimator::health::HealthParams;
-use repoint_estimator::{Estimates, EstimatorParams, EstimatorSnapshot, Health, Monitor};
+use repoint_estimator::{CauseKind, Estimates, EstimatorParams, EstimatorSnapshot, Health, Monitor};
 use repoint_plant::sim::SimSnapshot;
 use repoint_plant::{LeftFresh, LockState, Switch};
 use serde::{Deserialize, Serialize};
@@ -188,6 +188,8 @@ pub struct Checkpoint {
 pub struct BearerStatus {
     #[schema(value_type = u8)]
     pub bearer: BearerNumber,
+    /// In the model's working set: its drive reports no trip and the health does
+    /// not name it not contributing.
     pub working: bool,
     pub quality: BearerQuality,
     pub residuals: Residuals,
@@ -277,6 +279,7 @@ pub enum CheckpointError {
 #[derive(Default)]
 struct Scratch {
     tripped: Vec<bool>,
+    presumed_off: Vec<bool>,
     working: Vec<usize>,
     cam_ok: Vec<bool>,
 }
@@ -543,17 +546,34 @@ impl Twin {
         }));
     }
 
+    /// Bearers the model leaves out though no report says their drive is off:
+    /// those the health names not contributing (from their idle current), so the
+    /// others are expected to carry their share, as they do; every throw judges
+    /// them again, and one seen carrying is taken back in.
+    fn presumed_off(&self, tripped: &[bool], out: &mut Vec<bool>) {
+        let causes = &self.tracker.health().causes;
+        out.clear();
+        out.extend((0..tripped.len()).map(|b| {
+            !tripped[b]
+                && (causes.iter())
+                    .any(|c| c.kind == CauseKind::NotContributing && c.bearer == Some(BearerNumber::at(b)))
+        }));
+    }
+
     fn step(&mut self, t_ns: i64, samples: &[Option<Sample>], out: &mut TwinOutput) {
         let mut scratch = std::mem::take(&mut self.scratch);
         let Scratch {
             tripped,
+            presumed_off,
             working,
             cam_ok,
         } = &mut scratch;
         self.tripped(samples, tripped);
+        self.presumed_off(tripped, presumed_off);
         working.clear();
-        working.extend((0..samples.len()).filter(|&b| !tripped[b]));
+        working.extend((0..samples.len()).filter(|&b| !tripped[b] && !presumed_off[b]));
         self.sync.set_working(working);
+        self.sync.estimator.set_presumed_off(presumed_off);
         // Idle well over 99 % of the day: at rest only what rest needs is done.
         let at_rest = match self.detector.active() {
             Some(_) => {
@@ -591,6 +611,7 @@ impl Twin {
         }));
         let model = ModelAt {
             working,
+            presumed_off,
             cam_ok,
             cam_torque_nm: &torque,
         };

@@ -98,6 +98,10 @@ pub struct ActiveThrow {
     #[serde(default)]
     pub unseen_own: Vec<u64>,
     pub out_of_service: Vec<bool>,
+    /// Per bearer, whether the model left it out at some step on its own
+    /// inference (not contributing, unreported; not counted out of service).
+    #[serde(default)]
+    pub presumed_off: Vec<bool>,
     pub peak_current_a: Vec<f64>,
     pub energy_j: Vec<f64>,
     pub peak_model_cam_torque_nm: Vec<f64>,
@@ -242,6 +246,8 @@ fn target(dir: ThrowDirection) -> f64 {
 /// What the detector needs of the model at a step, per bearer.
 pub struct ModelAt<'a> {
     pub working: &'a [usize],
+    /// Per bearer, left out of `working` on the twin's inference, not a report.
+    pub presumed_off: &'a [bool],
     /// Per bearer, whether its cam reading can be trusted (not stuck).
     pub cam_ok: &'a [bool],
     pub cam_torque_nm: &'a dyn Fn(usize) -> f64,
@@ -343,6 +349,7 @@ impl ThrowDetector {
             missing: vec![0; n],
             unseen_own: vec![0; n],
             out_of_service: vec![false; n],
+            presumed_off: vec![false; n],
             peak_current_a: vec![0.0; n],
             energy_j: vec![0.0; n],
             peak_model_cam_torque_nm: vec![0.0; n],
@@ -490,7 +497,10 @@ impl ThrowDetector {
         let Some(a) = &mut self.active else { return tr };
         a.steps += 1;
         for (b, s) in samples.iter().enumerate() {
-            if !model.working.contains(&b) {
+            if model.presumed_off.get(b).copied().unwrap_or(false) {
+                a.presumed_off.resize(samples.len(), false);
+                a.presumed_off[b] = true;
+            } else if !model.working.contains(&b) {
                 a.out_of_service[b] = true;
             }
             let Some(s) = s else {
@@ -619,6 +629,7 @@ mod tests {
         let torque = |_: usize| 0.0;
         let model = ModelAt {
             working: &[0],
+            presumed_off: &[false],
             cam_ok: &[true],
             cam_torque_nm: &torque,
         };

@@ -73,6 +73,7 @@ impl HealthTracker {
             .enumerate()
             .map(|(b, (st, est))| BearerThrow {
                 working: !e.throw.out_of_service.get(b).copied().unwrap_or(false),
+                presumed_off: e.throw.presumed_off.get(b).copied().unwrap_or(false),
                 friction_factor: est.friction_factor,
                 load_factor: est.load_factor,
                 resistance_factor: est.resistance_factor,

@@ -585,9 +585,9 @@ fn back_to_back_throws_are_each_judged() {
 fn a_bearer_whose_drive_goes_off_unreported_is_named_from_its_idle_current() {
     // No drive-fault event: the twin's model still counts the bearer as
     // working, so only its current (idle where the model's rail load needs
-    // current) can say it has stopped carrying. (The others then carry its
-    // share, which the model does not expect of them: that may be named on
-    // them too, not on it.)
+    // current) can say it has stopped carrying. The others then carry its
+    // share: the throw that shows it judges nothing of theirs, and from then
+    // on the model leaves the bearer out, so nothing is named on them.
     for bearer in [1, 2] {
         let mut b = Bench::new(
             "case-study-mainline",
@@ -603,11 +603,44 @@ fn a_bearer_whose_drive_goes_off_unreported_is_named_from_its_idle_current() {
             b.named
         );
         assert!(
-            (b.named.iter().filter(|n| n.1 == Some(bearer))).all(|n| n.0 == CauseKind::NotContributing),
+            b.wrong(&[(CauseKind::NotContributing, Some(bearer))]).is_empty(),
             "bearer {bearer}: {:?}",
             b.named
         );
     }
+}
+
+#[test]
+fn a_bearer_whose_drive_comes_back_unreported_is_taken_back_into_the_model() {
+    // Off for two throws, unreported, then running again (repaired at the first
+    // throw after its 4 s): named while off, out of the model meanwhile, back in
+    // once it carries, and nothing named on the others throughout.
+    let mut b = Bench::new(
+        "case-study-mainline",
+        vec![fault(FaultKind::BearerFailure, Some(2), BASELINE + 1, 1.0, Some(4.0))],
+        2.5,
+        53,
+    );
+    b.drop_drive_faults = true;
+    let out_of_model = std::cell::Cell::new(false);
+    b.run_until(|b| b.em.throws() >= BASELINE + 3, BASELINE + 3, on_time);
+    b.run_until(
+        |b| {
+            out_of_model.set(out_of_model.get() || !b.twin.status().bearers[1].working);
+            b.em.throws() >= BASELINE + 8 && !b.em.sim().is_throwing() && b.throw_elapsed_s() > 2.4
+        },
+        BASELINE + 8,
+        on_time,
+    );
+    assert!(b.named(CauseKind::NotContributing, Some(2)), "{:?}", b.named);
+    assert!(out_of_model.get(), "bearer 2 was never left out of the model");
+    assert!(b.twin.status().bearers[1].working, "bearer 2 not taken back in");
+    assert!(b.standing().is_empty(), "{:?}", b.standing());
+    assert!(
+        b.wrong(&[(CauseKind::NotContributing, Some(2))]).is_empty(),
+        "{:?}",
+        b.named
+    );
 }
 
 #[test]
