@@ -619,12 +619,24 @@ impl Monitor {
         // A bearer that carried nothing though its drive ran and the model counted
         // it in, or one the model left out that carried: the others' loads were
         // not the model's, so their estimates this throw say nothing about their
-        // condition.
+        // condition. Nor does their idle share: the rail may balance near a
+        // healthy one without the failed one, where the model loaded it. So of
+        // those idle in the model only the idlest is named (a dead drive carries
+        // nothing all throw); another also dead is named at the next throw,
+        // judged without the first.
         let idle = |t: &BearerThrow| t.working && t.idle_fraction > p.idle_fraction[0];
-        let share_misplaced = m.bearers.iter().any(|t| t.working && idle(t) != t.presumed_off);
+        let newly_idle = (m.bearers.iter().enumerate())
+            .filter(|(_, t)| idle(t) && !t.presumed_off)
+            .max_by(|a, b| a.1.idle_fraction.total_cmp(&b.1.idle_fraction))
+            .map(|(b, _)| b);
+        let share_misplaced = newly_idle.is_some() || m.bearers.iter().any(|t| t.working && t.presumed_off && !idle(t));
         for (b, t) in m.bearers.iter().enumerate() {
             let n = BearerNumber::at(b);
             let trend = |f: fn(&BearerThrow) -> f64| self.trend(b, f);
+            if idle(t) && !t.presumed_off && newly_idle != Some(b) {
+                unjudged.push(n.get());
+                continue;
+            }
             if !t.working || idle(t) {
                 let v = if t.working { t.idle_fraction } else { 1.0 };
                 found.push((
@@ -1118,6 +1130,14 @@ mod tests {
             m.on_throw(throw(vec![worn.clone(), idle(false)], ThrowOutcome::Locked));
         }
         assert_eq!(named(&m), [(CauseKind::NotContributing, Some(2))]);
+        // Two idle where the model loaded them: only the idler is named.
+        let mut m2 = learnt(2);
+        let less_idle = BearerThrow {
+            idle_fraction: 0.4,
+            ..healthy(0)
+        };
+        m2.on_throw(throw(vec![less_idle, idle(false)], ThrowOutcome::Locked));
+        assert_eq!(named(&m2), [(CauseKind::NotContributing, Some(2))]);
         for _ in 0..2 {
             m.on_throw(throw(vec![worn.clone(), idle(true)], ThrowOutcome::Locked));
         }

@@ -11,7 +11,7 @@ use std::collections::VecDeque;
 use std::time::Instant;
 
 use anyhow::{Context, bail, ensure};
-use repoint_api::{BearerNumber, TelemetryBatch};
+use repoint_api::{BearerNumber, DriveStatus, Event, TelemetryBatch};
 use repoint_emulator::EmulatedSwitch;
 use repoint_emulator::fleet::OFFLINE_EPOCH_NS;
 use repoint_emulator::rng::Rng;
@@ -101,6 +101,9 @@ pub struct Network {
     /// back in turn: its telemetry is stamped on it, and goes on.
     pub clock_step_every_s: f64,
     pub clock_step_s: f64,
+    /// The switch's controller reports no drive trip: no event, and its samples
+    /// say running (a drive gone off silently); only the currents can show it.
+    pub trips_unreported: bool,
 }
 
 impl Network {
@@ -413,7 +416,7 @@ impl<'a> Link<'a> {
             return;
         }
         let stamped;
-        let batch = if self.net.clock_step_s == 0.0 {
+        let batch = if self.net.clock_step_s == 0.0 && !self.net.trips_unreported {
             batch
         } else {
             // Stamped on the switch's clock, sample by sample (a step may fall
@@ -421,6 +424,9 @@ impl<'a> Link<'a> {
             let mut b = batch.clone();
             for s in &mut b.samples {
                 s.t_ns += self.net.clock_offset_ns(s.t_ns);
+                if self.net.trips_unreported && s.drive_status == DriveStatus::Tripped {
+                    s.drive_status = DriveStatus::Running;
+                }
             }
             stamped = b;
             &stamped
@@ -568,6 +574,9 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
             continue; // the service is down: what was sent is lost
         }
         for ev in &out.events {
+            if net.trips_unreported && matches!(ev.event, Event::DriveFault { .. }) {
+                continue;
+            }
             // Stamped on the switch's clock, as its telemetry is.
             let mut ev = ev.clone();
             ev.t_ns += net.clock_offset_ns(ev.t_ns);
