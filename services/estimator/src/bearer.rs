@@ -316,6 +316,11 @@ pub struct BearerEstimator {
     unchanged: [Unchanged; 3],
     stuck: [bool; 3],
     throw: Option<ThrowStats>,
+    /// The friction and rail-load filter as the throw under way (or the last)
+    /// found it, to undo what that throw taught where its loads were not the
+    /// model's.
+    #[serde(default)]
+    mechanical_at_start: Option<ParamFilter<2>>,
 }
 
 /// The current sensor's offset: the mean reading while the drive is idle.
@@ -363,6 +368,7 @@ impl BearerEstimator {
             unchanged: [Unchanged::default(); 3],
             stuck: [false; 3],
             throw: None,
+            mechanical_at_start: None,
         }
     }
 
@@ -600,8 +606,17 @@ impl BearerEstimator {
 
     pub fn throw_started(&mut self, dir: ThrowDirection) {
         self.throw = Some(ThrowStats::new());
+        self.mechanical_at_start = Some(self.mechanical.clone());
         self.direction = Some(dir);
         self.flank_gap[dir.index()].predict(1.0);
+    }
+
+    /// Undo what the last throw taught the friction and rail-load filter (the
+    /// model loaded the bearers otherwise than they carried).
+    pub fn forget_throw_mechanics(&mut self) {
+        if let Some(m) = self.mechanical_at_start.take() {
+            self.mechanical = m;
+        }
     }
 
     /// The throw is over: its flank gap (if both windows were seen) updates the

@@ -361,6 +361,10 @@ pub struct Monitor {
     /// Each bearer's friction against temperature, from its healthy throws.
     #[serde(default)]
     laws: Vec<FrictionLaw>,
+    /// Per bearer, whether its drive is taken to be off though none reported it:
+    /// idle where the model loaded it at the last throw that could show it.
+    #[serde(default)]
+    presumed_off: Vec<bool>,
 }
 
 impl Monitor {
@@ -379,7 +383,16 @@ impl Monitor {
             throw_causes: Vec::new(),
             live_causes: Vec::new(),
             judged: 0,
+            presumed_off: Vec::new(),
         }
+    }
+
+    /// Per bearer (from 0), whether its drive is taken to be off though none
+    /// reported it (named not contributing from its idle current; kept while a
+    /// throw cannot show it carrying, as where its telemetry was missing): the
+    /// twin's model leaves it out, so the others carry its share as they do.
+    pub fn presumed_off(&self, bearer: usize) -> bool {
+        self.presumed_off.get(bearer).copied().unwrap_or(false)
     }
 
     /// Take the configuration's thresholds over a restored monitor's, keeping what
@@ -574,8 +587,10 @@ impl Monitor {
         }
     }
 
-    /// Judge a finished throw (or learn it into the baseline).
-    pub fn on_throw(&mut self, m: ThrowMetrics) {
+    /// Judge a finished throw (or learn it into the baseline); false where the
+    /// model did not load the bearers as they carried (`share_misplaced` below),
+    /// so its estimates of their condition are not to be kept.
+    pub fn on_throw(&mut self, m: ThrowMetrics) -> bool {
         let p = self.params.clone();
         // Only a throw that moved, with every bearer working and seen, is a
         // healthy example; a throw short of that is judged on what it does show.
@@ -586,11 +601,11 @@ impl Monitor {
             });
         let Some(base) = &self.baseline else {
             if !clean {
-                return;
+                return true;
             }
             self.seen += 1;
             if self.seen <= p.baseline_skip {
-                return;
+                return true;
             }
             for (b, t) in m.bearers.iter().enumerate() {
                 self.law(b).observe(t.friction_factor, t.gear_temperature_c);
@@ -600,16 +615,10 @@ impl Monitor {
                 self.baseline = Some(learn(&self.learning));
                 self.learning.clear();
             }
-            return;
+            return true;
         };
         let base = base.clone();
         self.judged += 1;
-        if m.outcome.moved() {
-            self.recent.push_back(m.clone());
-            if self.recent.len() > TREND_THROWS {
-                self.recent.pop_front();
-            }
-        }
         let mut found: Vec<(CauseKind, Option<BearerNumber>, Evidence, String, f64)> = Vec::new();
         // What this throw cannot say anything about keeps its standing cause and run:
         // (bearer, 0: the switch) whose condition causes carry over.
@@ -624,12 +633,29 @@ impl Monitor {
         // those idle in the model only the idlest is named (a dead drive carries
         // nothing all throw); another also dead is named at the next throw,
         // judged without the first.
+        // One presumed off whose throw showed too little of it (its telemetry
+        // missing) stays so.
         let idle = |t: &BearerThrow| t.working && t.idle_fraction > p.idle_fraction[0];
+        let unseen = |t: &BearerThrow| t.missing_fraction > p.missing_fraction[0];
         let newly_idle = (m.bearers.iter().enumerate())
             .filter(|(_, t)| idle(t) && !t.presumed_off)
             .max_by(|a, b| a.1.idle_fraction.total_cmp(&b.1.idle_fraction))
             .map(|(b, _)| b);
-        let share_misplaced = newly_idle.is_some() || m.bearers.iter().any(|t| t.working && t.presumed_off && !idle(t));
+        let back = |t: &BearerThrow| t.working && t.presumed_off && !idle(t) && !unseen(t);
+        let share_misplaced = newly_idle.is_some() || m.bearers.iter().any(back);
+        self.presumed_off = (m.bearers.iter().enumerate())
+            .map(|(b, t)| {
+                t.working && ((idle(t) && (t.presumed_off || newly_idle == Some(b))) || (t.presumed_off && unseen(t)))
+            })
+            .collect();
+        // Its estimates are kept for the trend and scatter only where the model
+        // loaded the bearers as they carried.
+        if m.outcome.moved() && !share_misplaced {
+            self.recent.push_back(m.clone());
+            if self.recent.len() > TREND_THROWS {
+                self.recent.pop_front();
+            }
+        }
         for (b, t) in m.bearers.iter().enumerate() {
             let n = BearerNumber::at(b);
             let trend = |f: fn(&BearerThrow) -> f64| self.trend(b, f);
@@ -818,8 +844,17 @@ impl Monitor {
             ));
         }
 
-        // Causes of what this throw could not judge stand as they were.
-        let carried = |kind: CauseKind, bearer: u8| !seen_directly(kind) && unjudged.contains(&bearer);
+        // Causes of what this throw could not judge stand as they were, and a
+        // bearer presumed off that it did not show stays named so.
+        let unseen_off = |bearer: u8| {
+            bearer > 0
+                && self.presumed_off(usize::from(bearer) - 1)
+                && m.bearers.get(usize::from(bearer) - 1).is_some_and(unseen)
+        };
+        let carried = |kind: CauseKind, bearer: u8| {
+            (!seen_directly(kind) && unjudged.contains(&bearer))
+                || (kind == CauseKind::NotContributing && unseen_off(bearer))
+        };
         let mut causes: Vec<Cause> = self
             .throw_causes
             .iter()
@@ -873,6 +908,7 @@ impl Monitor {
         for (b, f, t) in learn_law {
             self.law(b).observe(f, t);
         }
+        !share_misplaced
     }
 
     /// How far bearer `b`'s estimates moved from throw to throw over the recent
@@ -1144,13 +1180,42 @@ mod tests {
         let now = named(&m);
         assert!(now.contains(&(CauseKind::FrictionRise, Some(1))), "{now:?}");
         assert!(now.contains(&(CauseKind::NotContributing, Some(2))), "{now:?}");
-        // Back and carrying while the model left it out: bearer 1's cause stands.
+        assert!(m.presumed_off(1) && !m.presumed_off(0));
+        // Presumed off and unseen (its telemetry missing): still presumed, named.
+        let unseen = BearerThrow {
+            presumed_off: true,
+            missing_fraction: 0.9,
+            ..healthy(1)
+        };
+        assert!(m.on_throw(throw(vec![worn.clone(), unseen], ThrowOutcome::Locked)));
+        assert!(m.presumed_off(1), "{:?}", named(&m));
+        assert!(
+            named(&m).contains(&(CauseKind::NotContributing, Some(2))),
+            "{:?}",
+            named(&m)
+        );
+        // Back and carrying while the model left it out: bearer 1's cause stands,
+        // the throw's estimates are not kept, bearer 2 is presumed off no more.
         let back = BearerThrow {
             presumed_off: true,
             ..healthy(1)
         };
-        m.on_throw(throw(vec![healthy(0), back], ThrowOutcome::Locked));
+        assert!(!m.on_throw(throw(vec![healthy(0), back], ThrowOutcome::Locked)));
         assert_eq!(named(&m), [(CauseKind::FrictionRise, Some(1))]);
+        assert!(!m.presumed_off(1));
+        // A drive reported tripped is named so, not presumed off: its reset,
+        // reported, puts it back at once.
+        let tripped = BearerThrow {
+            working: false,
+            ..healthy(1)
+        };
+        assert!(m.on_throw(throw(vec![healthy(0), tripped], ThrowOutcome::Locked)));
+        assert!(
+            named(&m).contains(&(CauseKind::NotContributing, Some(2))),
+            "{:?}",
+            named(&m)
+        );
+        assert!(!m.presumed_off(1));
     }
 
     #[test]

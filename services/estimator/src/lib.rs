@@ -57,10 +57,15 @@ pub struct SwitchEstimator {
     smoothing: Vec<f64>,
     bearers: Vec<BearerEstimator>,
     /// Bearers the twin's model leaves out without a report that their drive is
-    /// off (named not contributing from their idle current): their idle share is
-    /// counted over every step another bearer carries, so one whose drive comes
-    /// back is seen carrying again (the model no longer loads it).
+    /// off (named not contributing from their idle current). Their idle share is
+    /// still counted, where the rail would load them with their drives running
+    /// (`reported`, the rail with them in: as when they were named), so one that
+    /// comes back is seen carrying again.
     presumed_off: Vec<bool>,
+    /// With a bearer presumed off: the rail held by every bearer whose drive
+    /// reports no trip, and its load at the difference window's centre (`None`
+    /// in it while a cam of theirs is unknown there).
+    reported: Option<(Supports, Option<LoadState>)>,
     dt_s: f64,
 }
 
@@ -101,6 +106,7 @@ impl SwitchEstimator {
             smoothing: savitzky_golay_quadratic(params.half_window),
             bearers: (0..n).map(|_| BearerEstimator::new(&params)).collect(),
             presumed_off: vec![false; n],
+            reported: None,
             switch: switch.clone(),
             params,
             dt_s,
@@ -111,6 +117,7 @@ impl SwitchEstimator {
     pub fn set_working(&mut self, working: &[usize]) -> Result<(), ParamError> {
         if working != self.supports.working {
             self.supports = self.switch.supports(working)?;
+            self.follow_presumed();
         }
         Ok(())
     }
@@ -118,8 +125,34 @@ impl SwitchEstimator {
     /// Which bearers the twin's model leaves out on its own inference (see
     /// `presumed_off`), per bearer.
     pub fn set_presumed_off(&mut self, off: &[bool]) {
-        self.presumed_off.clear();
-        self.presumed_off.extend_from_slice(off);
+        if off != self.presumed_off.as_slice() {
+            self.presumed_off.clear();
+            self.presumed_off.extend_from_slice(off);
+            self.follow_presumed();
+        }
+    }
+
+    fn follow_presumed(&mut self) {
+        let off = |b: usize| self.presumed_off.get(b).copied().unwrap_or(false);
+        if !(0..self.bearers.len()).any(off) {
+            self.reported = None;
+            return;
+        }
+        let mut set: Vec<usize> = (self.supports.working.iter().copied())
+            .chain((0..self.bearers.len()).filter(|&b| off(b)))
+            .collect();
+        set.sort_unstable();
+        set.dedup();
+        // Any non-empty subset of the switch's bearers has supports.
+        self.reported = self.switch.supports(&set).ok().map(|s| (s, None));
+    }
+
+    /// The rail's static torque on a presumed-off bearer's cam were its drive
+    /// running, at the difference window's centre, N·m.
+    fn reported_torque_nm(&self, b: usize) -> Option<f64> {
+        let (sup, load) = self.reported.as_ref()?;
+        let j = sup.working.iter().position(|&w| w == b)?;
+        load.as_ref().map(|l| l.cam_torque_nm[j])
     }
 
     /// One step: this step's sample of each bearer (`None`: missing, a gap that
@@ -154,10 +187,13 @@ impl SwitchEstimator {
             // carries and the rail, by the model, loads it: a healthy bearer near a
             // balance point of the rail (one whose neighbour failed, say) carries
             // next to nothing. Where the rail's load is not known, nothing is said.
-            // One presumed off is judged wherever another carries: the model,
-            // without it, cannot say where the rail would load it.
-            let loads_it = self.presumed_off.get(b).copied().unwrap_or(false)
-                || static_nm.is_some_and(|nm| self.constants[b].least_current_a(nm) > MODEL_LOADED_CURRENT_A);
+            // One presumed off is judged on the rail with it in.
+            let rail_nm = if self.presumed_off.get(b).copied().unwrap_or(false) {
+                self.reported_torque_nm(b)
+            } else {
+                static_nm
+            };
+            let loads_it = rail_nm.is_some_and(|nm| self.constants[b].least_current_a(nm) > MODEL_LOADED_CURRENT_A);
             if let Some(i) = current(&self.bearers[b], &samples[b]).filter(|_| loaded > 0 && loads_it) {
                 self.bearers[b].note_loaded(i < IDLE_CURRENT_A);
             }
@@ -205,25 +241,37 @@ impl SwitchEstimator {
     /// the bearers, so then no bearer's drivetrain equation is used. Into
     /// `self.load`; false when unknown.
     fn rail_torque_at_centre(&mut self, span: usize) -> bool {
-        let known = self
-            .supports
-            .working
-            .iter()
-            .all(|&b| self.measured_run[b] >= span && !self.bearers[b].stuck(Channel::CamAngle));
-        if !known {
-            return false;
+        let mut cams = std::mem::take(&mut self.cams);
+        let known = self.smoothed_cams(&self.supports, span, &mut cams);
+        if known {
+            self.switch.load_state_into(&self.supports, &cams, &mut self.load);
         }
-        let k = self.supports.len();
-        self.cams.resize(k, 0.0);
-        for (j, &b) in self.supports.working.iter().enumerate() {
-            self.cams[j] = self.cam_history[b]
-                .iter()
-                .zip(&self.smoothing)
-                .map(|(a, c)| c * a)
-                .sum();
+        if let Some((sup, load)) = self.reported.take() {
+            let mut load = load.unwrap_or_default();
+            let seen = self.smoothed_cams(&sup, span, &mut cams);
+            if seen {
+                self.switch.load_state_into(&sup, &cams, &mut load);
+            }
+            self.reported = Some((sup, seen.then_some(load)));
         }
-        self.switch.load_state_into(&self.supports, &self.cams, &mut self.load);
-        true
+        self.cams = cams;
+        known
+    }
+
+    /// Each of `sup`'s cams smoothed over the window, into `out`; false where one
+    /// is unmeasured anywhere in it, or stuck.
+    fn smoothed_cams(&self, sup: &Supports, span: usize, out: &mut Vec<f64>) -> bool {
+        let known =
+            (sup.working.iter()).all(|&b| self.measured_run[b] >= span && !self.bearers[b].stuck(Channel::CamAngle));
+        out.clear();
+        if known {
+            out.extend(sup.working.iter().map(|&b| {
+                (self.cam_history[b].iter().zip(&self.smoothing))
+                    .map(|(a, c)| c * a)
+                    .sum::<f64>()
+            }));
+        }
+        known
     }
 
     /// Kalman corrections of the model's state (`model`: the twin's bearers after
@@ -239,6 +287,14 @@ impl SwitchEstimator {
         for e in &mut self.bearers {
             e.throw_started(dir);
         }
+    }
+
+    /// Undo what the last throw taught every bearer's friction and rail-load
+    /// filter: the model loaded the bearers otherwise than they carried.
+    pub fn forget_throw_mechanics(&mut self) {
+        self.bearers
+            .iter_mut()
+            .for_each(BearerEstimator::forget_throw_mechanics);
     }
 
     /// The throw is over: what it showed, per bearer.

@@ -28,7 +28,7 @@ use std::sync::Arc;
 
 use repoint_api::{DriveStatus, Event, EventMessage, Position, Sample, TelemetryBatch};
 use repoint_estimator::health::HealthParams;
-use repoint_estimator::{CauseKind, Estimates, EstimatorParams, EstimatorSnapshot, Health, Monitor};
+use repoint_estimator::{Estimates, EstimatorParams, EstimatorSnapshot, Health, Monitor};
 use repoint_plant::sim::SimSnapshot;
 use repoint_plant::{LeftFresh, LockState, Switch};
 use serde::{Deserialize, Serialize};
@@ -189,7 +189,7 @@ pub struct BearerStatus {
     #[schema(value_type = u8)]
     pub bearer: BearerNumber,
     /// In the model's working set: its drive reports no trip and the health does
-    /// not name it not contributing.
+    /// not presume it off (unless that would leave none: the model keeps its set).
     pub working: bool,
     pub quality: BearerQuality,
     pub residuals: Residuals,
@@ -547,17 +547,12 @@ impl Twin {
     }
 
     /// Bearers the model leaves out though no report says their drive is off:
-    /// those the health names not contributing (from their idle current), so the
-    /// others are expected to carry their share, as they do; every throw judges
-    /// them again, and one seen carrying is taken back in.
+    /// those the health presumes off (named not contributing from their idle
+    /// current), so the others are expected to carry their share, as they do;
+    /// every throw judges them again, and one seen carrying is taken back in.
     fn presumed_off(&self, tripped: &[bool], out: &mut Vec<bool>) {
-        let causes = &self.tracker.health().causes;
         out.clear();
-        out.extend((0..tripped.len()).map(|b| {
-            !tripped[b]
-                && (causes.iter())
-                    .any(|c| c.kind == CauseKind::NotContributing && c.bearer == Some(BearerNumber::at(b)))
-        }));
+        out.extend((0..tripped.len()).map(|b| !tripped[b] && self.tracker.monitor.presumed_off(b)));
     }
 
     fn step(&mut self, t_ns: i64, samples: &[Option<Sample>], out: &mut TwinOutput) {
@@ -573,6 +568,9 @@ impl Twin {
         working.clear();
         working.extend((0..samples.len()).filter(|&b| !tripped[b] && !presumed_off[b]));
         self.sync.set_working(working);
+        // Not all out: the model keeps a set it cannot empty (a one-bearer switch).
+        let model_working = &self.sync.sim.supports().working;
+        (presumed_off.iter_mut().enumerate()).for_each(|(b, p)| *p &= !model_working.contains(&b));
         self.sync.estimator.set_presumed_off(presumed_off);
         // Idle well over 99 % of the day: at rest only what rest needs is done.
         let at_rest = match self.detector.active() {
@@ -694,14 +692,17 @@ impl Twin {
         );
         self.throws += 1;
         let learnt_before = self.tracker.health().baseline_throws;
-        self.tracker.judge(&e, &mut self.sync.estimator);
+        let kept = self.tracker.judge(&e, &mut self.sync.estimator);
+        if !kept {
+            self.sync.estimator.forget_throw_mechanics();
+        }
         // Learnt into the baseline: one of the switch's reference throws.
         let reference = self.tracker.health().baseline_throws > learnt_before;
         self.recorder.throw_ended(record.clone(), reference);
         out.throws.push(record);
         self.health_updated(e.ended_ns);
         self.estimates_since_ns = Some(e.throw.started_ns);
-        if e.outcome.moved() {
+        if e.outcome.moved() && kept {
             self.sync.feed_back_condition();
         }
         if let Some(v) = &self.view {

@@ -58,8 +58,10 @@ impl HealthTracker {
         self.health = self.monitor.health(self.stuck.len());
     }
 
-    /// A throw ended: judge what it showed.
-    pub fn judge(&mut self, e: &Ended, estimator: &mut SwitchEstimator) {
+    /// A throw ended: judge what it showed. False where the model did not load
+    /// the bearers as they carried (a drive found off unreported, or one presumed
+    /// off found carrying): its condition estimates are not to be kept.
+    pub fn judge(&mut self, e: &Ended, estimator: &mut SwitchEstimator) -> bool {
         let stats = estimator.throw_ended();
         let estimates = estimator.estimates();
         let steps = e.throw.steps.max(e.nominal_steps).max(1) as f64;
@@ -93,7 +95,7 @@ impl HealthTracker {
                 current_offset_a: est.current_offset_a,
             })
             .collect();
-        self.monitor.on_throw(ThrowMetrics {
+        let kept = self.monitor.on_throw(ThrowMetrics {
             direction: e.throw.direction,
             outcome: e.outcome,
             from_start: e.throw.from_start,
@@ -101,6 +103,7 @@ impl HealthTracker {
             bearers,
         });
         self.health = self.monitor.health(self.stuck.len());
+        kept
     }
 
     /// Maintenance was recorded: the baseline is learnt again.

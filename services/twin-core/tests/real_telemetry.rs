@@ -587,26 +587,39 @@ fn a_bearer_whose_drive_goes_off_unreported_is_named_from_its_idle_current() {
     // working, so only its current (idle where the model's rail load needs
     // current) can say it has stopped carrying. The others then carry its
     // share: the throw that shows it judges nothing of theirs, and from then
-    // on the model leaves the bearer out, so nothing is named on them.
+    // on the model leaves the bearer out, so nothing is named on them, and a
+    // fault of theirs is (bearer 3's friction doubling two throws later).
     for bearer in [1, 2] {
         let mut b = Bench::new(
             "case-study-mainline",
-            vec![fault(FaultKind::BearerFailure, Some(bearer), BASELINE + 1, 1.0, None)],
+            vec![
+                fault(FaultKind::BearerFailure, Some(bearer), BASELINE + 1, 1.0, None),
+                fault(FaultKind::FrictionRise, Some(3), BASELINE + 3, 2.0, None),
+            ],
             2.5,
             52,
         );
         b.drop_drive_faults = true;
-        b.run(BASELINE + 5, on_time);
+        b.run(BASELINE + 7, on_time);
+        let right = [
+            (CauseKind::NotContributing, Some(bearer)),
+            (CauseKind::FrictionRise, Some(3)),
+        ];
+        for (kind, n) in right {
+            assert!(
+                b.named(kind, n),
+                "bearer {bearer}: {kind:?} on {n:?} not named: {:?}",
+                b.named
+            );
+        }
+        assert!(b.wrong(&right).is_empty(), "bearer {bearer}: {:?}", b.named);
+        let status = b.twin.status();
         assert!(
-            b.named(CauseKind::NotContributing, Some(bearer)),
-            "bearer {bearer}: {:?}",
-            b.named
+            !status.bearers[usize::from(bearer) - 1].working,
+            "bearer {bearer} in the model"
         );
-        assert!(
-            b.wrong(&[(CauseKind::NotContributing, Some(bearer))]).is_empty(),
-            "bearer {bearer}: {:?}",
-            b.named
-        );
+        let standing = status.health.causes.iter().map(|c| (c.kind, c.bearer.map(u8::from)));
+        assert_eq!(standing.collect::<Vec<_>>(), right, "bearer {bearer}");
     }
 }
 
@@ -622,18 +635,29 @@ fn a_bearer_whose_drive_comes_back_unreported_is_taken_back_into_the_model() {
         53,
     );
     b.drop_drive_faults = true;
-    let out_of_model = std::cell::Cell::new(false);
-    b.run_until(|b| b.em.throws() >= BASELINE + 3, BASELINE + 3, on_time);
+    // Through the second throw it is off (the first shows it, judged about 0.5 s
+    // into this one; `throws()` counts the one under way), it stays out, named.
+    let in_second = |b: &Bench| b.em.throws() == BASELINE + 3 && (0.8..1.8).contains(&b.throw_elapsed_s());
+    let (seen, out_through) = (std::cell::Cell::new(0u32), std::cell::Cell::new(true));
     b.run_until(
         |b| {
-            out_of_model.set(out_of_model.get() || !b.twin.status().bearers[1].working);
+            if in_second(b) {
+                let s = b.twin.status();
+                let named = (s.health.causes.iter())
+                    .any(|c| c.kind == CauseKind::NotContributing && c.bearer.map(u8::from) == Some(2));
+                out_through.set(out_through.get() && !s.bearers[1].working && named);
+                seen.set(seen.get() + 1);
+            }
             b.em.throws() >= BASELINE + 8 && !b.em.sim().is_throwing() && b.throw_elapsed_s() > 2.4
         },
         BASELINE + 8,
         on_time,
     );
     assert!(b.named(CauseKind::NotContributing, Some(2)), "{:?}", b.named);
-    assert!(out_of_model.get(), "bearer 2 was never left out of the model");
+    assert!(
+        seen.get() > 0 && out_through.get(),
+        "bearer 2 in the model or not named through its second throw off"
+    );
     assert!(b.twin.status().bearers[1].working, "bearer 2 not taken back in");
     assert!(b.standing().is_empty(), "{:?}", b.standing());
     assert!(
