@@ -622,7 +622,11 @@ impl BearerEstimator {
     /// The throw is over: its flank gap (if both windows were seen) updates the
     /// direction's estimate.
     pub fn throw_ended(&mut self) -> Option<ThrowStats> {
-        let dir = self.direction.take()?;
+        let Some(dir) = self.direction.take() else {
+            // A throw it never saw start: nothing of it to undo.
+            self.mechanical_at_start = None;
+            return None;
+        };
         let mut t = self.throw.take()?;
         // The residual against this throw's own fit (all its samples, gated ones
         // too): a load or friction that changed since the last throw is in the fit;

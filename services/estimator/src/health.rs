@@ -538,6 +538,10 @@ impl Monitor {
     pub fn live(&mut self, stuck: &[[bool; 3]], tripped: &[bool]) {
         self.live_causes.clear();
         for (b, _) in tripped.iter().enumerate().filter(|(_, t)| **t) {
+            // A trip reported governs: its reset, too, puts the bearer back.
+            if let Some(p) = self.presumed_off.get_mut(b) {
+                *p = false;
+            }
             self.live_causes.push(Cause {
                 kind: CauseKind::NotContributing,
                 bearer: Some(BearerNumber::at(b)),
@@ -592,6 +596,7 @@ impl Monitor {
     /// so its estimates of their condition are not to be kept.
     pub fn on_throw(&mut self, m: ThrowMetrics) -> bool {
         let p = self.params.clone();
+        let idle = |t: &BearerThrow| t.working && t.idle_fraction > p.idle_fraction[0];
         // Only a throw that moved, with every bearer working and seen, is a
         // healthy example; a throw short of that is judged on what it does show.
         let clean = m.outcome.moved()
@@ -601,7 +606,8 @@ impl Monitor {
             });
         let Some(base) = &self.baseline else {
             if !clean {
-                return true;
+                // Nothing is presumed off before a baseline: one idle was loaded.
+                return !m.bearers.iter().any(idle);
             }
             self.seen += 1;
             if self.seen <= p.baseline_skip {
@@ -635,14 +641,14 @@ impl Monitor {
         // judged without the first.
         // One presumed off whose throw showed too little of it (its telemetry
         // missing) stays so.
-        let idle = |t: &BearerThrow| t.working && t.idle_fraction > p.idle_fraction[0];
         let unseen = |t: &BearerThrow| t.missing_fraction > p.missing_fraction[0];
         let newly_idle = (m.bearers.iter().enumerate())
             .filter(|(_, t)| idle(t) && !t.presumed_off)
             .max_by(|a, b| a.1.idle_fraction.total_cmp(&b.1.idle_fraction))
             .map(|(b, _)| b);
-        let back = |t: &BearerThrow| t.working && t.presumed_off && !idle(t) && !unseen(t);
-        let share_misplaced = newly_idle.is_some() || m.bearers.iter().any(back);
+        // One presumed off that did not show idle may have carried (unseen, it
+        // would not show it): the others' loads are not known to be the model's.
+        let share_misplaced = newly_idle.is_some() || m.bearers.iter().any(|t| t.working && t.presumed_off && !idle(t));
         self.presumed_off = (m.bearers.iter().enumerate())
             .map(|(b, t)| {
                 t.working && ((idle(t) && (t.presumed_off || newly_idle == Some(b))) || (t.presumed_off && unseen(t)))
@@ -851,9 +857,12 @@ impl Monitor {
                 && self.presumed_off(usize::from(bearer) - 1)
                 && m.bearers.get(usize::from(bearer) - 1).is_some_and(unseen)
         };
+        // (Unless this throw names it afresh, idle where it was seen.)
         let carried = |kind: CauseKind, bearer: u8| {
             (!seen_directly(kind) && unjudged.contains(&bearer))
-                || (kind == CauseKind::NotContributing && unseen_off(bearer))
+                || (kind == CauseKind::NotContributing
+                    && unseen_off(bearer)
+                    && !m.bearers.get(usize::from(bearer) - 1).is_some_and(idle))
         };
         let mut causes: Vec<Cause> = self
             .throw_causes
@@ -1187,13 +1196,25 @@ mod tests {
             missing_fraction: 0.9,
             ..healthy(1)
         };
-        assert!(m.on_throw(throw(vec![worn.clone(), unseen], ThrowOutcome::Locked)));
+        assert!(!m.on_throw(throw(vec![worn.clone(), unseen.clone()], ThrowOutcome::Locked)));
         assert!(m.presumed_off(1), "{:?}", named(&m));
         assert!(
             named(&m).contains(&(CauseKind::NotContributing, Some(2))),
             "{:?}",
             named(&m)
         );
+        // Unseen in part and idle where seen: named once, afresh.
+        let idle_unseen = BearerThrow {
+            idle_fraction: 0.9,
+            ..unseen
+        };
+        m.on_throw(throw(vec![worn.clone(), idle_unseen], ThrowOutcome::Locked));
+        let twice = named(&m)
+            .iter()
+            .filter(|c| **c == (CauseKind::NotContributing, Some(2)))
+            .count();
+        assert_eq!(twice, 1, "{:?}", named(&m));
+        assert!(m.presumed_off(1));
         // Back and carrying while the model left it out: bearer 1's cause stands,
         // the throw's estimates are not kept, bearer 2 is presumed off no more.
         let back = BearerThrow {

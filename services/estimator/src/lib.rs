@@ -63,9 +63,9 @@ pub struct SwitchEstimator {
     /// comes back is seen carrying again.
     presumed_off: Vec<bool>,
     /// With a bearer presumed off: the rail held by every bearer whose drive
-    /// reports no trip, and its load at the difference window's centre (`None`
-    /// in it while a cam of theirs is unknown there).
-    reported: Option<(Supports, Option<LoadState>)>,
+    /// reports no trip, its load at the difference window's centre, and whether
+    /// that is known (every cam of theirs measured there).
+    reported: Option<(Supports, LoadState, bool)>,
     dt_s: f64,
 }
 
@@ -144,15 +144,19 @@ impl SwitchEstimator {
         set.sort_unstable();
         set.dedup();
         // Any non-empty subset of the switch's bearers has supports.
-        self.reported = self.switch.supports(&set).ok().map(|s| (s, None));
+        self.reported = self
+            .switch
+            .supports(&set)
+            .ok()
+            .map(|s| (s, LoadState::default(), false));
     }
 
     /// The rail's static torque on a presumed-off bearer's cam were its drive
     /// running, at the difference window's centre, N·m.
     fn reported_torque_nm(&self, b: usize) -> Option<f64> {
-        let (sup, load) = self.reported.as_ref()?;
+        let (sup, load, _) = self.reported.as_ref().filter(|(_, _, known)| *known)?;
         let j = sup.working.iter().position(|&w| w == b)?;
-        load.as_ref().map(|l| l.cam_torque_nm[j])
+        Some(load.cam_torque_nm[j])
     }
 
     /// One step: this step's sample of each bearer (`None`: missing, a gap that
@@ -246,13 +250,12 @@ impl SwitchEstimator {
         if known {
             self.switch.load_state_into(&self.supports, &cams, &mut self.load);
         }
-        if let Some((sup, load)) = self.reported.take() {
-            let mut load = load.unwrap_or_default();
+        if let Some((sup, mut load, _)) = self.reported.take() {
             let seen = self.smoothed_cams(&sup, span, &mut cams);
             if seen {
                 self.switch.load_state_into(&sup, &cams, &mut load);
             }
-            self.reported = Some((sup, seen.then_some(load)));
+            self.reported = Some((sup, load, seen));
         }
         self.cams = cams;
         known

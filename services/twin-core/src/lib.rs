@@ -568,9 +568,6 @@ impl Twin {
         working.clear();
         working.extend((0..samples.len()).filter(|&b| !tripped[b] && !presumed_off[b]));
         self.sync.set_working(working);
-        // Not all out: the model keeps a set it cannot empty (a one-bearer switch).
-        let model_working = &self.sync.sim.supports().working;
-        (presumed_off.iter_mut().enumerate()).for_each(|(b, p)| *p &= !model_working.contains(&b));
         self.sync.estimator.set_presumed_off(presumed_off);
         // Idle well over 99 % of the day: at rest only what rest needs is done.
         let at_rest = match self.detector.active() {
