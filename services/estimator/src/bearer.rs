@@ -221,7 +221,7 @@ pub struct ThrowStats {
 
 /// The least share of a throw's steps an idle share is taken over: a bearer the
 /// model loads for only a few steps cannot be named on them.
-const IDLE_SUPPORT: f64 = 0.2;
+pub const IDLE_SUPPORT: f64 = 0.2;
 
 impl ThrowStats {
     /// The share of the steps it should have carried in that it carried nothing,

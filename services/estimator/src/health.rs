@@ -14,7 +14,7 @@ use std::collections::VecDeque;
 use repoint_plant::margins::FoundSigma;
 use serde::{Deserialize, Serialize};
 
-use crate::bearer::{Channel, ThrowDirection};
+use crate::bearer::{Channel, IDLE_SUPPORT, ThrowDirection};
 use crate::calibration::{Calibrated, FrictionLaw, Quantity};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -592,8 +592,9 @@ impl Monitor {
     }
 
     /// Judge a finished throw (or learn it into the baseline); false where the
-    /// model did not load the bearers as they carried (`share_misplaced` below),
-    /// so its estimates of their condition are not to be kept.
+    /// model did not load the bearers as they carried (`share_misplaced` below:
+    /// a bearer idle that it loaded, one presumed off seen carrying), so its
+    /// estimates of their condition are not to be kept.
     pub fn on_throw(&mut self, m: ThrowMetrics) -> bool {
         let p = self.params.clone();
         let idle = |t: &BearerThrow| t.working && t.idle_fraction > p.idle_fraction[0];
@@ -639,16 +640,19 @@ impl Monitor {
         // those idle in the model only the idlest is named (a dead drive carries
         // nothing all throw); another also dead is named at the next throw,
         // judged without the first.
-        // One presumed off whose throw showed too little of it (its telemetry
-        // missing) stays so.
+        // A presumed-off bearer whose throw did not show it whole (its telemetry
+        // missing in part) stays presumed off; one not idle where seen may have
+        // carried, so the others' loads are not known to be the model's. One
+        // seen over too little of the throw to show anything (a dead drive's
+        // telemetry gone with it) leaves the others judged on the model without it.
         let unseen = |t: &BearerThrow| t.missing_fraction > p.missing_fraction[0];
+        let blind = |t: &BearerThrow| t.missing_fraction > 1.0 - IDLE_SUPPORT;
         let newly_idle = (m.bearers.iter().enumerate())
             .filter(|(_, t)| idle(t) && !t.presumed_off)
             .max_by(|a, b| a.1.idle_fraction.total_cmp(&b.1.idle_fraction))
             .map(|(b, _)| b);
-        // One presumed off that did not show idle may have carried (unseen, it
-        // would not show it): the others' loads are not known to be the model's.
-        let share_misplaced = newly_idle.is_some() || m.bearers.iter().any(|t| t.working && t.presumed_off && !idle(t));
+        let carried_again = |t: &BearerThrow| t.working && t.presumed_off && !idle(t) && !blind(t);
+        let share_misplaced = newly_idle.is_some() || m.bearers.iter().any(carried_again);
         self.presumed_off = (m.bearers.iter().enumerate())
             .map(|(b, t)| {
                 t.working && ((idle(t) && (t.presumed_off || newly_idle == Some(b))) || (t.presumed_off && unseen(t)))
@@ -1190,13 +1194,14 @@ mod tests {
         assert!(now.contains(&(CauseKind::FrictionRise, Some(1))), "{now:?}");
         assert!(now.contains(&(CauseKind::NotContributing, Some(2))), "{now:?}");
         assert!(m.presumed_off(1) && !m.presumed_off(0));
-        // Presumed off and unseen (its telemetry missing): still presumed, named.
+        // Presumed off and unseen (its telemetry all but missing): still presumed,
+        // named, and the others judged on the model without it.
         let unseen = BearerThrow {
             presumed_off: true,
             missing_fraction: 0.9,
             ..healthy(1)
         };
-        assert!(!m.on_throw(throw(vec![worn.clone(), unseen.clone()], ThrowOutcome::Locked)));
+        assert!(m.on_throw(throw(vec![worn.clone(), unseen.clone()], ThrowOutcome::Locked)));
         assert!(m.presumed_off(1), "{:?}", named(&m));
         assert!(
             named(&m).contains(&(CauseKind::NotContributing, Some(2))),
@@ -1205,7 +1210,7 @@ mod tests {
         );
         // Unseen in part and idle where seen: named once, afresh.
         let idle_unseen = BearerThrow {
-            idle_fraction: 0.9,
+            idle_fraction: 0.45,
             ..unseen
         };
         m.on_throw(throw(vec![worn.clone(), idle_unseen], ThrowOutcome::Locked));
@@ -1236,6 +1241,13 @@ mod tests {
             "{:?}",
             named(&m)
         );
+        assert!(!m.presumed_off(1));
+        // Presumed off again, then a trip reported between throws: the report
+        // governs at once, and its reset leaves nothing presumed.
+        m.on_throw(throw(vec![healthy(0), idle(true)], ThrowOutcome::Locked));
+        assert!(m.presumed_off(1));
+        m.live(&[[false; 3]; 2], &[false, true]);
+        m.live(&[[false; 3]; 2], &[false, false]);
         assert!(!m.presumed_off(1));
     }
 

@@ -60,7 +60,7 @@ impl HealthTracker {
 
     /// A throw ended: judge what it showed. False where the model did not load
     /// the bearers as they carried (a drive found off unreported, or one presumed
-    /// off found carrying): its condition estimates are not to be kept.
+    /// off seen carrying): its condition estimates are not to be kept.
     pub fn judge(&mut self, e: &Ended, estimator: &mut SwitchEstimator) -> bool {
         let stats = estimator.throw_ended();
         let estimates = estimator.estimates();
