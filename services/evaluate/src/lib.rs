@@ -416,7 +416,9 @@ impl<'a> Link<'a> {
             return;
         }
         let stamped;
-        let batch = if self.net.clock_step_s == 0.0 && !self.net.trips_unreported {
+        let hide_trips =
+            self.net.trips_unreported && batch.samples.iter().any(|s| s.drive_status == DriveStatus::Tripped);
+        let batch = if self.net.clock_step_s == 0.0 && !hide_trips {
             batch
         } else {
             // Stamped on the switch's clock, sample by sample (a step may fall
@@ -424,7 +426,7 @@ impl<'a> Link<'a> {
             let mut b = batch.clone();
             for s in &mut b.samples {
                 s.t_ns += self.net.clock_offset_ns(s.t_ns);
-                if self.net.trips_unreported && s.drive_status == DriveStatus::Tripped {
+                if hide_trips && s.drive_status == DriveStatus::Tripped {
                     s.drive_status = DriveStatus::Running;
                 }
             }

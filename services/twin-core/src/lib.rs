@@ -690,9 +690,6 @@ impl Twin {
         self.throws += 1;
         let learnt_before = self.tracker.health().baseline_throws;
         let kept = self.tracker.judge(&e, &mut self.sync.estimator);
-        if !kept {
-            self.sync.estimator.forget_throw_mechanics();
-        }
         // Learnt into the baseline: one of the switch's reference throws.
         let reference = self.tracker.health().baseline_throws > learnt_before;
         self.recorder.throw_ended(record.clone(), reference);

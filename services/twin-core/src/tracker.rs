@@ -60,7 +60,8 @@ impl HealthTracker {
 
     /// A throw ended: judge what it showed. False where the model did not load
     /// the bearers as they carried (a drive found off unreported, or one presumed
-    /// off seen carrying): its condition estimates are not to be kept.
+    /// off seen carrying): what it taught the friction and rail-load filters is
+    /// undone, and its estimates are not to be fed back.
     pub fn judge(&mut self, e: &Ended, estimator: &mut SwitchEstimator) -> bool {
         let stats = estimator.throw_ended();
         let estimates = estimator.estimates();
@@ -103,6 +104,9 @@ impl HealthTracker {
             bearers,
         });
         self.health = self.monitor.health(self.stuck.len());
+        if !kept {
+            estimator.forget_throw_mechanics();
+        }
         kept
     }
 
