@@ -624,6 +624,51 @@ fn a_bearer_whose_drive_goes_off_unreported_is_named_from_its_idle_current() {
 }
 
 #[test]
+fn a_restart_while_a_bearer_is_presumed_off_keeps_it_out_and_named() {
+    // The presumption lives in the health monitor, which the checkpoint holds:
+    // a restarted twin neither takes the bearer back in (and names its share on
+    // the others) nor has to learn again that it is off.
+    for kill in [false, true] {
+        let mut b = Bench::new(
+            "case-study-mainline",
+            vec![fault(FaultKind::BearerFailure, Some(2), BASELINE + 1, 1.0, None)],
+            2.5,
+            54,
+        );
+        b.drop_drive_faults = true;
+        b.run(BASELINE + 3, on_time);
+        let out_and_named = |b: &Bench| {
+            let s = b.twin.status();
+            let named = (s.health.causes.iter())
+                .any(|c| c.kind == CauseKind::NotContributing && c.bearer.map(u8::from) == Some(2));
+            !s.bearers[1].working && named
+        };
+        assert!(
+            out_and_named(&b),
+            "kill {kill}: not presumed off before the restart: {:?}",
+            b.named
+        );
+        b.restart(kill);
+        b.replay_caches();
+        assert!(
+            out_and_named(&b),
+            "kill {kill}: back in the model or unnamed after the restart"
+        );
+        b.run(BASELINE + 6, on_time);
+        assert!(
+            out_and_named(&b),
+            "kill {kill}: back in the model or unnamed three throws on"
+        );
+        let right = [(CauseKind::NotContributing, Some(2))];
+        assert!(b.wrong(&right).is_empty(), "kill {kill}: {:?}", b.named);
+        let standing: Vec<_> = (b.twin.status().health.causes.iter())
+            .map(|c| (c.kind, c.bearer.map(u8::from)))
+            .collect();
+        assert_eq!(standing, right, "kill {kill}");
+    }
+}
+
+#[test]
 fn a_bearer_whose_drive_comes_back_unreported_is_taken_back_into_the_model() {
     // Off for two throws, unreported, then running again (repaired at the first
     // throw after its 4 s): named while off, out of the model meanwhile, back in
