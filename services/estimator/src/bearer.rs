@@ -43,6 +43,7 @@ use std::f64::consts::PI;
 
 pub use repoint_api::ThrowDirection;
 use repoint_api::{DriveStatus, Sample};
+use repoint_plant::cam::CamHopperParams;
 use repoint_plant::sim::{BearerState, StateCorrection};
 use repoint_plant::switch::Bearer;
 use repoint_plant::units::REFERENCE_TEMPERATURE_C;
@@ -460,20 +461,64 @@ impl BearerEstimator {
         }
     }
 
-    fn equations(&mut self, k: &Constants, p: &EstimatorParams, dt_s: f64) {
+    /// The motor's speed and acceleration at the window's centre, rad/s and
+    /// rad/s², with the centre sample; `None` until the window is full.
+    fn centre_motion(&self, p: &EstimatorParams, dt_s: f64) -> Option<(f64, f64, Sample)> {
         // Window index i is sample c − w − 1 + i, for the centre c = w + 1.
         let w = p.half_window;
+        if self.window.len() != 2 * w + 2 {
+            return None;
+        }
         let at = |i: usize| &self.window[i].0;
-        let c = self.window[w + 1].0;
+        let wf = w as f64;
+        // Speed over the steps c−w..c+w; acceleration centred half a step before
+        // c, as the model's difference equations have them.
+        let omega = (at(2 * w + 1).motor_angle_rad - at(0).motor_angle_rad) / ((2.0 * wf + 1.0) * dt_s);
+        let accel = (at(2 * w).motor_angle_rad - 2.0 * at(w).motor_angle_rad + at(0).motor_angle_rad) / sq(wf * dt_s);
+        Some((omega, accel, self.window[w + 1].0))
+    }
+
+    /// The torque the rail (through the others' cams) takes to turn this
+    /// bearer's cam at the window's centre with its drive off and its
+    /// drivetrain meshed (`FailedBearer::BackDriven`), N·m: its own drivetrain
+    /// equation (as `equations` has it) solved for the load with no motor
+    /// torque, at its friction as last learnt, through the gearhead at its
+    /// efficiency as the cam drives the motor side (or it the cam, slowing); the
+    /// hopper's weight on its cam (eq. 10 with no rail load) on top. `None`
+    /// until its window is full of measured motor angles, or with its cam
+    /// sensor stuck.
+    pub fn back_driven_load_nm(
+        &self,
+        k: &Constants,
+        cam: &CamHopperParams,
+        p: &EstimatorParams,
+        dt_s: f64,
+    ) -> Option<f64> {
+        let (omega, accel, c) = self.centre_motion(p, dt_s).filter(|_| !self.stuck(Channel::CamAngle))?;
+        let hopper_nm = cam.static_torque_nm(f64::from(c.cam_angle_rad), 0.0, 0.0);
+        let friction = self.mechanical.value(0);
+        let cc = k.cam_per_motor;
+        let motor_side_nm = k.motor_side_inertia * accel + (k.bm + friction * k.bg) * omega;
+        let e = if motor_side_nm * omega >= 0.0 {
+            k.efficiency
+        } else {
+            1.0 / k.efficiency
+        };
+        Some(hopper_nm + motor_side_nm / (e * cc) + cc * (k.cam_side_inertia * accel + friction * k.bc * omega))
+    }
+
+    fn equations(&mut self, k: &Constants, p: &EstimatorParams, dt_s: f64) {
+        let Some((omega, accel, c)) = self.centre_motion(p, dt_s) else {
+            return;
+        };
+        let w = p.half_window;
+        let at = |i: usize| &self.window[i].0;
         // The rail's torque at the centre instant came with the newest sample.
         let centre_static_nm = self.window[2 * w + 1].1;
         let rail_known = centre_static_nm.is_some();
         let static_nm = centre_static_nm.unwrap_or(0.0);
         let wf = w as f64;
-        // Speed over the steps c−w..c+w; acceleration and current slope centred half
-        // a step before c, as the model's difference equations have them.
-        let omega = (at(2 * w + 1).motor_angle_rad - at(0).motor_angle_rad) / ((2.0 * wf + 1.0) * dt_s);
-        let accel = (at(2 * w).motor_angle_rad - 2.0 * at(w).motor_angle_rad + at(0).motor_angle_rad) / sq(wf * dt_s);
+        // The current's slope centred as the acceleration is.
         let current = self.offset.current_a(&c);
         let di_dt = f64::from(at(2 * w).current_a - at(1).current_a) / ((2.0 * wf - 1.0) * dt_s);
         let span_s = (2.0 * wf + 1.0) * dt_s;

@@ -21,7 +21,7 @@ use std::collections::VecDeque;
 use repoint_api::Sample;
 use repoint_plant::rail::Supports;
 use repoint_plant::sim::{BearerState, StateCorrection};
-use repoint_plant::switch::LoadState;
+use repoint_plant::switch::{FailedBearer, LoadState};
 use repoint_plant::{LeftFresh, ParamError, Switch};
 use serde::{Deserialize, Serialize};
 
@@ -164,45 +164,78 @@ impl SwitchEstimator {
     pub fn step(&mut self, samples: &[Option<Sample>]) {
         let span = self.push_windows(samples);
         let rail_known = self.rail_torque_at_centre(span);
-        // Currents with each sensor's learnt offset off; a stuck sensor says nothing
-        // (so a bearer whose current sensor is stuck cannot show it carries nothing).
-        let current = |e: &BearerEstimator, s: &Option<Sample>| {
-            s.as_ref()
-                .filter(|_| !e.stuck(Channel::Current))
-                .map(|s| e.current_a(s).abs())
-        };
         let loaded: u32 = (0..samples.len())
-            .map(|b| u32::from(current(&self.bearers[b], &samples[b]).is_some_and(|i| i > LOADED_CURRENT_A)))
+            .map(|b| u32::from(self.current_a(b, &samples[b]).is_some_and(|i| i > LOADED_CURRENT_A)))
             .sum();
-        for (b, s) in samples.iter().enumerate() {
-            let Some(s) = s else {
-                self.bearers[b].missing(self.dt_s);
-                continue;
-            };
-            // A bearer out of the working set carries none of the rail.
-            let static_nm = rail_known.then(|| {
-                self.supports
-                    .working
-                    .iter()
-                    .position(|&w| w == b)
-                    .map_or(0.0, |j| self.load.cam_torque_nm[j])
-            });
-            // Idle below IDLE_CURRENT_A (so not itself among the loaded) while another
-            // carries and the rail, by the model, loads it: a healthy bearer near a
-            // balance point of the rail (one whose neighbour failed, say) carries
-            // next to nothing. Where the rail's load is not known, nothing is said.
-            // One presumed off is judged on the rail with it in.
-            let rail_nm = if self.presumed_off.get(b).copied().unwrap_or(false) {
-                self.reported_torque_nm(b)
-            } else {
-                static_nm
-            };
-            let loads_it = rail_nm.is_some_and(|nm| self.constants[b].least_current_a(nm) > MODEL_LOADED_CURRENT_A);
-            if let Some(i) = current(&self.bearers[b], &samples[b]).filter(|_| loaded > 0 && loads_it) {
-                self.bearers[b].note_loaded(i < IDLE_CURRENT_A);
+        // The bearers out of the model first: what the back-driven ones take to
+        // turn, known once their windows hold this sample, loads the working.
+        for (b, sample) in samples.iter().enumerate() {
+            if !self.supports.working.contains(&b) {
+                self.observe(b, sample, rail_known, None, loaded);
             }
-            self.bearers[b].observe(&self.constants[b], &self.params, s, static_nm, self.dt_s);
         }
+        let tie_share_nm = self.back_driven_share_nm();
+        for j in 0..self.supports.len() {
+            let b = self.supports.working[j];
+            self.observe(b, &samples[b], rail_known, tie_share_nm, loaded);
+        }
+    }
+
+    /// Bearer `b`'s current with its sensor's learnt offset off, A; a stuck
+    /// sensor says nothing (so a bearer whose current sensor is stuck cannot show
+    /// it carries nothing).
+    fn current_a(&self, b: usize, sample: &Option<Sample>) -> Option<f64> {
+        let e = &self.bearers[b];
+        sample
+            .as_ref()
+            .filter(|_| !e.stuck(Channel::Current))
+            .map(|s| e.current_a(s).abs())
+    }
+
+    /// What the back-driven failed bearers (out of the model's working set) take
+    /// to turn at the window's centre, shared by the working cams as the model's
+    /// tie shares it, N·m: 0 where none is back-driven, `None` where one's motion
+    /// there is unmeasured.
+    fn back_driven_share_nm(&self) -> Option<f64> {
+        let dragged = self.switch.failed_as(&self.supports.working, FailedBearer::BackDriven);
+        let mut sum_nm = 0.0;
+        for f in dragged {
+            let cam = &self.switch.bearers[f].cam;
+            sum_nm += self.bearers[f].back_driven_load_nm(&self.constants[f], cam, &self.params, self.dt_s)?;
+        }
+        Some(sum_nm / self.supports.len() as f64)
+    }
+
+    /// Bearer `b`'s sample this step into its estimator, with the rail's static
+    /// torque on its cam where that is known (`rail_known`, and for a working
+    /// bearer the back-driven bearers' share, `tie_share_nm`).
+    fn observe(&mut self, b: usize, sample: &Option<Sample>, rail_known: bool, tie_share_nm: Option<f64>, loaded: u32) {
+        let Some(s) = sample else {
+            self.bearers[b].missing(self.dt_s);
+            return;
+        };
+        let rail_here_nm = (self.supports.working.iter().position(|&w| w == b))
+            .filter(|_| rail_known)
+            .map(|j| self.load.cam_torque_nm[j]);
+        // A bearer out of the model's working set carries no rail load it knows:
+        // its drive is off, so what its motor does (dragged round by the rail,
+        // back-driven) is not its friction.
+        let static_nm = rail_here_nm.and_then(|nm| Some(nm + tie_share_nm?));
+        // Idle below IDLE_CURRENT_A (so not itself among the loaded) while another
+        // carries and the rail, by the model, loads it: a healthy bearer near a
+        // balance point of the rail (one whose neighbour failed, say) carries
+        // next to nothing. Where the rail's load is not known, nothing is said.
+        // One presumed off is judged on the rail with it in.
+        let rail_nm = if self.presumed_off.get(b).copied().unwrap_or(false) {
+            self.reported_torque_nm(b)
+        } else {
+            rail_here_nm
+        };
+        let loads_it = rail_nm.is_some_and(|nm| self.constants[b].least_current_a(nm) > MODEL_LOADED_CURRENT_A);
+        if let Some(i) = self.current_a(b, sample).filter(|_| loaded > 0 && loads_it) {
+            self.bearers[b].note_loaded(i < IDLE_CURRENT_A);
+        }
+        self.bearers[b].observe(&self.constants[b], &self.params, s, static_nm, self.dt_s);
     }
 
     /// Each bearer's cam-angle window and run of measured samples, moved on by

@@ -27,7 +27,7 @@ const S: i64 = 1_000_000_000;
 struct Bench {
     em: EmulatedSwitch,
     twin: Twin,
-    preset: &'static str,
+    switch: repoint_plant::Switch,
     cfg: TwinConfig,
     /// Every cause named at any time: kind, bearer, message, throw count.
     named: Vec<(CauseKind, Option<u8>, String, u64)>,
@@ -73,7 +73,16 @@ fn fault(kind: FaultKind, bearer: Option<u8>, start_throw: u32, magnitude: f64, 
 
 impl Bench {
     fn new(preset: &'static str, faults: Vec<Fault>, interval_s: f64, seed: u64) -> Self {
-        let sw = repoint_plant::presets::preset(preset).expect("preset");
+        Self::of(
+            repoint_plant::presets::preset(preset).expect("preset"),
+            faults,
+            interval_s,
+            seed,
+        )
+    }
+
+    /// The switch `sw`, emulated and twinned as defined.
+    fn of(sw: repoint_plant::Switch, faults: Vec<Fault>, interval_s: f64, seed: u64) -> Self {
         let mut cfg = TwinConfig::default();
         // Every row handed on, to count what the twin took sample by sample.
         cfg.record.raw_rows = true;
@@ -91,11 +100,11 @@ impl Bench {
             OFFLINE_EPOCH_NS,
         )
         .expect("emulator");
-        let twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, sw, &cfg).expect("twin");
+        let twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, sw.clone(), &cfg).expect("twin");
         Self {
             em,
             twin,
-            preset,
+            switch: sw,
             cfg,
             named: Vec::new(),
             throws: Vec::new(),
@@ -254,8 +263,13 @@ impl Bench {
             .twin
             .checkpoint_json()
             .expect("every piece of twin state serialises");
-        let sw = repoint_plant::presets::preset(self.preset).expect("preset");
-        let mut twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, sw, &self.cfg).expect("twin");
+        let mut twin = Twin::new(
+            &"site-1/sw-001".parse().expect("valid"),
+            0,
+            self.switch.clone(),
+            &self.cfg,
+        )
+        .expect("twin");
         assert_eq!(twin.restore_json(&json).expect("restores"), vec![]);
         self.twin = twin;
     }
@@ -665,6 +679,60 @@ fn a_restart_while_a_bearer_is_presumed_off_keeps_it_out_and_named() {
             .map(|c| (c.kind, c.bearer.map(u8::from)))
             .collect();
         assert_eq!(standing, right, "kill {kill}");
+    }
+}
+
+#[test]
+fn a_tripped_bearer_dragged_by_the_rail_learns_nothing_wrong_while_it_is_out() {
+    // Back-driven: the tripped bearer's cam, gearhead and motor turn with the
+    // rail while its drive is off. Out of the model it carries no rail load the
+    // twin knows, so what its motor does then is not its friction; repaired, it
+    // is judged on its baseline as before, and nothing is named on it or the
+    // others but the trip.
+    let mut p = repoint_plant::presets::preset("case-study-mainline")
+        .expect("preset")
+        .params;
+    p.failed_bearer = repoint_plant::switch::FailedBearer::BackDriven;
+    let sw = repoint_plant::Switch::new(p).expect("valid");
+    for bearer in [1, 2, 3] {
+        let mut b = Bench::of(
+            sw.clone(),
+            vec![fault(
+                FaultKind::BearerFailure,
+                Some(bearer),
+                BASELINE + 1,
+                1.0,
+                Some(6.0),
+            )],
+            2.5,
+            55,
+        );
+        // Each working bearer's friction and rail-load factor before the trip and
+        // after its two throws out: the others drag it round, and that is rail
+        // load the model's tie shares among them, not their friction.
+        let factors = |b: &Bench| {
+            let s = b.twin.status();
+            (s.bearers.iter())
+                .map(|x| (x.estimates.friction_factor, x.estimates.load_factor))
+                .collect::<Vec<_>>()
+        };
+        b.run(BASELINE, on_time);
+        let before = factors(&b);
+        b.run(BASELINE + 2, on_time);
+        let out = factors(&b);
+        for w in (0..3).filter(|&w| w + 1 != usize::from(bearer)) {
+            let ((f0, l0), (f1, l1)) = (before[w], out[w]);
+            assert!(
+                (f1 / f0 - 1.0).abs() < 0.1 && (l1 / l0 - 1.0).abs() < 0.1,
+                "bearer {bearer} out: bearer {}'s friction {f0:.3} -> {f1:.3}, rail load {l0:.3} -> {l1:.3}",
+                w + 1
+            );
+        }
+        b.run(BASELINE + 8, on_time);
+        let right = [(CauseKind::NotContributing, Some(bearer))];
+        assert!(b.named(right[0].0, right[0].1), "bearer {bearer}: {:?}", b.named);
+        assert!(b.wrong(&right).is_empty(), "bearer {bearer}: {:?}", b.named);
+        assert!(b.standing().is_empty(), "bearer {bearer}: {:?}", b.standing());
     }
 }
 
