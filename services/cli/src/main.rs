@@ -431,9 +431,17 @@ fn run(cli: Cli) -> Result<()> {
                     } else {
                         format!("{lo:.1} to {hi:.1}x")
                     };
-                    format!(
-                        "; and {who} came into the lock zone at {how_fast} the trajectory's speed there: the throw is too fast for the drive (control.throw_time_s)"
-                    )
+                    if refined > 1 {
+                        // At a step that does not close the books the run-in may be the
+                        // step's as much as the drive's.
+                        format!(
+                            "; and {who} came into the lock zone at {how_fast} the trajectory's speed there at that sub-step: the throw may be too fast for the drive (control.throw_time_s), or the step too long for it (a --dt below that sub-step tells them apart)"
+                        )
+                    } else {
+                        format!(
+                            "; and {who} came into the lock zone at {how_fast} the trajectory's speed there: the throw is too fast for the drive (control.throw_time_s)"
+                        )
+                    }
                 };
                 // A drive held at its limits for much of the run had stalled, fought
                 // the rail or fallen behind before the failure: likelier the cause.
@@ -458,6 +466,16 @@ fn run(cli: Cli) -> Result<()> {
                         "the simulation failed, so this is not a throw: {e}; its numbers do not hold at this step either (take a --dt below the failed check's sub-step)"
                     )
                 })?;
+                // A lock the finer steps do not reach is not a throw's result at all.
+                if !c.lock_resolved() {
+                    bail!(
+                        "the throw locked at this step but not at {}x or {}x shorter sub-steps (down to {} ms), so its lock is not a result: the step does not resolve the throw (take a --dt at or below {} ms to see what it does, and check the drive's gains: control.speed_kp_a_s_per_rad, speed_ki_a_per_rad, position_gain_per_s)",
+                        repoint_plant::sim::STEP_CHECK_FACTOR,
+                        repoint_plant::sim::STEP_CHECK_FACTOR * repoint_plant::sim::STEP_CHECK_FACTOR,
+                        ms(c.check_step_s),
+                        ms(c.check_step_s)
+                    );
+                }
                 Some(c)
             } else {
                 None
@@ -494,11 +512,8 @@ fn run(cli: Cli) -> Result<()> {
                     flags.push("energy_converged");
                 }
                 if !c.duration_converged() {
-                    parts.push(off(
-                        "the lock time",
-                        c.duration_relative_error,
-                        "a finer run did not lock",
-                    ));
+                    // Finite: a finer run that did not lock failed the throw above.
+                    parts.push(off("the lock time", c.duration_relative_error, ""));
                     flags.push("duration_converged");
                 }
                 eprintln!(

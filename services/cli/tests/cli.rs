@@ -136,7 +136,13 @@ fn a_step_too_long_is_refused_naming_the_flag() {
     let out = repoint(&["throw", "case-study-mainline", "--dt", "0.5"]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("--dt: must be in [0.00001, 0.1] s, got 0.5"), "{err}");
+    assert!(err.contains("--dt: must be in [0.00001, 0.1] s ("), "{err}");
+    assert!(err.contains("got 0.5"), "{err}");
+    // Milliseconds typed as seconds.
+    let out = repoint(&["throw", "case-study-mainline", "--dt", "1"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("did you mean 0.001 s? 1 looks like milliseconds"), "{err}");
 }
 
 #[test]
@@ -369,4 +375,27 @@ fn a_throw_too_fast_for_the_drive_says_so() {
     let out = repoint(&["throw", "case-study-mainline"]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert_eq!(v["substep_ms"], serde_json::json!(1.0), "{v}");
+    // A 0.1 s throw on a 1 kV drive closes its books only at 16x shorter
+    // sub-steps (it failed at the 8x the refinement once stopped at), and is
+    // the throw a finer --dt gives.
+    let fastest = edited(
+        dir.path(),
+        &[
+            ("throw_time_s = 2.0", "throw_time_s = 0.1"),
+            ("settle_time_s = 0.2", "settle_time_s = 0.05"),
+            ("takeup_time_s = 0.15", "takeup_time_s = 0.02"),
+            ("supply_voltage_v = 110.0", "supply_voltage_v = 1000.0"),
+            ("current_limit_a = 40.0", "current_limit_a = 2000.0"),
+        ],
+    );
+    let (at_1ms, finer) = (
+        throw_json(&["throw", &fastest]),
+        throw_json(&["throw", &fastest, "--dt", "5e-5"]),
+    );
+    assert_eq!(at_1ms["substep_ms"], serde_json::json!(0.0625), "{at_1ms}");
+    for key in ["duration_s", "electrical_energy_j"] {
+        let (a, b) = (at_1ms[key].as_f64().expect(key), finer[key].as_f64().expect(key));
+        assert!((a / b - 1.0).abs() < 0.02, "{key}: {a} at 1 ms, {b} at 0.05 ms");
+    }
+    assert_eq!(at_1ms["held_to_trajectory"], serde_json::json!(true), "{at_1ms}");
 }

@@ -86,7 +86,13 @@ impl CamHopperParams {
                 ParamError::new(e.field, reason)
             })?;
         }
-        plausible("inertia_kg_m2", self.inertia_kg_m2, 1e-5, 1000.0, Unit::Other)?;
+        plausible(
+            "inertia_kg_m2",
+            self.inertia_kg_m2,
+            1e-5,
+            1000.0,
+            Unit::KilogramSquareMetre,
+        )?;
         plausible(
             "friction_nm_s_per_rad",
             self.friction_nm_s_per_rad,

@@ -82,6 +82,16 @@ pub enum Unit {
     Pascal,
     Volt,
     Ampere,
+    /// A temperature coefficient, 1/K (typed as %/K).
+    PerKelvin,
+    /// A moment of inertia, kg·m² (typed in kg·cm² or g·cm², as datasheets give it).
+    KilogramSquareMetre,
+    /// A torque constant, N·m/A (typed in N·cm/A or mN·m/A).
+    NewtonMetrePerAmpere,
+    /// A back-emf constant, V·s/rad (typed in V/krpm, as datasheets give it).
+    VoltSecondPerRadian,
+    /// A reduction ratio, input over output (typed the other way up).
+    Ratio,
     /// No usual slip to suggest.
     Other,
 }
@@ -91,6 +101,7 @@ pub enum Unit {
 enum Slip {
     Scale(f64),
     Offset(f64),
+    Invert,
 }
 
 impl Slip {
@@ -98,9 +109,13 @@ impl Slip {
         match self {
             Slip::Scale(f) => v * f,
             Slip::Offset(o) => v + o,
+            Slip::Invert => 1.0 / v,
         }
     }
 }
+
+/// 1 V/krpm in V·s/rad: 1 V at 1000 rev/min.
+const V_PER_KRPM: f64 = 60.0 / (2.0 * std::f64::consts::PI * 1000.0);
 
 impl Unit {
     /// `(slip, what the value would then have been typed in)`, likeliest first.
@@ -114,10 +129,27 @@ impl Unit {
             Unit::Second => &[(Slip::Scale(1e-3), "milliseconds")],
             Unit::Fraction => &[(Slip::Scale(1e-2), "percent")],
             Unit::Celsius => &[(Slip::Offset(-273.15), "kelvin")],
-            Unit::Pascal => &[(Slip::Scale(1e9), "gigapascals"), (Slip::Scale(1e6), "megapascals")],
+            Unit::Pascal => &[
+                (Slip::Scale(1e9), "gigapascals"),
+                (Slip::Scale(1e6), "megapascals"),
+                (Slip::Scale(1e3), "kilopascals"),
+            ],
             Unit::Volt => &[(Slip::Scale(1e-3), "millivolts"), (Slip::Scale(1e3), "kilovolts")],
             Unit::Ampere => &[(Slip::Scale(1e-3), "milliamperes")],
+            Unit::PerKelvin => &[(Slip::Scale(1e-2), "percent per kelvin")],
+            Unit::KilogramSquareMetre => &[(Slip::Scale(1e-4), "kg·cm²"), (Slip::Scale(1e-7), "g·cm²")],
+            Unit::NewtonMetrePerAmpere => &[(Slip::Scale(1e-2), "N·cm/A"), (Slip::Scale(1e-3), "mN·m/A")],
+            Unit::VoltSecondPerRadian => &[(Slip::Scale(V_PER_KRPM), "V/krpm")],
+            Unit::Ratio => &[(Slip::Invert, "the ratio the other way up (output over input)")],
             Unit::Other => &[],
+        }
+    }
+
+    /// The symbol as it follows a number (" m"), or nothing.
+    fn suffix(self) -> String {
+        match self.symbol() {
+            "" => String::new(),
+            sym => format!(" {sym}"),
         }
     }
 
@@ -133,7 +165,11 @@ impl Unit {
             Unit::Pascal => "Pa",
             Unit::Volt => "V",
             Unit::Ampere => "A",
-            Unit::Fraction | Unit::Other => "",
+            Unit::PerKelvin => "1/K",
+            Unit::KilogramSquareMetre => "kg·m²",
+            Unit::NewtonMetrePerAmpere => "N·m/A",
+            Unit::VoltSecondPerRadian => "V·s/rad",
+            Unit::Fraction | Unit::Ratio | Unit::Other => "",
         }
     }
 }
@@ -147,30 +183,33 @@ pub fn plausible(field: &str, value: f64, lo: f64, hi: f64, unit: Unit) -> Resul
     if value.is_finite() && (lo..=hi).contains(&value) {
         return Ok(());
     }
-    let sym = unit.symbol();
-    let unit_suffix = if sym.is_empty() {
-        String::new()
-    } else {
-        format!(" {sym}")
-    };
-    let mut reason = format!("must be in [{lo}, {hi}]{unit_suffix}, got {}", shown(value));
+    let unit_suffix = unit.suffix();
+    let reason = format!("must be in [{lo}, {hi}]{unit_suffix}, got {}", shown(value));
+    Err(ParamError::new(field, reason + &slip_hint(value, lo, hi, unit)))
+}
+
+/// Where slips of units bring `value` into `[lo, hi]`, the hint naming each
+/// value it may have meant ("; did you mean 0.16 m? 160 looks like
+/// millimetres"); else empty.
+pub fn slip_hint(value: f64, lo: f64, hi: f64, unit: Unit) -> String {
+    let unit_suffix = unit.suffix();
     let meant: Vec<(f64, &str)> = unit
         .slips()
         .iter()
         .map(|&(slip, typed)| (tidy(slip.apply(value)), typed))
         .filter(|(v, _)| value.is_finite() && (lo..=hi).contains(v))
         .collect();
-    if !meant.is_empty() {
-        let values: Vec<String> = meant.iter().map(|&(v, _)| format!("{v}{unit_suffix}")).collect();
-        let typed: Vec<&str> = meant.iter().map(|&(_, t)| t).collect();
-        reason.push_str(&format!(
-            "; did you mean {}? {} looks like {}",
-            values.join(" or "),
-            shown(value),
-            typed.join(" or ")
-        ));
+    if meant.is_empty() {
+        return String::new();
     }
-    Err(ParamError::new(field, reason))
+    let values: Vec<String> = meant.iter().map(|&(v, _)| format!("{v}{unit_suffix}")).collect();
+    let typed: Vec<&str> = meant.iter().map(|&(_, t)| t).collect();
+    format!(
+        "; did you mean {}? {} looks like {}",
+        values.join(" or "),
+        shown(value),
+        typed.join(" or ")
+    )
 }
 
 /// A value as typed, but in exponent form where plain digits would run long (1e308
@@ -253,10 +292,51 @@ mod tests {
                 Unit::Pascal,
                 "did you mean 210000000000 Pa? 210 looks like gigapascals",
             ),
+            (
+                2.1e8,
+                1e9,
+                1e12,
+                Unit::Pascal,
+                "did you mean 210000000000 Pa? 210000000 looks like kilopascals",
+            ),
+            (
+                0.393,
+                0.0,
+                0.01,
+                Unit::PerKelvin,
+                "did you mean 0.00393 1/K? 0.393 looks like percent per kelvin",
+            ),
+            (
+                5.0,
+                1e-7,
+                1.0,
+                Unit::KilogramSquareMetre,
+                "did you mean 0.0005 kg·m² or 0.0000005 kg·m²? 5 looks like kg·cm² or g·cm²",
+            ),
+            (
+                45.0,
+                1e-3,
+                10.0,
+                Unit::NewtonMetrePerAmpere,
+                "did you mean 0.45 N·m/A or 0.045 N·m/A? 45 looks like N·cm/A or mN·m/A",
+            ),
+            (
+                0.02,
+                1.0,
+                1e4,
+                Unit::Ratio,
+                "did you mean 50? 0.02 looks like the ratio the other way up",
+            ),
         ] {
             let e = plausible("x", value, lo, hi, unit).expect_err("implausible");
             assert!(e.reason.contains(says), "{value}: {e}");
         }
+        // 47 V/krpm is 0.449 V·s/rad.
+        let e = plausible("x", 47.0, 1e-3, 10.0, Unit::VoltSecondPerRadian).expect_err("V/krpm");
+        assert!(
+            e.reason.contains("did you mean 0.4488") && e.reason.contains("looks like V/krpm"),
+            "{e}"
+        );
         assert!(plausible("x", f64::NAN, 0.0, 1.0, Unit::Other).is_err());
         assert!(plausible("x", 0.5, 0.0, 1.0, Unit::Other).is_ok());
     }

@@ -16,7 +16,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{ParamError, Unit, in_range, plausible};
+use crate::error::{ParamError, Unit, plausible};
 use crate::units::REFERENCE_TEMPERATURE_C;
 
 /// Input speed below which the efficiency loss is regularised (made linear in
@@ -77,15 +77,22 @@ pub struct GearheadParams {
 
 impl GearheadParams {
     pub fn validate(&self) -> Result<(), ParamError> {
-        in_range("ratio", self.ratio, 1.0, 10_000.0)?;
+        plausible("ratio", self.ratio, 1.0, 10_000.0, Unit::Ratio)?;
         plausible("efficiency", self.efficiency, 0.05, 1.0, Unit::Fraction)?;
-        in_range(
+        plausible(
             "friction_temperature_coeff_per_k",
             self.friction_temperature_coeff_per_k,
             0.0,
             0.1,
+            Unit::PerKelvin,
         )?;
-        plausible("input_inertia_kg_m2", self.input_inertia_kg_m2, 1e-8, 1.0, Unit::Other)?;
+        plausible(
+            "input_inertia_kg_m2",
+            self.input_inertia_kg_m2,
+            1e-8,
+            1.0,
+            Unit::KilogramSquareMetre,
+        )?;
         plausible(
             "viscous_damping_nm_s_per_rad",
             self.viscous_damping_nm_s_per_rad,

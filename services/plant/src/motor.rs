@@ -62,7 +62,7 @@ impl MotorParams {
             self.resistance_alpha_per_k,
             0.0,
             0.01,
-            Unit::Other,
+            Unit::PerKelvin,
         )?;
         plausible("inductance_h", self.inductance_h, 1e-6, 1.0, Unit::Henry)?;
         plausible(
@@ -70,16 +70,22 @@ impl MotorParams {
             self.torque_constant_nm_per_a,
             1e-3,
             10.0,
-            Unit::Other,
+            Unit::NewtonMetrePerAmpere,
         )?;
         plausible(
             "back_emf_v_s_per_rad",
             self.back_emf_v_s_per_rad,
             1e-3,
             10.0,
-            Unit::Other,
+            Unit::VoltSecondPerRadian,
         )?;
-        plausible("rotor_inertia_kg_m2", self.rotor_inertia_kg_m2, 1e-7, 1.0, Unit::Other)?;
+        plausible(
+            "rotor_inertia_kg_m2",
+            self.rotor_inertia_kg_m2,
+            1e-7,
+            1.0,
+            Unit::KilogramSquareMetre,
+        )?;
         plausible(
             "viscous_friction_nm_s_per_rad",
             self.viscous_friction_nm_s_per_rad,

@@ -240,8 +240,17 @@ impl RailPair {
                 return Err(ParamError::new(
                     format!("bearers[{i}].position_m"),
                     format!(
-                        "must be in (0, movable_length_m = {}], got {x}",
-                        params.movable_length_m
+                        "must be in (0, movable_length_m = {}] m, got {x}{}",
+                        params.movable_length_m,
+                        // A slip only where it lands a bearer pitch or more from the
+                        // anchor (assumed: nearer, a mainline route's offset is a
+                        // millimetre or so, too little for a cam).
+                        crate::error::slip_hint(
+                            x,
+                            crate::switch::MIN_BEARER_SPACING_M,
+                            params.movable_length_m,
+                            Unit::Metre
+                        )
                     ),
                 ));
             }

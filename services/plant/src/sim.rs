@@ -402,6 +402,12 @@ impl PeakCheck {
         self.energy_relative_error <= STEP_CHECK_TOLERANCE
     }
 
+    /// Whether both finer runs locked too: where one did not, the throw's lock
+    /// at this step is not a result (its timing aside).
+    pub fn lock_resolved(&self) -> bool {
+        self.duration_relative_error.is_finite()
+    }
+
     /// Whether the lock time is resolved by the step.
     pub fn duration_converged(&self) -> bool {
         self.duration_relative_error <= STEP_CHECK_TOLERANCE
@@ -587,10 +593,11 @@ pub const LEDGER_TOLERANCE: f64 = 0.01;
 const LEDGER_FLOOR_J: f64 = 0.01;
 
 /// How many times shorter than chosen a throw's sub-steps are taken, at most,
-/// for its energy ledger to close (`SwitchSim::run_resolving_ledger`): 0.125 ms
-/// at the 1 ms step, for 8 times the work; a run that needs more fails, naming
-/// the step to take.
-pub const LEDGER_REFINEMENT_MAX: usize = 8;
+/// for its energy ledger to close (`SwitchSim::run_resolving_ledger`): 31 µs
+/// at the 1 ms step, for 63 times the work over the tries, paid only by a throw
+/// that needs them; a run that needs more fails, naming the step to take. (At
+/// 8, a 0.1 s throw on a 1 kV drive failed at 0.125 ms and threw at 62.5 µs.)
+pub const LEDGER_REFINEMENT_MAX: usize = 32;
 
 /// Overcurrent and overspeed bounds, as multiples of the drive's current limit and
 /// of the motor's no-load speed on the supply. A controlled drive keeps inside its
@@ -822,7 +829,10 @@ impl SwitchSim {
         if !(MIN_STEP_S..=MAX_STEP_S).contains(&dt_s) {
             return Err(ParamError::new(
                 "dt_s",
-                format!("must be in [{MIN_STEP_S}, {MAX_STEP_S}] s, got {dt_s:?}"),
+                format!(
+                    "must be in [{MIN_STEP_S}, {MAX_STEP_S}] s (telemetry from 10 Hz to 100 kHz; a longer throw step is cut into sub-steps anyway, a shorter one buys no accuracy), got {dt_s}{}",
+                    crate::error::slip_hint(dt_s, MIN_STEP_S, MAX_STEP_S, crate::error::Unit::Second)
+                ),
             ));
         }
         let supports = switch.supports(working)?;

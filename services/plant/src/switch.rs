@@ -133,7 +133,13 @@ fn field_path(path: &str, message: &str) -> String {
 /// open) has its pole at `1 − ω_s T`, `ω_s = K_t K_p,speed / (J_m + J_g)`, stable
 /// below 2; the position loop likewise at `1 − K_pos T`. Each is held to half its
 /// limit (`ω T ≤ 1`), the usual margin for a sampled loop, and refused beyond it
-/// with the largest gain the period allows.
+/// with the largest gain the period allows. The speed loop's integral, which acts
+/// on the error a period late: with `p = ω_s T` and `q = K_t K_i T² / J` its
+/// poles solve `z² − (2 − p) z + 1 − p + q = 0`, inside the unit circle only
+/// while `q < p`, that is `K_i T < K_p` (whatever the inertia): held to half,
+/// `K_i T ≤ K_p / 2`. Beyond it the loop rings up (a `K_i` of 1e5 with the
+/// case study's `K_p` drove its currents 45 % past their limit and left a
+/// throw locked at 1 ms that a finer step did not lock).
 fn discrete_loops_stable(params: &SwitchParams) -> Result<(), ParamError> {
     let (c, m, g) = (&params.control, &params.actuator.motor, &params.actuator.gearhead);
     let t = params.drive.control_period_s;
@@ -157,6 +163,17 @@ fn discrete_loops_stable(params: &SwitchParams) -> Result<(), ParamError> {
                 "{} A·s/rad closes the speed loop at {omega_s:.0} rad/s on the rotor and gearhead input, too fast for the drive's {ms} ms loop: at most {:.4} A·s/rad (ω_s·T ≤ 1)",
                 c.speed_kp_a_s_per_rad,
                 j / (m.torque_constant_nm_per_a * t)
+            ),
+        ));
+    }
+    if c.speed_ki_a_per_rad * t > 0.5 * c.speed_kp_a_s_per_rad {
+        return Err(ParamError::new(
+            "control.speed_ki_a_per_rad",
+            format!(
+                "{} A/rad is too fast an integral for the speed loop's {} A·s/rad (control.speed_kp_a_s_per_rad) at the drive's {ms} ms loop: a sampled PI loop needs K_i·T ≤ K_p/2, at most {} A/rad",
+                c.speed_ki_a_per_rad,
+                c.speed_kp_a_s_per_rad,
+                crate::error::round_to_figures(0.5 * c.speed_kp_a_s_per_rad / t, 3)
             ),
         ));
     }

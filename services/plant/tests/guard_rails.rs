@@ -866,7 +866,17 @@ fn the_check_labels_an_energy_the_step_does_not_resolve() {
     let (mut s, timeout) = (cs.clone(), cs.throw_timeout_s());
     let t = s.run_throw(LockState::Reverse, timeout, |_| {});
     let c = cs.check_peaks(&t, timeout).expect("checked");
-    assert!(c.energy_converged() && c.duration_converged(), "{c:?}");
+    assert!(
+        c.energy_converged() && c.duration_converged() && c.lock_resolved(),
+        "{c:?}"
+    );
+    // Where a finer run does not lock, the lock is no result (`repoint throw` fails).
+    let mut unlocked = t.clone();
+    unlocked.duration_s = None;
+    for (fine, finest) in [(&t, &unlocked), (&unlocked, &t)] {
+        let c = repoint_plant::sim::PeakCheck::of(&t, fine, finest, 4, 6.25e-5);
+        assert!(!c.lock_resolved() && !c.duration_converged(), "{c:?}");
+    }
 }
 
 /// Time at the supply counts only while motoring: a motor the rail overhauls
