@@ -15,7 +15,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{ParamError, Unit, plausible};
+use crate::error::{ParamError, Unit, plausible, slip_hint};
 use crate::units::{COPPER_ALPHA_PER_K, REFERENCE_TEMPERATURE_C};
 
 /// The hottest a winding may run, °C. Assumed (the paper gives no insulation
@@ -94,6 +94,23 @@ impl MotorParams {
             Unit::Other,
         )?;
         crate::thermal::validate(self.heat_capacity_j_per_k, self.heat_dissipation_w_per_k)?;
+        // Each plausible alone, together L and R give the armature's time
+        // constant, which for a point motor's winding is tens of µs to tens of ms
+        // (assumed range: 10 µs to 0.1 s; the presets' are 2.7 and 7.5 ms): an
+        // inductance in mH typed as H lands in its own range but not here.
+        let (lo_s, hi_s) = (1e-5, 0.1);
+        let tau_s = self.inductance_h / self.resistance_ohm_20c;
+        if !(lo_s..=hi_s).contains(&tau_s) {
+            let r = self.resistance_ohm_20c;
+            return Err(ParamError::new(
+                "inductance_h",
+                format!(
+                    "{} H on {r} Ω is an armature time constant L/R of {tau_s:.3e} s, outside the [{lo_s}, {hi_s}] s a point motor's winding has{}",
+                    self.inductance_h,
+                    slip_hint(self.inductance_h, lo_s * r, hi_s * r, Unit::Henry)
+                ),
+            ));
+        }
         // Energy conversion makes them one constant in SI; a datasheet's rounding
         // or a torque deficit from stray losses parts them by a few percent, more
         // is a unit slip (V/krpm, or line-to-line against phase values: √3).

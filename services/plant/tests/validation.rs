@@ -73,6 +73,19 @@ fn unknown_section_lists_the_catalogue() {
 }
 
 #[test]
+fn an_inductance_in_millihenries_typed_as_henries_is_refused_by_its_time_constant() {
+    // 0.8 H is in the inductance's own range, but on 0.2 Ω it is a 4 s
+    // armature time constant.
+    let e = error_for(|t| t.replace("inductance_h = 1.5e-3", "inductance_h = 0.8"));
+    assert_eq!(e.field, "actuator.motor.inductance_h");
+    assert!(e.reason.contains("L/R of 4.000e0 s"), "{e}");
+    assert!(
+        e.reason.contains("did you mean 0.0008 H? 0.8 looks like millihenries"),
+        "{e}"
+    );
+}
+
+#[test]
 fn bearer_beyond_the_movable_length_is_refused() {
     let e = error_for(|t| t.replace("position_m = 6.0", "position_m = 9.0"));
     assert_eq!(e.field, "bearers[1].position_m");
