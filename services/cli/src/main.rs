@@ -469,7 +469,7 @@ fn run(cli: Cli) -> Result<()> {
                 // A lock the finer steps do not reach is not a throw's result at all.
                 if !c.lock_resolved() {
                     bail!(
-                        "the throw locked at this step but not at {}x or {}x shorter sub-steps (down to {} ms), so its lock is not a result: the step does not resolve the throw (take a --dt at or below {} ms to see what it does, and check the drive's gains: control.speed_kp_a_s_per_rad, speed_ki_a_per_rad, position_gain_per_s)",
+                        "the throw locked at this step but not at one or both of {}x and {}x shorter sub-steps (down to {} ms), so its lock is not a result: the step does not resolve the throw (take a --dt at or below {} ms to see what it does, and check the drive's gains: control.speed_kp_a_s_per_rad, speed_ki_a_per_rad, position_gain_per_s)",
                         repoint_plant::sim::STEP_CHECK_FACTOR,
                         repoint_plant::sim::STEP_CHECK_FACTOR * repoint_plant::sim::STEP_CHECK_FACTOR,
                         ms(c.check_step_s),

@@ -123,6 +123,16 @@ impl Constants {
         }
     }
 
+    /// The gearhead's factor `e` of eq. (6): `1/η` where the motor side drives
+    /// the cam side, `η` where the cam side drives it.
+    fn efficiency_factor(&self, motor_drives: bool) -> f64 {
+        if motor_drives {
+            1.0 / self.efficiency
+        } else {
+            self.efficiency
+        }
+    }
+
     /// The least motor current a static cam torque `cam_nm` takes, A: through
     /// the gearhead at its efficiency either way (driving it needs more).
     pub fn least_current_a(&self, cam_nm: f64) -> f64 {
@@ -409,14 +419,18 @@ impl BearerEstimator {
 
     /// Take one measured sample with the rail's static cam torque at the centre
     /// of the difference window (`half_window` samples back), N·m, from the cam
-    /// angles smoothed about it (`None`: unknown there, a working bearer's cam
-    /// unmeasured within the window). `dt_s` is the nominal sample period.
+    /// angles smoothed about it (`None`: unknown there, as where a working
+    /// bearer's cam is unmeasured within the window, or for a bearer out of the
+    /// model), and a load on the cam known beside it there (`tie_nm`: the
+    /// back-driven failed bearers' share), which the rail-load factor does not
+    /// scale. `dt_s` is the nominal sample period.
     pub fn observe(
         &mut self,
         k: &Constants,
         p: &EstimatorParams,
         s: &Sample,
         static_torque_nm: Option<f64>,
+        tie_nm: f64,
         dt_s: f64,
     ) {
         self.watch_for_stuck(k, s, dt_s);
@@ -435,7 +449,7 @@ impl BearerEstimator {
         }
         self.window.push_back((*s, static_torque_nm));
         if self.window.len() == 2 * p.half_window + 2 {
-            self.equations(k, p, dt_s);
+            self.equations(k, p, tie_nm, dt_s);
         }
     }
 
@@ -499,15 +513,12 @@ impl BearerEstimator {
         let friction = self.mechanical.value(0);
         let cc = k.cam_per_motor;
         let motor_side_nm = k.motor_side_inertia * accel + (k.bm + friction * k.bg) * omega;
-        let e = if motor_side_nm * omega >= 0.0 {
-            k.efficiency
-        } else {
-            1.0 / k.efficiency
-        };
+        // Taking power (speeding up, or against its friction), it is driven.
+        let e = k.efficiency_factor(motor_side_nm * omega < 0.0);
         Some(hopper_nm + motor_side_nm / (e * cc) + cc * (k.cam_side_inertia * accel + friction * k.bc * omega))
     }
 
-    fn equations(&mut self, k: &Constants, p: &EstimatorParams, dt_s: f64) {
+    fn equations(&mut self, k: &Constants, p: &EstimatorParams, tie_nm: f64, dt_s: f64) {
         let Some((omega, accel, c)) = self.centre_motion(p, dt_s) else {
             return;
         };
@@ -550,11 +561,13 @@ impl BearerEstimator {
         let off_stops = (END_STOP_GUARD_RAD..PI - END_STOP_GUARD_RAD).contains(&cam);
         if rail_known && current_ok && !self.stuck[Channel::CamAngle as usize] && moving && off_stops && rigid {
             let cc = k.cam_per_motor;
-            let driving = (static_nm + k.bc * cc * omega) * omega >= 0.0;
-            let e = if driving { 1.0 / k.efficiency } else { k.efficiency };
+            let driving = (static_nm + tie_nm + k.bc * cc * omega) * omega >= 0.0;
+            let e = k.efficiency_factor(driving);
+            // The known load off the measurement, as the model adds it.
             let y = self.armature.value(1) * k.kt * current
                 - (k.motor_side_inertia + e * cc * cc * k.cam_side_inertia) * accel
-                - k.bm * omega;
+                - k.bm * omega
+                - e * cc * tie_nm;
             let h = [(k.bg + e * cc * cc * k.bc) * omega, e * cc * static_nm];
             self.mechanical.predict(dt_s);
             let update = self.mechanical.update(h, y, sq(p.mechanical_noise_nm), p.gate_nis);

@@ -203,7 +203,7 @@ impl SwitchEstimator {
             let cam = &self.switch.bearers[f].cam;
             sum_nm += self.bearers[f].back_driven_load_nm(&self.constants[f], cam, &self.params, self.dt_s)?;
         }
-        Some(sum_nm / self.supports.len() as f64)
+        Some(repoint_plant::switch::tie_share_nm(sum_nm, self.supports.len()))
     }
 
     /// Bearer `b`'s sample this step into its estimator, with the rail's static
@@ -219,8 +219,9 @@ impl SwitchEstimator {
             .map(|j| self.load.cam_torque_nm[j]);
         // A bearer out of the model's working set carries no rail load it knows:
         // its drive is off, so what its motor does (dragged round by the rail,
-        // back-driven) is not its friction.
-        let static_nm = rail_here_nm.and_then(|nm| Some(nm + tie_share_nm?));
+        // back-driven) is not its friction. Nor is a working bearer's load known
+        // while a bearer it drags is unmeasured: it then learns nothing.
+        let static_nm = rail_here_nm.filter(|_| tie_share_nm.is_some());
         // Idle below IDLE_CURRENT_A (so not itself among the loaded) while another
         // carries and the rail, by the model, loads it: a healthy bearer near a
         // balance point of the rail (one whose neighbour failed, say) carries
@@ -235,7 +236,8 @@ impl SwitchEstimator {
         if let Some(i) = self.current_a(b, sample).filter(|_| loaded > 0 && loads_it) {
             self.bearers[b].note_loaded(i < IDLE_CURRENT_A);
         }
-        self.bearers[b].observe(&self.constants[b], &self.params, s, static_nm, self.dt_s);
+        let tie_nm = tie_share_nm.unwrap_or(0.0);
+        self.bearers[b].observe(&self.constants[b], &self.params, s, static_nm, tie_nm, self.dt_s);
     }
 
     /// Each bearer's cam-angle window and run of measured samples, moved on by

@@ -105,7 +105,7 @@ impl MotorParams {
             return Err(ParamError::new(
                 "inductance_h",
                 format!(
-                    "{} H on {r} Ω is an armature time constant L/R of {tau_s:.3e} s, outside the [{lo_s}, {hi_s}] s a point motor's winding has{}",
+                    "{} H on {r} Ω (resistance_ohm_20c) is an armature time constant L/R of {tau_s:.3e} s, outside the [{lo_s}, {hi_s}] s a point motor's winding has{}",
                     self.inductance_h,
                     slip_hint(self.inductance_h, lo_s * r, hi_s * r, Unit::Henry)
                 ),

@@ -107,11 +107,12 @@ pub fn profile(
         cams.fill(theta);
         switch.load_state_into(&sup, &cams, &mut state);
         let sc = crate::trig::sin_cos(theta);
-        let share_nm = back_driven
-            .iter()
-            .map(|&f| switch.bearers[f].cam.static_torque_nm_sc(sc, 0.0, 0.0))
-            .sum::<f64>()
-            / n as f64;
+        let share_nm = crate::switch::tie_share_nm(
+            (back_driven.iter())
+                .map(|&f| switch.bearers[f].cam.static_torque_nm_sc(sc, 0.0, 0.0))
+                .sum::<f64>(),
+            n,
+        );
         for (j, bp) in bearers.iter_mut().enumerate() {
             let b = &switch.bearers[sup.working[j]];
             let t = state.cam_torque_nm[j] + share_nm;

@@ -1616,7 +1616,7 @@ impl SwitchSim {
             }
         }
 
-        let tie_share_nm = tie_reaction_nm * inv_n_work;
+        let tie_share_nm = crate::switch::tie_share_nm(tie_reaction_nm, n_work);
 
         // The throw controller's reference this step, if the drives are on.
         let control = &self.switch.params.control;

@@ -133,13 +133,15 @@ fn field_path(path: &str, message: &str) -> String {
 /// open) has its pole at `1 − ω_s T`, `ω_s = K_t K_p,speed / (J_m + J_g)`, stable
 /// below 2; the position loop likewise at `1 − K_pos T`. Each is held to half its
 /// limit (`ω T ≤ 1`), the usual margin for a sampled loop, and refused beyond it
-/// with the largest gain the period allows. The speed loop's integral, which acts
-/// on the error a period late: with `p = ω_s T` and `q = K_t K_i T² / J` its
-/// poles solve `z² − (2 − p) z + 1 − p + q = 0`, inside the unit circle only
-/// while `q < p`, that is `K_i T < K_p` (whatever the inertia): held to half,
-/// `K_i T ≤ K_p / 2`. Beyond it the loop rings up (a `K_i` of 1e5 with the
-/// case study's `K_p` drove its currents 45 % past their limit and left a
-/// throw locked at 1 ms that a finer step did not lock).
+/// with the largest gain the period allows. The speed loop's integral: on the
+/// inertia `J` through the closed current loop `ω_c/(s + ω_c)` the speed loop's
+/// characteristic polynomial is `(J/ω_c) s³ + J s² + K_t K_p s + K_t K_i`,
+/// stable (Routh) only while `K_i < K_p ω_c`, whatever the inertia; sampled, the
+/// limit is lower (the presets' loop at 1 ms diverged from about 0.6 `K_p ω_c`),
+/// so it is held to half, `K_i ≤ K_p ω_c / 2`, which also keeps the sampled
+/// loop's own `K_i T < K_p` (with `ω_c T ≤ 1`). Beyond it the loop rings up: a
+/// `K_i` of 1e5 with the case study's `K_p` drove its currents 45 % past their
+/// limit and left a throw locked at 1 ms that a finer step did not lock.
 fn discrete_loops_stable(params: &SwitchParams) -> Result<(), ParamError> {
     let (c, m, g) = (&params.control, &params.actuator.motor, &params.actuator.gearhead);
     let t = params.drive.control_period_s;
@@ -166,14 +168,22 @@ fn discrete_loops_stable(params: &SwitchParams) -> Result<(), ParamError> {
             ),
         ));
     }
-    if c.speed_ki_a_per_rad * t > 0.5 * c.speed_kp_a_s_per_rad {
+    let ki_max = 0.5 * c.speed_kp_a_s_per_rad * c.current_bandwidth_rad_s;
+    if c.speed_ki_a_per_rad > ki_max {
+        // Three figures, rounded down: the value named is itself accepted.
+        let figures = 10f64.powi(2 - ki_max.log10().floor() as i32);
         return Err(ParamError::new(
             "control.speed_ki_a_per_rad",
             format!(
-                "{} A/rad is too fast an integral for the speed loop's {} A·s/rad (control.speed_kp_a_s_per_rad) at the drive's {ms} ms loop: a sampled PI loop needs K_i·T ≤ K_p/2, at most {} A/rad",
+                "{} A/rad is too fast an integral for the speed loop's {} A·s/rad (control.speed_kp_a_s_per_rad) behind its {} rad/s current loop (control.current_bandwidth_rad_s): the loop needs K_i < K_p·ω_c, held to half, at most {} A/rad",
                 c.speed_ki_a_per_rad,
                 c.speed_kp_a_s_per_rad,
-                crate::error::round_to_figures(0.5 * c.speed_kp_a_s_per_rad / t, 3)
+                c.current_bandwidth_rad_s,
+                if ki_max > 0.0 {
+                    (ki_max * figures).floor() / figures
+                } else {
+                    0.0
+                }
             ),
         ));
     }
@@ -254,6 +264,14 @@ impl Bearer {
     pub fn rack_m_per_gear_rad(&self) -> f64 {
         self.rack_m_per_gear_rad
     }
+}
+
+/// Each working cam's share of what the back-driven failed bearers take to turn
+/// (`total_nm`), N·m: shared equally among the `working` (assumed: the rail
+/// couples them all alike; the model's tie, its quasi-static profile and the
+/// twin's estimator share it so).
+pub fn tie_share_nm(total_nm: f64, working: usize) -> f64 {
+    total_nm * (1.0 / working as f64)
 }
 
 /// The most bearers a switch has: the telemetry contract's limit too

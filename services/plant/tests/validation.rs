@@ -302,14 +302,15 @@ fn loops_too_fast_for_the_drive_period_are_refused_with_the_bound() {
     let e = error_for(|t| t.replace("speed_kp_a_s_per_rad = 0.10", "speed_kp_a_s_per_rad = 5.0"));
     assert_eq!(e.field, "control.speed_kp_a_s_per_rad");
     assert!(e.reason.contains("at most 1.3333 A·s/rad"), "{e}");
-    // The speed loop's integral: K_i T ≤ K_p / 2, 50 A/rad at 0.1 A·s/rad and 1 ms
-    // (at 1e5 a throw locked at 1 ms that finer steps did not lock).
-    for ki in ["60.0", "1e5"] {
+    // The speed loop's integral: K_i ≤ K_p ω_c / 2, 15 A/rad at 0.1 A·s/rad behind
+    // a 300 rad/s current loop (at 1e5 a throw locked at 1 ms that finer steps
+    // did not lock; sampled at 1 ms the loop diverges from about 18).
+    for ki in ["15.1", "50.0", "1e5"] {
         let e = error_for(|t| t.replace("speed_ki_a_per_rad = 1.5", &format!("speed_ki_a_per_rad = {ki}")));
         assert_eq!(e.field, "control.speed_ki_a_per_rad");
-        assert!(e.reason.contains("at most 50 A/rad"), "{ki}: {e}");
+        assert!(e.reason.contains("at most 15 A/rad"), "{ki}: {e}");
     }
-    Switch::from_toml(&case_study_text().replace("speed_ki_a_per_rad = 1.5", "speed_ki_a_per_rad = 50.0"))
+    Switch::from_toml(&case_study_text().replace("speed_ki_a_per_rad = 1.5", "speed_ki_a_per_rad = 15.0"))
         .expect("at the bound");
     // No proportional action: no integral is stable.
     let e = error_for(|t| t.replace("speed_kp_a_s_per_rad = 0.10", "speed_kp_a_s_per_rad = 0.0"));

@@ -720,10 +720,13 @@ fn a_tripped_bearer_dragged_by_the_rail_learns_nothing_wrong_while_it_is_out() {
         let before = factors(&b);
         b.run(BASELINE + 2, on_time);
         let out = factors(&b);
-        for w in (0..3).filter(|&w| w + 1 != usize::from(bearer)) {
+        for w in 0..3 {
             let ((f0, l0), (f1, l1)) = (before[w], out[w]);
+            // The tripped bearer itself learns nothing once out of the model (a
+            // little in the throw it trips in, before the trip is reported).
+            let within = if w + 1 == usize::from(bearer) { 0.02 } else { 0.1 };
             assert!(
-                (f1 / f0 - 1.0).abs() < 0.1 && (l1 / l0 - 1.0).abs() < 0.1,
+                (f1 / f0 - 1.0).abs() < within && (l1 / l0 - 1.0).abs() < within,
                 "bearer {bearer} out: bearer {}'s friction {f0:.3} -> {f1:.3}, rail load {l0:.3} -> {l1:.3}",
                 w + 1
             );
