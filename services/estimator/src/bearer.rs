@@ -43,7 +43,6 @@ use std::f64::consts::PI;
 
 pub use repoint_api::ThrowDirection;
 use repoint_api::{DriveStatus, Sample};
-use repoint_plant::cam::CamHopperParams;
 use repoint_plant::sim::{BearerState, StateCorrection};
 use repoint_plant::switch::Bearer;
 use repoint_plant::units::REFERENCE_TEMPERATURE_C;
@@ -131,6 +130,27 @@ impl Constants {
         } else {
             self.efficiency
         }
+    }
+
+    /// Cam speed per motor speed.
+    pub fn cam_per_motor(&self) -> f64 {
+        self.cam_per_motor
+    }
+
+    /// The torque the rail (through the others' cams) takes to turn this
+    /// bearer's cam with its drive off and its drivetrain meshed
+    /// (`FailedBearer::BackDriven`), N·m, at motor speed `omega` and acceleration
+    /// `accel`: its drivetrain equation (as `BearerEstimator::equations` has it)
+    /// solved for the load with no motor torque, at friction factor `friction`,
+    /// through the gearhead at its efficiency as the cam drives the motor side
+    /// (or it the cam, slowing); the hopper's weight on its cam (`hopper_nm`, eq.
+    /// 10 with no rail load) on top.
+    pub fn back_driven_load_nm(&self, friction: f64, omega: f64, accel: f64, hopper_nm: f64) -> f64 {
+        let cc = self.cam_per_motor;
+        let motor_side_nm = self.motor_side_inertia * accel + (self.bm + friction * self.bg) * omega;
+        // Taking power (speeding up, or against its friction), it is driven.
+        let e = self.efficiency_factor(motor_side_nm * omega < 0.0);
+        hopper_nm + motor_side_nm / (e * cc) + cc * (self.cam_side_inertia * accel + friction * self.bc * omega)
     }
 
     /// The least motor current a static cam torque `cam_nm` takes, A: through
@@ -492,30 +512,17 @@ impl BearerEstimator {
         Some((omega, accel, self.window[w + 1].0))
     }
 
-    /// The torque the rail (through the others' cams) takes to turn this
-    /// bearer's cam at the window's centre with its drive off and its
-    /// drivetrain meshed (`FailedBearer::BackDriven`), N·m: its own drivetrain
-    /// equation (as `equations` has it) solved for the load with no motor
-    /// torque, at its friction as last learnt, through the gearhead at its
-    /// efficiency as the cam drives the motor side (or it the cam, slowing); the
-    /// hopper's weight on its cam (eq. 10 with no rail load) on top. `None`
-    /// until its window is full of measured motor angles, or with its cam
-    /// sensor stuck.
-    pub fn back_driven_load_nm(
-        &self,
-        k: &Constants,
-        cam: &CamHopperParams,
-        p: &EstimatorParams,
-        dt_s: f64,
-    ) -> Option<f64> {
+    /// The motor's speed and acceleration at the window's centre, rad/s and
+    /// rad/s², with the cam's angle there, rad: `None` until the window is full
+    /// of measured samples, or with the cam sensor stuck.
+    pub fn measured_centre_motion(&self, p: &EstimatorParams, dt_s: f64) -> Option<(f64, f64, f64)> {
         let (omega, accel, c) = self.centre_motion(p, dt_s).filter(|_| !self.stuck(Channel::CamAngle))?;
-        let hopper_nm = cam.static_torque_nm(f64::from(c.cam_angle_rad), 0.0, 0.0);
-        let friction = self.mechanical.value(0);
-        let cc = k.cam_per_motor;
-        let motor_side_nm = k.motor_side_inertia * accel + (k.bm + friction * k.bg) * omega;
-        // Taking power (speeding up, or against its friction), it is driven.
-        let e = k.efficiency_factor(motor_side_nm * omega < 0.0);
-        Some(hopper_nm + motor_side_nm / (e * cc) + cc * (k.cam_side_inertia * accel + friction * k.bc * omega))
+        Some((omega, accel, f64::from(c.cam_angle_rad)))
+    }
+
+    /// The friction factor as last learnt (1: as defined).
+    pub fn friction_factor(&self) -> f64 {
+        self.mechanical.value(0)
     }
 
     fn equations(&mut self, k: &Constants, p: &EstimatorParams, tie_nm: f64, dt_s: f64) {

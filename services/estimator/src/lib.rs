@@ -55,6 +55,9 @@ pub struct SwitchEstimator {
     cam_history: Vec<VecDeque<f64>>,
     measured_run: Vec<usize>,
     smoothing: Vec<f64>,
+    /// Weights for the first and second derivative at the window's centre, per
+    /// sample and per sample² (the same quadratic fit).
+    derivatives: (Vec<f64>, Vec<f64>),
     bearers: Vec<BearerEstimator>,
     /// Bearers the twin's model leaves out without a report that their drive is
     /// off (named not contributing from their idle current). Their idle share is
@@ -77,6 +80,20 @@ pub struct EstimatorSnapshot {
     cam_history: Vec<VecDeque<f64>>,
     #[serde(default)]
     measured_run: Vec<usize>,
+}
+
+/// Weights (`2m + 1` points) for the slope and the second derivative at the
+/// centre of a least-squares parabola through them: `x / Σx²` and
+/// `2 (x² − ⟨x²⟩) / Σ(x² − ⟨x²⟩)²`, exact for a parabola.
+fn quadratic_fit_derivatives(m: usize) -> (Vec<f64>, Vec<f64>) {
+    let xs: Vec<f64> = (0..=2 * m).map(|i| i as f64 - m as f64).collect();
+    let s2: f64 = xs.iter().map(|x| x * x).sum();
+    let mean2 = s2 / xs.len() as f64;
+    let s4: f64 = xs.iter().map(|x| (x * x - mean2).powi(2)).sum();
+    (
+        xs.iter().map(|x| x / s2).collect(),
+        xs.iter().map(|x| 2.0 * (x * x - mean2) / s4).collect(),
+    )
 }
 
 /// Savitzky-Golay weights (quadratic, `2m + 1` points) for the value at the
@@ -104,6 +121,7 @@ impl SwitchEstimator {
             cam_history: vec![VecDeque::with_capacity(2 * params.half_window + 1); n],
             measured_run: vec![0; n],
             smoothing: savitzky_golay_quadratic(params.half_window),
+            derivatives: quadratic_fit_derivatives(params.half_window),
             bearers: (0..n).map(|_| BearerEstimator::new(&params)).collect(),
             presumed_off: vec![false; n],
             reported: None,
@@ -200,8 +218,20 @@ impl SwitchEstimator {
         let dragged = self.switch.failed_as(&self.supports.working, FailedBearer::BackDriven);
         let mut sum_nm = 0.0;
         for f in dragged {
-            let cam = &self.switch.bearers[f].cam;
-            sum_nm += self.bearers[f].back_driven_load_nm(&self.constants[f], cam, &self.params, self.dt_s)?;
+            let k = &self.constants[f];
+            // Its own encoders' motion; where they are silent (a dead drive's
+            // telemetry gone with it), the working cams' mean, which the rail
+            // holds it to.
+            let (omega, accel, cam_rad) = match self.bearers[f].measured_centre_motion(&self.params, self.dt_s) {
+                Some(m) => m,
+                None => {
+                    let (cam_rad, omega_c, accel_c) = self.working_cam_motion()?;
+                    let cc = k.cam_per_motor();
+                    (omega_c / cc, accel_c / cc, cam_rad)
+                }
+            };
+            let hopper_nm = self.switch.bearers[f].cam.static_torque_nm(cam_rad, 0.0, 0.0);
+            sum_nm += k.back_driven_load_nm(self.bearers[f].friction_factor(), omega, accel, hopper_nm);
         }
         Some(repoint_plant::switch::tie_share_nm(sum_nm, self.supports.len()))
     }
@@ -294,6 +324,35 @@ impl SwitchEstimator {
         }
         self.cams = cams;
         known
+    }
+
+    /// The working cams' mean angle, speed and acceleration at the window's
+    /// centre (quadratic fits over the window, as `smoothing` is), rad, rad/s and
+    /// rad/s²; `None` where one is unmeasured anywhere in it, or stuck.
+    fn working_cam_motion(&self) -> Option<(f64, f64, f64)> {
+        let span = 2 * self.params.half_window + 1;
+        let working = &self.supports.working;
+        let known =
+            (working.iter()).all(|&b| self.measured_run[b] >= span && !self.bearers[b].stuck(Channel::CamAngle));
+        if !known {
+            return None;
+        }
+        let fit = |weights: &[f64]| {
+            let sum: f64 = (working.iter())
+                .map(|&b| {
+                    (self.cam_history[b].iter().zip(weights))
+                        .map(|(a, c)| c * a)
+                        .sum::<f64>()
+                })
+                .sum();
+            sum / working.len() as f64
+        };
+        let (slope, curvature) = &self.derivatives;
+        Some((
+            fit(&self.smoothing),
+            fit(slope) / self.dt_s,
+            fit(curvature) / (self.dt_s * self.dt_s),
+        ))
     }
 
     /// Each of `sup`'s cams smoothed over the window, into `out`; false where one
@@ -401,7 +460,7 @@ impl SwitchEstimator {
 
 #[cfg(test)]
 mod tests {
-    use super::savitzky_golay_quadratic;
+    use super::{quadratic_fit_derivatives, savitzky_golay_quadratic};
 
     #[test]
     fn the_smoothing_keeps_a_parabola_and_quarters_white_noise() {
@@ -413,5 +472,23 @@ mod tests {
         // Independent noise of σ 1 comes out with σ √Σc² ≈ 0.33.
         let gain = w.iter().map(|c| c * c).sum::<f64>().sqrt();
         assert!((0.3..0.36).contains(&gain), "{gain}");
+    }
+
+    #[test]
+    fn the_fit_s_derivatives_are_a_parabola_s_own() {
+        // y = 3 + 0.5 x − 0.2 x²: slope 0.5 and second derivative −0.4 at x = 0,
+        // whatever the constant; a straight line has no curvature.
+        for m in [1, 4, 10] {
+            let (d1, d2) = quadratic_fit_derivatives(m);
+            let at = |w: &[f64], f: &dyn Fn(f64) -> f64| {
+                (w.iter().enumerate())
+                    .map(|(i, c)| c * f(i as f64 - m as f64))
+                    .sum::<f64>()
+            };
+            let parabola = |x: f64| 3.0 + 0.5 * x - 0.2 * x * x;
+            assert!((at(&d1, &parabola) - 0.5).abs() < 1e-12, "{m}");
+            assert!((at(&d2, &parabola) + 0.4).abs() < 1e-12, "{m}");
+            assert!(at(&d2, &|x| 7.0 - 2.0 * x).abs() < 1e-12, "{m}");
+        }
     }
 }

@@ -740,6 +740,38 @@ fn a_tripped_bearer_dragged_by_the_rail_learns_nothing_wrong_while_it_is_out() {
 }
 
 #[test]
+fn a_tripped_bearer_dragged_with_its_telemetry_gone_leaves_the_others_judged() {
+    // Its drive dead and its telemetry with it: what it takes to turn comes from
+    // the working cams' motion, which the rail holds it to, so the others go on
+    // learning, and a friction rise on one of them is named.
+    let mut p = repoint_plant::presets::preset("case-study-mainline")
+        .expect("preset")
+        .params;
+    p.failed_bearer = repoint_plant::switch::FailedBearer::BackDriven;
+    let sw = repoint_plant::Switch::new(p).expect("valid");
+    let mut b = Bench::of(
+        sw,
+        vec![
+            fault(FaultKind::BearerFailure, Some(1), BASELINE + 1, 1.0, None),
+            fault(FaultKind::FrictionRise, Some(3), BASELINE + 3, 2.0, None),
+        ],
+        2.5,
+        56,
+    );
+    b.run(BASELINE + 7, |b, batch| {
+        let silent = batch.bearer.index() == 0 && b.em.throws() > BASELINE + 1;
+        (!silent).then_some(b.t_ns)
+    });
+    let right = [
+        (CauseKind::NotContributing, Some(1)),
+        missing(1),
+        (CauseKind::FrictionRise, Some(3)),
+    ];
+    assert!(b.named(CauseKind::FrictionRise, Some(3)), "{:?}", b.named);
+    assert!(b.wrong(&right).is_empty(), "{:?}", b.named);
+}
+
+#[test]
 fn a_bearer_whose_drive_comes_back_unreported_is_taken_back_into_the_model() {
     // Off for two throws, unreported, then running again (repaired at the first
     // throw after its 4 s): named while off, out of the model meanwhile, back in
