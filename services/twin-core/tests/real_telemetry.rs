@@ -682,6 +682,15 @@ fn a_restart_while_a_bearer_is_presumed_off_keeps_it_out_and_named() {
     }
 }
 
+/// The case-study mainline switch with its failed drives staying meshed.
+fn back_driven_mainline() -> repoint_plant::Switch {
+    let mut p = repoint_plant::presets::preset("case-study-mainline")
+        .expect("preset")
+        .params;
+    p.failed_bearer = repoint_plant::switch::FailedBearer::BackDriven;
+    repoint_plant::Switch::new(p).expect("valid")
+}
+
 #[test]
 fn a_tripped_bearer_dragged_by_the_rail_learns_nothing_wrong_while_it_is_out() {
     // Back-driven: the tripped bearer's cam, gearhead and motor turn with the
@@ -689,11 +698,7 @@ fn a_tripped_bearer_dragged_by_the_rail_learns_nothing_wrong_while_it_is_out() {
     // twin knows, so what its motor does then is not its friction; repaired, it
     // is judged on its baseline as before, and nothing is named on it or the
     // others but the trip.
-    let mut p = repoint_plant::presets::preset("case-study-mainline")
-        .expect("preset")
-        .params;
-    p.failed_bearer = repoint_plant::switch::FailedBearer::BackDriven;
-    let sw = repoint_plant::Switch::new(p).expect("valid");
+    let sw = back_driven_mainline();
     for bearer in [1, 2, 3] {
         let mut b = Bench::of(
             sw.clone(),
@@ -744,11 +749,7 @@ fn a_tripped_bearer_dragged_with_its_telemetry_gone_leaves_the_others_judged() {
     // Its drive dead and its telemetry with it: what it takes to turn comes from
     // the working cams' motion, which the rail holds it to, so the others go on
     // learning, and a friction rise on one of them is named.
-    let mut p = repoint_plant::presets::preset("case-study-mainline")
-        .expect("preset")
-        .params;
-    p.failed_bearer = repoint_plant::switch::FailedBearer::BackDriven;
-    let sw = repoint_plant::Switch::new(p).expect("valid");
+    let sw = back_driven_mainline();
     let mut b = Bench::of(
         sw,
         vec![
