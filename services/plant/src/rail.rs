@@ -405,6 +405,17 @@ impl RailPair {
         carried_kg: &[f64],
     ) -> Result<Option<RailModes>, ParamError> {
         let Some(d) = &self.dynamics else { return Ok(None) };
+        self.modes_with(d, working, cam_radius_m, carried_kg).map(Some)
+    }
+
+    /// `modes` as `d` asks for them (for another count than the file's).
+    pub fn modes_with(
+        &self,
+        d: &RailDynamicsParams,
+        working: &[usize],
+        cam_radius_m: &[f64],
+        carried_kg: &[f64],
+    ) -> Result<RailModes, ParamError> {
         let fixing_kg = self.fixing_weight_n / GRAVITY_M_S2;
         let lumped: Vec<(f64, f64)> = self
             .bearer_x_m
@@ -424,11 +435,11 @@ impl RailPair {
                 d.modes,
             )
         };
-        Ok(Some(RailModes {
+        Ok(RailModes {
             vertical: plane(&self.vertical)?,
             lateral: plane(&self.lateral)?,
             damping_ratio: d.damping_ratio,
-        }))
+        })
     }
 
     /// The rail's lateral position at `x`, m from the normal route, where it is

@@ -49,12 +49,18 @@ impl RailDynamicsParams {
     }
 
     pub fn validate(&self) -> Result<(), ParamError> {
-        if !(1..=8).contains(&self.modes) {
-            return Err(ParamError::new("modes", format!("must be 1 to 8, got {}", self.modes)));
+        if !(1..=MAX_MODES).contains(&self.modes) {
+            return Err(ParamError::new(
+                "modes",
+                format!("must be 1 to {MAX_MODES}, got {}", self.modes),
+            ));
         }
         plausible("damping_ratio", self.damping_ratio, 0.01, 0.5, Unit::Fraction)
     }
 }
+
+/// The most bending modes a plane keeps.
+pub const MAX_MODES: usize = 8;
 
 /// Beam elements per metre of movable length (with a node at every bearer).
 const ELEMENTS_PER_M: f64 = 4.0;

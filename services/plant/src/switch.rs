@@ -440,9 +440,60 @@ impl Switch {
 
     /// The rail's bending modes for the `working` bearers (with the hoppers of
     /// failed free bearers riding on it), if the switch file asks for them.
+    ///
+    /// The rail's mass left beside its modes is lumped at each bearer, where it
+    /// moves with the cam; with too few modes for bearers close together it can
+    /// be negative there, and a cam whose own inertia it then outweighs has none
+    /// (negative: with one mode on four bearers 1.2 m apart at a 20 m rail's tip,
+    /// a throw's first step ran a motor to 7,700 rad/s). Such a count is refused,
+    /// with the least that holds.
     pub fn rail_modes(&self, working: &[usize]) -> Result<Option<crate::rail_modes::RailModes>, ParamError> {
+        let Some(d) = &self.params.rail.dynamics else {
+            return Ok(None);
+        };
         let radii: Vec<f64> = working.iter().map(|&w| self.bearers[w].cam.cam_radius_m).collect();
-        self.rail.modes(working, &radii, &self.riding_hoppers_kg(working))
+        let carried = self.riding_hoppers_kg(working);
+        let modes_of = |d: &crate::rail_modes::RailDynamicsParams| self.rail.modes_with(d, working, &radii, &carried);
+        // Each working cam's inertia with the lumped mass at its worst angle.
+        let least_inertia = |m: &crate::rail_modes::RailModes| {
+            (working.iter().enumerate())
+                .map(|(j, &w)| {
+                    let lumped_kg = m.vertical.m_lumped[j].min(m.lateral.m_lumped[j]);
+                    (
+                        j,
+                        self.bearers[w].cam_side_inertia_kg_m2() + radii[j] * radii[j] * lumped_kg,
+                        lumped_kg,
+                    )
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+        };
+        let modes = modes_of(d)?;
+        let Some((j, inertia, lumped_kg)) = least_inertia(&modes).filter(|l| l.1 <= 0.0) else {
+            return Ok(Some(modes));
+        };
+        let enough = (d.modes + 1..=crate::rail_modes::MAX_MODES).find(|&count| {
+            let more = crate::rail_modes::RailDynamicsParams {
+                modes: count,
+                ..d.clone()
+            };
+            modes_of(&more).is_ok_and(|m| least_inertia(&m).is_none_or(|l| l.1 > 0.0))
+        });
+        let w = working[j];
+        Err(ParamError::new(
+            "rail.dynamics.modes",
+            format!(
+                "with {} the rail's mass left beside its modes, lumped at bearers[{w}] (x = {} m), is {lumped_kg:.0} kg, which leaves its cam a negative inertia ({inertia:.3} kg·m²): too few modes for bearers this close; {}",
+                d.modes,
+                self.params.bearers[w].position_m,
+                match enough {
+                    Some(c) => format!("take at least {c}"),
+                    None => format!(
+                        "no count up to {} holds them; leave rail.dynamics out",
+                        crate::rail_modes::MAX_MODES
+                    ),
+                }
+            ),
+        ))
     }
 
     /// The failed bearers whose hoppers ride with the rail (`FailedBearer::Free`).

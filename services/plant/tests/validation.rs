@@ -329,6 +329,33 @@ fn a_step_beyond_the_longest_is_refused_with_the_bound() {
 }
 
 #[test]
+fn a_dynamic_rail_with_too_few_modes_for_its_bearers_is_refused_with_the_count_that_works() {
+    // Four bearers 1.2 m apart at the tip of a 20 m rail: with one mode the
+    // rail's mass left beside it, lumped at the second bearer, is negative (a
+    // throw's first step then ran its motor to 7,700 rad/s).
+    let text = case_study_text()
+        .replace("movable_length_m = 8.0", "movable_length_m = 20.0")
+        .replace("position_m = 4.0", "position_m = 16.5")
+        .replace("position_m = 6.0", "position_m = 17.7")
+        .replace(
+            "position_m = 8.0",
+            "position_m = 18.9\n\n[[bearers]]\nposition_m = 20.0",
+        );
+    let with = |modes: usize| {
+        let sw = Switch::from_toml(&format!("{text}\n[rail.dynamics]\nmodes = {modes}\n")).expect("valid alone");
+        let all = sw.all_bearers();
+        SwitchSim::new(sw, &all, 1e-3)
+    };
+    let e = with(1).expect_err("one mode");
+    assert_eq!(e.field, "rail.dynamics.modes");
+    assert!(
+        e.reason.contains("x = 17.7 m") && e.reason.contains("take at least 2"),
+        "{e}"
+    );
+    with(2).expect("two modes carry them");
+}
+
+#[test]
 fn a_dynamic_rail_without_a_damping_ratio_takes_the_assumed_two_percent() {
     let text = case_study_text() + "\n[rail.dynamics]\nmodes = 3\n";
     let sw = Switch::from_toml(&text).expect("valid");
