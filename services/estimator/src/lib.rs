@@ -330,23 +330,12 @@ impl SwitchEstimator {
     /// centre (quadratic fits over the window, as `smoothing` is), rad, rad/s and
     /// rad/s²; `None` where one is unmeasured anywhere in it, or stuck.
     fn working_cam_motion(&self) -> Option<(f64, f64, f64)> {
-        let span = 2 * self.params.half_window + 1;
         let working = &self.supports.working;
-        let known =
-            (working.iter()).all(|&b| self.measured_run[b] >= span && !self.bearers[b].stuck(Channel::CamAngle));
-        if !known {
+        if !self.cams_measured(working, 2 * self.params.half_window + 1) {
             return None;
         }
-        let fit = |weights: &[f64]| {
-            let sum: f64 = (working.iter())
-                .map(|&b| {
-                    (self.cam_history[b].iter().zip(weights))
-                        .map(|(a, c)| c * a)
-                        .sum::<f64>()
-                })
-                .sum();
-            sum / working.len() as f64
-        };
+        let fit =
+            |weights: &[f64]| working.iter().map(|&b| self.cam_fit(b, weights)).sum::<f64>() / working.len() as f64;
         let (slope, curvature) = &self.derivatives;
         Some((
             fit(&self.smoothing),
@@ -358,17 +347,23 @@ impl SwitchEstimator {
     /// Each of `sup`'s cams smoothed over the window, into `out`; false where one
     /// is unmeasured anywhere in it, or stuck.
     fn smoothed_cams(&self, sup: &Supports, span: usize, out: &mut Vec<f64>) -> bool {
-        let known =
-            (sup.working.iter()).all(|&b| self.measured_run[b] >= span && !self.bearers[b].stuck(Channel::CamAngle));
+        let known = self.cams_measured(&sup.working, span);
         out.clear();
         if known {
-            out.extend(sup.working.iter().map(|&b| {
-                (self.cam_history[b].iter().zip(&self.smoothing))
-                    .map(|(a, c)| c * a)
-                    .sum::<f64>()
-            }));
+            out.extend(sup.working.iter().map(|&b| self.cam_fit(b, &self.smoothing)));
         }
         known
+    }
+
+    /// Whether every cam of `bearers` is measured throughout the last `span`
+    /// samples, and not stuck.
+    fn cams_measured(&self, bearers: &[usize], span: usize) -> bool {
+        (bearers.iter()).all(|&b| self.measured_run[b] >= span && !self.bearers[b].stuck(Channel::CamAngle))
+    }
+
+    /// Bearer `b`'s cam angles over the window, weighted by `weights`.
+    fn cam_fit(&self, b: usize, weights: &[f64]) -> f64 {
+        (self.cam_history[b].iter().zip(weights)).map(|(a, c)| c * a).sum()
     }
 
     /// Kalman corrections of the model's state (`model`: the twin's bearers after

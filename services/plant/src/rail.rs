@@ -222,9 +222,8 @@ pub struct RailPair {
     /// Self weight of the rails, N/m (downward).
     pub self_weight_n_per_m: f64,
     pub fixing_weight_n: f64,
-    /// Mass of the rails per metre, kg/m, and the modes to keep, if any.
+    /// Mass of the rails per metre, kg/m.
     pub mass_kg_per_m: f64,
-    pub dynamics: Option<RailDynamicsParams>,
     pub bearer_x_m: Vec<f64>,
     /// Reverse route's lateral offset at the free end, m.
     pub tip_throw_m: f64,
@@ -291,7 +290,6 @@ impl RailPair {
             },
             self_weight_n_per_m: n * sec.mass_kg_per_m * GRAVITY_M_S2,
             mass_kg_per_m: n * sec.mass_kg_per_m,
-            dynamics: params.dynamics.clone(),
             fixing_weight_n: params.fixing_mass_per_bearer_kg * GRAVITY_M_S2,
             bearer_x_m,
             tip_throw_m: params.tip_throw_m,
@@ -397,19 +395,8 @@ impl RailPair {
 
     /// The rail's bending modes between the `working` bearers (cam radii
     /// `cam_radius_m`, one each), carrying `carried_kg` (per bearer) besides its
-    /// fixings, if the switch asks for them.
+    /// fixings, as `d` asks for them.
     pub fn modes(
-        &self,
-        working: &[usize],
-        cam_radius_m: &[f64],
-        carried_kg: &[f64],
-    ) -> Result<Option<RailModes>, ParamError> {
-        let Some(d) = &self.dynamics else { return Ok(None) };
-        self.modes_with(d, working, cam_radius_m, carried_kg).map(Some)
-    }
-
-    /// `modes` as `d` asks for them (for another count than the file's).
-    pub fn modes_with(
         &self,
         d: &RailDynamicsParams,
         working: &[usize],

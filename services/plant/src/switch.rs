@@ -453,7 +453,7 @@ impl Switch {
         };
         let radii: Vec<f64> = working.iter().map(|&w| self.bearers[w].cam.cam_radius_m).collect();
         let carried = self.riding_hoppers_kg(working);
-        let modes_of = |d: &crate::rail_modes::RailDynamicsParams| self.rail.modes_with(d, working, &radii, &carried);
+        let modes_of = |d: &crate::rail_modes::RailDynamicsParams| self.rail.modes(d, working, &radii, &carried);
         // Each working cam's inertia with the lumped mass at its worst angle.
         let least_inertia = |m: &crate::rail_modes::RailModes| {
             (working.iter().enumerate())
