@@ -559,9 +559,11 @@ fn run(cli: Cli) -> Result<()> {
                     );
                 }
             }
+            // Locked cams with the toe open are a failed throw: the route is not set,
+            // so a script reading only the exit code must not see success.
             if let (false, Some(gap)) = (summary.sets_route(), summary.toe_gap_m) {
-                eprintln!(
-                    "warning: the cams locked, but the rail's toe stands {:.1} mm from its route, beyond the {:.1} mm at which the route counts as set (sets_route is false): beyond the last hopper seated under it the rail runs straight, short of its route",
+                bail!(
+                    "the cams locked, but the rail's toe stands {:.1} mm from its route, beyond the {:.1} mm at which the route counts as set (sets_route is false), so the throw did not set the route: beyond the last hopper seated under it the rail runs straight, short of its route (bearer positions against rail.length_m)",
                     1e3 * gap,
                     1e3 * repoint_plant::switch::TOE_GAP_TOLERANCE_M
                 );

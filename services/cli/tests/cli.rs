@@ -325,7 +325,7 @@ fn drives_held_at_their_current_limit_are_named() {
 }
 
 /// A switch whose bearers stop short of the toe locks without setting its route:
-/// the summary says so. With bearer 3 (at the toe) failed, its hopper's groove
+/// the summary says so and the throw exits 1. With bearer 3 (at the toe) failed, its hopper's groove
 /// still holds the rail there and the route is set. `--working` takes spaces.
 #[test]
 fn a_toe_left_open_is_named() {
@@ -340,14 +340,15 @@ fn a_toe_left_open_is_named() {
             ("position_m = 8.0", "position_m = 5.0"),
         ],
     );
+    // The report is written, but the exit code says the route is not set.
     let out = repoint(&["throw", &short]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
+    assert_eq!(out.status.code(), Some(1), "{err}");
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert_eq!(v["sets_route"], serde_json::json!(false), "{v}");
     assert!(v["toe_gap_mm"].as_f64().is_some_and(|g| g > 3.5), "{v}");
     assert!(
-        err.contains("toe stands") && err.contains("sets_route is false"),
+        err.contains("toe stands") && err.contains("sets_route is false") && err.contains("did not set the route"),
         "{err}"
     );
 }
