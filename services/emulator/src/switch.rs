@@ -224,6 +224,17 @@ impl EmulatedSwitch {
             let working: Vec<usize> = (0..n).filter(|&b| !failed[b]).collect();
             if !working.is_empty() {
                 self.sim.set_working(&working)?;
+                let now = self.sim.rail_mode_count();
+                let asked = self.sim.switch().params.rail.dynamics.as_ref().map(|d| d.modes);
+                if let Some(asked) = asked.filter(|&a| now != Some(a)) {
+                    tracing::info!(
+                        "{}/{}: {asked} rail modes do not hold bearers {:?}; their throws take {}",
+                        self.site,
+                        self.id,
+                        working.iter().map(|b| b + 1).collect::<Vec<_>>(),
+                        now.map_or("the quasi-static rail".to_string(), |c| format!("{c} modes"))
+                    );
+                }
                 for b in (0..n).filter(|&b| self.tripped[b] && !failed[b]) {
                     self.sensors[b].motor_reseated();
                 }

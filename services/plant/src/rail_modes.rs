@@ -90,6 +90,13 @@ pub struct RailModes {
     pub damping_ratio: f64,
 }
 
+impl RailModes {
+    /// Modes a plane.
+    pub fn count(&self) -> usize {
+        self.vertical.omega_rad_s.len()
+    }
+}
+
 /// A cantilever of bending stiffness `ei_n_m2`, mass per length `mass_kg_per_m`,
 /// length `length_m`, with lumped masses `(x, kg)` and the working bearers at
 /// `supports_x_m` (the boundary), reduced to `modes` fixed-interface modes.

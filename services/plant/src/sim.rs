@@ -884,7 +884,8 @@ impl SwitchSim {
             extremes: vec![StepExtremes::default(); n],
             locked_since: None,
         };
-        sim.follow_rail_modes(working)?;
+        let rail_modes = sim.switch.rail_modes(working)?;
+        sim.take_rail_modes(rail_modes);
         sim.rest_at(NORMAL_RAD);
         sim.choose_substeps();
         Ok(sim)
@@ -1097,9 +1098,17 @@ impl SwitchSim {
 
     /// Change which bearers are powered (a bearer fails, or is repaired). The rail's
     /// supports and the controller's feedforward follow the new working set.
+    ///
+    /// Nothing changes where it is refused. The rail's modes are the switch
+    /// file's count if it holds this set, else the least larger one that does,
+    /// else the quasi-static rail (`Switch::rail_modes_following`): the file was
+    /// checked with every bearer in, and a trip must not leave a switch the
+    /// drives still throw without a model (`rail_mode_count` tells which).
     pub fn set_working(&mut self, working: &[usize]) -> Result<(), ParamError> {
         let supports = self.switch.supports(working)?;
-        self.feedforward = FeedforwardTable::new(&self.switch, working)?;
+        let feedforward = FeedforwardTable::new(&self.switch, working)?;
+        let rail_modes = self.switch.rail_modes_following(working)?;
+        self.feedforward = feedforward;
         self.supports = supports;
         // A repaired bearer's drivetrain was left behind while its cam rode with
         // the rail: seat it on the cam again (backlash centred, shaft untwisted,
@@ -1118,16 +1127,22 @@ impl SwitchSim {
         let n = self.bearers.len();
         self.powered = (0..n).map(|i| working.contains(&i)).collect();
         self.failed = self.switch.failed(working);
-        self.follow_rail_modes(working)?;
+        self.take_rail_modes(rail_modes);
         self.choose_substeps();
         Ok(())
     }
 
+    /// Modes a plane of the rail's inertia as the model has it for this working
+    /// set (`set_working`), or `None` for the quasi-static rail.
+    pub fn rail_mode_count(&self) -> Option<usize> {
+        self.rail_modes.as_ref().map(RailModes::count)
+    }
+
     /// Take the rail's modes for a new working set, the rail at rest in them.
-    fn follow_rail_modes(&mut self, working: &[usize]) -> Result<(), ParamError> {
-        self.rail_modes = self.switch.rail_modes(working)?;
+    fn take_rail_modes(&mut self, modes: Option<RailModes>) {
+        self.rail_modes = modes;
         let (n, q) = match &self.rail_modes {
-            Some(m) => (working.len(), m.vertical.omega_rad_s.len()),
+            Some(m) => (self.supports.len(), m.count()),
             None => (0, 0),
         };
         self.rail_v = PlaneState::at_rest(n, q);
@@ -1135,7 +1150,6 @@ impl SwitchSim {
         self.dyn_v = vec![0.0; n];
         self.dyn_h = vec![0.0; n];
         self.follow_hopper_rates();
-        Ok(())
     }
 
     /// The modes' boundary velocities from the cams' speeds now, so a state set

@@ -15,6 +15,7 @@ use crate::gearhead::GearheadParams;
 use crate::linkage::LinkageParams;
 use crate::motor::MotorParams;
 use crate::rail::{Layout, RailLoads, RailPair, RailPairParams, Supports, VerticalSupport};
+use crate::rail_modes::{MAX_MODES, RailDynamicsParams, RailModes};
 use crate::units::GRAVITY_M_S2;
 
 /// The least distance between two bearers' centres, m. Assumption (the paper gives
@@ -447,37 +448,14 @@ impl Switch {
     /// (negative: with one mode on four bearers 1.2 m apart at a 20 m rail's tip,
     /// a throw's first step ran a motor to 7,700 rad/s). Such a count is refused,
     /// with the least that holds.
-    pub fn rail_modes(&self, working: &[usize]) -> Result<Option<crate::rail_modes::RailModes>, ParamError> {
+    pub fn rail_modes(&self, working: &[usize]) -> Result<Option<RailModes>, ParamError> {
         let Some(d) = &self.params.rail.dynamics else {
             return Ok(None);
         };
-        let radii: Vec<f64> = working.iter().map(|&w| self.bearers[w].cam.cam_radius_m).collect();
-        let carried = self.riding_hoppers_kg(working);
-        let modes_of = |d: &crate::rail_modes::RailDynamicsParams| self.rail.modes(d, working, &radii, &carried);
-        // Each working cam's inertia with the lumped mass at its worst angle.
-        let least_inertia = |m: &crate::rail_modes::RailModes| {
-            (working.iter().enumerate())
-                .map(|(j, &w)| {
-                    let lumped_kg = m.vertical.m_lumped[j].min(m.lateral.m_lumped[j]);
-                    (
-                        j,
-                        self.bearers[w].cam_side_inertia_kg_m2() + radii[j] * radii[j] * lumped_kg,
-                        lumped_kg,
-                    )
-                })
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-        };
-        let modes = modes_of(d)?;
-        let Some((j, inertia, lumped_kg)) = least_inertia(&modes).filter(|l| l.1 <= 0.0) else {
+        let (modes, negative) = self.rail_modes_counted(working, d.modes)?;
+        let Some((j, inertia, lumped_kg)) = negative else {
             return Ok(Some(modes));
         };
-        let enough = (d.modes + 1..=crate::rail_modes::MAX_MODES).find(|&count| {
-            let more = crate::rail_modes::RailDynamicsParams {
-                modes: count,
-                ..d.clone()
-            };
-            modes_of(&more).is_ok_and(|m| least_inertia(&m).is_none_or(|l| l.1 > 0.0))
-        });
         let w = working[j];
         Err(ParamError::new(
             "rail.dynamics.modes",
@@ -485,15 +463,75 @@ impl Switch {
                 "with {} the rail's mass left beside its modes, lumped at bearers[{w}] (x = {} m), is {lumped_kg:.0} kg, which leaves its cam a negative inertia ({inertia:.3} kg·m²): too few modes for bearers this close; {}",
                 d.modes,
                 self.params.bearers[w].position_m,
-                match enough {
-                    Some(c) => format!("take at least {c}"),
-                    None => format!(
-                        "no count up to {} holds them; leave rail.dynamics out",
-                        crate::rail_modes::MAX_MODES
-                    ),
+                match self.rail_modes_holding(working, d.modes + 1) {
+                    Some(m) => format!("take at least {}", m.count()),
+                    None => format!("no count up to {MAX_MODES} holds them; leave rail.dynamics out"),
                 }
             ),
         ))
+    }
+
+    /// The rail's modes for a working set a trip or a repair brought, where the
+    /// switch file's count was checked only with every bearer in: that count if
+    /// it holds them (`rail_modes`), else the least larger one that does (more
+    /// modes only refine the rail; the holding counts need not be contiguous:
+    /// with 2 modes four bearers 1.2 m apart at a 20 m rail's tip hold, the three
+    /// left when the last trips need 5), else none: the quasi-static rail, the
+    /// paper's, which a switch the drives still throw must have rather than none.
+    pub fn rail_modes_following(&self, working: &[usize]) -> Result<Option<RailModes>, ParamError> {
+        let Some(d) = &self.params.rail.dynamics else {
+            return Ok(None);
+        };
+        Ok(match self.rail_modes_counted(working, d.modes)? {
+            (modes, None) => Some(modes),
+            _ => self.rail_modes_holding(working, d.modes + 1),
+        })
+    }
+
+    /// The rail's modes at the least count from `from` (to `MAX_MODES`) that
+    /// leaves every working cam a positive inertia, if any does.
+    fn rail_modes_holding(&self, working: &[usize], from: usize) -> Option<RailModes> {
+        (from..=MAX_MODES).find_map(|count| match self.rail_modes_counted(working, count) {
+            Ok((modes, None)) => Some(modes),
+            _ => None,
+        })
+    }
+
+    /// The rail's modes with `count` of them a plane, and the working cam left the
+    /// least inertia by its lumped mass at its worst angle, if that is not
+    /// positive: (its index in `working`, its inertia, the lumped mass).
+    #[allow(clippy::type_complexity)]
+    fn rail_modes_counted(
+        &self,
+        working: &[usize],
+        count: usize,
+    ) -> Result<(RailModes, Option<(usize, f64, f64)>), ParamError> {
+        #[allow(clippy::expect_used)]
+        let d = self
+            .params
+            .rail
+            .dynamics
+            .as_ref()
+            .expect("asked only with rail.dynamics");
+        let radii: Vec<f64> = working.iter().map(|&w| self.bearers[w].cam.cam_radius_m).collect();
+        let carried = self.riding_hoppers_kg(working);
+        let params = RailDynamicsParams {
+            modes: count,
+            ..d.clone()
+        };
+        let modes = self.rail.modes(&params, working, &radii, &carried)?;
+        let least = (working.iter().enumerate())
+            .map(|(j, &w)| {
+                let lumped_kg = modes.vertical.m_lumped[j].min(modes.lateral.m_lumped[j]);
+                (
+                    j,
+                    self.bearers[w].cam_side_inertia_kg_m2() + radii[j] * radii[j] * lumped_kg,
+                    lumped_kg,
+                )
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .filter(|l| l.1 <= 0.0);
+        Ok((modes, least))
     }
 
     /// The failed bearers whose hoppers ride with the rail (`FailedBearer::Free`).

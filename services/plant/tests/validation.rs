@@ -1,7 +1,7 @@
 //! Bad switch definitions are refused with the field and the reason.
 
 use repoint_plant::presets::preset_text;
-use repoint_plant::{Switch, SwitchSim, presets};
+use repoint_plant::{LockState, Switch, SwitchSim, presets};
 
 fn case_study_text() -> String {
     preset_text("case-study-mainline").expect("preset").to_string()
@@ -408,4 +408,48 @@ fn a_route_that_would_bend_the_rail_past_yield_is_refused() {
     short("4.2").expect("held to the toe: 429 MPa");
     let e = short("2.5").expect_err("past yield");
     assert!(e.reason.contains("to 515 MPa"), "{e}");
+}
+
+/// Four bearers 1.2 m apart at a 20 m rail's tip hold with 2 modes, but the
+/// three left when the last trips need 5 (the counts that hold them are not
+/// contiguous): a trip takes the least that holds, where the file's count was
+/// only checked with every bearer in, and a repair goes back to the file's. A
+/// working set chosen outright is still refused with the count that works.
+#[test]
+fn a_trip_the_rails_modes_do_not_hold_takes_the_least_count_that_does() {
+    let text = case_study_text()
+        .replace("movable_length_m = 8.0", "movable_length_m = 20.0")
+        .replace("position_m = 4.0", "position_m = 16.5")
+        .replace("position_m = 6.0", "position_m = 17.7")
+        .replace(
+            "position_m = 8.0",
+            "position_m = 18.9\n\n[[bearers]]\nposition_m = 20.0",
+        );
+    let sw = Switch::from_toml(&format!("{text}\n[rail.dynamics]\nmodes = 2\n")).expect("valid");
+    let e = SwitchSim::new(sw.clone(), &[0, 1, 2], 1e-3).expect_err("chosen outright");
+    assert_eq!(e.field, "rail.dynamics.modes");
+    assert!(e.reason.contains("take at least 5"), "{e}");
+
+    let mut sim = SwitchSim::new(sw.clone(), &sw.all_bearers(), 1e-3).expect("all four hold");
+    assert_eq!(sim.rail_mode_count(), Some(2));
+    sim.set_working(&[0, 1, 2]).expect("a trip is followed");
+    assert_eq!(sim.rail_mode_count(), Some(5));
+    // A valid run (its ledger closed, nothing past its bounds), locked or not: the
+    // three drives fight through so short a span of rail.
+    sim.run_throw(LockState::Reverse, 10.0, |_| {})
+        .checked()
+        .expect("a valid run");
+    sim.set_working(&sw.all_bearers()).expect("repaired");
+    assert_eq!(sim.rail_mode_count(), Some(2));
+
+    // A working set refused changes nothing: the same throw follows.
+    let mut a = SwitchSim::new(sw.clone(), &sw.all_bearers(), 1e-3).expect("valid");
+    let mut b = a.clone();
+    a.set_working(&[0, 7]).expect_err("no bearer 8");
+    assert_eq!(a.supports().working, b.supports().working);
+    let (ta, tb) = (
+        a.run_throw(LockState::Reverse, 10.0, |_| {}),
+        b.run_throw(LockState::Reverse, 10.0, |_| {}),
+    );
+    assert_eq!(format!("{ta:?}"), format!("{tb:?}"));
 }

@@ -93,10 +93,12 @@ impl Synchroniser {
     /// Take the working set (0-based bearers) the drives report.
     pub fn set_working(&mut self, working: &[usize]) {
         if !working.is_empty() && working != self.sim.supports().working {
-            // Both accept any non-empty subset of the switch's bearers.
-            let _ = self.sim.set_working(working);
-            let _ = self.estimator.set_working(working);
-            self.working_changed = true;
+            // Both accept any non-empty subset of the switch's bearers (the model's
+            // rail modes follow it, `SwitchSim::set_working`), with the same supports;
+            // one refused leaves both as they were, on one working set.
+            if self.sim.set_working(working).is_ok() && self.estimator.set_working(working).is_ok() {
+                self.working_changed = true;
+            }
         }
     }
 
