@@ -262,11 +262,16 @@ impl SwitchEstimator {
         } else {
             rail_here_nm
         };
-        let loads_it = rail_nm.is_some_and(|nm| self.constants[b].least_current_a(nm) > MODEL_LOADED_CURRENT_A);
+        // With its share of dragging the back-driven bearers round, which helps
+        // where their hoppers, past the top, push (one at the toe, in one
+        // direction, left bearer 1 under 0.5 A for 30 % of the throw where the
+        // rail alone needed over 2 A of it).
+        let tie_nm = tie_share_nm.unwrap_or(0.0);
+        let loads_it =
+            rail_nm.is_some_and(|nm| self.constants[b].least_current_a(nm + tie_nm) > MODEL_LOADED_CURRENT_A);
         if let Some(i) = self.current_a(b, sample).filter(|_| loaded > 0 && loads_it) {
             self.bearers[b].note_loaded(i < IDLE_CURRENT_A);
         }
-        let tie_nm = tie_share_nm.unwrap_or(0.0);
         self.bearers[b].observe(&self.constants[b], &self.params, s, static_nm, tie_nm, self.dt_s);
     }
 

@@ -745,6 +745,30 @@ fn a_tripped_bearer_dragged_by_the_rail_learns_nothing_wrong_while_it_is_out() {
 }
 
 #[test]
+fn a_bearer_helped_by_a_dragged_hopper_is_not_taken_for_one_off() {
+    // Bearer 3 (at the toe) tripped and dragged for a dozen throws: past the top
+    // of its stroke its hopper pushes the others round, so in one direction
+    // bearer 1 draws next to nothing where the rail alone loads it. Judged on the
+    // rail alone it read idle for 27 to 30 % of those throws, against the 30 %
+    // that names a drive off, and was named not contributing on some draws of
+    // the evaluation. With the bar at a third of that, nothing still.
+    for seed in [61, 62] {
+        let mut b = Bench::of(
+            back_driven_mainline(),
+            vec![fault(FaultKind::BearerFailure, Some(3), BASELINE + 1, 1.0, None)],
+            2.5,
+            seed,
+        );
+        b.cfg.health.idle_fraction = [0.1, 0.5];
+        b.twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, b.switch.clone(), &b.cfg).expect("twin");
+        b.run(BASELINE + 14, on_time);
+        let right = [(CauseKind::NotContributing, Some(3))];
+        assert!(b.named(right[0].0, right[0].1), "seed {seed}: {:?}", b.named);
+        assert!(b.wrong(&right).is_empty(), "seed {seed}: {:?}", b.named);
+    }
+}
+
+#[test]
 fn a_tripped_bearer_dragged_with_its_telemetry_gone_leaves_the_others_judged() {
     // Its drive dead and its telemetry with it: what it takes to turn comes from
     // the working cams' motion, which the rail holds it to, so the others go on
