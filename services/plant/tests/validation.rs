@@ -328,19 +328,24 @@ fn a_step_beyond_the_longest_is_refused_with_the_bound() {
     assert!(e.reason.contains("[0.00001, 0.1] s"), "{e}");
 }
 
-#[test]
-fn a_dynamic_rail_with_too_few_modes_for_its_bearers_is_refused_with_the_count_that_works() {
-    // Four bearers 1.2 m apart at the tip of a 20 m rail: with one mode the
-    // rail's mass left beside it, lumped at the second bearer, is negative (a
-    // throw's first step then ran its motor to 7,700 rad/s).
-    let text = case_study_text()
+/// The case study's rail at 20 m with four bearers 1.2 m apart at its tip.
+fn four_bearers_at_a_20_m_rails_tip() -> String {
+    case_study_text()
         .replace("movable_length_m = 8.0", "movable_length_m = 20.0")
         .replace("position_m = 4.0", "position_m = 16.5")
         .replace("position_m = 6.0", "position_m = 17.7")
         .replace(
             "position_m = 8.0",
             "position_m = 18.9\n\n[[bearers]]\nposition_m = 20.0",
-        );
+        )
+}
+
+#[test]
+fn a_dynamic_rail_with_too_few_modes_for_its_bearers_is_refused_with_the_count_that_works() {
+    // Four bearers 1.2 m apart at the tip of a 20 m rail: with one mode the
+    // rail's mass left beside it, lumped at the second bearer, is negative (a
+    // throw's first step then ran its motor to 7,700 rad/s).
+    let text = four_bearers_at_a_20_m_rails_tip();
     let with = |modes: usize| {
         let sw = Switch::from_toml(&format!("{text}\n[rail.dynamics]\nmodes = {modes}\n")).expect("valid alone");
         let all = sw.all_bearers();
@@ -417,14 +422,7 @@ fn a_route_that_would_bend_the_rail_past_yield_is_refused() {
 /// working set chosen outright is still refused with the count that works.
 #[test]
 fn a_trip_the_rails_modes_do_not_hold_takes_the_least_count_that_does() {
-    let text = case_study_text()
-        .replace("movable_length_m = 8.0", "movable_length_m = 20.0")
-        .replace("position_m = 4.0", "position_m = 16.5")
-        .replace("position_m = 6.0", "position_m = 17.7")
-        .replace(
-            "position_m = 8.0",
-            "position_m = 18.9\n\n[[bearers]]\nposition_m = 20.0",
-        );
+    let text = four_bearers_at_a_20_m_rails_tip();
     let sw = Switch::from_toml(&format!("{text}\n[rail.dynamics]\nmodes = 2\n")).expect("valid");
     let e = SwitchSim::new(sw.clone(), &[0, 1, 2], 1e-3).expect_err("chosen outright");
     assert_eq!(e.field, "rail.dynamics.modes");
