@@ -189,14 +189,44 @@ impl SwitchEstimator {
         // turn, known once their windows hold this sample, loads the working.
         for (b, sample) in samples.iter().enumerate() {
             if !self.supports.working.contains(&b) {
-                self.observe(b, sample, rail_known, None, loaded);
+                self.observe(b, sample, rail_known, None);
             }
         }
         let tie_share_nm = self.back_driven_share_nm();
         for j in 0..self.supports.len() {
             let b = self.supports.working[j];
-            self.observe(b, &samples[b], rail_known, tie_share_nm, loaded);
+            self.observe(b, &samples[b], rail_known, tie_share_nm);
         }
+        // Idle below IDLE_CURRENT_A (so not itself among the loaded) while another
+        // carries and the model loads it: a healthy bearer near a balance point of
+        // the rail (one whose neighbour failed, say) carries next to nothing.
+        // Where the model's load is not known, nothing is said.
+        if loaded > 0 {
+            for (b, sample) in samples.iter().enumerate() {
+                let loads_it = self
+                    .model_load_nm(b, rail_known, tie_share_nm)
+                    .is_some_and(|nm| self.constants[b].least_current_a(nm) > MODEL_LOADED_CURRENT_A);
+                if let Some(i) = self.current_a(b, sample).filter(|_| loads_it) {
+                    self.bearers[b].note_loaded(i < IDLE_CURRENT_A);
+                }
+            }
+        }
+    }
+
+    /// The model's static load on bearer `b`'s cam at the window's centre, N·m:
+    /// the rail's, with its share of dragging the back-driven bearers round,
+    /// which helps where their hoppers, past the top, push (one at the toe, in
+    /// one direction, left bearer 1 under 0.5 A for 30 % of the throw where the
+    /// rail alone needed over 2 A of it). One presumed off is judged on the
+    /// model with it in. `None` where not known.
+    fn model_load_nm(&self, b: usize, rail_known: bool, tie_share_nm: Option<f64>) -> Option<f64> {
+        if self.presumed_off.get(b).copied().unwrap_or(false) {
+            let (sup, _, _) = self.reported.as_ref()?;
+            let share = repoint_plant::switch::tie_share_nm(self.back_driven_sum_nm(&sup.working)?, sup.len());
+            return Some(self.reported_torque_nm(b)? + share);
+        }
+        let j = (self.supports.working.iter().position(|&w| w == b)).filter(|_| rail_known)?;
+        Some(self.load.cam_torque_nm[j] + tie_share_nm?)
     }
 
     /// Bearer `b`'s current with its sensor's learnt offset off, A; a stuck
@@ -215,7 +245,14 @@ impl SwitchEstimator {
     /// tie shares it, N·m: 0 where none is back-driven, `None` where one's motion
     /// there is unmeasured.
     fn back_driven_share_nm(&self) -> Option<f64> {
-        let dragged = self.switch.failed_as(&self.supports.working, FailedBearer::BackDriven);
+        let sum_nm = self.back_driven_sum_nm(&self.supports.working)?;
+        Some(repoint_plant::switch::tie_share_nm(sum_nm, self.supports.len()))
+    }
+
+    /// What the back-driven failed bearers take to turn, all told, with
+    /// `working` carrying the rail, N·m (`back_driven_share_nm`).
+    fn back_driven_sum_nm(&self, working: &[usize]) -> Option<f64> {
+        let dragged = self.switch.failed_as(working, FailedBearer::BackDriven);
         let mut sum_nm = 0.0;
         for f in dragged {
             let k = &self.constants[f];
@@ -233,13 +270,13 @@ impl SwitchEstimator {
             let hopper_nm = self.switch.bearers[f].cam.static_torque_nm(cam_rad, 0.0, 0.0);
             sum_nm += k.back_driven_load_nm(self.bearers[f].friction_factor(), omega, accel, hopper_nm);
         }
-        Some(repoint_plant::switch::tie_share_nm(sum_nm, self.supports.len()))
+        Some(sum_nm)
     }
 
     /// Bearer `b`'s sample this step into its estimator, with the rail's static
     /// torque on its cam where that is known (`rail_known`, and for a working
     /// bearer the back-driven bearers' share, `tie_share_nm`).
-    fn observe(&mut self, b: usize, sample: &Option<Sample>, rail_known: bool, tie_share_nm: Option<f64>, loaded: u32) {
+    fn observe(&mut self, b: usize, sample: &Option<Sample>, rail_known: bool, tie_share_nm: Option<f64>) {
         let Some(s) = sample else {
             self.bearers[b].missing(self.dt_s);
             return;
@@ -252,26 +289,7 @@ impl SwitchEstimator {
         // back-driven) is not its friction. Nor is a working bearer's load known
         // while a bearer it drags is unmeasured: it then learns nothing.
         let static_nm = rail_here_nm.filter(|_| tie_share_nm.is_some());
-        // Idle below IDLE_CURRENT_A (so not itself among the loaded) while another
-        // carries and the rail, by the model, loads it: a healthy bearer near a
-        // balance point of the rail (one whose neighbour failed, say) carries
-        // next to nothing. Where the rail's load is not known, nothing is said.
-        // One presumed off is judged on the rail with it in.
-        let rail_nm = if self.presumed_off.get(b).copied().unwrap_or(false) {
-            self.reported_torque_nm(b)
-        } else {
-            rail_here_nm
-        };
-        // With its share of dragging the back-driven bearers round, which helps
-        // where their hoppers, past the top, push (one at the toe, in one
-        // direction, left bearer 1 under 0.5 A for 30 % of the throw where the
-        // rail alone needed over 2 A of it).
         let tie_nm = tie_share_nm.unwrap_or(0.0);
-        let loads_it =
-            rail_nm.is_some_and(|nm| self.constants[b].least_current_a(nm + tie_nm) > MODEL_LOADED_CURRENT_A);
-        if let Some(i) = self.current_a(b, sample).filter(|_| loaded > 0 && loads_it) {
-            self.bearers[b].note_loaded(i < IDLE_CURRENT_A);
-        }
         self.bearers[b].observe(&self.constants[b], &self.params, s, static_nm, tie_nm, self.dt_s);
     }
 

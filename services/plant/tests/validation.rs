@@ -440,7 +440,9 @@ fn a_trip_the_rails_modes_do_not_hold_takes_the_least_count_that_does() {
     sim.set_working(&sw.all_bearers()).expect("repaired");
     assert_eq!(sim.rail_mode_count(), Some(2));
 
-    // A working set refused changes nothing: the same throw follows.
+    // A working set refused changes nothing: the same throw follows (refused
+    // here by its supports, the first thing `set_working` asks, as before; the
+    // rail's modes are asked before anything changes now, too).
     let mut a = SwitchSim::new(sw.clone(), &sw.all_bearers(), 1e-3).expect("valid");
     let mut b = a.clone();
     a.set_working(&[0, 7]).expect_err("no bearer 8");

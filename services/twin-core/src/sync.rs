@@ -60,6 +60,8 @@ pub struct Synchroniser {
     still_from_rad: Vec<Option<f64>>,
     /// The working set changed: the load is shared anew, so the model must step.
     working_changed: bool,
+    /// A working set the model refused, not tried again each step.
+    refused_working: Option<Vec<usize>>,
     steps_outside_validity: u64,
     last_step_valid: bool,
 }
@@ -81,6 +83,7 @@ impl Synchroniser {
             still_steps: 0,
             still_from_rad: vec![None; n],
             working_changed: false,
+            refused_working: None,
             steps_outside_validity: 0,
             last_step_valid: true,
         })
@@ -92,13 +95,26 @@ impl Synchroniser {
 
     /// Take the working set (0-based bearers) the drives report.
     pub fn set_working(&mut self, working: &[usize]) {
-        if !working.is_empty() && working != self.sim.supports().working {
-            // Both accept any non-empty subset of the switch's bearers (the model's
-            // rail modes follow it, `SwitchSim::set_working`), with the same supports;
-            // one refused leaves both as they were, on one working set.
-            if self.sim.set_working(working).is_ok() && self.estimator.set_working(working).is_ok() {
+        if working.is_empty()
+            || working == self.sim.supports().working
+            || self.refused_working.as_deref() == Some(working)
+        {
+            return;
+        }
+        // Both take any non-empty subset of the switch's bearers (the model's rail
+        // modes follow it, `SwitchSim::set_working`) from the same supports, so
+        // neither refuses one the other takes; the estimator follows only a set the
+        // model took, so the two stay on one.
+        match self
+            .sim
+            .set_working(working)
+            .and_then(|()| self.estimator.set_working(working))
+        {
+            Ok(()) => {
                 self.working_changed = true;
+                self.refused_working = None;
             }
+            Err(_) => self.refused_working = Some(working.to_vec()),
         }
     }
 
