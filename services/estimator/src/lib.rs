@@ -182,8 +182,16 @@ impl SwitchEstimator {
     pub fn step(&mut self, samples: &[Option<Sample>]) {
         let span = self.push_windows(samples);
         let rail_known = self.rail_torque_at_centre(span);
-        let loaded: u32 = (0..samples.len())
-            .map(|b| u32::from(self.current_a(b, &samples[b]).is_some_and(|i| i > LOADED_CURRENT_A)))
+        // Each bearer's current as the sample came, before its estimator takes it
+        // (the offset and stuck watch move with it): the loaded count and the idle
+        // test below judge the same reading.
+        let mut current_a = [None; repoint_plant::switch::MAX_BEARERS];
+        for (b, (i, sample)) in current_a.iter_mut().zip(samples).enumerate() {
+            *i = self.current_a(b, sample);
+        }
+        let loaded: u32 = current_a
+            .iter()
+            .map(|i| u32::from(i.is_some_and(|i| i > LOADED_CURRENT_A)))
             .sum();
         // The bearers out of the model first: what the back-driven ones take to
         // turn, known once their windows hold this sample, loads the working.
@@ -202,11 +210,12 @@ impl SwitchEstimator {
         // the rail (one whose neighbour failed, say) carries next to nothing.
         // Where the model's load is not known, nothing is said.
         if loaded > 0 {
-            for (b, sample) in samples.iter().enumerate() {
+            for (b, i) in current_a.into_iter().enumerate().take(samples.len()) {
+                let Some(i) = i else { continue };
                 let loads_it = self
                     .model_load_nm(b, rail_known, tie_share_nm)
                     .is_some_and(|nm| self.constants[b].least_current_a(nm) > MODEL_LOADED_CURRENT_A);
-                if let Some(i) = self.current_a(b, sample).filter(|_| loads_it) {
+                if loads_it {
                     self.bearers[b].note_loaded(i < IDLE_CURRENT_A);
                 }
             }
