@@ -234,8 +234,14 @@ impl SwitchEstimator {
             let share = repoint_plant::switch::tie_share_nm(self.back_driven_sum_nm(&sup.working)?, sup.len());
             return Some(self.reported_torque_nm(b)? + share);
         }
+        Some(self.rail_torque_here_nm(b, rail_known)? + tie_share_nm?)
+    }
+
+    /// The rail's static torque on working bearer `b`'s cam at the window's
+    /// centre, N·m, where known (`rail_known`); `None` for one out of the model.
+    fn rail_torque_here_nm(&self, b: usize, rail_known: bool) -> Option<f64> {
         let j = (self.supports.working.iter().position(|&w| w == b)).filter(|_| rail_known)?;
-        Some(self.load.cam_torque_nm[j] + tie_share_nm?)
+        Some(self.load.cam_torque_nm[j])
     }
 
     /// Bearer `b`'s current with its sensor's learnt offset off, A; a stuck
@@ -290,9 +296,7 @@ impl SwitchEstimator {
             self.bearers[b].missing(self.dt_s);
             return;
         };
-        let rail_here_nm = (self.supports.working.iter().position(|&w| w == b))
-            .filter(|_| rail_known)
-            .map(|j| self.load.cam_torque_nm[j]);
+        let rail_here_nm = self.rail_torque_here_nm(b, rail_known);
         // A bearer out of the model's working set carries no rail load it knows:
         // its drive is off, so what its motor does (dragged round by the rail,
         // back-driven) is not its friction. Nor is a working bearer's load known

@@ -452,7 +452,7 @@ impl Switch {
         let Some(d) = &self.params.rail.dynamics else {
             return Ok(None);
         };
-        let (modes, negative) = self.rail_modes_counted(working, d.modes)?;
+        let (modes, negative) = self.rail_modes_counted(d, working, d.modes)?;
         let Some((j, inertia, lumped_kg)) = negative else {
             return Ok(Some(modes));
         };
@@ -463,7 +463,7 @@ impl Switch {
                 "with {} the rail's mass left beside its modes, lumped at bearers[{w}] (x = {} m), is {lumped_kg:.0} kg, which leaves its cam a negative inertia ({inertia:.3} kg·m²): too few modes for bearers this close; {}",
                 d.modes,
                 self.params.bearers[w].position_m,
-                match self.rail_modes_holding(working, d.modes + 1) {
+                match self.rail_modes_holding(d, working, d.modes + 1) {
                     Some(m) => format!("take at least {}", m.count()),
                     None => format!("no count up to {MAX_MODES} holds them; leave rail.dynamics out"),
                 }
@@ -482,37 +482,31 @@ impl Switch {
         let Some(d) = &self.params.rail.dynamics else {
             return Ok(None);
         };
-        Ok(match self.rail_modes_counted(working, d.modes)? {
+        Ok(match self.rail_modes_counted(d, working, d.modes)? {
             (modes, None) => Some(modes),
-            _ => self.rail_modes_holding(working, d.modes + 1),
+            _ => self.rail_modes_holding(d, working, d.modes + 1),
         })
     }
 
     /// The rail's modes at the least count from `from` (to `MAX_MODES`) that
     /// leaves every working cam a positive inertia, if any does.
-    fn rail_modes_holding(&self, working: &[usize], from: usize) -> Option<RailModes> {
-        (from..=MAX_MODES).find_map(|count| match self.rail_modes_counted(working, count) {
+    fn rail_modes_holding(&self, d: &RailDynamicsParams, working: &[usize], from: usize) -> Option<RailModes> {
+        (from..=MAX_MODES).find_map(|count| match self.rail_modes_counted(d, working, count) {
             Ok((modes, None)) => Some(modes),
             _ => None,
         })
     }
 
-    /// The rail's modes with `count` of them a plane, and the working cam left the
+    /// The rail's modes as `d` asks for them but `count` a plane, and the working cam left the
     /// least inertia by its lumped mass at its worst angle, if that is not
     /// positive: (its index in `working`, its inertia, the lumped mass).
     #[allow(clippy::type_complexity)]
     fn rail_modes_counted(
         &self,
+        d: &RailDynamicsParams,
         working: &[usize],
         count: usize,
     ) -> Result<(RailModes, Option<(usize, f64, f64)>), ParamError> {
-        #[allow(clippy::expect_used)]
-        let d = self
-            .params
-            .rail
-            .dynamics
-            .as_ref()
-            .expect("asked only with rail.dynamics");
         let radii: Vec<f64> = working.iter().map(|&w| self.bearers[w].cam.cam_radius_m).collect();
         let carried = self.riding_hoppers_kg(working);
         let params = RailDynamicsParams {
