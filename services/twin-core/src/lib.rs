@@ -287,6 +287,8 @@ struct Scratch {
 pub struct Twin {
     pub site: SiteId,
     pub switch: SwitchId,
+    /// The switch as defined (its model's bearers carry the estimates since).
+    definition: Switch,
     seq: Sequencer,
     sync: Synchroniser,
     detector: ThrowDetector,
@@ -351,6 +353,7 @@ impl Twin {
         Ok(Self {
             site: id.site.clone(),
             switch: id.switch.clone(),
+            definition: switch.clone(),
             seq: Sequencer::new(n, cfg.sample_rate_hz, cfg.sequencer),
             sync: Synchroniser::new(switch, &cfg.estimator, dt_s, store_key)?,
             detector: ThrowDetector::new(n, (switch_throw_s / dt_s).round() as u64),
@@ -700,8 +703,7 @@ impl Twin {
             self.sync.feed_back_condition();
         }
         if let Some(v) = &self.view {
-            let sw = self.sync.sim.switch();
-            if let Ok(margins::Live { scenarios: m, .. }) = margins::live(sw, &self.status()) {
+            if let Ok(margins::Live { scenarios: m, .. }) = self.margins() {
                 v.sink.event(ViewEvent::Margins {
                     site: self.site.clone(),
                     switch: self.switch.clone(),
@@ -721,6 +723,13 @@ impl Twin {
                 });
             }
         }
+    }
+
+    /// The live torque margins (`margins::live`): the definition with the
+    /// bearers as the twin finds them. Not the model's switch, whose bearers
+    /// already carry the estimates: they would be applied twice.
+    pub fn margins(&self) -> Result<margins::Live, repoint_plant::ParamError> {
+        margins::live(&self.definition, &self.status())
     }
 
     pub fn status(&self) -> TwinStatus {

@@ -201,6 +201,76 @@ fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
     }
 }
 
+/// The margins shown are the REST's (`Twin::margins`): the definition with each
+/// bearer as found. A switch whose bearer 2 has twice its definition's friction,
+/// so that the twin finds it so: taken from the model's switch instead, whose
+/// bearers already carry the estimates, that friction would count four times.
+#[test]
+fn the_margins_shown_are_the_definition_as_found() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rrd = dir.path().join("twin.rrd");
+    let cfg = ViewConfig {
+        save: Some(rrd.clone()),
+        ..ViewConfig::default()
+    };
+    let sink = RerunSink::start(&cfg).expect("sink");
+    let definition = repoint_plant::presets::case_study();
+    let mut truth = definition.clone();
+    let worn = repoint_plant::condition::Condition {
+        friction_factor: 2.0,
+        ..Default::default()
+    };
+    truth.bearers[1] = worn.apply(&truth.bearers[1], 20.0);
+    let mut twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, definition, &TwinConfig::default())
+        .expect("twin");
+    twin.set_view(sink.clone(), &cfg);
+    let mut em = repoint_emulator::EmulatedSwitch::new(
+        SiteId::new("site-1").expect("valid"),
+        SwitchId::new("sw-001").expect("valid"),
+        truth,
+        1000.0,
+        10,
+        repoint_emulator::sensors::SensorParams::default(),
+        vec![],
+        5,
+        2.5,
+        0.5,
+        OFFLINE_EPOCH_NS,
+    )
+    .expect("emulator");
+    let (mut out, mut tout) = (Output::default(), TwinOutput::default());
+    // Five throws 2.5 s apart, the last one's margins drawn 2.3 s after its start:
+    // stop at 12.8 s, before the next starts.
+    for _ in 0..12_800 {
+        em.step(&mut out).expect("steps");
+        for e in &out.events {
+            twin.event(e);
+        }
+        for b in &out.batches {
+            twin.ingest(b, &mut tout).expect("a bearer of the switch");
+        }
+        out.clear();
+    }
+    let friction = twin.status().bearers[1].estimates.friction_factor;
+    assert!(friction > 1.6, "bearer 2's friction found at {friction}");
+    let live = twin.margins().expect("margins");
+    sink.close();
+    let r = read_recording(&rrd);
+    for s in &live.scenarios {
+        let name = &s.scenario.name;
+        let shown = r.series[&format!("site-1/sw-001/margin_nm:{name}")]
+            .last()
+            .map_or(f64::NAN, |p| p.1);
+        let min = (s.bearers.iter().map(|b| b.min_margin_nm)).fold(f64::INFINITY, f64::min);
+        // Nothing the margins read has moved since the last throw's were drawn (the
+        // old way was 0.4 % off on `all`).
+        assert!(
+            (shown - min).abs() <= 1e-9 * min.abs().max(1.0),
+            "{name}: shown {shown} N·m against {min} N·m"
+        );
+    }
+}
+
 #[test]
 fn a_full_queue_drops_and_counts_without_blocking() {
     let dir = tempfile::tempdir().expect("tempdir");
