@@ -339,11 +339,45 @@ pub struct CalibrationRow {
     pub sigma: Option<f64>,
 }
 
+/// One failure scenario's torque margins at a run's end, the twin's (the REST's)
+/// beside the true switch's at the same supply and winding temperatures.
+#[derive(Debug, Clone, Serialize)]
+pub struct MarginRow {
+    /// The healthy switch, or the case with its bearer and magnitude.
+    pub run: String,
+    pub scenario: String,
+    /// Whether the true switch throws in its target time in this scenario.
+    pub truth_throws: bool,
+    pub twin_throws: bool,
+    /// The twin's margins do not decide it either way (`DECIDED_SIGMAS`).
+    pub twin_uncertain: bool,
+    pub bearers: Vec<BearerMarginRow>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BearerMarginRow {
+    pub bearer: BearerNumber,
+    /// Minimum over the stroke of available less required motor torque, N·m.
+    pub truth_nm: f64,
+    pub twin_nm: f64,
+    pub sigma_nm: Option<f64>,
+}
+
+impl MarginRow {
+    /// The twin decided the scenario (not `uncertain`) and the truth says otherwise:
+    /// the confident wrong answer a margin must never give.
+    pub fn wrongly_decided(&self) -> bool {
+        !self.twin_uncertain && self.twin_throws != self.truth_throws
+    }
+}
+
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Report {
     pub cases: Vec<Outcome>,
     pub healthy: HealthyReport,
     pub calibration: Vec<CalibrationRow>,
+    /// Torque margins against the truth at the end of every run they apply to.
+    pub margins: Vec<MarginRow>,
     pub simulated_s: f64,
     pub wall_s: f64,
 }
@@ -474,6 +508,9 @@ struct Ran {
     /// Batches the service's checks would refuse.
     refused: u64,
     calibration: Vec<CalibrationValue>,
+    /// The margins against the truth's at the end (`margins_against_truth`), rows
+    /// without their run's name.
+    margins: Vec<MarginRow>,
     ambient_range_c: (f64, f64),
 }
 
@@ -607,8 +644,57 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
         judged: twin.health().throws_judged,
         refused,
         calibration: twin.calibration(),
+        margins: margins_against_truth(&twin, em.sim())?,
         ambient_range_c,
     })
+}
+
+/// The twin's margins (what REST serves) beside the true switch's as it is now:
+/// its own physics (every spread, the gearhead's efficiency included, which the
+/// twin does not estimate), its grease at its temperature and its faults, at the
+/// supply and winding temperatures the twin's margins are taken at, so that only
+/// what the twin estimates differs. None where they do not compare: before the
+/// twin has estimates, or with a drive off or an obstruction (no term of the
+/// margins: it is named as a cause instead).
+fn margins_against_truth(twin: &Twin, truth: &repoint_plant::SwitchSim) -> anyhow::Result<Vec<MarginRow>> {
+    use repoint_plant::margins::{AsFound, margins_as_found};
+    let live = twin.margins().context("the twin's margins")?;
+    let n = truth.switch().bearers.len();
+    let comparable = live.estimated
+        && truth.supports().working.len() == n
+        && (0..n).all(|b| truth.condition(b).obstruction.is_none());
+    if !comparable {
+        return Ok(Vec::new());
+    }
+    let found: Vec<AsFound> = (0..n)
+        .map(|b| AsFound {
+            // The true bearer already has its condition and grease in it.
+            condition: repoint_plant::condition::Condition::default(),
+            load_factor: truth.condition(b).rail_load_factor,
+            winding_temperature_c: live
+                .found
+                .get(b)
+                .map_or(live.at.winding_temperature_c, |f| f.winding_temperature_c),
+        })
+        .collect();
+    let true_margins = margins_as_found(truth.switch(), live.at, &found).context("the true switch's margins")?;
+    Ok((live.scenarios.iter().zip(&true_margins))
+        .map(|(t, s)| MarginRow {
+            run: String::new(),
+            scenario: t.scenario.name.clone(),
+            truth_throws: s.throw_in_target_time,
+            twin_throws: t.throw_in_target_time,
+            twin_uncertain: t.uncertain,
+            bearers: (t.bearers.iter().zip(&s.bearers))
+                .map(|(tb, sb)| BearerMarginRow {
+                    bearer: BearerNumber::at(tb.bearer - 1),
+                    truth_nm: sb.min_margin_nm,
+                    twin_nm: tb.min_margin_nm,
+                    sigma_nm: tb.sigma_nm,
+                })
+                .collect(),
+        })
+        .collect())
 }
 
 /// For sensor faults the magnitude is how long, s, unless `duration_s` fixes it.
@@ -689,7 +775,7 @@ fn run_case(
     bearer: Option<BearerNumber>,
     magnitude: f64,
     seed: u64,
-) -> anyhow::Result<(Outcome, f64)> {
+) -> anyhow::Result<(Outcome, f64, Vec<MarginRow>)> {
     let (def, base) = switches.pair(case.twin.as_ref(), case.truth.as_ref());
     let spec = plan.truth.spec();
     let truth = spec.draw(base, &mut Rng::new(seed ^ 0x7472_7574_6800))?;
@@ -778,7 +864,23 @@ fn run_case(
         && also_seen.iter().all(|&s| s);
     outcome.throws_judged = ran.judged;
     outcome.batches_refused = ran.refused;
-    Ok((outcome, ran.simulated_s))
+    let run = format!(
+        "{} ({}, bearer {}, {})",
+        outcome.name,
+        outcome.switch,
+        bearer.map_or("-".into(), |b| b.to_string()),
+        magnitude
+    );
+    let margins = named(ran.margins, &run);
+    Ok((outcome, ran.simulated_s, margins))
+}
+
+/// `rows` with their run's name.
+fn named(mut rows: Vec<MarginRow>, run: &str) -> Vec<MarginRow> {
+    for r in &mut rows {
+        r.run = run.to_string();
+    }
+    rows
 }
 
 /// What one run gave: a fault case's outcome, or a healthy switch's counts.
@@ -789,6 +891,7 @@ struct RunResult {
     alarmed_throws: u64,
     alarms: Vec<String>,
     calibration: Vec<CalibrationRow>,
+    margins: Vec<MarginRow>,
     ambient_range_c: Option<(f64, f64)>,
     simulated_s: f64,
 }
@@ -854,10 +957,11 @@ pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {
                     .seed
                     .wrapping_add(1000 + 1000 * i as u64 + 10 * j as u64 + k as u64);
                 jobs.push(Box::new(move || {
-                    let (o, s) = run_case(plan, switches, case, bearer, m, seed)?;
+                    let (o, s, margins) = run_case(plan, switches, case, bearer, m, seed)?;
                     Ok(RunResult {
                         outcome: Some(o),
                         simulated_s: s,
+                        margins,
                         ..RunResult::default()
                     })
                 }));
@@ -954,6 +1058,7 @@ pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {
                 alarmed_throws: alarmed,
                 alarms: seen,
                 calibration,
+                margins: named(ran.margins, &name),
                 ambient_range_c: Some(ran.ambient_range_c),
                 simulated_s: ran.simulated_s,
             })
@@ -968,6 +1073,7 @@ pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {
         report.healthy.false_alarms += r.alarmed_throws;
         report.healthy.causes.extend(r.alarms);
         report.calibration.extend(r.calibration);
+        report.margins.extend(r.margins);
         if let Some((lo, hi)) = r.ambient_range_c {
             let (l, h) = report.healthy.ambient_range_c.unwrap_or((lo, hi));
             report.healthy.ambient_range_c = Some((l.min(lo), h.max(hi)));
@@ -1059,6 +1165,7 @@ impl Report {
         }
         t.push_str(&self.thresholds());
         t.push_str(&self.calibration_table());
+        t.push_str(&self.margins_table());
         let h = &self.healthy;
         t.push_str(&format!(
             "\nHealthy: {} throws judged (after baselines), {} with any cause standing{}{}.\n",
@@ -1170,8 +1277,60 @@ impl Report {
         t
     }
 
+    /// The twin's torque margins against the truth's, per kind of run and of
+    /// scenario: how far off (mean and worst, N·m), the share within 2 σ, and the
+    /// scenarios whose verdict the twin decided wrongly.
+    pub fn margins_table(&self) -> String {
+        let mut t = String::from(
+            "\n| margins at the runs' end | scenario | scenarios | bearers | twin off the truth: mean | worst | within 2 σ | verdicts decided wrongly |\n|---|---|---|---|---|---|---|---|\n",
+        );
+        let runs = |r: &MarginRow| {
+            if r.run.starts_with("healthy-") {
+                "healthy switches"
+            } else {
+                "fault cases"
+            }
+        };
+        let kind = |r: &MarginRow| {
+            if r.scenario == "all" {
+                "all bearers"
+            } else if r.scenario.starts_with("without") {
+                "one failed (N-1)"
+            } else {
+                "one bearer alone"
+            }
+        };
+        for of in ["healthy switches", "fault cases"] {
+            for k in ["all bearers", "one failed (N-1)", "one bearer alone"] {
+                let rows: Vec<&MarginRow> = (self.margins.iter())
+                    .filter(|r| runs(r) == of && kind(r) == k)
+                    .collect();
+                if rows.is_empty() {
+                    continue;
+                }
+                let bearers: Vec<&BearerMarginRow> = rows.iter().flat_map(|r| &r.bearers).collect();
+                let err = |b: &BearerMarginRow| b.twin_nm - b.truth_nm;
+                let mean = bearers.iter().map(|b| err(b)).sum::<f64>() / bearers.len() as f64;
+                let worst =
+                    (bearers.iter().map(|b| err(b))).fold(0.0_f64, |a, e| if e.abs() > a.abs() { e } else { a });
+                let within = (bearers.iter())
+                    .filter(|b| b.sigma_nm.is_some_and(|s| err(b).abs() <= 2.0 * s))
+                    .count();
+                let wrong = rows.iter().filter(|r| r.wrongly_decided()).count();
+                t.push_str(&format!(
+                    "| {of} | {k} | {} | {} | {mean:+.2} N·m | {worst:+.2} N·m | {within} of {} | {wrong} |\n",
+                    rows.len(),
+                    bearers.len(),
+                    bearers.len(),
+                ));
+            }
+        }
+        t
+    }
+
     /// The targets: every case right (fault kinds: within 5 throws at their largest
-    /// magnitude), no wrong cause anywhere, and no healthy throw with a cause.
+    /// magnitude), no wrong cause anywhere, no healthy throw with a cause, and no
+    /// margin verdict decided wrongly.
     pub fn meets_targets(&self) -> bool {
         let mut names: Vec<(&str, &str, Option<BearerNumber>)> = self
             .cases
@@ -1188,7 +1347,8 @@ impl Report {
                 .is_some_and(|o| o.right && (o.kind.is_none() || o.throws_to_name.is_some_and(|n| n <= 5)))
         });
         let none_wrong = self.cases.iter().all(|o| o.wrong_causes.is_empty());
-        largest_ok && none_wrong && self.healthy.false_alarms == 0 && self.healthy.causes.is_empty()
+        let margins_right = !self.margins.iter().any(MarginRow::wrongly_decided);
+        largest_ok && none_wrong && margins_right && self.healthy.false_alarms == 0 && self.healthy.causes.is_empty()
     }
 }
 

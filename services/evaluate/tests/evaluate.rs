@@ -291,6 +291,25 @@ throws = 16
     for c in rows(Quantity::RailLoadFactor) {
         assert!((c.calibrated / c.truth - 1.0).abs() < 0.1, "{c:?}");
     }
+    // The margins against the truth's: every scenario of both healthy switches and
+    // of the rail-load case (and of the obstruction's if it is off at the end), none decided
+    // wrongly, and their σ honest. From the estimates alone it was not: 12 of 48
+    // bearer margins of this run within 2 σ (some 15 σ out), where what the twin
+    // does not estimate (the gearhead's efficiency above all) moves them more.
+    let margins = |run: &'static str| r.margins.iter().filter(move |m| m.run.starts_with(run));
+    assert_eq!(margins("healthy-").count(), 14, "{}", r.margins_table());
+    assert_eq!(margins("rail_load_rise").count(), 7, "{}", r.margins_table());
+    assert!(!r.margins.iter().any(|m| m.wrongly_decided()), "{}", r.margins_table());
+    let z: Vec<f64> = (r.margins.iter().flat_map(|m| &m.bearers))
+        .map(|b| ((b.twin_nm - b.truth_nm) / b.sigma_nm.expect("estimated")).abs())
+        .collect();
+    let within = z.iter().filter(|&&z| z <= 2.0).count();
+    assert!(
+        within as f64 >= 0.85 * z.len() as f64 && z.iter().all(|&z| z <= 4.0),
+        "{within} of {} within 2 σ: {z:?}\n{}",
+        z.len(),
+        r.margins_table()
+    );
 }
 
 #[test]

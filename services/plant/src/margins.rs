@@ -21,7 +21,7 @@ use crate::condition::{Condition, FRICTION_FACTOR_RANGE, MOTOR_CONSTANT_FACTOR_R
 use crate::control::Trajectory;
 use crate::error::ParamError;
 use crate::quasi_static::{Direction, profile};
-use crate::switch::Switch;
+use crate::switch::{Bearer, Switch};
 
 /// A failure scenario: which bearers work.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -148,6 +148,24 @@ pub fn margins_with_uncertainty(
             }
         }
     }
+    // What is not estimated: the switch off its definition within its tolerances,
+    // each a uniform spread (σ = half-width / √3), moved a hundredth of itself.
+    let tol = switch.params.tolerance;
+    let third = 1.0 / 3.0_f64.sqrt();
+    let terms = [
+        (tol.gearhead_efficiency_abs * third, Tolerance::GearheadEfficiency),
+        (tol.hopper_mass * third, Tolerance::HopperMass),
+        (tol.rail_stiffness * third, Tolerance::RailStiffness),
+    ];
+    for (sd, what) in terms.into_iter().filter(|t| t.0 > 0.0) {
+        let (moved, h) = what.moved(switch, 0.01 * sd)?;
+        let m = margins_as_found(&moved, at, found)?;
+        for ((o, m), v) in out.iter().zip(&m).zip(&mut variance) {
+            for ((bo, bm), v) in o.bearers.iter().zip(&m.bearers).zip(v) {
+                *v += ((bm.min_margin_nm - bo.min_margin_nm) / h * sd).powi(2);
+            }
+        }
+    }
     for (s, v) in out.iter_mut().zip(variance) {
         for (b, v) in s.bearers.iter_mut().zip(v) {
             // Only for a bearer with both its factors and their σ.
@@ -158,6 +176,56 @@ pub fn margins_with_uncertainty(
         s.uncertain = !s.bearers.iter().all(decided);
     }
     Ok(out)
+}
+
+/// A part of the switch its twin does not estimate (`DefinitionTolerance`).
+#[derive(Debug, Clone, Copy)]
+enum Tolerance {
+    GearheadEfficiency,
+    HopperMass,
+    RailStiffness,
+}
+
+impl Tolerance {
+    /// The switch with this part moved by about `step` (every bearer's at once: a
+    /// bearer's margin moves with its own gearhead and hopper, the rail's shares
+    /// being set by where the hoppers are, not by what they weigh or lose), and the
+    /// step taken: absolute for the efficiency, relative for the others.
+    fn moved(self, switch: &Switch, step: f64) -> Result<(Switch, f64), ParamError> {
+        let mut moved = switch.clone();
+        match self {
+            Self::GearheadEfficiency => {
+                // Downwards where up would pass 1.
+                let h = if switch.bearers.iter().all(|b| b.gearhead.efficiency + step <= 1.0) {
+                    step
+                } else {
+                    -step
+                };
+                for b in &mut moved.bearers {
+                    let mut g = b.gearhead.clone();
+                    g.efficiency += h;
+                    *b = Bearer::new(b.position_m, b.motor.clone(), g, b.linkage.clone(), b.cam.clone());
+                }
+                Ok((moved, h))
+            }
+            Self::HopperMass => {
+                for b in &mut moved.bearers {
+                    let mut c = b.cam.clone();
+                    c.hopper_mass_kg *= 1.0 + step;
+                    *b = Bearer::new(b.position_m, b.motor.clone(), b.gearhead.clone(), b.linkage.clone(), c);
+                }
+                Ok((moved, step))
+            }
+            Self::RailStiffness => {
+                let mut params = switch.params.clone();
+                params.rail.youngs_modulus_pa *= 1.0 + step;
+                // The rail anew; the bearers as they are (their conditions in them).
+                let rail = Switch::new(params.clone())?.rail;
+                (moved.params, moved.rail) = (params, rail);
+                Ok((moved, step))
+            }
+        }
+    }
 }
 
 /// Operating conditions the margins are computed at.

@@ -98,6 +98,58 @@ pub struct SwitchParams {
     pub drive: DriveParams,
     pub control: ControlParams,
     pub bearers: Vec<BearerSpec>,
+    /// How far the installed switch may be from this definition in what a twin
+    /// does not estimate (`margins::margins_with_uncertainty`).
+    #[serde(default)]
+    pub tolerance: DefinitionTolerance,
+}
+
+/// How far an installed switch may stand from its definition in what its twin
+/// does not estimate, each the half-width of a uniform spread. They widen the
+/// margins' σ: the twin estimates friction, winding resistance, motor constant
+/// and one rail-load factor per bearer, from throws with every bearer working, and
+/// these three move the margins besides, most in the scenarios no throw has shown
+/// (a bearer failed: the rail's load shared anew).
+///
+/// The defaults are assumptions, not measurements of a Repoint switch: a planetary
+/// gearhead's datasheet gives one efficiency where units differ by a few points
+/// (±0.04); a hopper's mass is its fabrication and whatever it carries (ballast,
+/// debris, ice: ±20 %); the rail's bending stiffness is its section (EN 13674-1)
+/// and its fixings and supports along the moving length (±10 %).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DefinitionTolerance {
+    /// Each gearhead's efficiency, absolute.
+    pub gearhead_efficiency_abs: f64,
+    /// Each hopper's mass, relative.
+    pub hopper_mass: f64,
+    /// The rail's bending stiffness, relative (one for the switch).
+    pub rail_stiffness: f64,
+}
+
+impl Default for DefinitionTolerance {
+    fn default() -> Self {
+        Self {
+            gearhead_efficiency_abs: 0.04,
+            hopper_mass: 0.2,
+            rail_stiffness: 0.1,
+        }
+    }
+}
+
+impl DefinitionTolerance {
+    pub fn validate(&self) -> Result<(), ParamError> {
+        for (field, v, max) in [
+            ("gearhead_efficiency_abs", self.gearhead_efficiency_abs, 0.5),
+            ("hopper_mass", self.hopper_mass, 0.9),
+            ("rail_stiffness", self.rail_stiffness, 0.9),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(ParamError::new(field, format!("must be 0 to {max}, got {v}")));
+            }
+        }
+        Ok(())
+    }
 }
 
 impl SwitchParams {
@@ -337,6 +389,7 @@ impl Switch {
         a.cam.validate().map_err(|e| e.within("actuator.cam"))?;
         params.drive.validate().map_err(|e| e.within("drive"))?;
         params.control.validate().map_err(|e| e.within("control"))?;
+        params.tolerance.validate().map_err(|e| e.within("tolerance"))?;
         crate::error::plausible(
             "ambient_temperature_c",
             params.ambient_temperature_c,

@@ -353,7 +353,13 @@ fn margins_carry_their_estimates_uncertainty() {
         AsFound, Conditions, DECIDED_SIGMAS, FoundSigma, margins_as_found, margins_with_uncertainty,
     };
     use repoint_plant::quasi_static::{Direction, profile};
-    let sw = presets::case_study();
+    let mut sw = presets::case_study();
+    // The estimates' part alone (`the_definitions_tolerances_widen_the_margins_sigma`).
+    sw.params.tolerance = repoint_plant::switch::DefinitionTolerance {
+        gearhead_efficiency_abs: 0.0,
+        hopper_mass: 0.0,
+        rail_stiffness: 0.0,
+    };
     let at = Conditions {
         supply_voltage_v: 110.0,
         winding_temperature_c: 20.0,
@@ -464,6 +470,116 @@ fn margins_carry_their_estimates_uncertainty() {
         m.iter().all(|s| s.uncertain),
         "an estimate with no support decides nothing"
     );
+}
+
+/// What the twin does not estimate widens a margin's σ by what it moves the margin:
+/// each tolerance a uniform spread (σ = half-width / √3), against the margins of
+/// a switch the test moves by that σ itself (every gearhead's efficiency, every
+/// hopper's mass, the rail's stiffness rebuilt from its file), in quadrature with
+/// the estimates' part.
+#[test]
+fn the_definitions_tolerances_widen_the_margins_sigma() {
+    use repoint_plant::margins::{AsFound, Conditions, FoundSigma, margins_as_found, margins_with_uncertainty};
+    use repoint_plant::switch::{Bearer, DefinitionTolerance, Switch};
+    let at = Conditions {
+        supply_voltage_v: 110.0,
+        winding_temperature_c: 20.0,
+    };
+    let found = vec![
+        AsFound {
+            condition: repoint_plant::condition::Condition::default(),
+            load_factor: 1.0,
+            winding_temperature_c: 20.0,
+        };
+        3
+    ];
+    let none = DefinitionTolerance {
+        gearhead_efficiency_abs: 0.0,
+        hopper_mass: 0.0,
+        rail_stiffness: 0.0,
+    };
+    let third = 1.0 / 3.0_f64.sqrt();
+    let with_tolerance = |tol: DefinitionTolerance| {
+        let mut sw = presets::case_study();
+        sw.params.tolerance = tol;
+        sw
+    };
+    let plain = margins_as_found(&with_tolerance(none), at, &found).expect("margins");
+    let rebuilt = |f: &dyn Fn(&mut Bearer)| {
+        let mut sw = with_tolerance(none);
+        for b in &mut sw.bearers {
+            f(b);
+            *b = Bearer::new(
+                b.position_m,
+                b.motor.clone(),
+                b.gearhead.clone(),
+                b.linkage.clone(),
+                b.cam.clone(),
+            );
+        }
+        sw
+    };
+    let stiffer = {
+        let mut p = with_tolerance(none).params;
+        p.rail.youngs_modulus_pa *= 1.0 + 0.1 * third;
+        Switch::new(p).expect("valid")
+    };
+    let cases = [
+        (
+            DefinitionTolerance {
+                gearhead_efficiency_abs: 0.04,
+                ..none
+            },
+            rebuilt(&|b| b.gearhead.efficiency += 0.04 * third),
+        ),
+        (
+            DefinitionTolerance {
+                hopper_mass: 0.2,
+                ..none
+            },
+            rebuilt(&|b| b.cam.hopper_mass_kg *= 1.0 + 0.2 * third),
+        ),
+        (
+            DefinitionTolerance {
+                rail_stiffness: 0.1,
+                ..none
+            },
+            stiffer,
+        ),
+    ];
+    let load = FoundSigma {
+        load_factor: 0.02,
+        ..FoundSigma::default()
+    };
+    let estimated = margins_with_uncertainty(&with_tolerance(none), at, &found, &[load; 3]).expect("margins");
+    for (tol, moved) in cases {
+        let by = margins_as_found(&moved, at, &found).expect("margins");
+        let alone =
+            margins_with_uncertainty(&with_tolerance(tol), at, &found, &[FoundSigma::default(); 3]).expect("margins");
+        let both = margins_with_uncertainty(&with_tolerance(tol), at, &found, &[load; 3]).expect("margins");
+        let mut moved_some = false;
+        for (((s, m), a), (b, e)) in plain.iter().zip(&by).zip(&alone).zip(both.iter().zip(&estimated)) {
+            for (((p, m), a), (b, e)) in
+                (s.bearers.iter().zip(&m.bearers).zip(&a.bearers)).zip(b.bearers.iter().zip(&e.bearers))
+            {
+                let expected = (m.min_margin_nm - p.min_margin_nm).abs();
+                moved_some |= expected > 0.05;
+                let sigma = a.sigma_nm.expect("σ");
+                assert!(
+                    (sigma - expected).abs() <= 0.05 * expected + 1e-6,
+                    "{tol:?}, {} bearer {}: {sigma} against {expected}",
+                    s.scenario.name,
+                    p.bearer
+                );
+                let (sb, se) = (b.sigma_nm.expect("σ"), e.sigma_nm.expect("σ"));
+                assert!(
+                    (sb - sigma.hypot(se)).abs() <= 1e-9 * sb,
+                    "{sb} against {sigma} and {se}"
+                );
+            }
+        }
+        assert!(moved_some, "{tol:?} moves some margin by over 0.05 N·m");
+    }
 }
 
 #[test]

@@ -59,6 +59,27 @@ fn missing_field_is_named_by_its_path() {
     assert!(e.field == "drive" || e.field == "drive_", "{e}");
 }
 
+/// The definition's tolerances (`[tolerance]`, the margins' σ): defaults where the
+/// file gives none, a given one taken, one out of its range named.
+#[test]
+fn a_tolerance_out_of_range_is_named() {
+    let with = |body: &str| format!("{}\n[tolerance]\n{body}\n", case_study_text());
+    let sw = Switch::from_toml(&with("hopper_mass = 0.05")).expect("valid");
+    assert_eq!(sw.params.tolerance.hopper_mass, 0.05);
+    assert_eq!(
+        sw.params.tolerance.gearhead_efficiency_abs, 0.04,
+        "the default beside it"
+    );
+    let e = Switch::from_toml(&with("hopper_mass = 2.0")).expect_err("must be refused");
+    assert_eq!(e.field, "tolerance.hopper_mass", "{e}");
+    assert!(e.reason.contains("0 to 0.9, got 2"), "{e}");
+    let e = Switch::from_toml(&with("gearhead_efficiency = 0.04")).expect_err("must be refused");
+    assert!(
+        e.field.starts_with("tolerance") && e.reason.contains("gearhead_efficiency"),
+        "{e}"
+    );
+}
+
 #[test]
 fn wrong_type_is_refused() {
     let e = error_for(|t| t.replace("ratio = 50.0", "ratio = \"fifty\""));

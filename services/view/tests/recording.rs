@@ -221,8 +221,13 @@ fn the_margins_shown_are_the_definition_as_found() {
         ..Default::default()
     };
     truth.bearers[1] = worn.apply(&truth.bearers[1], 20.0);
-    let mut twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, definition, &TwinConfig::default())
-        .expect("twin");
+    let mut twin = Twin::new(
+        &"site-1/sw-001".parse().expect("valid"),
+        0,
+        definition,
+        &TwinConfig::default(),
+    )
+    .expect("twin");
     twin.set_view(sink.clone(), &cfg);
     let mut em = repoint_emulator::EmulatedSwitch::new(
         SiteId::new("site-1").expect("valid"),
