@@ -12,8 +12,9 @@
 //! target time is not possible (the drive saturates and the throw runs late).
 //!
 //! With a twin's estimates, each margin carries the standard uncertainty its
-//! bearer's factors give it (`margins_with_uncertainty`), and a scenario whose
-//! verdict they do not support either way is `uncertain`.
+//! bearer's factors give it and, for what is not estimated, the switch file's
+//! tolerances (`margins_with_uncertainty`); a scenario whose verdict that does
+//! not support either way is `uncertain`.
 
 use serde::Serialize;
 
@@ -41,8 +42,8 @@ pub struct BearerMargin {
     pub at_cam_angle_rad: f64,
     pub required_nm: f64,
     pub available_nm: f64,
-    /// The minimum's standard uncertainty from the bearer's estimated factors,
-    /// N·m; none as designed (and, in JSON, where the estimates give no finite
+    /// The minimum's standard uncertainty from the bearer's estimated factors and
+    /// the definition's tolerances (`DefinitionTolerance`), N·m; none as designed (and, in JSON, where the estimates give no finite
     /// one: its scenario is then `uncertain`).
     pub sigma_nm: Option<f64>,
 }
@@ -114,7 +115,8 @@ const FACTORS: [Factor; 4] = [
 ];
 
 /// `margins_as_found`, each bearer's margin with its standard uncertainty from
-/// `sigma[b]` (none for a bearer without one), to first order: each factor
+/// `sigma[b]` (none for a bearer without one) and from the switch's
+/// `params.tolerance` (what the twin does not estimate), to first order: each factor
 /// moved a little on every bearer at once (the margins are near linear in it,
 /// and a bearer's margin moves with its own factors only: the rail's shares do
 /// not depend on them), the factors' errors taken as independent.

@@ -59,23 +59,25 @@ fn missing_field_is_named_by_its_path() {
     assert!(e.field == "drive" || e.field == "drive_", "{e}");
 }
 
-/// The definition's tolerances (`[tolerance]`, the margins' σ): defaults where the
-/// file gives none, a given one taken, one out of its range named.
+/// The definition's tolerances (`[tolerance]`, the margins' σ): the defaults where
+/// a file gives none, one out of its range named, an unknown key refused.
 #[test]
 fn a_tolerance_out_of_range_is_named() {
-    let with = |body: &str| format!("{}\n[tolerance]\n{body}\n", case_study_text());
-    let sw = Switch::from_toml(&with("hopper_mass = 0.05")).expect("valid");
-    assert_eq!(sw.params.tolerance.hopper_mass, 0.05);
+    let text = case_study_text();
+    let (without, _) = text
+        .split_once("[tolerance]")
+        .expect("the preset states its tolerances");
+    let sw = Switch::from_toml(without).expect("valid without them");
     assert_eq!(
-        sw.params.tolerance.gearhead_efficiency_abs, 0.04,
-        "the default beside it"
+        sw.params.tolerance,
+        repoint_plant::switch::DefinitionTolerance::default()
     );
-    let e = Switch::from_toml(&with("hopper_mass = 2.0")).expect_err("must be refused");
+    let e = error_for(|t| t.replace("hopper_mass = 0.2 ", "hopper_mass = 2.0 "));
     assert_eq!(e.field, "tolerance.hopper_mass", "{e}");
     assert!(e.reason.contains("0 to 0.9, got 2"), "{e}");
-    let e = Switch::from_toml(&with("gearhead_efficiency = 0.04")).expect_err("must be refused");
+    let e = error_for(|t| t.replace("hopper_mass = 0.2 ", "hopper_mas = 0.2 "));
     assert!(
-        e.field.starts_with("tolerance") && e.reason.contains("gearhead_efficiency"),
+        e.field.starts_with("tolerance") && e.reason.contains("hopper_mas"),
         "{e}"
     );
 }

@@ -702,26 +702,26 @@ impl Twin {
         if e.outcome.moved() && kept {
             self.sync.feed_back_condition();
         }
-        if let Some(v) = &self.view {
-            if let Ok(margins::Live { scenarios: m, .. }) = self.margins() {
-                v.sink.event(ViewEvent::Margins {
-                    site: self.site.clone(),
-                    switch: self.switch.clone(),
-                    t_ns: e.ended_ns,
-                    scenarios: m
-                        .iter()
-                        .map(|s| {
-                            let min = s.bearers.iter().map(|b| b.min_margin_nm).fold(f64::INFINITY, f64::min);
-                            view::ScenarioMargin {
-                                name: s.scenario.name.clone(),
-                                bearers_working: s.scenario.working.len(),
-                                min_margin_nm: min,
-                                toe_gap_m: s.toe_gap_m,
-                            }
-                        })
-                        .collect(),
-                });
-            }
+        if let Some(v) = &self.view
+            && let Ok(margins::Live { scenarios: m, .. }) = self.margins()
+        {
+            v.sink.event(ViewEvent::Margins {
+                site: self.site.clone(),
+                switch: self.switch.clone(),
+                t_ns: e.ended_ns,
+                scenarios: m
+                    .iter()
+                    .map(|s| {
+                        let min = s.bearers.iter().map(|b| b.min_margin_nm).fold(f64::INFINITY, f64::min);
+                        view::ScenarioMargin {
+                            name: s.scenario.name.clone(),
+                            bearers_working: s.scenario.working.len(),
+                            min_margin_nm: min,
+                            toe_gap_m: s.toe_gap_m,
+                        }
+                    })
+                    .collect(),
+            });
         }
     }
 

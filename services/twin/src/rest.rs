@@ -191,11 +191,12 @@ pub struct Margins {
     /// 3.5 mm: a switch whose bearers stop short of the toe leaves it open).
     pub current_scenario: Option<String>,
     pub current_min_margin_nm: Option<f64>,
-    /// That margin's standard uncertainty from its bearer's estimates, N·m (none
-    /// as designed).
+    /// That margin's standard uncertainty from its bearer's estimates and the
+    /// switch file's tolerances in what is not estimated (`[tolerance]`), N·m
+    /// (none as designed).
     pub current_min_margin_sigma_nm: Option<f64>,
     pub current_throw_in_target_time: Option<bool>,
-    /// A working bearer's margin within 2σ of zero: the estimates do not support
+    /// A working bearer's margin within 2σ of zero: its σ does not support
     /// `current_throw_in_target_time` either way.
     pub current_uncertain: Option<bool>,
     pub current_sets_route: Option<bool>,
