@@ -511,6 +511,9 @@ struct Ran {
     /// The margins against the truth's at the end (`margins_against_truth`), rows
     /// without their run's name.
     margins: Vec<MarginRow>,
+    /// Bearers the twin's model had on the wrong side of working at the end, of
+    /// those whose drives had stayed on or off for the last two throws.
+    working_wrong: Vec<String>,
     ambient_range_c: (f64, f64),
 }
 
@@ -574,6 +577,10 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
     let checkpoint_every = (restarts.checkpoint_age_s.max(0.0) * rate_hz) as u64;
     let t0 = em.sim().switch().params.ambient_temperature_c;
     let mut ambient_range_c = (t0, t0);
+    // Each bearer's drive, truly working or not, and the throw it last changed in.
+    let n = em.sim().switch().bearers.len();
+    let truly_working = |em: &EmulatedSwitch, b: usize| em.sim().supports().working.contains(&b);
+    let mut drive_since: Vec<(bool, u32)> = (0..n).map(|b| (truly_working(&em, b), 0)).collect();
     while judged < throws && steps < max_steps {
         if pending_restarts
             .front()
@@ -601,6 +608,11 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
         }
         em.step(&mut out)?;
         steps += 1;
+        for (b, (on, since)) in drive_since.iter_mut().enumerate() {
+            if truly_working(&em, b) != *on {
+                (*on, *since) = (!*on, em.throws());
+            }
+        }
         if steps.is_multiple_of(1000) {
             let a = em.sim().switch().params.ambient_temperature_c;
             ambient_range_c = (ambient_range_c.0.min(a), ambient_range_c.1.max(a));
@@ -645,8 +657,28 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
         refused,
         calibration: twin.calibration(),
         margins: margins_against_truth(&twin, em.sim())?,
+        working_wrong: working_against_truth(&twin, &drive_since, em.throws()),
         ambient_range_c,
     })
+}
+
+/// Where the twin's model works a bearer the truth does not, or the other way,
+/// at the end of a run, for each bearer whose drive (`drive_since`: working, and
+/// the throw it last changed in) has stayed so for the last two throws: a twin
+/// may take a throw to see an unreported trip, but not longer.
+fn working_against_truth(twin: &Twin, drive_since: &[(bool, u32)], throws: u32) -> Vec<String> {
+    let status = twin.status();
+    (status.bearers.iter().zip(drive_since))
+        .filter(|(_, (_, since))| throws >= since + 2)
+        .filter(|(b, (on, _))| b.working != *on)
+        .map(|(b, (on, _))| {
+            if *on {
+                format!("bearer {} taken as off while its drive works", b.bearer)
+            } else {
+                format!("bearer {} taken as working while its drive is off", b.bearer)
+            }
+        })
+        .collect()
 }
 
 /// The twin's margins (what REST serves) beside the true switch's as it is now:
@@ -864,6 +896,10 @@ fn run_case(
         && also_seen.iter().all(|&s| s);
     outcome.throws_judged = ran.judged;
     outcome.batches_refused = ran.refused;
+    outcome
+        .wrong_causes
+        .extend(ran.working_wrong.iter().map(|w| format!("{w} (at the end)")));
+    outcome.right &= ran.working_wrong.is_empty();
     let run = format!(
         "{} ({}, bearer {}, {})",
         outcome.name,
@@ -1031,6 +1067,9 @@ pub fn evaluate(plan: &Plan) -> anyhow::Result<Report> {
                     }
                 },
             )?;
+            for w in &ran.working_wrong {
+                seen.push(format!("{w} ({name}, at the end)"));
+            }
             let calibration = ran
                 .calibration
                 .iter()
@@ -1517,4 +1556,28 @@ pub fn parse_in(text: &str, dir: &std::path::Path) -> anyhow::Result<Plan> {
         }
     }
     Ok(plan)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A twin that has every bearer working (it has heard of no trip) against a
+    /// truth whose bearer 2 has been off for two throws: named; off for one
+    /// throw only, or working: not.
+    #[test]
+    fn a_bearer_on_the_wrong_side_of_working_is_named_after_two_throws() {
+        let sw = repoint_plant::presets::case_study();
+        let twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, sw, &TwinConfig::default()).expect("twin");
+        let off_since = |since: u32| vec![(true, 0), (false, since), (true, 0)];
+        assert_eq!(
+            working_against_truth(&twin, &off_since(3), 5),
+            vec!["bearer 2 taken as working while its drive is off".to_string()]
+        );
+        assert!(
+            working_against_truth(&twin, &off_since(4), 5).is_empty(),
+            "a throw to see it"
+        );
+        assert!(working_against_truth(&twin, &[(true, 0); 3], 5).is_empty());
+    }
 }
