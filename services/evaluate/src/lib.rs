@@ -577,7 +577,7 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
     let checkpoint_every = (restarts.checkpoint_age_s.max(0.0) * rate_hz) as u64;
     let t0 = em.sim().switch().params.ambient_temperature_c;
     let mut ambient_range_c = (t0, t0);
-    // Each bearer's drive, truly working or not, and the throw it last changed in.
+    // Each bearer's drive, truly working or not, and the first throw in that state.
     let n = em.sim().switch().bearers.len();
     let truly_working = |em: &EmulatedSwitch, b: usize| em.sim().supports().working.contains(&b);
     let mut drive_since: Vec<(bool, u32)> = (0..n).map(|b| (truly_working(&em, b), 0)).collect();
@@ -610,7 +610,9 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
         steps += 1;
         for (b, (on, since)) in drive_since.iter_mut().enumerate() {
             if truly_working(&em, b) != *on {
-                (*on, *since) = (!*on, em.throws());
+                // The first throw in the new state: this one, or between throws the next.
+                let first = em.throws() + u32::from(!em.sim().is_throwing());
+                (*on, *since) = (!*on, first);
             }
         }
         if steps.is_multiple_of(1000) {
@@ -664,12 +666,13 @@ fn run_switch(r: Run<'_>, mut check: impl FnMut(u32, &Health)) -> anyhow::Result
 
 /// Where the twin's model works a bearer the truth does not, or the other way,
 /// at the end of a run, for each bearer whose drive (`drive_since`: working, and
-/// the throw it last changed in) has stayed so for the last two throws: a twin
+/// the first throw in that state) has stayed so for the last two throws: a twin
 /// may take a throw to see an unreported trip, but not longer.
 fn working_against_truth(twin: &Twin, drive_since: &[(bool, u32)], throws: u32) -> Vec<String> {
     let status = twin.status();
     (status.bearers.iter().zip(drive_since))
-        .filter(|(_, (_, since))| throws >= since + 2)
+        // `since` is the first throw in the new state (a fault starts with its throw).
+        .filter(|(_, (_, since))| throws > *since)
         .filter(|(b, (on, _))| b.working != *on)
         .map(|(b, (on, _))| {
             if *on {
@@ -1321,7 +1324,7 @@ impl Report {
     /// scenarios whose verdict the twin decided wrongly.
     pub fn margins_table(&self) -> String {
         let mut t = String::from(
-            "\n| margins at the runs' end | scenario | scenarios | bearers | twin off the truth: mean | worst | within 2 σ | verdicts decided wrongly |\n|---|---|---|---|---|---|---|---|\n",
+            "\n| margins at the runs' end | scenario | scenarios | bearers | twin off the truth: mean | worst | within 2 σ | uncertain | verdicts decided wrongly |\n|---|---|---|---|---|---|---|---|---|\n",
         );
         let runs = |r: &MarginRow| {
             if r.run.starts_with("healthy-") {
@@ -1356,8 +1359,9 @@ impl Report {
                     .filter(|b| b.sigma_nm.is_some_and(|s| err(b).abs() <= 2.0 * s))
                     .count();
                 let wrong = rows.iter().filter(|r| r.wrongly_decided()).count();
+                let uncertain = rows.iter().filter(|r| r.twin_uncertain).count();
                 t.push_str(&format!(
-                    "| {of} | {k} | {} | {} | {mean:+.2} N·m | {worst:+.2} N·m | {within} of {} | {wrong} |\n",
+                    "| {of} | {k} | {} | {} | {mean:+.2} N·m | {worst:+.2} N·m | {within} of {} | {uncertain} | {wrong} |\n",
                     rows.len(),
                     bearers.len(),
                     bearers.len(),
@@ -1563,21 +1567,43 @@ mod tests {
     use super::*;
 
     /// A twin that has every bearer working (it has heard of no trip) against a
-    /// truth whose bearer 2 has been off for two throws: named; off for one
-    /// throw only, or working: not.
+    /// truth whose bearer 2 has been off for the last two throws (from throw 4 of
+    /// 5): named; off for the last throw only, or working: not.
     #[test]
     fn a_bearer_on_the_wrong_side_of_working_is_named_after_two_throws() {
         let sw = repoint_plant::presets::case_study();
         let twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, sw, &TwinConfig::default()).expect("twin");
         let off_since = |since: u32| vec![(true, 0), (false, since), (true, 0)];
         assert_eq!(
-            working_against_truth(&twin, &off_since(3), 5),
+            working_against_truth(&twin, &off_since(4), 5),
             vec!["bearer 2 taken as working while its drive is off".to_string()]
         );
         assert!(
-            working_against_truth(&twin, &off_since(4), 5).is_empty(),
+            working_against_truth(&twin, &off_since(5), 5).is_empty(),
             "a throw to see it"
         );
         assert!(working_against_truth(&twin, &[(true, 0); 3], 5).is_empty());
+    }
+
+    /// A margin verdict decided the wrong way fails the targets; an uncertain one
+    /// and a right one do not.
+    #[test]
+    fn a_margin_decided_wrongly_fails_the_targets() {
+        let row = |truth_throws: bool, twin_throws: bool, twin_uncertain: bool| MarginRow {
+            run: "healthy-1".into(),
+            scenario: "without bearer 1".into(),
+            truth_throws,
+            twin_throws,
+            twin_uncertain,
+            bearers: vec![],
+        };
+        let report = |rows: Vec<MarginRow>| Report {
+            margins: rows,
+            ..Report::default()
+        };
+        assert!(report(vec![row(true, true, false), row(false, true, true)]).meets_targets());
+        let wrong = report(vec![row(true, true, false), row(false, true, false)]);
+        assert!(!wrong.meets_targets());
+        assert!(wrong.margins_table().contains("| 1 |"), "{}", wrong.margins_table());
     }
 }

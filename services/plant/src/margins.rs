@@ -61,13 +61,14 @@ pub struct ScenarioMargin {
     /// route (else the cams lock but the toe stands open, whatever the torques:
     /// no hopper, working or failed in its groove, holds the rail near the toe).
     pub sets_route: bool,
-    /// Some working bearer's margin is within `DECIDED_SIGMAS` of its σ of zero:
-    /// the estimates do not support `throw_in_target_time` either way.
+    /// Neither is every working bearer's margin more than `DECIDED_SIGMAS` of its σ
+    /// above zero, nor any one's that far below: its σ does not support
+    /// `throw_in_target_time` either way.
     pub uncertain: bool,
 }
 
-/// How many standard uncertainties from zero every margin must be for a
-/// scenario's verdict to stand (about 95 % two-sided, for a normal error).
+/// How many standard uncertainties from zero a margin must be for it to decide a
+/// scenario's verdict (about 95 % two-sided, for a normal error).
 pub const DECIDED_SIGMAS: f64 = 2.0;
 
 /// The standard uncertainty of a bearer's `AsFound` factors (its estimates' σ,
@@ -173,9 +174,15 @@ pub fn margins_with_uncertainty(
             // Only for a bearer with both its factors and their σ.
             b.sigma_nm = (sigma.len().min(found.len()) >= b.bearer).then(|| v.sqrt());
         }
-        // A σ that is not finite (an estimate with no support) decides nothing.
-        let decided = |b: &BearerMargin| b.sigma_nm.is_none_or(|sd| b.min_margin_nm.abs() > DECIDED_SIGMAS * sd);
-        s.uncertain = !s.bearers.iter().all(decided);
+        // It throws only if every bearer can, and cannot if any one cannot: one
+        // margin clearly below zero decides it whatever the others' σ. A σ that is
+        // not finite (an estimate with no support) decides nothing.
+        let beyond = |b: &BearerMargin, sign: f64| {
+            sign * b.min_margin_nm > 0.0 && b.sigma_nm.is_none_or(|sd| b.min_margin_nm.abs() > DECIDED_SIGMAS * sd)
+        };
+        let cannot = s.bearers.iter().any(|b| beyond(b, -1.0));
+        let can = s.bearers.iter().all(|b| beyond(b, 1.0));
+        s.uncertain = !(cannot || can);
     }
     Ok(out)
 }
@@ -189,10 +196,14 @@ enum Tolerance {
 }
 
 impl Tolerance {
-    /// The switch with this part moved by about `step` (every bearer's at once: a
-    /// bearer's margin moves with its own gearhead and hopper, the rail's shares
-    /// being set by where the hoppers are, not by what they weigh or lose), and the
-    /// step taken: absolute for the efficiency, relative for the others.
+    /// The switch with this part moved by about `step`, and the step taken:
+    /// absolute for the efficiency, relative for the others. Every bearer's at
+    /// once, as one shift of the switch: with every bearer working a bearer's
+    /// margin moves with its own gearhead and hopper only (the rail's shares are
+    /// set by where the hoppers are), but a failed bearer's hopper riding on the
+    /// rail, or its drivetrain dragged, loads the others, and that part is added
+    /// to theirs with its sign rather than in quadrature as independent units'
+    /// would be.
     fn moved(self, switch: &Switch, step: f64) -> Result<(Switch, f64), ParamError> {
         let mut moved = switch.clone();
         match self {

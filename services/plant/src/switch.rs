@@ -153,6 +153,14 @@ impl DefinitionTolerance {
 }
 
 impl SwitchParams {
+    /// The same switch but perhaps for `tolerance`, which says how sure the
+    /// definition is and changes no estimate made against it.
+    pub fn same_switch(&self, other: &SwitchParams) -> bool {
+        let mut a = self.clone();
+        a.tolerance = other.tolerance;
+        a == *other
+    }
+
     pub fn from_toml(text: &str) -> Result<Self, ParamError> {
         // A syntax error: its display names the line and column, with the line.
         let de = toml::Deserializer::parse(text).map_err(|e| ParamError::new("file", e.to_string().trim_end()))?;

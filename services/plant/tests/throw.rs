@@ -343,15 +343,27 @@ fn margins_shrink_as_bearers_fail() {
     assert!(!weak3.throw_in_target_time, "{weak3:?}");
 }
 
+/// 110 V and 20 °C windings, the case study's three bearers as designed.
+fn at_20c_as_designed() -> (repoint_plant::margins::Conditions, Vec<repoint_plant::margins::AsFound>) {
+    let at = repoint_plant::margins::Conditions {
+        supply_voltage_v: 110.0,
+        winding_temperature_c: 20.0,
+    };
+    let found = repoint_plant::margins::AsFound {
+        condition: repoint_plant::condition::Condition::default(),
+        load_factor: 1.0,
+        winding_temperature_c: 20.0,
+    };
+    (at, vec![found; 3])
+}
+
 /// A margin's σ from its bearer's factors: for the rail-load factor, the
 /// quasi-static motor torque at the minimum times its σ (the margin is
 /// `available − L·τ_qs − ...`); independent factors add in quadrature; a
 /// verdict within 2σ of zero is uncertain, and none with no σ.
 #[test]
 fn margins_carry_their_estimates_uncertainty() {
-    use repoint_plant::margins::{
-        AsFound, Conditions, DECIDED_SIGMAS, FoundSigma, margins_as_found, margins_with_uncertainty,
-    };
+    use repoint_plant::margins::{AsFound, DECIDED_SIGMAS, FoundSigma, margins_as_found, margins_with_uncertainty};
     use repoint_plant::quasi_static::{Direction, profile};
     let mut sw = presets::case_study();
     // The estimates' part alone (`the_definitions_tolerances_widen_the_margins_sigma`).
@@ -360,18 +372,7 @@ fn margins_carry_their_estimates_uncertainty() {
         hopper_mass: 0.0,
         rail_stiffness: 0.0,
     };
-    let at = Conditions {
-        supply_voltage_v: 110.0,
-        winding_temperature_c: 20.0,
-    };
-    let found = vec![
-        AsFound {
-            condition: repoint_plant::condition::Condition::default(),
-            load_factor: 1.0,
-            winding_temperature_c: 20.0,
-        };
-        3
-    ];
+    let (at, found) = at_20c_as_designed();
     let plain = margins_as_found(&sw, at, &found).expect("margins");
     let load = FoundSigma {
         load_factor: 0.05,
@@ -445,8 +446,8 @@ fn margins_carry_their_estimates_uncertainty() {
         short[0].bearers[2].sigma_nm.is_none(),
         "no σ for a bearer without its factors"
     );
-    // An estimate with little support: its margins decide nothing, and each
-    // scenario says so exactly where a margin is within 2σ of zero.
+    // An estimate with little support: its margins decide less, and each
+    // scenario says so exactly where they do not decide it.
     let loose = FoundSigma {
         load_factor: 0.3,
         friction_factor: 0.5,
@@ -457,9 +458,15 @@ fn margins_carry_their_estimates_uncertainty() {
         m.iter().any(|s| s.uncertain) && m.iter().any(|s| !s.uncertain),
         "{m:#?}"
     );
+    // Decided where every margin is beyond 2σ above zero, or any one beyond 2σ
+    // below (it cannot throw, whatever the others).
     for s in &m {
-        let near = (s.bearers.iter()).any(|b| b.min_margin_nm.abs() <= DECIDED_SIGMAS * b.sigma_nm.expect("σ"));
-        assert_eq!(s.uncertain, near, "{s:?}");
+        let z: Vec<f64> = (s.bearers.iter())
+            .map(|b| b.min_margin_nm / b.sigma_nm.expect("σ"))
+            .collect();
+        let cannot = z.iter().any(|&z| z < -DECIDED_SIGMAS);
+        let can = z.iter().all(|&z| z > DECIDED_SIGMAS);
+        assert_eq!(s.uncertain, !(cannot || can), "{s:?}");
     }
     let unsupported = FoundSigma {
         load_factor: f64::INFINITY,
@@ -479,20 +486,9 @@ fn margins_carry_their_estimates_uncertainty() {
 /// the estimates' part.
 #[test]
 fn the_definitions_tolerances_widen_the_margins_sigma() {
-    use repoint_plant::margins::{AsFound, Conditions, FoundSigma, margins_as_found, margins_with_uncertainty};
+    use repoint_plant::margins::{FoundSigma, margins_as_found, margins_with_uncertainty};
     use repoint_plant::switch::{Bearer, DefinitionTolerance, Switch};
-    let at = Conditions {
-        supply_voltage_v: 110.0,
-        winding_temperature_c: 20.0,
-    };
-    let found = vec![
-        AsFound {
-            condition: repoint_plant::condition::Condition::default(),
-            load_factor: 1.0,
-            winding_temperature_c: 20.0,
-        };
-        3
-    ];
+    let (at, found) = at_20c_as_designed();
     let none = DefinitionTolerance {
         gearhead_efficiency_abs: 0.0,
         hopper_mass: 0.0,

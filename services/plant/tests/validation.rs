@@ -72,6 +72,8 @@ fn a_tolerance_out_of_range_is_named() {
         sw.params.tolerance,
         repoint_plant::switch::DefinitionTolerance::default()
     );
+    let given = Switch::from_toml(&text.replace("hopper_mass = 0.2 ", "hopper_mass = 0.05 ")).expect("valid");
+    assert_eq!(given.params.tolerance.hopper_mass, 0.05);
     let e = error_for(|t| t.replace("hopper_mass = 0.2 ", "hopper_mass = 2.0 "));
     assert_eq!(e.field, "tolerance.hopper_mass", "{e}");
     assert!(e.reason.contains("0 to 0.9, got 2"), "{e}");

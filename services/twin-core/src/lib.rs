@@ -840,7 +840,7 @@ impl Twin {
         }
         if c.definition
             .as_ref()
-            .is_some_and(|d| d != &self.sync.sim.switch().params)
+            .is_some_and(|d| !d.same_switch(&self.sync.sim.switch().params))
         {
             return Err(repoint_plant::ParamError::new(
                 "checkpoint",

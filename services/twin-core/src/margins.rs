@@ -12,9 +12,9 @@ use crate::TwinStatus;
 pub struct Live {
     pub at: Conditions,
     pub found: Vec<AsFound>,
-    /// With the estimates' uncertainties once the twin has estimates (each the
-    /// filter's σ or the throw-to-throw scatter, the wider); as designed (at
-    /// `at`) before.
+    /// With their σ once the twin has estimates (each estimate's the filter's σ
+    /// or the throw-to-throw scatter, the wider, and the definition's tolerances
+    /// in what is not estimated); as designed (at `at`) before.
     pub scenarios: Vec<ScenarioMargin>,
     pub estimated: bool,
 }

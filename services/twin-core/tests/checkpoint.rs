@@ -135,7 +135,8 @@ fn an_older_checkpoint_restores_naming_what_it_lacks() {
 /// A checkpoint learnt against another definition of the switch (registered
 /// again with another motor constant) is refused, so the twin starts fresh
 /// rather than judge the new definition by a baseline of the old; one without a
-/// definition (an older version) restores; the same definition restores.
+/// definition (an older version) restores; the same definition restores, and
+/// one that differs only in its tolerances.
 #[test]
 fn a_checkpoint_of_another_definition_is_refused() {
     let sw = repoint_plant::presets::case_study();
@@ -152,6 +153,22 @@ fn a_checkpoint_of_another_definition_is_refused() {
     v.as_object_mut().expect("an object").remove("definition");
     let mut c = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, other, &cfg).expect("twin");
     assert!(c.restore_json(&v.to_string()).is_ok());
-    let mut d = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw, &cfg).expect("twin");
+    let mut d = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw.clone(), &cfg).expect("twin");
     assert!(d.restore_json(&json).is_ok());
+    // Only its tolerances changed (how sure the file is, the margins' σ): the
+    // same switch, and what was learnt of it stands.
+    let mut p = sw.params.clone();
+    p.tolerance.gearhead_efficiency_abs = 0.02;
+    let surer = repoint_plant::Switch::new(p).expect("valid");
+    let mut e = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, surer, &cfg).expect("twin");
+    assert!(e.restore_json(&json).is_ok());
+    // A checkpoint from before the tolerances (no such key) reads them as defaults.
+    let mut v: serde_json::Value = serde_json::from_str(&json).expect("JSON");
+    let definition = v
+        .get_mut("definition")
+        .and_then(|d| d.as_object_mut())
+        .expect("a definition");
+    assert!(definition.remove("tolerance").is_some());
+    let mut f = Twin::new(&"site-1/sw-001".parse().expect("valid"), 1, sw, &cfg).expect("twin");
+    assert!(f.restore_json(&v.to_string()).is_ok());
 }

@@ -334,7 +334,14 @@ fn healthy_telemetry_on_time_names_nothing_and_every_throw_is_judged() {
 #[test]
 fn margins_move_from_throw_to_throw_within_their_sigma() {
     let mut b = Bench::new("case-study-mainline", vec![], 2.5, 3);
-    let sw = repoint_plant::presets::case_study();
+    let mut sw = repoint_plant::presets::case_study();
+    // The estimates' part of σ alone: the definition's tolerances are the same
+    // every throw and would hide how far the margin moves.
+    sw.params.tolerance = repoint_plant::switch::DefinitionTolerance {
+        gearhead_efficiency_abs: 0.0,
+        hopper_mass: 0.0,
+        rail_stiffness: 0.0,
+    };
     let mut readings = Vec::new();
     for n in BASELINE + 1..=BASELINE + 10 {
         b.run(n, on_time);

@@ -165,10 +165,18 @@ impl Service {
                 .map_err(|e| crate::ServeError::Config(format!("switches: {}/{}: {e}", reg.site, reg.switch)))?;
             let row = stored(reg, &sw, preset)?;
             // The configuration is what is declared: it wins, but not silently
-            // (a checkpoint learnt against the stored one is then set aside).
+            // (a checkpoint learnt against another switch is then set aside; one
+            // whose definition differs only in its tolerances is kept). Compared as
+            // parameters, not text: a field added since reads back as its default.
+            let differs = |s: &StoredSwitch| {
+                serde_json::from_str::<repoint_plant::switch::SwitchParams>(&s.params_json)
+                    .ok()
+                    .as_ref()
+                    != Some(&sw.params)
+            };
             if before
                 .iter()
-                .any(|s| s.site == row.site && s.switch == row.switch && s.params_json != row.params_json)
+                .any(|s| s.site == row.site && s.switch == row.switch && differs(s))
             {
                 tracing::warn!(
                     "switches: {}/{}: the configuration's definition replaces the stored one (registered over REST or by an earlier configuration); the twin starts from the configuration's",

@@ -102,8 +102,9 @@ fn read_messages(msgs: impl Iterator<Item = Result<LogMsg, impl std::fmt::Debug>
     r
 }
 
-#[test]
-fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
+/// A sink saving to a new `.rrd` file: its directory (kept while it lives), the
+/// file, the configuration and the sink.
+fn saving_sink() -> (tempfile::TempDir, std::path::PathBuf, ViewConfig, Arc<RerunSink>) {
     let dir = tempfile::tempdir().expect("tempdir");
     let rrd = dir.path().join("twin.rrd");
     let cfg = ViewConfig {
@@ -111,6 +112,12 @@ fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
         ..ViewConfig::default()
     };
     let sink = RerunSink::start(&cfg).expect("sink");
+    (dir, rrd, cfg, sink)
+}
+
+#[test]
+fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
+    let (_dir, rrd, cfg, sink) = saving_sink();
     let view: Arc<dyn ViewSink> = sink.clone();
     let sw = repoint_plant::presets::case_study();
     let mut twin = Twin::new(&"site-1/sw-001".parse().expect("valid"), 0, sw, &TwinConfig::default()).expect("twin");
@@ -207,13 +214,7 @@ fn a_twins_recording_reads_back_with_its_entities_timeline_and_values() {
 /// bearers already carry the estimates, that friction would count four times.
 #[test]
 fn the_margins_shown_are_the_definition_as_found() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let rrd = dir.path().join("twin.rrd");
-    let cfg = ViewConfig {
-        save: Some(rrd.clone()),
-        ..ViewConfig::default()
-    };
-    let sink = RerunSink::start(&cfg).expect("sink");
+    let (_dir, rrd, cfg, sink) = saving_sink();
     let definition = repoint_plant::presets::case_study();
     let mut truth = definition.clone();
     let worn = repoint_plant::condition::Condition {
