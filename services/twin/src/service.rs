@@ -166,17 +166,10 @@ impl Service {
             let row = stored(reg, &sw, preset)?;
             // The configuration is what is declared: it wins, but not silently
             // (a checkpoint learnt against another switch is then set aside; one
-            // whose definition differs only in its tolerances is kept). Compared as
-            // parameters, not text: a field added since reads back as its default.
-            let differs = |s: &StoredSwitch| {
-                serde_json::from_str::<repoint_plant::switch::SwitchParams>(&s.params_json)
-                    .ok()
-                    .as_ref()
-                    != Some(&sw.params)
-            };
+            // whose definition differs only in its tolerances is kept).
             if before
                 .iter()
-                .any(|s| s.site == row.site && s.switch == row.switch && differs(s))
+                .any(|s| s.site == row.site && s.switch == row.switch && replaced(s, &sw))
             {
                 tracing::warn!(
                     "switches: {}/{}: the configuration's definition replaces the stored one (registered over REST or by an earlier configuration); the twin starts from the configuration's",
@@ -646,6 +639,16 @@ pub(crate) fn alarm_message(site: &SiteId, switch: &SwitchId, t_ns: i64, alarm: 
     }
 }
 
+/// Whether `sw` is another definition than the one `s` stored. Compared as
+/// parameters, not text: a field added since (the tolerances) reads back as its
+/// default; one that no longer reads is another.
+fn replaced(s: &StoredSwitch, sw: &Switch) -> bool {
+    serde_json::from_str::<repoint_plant::switch::SwitchParams>(&s.params_json)
+        .ok()
+        .as_ref()
+        != Some(&sw.params)
+}
+
 fn stored(reg: &SwitchRegistration, sw: &Switch, preset: Option<String>) -> Result<StoredSwitch, StoreError> {
     Ok(StoredSwitch {
         site: reg.site.clone(),
@@ -933,6 +936,32 @@ impl HealthSaid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A stored definition from before the tolerances (no such key) is the same
+    /// definition, not one the configuration replaces; another motor constant is.
+    #[test]
+    fn a_definition_stored_before_a_field_was_added_is_not_replaced() {
+        let sw = repoint_plant::presets::case_study();
+        let row = |params: &repoint_plant::switch::SwitchParams| {
+            let mut v = serde_json::to_value(params).expect("JSON");
+            v.as_object_mut().expect("an object").remove("tolerance");
+            StoredSwitch {
+                site: "site-1".parse().expect("valid"),
+                switch: "sw-001".parse().expect("valid"),
+                preset: None,
+                params_json: v.to_string(),
+            }
+        };
+        assert!(!replaced(&row(&sw.params), &sw));
+        let mut other = sw.params.clone();
+        other.actuator.motor.torque_constant_nm_per_a *= 0.92;
+        assert!(replaced(&row(&other), &sw));
+        let garbled = StoredSwitch {
+            params_json: "{}".into(),
+            ..row(&sw.params)
+        };
+        assert!(replaced(&garbled, &sw));
+    }
 
     /// A refusal on one key is said however many another's flood brings, and
     /// each line counts its own key's unsaid; past `SAMPLED_KEYS` keys said
