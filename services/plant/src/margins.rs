@@ -43,8 +43,9 @@ pub struct BearerMargin {
     pub required_nm: f64,
     pub available_nm: f64,
     /// The minimum's standard uncertainty from the bearer's estimated factors and
-    /// the definition's tolerances (`DefinitionTolerance`), N·m; none as designed (and, in JSON, where the estimates give no finite
-    /// one: its scenario is then `uncertain`).
+    /// the definition's tolerances (`DefinitionTolerance`), N·m; none as designed
+    /// (and, in JSON, where the estimates give no finite one: its scenario is then
+    /// `uncertain`).
     pub sigma_nm: Option<f64>,
 }
 
@@ -142,14 +143,9 @@ pub fn margins_with_uncertainty(
             })
             .collect();
         let m = margins_as_found(switch, at, &moved)?;
-        for ((o, m), v) in out.iter().zip(&m).zip(&mut variance) {
-            for ((bo, bm), v) in o.bearers.iter().zip(&m.bearers).zip(v) {
-                let b = bo.bearer - 1;
-                if let (Some(s), Some(h)) = (sigma.get(b), steps.get(b)) {
-                    *v += ((bm.min_margin_nm - bo.min_margin_nm) / h * sigma_of(s)).powi(2);
-                }
-            }
-        }
+        add_variance(&out, &m, &mut variance, |b| {
+            Some((*steps.get(b)?, sigma_of(sigma.get(b)?)))
+        });
     }
     // What is not estimated: the switch off its definition within its tolerances,
     // each a uniform spread (σ = half-width / √3), moved a hundredth of itself.
@@ -163,11 +159,7 @@ pub fn margins_with_uncertainty(
     for (sd, what) in terms.into_iter().filter(|t| t.0 > 0.0) {
         let (moved, h) = what.moved(switch, 0.01 * sd)?;
         let m = margins_as_found(&moved, at, found)?;
-        for ((o, m), v) in out.iter().zip(&m).zip(&mut variance) {
-            for ((bo, bm), v) in o.bearers.iter().zip(&m.bearers).zip(v) {
-                *v += ((bm.min_margin_nm - bo.min_margin_nm) / h * sd).powi(2);
-            }
-        }
+        add_variance(&out, &m, &mut variance, |_| Some((h, sd)));
     }
     for (s, v) in out.iter_mut().zip(variance) {
         for (b, v) in s.bearers.iter_mut().zip(v) {
@@ -185,6 +177,23 @@ pub fn margins_with_uncertainty(
         s.uncertain = !(cannot || can);
     }
     Ok(out)
+}
+
+/// Each bearer's margin's variance from one quantity moved: `(Δm / h · σ)²` with
+/// `step_sigma(b)` its step `h` and σ for bearer `b` (from 0), where it has them.
+fn add_variance(
+    out: &[ScenarioMargin],
+    moved: &[ScenarioMargin],
+    variance: &mut [Vec<f64>],
+    step_sigma: impl Fn(usize) -> Option<(f64, f64)>,
+) {
+    for ((o, m), v) in out.iter().zip(moved).zip(variance) {
+        for ((bo, bm), v) in o.bearers.iter().zip(&m.bearers).zip(v) {
+            if let Some((h, s)) = step_sigma(bo.bearer - 1) {
+                *v += ((bm.min_margin_nm - bo.min_margin_nm) / h * s).powi(2);
+            }
+        }
+    }
 }
 
 /// A part of the switch its twin does not estimate (`DefinitionTolerance`).
@@ -230,11 +239,10 @@ impl Tolerance {
                 Ok((moved, step))
             }
             Self::RailStiffness => {
-                let mut params = switch.params.clone();
-                params.rail.youngs_modulus_pa *= 1.0 + step;
                 // The rail anew; the bearers as they are (their conditions in them).
-                let rail = Switch::new(params.clone())?.rail;
-                (moved.params, moved.rail) = (params, rail);
+                moved.params.rail.youngs_modulus_pa *= 1.0 + step;
+                let x_m = switch.rail.bearer_x_m.clone();
+                moved.rail = crate::rail::RailPair::new(&moved.params.rail, x_m, moved.params.layout)?;
                 Ok((moved, step))
             }
         }

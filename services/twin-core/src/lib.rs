@@ -287,8 +287,6 @@ struct Scratch {
 pub struct Twin {
     pub site: SiteId,
     pub switch: SwitchId,
-    /// The switch as defined (its model's bearers carry the estimates since).
-    definition: Switch,
     seq: Sequencer,
     sync: Synchroniser,
     detector: ThrowDetector,
@@ -353,7 +351,6 @@ impl Twin {
         Ok(Self {
             site: id.site.clone(),
             switch: id.switch.clone(),
-            definition: switch.clone(),
             seq: Sequencer::new(n, cfg.sample_rate_hz, cfg.sequencer),
             sync: Synchroniser::new(switch, &cfg.estimator, dt_s, store_key)?,
             detector: ThrowDetector::new(n, (switch_throw_s / dt_s).round() as u64),
@@ -729,7 +726,7 @@ impl Twin {
     /// bearers as the twin finds them. Not the model's switch, whose bearers
     /// already carry the estimates: they would be applied twice.
     pub fn margins(&self) -> Result<margins::Live, repoint_plant::ParamError> {
-        margins::live(&self.definition, &self.status())
+        margins::live(self.sync.estimator.definition(), &self.status())
     }
 
     pub fn status(&self) -> TwinStatus {

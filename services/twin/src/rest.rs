@@ -196,8 +196,9 @@ pub struct Margins {
     /// (none as designed).
     pub current_min_margin_sigma_nm: Option<f64>,
     pub current_throw_in_target_time: Option<bool>,
-    /// A working bearer's margin within 2σ of zero: its σ does not support
-    /// `current_throw_in_target_time` either way.
+    /// The margins' σ does not decide `current_throw_in_target_time` either way:
+    /// no working bearer's margin is over 2σ below zero, and not every one is over
+    /// 2σ above.
     pub current_uncertain: Option<bool>,
     pub current_sets_route: Option<bool>,
     /// Every scenario: all working, each N-1, each bearer alone. Per working bearer:
